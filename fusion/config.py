@@ -1,0 +1,269 @@
+"""Typed robot and estimator configuration, built from plain mappings.
+
+``RobotConfig.from_mapping(data, where=...)`` validates a nested mapping (as
+read from YAML by ``compare.config``) strictly: unknown keys, wrong types,
+missing required fields and impossible values raise ``ConfigError`` naming
+the file and the dotted key. No YAML here: ``fusion`` depends on numpy and
+scipy only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import MISSING, dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigError
+from .measurements import MEASUREMENT_KINDS, GyroModel, MeasurementModel
+from .model import DiffDriveModel, ProcessNoise, RobotGeometry
+from .state import STATE_DIM, STATE_NAMES
+
+
+def _where(where: str, key: str) -> str:
+    return f"{where}: {key}" if where else key
+
+
+def _as_float(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} must be a number, got {type(value).__name__} {value!r}")
+    return float(value)
+
+
+def _as_bool(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where} must be true or false, got {value!r}")
+    return value
+
+
+def _as_mapping(value: Any, where: str) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{where} must be a mapping, got {type(value).__name__}")
+    return value
+
+
+def _check_keys(data: Mapping[str, Any], allowed: set[str], required: set[str], where: str) -> None:
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; allowed: {', '.join(sorted(allowed))}")
+    missing = sorted(required - set(data))
+    if missing:
+        raise ConfigError(f"{where}: missing required key(s) {', '.join(missing)}")
+
+
+def build_flat_dataclass(cls: type, data: Any, where: str, extra: Mapping[str, Any] | None = None):
+    """Build a frozen dataclass whose fields are floats/bools from a mapping.
+
+    Fields without defaults are required. Values are type-checked; the
+    dataclass's own ``__post_init__`` checks ranges, and its ConfigError is
+    re-raised with ``where`` in front.
+    """
+    data = _as_mapping(data, where)
+    names = {f.name: f for f in fields(cls) if f.init}
+    extra = dict(extra or {})
+    allowed = set(names) - set(extra)
+    required = {
+        n for n, f in names.items() if n not in extra and f.default is MISSING and f.default_factory is MISSING
+    }
+    _check_keys(data, allowed, required, where)
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        default = names[name].default
+        if isinstance(default, bool):
+            kwargs[name] = _as_bool(value, f"{where}.{name}")
+        else:
+            kwargs[name] = _as_float(value, f"{where}.{name}")
+    kwargs.update(extra)
+    try:
+        return cls(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    """One configured source: its name, measurement model, nominal rate and gate.
+
+    gate_probability: None for no gating (the paper's choice), else the
+    chi-square acceptance probability (e.g. 0.997) of the innovation gate.
+    """
+
+    name: str
+    model: MeasurementModel
+    rate_hz: float | None = None
+    gate_probability: float | None = None
+
+    @property
+    def kind(self) -> str:
+        return self.model.kind
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Settings every estimator shares.
+
+    rate_hz: tick rate (paper: 60 Hz). calibration: estimate radii and bias
+    online (False is the paper's ablation: held at nominal). initial_sigma:
+    (8,) standard deviations of the initial belief, in state units.
+    """
+
+    rate_hz: float = 60.0
+    calibration: bool = True
+    initial_sigma: np.ndarray = field(
+        default_factory=lambda: np.array([10.0, 10.0, math.pi, 1.0, 1.0, 0.005, 0.005, 0.01])
+    )
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ConfigError(f"estimator.rate_hz must be positive, got {self.rate_hz!r}")
+        sigma = np.asarray(self.initial_sigma, dtype=float)
+        if sigma.shape != (STATE_DIM,) or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
+            raise ConfigError("estimator.initial_sigma must give 8 positive finite standard deviations")
+
+    @property
+    def tick_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True)
+class Transform2D:
+    """A planar rigid transform target <- source: p_target = R(yaw) p_source + [x, y]."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    yaw_rad: float = 0.0
+
+    @property
+    def rotation(self) -> np.ndarray:
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return np.array([[c, -s], [s, c]])
+
+    @property
+    def translation(self) -> np.ndarray:
+        return np.array([self.x_m, self.y_m])
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform (N, 2) or (2,) points."""
+        return np.asarray(points) @ self.rotation.T + self.translation
+
+    def inverse(self) -> Transform2D:
+        t = -self.rotation.T @ self.translation
+        return Transform2D(float(t[0]), float(t[1]), -self.yaw_rad)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Everything an estimator needs to know about a robot and its sources.
+
+    ``T_work_enu`` maps GNSS ENU positions into the working frame of the
+    estimators (the map frame when a map-based localizer is fused; the
+    identity otherwise); ``locbench align`` estimates it.
+    """
+
+    name: str
+    geometry: RobotGeometry
+    process_noise: ProcessNoise
+    estimator: EstimatorSettings
+    sources: dict[str, SourceConfig]
+    T_work_enu: Transform2D = field(default_factory=Transform2D)
+
+    @property
+    def model(self) -> DiffDriveModel:
+        return DiffDriveModel(self.geometry, self.process_noise)
+
+    def with_sources(self, names) -> RobotConfig:
+        """A copy that keeps only the named sources (in the given order)."""
+        missing = [n for n in names if n not in self.sources]
+        if missing:
+            raise ConfigError(f"unknown source(s) {', '.join(missing)}; configured: {', '.join(self.sources)}")
+        return _replace(self, sources={n: self.sources[n] for n in names})
+
+    def with_calibration(self, enabled: bool) -> RobotConfig:
+        return _replace(self, estimator=_replace(self.estimator, calibration=bool(enabled)))
+
+    def with_rate(self, rate_hz: float) -> RobotConfig:
+        return _replace(self, estimator=_replace(self.estimator, rate_hz=float(rate_hz)))
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "") -> RobotConfig:
+        """Validate and build from a nested mapping (see configs/robots/yape.yaml)."""
+        data = _as_mapping(data, where or "robot config")
+        _check_keys(
+            data,
+            {"name", "geometry", "process_noise", "estimator", "sources", "frames"},
+            {"name", "geometry", "sources"},
+            where or "robot config",
+        )
+        name = data["name"]
+        if not isinstance(name, str) or not name:
+            raise ConfigError(f"{_where(where, 'name')} must be a non-empty string")
+        geometry = build_flat_dataclass(RobotGeometry, data["geometry"], _where(where, "geometry"))
+        process_noise = build_flat_dataclass(ProcessNoise, data.get("process_noise", {}), _where(where, "process_noise"))
+        estimator = _estimator_from_mapping(data.get("estimator", {}), _where(where, "estimator"))
+        sources_map = _as_mapping(data["sources"], _where(where, "sources"))
+        if not sources_map:
+            raise ConfigError(f"{_where(where, 'sources')} must name at least one source")
+        sources = {
+            str(src_name): _source_from_mapping(str(src_name), spec, geometry, _where(where, f"sources.{src_name}"))
+            for src_name, spec in sources_map.items()
+        }
+        T_work_enu = Transform2D()
+        if "frames" in data:
+            frames = _as_mapping(data["frames"], _where(where, "frames"))
+            _check_keys(frames, {"T_work_enu"}, set(), _where(where, "frames"))
+            if "T_work_enu" in frames:
+                T_work_enu = build_flat_dataclass(Transform2D, frames["T_work_enu"], _where(where, "frames.T_work_enu"))
+        return cls(name, geometry, process_noise, estimator, sources, T_work_enu)
+
+
+def _replace(obj, **changes):
+    return replace(obj, **changes)
+
+
+def _estimator_from_mapping(data: Any, where: str) -> EstimatorSettings:
+    data = _as_mapping(data, where)
+    _check_keys(data, {"rate_hz", "calibration", "initial_sigma"}, set(), where)
+    kwargs: dict[str, Any] = {}
+    if "rate_hz" in data:
+        kwargs["rate_hz"] = _as_float(data["rate_hz"], f"{where}.rate_hz")
+    if "calibration" in data:
+        kwargs["calibration"] = _as_bool(data["calibration"], f"{where}.calibration")
+    if "initial_sigma" in data:
+        sig = _as_mapping(data["initial_sigma"], f"{where}.initial_sigma")
+        _check_keys(sig, set(STATE_NAMES), set(), f"{where}.initial_sigma")
+        values = EstimatorSettings().initial_sigma.copy()
+        for key, value in sig.items():
+            v = _as_float(value, f"{where}.initial_sigma.{key}")
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"{where}.initial_sigma.{key} must be a positive standard deviation, got {v!r}")
+            values[STATE_NAMES.index(key)] = v
+        kwargs["initial_sigma"] = values
+    try:
+        return EstimatorSettings(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: str) -> SourceConfig:
+    spec = dict(_as_mapping(spec, where))
+    if "kind" not in spec:
+        raise ConfigError(f"{where}: missing required key kind (one of {', '.join(MEASUREMENT_KINDS)})")
+    kind = spec.pop("kind")
+    if kind not in MEASUREMENT_KINDS:
+        raise ConfigError(f"{where}.kind: unknown source kind {kind!r}; known: {', '.join(MEASUREMENT_KINDS)}")
+    rate_hz = spec.pop("rate_hz", None)
+    if rate_hz is not None:
+        rate_hz = _as_float(rate_hz, f"{where}.rate_hz")
+        if rate_hz <= 0:
+            raise ConfigError(f"{where}.rate_hz must be positive, got {rate_hz!r}")
+    gate = spec.pop("gate_probability", None)
+    if gate is not None:
+        gate = _as_float(gate, f"{where}.gate_probability")
+        if not 0.0 < gate < 1.0:
+            raise ConfigError(f"{where}.gate_probability must lie in (0, 1), got {gate!r}")
+    cls = MEASUREMENT_KINDS[kind]
+    extra = {"track_width_m": geometry.track_width_m} if cls is GyroModel else None
+    model = build_flat_dataclass(cls, spec, where, extra=extra)
+    return SourceConfig(name=name, model=model, rate_hz=rate_hz, gate_probability=gate)

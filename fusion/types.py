@@ -1,0 +1,76 @@
+"""Measurement and estimate types, and the estimator interface.
+
+Every estimator (the paper's EKF, the fixed-lag smoother, the references)
+implements ``Estimator``: ``reset()`` and ``step(t, measurements) -> Estimate``,
+called once per tick with exactly the measurements that arrived since the
+previous tick. The harness drives every estimator through the identical
+tick sequence.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .state import STATE_DIM
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample of one source.
+
+    t: stamp [s] on the log's clock; source: the source's name as configured
+    (``"encoders"``, ``"gyro"``, ``"gnss"``, ``"map_pose"``, ...); value: (m,)
+    in SI units and the working frame; covariance: (m, m), or None to use the
+    source's configured noise.
+    """
+
+    t: float
+    source: str
+    value: np.ndarray
+    covariance: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The estimator's belief at time t [s]: mean x (8,) and covariance P (8, 8)."""
+
+    t: float
+    x: np.ndarray
+    P: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.x.shape != (STATE_DIM,) or self.P.shape != (STATE_DIM, STATE_DIM):
+            raise ValueError(f"Estimate needs x of shape (8,) and P of (8, 8), got {self.x.shape} and {self.P.shape}")
+
+
+@dataclass(frozen=True)
+class Innovation:
+    """What one source's measurements did to the estimate at one tick.
+
+    nu: stacked residuals z - h(x_pred) (m,); S: innovation covariance (m, m);
+    nis: nu' S^-1 nu; gated: True when the chi-square gate rejected it.
+    """
+
+    t: float
+    source: str
+    nu: np.ndarray
+    S: np.ndarray
+    nis: float
+    gated: bool = False
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """The interface every estimator implements."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget everything and return to the configured initial belief."""
+
+    def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
+        """Advance to tick time t [s] and fuse the measurements that arrived since the last tick."""
