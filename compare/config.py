@@ -63,7 +63,11 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
 
 
 def _merge_includes(data: dict, path: Path) -> dict:
-    """``include: [other.yaml, ...]``: merge those files' top-level keys under this one's."""
+    """``include: [other.yaml, ...]``: take those files' top-level keys.
+
+    A key set in two places (this file and an include, or two includes) is an
+    error rather than a silent override: the user must say which one holds.
+    """
     includes = data.pop("include")
     if isinstance(includes, str):
         includes = [includes]
@@ -75,6 +79,10 @@ def _merge_includes(data: dict, path: Path) -> dict:
         inc = load_yaml(inc_path)
         if not isinstance(inc, dict):
             raise ConfigError(f"{inc_path}: must hold a mapping to be included by {path}")
-        merged.update(inc)
+        for key, value in inc.items():
+            if key in merged or key in data:
+                other = path if key in data else "an earlier include"
+                raise ConfigError(f"{inc_path}: key {key!r} is also set in {other}; keep it in one place")
+            merged[key] = value
     merged.update(data)
     return merged

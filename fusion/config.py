@@ -171,7 +171,15 @@ class RobotConfig:
 
     @property
     def model(self) -> DiffDriveModel:
-        return DiffDriveModel(self.geometry, self.process_noise)
+        """The shared model for this robot.
+
+        With calibration off (the paper's ablation) the radii and bias are
+        fixed parameters, not random walks: their spectral densities are zero.
+        """
+        noise = self.process_noise
+        if not self.estimator.calibration:
+            noise = replace(noise, RR=0.0, RL=0.0, b=0.0)
+        return DiffDriveModel(self.geometry, noise)
 
     def with_sources(self, names) -> RobotConfig:
         """A copy that keeps only the named sources (in the given order)."""

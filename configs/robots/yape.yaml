@@ -21,11 +21,13 @@ estimator:
   calibration: true
   initial_sigma: {X: 10.0, Y: 10.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.005, RL: 0.005, b: 0.01}
 sources:
-  encoders: {kind: encoders, rate_hz: 100.0, sigma_rad_s: 0.05}
+  encoders: {kind: encoders, rate_hz: 100.0, sigma_rad_s: 0.065}
   gyro: {kind: gyro, rate_hz: 100.0, sigma_rad_s: 0.005}
   gnss: {kind: gnss, rate_hz: 10.0, sigma_m: 0.02, lever_arm_d_m: 0.30, lever_arm_alpha_rad: 0.0}
   map_pose: {kind: pose, rate_hz: 20.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.01}
-# GNSS ENU -> working (map) frame, as `locbench align` recovers it on the
-# simulated mapping run (the simulator's map frame is rotated and shifted).
+# GNSS ENU -> working (map) frame: p_map = R(yaw) p_enu + [x, y]. These are the
+# simulator's true map <- ENU transform (configs/sim/yape.yaml frames.T_map_enu:
+# the map is rotated 35 deg and shifted); `locbench align` recovers it from the
+# simulated mapping run. A test checks the two files agree.
 frames:
-  T_work_enu: {x_m: 0.0, y_m: 0.0, yaw_rad: 0.0}
+  T_work_enu: {x_m: -42.0, y_m: 17.5, yaw_rad: 0.6108652381980153}

@@ -1,0 +1,65 @@
+"""Open any log by a short spec: the built-in simulator or a bag path.
+
+    open_log("sim")               # the simulated Yape, main run, seed 0, in memory
+    open_log("sim:3")             # seed 3
+    open_log("sim:3:mapping")     # the shorter mapping run of seed 3
+    open_log("runs/yape_main_seed3")       # a ROS 2 bag folder (sqlite3 or mcap)
+    open_log("data/husky.bag", robot_config=cfg, topic_map="configs/sources/husky.yaml")
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fusion.config import RobotConfig
+from fusion.errors import LogError
+
+from .log import Log
+from .topicmap import TopicMap
+
+SIM_PREFIX = "sim"
+
+
+def parse_sim_spec(spec: str) -> tuple[int, str] | None:
+    """(seed, run) for "sim", "sim:SEED", "sim:SEED:RUN"; None if spec is not a sim spec."""
+    from .sim import RUNS
+
+    parts = spec.split(":")
+    if parts[0] != SIM_PREFIX:
+        return None
+    if len(parts) > 3:
+        raise LogError(f"bad log spec {spec!r}; use sim, sim:SEED or sim:SEED:RUN")
+    seed = 0
+    if len(parts) >= 2 and parts[1] != "":
+        try:
+            seed = int(parts[1])
+        except ValueError:
+            raise LogError(f"bad log spec {spec!r}: seed {parts[1]!r} is not an integer") from None
+        if seed < 0:
+            raise LogError(f"bad log spec {spec!r}: seed must be >= 0")
+    run = parts[2] if len(parts) == 3 else "main"
+    if run not in RUNS:
+        raise LogError(f"bad log spec {spec!r}: unknown run {run!r}; runs: {', '.join(RUNS)}")
+    return seed, run
+
+
+def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
+             topic_map: TopicMap | str | Path | None = None) -> Log:
+    """A Log from "sim[:SEED[:RUN]]" (in memory, no bag written) or a bag path.
+
+    robot_config: default the built-in yape (compare.config.load_robot_config()).
+    topic_map: a TopicMap or a YAML path; default configs/sources/yape.yaml.
+    """
+    if isinstance(spec, str):
+        parsed = parse_sim_spec(spec)
+        if parsed is not None and not Path(spec).exists():
+            from .sim import simulated_log
+
+            seed, run = parsed
+            return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)
+    from .bags import read_log
+
+    path = Path(spec)
+    if not path.exists():
+        raise LogError(f"{path}: no such log (a bag path, or sim, sim:SEED, sim:SEED:mapping)")
+    return read_log(path, topic_map=topic_map, robot_config=robot_config)

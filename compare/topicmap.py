@@ -1,0 +1,565 @@
+"""Topic maps: which bag topic is which source, and how its messages become measurements.
+
+A topic map (``configs/sources/*.yaml``) names one entry per source::
+
+    sources:
+      encoders: {topic: /joint_states, type: sensor_msgs/msg/JointState,
+                 right_joint: right_wheel_joint, left_joint: left_wheel_joint}
+      gyro:     {topic: /imu/data, type: sensor_msgs/msg/Imu}
+      gnss:     {topic: /gnss/fix, type: sensor_msgs/msg/NavSatFix,
+                 datum: {lat_deg: 40.45, lon_deg: -3.727, alt_m: 680.0}}
+      map_pose: {topic: /map_pose, type: geometry_msgs/msg/PoseStamped}
+    stamp: header            # or receive (the bag's record time); per-source override allowed
+
+Every source's ``type`` selects a ``Converter`` from ``CONVERTERS``. A
+converter parses its own options (strictly), ``extract``s message-level
+columns from each message (``TopicRows``), and ``convert``s those columns into
+the values of one measurement kind (``z`` in SI units and the working frame,
+optional per-sample covariance). The simulator produces the very same
+``TopicRows`` directly, so a simulated log held in memory and the same log
+written to a bag and read back go through one conversion. Adding a message
+type (nav_msgs/Odometry twist to wheel speeds, PoseWithCovarianceStamped, ...)
+is adding one ``Converter`` and registering it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pymap3d
+
+from fusion.config import RobotConfig, _as_bool, _as_float, _as_mapping, _check_keys
+from fusion.errors import ConfigError, LogError
+
+from .log import CalibrationTruth, Log, SourceSeries, Trajectory
+
+logger = logging.getLogger(__name__)
+
+STAMP_MODES = ("header", "receive")
+
+# sensor_msgs/NavSatStatus and NavSatFix constants (identical in ROS 1 and ROS 2)
+STATUS_NO_FIX, STATUS_FIX, STATUS_SBAS_FIX, STATUS_GBAS_FIX = -1, 0, 1, 2
+COVARIANCE_TYPE_UNKNOWN, COVARIANCE_TYPE_APPROXIMATED, COVARIANCE_TYPE_DIAGONAL_KNOWN, COVARIANCE_TYPE_KNOWN = 0, 1, 2, 3
+
+
+def normalize_msgtype(msgtype: str) -> str:
+    """``sensor_msgs/JointState`` -> ``sensor_msgs/msg/JointState`` (rosbags' spelling for ROS 1 and 2)."""
+    parts = msgtype.strip().split("/")
+    if len(parts) == 2:
+        return f"{parts[0]}/msg/{parts[1]}"
+    return msgtype.strip()
+
+
+def ns_to_s(ns) -> np.ndarray:
+    """Integer nanoseconds (array) -> float seconds, the one conversion every path uses."""
+    ns = np.asarray(ns, dtype=np.int64)
+    return (ns // 1_000_000_000).astype(float) + (ns % 1_000_000_000).astype(float) * 1e-9
+
+
+def stamp_ns(sec: int, nanosec: int) -> int:
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+def yaw_from_quaternion(q_xyzw: np.ndarray) -> np.ndarray:
+    """Yaw [rad] of (N, 4) quaternions [x, y, z, w] (ZYX convention)."""
+    q = np.asarray(q_xyzw, dtype=float).reshape(-1, 4)
+    x, y, z, w = q.T
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def quaternion_from_yaw(yaw_rad) -> np.ndarray:
+    """(N, 4) quaternions [x, y, z, w] of planar rotations by yaw_rad."""
+    yaw = np.atleast_1d(np.asarray(yaw_rad, dtype=float))
+    return np.column_stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(0.5 * yaw), np.cos(0.5 * yaw)])
+
+
+def rotation_rpy(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), (3, 3)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+# --------------------------------------------------------------------------- rows
+
+
+@dataclass(frozen=True)
+class TopicRows:
+    """Message-level values of one topic, one row per message, in bag order.
+
+    header_ns, receive_ns: (N,) int64 header stamp and bag record time [ns];
+    columns: the fields the topic's converter reads (see each converter's
+    ``columns``); frame_id: the header frame of the messages.
+    """
+
+    topic: str
+    msgtype: str
+    header_ns: np.ndarray
+    receive_ns: np.ndarray
+    columns: Mapping[str, Any]
+    frame_id: str = ""
+
+    def __len__(self) -> int:
+        return int(np.asarray(self.header_ns).shape[0])
+
+    def take(self, order: np.ndarray) -> TopicRows:
+        """Rows reordered/selected by an index array."""
+        cols = {}
+        for key, value in self.columns.items():
+            if isinstance(value, np.ndarray):
+                cols[key] = value[order]
+            else:
+                cols[key] = [value[i] for i in order]
+        return TopicRows(self.topic, self.msgtype, np.asarray(self.header_ns)[order],
+                         np.asarray(self.receive_ns)[order], cols, self.frame_id)
+
+
+# --------------------------------------------------------------------------- options
+
+
+def _as_str(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{where} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _as_int(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{where} must be an integer, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class NoOptions:
+    pass
+
+
+@dataclass(frozen=True)
+class JointStateOptions:
+    right_joint: str
+    left_joint: str
+
+
+@dataclass(frozen=True)
+class ImuOptions:
+    """mounting: rotation body <- IMU as roll, pitch, yaw [rad]; use_covariance: take
+    angular_velocity_covariance[z, z] from the messages instead of the configured sigma."""
+
+    mounting_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    use_covariance: bool = False
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return rotation_rpy(*self.mounting_rpy_rad)
+
+
+@dataclass(frozen=True)
+class Datum:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class NavSatFixOptions:
+    """datum: ENU origin (None: the first valid fix); use_covariance: take the
+    horizontal block of position_covariance when its type is known; min_status:
+    fixes with a lower NavSatStatus are skipped (default 0: skip NO_FIX)."""
+
+    datum: Datum | None = None
+    use_covariance: bool = True
+    min_status: int = STATUS_FIX
+
+
+def _parse_no_options(data: Mapping[str, Any], where: str) -> NoOptions:
+    _check_keys(data, set(), set(), where)
+    return NoOptions()
+
+
+def _parse_joint_state(data: Mapping[str, Any], where: str) -> JointStateOptions:
+    _check_keys(data, {"right_joint", "left_joint"}, {"right_joint", "left_joint"}, where)
+    return JointStateOptions(_as_str(data["right_joint"], f"{where}.right_joint"),
+                             _as_str(data["left_joint"], f"{where}.left_joint"))
+
+
+def _parse_imu(data: Mapping[str, Any], where: str) -> ImuOptions:
+    _check_keys(data, {"mounting", "use_covariance"}, set(), where)
+    rpy = (0.0, 0.0, 0.0)
+    if "mounting" in data:
+        m = _as_mapping(data["mounting"], f"{where}.mounting")
+        _check_keys(m, {"roll_rad", "pitch_rad", "yaw_rad"}, set(), f"{where}.mounting")
+        rpy = tuple(_as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        for k, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), rpy):
+            if not math.isfinite(v):
+                raise ConfigError(f"{where}.mounting.{k} must be finite, got {v!r}")
+    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else False
+    return ImuOptions(rpy, use_cov)
+
+
+def _parse_navsatfix(data: Mapping[str, Any], where: str) -> NavSatFixOptions:
+    _check_keys(data, {"datum", "use_covariance", "min_status"}, set(), where)
+    datum = None
+    if "datum" in data and data["datum"] is not None:
+        d = _as_mapping(data["datum"], f"{where}.datum")
+        _check_keys(d, {"lat_deg", "lon_deg", "alt_m"}, {"lat_deg", "lon_deg"}, f"{where}.datum")
+        lat = _as_float(d["lat_deg"], f"{where}.datum.lat_deg")
+        lon = _as_float(d["lon_deg"], f"{where}.datum.lon_deg")
+        alt = _as_float(d.get("alt_m", 0.0), f"{where}.datum.alt_m")
+        if not -90.0 <= lat <= 90.0:
+            raise ConfigError(f"{where}.datum.lat_deg must lie in [-90, 90], got {lat!r}")
+        if not -180.0 <= lon <= 360.0:
+            raise ConfigError(f"{where}.datum.lon_deg must lie in [-180, 360], got {lon!r}")
+        datum = Datum(lat, lon, alt)
+    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else True
+    min_status = _as_int(data["min_status"], f"{where}.min_status") if "min_status" in data else STATUS_FIX
+    if not STATUS_NO_FIX <= min_status <= STATUS_GBAS_FIX:
+        raise ConfigError(f"{where}.min_status must lie in [-1, 2], got {min_status!r}")
+    return NavSatFixOptions(datum, use_cov, min_status)
+
+
+# --------------------------------------------------------------------------- extraction (message -> row)
+
+
+def _stamp_of(msg) -> int:
+    return stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+
+def _extract_joint_state(msg) -> dict[str, Any]:
+    return {"name": tuple(msg.name), "position": np.asarray(msg.position, dtype=float),
+            "velocity": np.asarray(msg.velocity, dtype=float)}
+
+
+def _extract_imu(msg) -> dict[str, Any]:
+    w = msg.angular_velocity
+    return {"angular_velocity": (w.x, w.y, w.z),
+            "angular_velocity_covariance": np.asarray(msg.angular_velocity_covariance, dtype=float)}
+
+
+def _extract_navsatfix(msg) -> dict[str, Any]:
+    return {"status": int(msg.status.status), "latitude": float(msg.latitude), "longitude": float(msg.longitude),
+            "altitude": float(msg.altitude), "position_covariance": np.asarray(msg.position_covariance, dtype=float),
+            "position_covariance_type": int(msg.position_covariance_type)}
+
+
+def _extract_pose_stamped(msg) -> dict[str, Any]:
+    p, q = msg.pose.position, msg.pose.orientation
+    return {"position": (p.x, p.y, p.z), "orientation": (q.x, q.y, q.z, q.w)}
+
+
+def rows_from_messages(topic: str, msgtype: str, items: Sequence[tuple[int, Any]]) -> TopicRows:
+    """Build TopicRows from (receive_ns, deserialized message) pairs of one topic."""
+    conv = converter_for(msgtype)
+    header, receive, frame_id = [], [], ""
+    per_col: dict[str, list] = {c: [] for c in conv.columns}
+    for recv_ns, msg in items:
+        header.append(_stamp_of(msg))
+        receive.append(int(recv_ns))
+        row = conv.extract(msg)
+        for c in conv.columns:
+            per_col[c].append(row[c])
+        if not frame_id:
+            frame_id = msg.header.frame_id
+    cols: dict[str, Any] = {}
+    for c in conv.columns:
+        if c in conv.ragged:
+            cols[c] = per_col[c]
+        else:
+            cols[c] = np.asarray(per_col[c], dtype=float if c not in conv.integer_columns else np.int64)
+            if cols[c].ndim == 1 and c not in conv.scalar_columns:
+                cols[c] = cols[c].reshape(len(items), -1)
+    return TopicRows(topic, msgtype, np.asarray(header, dtype=np.int64), np.asarray(receive, dtype=np.int64),
+                     cols, frame_id)
+
+
+# --------------------------------------------------------------------------- conversion (rows -> z, cov)
+
+
+@dataclass(frozen=True)
+class Converted:
+    """keep: (N,) bool mask of rows that give a measurement; z: (K, m); cov: (K, m, m) or None."""
+
+    keep: np.ndarray
+    z: np.ndarray
+    cov: np.ndarray | None
+
+
+def _convert_joint_state(rows: TopicRows, opts: JointStateOptions, spec: SourceSpec, robot: RobotConfig,
+                         where: str) -> Converted:
+    names = rows.columns["name"]
+    vel = rows.columns["velocity"]
+    n = len(rows)
+    z = np.empty((n, 2))
+    cache: dict[tuple, tuple[int, int]] = {}
+    for i in range(n):
+        key = names[i]
+        idx = cache.get(key)
+        if idx is None:
+            try:
+                idx = (key.index(opts.right_joint), key.index(opts.left_joint))
+            except ValueError:
+                missing = [j for j in (opts.right_joint, opts.left_joint) if j not in key]
+                raise LogError(f"{where}: topic {rows.topic}: joint(s) {', '.join(missing)} not in the message; "
+                               f"it has {', '.join(key) or 'no joints'}") from None
+            cache[key] = idx
+        v = vel[i]
+        if len(v) != len(key):
+            raise LogError(f"{where}: topic {rows.topic}: message {i} has {len(key)} joint names but "
+                           f"{len(v)} velocities")
+        z[i, 0], z[i, 1] = v[idx[0]], v[idx[1]]
+    return Converted(np.ones(n, dtype=bool), z, None)
+
+
+def _convert_imu(rows: TopicRows, opts: ImuOptions, spec: SourceSpec, robot: RobotConfig, where: str) -> Converted:
+    w = np.asarray(rows.columns["angular_velocity"], dtype=float).reshape(-1, 3)
+    n = w.shape[0]
+    if opts.mounting_rpy_rad == (0.0, 0.0, 0.0):
+        z = w[:, 2].copy()
+        zz = np.asarray(rows.columns["angular_velocity_covariance"], dtype=float).reshape(-1, 9)[:, 8]
+    else:
+        R = opts.rotation
+        z = w @ R[2]
+        C = np.asarray(rows.columns["angular_velocity_covariance"], dtype=float).reshape(-1, 3, 3)
+        zz = np.einsum("i,nij,j->n", R[2], C, R[2])
+    cov = None
+    if opts.use_covariance:
+        raw = np.asarray(rows.columns["angular_velocity_covariance"], dtype=float).reshape(-1, 9)
+        known = raw[:, 0] >= 0.0  # [0] = -1 means "not provided"
+        default = robot.sources[spec.name].model.R[0, 0]
+        cov = np.where(known & (zz > 0), zz, default).reshape(n, 1, 1)
+    return Converted(np.ones(n, dtype=bool), z.reshape(n, 1), cov)
+
+
+def _convert_navsatfix(rows: TopicRows, opts: NavSatFixOptions, spec: SourceSpec, robot: RobotConfig,
+                       where: str) -> Converted:
+    status = np.asarray(rows.columns["status"], dtype=np.int64)
+    lat = np.asarray(rows.columns["latitude"], dtype=float)
+    lon = np.asarray(rows.columns["longitude"], dtype=float)
+    alt = np.asarray(rows.columns["altitude"], dtype=float)
+    keep = (status >= opts.min_status) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+    skipped = int(np.count_nonzero(~keep))
+    if skipped:
+        logger.warning("%s: topic %s: skipped %d of %d fixes (status below %d or no position)",
+                       where, rows.topic, skipped, len(rows), opts.min_status)
+    if not np.any(keep):
+        raise LogError(f"{where}: topic {rows.topic}: no valid fix in {len(rows)} messages")
+    datum = opts.datum
+    if datum is None:
+        i0 = int(np.argmax(keep))
+        datum = Datum(float(lat[i0]), float(lon[i0]), float(alt[i0]))
+    e, n_, _u = pymap3d.geodetic2enu(lat[keep], lon[keep], alt[keep], datum.lat_deg, datum.lon_deg, datum.alt_m)
+    p_enu = np.column_stack([np.asarray(e, dtype=float), np.asarray(n_, dtype=float)])
+    T = robot.T_work_enu
+    R = T.rotation
+    z = T.apply(p_enu)
+    cov = None
+    if opts.use_covariance:
+        raw = np.asarray(rows.columns["position_covariance"], dtype=float).reshape(-1, 3, 3)[keep]
+        ctype = np.asarray(rows.columns["position_covariance_type"], dtype=np.int64)[keep]
+        C = raw[:, :2, :2].copy()
+        diag_only = ctype == COVARIANCE_TYPE_DIAGONAL_KNOWN
+        C[diag_only, 0, 1] = C[diag_only, 1, 0] = 0.0
+        known = ctype != COVARIANCE_TYPE_UNKNOWN
+        if np.any(known):
+            C[~known] = robot.sources[spec.name].model.R
+            cov = np.einsum("ij,njk,lk->nil", R, C, R)
+    return Converted(keep, z, cov)
+
+
+def _convert_pose_stamped(rows: TopicRows, opts: NoOptions, spec: SourceSpec, robot: RobotConfig,
+                          where: str) -> Converted:
+    p = np.asarray(rows.columns["position"], dtype=float).reshape(-1, 3)
+    yaw = yaw_from_quaternion(rows.columns["orientation"])
+    return Converted(np.ones(p.shape[0], dtype=bool), np.column_stack([p[:, 0], p[:, 1], yaw]), None)
+
+
+@dataclass(frozen=True)
+class Converter:
+    """How one message type becomes measurements of one of ``kinds``.
+
+    parse_options(mapping, where) -> options; extract(msg) -> {column: value};
+    convert(rows, options, spec, robot_config, where) -> Converted.
+    """
+
+    msgtype: str
+    kinds: tuple[str, ...]
+    parse_options: Callable[[Mapping[str, Any], str], Any]
+    extract: Callable[[Any], dict[str, Any]]
+    convert: Callable[..., Converted]
+    columns: tuple[str, ...]
+    ragged: frozenset[str] = frozenset()
+    integer_columns: frozenset[str] = frozenset()
+    scalar_columns: frozenset[str] = frozenset()
+
+
+CONVERTERS: dict[str, Converter] = {
+    c.msgtype: c
+    for c in (
+        Converter("sensor_msgs/msg/JointState", ("encoders",), _parse_joint_state, _extract_joint_state,
+                  _convert_joint_state, ("name", "position", "velocity"),
+                  ragged=frozenset({"name", "position", "velocity"})),
+        Converter("sensor_msgs/msg/Imu", ("gyro",), _parse_imu, _extract_imu, _convert_imu,
+                  ("angular_velocity", "angular_velocity_covariance")),
+        Converter("sensor_msgs/msg/NavSatFix", ("gnss",), _parse_navsatfix, _extract_navsatfix, _convert_navsatfix,
+                  ("status", "latitude", "longitude", "altitude", "position_covariance", "position_covariance_type"),
+                  integer_columns=frozenset({"status", "position_covariance_type"}),
+                  scalar_columns=frozenset({"status", "latitude", "longitude", "altitude",
+                                            "position_covariance_type"})),
+        Converter("geometry_msgs/msg/PoseStamped", ("pose",), _parse_no_options, _extract_pose_stamped,
+                  _convert_pose_stamped, ("position", "orientation")),
+    )
+}
+
+
+def converter_for(msgtype: str, where: str = "") -> Converter:
+    try:
+        return CONVERTERS[normalize_msgtype(msgtype)]
+    except KeyError:
+        raise ConfigError(f"{where + ': ' if where else ''}unsupported message type {msgtype!r}; "
+                          f"supported: {', '.join(CONVERTERS)}") from None
+
+
+# --------------------------------------------------------------------------- topic map model
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """One topic-map entry: source name, topic, message type, stamp mode, converter options."""
+
+    name: str
+    topic: str
+    msgtype: str
+    stamp: str
+    options: Any = field(default_factory=NoOptions)
+
+    @property
+    def converter(self) -> Converter:
+        return converter_for(self.msgtype)
+
+
+@dataclass(frozen=True)
+class TopicMap:
+    """The sources of a bag, by source name (the robot config's source names)."""
+
+    sources: Mapping[str, SourceSpec]
+    stamp: str = "header"
+    path: str = ""
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "topic map") -> TopicMap:
+        data = _as_mapping(data, where)
+        _check_keys(data, {"sources", "stamp"}, {"sources"}, where)
+        stamp = data.get("stamp", "header")
+        if stamp not in STAMP_MODES:
+            raise ConfigError(f"{where}: stamp must be one of {', '.join(STAMP_MODES)}, got {stamp!r}")
+        sources_map = _as_mapping(data["sources"], f"{where}: sources")
+        if not sources_map:
+            raise ConfigError(f"{where}: sources must name at least one source")
+        sources: dict[str, SourceSpec] = {}
+        topics: dict[str, str] = {}
+        for name, spec in sources_map.items():
+            w = f"{where}: sources.{name}"
+            spec = _as_mapping(spec, w)
+            missing = sorted({"topic", "type"} - set(spec))
+            if missing:
+                raise ConfigError(f"{w}: missing required key(s) {', '.join(missing)}")
+            topic = _as_str(spec["topic"], f"{w}.topic")
+            msgtype = normalize_msgtype(_as_str(spec["type"], f"{w}.type"))
+            conv = converter_for(msgtype, f"{w}.type")
+            src_stamp = spec.get("stamp", stamp)
+            if src_stamp not in STAMP_MODES:
+                raise ConfigError(f"{w}.stamp must be one of {', '.join(STAMP_MODES)}, got {src_stamp!r}")
+            rest = {k: v for k, v in spec.items() if k not in ("topic", "type", "stamp")}
+            try:
+                options = conv.parse_options(rest, w)
+            except ConfigError as exc:
+                msg = str(exc)
+                if "unknown key" in msg:
+                    msg += ", topic, type, stamp"
+                raise ConfigError(msg) from None
+            if topic in topics:
+                raise ConfigError(f"{w}.topic: {topic} is already the topic of source {topics[topic]}")
+            topics[topic] = str(name)
+            sources[str(name)] = SourceSpec(str(name), topic, msgtype, src_stamp, options)
+        return cls(sources, stamp, where)
+
+
+def load_topic_map(path: str | Path | None = None) -> TopicMap:
+    """Load a topic map (default: the built-in configs/sources/yape.yaml)."""
+    from .config import builtin_config, load_yaml
+
+    path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
+    return TopicMap.from_mapping(load_yaml(path), where=str(path))
+
+
+def resolve_topic_map(topic_map: TopicMap | str | Path | None) -> TopicMap:
+    if isinstance(topic_map, TopicMap):
+        return topic_map
+    return load_topic_map(topic_map)
+
+
+# --------------------------------------------------------------------------- rows -> Log
+
+
+def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str) -> SourceSeries:
+    """Convert one topic's rows into the named source's series (sorted by the chosen stamp)."""
+    if normalize_msgtype(rows.msgtype) != spec.msgtype:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): expected {spec.msgtype}, "
+                       f"found {rows.msgtype}")
+    stamps = np.asarray(rows.header_ns if spec.stamp == "header" else rows.receive_ns, dtype=np.int64)
+    order = np.argsort(stamps, kind="stable")
+    if not np.all(order == np.arange(order.size)):
+        rows = rows.take(order)
+        stamps = stamps[order]
+    out = spec.converter.convert(rows, spec.options, spec, robot, where)
+    kind = robot.sources[spec.name].kind
+    return SourceSeries(spec.name, kind, ns_to_s(stamps[out.keep]), out.z, out.cov)
+
+
+def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") -> list[SourceSpec]:
+    """The topic-map sources the robot config knows (others are skipped), kinds checked."""
+    used = []
+    for name, spec in topic_map.sources.items():
+        if name not in robot.sources:
+            logger.info("%s: topic-map source %s is not configured for robot %s; skipped", where, name, robot.name)
+            continue
+        kind = robot.sources[name].kind
+        if kind not in spec.converter.kinds:
+            raise ConfigError(f"{topic_map.path}: sources.{name}: a {spec.msgtype} cannot feed a {kind!r} source "
+                              f"(it gives {', '.join(spec.converter.kinds)})")
+        used.append(spec)
+    if not used:
+        raise ConfigError(f"{topic_map.path}: none of its sources ({', '.join(topic_map.sources)}) is configured "
+                          f"for robot {robot.name} ({', '.join(robot.sources)})")
+    return used
+
+
+def log_from_rows(
+    name: str,
+    rows_by_topic: Mapping[str, TopicRows],
+    topic_map: TopicMap,
+    robot: RobotConfig,
+    where: str,
+    reference: Trajectory | None = None,
+    calibration_truth: CalibrationTruth | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> Log:
+    """Assemble a Log from per-topic rows (from a bag or from the simulator)."""
+    sources: dict[str, SourceSeries] = {}
+    for spec in check_topic_map(topic_map, robot, where):
+        rows = rows_by_topic.get(spec.topic)
+        if rows is None:
+            raise LogError(f"{where}: no topic {spec.topic} (source {spec.name}); it has "
+                           f"{', '.join(sorted(rows_by_topic)) or 'no topics'}")
+        sources[spec.name] = series_from_rows(rows, spec, robot, where)
+    return Log(name, sources, reference, calibration_truth, dict(metadata or {}))
+

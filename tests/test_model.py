@@ -1,0 +1,137 @@
+"""The shared model: Jacobians against central finite differences, wrap-around, Q."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fusion import (
+    STATE_DIM,
+    DiffDriveModel,
+    EncoderModel,
+    GnssModel,
+    GyroModel,
+    PoseModel,
+    ProcessNoise,
+    RobotGeometry,
+    S,
+)
+from fusion.angles import wrap_angle
+
+GEOMETRY = RobotGeometry(track_width_m=0.5, wheel_radius_right_m=0.125, wheel_radius_left_m=0.124)
+MODEL = DiffDriveModel(GEOMETRY, ProcessNoise())
+MEASUREMENT_MODELS = [
+    EncoderModel(sigma_rad_s=0.05),
+    GyroModel(track_width_m=0.5, sigma_rad_s=0.005),
+    GnssModel(lever_arm_d_m=0.3, lever_arm_alpha_rad=0.4, sigma_m=0.02),
+    PoseModel(sigma_xy_m=0.05, sigma_yaw_rad=0.01),
+]
+
+
+def random_states(n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.empty((n, STATE_DIM))
+    x[:, S.X] = rng.uniform(-100, 100, n)
+    x[:, S.Y] = rng.uniform(-100, 100, n)
+    x[:, S.PSI] = rng.uniform(-math.pi, math.pi, n)
+    x[:, S.WR] = rng.uniform(-8, 8, n)
+    x[:, S.WL] = rng.uniform(-8, 8, n)
+    x[:, S.RR] = rng.uniform(0.1, 0.15, n)
+    x[:, S.RL] = rng.uniform(0.1, 0.15, n)
+    x[:, S.B] = rng.uniform(-0.01, 0.01, n)
+    return x
+
+
+def central_difference(fun, x, eps=1e-6):
+    y0 = fun(x)
+    J = np.zeros((y0.size, x.size))
+    for j in range(x.size):
+        step = eps * max(1.0, abs(x[j]))
+        xp, xm = x.copy(), x.copy()
+        xp[j] += step
+        xm[j] -= step
+        J[:, j] = (fun(xp) - fun(xm)) / (2 * step)
+    return J
+
+
+def relative_error(A, B):
+    return np.linalg.norm(A - B) / max(np.linalg.norm(B), 1e-12)
+
+
+@pytest.mark.parametrize("Ts", [1 / 60, 0.1, 1.0])
+def test_transition_jacobian_matches_finite_differences(Ts):
+    for x in random_states(200, seed=1):
+        J_num = central_difference(lambda s: MODEL.f(s, Ts), x)
+        assert relative_error(MODEL.F(x, Ts), J_num) < 1e-6
+
+
+@pytest.mark.parametrize("model", MEASUREMENT_MODELS, ids=lambda m: m.kind)
+def test_measurement_jacobians_match_finite_differences(model):
+    for x in random_states(200, seed=2):
+        J_num = central_difference(model.h, x)
+        J = model.H(x)
+        assert J.shape == (model.dim, STATE_DIM)
+        assert relative_error(J, J_num) < 1e-6
+
+
+def test_transition_matches_paper_equation():
+    x = np.array([1.0, 2.0, 0.3, 4.0, 3.0, 0.125, 0.124, 0.001])
+    Ts, T = 0.1, GEOMETRY.track_width_m
+    v = (4.0 * 0.125 + 3.0 * 0.124) / 2
+    x_next = MODEL.f(x, Ts)
+    assert x_next[S.X] == pytest.approx(1.0 + v * math.cos(0.3) * Ts, abs=1e-15)
+    assert x_next[S.Y] == pytest.approx(2.0 + v * math.sin(0.3) * Ts, abs=1e-15)
+    assert x_next[S.PSI] == pytest.approx(0.3 + (4.0 * 0.125 - 3.0 * 0.124) / T * Ts, abs=1e-15)
+    np.testing.assert_array_equal(x_next[3:], x[3:])
+    assert x[S.X] == 1.0  # input unchanged
+
+
+def test_gyro_model_is_paper_equation_7():
+    x = np.array([0, 0, 0, 4.0, 3.0, 0.125, 0.124, 0.002])
+    expected = (4.0 * 0.125 - 3.0 * 0.124) / 0.5 + 0.002
+    assert GyroModel(track_width_m=0.5).h(x)[0] == pytest.approx(expected, abs=1e-15)
+
+
+def test_gnss_lever_arm_rotates_with_yaw():
+    model = GnssModel(lever_arm_d_m=0.3, lever_arm_alpha_rad=0.0)
+    x = np.zeros(STATE_DIM)
+    x[S.PSI] = math.pi / 2
+    np.testing.assert_allclose(model.h(x), [0.0, 0.3], atol=1e-15)
+
+
+def test_process_noise_is_diagonal_densities_times_ts():
+    q = ProcessNoise(X=1, Y=2, psi=3, wR=4, wL=5, RR=6, RL=7, b=8)
+    Q = DiffDriveModel(GEOMETRY, q).Q(0.5)
+    np.testing.assert_array_equal(Q, np.diag(np.arange(1, 9) * 0.5))
+
+
+@pytest.mark.parametrize(
+    "z_yaw, zhat_yaw, expected",
+    [
+        (math.pi - 0.01, -math.pi + 0.01, -0.02),
+        (-math.pi + 0.01, math.pi - 0.01, 0.02),
+        (0.1, -0.1, 0.2),
+        (3 * math.pi, 0.0, -math.pi),
+    ],
+)
+def test_pose_residual_wraps_yaw(z_yaw, zhat_yaw, expected):
+    r = PoseModel().residual(np.array([1.0, 2.0, z_yaw]), np.array([0.5, 2.5, zhat_yaw]))
+    assert r[0] == pytest.approx(0.5)
+    assert r[1] == pytest.approx(-0.5)
+    assert r[2] == pytest.approx(expected, abs=1e-12)
+
+
+def test_wrap_angle_range():
+    a = np.linspace(-20, 20, 10001)
+    w = wrap_angle(a)
+    assert np.all(w >= -math.pi) and np.all(w < math.pi)
+    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
+
+
+def test_body_velocity_round_trip():
+    w_r, w_l = MODEL.wheel_speeds_from_body(0.6, 0.3)
+    x = np.zeros(STATE_DIM)
+    x[[S.WR, S.WL, S.RR, S.RL]] = [w_r, w_l, GEOMETRY.wheel_radius_right_m, GEOMETRY.wheel_radius_left_m]
+    v, r = MODEL.body_velocity(x)
+    assert v == pytest.approx(0.6) and r == pytest.approx(0.3)

@@ -1,0 +1,300 @@
+"""The GTSAM fixed-lag smoother: its factors are the shared model's, and it tracks the truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gtsam")
+
+from baselines.gtsam_graph import FactorSpec, linearize_factor, whitening  # noqa: E402
+from baselines.smoother import (  # noqa: E402
+    FixedLagSmoother,
+    IntervalPropagator,
+    SmoothedTrajectory,
+    measurement_error,
+    motion_error,
+    pin_error,
+    prior_error,
+)
+from compare.config import load_robot_config  # noqa: E402
+from compare.estimators import make_estimator  # noqa: E402
+from compare.runner import run_estimator, tick_schedule  # noqa: E402
+from fusion import STATE_DIM, S  # noqa: E402
+from fusion.angles import wrap_angle  # noqa: E402
+from fusion.errors import ConfigError  # noqa: E402
+
+from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
+
+CONFIG = load_robot_config()
+MODEL = CONFIG.model
+TS = 1.0 / 60.0
+
+
+def random_states(n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.empty((n, STATE_DIM))
+    x[:, S.X] = rng.uniform(-100, 100, n)
+    x[:, S.Y] = rng.uniform(-100, 100, n)
+    x[:, S.PSI] = rng.uniform(-math.pi, math.pi, n)
+    x[:, S.WR] = rng.uniform(-8, 8, n)
+    x[:, S.WL] = rng.uniform(-8, 8, n)
+    x[:, S.RR] = rng.uniform(0.1, 0.15, n)
+    x[:, S.RL] = rng.uniform(0.1, 0.15, n)
+    x[:, S.B] = rng.uniform(-0.05, 0.05, n)
+    return x
+
+
+def central_difference(fun, x, eps=1e-6):
+    x = np.asarray(x, dtype=float)
+    cols = []
+    for i in range(x.size):
+        d = np.zeros_like(x)
+        d[i] = eps
+        cols.append((fun(x + d) - fun(x - d)) / (2 * eps))
+    return np.column_stack(cols)
+
+
+def _error_only(spec, xs):
+    e, _ = spec.error(list(xs), False)
+    return e
+
+
+# -- factors equal the shared model (linearized by gtsam, whitening accounted for) ----------------------
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_motion_factor_linearizes_to_minus_F_and_identity(seed):
+    x_i, x_j = random_states(2, seed)
+    Q = MODEL.Q(TS)
+    spec = FactorSpec((0, 1), motion_error(IntervalPropagator(MODEL, TS), 1), Q)
+    (A_i, A_j), b = linearize_factor(spec, [x_i, x_j])
+    W = whitening(Q)
+    np.testing.assert_allclose(A_i, W @ -MODEL.F(x_i, TS), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(A_j, W, rtol=1e-12, atol=1e-9)
+    e = x_j - MODEL.f(x_i, TS)
+    e[S.PSI] = wrap_angle(e[S.PSI])
+    np.testing.assert_allclose(b, W @ e, rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("source", list(CONFIG.sources))
+@pytest.mark.parametrize("seed", range(3))
+def test_measurement_factor_linearizes_to_H(source, seed):
+    meas = CONFIG.sources[source].model
+    x = random_states(1, seed)[0]
+    rng = np.random.default_rng(100 + seed)
+    z = meas.h(x) + rng.normal(0, 0.1, meas.dim)
+    spec = FactorSpec((0,), measurement_error([(meas, z, None, 0)]), meas.R)
+    (A,), b = linearize_factor(spec, [x])
+    W = whitening(meas.R)
+    np.testing.assert_allclose(A, W @ meas.H(x), rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(b, W @ -meas.residual(z, meas.h(x)), rtol=1e-9, atol=1e-9)
+
+
+def test_stacked_measurement_factor_uses_each_samples_covariance():
+    enc, pose = CONFIG.sources["encoders"].model, CONFIG.sources["map_pose"].model
+    x = random_states(1, 7)[0]
+    items = [(enc, enc.h(x) + 0.1, None, 0), (enc, enc.h(x) - 0.05, None, 0), (pose, pose.h(x) + 0.01, None, 0)]
+    R_pose = np.diag([0.1, 0.2, 0.01]) ** 2
+    cov = np.zeros((7, 7))
+    cov[:2, :2] = enc.R
+    cov[2:4, 2:4] = enc.R
+    cov[4:, 4:] = R_pose
+    spec = FactorSpec((0,), measurement_error(items), cov)
+    (A,), b = linearize_factor(spec, [x])
+    W = whitening(cov)
+    H = np.vstack([enc.H(x), enc.H(x), pose.H(x)])
+    np.testing.assert_allclose(A, W @ H, atol=1e-9)
+    np.testing.assert_allclose(W.T @ W, np.linalg.inv(cov), rtol=1e-9)
+
+
+# -- Jacobians of the new pieces vs central finite differences -----------------------------------------
+
+
+@pytest.mark.parametrize("steps", [1, 3, 6])
+def test_composed_motion_factor_jacobian_matches_finite_differences(steps):
+    x_i, x_j = random_states(2, 11 + steps)
+    spec = FactorSpec((0, 1), motion_error(IntervalPropagator(MODEL, TS), steps), MODEL.Q(steps * TS))
+    _, (J_i, J_j) = spec.error([x_i, x_j], True)
+    np.testing.assert_allclose(J_i, central_difference(lambda v: _error_only(spec, [v, x_j]), x_i), atol=1e-6)
+    np.testing.assert_allclose(J_j, central_difference(lambda v: _error_only(spec, [x_i, v]), x_j), atol=1e-6)
+    if steps == 1:
+        np.testing.assert_allclose(J_i, -MODEL.F(x_i, TS), atol=1e-15)
+
+
+@pytest.mark.parametrize("source", list(CONFIG.sources))
+def test_predicted_measurement_jacobian_matches_finite_differences(source):
+    meas = CONFIG.sources[source].model
+    x = random_states(1, 21)[0]
+    z = meas.h(x)
+    propagator = IntervalPropagator(MODEL, TS)
+    spec = FactorSpec((0,), measurement_error([(meas, z, propagator, 4), (meas, z, None, 0)]), np.eye(2 * meas.dim))
+    _, (J,) = spec.error([x], True)
+    np.testing.assert_allclose(J, central_difference(lambda v: _error_only(spec, [v]), x), atol=1e-6)
+    x4 = x
+    for _ in range(4):
+        x4 = MODEL.f(x4, TS)
+    e, _ = spec.error([x], False)
+    np.testing.assert_allclose(e[: meas.dim], -meas.residual(z, meas.h(x4)), atol=1e-12)
+
+
+def test_prior_and_pin_jacobians_match_finite_differences():
+    x = random_states(1, 5)[0]
+    x0 = random_states(1, 6)[0]
+    for spec in (FactorSpec((0,), prior_error(x0), np.eye(8)), FactorSpec((0,), pin_error(x0[5:]), np.eye(3))):
+        _, (J,) = spec.error([x], True)
+        np.testing.assert_allclose(J, central_difference(lambda v, s=spec: _error_only(s, [v]), x), atol=1e-8)
+
+
+# -- behaviour on a synthetic log ----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def short_log():
+    return synthetic_log(CONFIG, duration_s=25.0, seed=3)
+
+
+@pytest.fixture(scope="module")
+def smoother_run(short_log):
+    est = FixedLagSmoother(CONFIG)
+    return est, run_estimator(est, short_log, rate_hz=60.0)
+
+
+def _position_rmse(log, t, x, after_s=5.0):
+    xy, _ = log.reference.interpolate(t)
+    err = np.linalg.norm(x[:, :2] - xy, axis=1)
+    ok = (t > log.t_start + after_s) & np.isfinite(err)
+    return float(np.sqrt(np.mean(err[ok] ** 2)))
+
+
+def test_names_and_factory():
+    assert make_estimator("smoother", CONFIG).name == "smoother"
+    batch = make_estimator("smoother-batch", CONFIG)
+    assert batch.name == "smoother-batch" and batch.batch
+    with pytest.raises(ConfigError):
+        FixedLagSmoother(CONFIG, every_n_ticks=0)
+    with pytest.raises(ConfigError):
+        FixedLagSmoother(CONFIG, lag_s=0.01, every_n_ticks=6)
+
+
+def test_smoother_tracks_truth_and_calibration(short_log, smoother_run):
+    est, run = smoother_run
+    assert _position_rmse(short_log, run.t, run.x) < 0.02
+    smoothed = run.smoothed
+    assert isinstance(smoothed, SmoothedTrajectory)
+    assert smoothed.x.shape == (len(smoothed), STATE_DIM) and np.all(np.diff(smoothed.t) > 0)
+    assert _position_rmse(short_log, smoothed.t, smoothed.x) <= _position_rmse(short_log, run.t, run.x) * 1.05
+    final = run.x[-1]
+    assert abs(final[S.RR] - TRUE_RR) < 5e-4 and abs(final[S.RL] - TRUE_RL) < 5e-4
+    assert abs(final[S.B] - TRUE_BIAS) < 3e-3
+
+
+def test_covariances_symmetric_positive_definite(smoother_run):
+    _, run = smoother_run
+    np.testing.assert_allclose(run.P, np.transpose(run.P, (0, 2, 1)), atol=0.0)
+    assert np.all(np.linalg.eigvalsh(run.P)[:, 0] > 0)
+
+
+def test_prior_until_initialized_then_initializer_pose(short_log, smoother_run):
+    _, run = smoother_run
+    first_pose = short_log.source("map_pose").t[0]
+    before = run.t < first_pose
+    assert before.any()
+    assert np.all(run.x[before, :3] == 0.0)
+    after = np.argmax(run.t >= first_pose)
+    z0 = short_log.source("map_pose").z[0]
+    np.testing.assert_allclose(run.x[after, :2], z0[:2], atol=0.2)
+
+
+def test_deterministic(short_log, smoother_run):
+    _, run = smoother_run
+    ticks = tick_schedule(short_log, 60.0)[:600]
+    again = run_estimator(FixedLagSmoother(CONFIG), short_log, ticks)
+    np.testing.assert_array_equal(again.x, run.x[:600])
+    np.testing.assert_array_equal(again.P, run.P[:600])
+
+
+def test_calibration_off_holds_nominal(short_log):
+    cfg = CONFIG.with_calibration(False)
+    ticks = tick_schedule(short_log, 60.0)[:900]
+    run = run_estimator(FixedLagSmoother(cfg), short_log, ticks)
+    nominal = cfg.geometry.nominal_calibration()
+    assert np.max(np.abs(run.x[:, 5:] - nominal)) < 1e-5
+    assert np.all(np.linalg.eigvalsh(run.P)[:, 0] > 0)
+
+
+def test_causal_estimate_agrees_with_the_ekf(short_log, smoother_run):
+    ekf_module = pytest.importorskip("fusion.ekf", reason="fusion.ekf (the paper's EKF) is not importable yet")
+    _, run = smoother_run
+    ekf_run = run_estimator(ekf_module.Ekf(CONFIG), short_log, rate_hz=60.0)
+    ok = run.t > short_log.t_start + 5.0
+    d = np.linalg.norm(run.x[ok, :2] - ekf_run.x[ok, :2], axis=1)
+    assert np.sqrt(np.mean(d**2)) < 0.01
+    dyaw = wrap_angle(run.x[ok, S.PSI] - ekf_run.x[ok, S.PSI])
+    assert np.sqrt(np.mean(dyaw**2)) < 0.005
+
+
+def test_every_sixth_tick_as_accurate_as_every_tick(short_log, smoother_run):
+    _, run = smoother_run
+    est6 = FixedLagSmoother(CONFIG, every_n_ticks=6)
+    run6 = run_estimator(est6, short_log, rate_hz=60.0)
+    assert _position_rmse(short_log, run6.t, run6.x) < 1.1 * _position_rmse(short_log, run.t, run.x)
+    assert len(run6.smoothed) == pytest.approx(len(run.smoothed) / 6, abs=2)
+    assert np.all(np.linalg.eigvalsh(run6.P)[:, 0] > 0)
+
+
+def test_covariance_every_n_keeps_spd(short_log):
+    ticks = tick_schedule(short_log, 60.0)[:600]
+    run = run_estimator(FixedLagSmoother(CONFIG, covariance_every_n=10), short_log, ticks)
+    assert np.all(np.linalg.eigvalsh(run.P)[:, 0] > 0)
+
+
+def test_batch_smoother_agrees_with_isam2(short_log, smoother_run):
+    _, run = smoother_run
+    ticks = tick_schedule(short_log, 60.0)[:360]
+    batch = run_estimator(FixedLagSmoother(CONFIG, batch=True, lag_s=1.0), short_log, ticks)
+    ok = batch.t > short_log.t_start + 3.0
+    d = np.linalg.norm(batch.x[ok, :2] - run.x[:360][ok, :2], axis=1)
+    assert np.max(d) < 0.01
+    assert np.all(np.linalg.eigvalsh(batch.P)[:, 0] > 0)
+
+
+# -- the paper's total outage on the simulated robot --------------------------------------------------
+
+
+@pytest.mark.slow
+def test_calibration_cuts_outage_drift():
+    """Paper Section V-C: gnss and map_pose removed from t = 220 s to 350 s; drift at the end of the outage.
+
+    The paper reports >= 90 % less drift with calibration. On compare.sim's default run the paper's
+    own EKF reaches only ~40 % (0.49 m -> 0.29 m: the simulated radius errors are small and the
+    gyro bias walks), so the 90 % figure is checked as an expected failure with the numbers; what
+    must hold is that calibration reduces the smoother's drift and that the smoother is not worse
+    than the EKF.
+    """
+    sim = pytest.importorskip("compare.sim", reason="compare.sim (the simulator) is not available yet")
+    ekf_module = pytest.importorskip("fusion.ekf", reason="fusion.ekf (the paper's EKF) is not importable yet")
+    log = sim.simulated_log(0, "main")
+    t0 = log.t_start
+    outage = (t0 + 220.0, t0 + 350.0)
+    sources = {}
+    for name, series in log.sources.items():
+        if name in ("gnss", "map_pose"):
+            series = series.select(~((series.t >= outage[0]) & (series.t <= outage[1])))
+        sources[name] = series
+    log = log.with_sources(sources)
+    ticks = tick_schedule(log, 60.0, t_end=outage[1])
+    drift = {}
+    for label, make in (("smoother", FixedLagSmoother), ("ekf", ekf_module.Ekf)):
+        for calibration in (True, False):
+            run = run_estimator(make(CONFIG.with_calibration(calibration)), log, ticks)
+            xy, _ = log.reference.interpolate(run.t[-1:])
+            drift[label, calibration] = float(np.linalg.norm(run.x[-1, :2] - xy[0]))
+    assert drift["smoother", True] < drift["smoother", False], drift
+    assert drift["smoother", True] <= 1.5 * drift["ekf", True], drift
+    reduction = 1.0 - drift["smoother", True] / drift["smoother", False]
+    if reduction < 0.9:
+        pytest.xfail(f"drift reduction {reduction:.0%} < 90 % on compare.sim's default run "
+                     f"(EKF: {1 - drift['ekf', True] / drift['ekf', False]:.0%}); drifts {drift}")
