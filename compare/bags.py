@@ -126,7 +126,34 @@ def _build_pose_stamped(types, header, cols, i):
     return types["geometry_msgs/msg/PoseStamped"](header=header, pose=pose)
 
 
+def _pose_msg(types, cols, i):
+    p, q = cols["position"][i], cols["orientation"][i]
+    return types["geometry_msgs/msg/Pose"](
+        position=types["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
+        orientation=types["geometry_msgs/msg/Quaternion"](x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])))
+
+
+def _build_pose_with_covariance(types, header, cols, i):
+    pwc = types["geometry_msgs/msg/PoseWithCovariance"](
+        pose=_pose_msg(types, cols, i), covariance=np.asarray(cols["pose_covariance"][i], dtype=np.float64))
+    return types["geometry_msgs/msg/PoseWithCovarianceStamped"](header=header, pose=pwc)
+
+
+def _build_odometry(types, header, cols, i):
+    V3 = types["geometry_msgs/msg/Vector3"]
+    lin, ang = cols["linear"][i], cols["angular"][i]
+    pwc = types["geometry_msgs/msg/PoseWithCovariance"](
+        pose=_pose_msg(types, cols, i), covariance=np.asarray(cols["pose_covariance"][i], dtype=np.float64))
+    twist = types["geometry_msgs/msg/Twist"](linear=V3(x=float(lin[0]), y=float(lin[1]), z=float(lin[2])),
+                                             angular=V3(x=float(ang[0]), y=float(ang[1]), z=float(ang[2])))
+    twc = types["geometry_msgs/msg/TwistWithCovariance"](
+        twist=twist, covariance=np.asarray(cols["twist_covariance"][i], dtype=np.float64))
+    return types["nav_msgs/msg/Odometry"](header=header, child_frame_id="base_link", pose=pwc, twist=twc)
+
+
 _BUILDERS = {
+    "geometry_msgs/msg/PoseWithCovarianceStamped": _build_pose_with_covariance,
+    "nav_msgs/msg/Odometry": _build_odometry,
     "sensor_msgs/msg/JointState": _build_joint_state,
     "sensor_msgs/msg/Imu": _build_imu,
     "sensor_msgs/msg/NavSatFix": _build_navsatfix,

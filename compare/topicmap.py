@@ -288,9 +288,12 @@ def rows_from_messages(topic: str, msgtype: str, items: Sequence[tuple[int, Any]
 class Converted:
     """keep: (N,) bool mask of rows that give a measurement; z: (K, m); cov: (K, m, m) or None."""
 
+
     keep: np.ndarray
     z: np.ndarray
     cov: np.ndarray | None
+    #: counts of what the converter skipped or replaced, by reason (reported in Log.metadata["dropped"])
+    notes: Mapping[str, int] = field(default_factory=dict)
 
 
 def _convert_joint_state(rows: TopicRows, opts: JointStateOptions, spec: SourceSpec, robot: RobotConfig,
@@ -308,13 +311,14 @@ def _convert_joint_state(rows: TopicRows, opts: JointStateOptions, spec: SourceS
                 idx = (key.index(opts.right_joint), key.index(opts.left_joint))
             except ValueError:
                 missing = [j for j in (opts.right_joint, opts.left_joint) if j not in key]
-                raise LogError(f"{where}: topic {rows.topic}: joint(s) {', '.join(missing)} not in the message; "
-                               f"it has {', '.join(key) or 'no joints'}") from None
+                raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field name: joint(s) "
+                               f"{', '.join(missing)} not in message {i}; it has {', '.join(key) or 'no joints'} "
+                               f"(topic-map keys right_joint / left_joint)") from None
             cache[key] = idx
         v = vel[i]
         if len(v) != len(key):
-            raise LogError(f"{where}: topic {rows.topic}: message {i} has {len(key)} joint names but "
-                           f"{len(v)} velocities")
+            raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field velocity: message {i} has "
+                           f"{len(key)} joint names but {len(v)} velocities")
         z[i, 0], z[i, 1] = v[idx[0]], v[idx[1]]
     return Converted(np.ones(n, dtype=bool), z, None)
 
@@ -335,7 +339,14 @@ def _convert_imu(rows: TopicRows, opts: ImuOptions, spec: SourceSpec, robot: Rob
         raw = np.asarray(rows.columns["angular_velocity_covariance"], dtype=float).reshape(-1, 9)
         known = raw[:, 0] >= 0.0  # [0] = -1 means "not provided"
         default = robot.sources[spec.name].model.R[0, 0]
-        cov = np.where(known & (zz > 0), zz, default).reshape(n, 1, 1)
+        usable = known & (zz > 0) & np.isfinite(zz)
+        cov = np.where(usable, zz, default).reshape(n, 1, 1)
+        replaced = int(np.count_nonzero(~usable))
+        if replaced:
+            logger.warning("%s: topic %s (source %s), field angular_velocity_covariance: %d of %d messages give "
+                           "no usable covariance (-1 = not provided, or not positive); the configured sigma is "
+                           "used for them", where, rows.topic, spec.name, replaced, n)
+            return Converted(np.ones(n, dtype=bool), z.reshape(n, 1), cov, {"covariance not provided": replaced})
     return Converted(np.ones(n, dtype=bool), z.reshape(n, 1), cov)
 
 
@@ -345,13 +356,22 @@ def _convert_navsatfix(rows: TopicRows, opts: NavSatFixOptions, spec: SourceSpec
     lat = np.asarray(rows.columns["latitude"], dtype=float)
     lon = np.asarray(rows.columns["longitude"], dtype=float)
     alt = np.asarray(rows.columns["altitude"], dtype=float)
-    keep = (status >= opts.min_status) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+    status_ok = status >= opts.min_status
+    finite = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+    keep = status_ok & finite
+    notes: dict[str, int] = {}
+    if np.any(~status_ok):
+        notes[f"status below {opts.min_status} (no fix)"] = int(np.count_nonzero(~status_ok))
+    if np.any(status_ok & ~finite):
+        notes["non-finite latitude/longitude/altitude"] = int(np.count_nonzero(status_ok & ~finite))
     skipped = int(np.count_nonzero(~keep))
     if skipped:
-        logger.warning("%s: topic %s: skipped %d of %d fixes (status below %d or no position)",
-                       where, rows.topic, skipped, len(rows), opts.min_status)
+        logger.warning("%s: topic %s (source %s), field status/latitude/longitude: skipped %d of %d fixes "
+                       "(status below %d or no position)", where, rows.topic, spec.name, skipped, len(rows),
+                       opts.min_status)
     if not np.any(keep):
-        raise LogError(f"{where}: topic {rows.topic}: no valid fix in {len(rows)} messages")
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field status: no valid fix in "
+                       f"{len(rows)} messages (need status >= {opts.min_status} and a finite position)")
     datum = opts.datum
     if datum is None:
         i0 = int(np.argmax(keep))
@@ -372,7 +392,7 @@ def _convert_navsatfix(rows: TopicRows, opts: NavSatFixOptions, spec: SourceSpec
         if np.any(known):
             C[~known] = robot.sources[spec.name].model.R
             cov = np.einsum("ij,njk,lk->nil", R, C, R)
-    return Converted(keep, z, cov)
+    return Converted(keep, z, cov, notes)
 
 
 def _convert_pose_stamped(rows: TopicRows, opts: NoOptions, spec: SourceSpec, robot: RobotConfig,
@@ -380,6 +400,135 @@ def _convert_pose_stamped(rows: TopicRows, opts: NoOptions, spec: SourceSpec, ro
     p = np.asarray(rows.columns["position"], dtype=float).reshape(-1, 3)
     yaw = yaw_from_quaternion(rows.columns["orientation"])
     return Converted(np.ones(p.shape[0], dtype=bool), np.column_stack([p[:, 0], p[:, 1], yaw]), None)
+
+
+# -- poses with covariance and wheel-odometry twist (nav_msgs/Odometry, PoseWithCovarianceStamped)
+
+
+@dataclass(frozen=True)
+class PoseCovarianceOptions:
+    """use_covariance: take the x, y, yaw block of the 6x6 pose covariance (row-major, order
+    x, y, z, roll, pitch, yaw) when its diagonal is positive and finite; else the configured sigma."""
+
+    use_covariance: bool = True
+
+
+@dataclass(frozen=True)
+class OdometryOptions:
+    """nav_msgs/Odometry feeds a ``pose`` source (its pose, with covariance) or an ``encoders``
+    source (its twist turned into wheel speeds through the nominal geometry).
+
+    track_width_m: the track [m] the twist is turned into wheel speeds with,
+    wR = (vx + wz T / 2) / RR, wL = (vx - wz T / 2) / RL (default: the robot
+    config's geometry.track_width_m, which makes the model's yaw rate equal
+    the twist's wz at nominal radii). use_covariance: propagate the twist
+    (vx, wz) variances, or take the pose block; off: the configured sigma.
+    """
+
+    track_width_m: float | None = None
+    use_covariance: bool = False
+
+
+def _parse_pose_covariance(data: Mapping[str, Any], where: str) -> PoseCovarianceOptions:
+    _check_keys(data, {"use_covariance"}, set(), where)
+    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else True
+    return PoseCovarianceOptions(use_cov)
+
+
+def _parse_odometry(data: Mapping[str, Any], where: str) -> OdometryOptions:
+    _check_keys(data, {"track_width_m", "use_covariance"}, set(), where)
+    track = None
+    if data.get("track_width_m") is not None:
+        track = _as_float(data["track_width_m"], f"{where}.track_width_m")
+        if not (math.isfinite(track) and track > 0):
+            raise ConfigError(f"{where}.track_width_m must be a positive number of metres, got {track!r}")
+    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else False
+    return OdometryOptions(track, use_cov)
+
+
+def _extract_pose_with_covariance(msg) -> dict[str, Any]:
+    pose = msg.pose.pose
+    p, q = pose.position, pose.orientation
+    return {"position": (p.x, p.y, p.z), "orientation": (q.x, q.y, q.z, q.w),
+            "pose_covariance": np.asarray(msg.pose.covariance, dtype=float)}
+
+
+def _extract_odometry(msg) -> dict[str, Any]:
+    row = _extract_pose_with_covariance(msg)
+    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
+    row.update(linear=(lin.x, lin.y, lin.z), angular=(ang.x, ang.y, ang.z),
+               twist_covariance=np.asarray(msg.twist.covariance, dtype=float))
+    return row
+
+
+_POSE_XY_YAW = np.array([0, 1, 5])  # x, y, yaw in a 6x6 ROS pose/twist covariance
+
+
+def _pose_covariance_block(rows: TopicRows, use_covariance: bool, spec: SourceSpec, robot: RobotConfig,
+                           where: str) -> tuple[np.ndarray | None, dict[str, int]]:
+    if not use_covariance:
+        return None, {}
+    raw = np.asarray(rows.columns["pose_covariance"], dtype=float).reshape(-1, 6, 6)
+    C = raw[:, _POSE_XY_YAW][:, :, _POSE_XY_YAW]
+    diag = np.diagonal(C, axis1=1, axis2=2)
+    usable = np.all(np.isfinite(C), axis=(1, 2)) & np.all(diag > 0, axis=1)
+    C = C.copy()
+    C[~usable] = robot.sources[spec.name].model.R
+    replaced = int(np.count_nonzero(~usable))
+    notes = {}
+    if replaced:
+        logger.warning("%s: topic %s (source %s), field pose.covariance: %d of %d messages give no usable "
+                       "x/y/yaw covariance; the configured sigma is used for them", where, rows.topic, spec.name,
+                       replaced, len(rows))
+        notes["covariance not provided"] = replaced
+    return 0.5 * (C + np.transpose(C, (0, 2, 1))), notes
+
+
+def _pose_z(rows: TopicRows) -> np.ndarray:
+    p = np.asarray(rows.columns["position"], dtype=float).reshape(-1, 3)
+    yaw = yaw_from_quaternion(rows.columns["orientation"])
+    return np.column_stack([p[:, 0], p[:, 1], yaw])
+
+
+def _convert_pose_with_covariance(rows: TopicRows, opts: PoseCovarianceOptions, spec: SourceSpec,
+                                  robot: RobotConfig, where: str) -> Converted:
+    z = _pose_z(rows)
+    cov, notes = _pose_covariance_block(rows, opts.use_covariance, spec, robot, where)
+    return Converted(np.ones(z.shape[0], dtype=bool), z, cov, notes)
+
+
+def _convert_odometry(rows: TopicRows, opts: OdometryOptions, spec: SourceSpec, robot: RobotConfig,
+                      where: str) -> Converted:
+    kind = robot.sources[spec.name].kind
+    n = len(rows)
+    if kind == "pose":
+        z = _pose_z(rows)
+        cov, notes = _pose_covariance_block(rows, opts.use_covariance, spec, robot, where)
+        return Converted(np.ones(n, dtype=bool), z, cov, notes)
+    g = robot.geometry
+    T = opts.track_width_m if opts.track_width_m is not None else g.track_width_m
+    lin = np.asarray(rows.columns["linear"], dtype=float).reshape(-1, 3)
+    ang = np.asarray(rows.columns["angular"], dtype=float).reshape(-1, 3)
+    vx, wz = lin[:, 0], ang[:, 2]
+    RR, RL = g.wheel_radius_right_m, g.wheel_radius_left_m
+    z = np.column_stack([(vx + 0.5 * T * wz) / RR, (vx - 0.5 * T * wz) / RL])
+    cov = None
+    notes: dict[str, int] = {}
+    if opts.use_covariance:
+        tc = np.asarray(rows.columns["twist_covariance"], dtype=float).reshape(-1, 36)
+        var_v, var_w = tc[:, 0], tc[:, 35]
+        usable = np.isfinite(var_v) & np.isfinite(var_w) & (var_v > 0) & (var_w > 0)
+        J = np.array([[1.0 / RR, 0.5 * T / RR], [1.0 / RL, -0.5 * T / RL]])
+        D = np.zeros((n, 2, 2))
+        D[:, 0, 0], D[:, 1, 1] = var_v, var_w
+        cov = np.einsum("ij,njk,lk->nil", J, D, J)
+        cov[~usable] = robot.sources[spec.name].model.R
+        if np.any(~usable):
+            notes["covariance not provided"] = int(np.count_nonzero(~usable))
+            logger.warning("%s: topic %s (source %s), field twist.covariance: %d of %d messages give no usable "
+                           "vx/wz variance; the configured sigma is used", where, rows.topic, spec.name,
+                           notes["covariance not provided"], n)
+    return Converted(np.ones(n, dtype=bool), z, cov, notes)
 
 
 @dataclass(frozen=True)
@@ -416,6 +565,12 @@ CONVERTERS: dict[str, Converter] = {
                                             "position_covariance_type"})),
         Converter("geometry_msgs/msg/PoseStamped", ("pose",), _parse_no_options, _extract_pose_stamped,
                   _convert_pose_stamped, ("position", "orientation")),
+        Converter("geometry_msgs/msg/PoseWithCovarianceStamped", ("pose",), _parse_pose_covariance,
+                  _extract_pose_with_covariance, _convert_pose_with_covariance,
+                  ("position", "orientation", "pose_covariance")),
+        Converter("nav_msgs/msg/Odometry", ("encoders", "pose"), _parse_odometry, _extract_odometry,
+                  _convert_odometry, ("position", "orientation", "pose_covariance", "linear", "angular",
+                                      "twist_covariance")),
     )
 }
 
@@ -510,19 +665,132 @@ def resolve_topic_map(topic_map: TopicMap | str | Path | None) -> TopicMap:
 # --------------------------------------------------------------------------- rows -> Log
 
 
-def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str) -> SourceSeries:
-    """Convert one topic's rows into the named source's series (sorted by the chosen stamp)."""
+#: A stamp more than this many seconds before an earlier message's stamp (in bag order) is a
+#: time jump backwards (a clock reset, a replayed segment), not out-of-order arrival: an error.
+MAX_BACKWARD_JUMP_S = 1.0
+
+
+@dataclass(frozen=True)
+class SeriesReport:
+    """What reading one source did: messages read, samples kept, reordered stamps, drops by reason."""
+
+    source: str
+    topic: str
+    messages: int
+    samples: int
+    reordered: int
+    dropped: Mapping[str, int]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "topic": self.topic, "messages": self.messages, "samples": self.samples,
+                "reordered": self.reordered, "dropped": dict(self.dropped)}
+
+
+def _bad_fields(rows: TopicRows, i: int) -> list[str]:
+    """Names of the numeric columns of row i with a non-finite entry."""
+    out = []
+    for key, value in rows.columns.items():
+        try:
+            v = np.asarray(value[i], dtype=float)
+        except (TypeError, ValueError):
+            continue
+        if not np.all(np.isfinite(v)):
+            out.append(key)
+    return out
+
+
+def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: RobotConfig,
+                                 where: str) -> tuple[SourceSeries, SeriesReport]:
+    """Convert one topic's rows into the named source's series, and report what was dropped.
+
+    Rules (bag order is arrival order, so out-of-order stamps are normal):
+
+    - stamps (header or receive, per the topic map) are sorted; a stamp more than
+      ``MAX_BACKWARD_JUMP_S`` before an earlier one is a time jump -> LogError;
+    - messages the converter cannot use (NavSatFix below min_status, ...) are
+      skipped by the converter and counted;
+    - samples with a non-finite value or covariance (NaN, inf) are dropped
+      with a warning naming the fields, and counted;
+    - a stamp seen twice with the same value (an exact duplicate message) is
+      dropped and counted; with a different value the first is kept and the
+      others counted as "conflicting duplicate stamp" (warning);
+    - nothing usable left -> LogError.
+    """
     if normalize_msgtype(rows.msgtype) != spec.msgtype:
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): expected {spec.msgtype}, "
                        f"found {rows.msgtype}")
+    field_name = "header.stamp" if spec.stamp == "header" else "receive time"
+    n_msgs = len(rows)
+    if n_msgs == 0:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}) has no messages")
     stamps = np.asarray(rows.header_ns if spec.stamp == "header" else rows.receive_ns, dtype=np.int64)
+    running_max = np.maximum.accumulate(stamps)
+    back = (running_max - stamps) * 1e-9
+    if np.any(back > MAX_BACKWARD_JUMP_S):
+        i = int(np.argmax(back > MAX_BACKWARD_JUMP_S))
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field {field_name}: time jumps back "
+                       f"{back[i]:.3f} s at message {i} ({ns_to_s(stamps[i]):.6f} after "
+                       f"{ns_to_s(running_max[i]):.6f}); more than {MAX_BACKWARD_JUMP_S} s is not out-of-order "
+                       f"arrival (a clock reset or a replayed segment?)")
     order = np.argsort(stamps, kind="stable")
-    if not np.all(order == np.arange(order.size)):
+    reordered = int(np.count_nonzero(order != np.arange(order.size)))
+    if reordered:
+        logger.info("%s: topic %s: %d messages out of stamp order; sorted", where, rows.topic, reordered)
         rows = rows.take(order)
         stamps = stamps[order]
     out = spec.converter.convert(rows, spec.options, spec, robot, where)
+    dropped: dict[str, int] = dict(out.notes)
+    keep_idx = np.flatnonzero(out.keep)
+    t_ns = stamps[keep_idx]
+    z = np.asarray(out.z, dtype=float).reshape(keep_idx.size, -1)
+    cov = None if out.cov is None else np.asarray(out.cov, dtype=float)
+    finite = np.all(np.isfinite(z), axis=1)
+    if cov is not None:
+        finite &= np.all(np.isfinite(cov.reshape(cov.shape[0], -1)), axis=1)
+    if not np.all(finite):
+        bad = np.flatnonzero(~finite)
+        fields_seen = sorted({f for b in bad[:100] for f in _bad_fields(rows, int(keep_idx[b]))}) or ["value"]
+        logger.warning("%s: topic %s (source %s), field(s) %s: dropped %d of %d samples with NaN or infinite "
+                       "values (first at %.6f)", where, rows.topic, spec.name, ", ".join(fields_seen), bad.size,
+                       keep_idx.size, ns_to_s(t_ns[bad[0]]))
+        dropped["non-finite " + "/".join(fields_seen)] = int(bad.size)
+        t_ns, z = t_ns[finite], z[finite]
+        cov = None if cov is None else cov[finite]
+    if t_ns.size > 1:
+        same = np.concatenate([[False], np.diff(t_ns) == 0])
+        if np.any(same):
+            first = np.flatnonzero(~same)
+            group = np.cumsum(~same) - 1  # index into first of each sample's stamp group
+            ref = first[group]
+            equal = np.all(z == z[ref], axis=1)
+            if cov is not None:
+                equal &= np.all((cov == cov[ref]).reshape(cov.shape[0], -1), axis=1)
+            exact = same & equal
+            conflict = same & ~equal
+            if np.any(exact):
+                dropped["duplicate message"] = int(np.count_nonzero(exact))
+                logger.warning("%s: topic %s (source %s), field %s: dropped %d exact duplicate messages",
+                               where, rows.topic, spec.name, field_name, int(np.count_nonzero(exact)))
+            if np.any(conflict):
+                dropped["conflicting duplicate stamp"] = int(np.count_nonzero(conflict))
+                i = int(np.argmax(conflict))
+                logger.warning("%s: topic %s (source %s), field %s: %d messages repeat an earlier stamp with a "
+                               "different value (first at %.6f); the first message of each stamp is kept",
+                               where, rows.topic, spec.name, field_name, int(np.count_nonzero(conflict)),
+                               ns_to_s(t_ns[i]))
+            t_ns, z = t_ns[~same], z[~same]
+            cov = None if cov is None else cov[~same]
+    if t_ns.size == 0:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): none of its {n_msgs} messages is usable "
+                       f"({', '.join(f'{k}: {v}' for k, v in dropped.items()) or 'nothing converted'})")
     kind = robot.sources[spec.name].kind
-    return SourceSeries(spec.name, kind, ns_to_s(stamps[out.keep]), out.z, out.cov)
+    series = SourceSeries(spec.name, kind, ns_to_s(t_ns), z, cov)
+    return series, SeriesReport(spec.name, rows.topic, n_msgs, len(series), reordered, dropped)
+
+
+def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str) -> SourceSeries:
+    """Convert one topic's rows into the named source's series (see ``series_from_rows_with_report``)."""
+    return series_from_rows_with_report(rows, spec, robot, where)[0]
 
 
 def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") -> list[SourceSpec]:
@@ -553,13 +821,24 @@ def log_from_rows(
     calibration_truth: CalibrationTruth | None = None,
     metadata: Mapping[str, Any] | None = None,
 ) -> Log:
-    """Assemble a Log from per-topic rows (from a bag or from the simulator)."""
+    """Assemble a Log from per-topic rows (from a bag or from the simulator).
+
+    Sources whose reading dropped samples list the counts, by reason, in
+    ``metadata["dropped"]`` ({source: {reason: count}}; absent when nothing was dropped).
+    """
     sources: dict[str, SourceSeries] = {}
+    dropped: dict[str, dict[str, int]] = {}
     for spec in check_topic_map(topic_map, robot, where):
         rows = rows_by_topic.get(spec.topic)
         if rows is None:
             raise LogError(f"{where}: no topic {spec.topic} (source {spec.name}); it has "
                            f"{', '.join(sorted(rows_by_topic)) or 'no topics'}")
-        sources[spec.name] = series_from_rows(rows, spec, robot, where)
-    return Log(name, sources, reference, calibration_truth, dict(metadata or {}))
+        series, report = series_from_rows_with_report(rows, spec, robot, where)
+        sources[spec.name] = series
+        if report.dropped:
+            dropped[spec.name] = dict(report.dropped)
+    meta = dict(metadata or {})
+    if dropped:  # only when something was dropped: {source: {reason: count}}
+        meta["dropped"] = dropped
+    return Log(name, sources, reference, calibration_truth, meta)
 

@@ -103,17 +103,17 @@ class DiffDriveModel:
     def F(self, x: np.ndarray, Ts: float) -> np.ndarray:
         """Jacobian df/dx at x, (8, 8)."""
         T = self.geometry.track_width_m
-        c, s = math.cos(x[S.PSI]), math.sin(x[S.PSI])
-        v = 0.5 * (x[S.WR] * x[S.RR] + x[S.WL] * x[S.RL])
+        psi, wR, wL, RR, RL = float(x[2]), float(x[3]), float(x[4]), float(x[5]), float(x[6])
+        c, s = math.cos(psi), math.sin(psi)
+        v = 0.5 * (wR * RR + wL * RL)
+        hc, hs, k = 0.5 * c * Ts, 0.5 * s * Ts, Ts / T
+        # plain integer indices: IntEnum fancy indexing costs more than the maths here
         J = np.eye(STATE_DIM)
-        J[S.X, S.PSI] = -v * s * Ts
-        J[S.Y, S.PSI] = v * c * Ts
-        # d v / d (wR, wL, RR, RL)
-        dv = 0.5 * np.array([x[S.RR], x[S.RL], x[S.WR], x[S.WL]])
-        cols = [S.WR, S.WL, S.RR, S.RL]
-        J[S.X, cols] = dv * c * Ts
-        J[S.Y, cols] = dv * s * Ts
-        J[S.PSI, cols] = np.array([x[S.RR], -x[S.RL], x[S.WR], -x[S.WL]]) / T * Ts
+        J[0, 2] = -v * s * Ts
+        J[1, 2] = v * c * Ts
+        J[0, 3], J[0, 4], J[0, 5], J[0, 6] = hc * RR, hc * RL, hc * wR, hc * wL  # dX/d(wR, wL, RR, RL)
+        J[1, 3], J[1, 4], J[1, 5], J[1, 6] = hs * RR, hs * RL, hs * wR, hs * wL  # dY/d(...)
+        J[2, 3], J[2, 4], J[2, 5], J[2, 6] = k * RR, -k * RL, k * wR, -k * wL  # dpsi/d(...)
         return J
 
     def Q(self, Ts: float) -> np.ndarray:

@@ -268,15 +268,13 @@ def test_batch_smoother_agrees_with_isam2(short_log, smoother_run):
 def test_calibration_cuts_outage_drift():
     """Paper Section V-C: gnss and map_pose removed from t = 220 s to 350 s; drift at the end of the outage.
 
-    The paper reports >= 90 % less drift with calibration. On compare.sim's default run the paper's
-    own EKF reaches only ~40 % (0.49 m -> 0.29 m: the simulated radius errors are small and the
-    gyro bias walks), so the 90 % figure is checked as an expected failure with the numbers; what
-    must hold is that calibration reduces the smoother's drift and that the smoother is not worse
-    than the EKF.
+    The smoother with calibration must show the paper's >= 90 % drift reduction, as the EKF does
+    (tests/test_paper_claims.py), and not drift more than 1.5 times the EKF.
     """
-    sim = pytest.importorskip("compare.sim", reason="compare.sim (the simulator) is not available yet")
-    ekf_module = pytest.importorskip("fusion.ekf", reason="fusion.ekf (the paper's EKF) is not importable yet")
-    log = sim.simulated_log(0, "main")
+    from compare.sim import simulated_log
+    from fusion.ekf import Ekf
+
+    log = simulated_log(0, "main")
     t0 = log.t_start
     outage = (t0 + 220.0, t0 + 350.0)
     sources = {}
@@ -287,14 +285,10 @@ def test_calibration_cuts_outage_drift():
     log = log.with_sources(sources)
     ticks = tick_schedule(log, 60.0, t_end=outage[1])
     drift = {}
-    for label, make in (("smoother", FixedLagSmoother), ("ekf", ekf_module.Ekf)):
+    for label, make in (("smoother", FixedLagSmoother), ("ekf", Ekf)):
         for calibration in (True, False):
             run = run_estimator(make(CONFIG.with_calibration(calibration)), log, ticks)
             xy, _ = log.reference.interpolate(run.t[-1:])
             drift[label, calibration] = float(np.linalg.norm(run.x[-1, :2] - xy[0]))
-    assert drift["smoother", True] < drift["smoother", False], drift
+    assert drift["smoother", True] <= 0.10 * drift["smoother", False], drift
     assert drift["smoother", True] <= 1.5 * drift["ekf", True], drift
-    reduction = 1.0 - drift["smoother", True] / drift["smoother", False]
-    if reduction < 0.9:
-        pytest.xfail(f"drift reduction {reduction:.0%} < 90 % on compare.sim's default run "
-                     f"(EKF: {1 - drift['ekf', True] / drift['ekf', False]:.0%}); drifts {drift}")

@@ -1,0 +1,62 @@
+"""``locbench compare``: run estimators over logs and scenarios, write results.json, report.md, figures."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from compare.commands._progress import progress_bar
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "compare", help="score estimators on logs and scenarios (results.json, report.md, figures)",
+        description="Run every (log, scenario, estimator, calibration on/off) case with the identical tick list "
+                    "per log and scenario, score it, and write DIR/results.json, DIR/report.md, DIR/figures/*.png "
+                    "and the resolved configuration in DIR/config/.")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="bag paths, or sim / sim:SEED / sim:SEED:mapping")
+    p.add_argument("--estimators", default="ekf,smoother",
+                   help="comma list of ekf, smoother, smoother-batch, dead-reckoning, generic-ekf "
+                        "(default ekf,smoother)")
+    p.add_argument("--scenario", action="append", metavar="FILE",
+                   help="scenario YAML or built-in name (e.g. e3_total_outage); repeatable (default nominal)")
+    p.add_argument("--calibration", choices=("on", "off", "both"), default="both",
+                   help="model-uncertainty estimation on, off or both (default both)")
+    p.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default configs/robots/yape.yaml)")
+    p.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bags (default configs/sources/yape.yaml)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from compare.pipeline import default_workers, run_comparison
+    from compare.report import write_comparison
+
+    estimators = [e.strip() for e in args.estimators.split(",") if e.strip()]
+    t0 = time.perf_counter()
+    with progress_bar("compare", quiet=args.quiet) as progress:
+        comparison = run_comparison(args.logs, estimators, args.scenario or ["nominal"], args.calibration,
+                                    robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
+                                    workers=args.workers or default_workers(), progress=progress)
+    written = write_comparison(comparison, args.output, figures=not args.no_figures)
+    for c in comparison.cases:
+        if c.metrics is None:
+            print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}",
+                  file=sys.stderr)
+            continue
+        m = c.metrics
+        drift = f", outage drift {m['outage'][-1]['drift_m']:.3f} m" if m["outage"] and m["outage"][-1]["drift_m"] \
+            is not None else ""
+        rmse = m["position_rmse_m"]
+        print(f"{c.log_name:<22} {c.scenario:<18} {c.estimator:<14} cal={'on ' if c.calibration else 'off'} "
+              f"pos RMSE {rmse if rmse is None else f'{rmse:.3f}'} m{drift}, "
+              f"step {m['step_time_us']['mean']:.0f} us")
+    print(f"wrote {written.results}, {written.report}, {len(written.figures)} figures, config in "
+          f"{written.results.parent / 'config'} ({time.perf_counter() - t0:.1f} s)")
+    return 1 if comparison.failures else 0
