@@ -36,6 +36,7 @@ Known gtsam pitfalls handled here:
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -59,6 +60,29 @@ class FactorSpec:
     error: ErrorFunction
     covariance: np.ndarray
     label: str = ""
+
+
+@dataclass
+class GraphStats:
+    """Where a ``FixedLagGraph``'s time goes (wall time, ns).
+
+    callback_ns / callbacks: inside the Python error functions that gtsam
+    calls back (CustomFactor); update_ns / updates: inside the smoother's
+    ``update`` (includes the callbacks it triggers); query_ns: estimate and
+    marginal-covariance reads. gtsam's own share of an update is
+    update_ns - callback_ns.
+    """
+
+    callback_ns: int = 0
+    callbacks: int = 0
+    update_ns: int = 0
+    updates: int = 0
+    query_ns: int = 0
+
+    def to_dict(self) -> dict[str, float]:
+        return {"callback_s": self.callback_ns / 1e9, "callbacks": self.callbacks,
+                "update_s": self.update_ns / 1e9, "updates": self.updates,
+                "gtsam_in_update_s": (self.update_ns - self.callback_ns) / 1e9, "query_s": self.query_ns / 1e9}
 
 
 def state_key(index: int) -> int:
@@ -88,16 +112,22 @@ class _NoiseCache:
         return model
 
 
-def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphStats | None = None
+                   ) -> gtsam.CustomFactor:
     keys = [state_key(i) for i in spec.indices]
     error = spec.error
+    clock = time.perf_counter_ns
 
     def callback(this, values, jacobians):  # gtsam's CustomFactor protocol
+        start = clock()
         xs = [values.atVector(k) for k in keys]
         e, Js = error(xs, jacobians is not None)
         if jacobians is not None:
             for i, J in enumerate(Js):
                 jacobians[i] = J
+        if stats is not None:
+            stats.callback_ns += clock() - start
+            stats.callbacks += 1
         return e
 
     return gtsam.CustomFactor(noise, keys, callback)
@@ -162,6 +192,7 @@ class FixedLagGraph:
             params.findUnusedFactorSlots = True  # the smoother removes factors as keys leave the window
             self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
         self._timestamps: dict[int, float] = {}  # live states: index -> t
+        self.stats = GraphStats()
 
     @property
     def live_indices(self) -> list[int]:
@@ -177,14 +208,17 @@ class FixedLagGraph:
         """Add states {index: (t, initial x)} and factors, then let gtsam update and marginalize."""
         graph = gtsam.NonlinearFactorGraph()
         for spec in factors:
-            graph.add(_custom_factor(spec, self._noise.get(spec.covariance)))
+            graph.add(_custom_factor(spec, self._noise.get(spec.covariance), self.stats))
         values = gtsam.Values()
         stamps = gtsam.FixedLagSmootherKeyTimestampMap()
         for index, (t, x) in new_states.items():
             values.insert(state_key(index), np.asarray(x, dtype=float))
             stamps.insert((state_key(index), float(t)))
             self._timestamps[index] = float(t)
+        start = time.perf_counter_ns()
         self._smoother.update(graph, values, stamps)
+        self.stats.update_ns += time.perf_counter_ns() - start
+        self.stats.updates += 1
         if self._timestamps:
             horizon = max(self._timestamps.values()) - self.lag_s
             for index in [i for i, t in self._timestamps.items() if t < horizon]:
@@ -194,7 +228,10 @@ class FixedLagGraph:
         """Current estimate of a live state, (n,)."""
         if index not in self._timestamps:
             raise KeyError(f"state {index} is not in the window (marginalized or never added)")
-        return np.array(self._smoother.calculateEstimateVector(state_key(index)), dtype=float)
+        start = time.perf_counter_ns()
+        x = np.array(self._smoother.calculateEstimateVector(state_key(index)), dtype=float)
+        self.stats.query_ns += time.perf_counter_ns() - start
+        return x
 
     def marginal_covariance(self, index: int) -> np.ndarray:
         """Marginal covariance (n, n) of a live state.
@@ -208,7 +245,10 @@ class FixedLagGraph:
             raise KeyError(f"state {index} is not in the window (marginalized or never added)")
         key = state_key(index)
         if not self.batch:
-            return np.array(self._smoother.marginalCovariance(key), dtype=float)
+            start = time.perf_counter_ns()
+            P = np.array(self._smoother.marginalCovariance(key), dtype=float)
+            self.stats.query_ns += time.perf_counter_ns() - start
+            return P
         graph = gtsam.NonlinearFactorGraph()
         factors = self._smoother.getFactors()
         for i in range(factors.size()):

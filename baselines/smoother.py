@@ -182,45 +182,57 @@ def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, Interv
 
     x_m is the state predicted m propagator steps after the state's time with
     the shared model (m = 0 or no propagator: x itself); the Jacobian is
-    H(x_m) dx_m/dx, i.e. H(x) for m = 0. Samples of one model at m = 0 share
-    one evaluation of h(x) and H(x) (they differ only in z).
+    H(x_m) dx_m/dx, i.e. H(x) for m = 0. Samples of one model at the same
+    x_m share one evaluation of h and H (they differ only in z), and their
+    rows are filled in one vectorized operation: the callback cost grows with
+    the number of distinct (model, m) pairs, not with the number of samples.
     """
     items = tuple(items)
-    # rows of each item, and the items at m = 0 grouped by their measurement model
-    plan: list[tuple[MeasurementModel, list[tuple[int, np.ndarray]] | None, tuple | None]] = []
-    direct: dict[int, list[tuple[int, np.ndarray]]] = {}
+    # group the items by (measurement model, propagator, m): one h/H evaluation per group
+    groups: dict[tuple, list] = {}
     row = 0
     for meas, z, propagator, steps in items:
-        if steps:
-            plan.append((meas, None, (row, z, propagator, steps)))
-        else:
-            rows = direct.get(id(meas))
-            if rows is None:
-                rows = direct[id(meas)] = []
-                plan.append((meas, rows, None))
-            rows.append((row, z))
+        steps = int(steps) if propagator is not None else 0
+        key = (id(meas), id(propagator) if steps else 0, steps)
+        group = groups.get(key)
+        if group is None:
+            group = groups[key] = [meas, propagator if steps else None, steps, [], []]
+        group[3].append(row)
+        group[4].append(np.asarray(z, dtype=float))
         row += meas.dim
     total = row
+    plan = []
+    for meas, propagator, steps, starts, zs in groups.values():
+        m = meas.dim
+        idx = (np.asarray(starts)[:, None] + np.arange(m)).reshape(-1)
+        Z = np.array(zs, dtype=float).reshape(len(zs), m)
+        # the base class's residual is z - z_hat with angle components wrapped: vectorized here;
+        # a model with its own residual keeps it, sample by sample
+        generic = type(meas).residual is MeasurementModel.residual
+        plan.append((meas, propagator, steps, idx, Z, len(zs), tuple(meas.angle_components), generic))
 
     def error(xs, want_jacobians):
         (x,) = xs
         e = np.empty(total)
         J = np.empty((total, STATE_DIM)) if want_jacobians else None
-        for meas, rows, predicted in plan:
-            m = meas.dim
-            if rows is not None:
-                z_hat = meas.h(x)
-                H = meas.H(x) if want_jacobians else None
-                for r, z in rows:
-                    e[r : r + m] = -meas.residual(z, z_hat)
-                    if want_jacobians:
-                        J[r : r + m] = H
-            else:
-                r, z, propagator, steps = predicted
+        for meas, propagator, steps, idx, Z, n, angles, generic in plan:
+            if steps:
                 x_m, F = propagator(x, steps, want_jacobians)
-                e[r : r + m] = -meas.residual(z, meas.h(x_m))
-                if want_jacobians:
-                    J[r : r + m] = meas.H(x_m) @ F
+            else:
+                x_m, F = x, None
+            z_hat = meas.h(x_m)
+            if generic:
+                r = Z - z_hat
+                for a in angles:
+                    r[:, a] = wrap_angle(r[:, a])
+            else:
+                r = np.array([meas.residual(z, z_hat) for z in Z])
+            e[idx] = -r.reshape(-1)
+            if want_jacobians:
+                H = meas.H(x_m)
+                if F is not None:
+                    H = H @ F
+                J[idx] = H if n == 1 else np.tile(H, (n, 1))
         return e, ([J] if want_jacobians else None)
 
     return error
@@ -379,6 +391,11 @@ class FixedLagSmoother:
         self._add_state(t, usable)
         return self._estimate(t)
 
+    @property
+    def graph_stats(self):
+        """``baselines.gtsam_graph.GraphStats`` of the current run (time in callbacks vs inside gtsam), or None."""
+        return None if self._graph is None else self._graph.stats
+
     def smoothed_trajectory(self) -> SmoothedTrajectory:
         """Every state's smoothed estimate (at the moment it left the window, or now), in time order."""
         store = dict(self._smoothed)
@@ -407,7 +424,8 @@ class FixedLagSmoother:
                 raise EstimatorError(
                     f"{self.name}: source {m.source!r} gave a value of shape {value.shape}, expected ({model.dim},)"
                 )
-            if not np.isfinite(value).all() or (m.covariance is not None and not np.isfinite(m.covariance).all()):
+            if not all(map(math.isfinite, value.tolist())) or (
+                    m.covariance is not None and not np.isfinite(m.covariance).all()):
                 self.dropped["non-finite"] = self.dropped.get("non-finite", 0) + 1
                 continue
             usable.append(m)

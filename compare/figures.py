@@ -56,12 +56,21 @@ def _shade(ax, windows, t_origin: float, label: bool = True) -> None:
         ax.axvline(a - t_origin, color="k", ls="--", lw=0.8)
 
 
+def _span(t: np.ndarray, a: float | None, b: float | None) -> np.ndarray:
+    keep = np.ones(t.size, bool)
+    if a is not None:
+        keep &= t >= a
+    if b is not None:
+        keep &= t <= b
+    return keep
+
+
 def _ok(cases: Sequence[CaseResult]) -> list[CaseResult]:
     return [c for c in cases if c.error is None and c.t.size]
 
 
 def plot_trajectories(group: GroupResult, path: str | Path, cases: Sequence[CaseResult] | None = None,
-                      t_from: float | None = None, title: str | None = None) -> Path:
+                      t_from: float | None = None, title: str | None = None, t_to: float | None = None) -> Path:
     """Estimated trajectories over the reference; outage windows drawn thick on the reference.
 
     t_from: only draw from this relative time on (E3: the trajectories after the loss), with a
@@ -71,9 +80,10 @@ def plot_trajectories(group: GroupResult, path: str | Path, cases: Sequence[Case
     fig, ax = plt.subplots(figsize=(7.5, 6.5))
     t0 = group.t_origin
     a_from = None if t_from is None else t0 + t_from
+    a_to = None if t_to is None else t0 + t_to
     ref = group.reference
     if ref is not None:
-        keep = np.ones(ref.t.size, bool) if a_from is None else ref.t >= a_from
+        keep = _span(ref.t, a_from, a_to)
         ax.plot(ref.xy[keep, 0], ref.xy[keep, 1], color="k", lw=1.2, label="reference (ground truth)")
         for i, (a, b) in enumerate(group.outage_windows):
             w = (ref.t >= a) & (ref.t <= b) & keep
@@ -81,10 +91,10 @@ def plot_trajectories(group: GroupResult, path: str | Path, cases: Sequence[Case
                     label="outage window (reference)" if i == 0 else None)
     else:
         for name, src in group.sources.items():
-            keep = np.ones(src.t.size, bool) if a_from is None else src.t >= a_from
+            keep = _span(src.t, a_from, a_to)
             ax.plot(src.z[keep, 0], src.z[keep, 1], ".", ms=1.5, color="0.4", label=f"{name} (source)")
     for c in cases:
-        keep = np.ones(c.t.size, bool) if a_from is None else c.t >= a_from
+        keep = _span(c.t, a_from, a_to)
         ax.plot(c.x[keep, S.X], c.x[keep, S.Y], case_style(c), color=case_color(c), lw=1.1, label=c.label)
     if a_from is not None and cases:
         k = int(np.searchsorted(cases[0].t, a_from))

@@ -186,3 +186,21 @@ class Log:
         items = [m for s in self.sources.values() for m in s.measurements()]
         items.sort(key=lambda m: (m.t, m.source))
         return items
+
+
+def crop_log(log: Log, duration_s: float) -> Log:
+    """The first duration_s seconds of a log (sources, reference, calibration truth), for quick runs."""
+    if not duration_s > 0:
+        raise LogError(f"crop duration must be positive, got {duration_s!r}")
+    t_end = log.t_start + float(duration_s)
+    sources = {n: s.select(s.t <= t_end) for n, s in log.sources.items()}
+    ref = log.reference
+    if ref is not None:
+        keep = ref.t <= t_end + 1.0
+        ref = Trajectory(ref.t[keep], ref.xy[keep], ref.yaw[keep])
+    cal = log.calibration_truth
+    if cal is not None:
+        keep = cal.t <= t_end + 1.0
+        cal = CalibrationTruth(cal.t[keep], cal.RR[keep], cal.RL[keep], cal.b[keep])
+    return replace(log, sources=sources, reference=ref, calibration_truth=cal,
+                   metadata=dict(log.metadata) | {"cropped_s": float(duration_s)})

@@ -47,7 +47,7 @@ from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError, LogError
 from fusion.state import STATE_NAMES
 
-from .log import CalibrationTruth, Log, SourceSeries, Trajectory
+from .log import CalibrationTruth, Log, SourceSeries, Trajectory, crop_log  # noqa: F401 (re-exported)
 from .metrics import (
     DEFAULT_WARMUP_S,
     _gnss_lever_arm,
@@ -203,22 +203,6 @@ def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: 
     return open_log(log, robot_config=robot_config, topic_map=topic_map)
 
 
-def crop_log(log: Log, duration_s: float) -> Log:
-    """The first duration_s seconds of a log (sources, reference, calibration truth), for quick runs."""
-    t_end = log.t_start + float(duration_s)
-    sources = {n: s.select(s.t <= t_end) for n, s in log.sources.items()}
-    ref = log.reference
-    if ref is not None:
-        keep = ref.t <= t_end + 1.0
-        ref = Trajectory(ref.t[keep], ref.xy[keep], ref.yaw[keep])
-    cal = log.calibration_truth
-    if cal is not None:
-        keep = cal.t <= t_end + 1.0
-        cal = CalibrationTruth(cal.t[keep], cal.RR[keep], cal.RL[keep], cal.b[keep])
-    return dataclasses.replace(log, sources=sources, reference=ref, calibration_truth=cal,
-                               metadata=dict(log.metadata) | {"cropped_s": float(duration_s)})
-
-
 def primary_reference(original: Log, scenario: Scenario) -> tuple[Trajectory | SourceSeries | None, bool]:
     """(reference, independent): ground truth, else a withheld source, else a fused absolute source."""
     if original.reference is not None:
@@ -309,7 +293,10 @@ def _run_one(name: str, calibration: bool, robot: RobotConfig, options: dict[str
     from .estimators import make_estimator
 
     config = robot.with_calibration(calibration)
-    estimator = make_estimator(name, config, **options)
+    # the estimator is configured with the sources it is actually given: a withheld source must not be
+    # waited for (e.g. by the initializer, which prefers a configured pose source over GNSS)
+    present = [n for n in config.sources if n in inputs.sources and len(inputs.sources[n])]
+    estimator = make_estimator(name, config.with_sources(present), **options)
     return config, run_estimator(estimator, inputs, ticks=ticks, rate_hz=rate_hz)
 
 
@@ -484,13 +471,6 @@ def package_versions() -> dict[str, str | None]:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = None
-    if out.get("gtsam") is None:
-        try:
-            import gtsam  # noqa: F401
-
-            out["gtsam"] = getattr(gtsam, "__version__", "installed (version unknown)")
-        except ImportError:
-            pass
     return out
 
 

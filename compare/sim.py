@@ -67,7 +67,11 @@ from .topicmap import (
 
 logger = logging.getLogger(__name__)
 
-RUNS = ("main", "mapping")
+RUNS = ("main", "mapping", "long")
+#: Default length [s] of the "long" run (the main route driven again and again, for soak tests).
+LONG_RUN_DEFAULT_S = 3600.0
+#: Default lap length [s] of the "long" run (the main route, then standing until the lap ends).
+LONG_RUN_LAP_S = 600.0
 
 TOPIC_JOINTS, TOPIC_IMU, TOPIC_GNSS, TOPIC_MAP_POSE = "/joint_states", "/imu/data", "/gnss/fix", "/map_pose"
 RIGHT_JOINT, LEFT_JOINT = "right_wheel_joint", "left_wheel_joint"
@@ -288,6 +292,34 @@ MAPPING_ROUTE = Route(
 ROUTES = {"main": MAIN_ROUTE, "mapping": MAPPING_ROUTE}
 
 
+def long_route(duration_s: float = LONG_RUN_DEFAULT_S, lap_s: float = LONG_RUN_LAP_S) -> Route:
+    """Laps of exactly lap_s seconds of command for at least duration_s: each lap drives the main route
+    (cut to lap_s - 10 s when longer) and then stands until the lap's end.
+
+    Equal laps make equal windows of a soak test comparable (same manoeuvres,
+    same sensor mix). The "long" run crops the commanded twist to exactly
+    duration_s; same sensors, GNSS good throughout (no covered area).
+    """
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise LogError(f"long run: duration must be a positive number of seconds, got {duration_s!r}")
+    if not (math.isfinite(lap_s) and lap_s >= 20.0):
+        raise LogError(f"long run: a lap must last at least 20 s, got {lap_s!r}")
+    drive_s = min(MAIN_ROUTE.duration_s, lap_s - 10.0)
+    lap: list[Segment] = []
+    used = 0.0
+    for seg in MAIN_ROUTE.segments:
+        if used + seg.duration_s > drive_s:
+            if drive_s - used > 0:
+                lap.append(Segment(drive_s - used, seg.v_m_s, seg.yaw_rate_rad_s, seg.label))
+            used = drive_s
+            break
+        lap.append(seg)
+        used += seg.duration_s
+    lap.append(stop(lap_s - used))
+    laps = max(1, math.ceil(duration_s / lap_s))
+    return Route(start=MAIN_ROUTE.start, segments=tuple(lap) * laps)
+
+
 def commanded_twist(route: Route, rate_hz: float, max_accel: float, max_yaw_accel: float) -> tuple[np.ndarray, np.ndarray]:
     """Rate-limited commanded (v, yaw rate) per integration step, each (N,), held over [t_i, t_i+1)."""
     dt = 1.0 / rate_hz
@@ -389,13 +421,25 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 def simulate(seed: int = 0, run: str = "main", sim_config: SimConfig | None = None,
-             robot_config: RobotConfig | None = None) -> SimRun:
-    """Simulate one run ("main" ~420 s or "mapping" ~120 s) for a seed.
+             robot_config: RobotConfig | None = None, duration_s: float | None = None,
+             lap_s: float | None = None) -> SimRun:
+    """Simulate one run ("main" ~420 s, "mapping" ~120 s, or "long") for a seed.
+
+    duration_s: only for run "long" (default ``LONG_RUN_DEFAULT_S``): the main
+    route repeated in laps of lap_s (default ``LONG_RUN_LAP_S``; ``long_route``)
+    and cut to this length [s]. Long runs are
+    not cached (an hour is ~0.5 GB of messages).
 
     Nominal geometry (track width, nominal radii) and the GNSS lever arm come
     from robot_config (default: the built-in yape); everything else from
     sim_config (default: configs/sim/yape.yaml). Deterministic for a seed.
     """
+    if (duration_s is not None or lap_s is not None) and run != "long":
+        raise LogError(f"duration_s and lap_s are only for the 'long' simulated run, not {run!r}")
+    if run == "long":
+        return _simulate(int(seed), run, sim_config or load_sim_config(), robot_config or _default_robot(),
+                         LONG_RUN_DEFAULT_S if duration_s is None else float(duration_s),
+                         LONG_RUN_LAP_S if lap_s is None else float(lap_s))
     if sim_config is None and robot_config is None:
         return _simulate_default(int(seed), run)
     return _simulate(int(seed), run, sim_config or load_sim_config(), robot_config or _default_robot())
@@ -412,14 +456,15 @@ def _simulate_default(seed: int, run: str) -> SimRun:
     return _simulate(seed, run, load_sim_config(), _default_robot())
 
 
-def _simulate(seed: int, run: str, cfg: SimConfig, robot: RobotConfig) -> SimRun:
-    if run not in ROUTES:
+def _simulate(seed: int, run: str, cfg: SimConfig, robot: RobotConfig, duration_s: float | None = None,
+              lap_s: float | None = None) -> SimRun:
+    if run not in ROUTES and run != "long":
         raise LogError(f"unknown simulated run {run!r}; runs: {', '.join(RUNS)}")
     if seed < 0:
         raise LogError(f"simulation seed must be >= 0, got {seed}")
     if "gnss" not in robot.sources or not isinstance(robot.sources["gnss"].model, GnssModel):
         raise ConfigError(f"robot config {robot.name}: the simulator needs a gnss source (for the lever arm)")
-    route = ROUTES[run]
+    route = long_route(duration_s or LONG_RUN_DEFAULT_S, lap_s or LONG_RUN_LAP_S) if run == "long" else ROUTES[run]
     tc = cfg.truth
     rate = tc.integration_rate_hz
     dt = 1.0 / rate
@@ -433,6 +478,9 @@ def _simulate(seed: int, run: str, cfg: SimConfig, robot: RobotConfig) -> SimRun
     RL = geom.wheel_radius_left_m * (1.0 + tc.wheel_radius_left_error)
     T = geom.track_width_m
     v, r = commanded_twist(route, rate, tc.max_accel_m_s2, tc.max_yaw_accel_rad_s2)
+    if run == "long":
+        n_long = int(round((duration_s or LONG_RUN_DEFAULT_S) * rate))
+        v, r = v[:n_long], r[:n_long]
     n_steps = v.size
     pose = integrate_arcs(route.start, v, r, dt)
     v_pts = np.append(v, v[-1])  # twist held from each point on (last one repeated)
@@ -591,13 +639,17 @@ def true_model(sim: SimRun, robot: RobotConfig | None = None) -> DiffDriveModel:
 
 def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None = None,
                   robot_config: RobotConfig | None = None,
-                  topic_map: TopicMap | str | Path | None = None) -> Log:
+                  topic_map: TopicMap | str | Path | None = None, duration_s: float | None = None,
+                  lap_s: float | None = None) -> Log:
     """The simulated run as a Log, in memory, through the same conversion as a bag read.
+
+    duration_s, lap_s: length of the "long" run and of its laps [s] (only for run "long";
+    default one hour of 10-minute laps).
 
     Equal (to float precision) to ``compare.bags.read_log`` on the bags
     ``compare.bags.write_simulated_bags`` writes for the same seed and run.
     """
-    sim = simulate(seed, run, sim_config, robot_config)
+    sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s)
     robot = robot_config or _default_robot()
     tmap = resolve_topic_map(topic_map)
     return log_from_rows(sim.name, sim.topics, tmap, robot, where=f"sim:{seed}:{run}",

@@ -4,11 +4,14 @@ Estimators start from the configured prior (pose at the origin, wheel speeds
 zero, calibration states nominal, covariance ``initial_sigma**2``). The pose
 is then set once from the absolute sources:
 
+whichever of these comes first:
+
 - a pose source (map-based localizer): its first measurement;
-- GNSS only: the first fix, then the first later fix at least
-  ``min_baseline_m`` away gives the heading (atan2 of the displacement,
-  reversed when the wheels say the robot drove backwards), and the robot's
-  reference point is the antenna position minus the rotated lever arm;
+- GNSS: the first fix, then the first later fix at least ``min_baseline_m``
+  away gives the heading (atan2 of the displacement, reversed when the wheels
+  say the robot drove backwards), and the robot's reference point is the
+  antenna position minus the rotated lever arm (a configured pose source that
+  never delivers, e.g. a lost localizer, does not block this);
 - no absolute source at all (pure odometry): the origin of an odometry frame,
   with a tiny covariance, at once.
 
@@ -92,7 +95,7 @@ class PoseInitializer:
             return self._result
         for m in measurements:
             model = self._config.sources[m.source].model if m.source in self._config.sources else None
-            if model is None:
+            if model is None or not _finite(m):
                 continue
             if model.kind == "encoders":
                 # sign of the forward speed, for GNSS heading when reversing
@@ -101,7 +104,7 @@ class PoseInitializer:
                 R = model.R if m.covariance is None else np.asarray(m.covariance, dtype=float)
                 self._result = InitialPose(t, np.array(m.value, dtype=float), R.copy())
                 return self._result
-            elif isinstance(model, GnssModel) and not self._pose_sources:
+            elif isinstance(model, GnssModel):
                 result = self._offer_fix(t, m, model)
                 if result is not None:
                     self._result = result
@@ -129,3 +132,10 @@ class PoseInitializer:
         P[:2, :2] = R + np.eye(2) * (model.lever_arm_d_m * sigma_yaw) ** 2
         P[2, 2] = sigma_yaw**2
         return InitialPose(t, np.array([xy[0], xy[1], heading]), P)
+
+
+def _finite(m: Measurement) -> bool:
+    """A measurement an initial pose may be taken from (finite value and covariance)."""
+    if not np.all(np.isfinite(m.value)):
+        return False
+    return m.covariance is None or bool(np.all(np.isfinite(m.covariance)))

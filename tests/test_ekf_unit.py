@@ -204,3 +204,15 @@ def test_non_finite_measurements_are_dropped_and_counted():
     est = ekf.step(t, [Measurement(t, "gyro", np.array([np.nan]))])
     assert ekf.dropped == {"non-finite": 1}
     assert np.all(np.isfinite(est.x))
+
+
+def test_gnss_initializes_when_configured_pose_source_never_arrives():
+    ekf = Ekf(CONFIG)  # map_pose configured, but the localizer is lost from the start
+    for k in range(200):
+        t = k * TS
+        ms = [enc(t, 4.0, 4.0), gyro(t, 0.0)]
+        if k % 6 == 0:
+            ms.append(gnss(t, 0.5 * t + 0.3, 0.0))
+        est = ekf.step(t, ms)
+    assert ekf.initialized
+    assert abs(est.x[S.PSI]) < 0.02 and abs(est.x[S.Y]) < 0.05

@@ -1,0 +1,32 @@
+"""``locbench convert``: convert a bag between ROS 1, ROS 2 sqlite3 and ROS 2 mcap."""
+
+from __future__ import annotations
+
+import argparse
+
+from compare.bags import FORMATS
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "convert", help="convert a bag between ROS 1, ROS 2 sqlite3 and ROS 2 mcap",
+        description="Convert IN to OUT (rosbags does the work). The format is --format or follows OUT's name: "
+                    "*.bag is ROS 1, *.mcap a ROS 2 folder with mcap storage, otherwise a ROS 2 sqlite3 folder. "
+                    "OUT must not exist.")
+    p.add_argument("input", metavar="IN", help="ROS 1 .bag file or ROS 2 bag folder")
+    p.add_argument("output", metavar="OUT", help="output bag (must not exist)")
+    p.add_argument("--format", choices=FORMATS, help="output format (default: from OUT's name)")
+    p.add_argument("--topic", action="append", dest="topics", metavar="TOPIC",
+                   help="convert only this topic (repeatable; default all)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from compare.convert import convert_bag
+
+    result = convert_bag(args.input, args.output, args.format, topics=args.topics)
+    print(f"{result.src} ({result.src_format}) -> {result.dst} ({result.fmt})")
+    for topic, count in sorted(result.topics.items()):
+        print(f"  {topic:<36} {count:>7} msgs")
+    return 0

@@ -1,0 +1,216 @@
+"""The compiled EKF: its kernels equal the shared model, and every path gives the same estimates (1e-9).
+
+Paths: the online ``step`` path on the compiled kernels, the offline whole-log
+path ``Ekf.run_ticks`` (one compiled loop over packed ticks), and the
+reference numpy backend that calls the shared model's classes directly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from compare.config import load_robot_config  # noqa: E402
+from compare.logio import open_log  # noqa: E402
+from compare.runner import run_estimator, tick_schedule  # noqa: E402
+from fusion import STATE_DIM, Measurement, S  # noqa: E402
+from fusion import _ekf_kernels as kernels  # noqa: E402
+from fusion.config import SourceConfig  # noqa: E402
+from fusion.ekf import Ekf, run_offline  # noqa: E402
+from fusion.errors import ConfigError, EstimatorError  # noqa: E402
+from fusion.measurements import GnssModel, MeasurementModel  # noqa: E402
+
+CONFIG = load_robot_config()
+TOL = 1e-9
+
+
+@pytest.fixture(scope="module")
+def sim_ticks():
+    log = open_log("sim")
+    return log, tick_schedule(log, CONFIG.estimator.rate_hz)
+
+
+def random_states(n, seed=0):
+    rng = np.random.default_rng(seed)
+    x = np.empty((n, STATE_DIM))
+    x[:, :2] = rng.uniform(-100, 100, (n, 2))
+    x[:, S.PSI] = rng.uniform(-math.pi, math.pi, n)
+    x[:, [S.WR, S.WL]] = rng.uniform(-8, 8, (n, 2))
+    x[:, [S.RR, S.RL]] = rng.uniform(0.1, 0.15, (n, 2))
+    x[:, S.B] = rng.uniform(-0.05, 0.05, n)
+    return x
+
+
+# -- the kernels are the shared model (whose Jacobians tests/test_model.py checks against finite differences)
+
+
+def test_transition_kernels_equal_the_shared_model():
+    model = CONFIG.model
+    T = model.geometry.track_width_m
+    out, J = np.empty(STATE_DIM), np.empty((STATE_DIM, STATE_DIM))
+    for x in random_states(50):
+        for Ts in (1 / 60, 0.1, 1.0):
+            kernels.transition(x, Ts, T, out)
+            kernels.transition_jacobian(x, Ts, T, J)
+            np.testing.assert_allclose(out, model.f(x, Ts), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(J, model.F(x, Ts), rtol=0, atol=1e-12)
+
+
+def test_measurement_kernels_equal_the_shared_models():
+    ekf = Ekf(replace(CONFIG, sources=CONFIG.sources | {
+        "gnss_arm": SourceConfig("gnss_arm", GnssModel(lever_arm_d_m=0.4, lever_arm_alpha_rad=0.7))}))
+    z_hat, H = np.empty(3), np.empty((3, STATE_DIM))
+    for i, (name, m) in enumerate(ekf._models.items()):
+        row = ekf._sources[i]
+        for x in random_states(20, seed=i + 1):
+            dim = kernels.measure(int(row[kernels.SRC_KIND]), row[kernels.SRC_P0], row[kernels.SRC_P1], x, z_hat, H)
+            assert dim == m.dim, name
+            np.testing.assert_allclose(z_hat[:dim], m.h(x), rtol=0, atol=1e-12, err_msg=name)
+            np.testing.assert_allclose(H[:dim], m.H(x), rtol=0, atol=1e-12, err_msg=name)
+
+
+# -- the same estimates on every path ---------------------------------------------------------------------
+
+
+def _configs():
+    gated = replace(CONFIG, sources={n: replace(s, gate_probability=0.99) for n, s in CONFIG.sources.items()})
+    return {
+        "all four sources": CONFIG,
+        "gnss only": CONFIG.with_sources(["encoders", "gyro", "gnss"]),
+        "pure odometry": CONFIG.with_sources(["encoders", "gyro"]),
+        "calibration off": CONFIG.with_calibration(False),
+        "gating on": gated,
+    }
+
+
+def _assert_same(a_x, a_P, b_x, b_P, what):
+    assert np.max(np.abs(a_x - b_x)) <= TOL, what
+    assert np.max(np.abs(a_P - b_P)) <= TOL, what
+
+
+@pytest.mark.parametrize("case", list(_configs()))
+def test_online_step_and_offline_path_agree(sim_ticks, case):
+    log, ticks = sim_ticks
+    config = _configs()[case]
+    keep = set(config.sources)
+    if keep != set(CONFIG.sources):
+        ticks = [type(tk)(tk.t, tuple(m for m in tk.measurements if m.source in keep)) for tk in ticks]
+    online = Ekf(config)
+    assert online.backend == "compiled"
+    run = run_estimator(online, log, ticks)
+    offline = Ekf(config)
+    off = offline.run_ticks(ticks)
+    np.testing.assert_array_equal(off.t, run.t)
+    _assert_same(off.x, off.P, run.x, run.P, case)
+    # the same innovations, in the same order, and the same drop counts
+    assert len(off.innovations) == len(run.innovations)
+    for r in np.linspace(0, len(run.innovations) - 1, 200).astype(int):
+        a, b = run.innovations[r], off.innovations.record(int(r))
+        assert (a.t, a.source, a.gated) == (b.t, b.source, b.gated)
+        assert abs(a.nis - b.nis) <= TOL * max(1.0, abs(a.nis))
+        np.testing.assert_allclose(a.nu, b.nu, rtol=0, atol=TOL)
+        np.testing.assert_allclose(a.S, b.S, rtol=0, atol=TOL)
+    assert offline.dropped == online.dropped
+    if case == "gating on":
+        assert any(k.startswith("gated:") for k in online.dropped)
+    # the offline path leaves the filter where step would
+    _assert_same(offline.x, offline.P, online.x, online.P, case)
+    assert offline.t == online.t
+    assert [i.source for i in offline.last_innovations] == [i.source for i in online.last_innovations]
+
+
+@pytest.mark.parametrize("case", list(_configs()))
+def test_compiled_equals_reference_numpy_backend(sim_ticks, case):
+    """The compiled kernels against the implementation on the shared model's classes (first 60 s)."""
+    log, ticks = sim_ticks
+    config = _configs()[case]
+    keep = set(config.sources)
+    ticks = [type(tk)(tk.t, tuple(m for m in tk.measurements if m.source in keep)) for tk in ticks[:3600]]
+    ref = run_estimator(Ekf(config, backend="numpy"), log, ticks)
+    fast = run_offline(config, ticks)
+    _assert_same(fast.x, fast.P, ref.x, ref.P, case)
+    assert [(i.source, i.gated) for i in ref.innovations] == [
+        (fast.innovations.sources[s], bool(g)) for s, g in zip(fast.innovations.source, fast.innovations.gated)]
+
+
+def test_streaming_tick_matches_offline_path():
+    log = open_log("sim")
+    ticks = tick_schedule(log, 60.0)[:600]
+    ekf = Ekf(CONFIG)
+    xs = []
+    for tk in ticks:
+        for m in tk.measurements:
+            ekf.push(m)
+        xs.append(ekf.tick(tk.t).x)
+    off = Ekf(CONFIG).run_ticks([(tk.t, tk.measurements) for tk in ticks])
+    assert np.max(np.abs(np.array(xs) - off.x)) <= TOL
+
+
+def test_non_finite_and_errors_on_the_offline_path():
+    ticks = [(0.0, [Measurement(0.0, "map_pose", np.array([1.0, 2.0, 0.3]))]),
+             (1 / 60, [Measurement(1 / 60, "encoders", np.array([np.nan, 1.0])),
+                       Measurement(1 / 60, "gyro", np.array([0.1]))])]
+    ekf = Ekf(CONFIG)
+    ekf.run_ticks(ticks)
+    assert ekf.dropped == {"non-finite": 1}
+    with pytest.raises(EstimatorError, match="unknown source"):
+        Ekf(CONFIG).run_ticks(ticks + [(2 / 60, [Measurement(2 / 60, "lidar", np.zeros(2))])])
+    with pytest.raises(EstimatorError, match="shape"):
+        Ekf(CONFIG).run_ticks(ticks + [(2 / 60, [Measurement(2 / 60, "gyro", np.zeros(2))])])
+    with pytest.raises(EstimatorError, match="backwards"):
+        Ekf(CONFIG).run_ticks(ticks + [(0.001, [])])
+
+
+def test_per_sample_covariance_is_used_on_both_paths():
+    rng = np.random.default_rng(3)
+    ticks = []
+    for k in range(120):
+        t = k / 60
+        ms = [Measurement(t, "encoders", np.array([4.0, 4.2]) + rng.normal(0, 0.05, 2)),
+              Measurement(t, "gnss", np.array([1.0 + 0.5 * t, 2.0]) + rng.normal(0, 0.02, 2),
+                          np.diag(rng.uniform(1e-4, 1e-2, 2)))]
+        if k == 0:
+            ms.append(Measurement(t, "map_pose", np.array([1.0, 2.0, 0.0])))
+        ticks.append((t, ms))
+    online = Ekf(CONFIG)
+    xs = np.array([online.step(t, ms).x for t, ms in ticks])
+    ref = Ekf(CONFIG, backend="numpy")
+    xr = np.array([ref.step(t, ms).x for t, ms in ticks])
+    off = Ekf(CONFIG).run_ticks(ticks)
+    assert np.max(np.abs(xs - off.x)) <= TOL and np.max(np.abs(xs - xr)) <= TOL
+
+
+def test_custom_measurement_model_falls_back_to_numpy():
+    from dataclasses import dataclass
+    from typing import ClassVar
+
+    @dataclass(frozen=True)
+    class Speedometer(MeasurementModel):
+        kind: ClassVar[str] = "speedometer"
+        dim: ClassVar[int] = 1
+
+        @property
+        def R(self):
+            return np.array([[0.01]])
+
+        def h(self, x):
+            return np.array([0.5 * (x[S.WR] * x[S.RR] + x[S.WL] * x[S.RL])])
+
+        def H(self, x):
+            J = np.zeros((1, STATE_DIM))
+            J[0, [S.WR, S.WL, S.RR, S.RL]] = 0.5 * x[[S.RR, S.RL, S.WR, S.WL]]
+            return J
+
+    config = replace(CONFIG, sources=CONFIG.sources | {"speed": SourceConfig("speed", Speedometer())})
+    assert Ekf(config).backend == "numpy"
+    with pytest.raises(ConfigError, match="compiled"):
+        Ekf(config, backend="compiled")
+    ekf = Ekf(config)
+    off = ekf.run_ticks([(0.0, [Measurement(0.0, "map_pose", np.zeros(3))]),
+                         (0.1, [Measurement(0.1, "speed", np.array([0.3]))])])
+    assert off.x.shape == (2, STATE_DIM) and len(off.innovations) == 1

@@ -1,0 +1,137 @@
+"""Property-based tests: estimators fed random measurement streams stay finite and consistent.
+
+A short synthetic log's measurements are damaged by hypothesis-chosen drops, duplicates,
+reorders (within a tick and across ticks: late arrivals), bursts (a window held back and
+delivered at once) and non-finite values; every tick's estimate must be finite, at the tick
+time, with a symmetric positive semi-definite covariance, and no estimator may raise.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from compare.config import load_robot_config
+from compare.estimators import make_estimator
+from fusion.types import Measurement
+from synthetic import synthetic_log
+
+RATE_HZ = 60.0
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_robot_config()
+
+
+@pytest.fixture(scope="module")
+def base(config):
+    return synthetic_log(config, duration_s=6.0, seed=1).measurements()
+
+
+def _available(name: str) -> bool:
+    module = {"dead-reckoning": "baselines.dead_reckoning", "generic-ekf": "baselines.generic_ekf",
+              "smoother": "baselines.smoother"}.get(name)
+    if module is None:
+        return True
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False
+    return True
+
+
+streams = st.fixed_dictionaries({
+    "seed": st.integers(0, 2**31 - 1),
+    "drop": st.floats(0.0, 0.95),
+    "duplicate": st.floats(0.0, 0.3),
+    "reorder": st.floats(0.0, 0.3),
+    "late": st.floats(0.0, 0.2),
+    "nonfinite": st.floats(0.0, 0.05),
+    "bursts": st.lists(st.tuples(st.floats(0.0, 6.0), st.floats(0.0, 2.0)), max_size=3),
+})
+
+
+def damaged_ticks(measurements: list[Measurement], p: dict, tail_s: float = 2.5,
+                  max_burst_s: float | None = None) -> list[tuple[float, list[Measurement]]]:
+    rng = np.random.default_rng(p["seed"])
+    t0 = measurements[0].t
+    items = []  # (arrival time, order key, measurement)
+    for m in measurements:
+        if rng.random() < p["drop"]:
+            continue
+        copies = 2 if rng.random() < p["duplicate"] else 1
+        for _ in range(copies):
+            value = m.value
+            if rng.random() < p["nonfinite"]:
+                value = value.copy()
+                value[rng.integers(value.size)] = rng.choice([np.nan, np.inf, -np.inf])
+            arrival = m.t
+            if rng.random() < p["late"]:
+                arrival += rng.integers(1, 4) / RATE_HZ  # delivered one to three ticks late
+            for start, length in p["bursts"]:
+                if max_burst_s is not None:
+                    length = min(length, max_burst_s)
+                if t0 + start <= m.t < t0 + start + length:
+                    arrival = max(arrival, t0 + start + length)  # held back, then all at once
+            key = rng.random() if rng.random() < p["reorder"] else m.t
+            items.append((arrival, key, Measurement(m.t, m.source, value, m.covariance)))
+    t_end = max(m.t for m in measurements) + tail_s
+    n_ticks = int(np.ceil((t_end - t0) * RATE_HZ))
+    ticks: list[tuple[float, list]] = [(t0 + (k + 1) / RATE_HZ, []) for k in range(n_ticks)]
+    for arrival, key, m in items:
+        k = min(max(int(np.ceil((arrival - t0) * RATE_HZ - 1e-9)) - 1, 0), n_ticks - 1)
+        ticks[k][1].append((key, m))
+    return [(t, [m for _key, m in sorted(batch, key=lambda b: b[0])]) for t, batch in ticks]
+
+
+def check_run(estimator, ticks):
+    estimator.reset()
+    for t, batch in ticks:
+        est = estimator.step(t, batch)
+        assert est.t == pytest.approx(t)
+        assert np.all(np.isfinite(est.x)), f"non-finite state at t={t}"
+        P = np.asarray(est.P)
+        assert np.all(np.isfinite(P)), f"non-finite covariance at t={t}"
+        np.testing.assert_allclose(P, P.T, rtol=1e-6, atol=1e-9)
+        assert np.min(np.linalg.eigvalsh(0.5 * (P + P.T))) > -1e-9 * max(1.0, np.max(np.abs(P)))
+
+
+@pytest.mark.parametrize("name", ["ekf", "dead-reckoning", "generic-ekf"])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(p=streams)
+def test_estimators_survive_random_streams(config, base, name, p):
+    if not _available(name):
+        pytest.skip(f"{name} is not importable")
+    check_run(make_estimator(name, config), damaged_ticks(base, p))
+
+
+def test_dead_reckoning_drops_non_finite_values(config, base):
+    if not _available("dead-reckoning"):
+        pytest.skip("dead-reckoning is not importable")
+    p = dict(seed=3, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=1.0, bursts=[])
+    check_run(make_estimator("dead-reckoning", config), damaged_ticks(base[:200], p))
+
+
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(p=streams)
+def test_smoother_survives_random_streams(config, base, p):
+    """Slow: few examples, 1.5 s of data; silences kept shorter than the smoother's 2 s lag (see below)."""
+    pytest.importorskip("gtsam")
+    if not _available("smoother"):
+        pytest.skip("smoother is not importable")
+    short = [m for m in base if m.t < base[0].t + 1.5]
+    check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=0.5, max_burst_s=1.0))
+
+
+@pytest.mark.xfail(reason="known: the fixed-lag smoother raises gtsam's RuntimeError (underconstrained system) "
+                          "after more than its lag of ticks without any measurement", strict=False)
+def test_smoother_survives_a_silence_longer_than_its_lag(config, base):
+    pytest.importorskip("gtsam")
+    short = [m for m in base if m.t < base[0].t + 1.0]
+    p = dict(seed=0, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=0.0, bursts=[])
+    check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))

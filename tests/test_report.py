@@ -1,0 +1,78 @@
+"""compare.report and compare.figures; `locbench compare` end to end on bags it has not seen."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+import yaml
+
+from compare.cli import main
+from compare.logio import open_log
+from compare.pipeline import check_results_entry, crop_log, run_comparison
+from compare.report import markdown_table, write_comparison
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def comparison():
+    log = crop_log(open_log("sim:0"), 45.0)
+    return run_comparison([log], ["ekf", "dead-reckoning"], ["nominal", "e1_map_only"], "both")
+
+
+def test_write_comparison(comparison, tmp_path):
+    written = write_comparison(comparison, tmp_path)
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert len(doc["runs"]) == 2 * 2 * 2
+    for e in doc["runs"]:
+        check_results_entry(e)
+    assert doc["metadata"]["versions"]["numpy"]
+    assert "gtsam" in doc["metadata"]["versions"] and "locbench" in doc["metadata"]["versions"]
+    report = (tmp_path / "report.md").read_text()
+    assert "| estimator | calibration | reference | pos RMSE [m]" in report
+    assert "## Runtime" in report and "real-time factor" in report
+    names = {p.name for p in written.figures}
+    assert {"runtime.png"} <= names
+    assert any(n.startswith("trajectories_") for n in names)
+    assert any(n.startswith("calibration_") for n in names)
+    assert any(n.startswith("error_boxes_") for n in names)
+    for p in written.figures:
+        assert p.read_bytes()[:8] == PNG and p.stat().st_size > 5000
+    robot = yaml.safe_load((tmp_path / "config" / "robot.yaml").read_text())
+    assert robot["geometry"]["track_width_m"] == 0.5
+    assert (tmp_path / "config" / "topic_map.yaml").is_file()
+    assert (tmp_path / "config" / "scenarios" / "e1_map_only.yaml").is_file()
+
+
+def test_markdown_table():
+    assert markdown_table(["a", "b"], [[1, "x|y"]]).splitlines() == ["| a | b |", "| --- | --- |", "| 1 | x/y |"]
+
+
+def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
+    from compare.bags import write_simulated_bags
+
+    (w,) = write_simulated_bags(tmp_path / "bags", seed=5, runs=("mapping",))
+    # a topic map of its own (receive stamps instead of header stamps), written next to the bag
+    from compare.config import builtin_config
+
+    tmap = yaml.safe_load(builtin_config("sources", "yape.yaml").read_text())
+    tmap["stamp"] = "receive"
+    tmap_path = tmp_path / "my_topics.yaml"
+    tmap_path.write_text(yaml.safe_dump(tmap))
+    bag = tmp_path / "unseen_robot_run"
+    shutil.move(str(w.bag), bag)
+    out = tmp_path / "out"
+    rc = main(["compare", str(bag), "--estimators", "ekf", "--scenario", "e1_map_only", "--calibration", "both",
+               "--topics", str(tmap_path), "-o", str(out), "--no-figures", "-q"])
+    assert rc == 0, capsys.readouterr()
+    doc = json.loads((out / "results.json").read_text())
+    assert len(doc["runs"]) == 2
+    for e in doc["runs"]:
+        check_results_entry(e)
+        assert e["log"] == str(bag) and e["scenario"] == "e1_map_only"
+        # no .tum beside the renamed bag: scored against the withheld GNSS fixes (the paper's protocol)
+        assert e["metrics"]["reference"] == "source:gnss"
+        assert e["metrics"]["position_rmse_m"] < 1.0
+    assert (out / "report.md").is_file() and (out / "config" / "topic_map.yaml").is_file()
