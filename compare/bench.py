@@ -357,6 +357,10 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
         "ekf_online_vs_filterpy": ratio("filterpy-ekf", "ekf-online"),
         "ekf_vs_ekf_numpy": ratio("ekf-numpy", "ekf"),
     }
+    if "filterpy-ekf" in entries and "ekf" in entries:
+        # filterpy's mean is dominated by a long tail of slow ticks: also its median tick / our mean
+        p50 = entries["filterpy-ekf"].step_time_us["p50"]
+        ratios["ekf_vs_filterpy_median_tick"] = float(p50 / entries["ekf"].step_time_us["mean"])
     notes.append("ratios: mean per-tick time of the first named configuration / the second "
                  "(ekf_vs_filterpy = filterpy-ekf / ekf, > 1 means ours is faster)")
     machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),

@@ -71,7 +71,8 @@ from .types import Estimate, Innovation, Measurement
 logger = logging.getLogger(__name__)
 
 BACKENDS = ("auto", "compiled", "numpy")
-_KERNEL_KINDS = {EncoderModel: 0, GyroModel: 1, GnssModel: 2, PoseModel: 3}  # fusion._ekf_kernels.KIND_*
+# the built-in model classes, whose h/H are the compiled kernels (a subclass may override them)
+_KERNEL_MODELS = (EncoderModel, GyroModel, GnssModel, PoseModel)
 
 
 def _load_kernels():
@@ -164,7 +165,7 @@ class Ekf:
         self._pending: list[Measurement] = []
         self._kernels = None
         if backend != "numpy":
-            unsupported = [n for n, m in self._models.items() if type(m) not in _KERNEL_KINDS]
+            unsupported = [n for n, m in self._models.items() if type(m) not in _KERNEL_MODELS]
             kernels = _load_kernels() if not unsupported else None
             if kernels is None and backend == "compiled":
                 why = (f"source(s) {', '.join(unsupported)} use a measurement model without a compiled kernel"
@@ -303,16 +304,12 @@ class Ekf:
         self._dims = {name: m.dim for name, m in self._models.items()}
         sources = np.zeros((len(self._names), kernels.SRC_COLS))
         for i, (name, m) in enumerate(self._models.items()):
-            sources[i, kernels.SRC_KIND] = _KERNEL_KINDS[type(m)]
+            sources[i, kernels.SRC_KIND] = m.kernel_kind
             sources[i, kernels.SRC_DIM] = m.dim
             sources[i, kernels.SRC_ABS] = float(m.absolute)
             gate = self._gates[name]
             sources[i, kernels.SRC_GATE] = np.inf if gate is None else gate
-            if isinstance(m, GyroModel):
-                sources[i, kernels.SRC_P0] = m.track_width_m
-            elif isinstance(m, GnssModel):
-                sources[i, kernels.SRC_P0] = m.lever_arm_d_m
-                sources[i, kernels.SRC_P1] = m.lever_arm_alpha_rad
+            sources[i, kernels.SRC_P0], sources[i, kernels.SRC_P1] = m.kernel_params
             R = np.zeros((3, 3))
             R[: m.dim, : m.dim] = m.R
             sources[i, kernels.SRC_R : kernels.SRC_R + 9] = R.reshape(-1)

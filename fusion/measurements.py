@@ -1,14 +1,16 @@
 """Measurement models, one per source kind (paper Section IV-C).
 
 Each model owns ``h(x)`` (predicted measurement), ``H(x)`` (its Jacobian,
-shape (m, 8)), a default noise covariance ``R`` (m, m) used when a
+shape (m, 8); for the built-in kinds both are the compiled kernels of
+``fusion.model_kernels``, the one definition every estimator uses), a default noise covariance ``R`` (m, m) used when a
 measurement carries none, and ``residual(z, z_hat)`` that wraps angle
 components to [-pi, pi). ``absolute`` says whether the source observes the
 pose (GNSS, map pose): ticks without any absolute source correct only the
 observable states (paper Section IV-D).
 
-Adding a source kind is adding one class here and registering it in
-``MEASUREMENT_KINDS``; the estimators do not change.
+Adding a source kind is adding one class here (with its own ``h`` and ``H``)
+and registering it in ``MEASUREMENT_KINDS``; the estimators do not change
+(the EKF runs such a source on its numpy path).
 """
 
 from __future__ import annotations
@@ -19,9 +21,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from . import model_kernels as kernels
 from .angles import wrap_angle
 from .errors import ConfigError
-from .state import STATE_DIM, S
+from .state import STATE_DIM
 
 
 def _positive(name: str, value: float) -> float:
@@ -38,16 +41,34 @@ class MeasurementModel:
     dim: ClassVar[int] = 0
     absolute: ClassVar[bool] = False
     angle_components: ClassVar[tuple[int, ...]] = ()
+    # built-in kinds: their h and H are the compiled kernels of fusion.model_kernels
+    kernel_kind: ClassVar[int | None] = None
+
+    @property
+    def kernel_params(self) -> tuple[float, float]:
+        """The two scalar parameters ``model_kernels.measure`` takes for this model."""
+        return 0.0, 0.0
+
+    def _kernel(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.kernel_kind is None:  # pragma: no cover - a new kind overrides h and H
+            raise NotImplementedError(f"{type(self).__name__} must define h and H")
+        z_hat = np.empty(self.dim)
+        J = np.empty((self.dim, STATE_DIM))
+        p0, p1 = self.kernel_params
+        kernels.measure(self.kernel_kind, p0, p1, np.asarray(x, dtype=float), z_hat, J)
+        return z_hat, J
 
     @property
     def R(self) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def h(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def h(self, x: np.ndarray) -> np.ndarray:
+        """Predicted measurement (m,) at state x (8,)."""
+        return self._kernel(x)[0]
 
-    def H(self, x: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+    def H(self, x: np.ndarray) -> np.ndarray:
+        """Jacobian dh/dx (m, 8) at state x (8,)."""
+        return self._kernel(x)[1]
 
     def residual(self, z: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
         """z - z_hat with angle components wrapped to [-pi, pi)."""
@@ -63,6 +84,7 @@ class EncoderModel(MeasurementModel):
 
     sigma_rad_s: float = 0.05
     kind: ClassVar[str] = "encoders"
+    kernel_kind: ClassVar[int | None] = kernels.KIND_ENCODERS
     dim: ClassVar[int] = 2
 
     def __post_init__(self) -> None:
@@ -72,15 +94,6 @@ class EncoderModel(MeasurementModel):
     def R(self) -> np.ndarray:
         return np.eye(2) * self.sigma_rad_s**2
 
-    def h(self, x: np.ndarray) -> np.ndarray:
-        return np.array([x[S.WR], x[S.WL]], dtype=float)
-
-    def H(self, x: np.ndarray) -> np.ndarray:
-        J = np.zeros((2, STATE_DIM))
-        J[0, S.WR] = 1.0
-        J[1, S.WL] = 1.0
-        return J
-
 
 @dataclass(frozen=True)
 class GyroModel(MeasurementModel):
@@ -89,6 +102,7 @@ class GyroModel(MeasurementModel):
     track_width_m: float = 0.5
     sigma_rad_s: float = 0.005
     kind: ClassVar[str] = "gyro"
+    kernel_kind: ClassVar[int | None] = kernels.KIND_GYRO
     dim: ClassVar[int] = 1
 
     def __post_init__(self) -> None:
@@ -96,23 +110,12 @@ class GyroModel(MeasurementModel):
         _positive("robot.track_width_m", self.track_width_m)
 
     @property
+    def kernel_params(self) -> tuple[float, float]:
+        return float(self.track_width_m), 0.0
+
+    @property
     def R(self) -> np.ndarray:
         return np.array([[self.sigma_rad_s**2]])
-
-    def h(self, x: np.ndarray) -> np.ndarray:
-        T = self.track_width_m
-        return np.array([(x[S.WR] * x[S.RR] - x[S.WL] * x[S.RL]) / T + x[S.B]])
-
-    def H(self, x: np.ndarray) -> np.ndarray:
-        # The paper's C matrix (Section IV-D) prints +wL/T; the derivative is -wL/T.
-        T = self.track_width_m
-        J = np.zeros((1, STATE_DIM))
-        J[0, S.WR] = x[S.RR] / T
-        J[0, S.WL] = -x[S.RL] / T
-        J[0, S.RR] = x[S.WR] / T
-        J[0, S.RL] = -x[S.WL] / T
-        J[0, S.B] = 1.0
-        return J
 
 
 @dataclass(frozen=True)
@@ -128,6 +131,7 @@ class GnssModel(MeasurementModel):
     lever_arm_alpha_rad: float = 0.0
     sigma_m: float = 0.02
     kind: ClassVar[str] = "gnss"
+    kernel_kind: ClassVar[int | None] = kernels.KIND_GNSS
     dim: ClassVar[int] = 2
     absolute: ClassVar[bool] = True
 
@@ -139,23 +143,12 @@ class GnssModel(MeasurementModel):
             raise ConfigError(f"gnss.lever_arm.alpha_rad must be finite, got {self.lever_arm_alpha_rad!r}")
 
     @property
+    def kernel_params(self) -> tuple[float, float]:
+        return float(self.lever_arm_d_m), float(self.lever_arm_alpha_rad)
+
+    @property
     def R(self) -> np.ndarray:
         return np.eye(2) * self.sigma_m**2
-
-    def h(self, x: np.ndarray) -> np.ndarray:
-        a = x[S.PSI] + self.lever_arm_alpha_rad
-        d = self.lever_arm_d_m
-        return np.array([x[S.X] + d * math.cos(a), x[S.Y] + d * math.sin(a)])
-
-    def H(self, x: np.ndarray) -> np.ndarray:
-        a = x[S.PSI] + self.lever_arm_alpha_rad
-        d = self.lever_arm_d_m
-        J = np.zeros((2, STATE_DIM))
-        J[0, S.X] = 1.0
-        J[1, S.Y] = 1.0
-        J[0, S.PSI] = -d * math.sin(a)
-        J[1, S.PSI] = d * math.cos(a)
-        return J
 
 
 @dataclass(frozen=True)
@@ -165,6 +158,7 @@ class PoseModel(MeasurementModel):
     sigma_xy_m: float = 0.05
     sigma_yaw_rad: float = 0.01
     kind: ClassVar[str] = "pose"
+    kernel_kind: ClassVar[int | None] = kernels.KIND_POSE
     dim: ClassVar[int] = 3
     absolute: ClassVar[bool] = True
     angle_components: ClassVar[tuple[int, ...]] = (2,)
@@ -176,16 +170,6 @@ class PoseModel(MeasurementModel):
     @property
     def R(self) -> np.ndarray:
         return np.diag([self.sigma_xy_m**2, self.sigma_xy_m**2, self.sigma_yaw_rad**2])
-
-    def h(self, x: np.ndarray) -> np.ndarray:
-        return np.array([x[S.X], x[S.Y], x[S.PSI]], dtype=float)
-
-    def H(self, x: np.ndarray) -> np.ndarray:
-        J = np.zeros((3, STATE_DIM))
-        J[0, S.X] = 1.0
-        J[1, S.Y] = 1.0
-        J[2, S.PSI] = 1.0
-        return J
 
 
 MEASUREMENT_KINDS: dict[str, type[MeasurementModel]] = {

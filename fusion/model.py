@@ -2,6 +2,8 @@
 
 One definition, used by every estimator: the EKF calls ``f``/``F``/``Q``
 directly, the fixed-lag smoother wraps the very same functions as factors.
+The arithmetic of ``f`` and ``F`` is written once, in ``fusion.model_kernels``
+(compiled), which the compiled EKF calls too.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import model_kernels as kernels
 from .errors import ConfigError
 from .state import STATE_DIM, STATE_NAMES, S
 
@@ -90,30 +93,14 @@ class DiffDriveModel:
 
     def f(self, x: np.ndarray, Ts: float) -> np.ndarray:
         """Predicted state after Ts seconds. x: (8,), returns a new (8,) array."""
-        T = self.geometry.track_width_m
-        right = x[S.WR] * x[S.RR]
-        left = x[S.WL] * x[S.RL]
-        v = 0.5 * (right + left)
-        x_next = np.array(x, dtype=float, copy=True)
-        x_next[S.X] += v * math.cos(x[S.PSI]) * Ts
-        x_next[S.Y] += v * math.sin(x[S.PSI]) * Ts
-        x_next[S.PSI] += (right - left) / T * Ts
-        return x_next
+        out = np.empty(STATE_DIM)
+        kernels.transition(np.asarray(x, dtype=float), float(Ts), self.geometry.track_width_m, out)
+        return out
 
     def F(self, x: np.ndarray, Ts: float) -> np.ndarray:
         """Jacobian df/dx at x, (8, 8)."""
-        T = self.geometry.track_width_m
-        psi, wR, wL, RR, RL = float(x[2]), float(x[3]), float(x[4]), float(x[5]), float(x[6])
-        c, s = math.cos(psi), math.sin(psi)
-        v = 0.5 * (wR * RR + wL * RL)
-        hc, hs, k = 0.5 * c * Ts, 0.5 * s * Ts, Ts / T
-        # plain integer indices: IntEnum fancy indexing costs more than the maths here
-        J = np.eye(STATE_DIM)
-        J[0, 2] = -v * s * Ts
-        J[1, 2] = v * c * Ts
-        J[0, 3], J[0, 4], J[0, 5], J[0, 6] = hc * RR, hc * RL, hc * wR, hc * wL  # dX/d(wR, wL, RR, RL)
-        J[1, 3], J[1, 4], J[1, 5], J[1, 6] = hs * RR, hs * RL, hs * wR, hs * wL  # dY/d(...)
-        J[2, 3], J[2, 4], J[2, 5], J[2, 6] = k * RR, -k * RL, k * wR, -k * wL  # dpsi/d(...)
+        J = np.empty((STATE_DIM, STATE_DIM))
+        kernels.transition_jacobian(np.asarray(x, dtype=float), float(Ts), self.geometry.track_width_m, J)
         return J
 
     def Q(self, Ts: float) -> np.ndarray:

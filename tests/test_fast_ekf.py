@@ -46,22 +46,11 @@ def random_states(n, seed=0):
     return x
 
 
-# -- the kernels are the shared model (whose Jacobians tests/test_model.py checks against finite differences)
+# -- the EKF packs each source's kernel parameters correctly (the kernels themselves are the shared
+# model's own h/H, which tests/test_model.py checks against finite differences)
 
 
-def test_transition_kernels_equal_the_shared_model():
-    model = CONFIG.model
-    T = model.geometry.track_width_m
-    out, J = np.empty(STATE_DIM), np.empty((STATE_DIM, STATE_DIM))
-    for x in random_states(50):
-        for Ts in (1 / 60, 0.1, 1.0):
-            kernels.transition(x, Ts, T, out)
-            kernels.transition_jacobian(x, Ts, T, J)
-            np.testing.assert_allclose(out, model.f(x, Ts), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(J, model.F(x, Ts), rtol=0, atol=1e-12)
-
-
-def test_measurement_kernels_equal_the_shared_models():
+def test_packed_source_parameters_reproduce_each_model():
     ekf = Ekf(replace(CONFIG, sources=CONFIG.sources | {
         "gnss_arm": SourceConfig("gnss_arm", GnssModel(lever_arm_d_m=0.4, lever_arm_alpha_rad=0.7))}))
     z_hat, H = np.empty(3), np.empty((3, STATE_DIM))

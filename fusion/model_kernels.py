@@ -1,0 +1,103 @@
+"""The shared model's maths, defined once, compiled with numba.
+
+Plain-scalar kernels of the uncertain kinematic differential-drive model
+(paper eq. 2) and of the four measurement models (paper eqs. 5-7). The model
+classes (``fusion.model.DiffDriveModel``, ``fusion.measurements.*``) call
+these, and so does the compiled EKF (``fusion._ekf_kernels``): one
+definition for every estimator. ``cache=True`` keeps the machine code in
+``__pycache__`` so only the first process compiles.
+
+State layout (fusion.state): x = [X, Y, psi, wR, wL, RR, RL, b].
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+_N = 8
+
+KIND_ENCODERS = 0
+KIND_GYRO = 1
+KIND_GNSS = 2
+KIND_POSE = 3
+
+
+@njit(cache=True, inline="always")
+def wrap(a):
+    """Wrap to [-pi, pi) exactly as fusion.angles.wrap_angle."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True)
+def transition(x, Ts, T, out):
+    """out = f(x, Ts) (paper eq. 2). x, out: (8,); T track width [m]."""
+    right = x[3] * x[5]
+    left = x[4] * x[6]
+    v = 0.5 * (right + left)
+    for i in range(_N):
+        out[i] = x[i]
+    out[0] = x[0] + v * math.cos(x[2]) * Ts
+    out[1] = x[1] + v * math.sin(x[2]) * Ts
+    out[2] = x[2] + (right - left) / T * Ts
+
+
+@njit(cache=True)
+def transition_jacobian(x, Ts, T, J):
+    """J = F(x, Ts) = df/dx, (8, 8)."""
+    psi, wR, wL, RR, RL = x[2], x[3], x[4], x[5], x[6]
+    c, s = math.cos(psi), math.sin(psi)
+    v = 0.5 * (wR * RR + wL * RL)
+    hc, hs, k = 0.5 * c * Ts, 0.5 * s * Ts, Ts / T
+    for i in range(_N):
+        for j in range(_N):
+            J[i, j] = 0.0
+        J[i, i] = 1.0
+    J[0, 2] = -v * s * Ts
+    J[1, 2] = v * c * Ts
+    J[0, 3], J[0, 4], J[0, 5], J[0, 6] = hc * RR, hc * RL, hc * wR, hc * wL
+    J[1, 3], J[1, 4], J[1, 5], J[1, 6] = hs * RR, hs * RL, hs * wR, hs * wL
+    J[2, 3], J[2, 4], J[2, 5], J[2, 6] = k * RR, -k * RL, k * wR, -k * wL
+
+
+@njit(cache=True)
+def measure(kind, p0, p1, x, z_hat, H):
+    """z_hat = h(x) (dim,) and H = dh/dx (dim, 8) of one source kind (rows 0..dim-1 written)."""
+    dim = 1 if kind == KIND_GYRO else (3 if kind == KIND_POSE else 2)
+    for r in range(dim):
+        for j in range(_N):
+            H[r, j] = 0.0
+    if kind == KIND_ENCODERS:  # z = [wR, wL]
+        z_hat[0] = x[3]
+        z_hat[1] = x[4]
+        H[0, 3] = 1.0
+        H[1, 4] = 1.0
+    elif kind == KIND_GYRO:  # z = (wR RR - wL RL) / T + b (paper eq. 7)
+        T = p0
+        z_hat[0] = (x[3] * x[5] - x[4] * x[6]) / T + x[7]
+        H[0, 3] = x[5] / T
+        H[0, 4] = -x[6] / T
+        H[0, 5] = x[3] / T
+        H[0, 6] = -x[4] / T
+        H[0, 7] = 1.0
+    elif kind == KIND_GNSS:  # z = [X + d cos(psi + alpha), Y + d sin(psi + alpha)] (paper eq. 6)
+        d = p0
+        a = x[2] + p1
+        z_hat[0] = x[0] + d * math.cos(a)
+        z_hat[1] = x[1] + d * math.sin(a)
+        H[0, 0] = 1.0
+        H[1, 1] = 1.0
+        H[0, 2] = -d * math.sin(a)
+        H[1, 2] = d * math.cos(a)
+    else:  # pose: z = [X, Y, psi] (paper eq. 5), residual wraps psi
+        z_hat[0] = x[0]
+        z_hat[1] = x[1]
+        z_hat[2] = x[2]
+        H[0, 0] = 1.0
+        H[1, 1] = 1.0
+        H[2, 2] = 1.0
+    return dim
+
+
