@@ -24,7 +24,7 @@ from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import EstimatorError
 from fusion.initialization import PoseInitializer, prior_state
-from fusion.state import CALIBRATION, POSE, S
+from fusion.state import CALIBRATION, S
 from fusion.types import Estimate, Measurement
 
 
@@ -65,10 +65,7 @@ class DeadReckoning:
         if not self.initialized:
             found = self._initializer.offer(t, measurements)
             if found is not None:
-                self.x[POSE] = found.pose
-                self.P[POSE, :] = 0.0
-                self.P[:, POSE] = 0.0
-                self.P[np.ix_(POSE, POSE)] = found.covariance
+                found.apply_to(self.x, self.P)
                 self.initialized = True
         for m in measurements:
             value = np.asarray(m.value, dtype=float)

@@ -43,6 +43,8 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from fusion.errors import EstimatorError
+
 ErrorFunction = Callable[[list[np.ndarray], bool], tuple[np.ndarray, list[np.ndarray] | None]]
 
 STATE_SYMBOL = "x"
@@ -216,7 +218,14 @@ class FixedLagGraph:
             stamps.insert((state_key(index), float(t)))
             self._timestamps[index] = float(t)
         start = time.perf_counter_ns()
-        self._smoother.update(graph, values, stamps)
+        try:
+            self._smoother.update(graph, values, stamps)
+        except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise EstimatorError(
+                f"gtsam could not solve the fixed-lag window at t={max(self._timestamps.values()):.3f} s "
+                f"({first}); this happens after about 2 s with no measurement at all"
+            ) from exc
         self.stats.update_ns += time.perf_counter_ns() - start
         self.stats.updates += 1
         if self._timestamps:

@@ -84,6 +84,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
@@ -274,16 +275,6 @@ def _ignores_pose(model: MeasurementModel) -> bool:
     return True
 
 
-def _block_diag(blocks: Sequence[np.ndarray]) -> np.ndarray:
-    n = sum(b.shape[0] for b in blocks)
-    out = np.zeros((n, n))
-    i = 0
-    for b in blocks:
-        k = b.shape[0]
-        out[i : i + k, i : i + k] = b
-        i += k
-    return out
-
 
 class FixedLagSmoother:
     """GTSAM fixed-lag smoother on the shared model, behind the ``Estimator`` interface.
@@ -452,7 +443,7 @@ class FixedLagSmoother:
         specs = []
         for label, group in groups.items():
             error = measurement_error([item for item, _ in group])
-            cov = group[0][1] if len(group) == 1 else _block_diag([R for _, R in group])
+            cov = group[0][1] if len(group) == 1 else block_diag(*[R for _, R in group])
             specs.append(FactorSpec((index,), error, cov, label or "measurements"))
         return specs
 
@@ -464,10 +455,7 @@ class FixedLagSmoother:
     def _start(self, t: float, found, usable: list[Measurement]) -> None:
         """First state: the prior with the initializer's pose; fuse this tick's relative measurements."""
         x0, P0 = self._x_prior.copy(), self._P_prior.copy()
-        x0[POSE] = found.pose
-        P0[POSE, :] = 0.0
-        P0[:, POSE] = 0.0
-        P0[np.ix_(POSE, POSE)] = found.covariance
+        found.apply_to(x0, P0)
         if not self.calibration:
             x0[CALIBRATION] = self._nominal
         self._graph = FixedLagGraph(

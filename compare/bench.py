@@ -47,11 +47,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError
 from fusion.initialization import PoseInitializer, prior_state
-from fusion.state import POSE, STATE_DIM, WHEEL_SPEEDS, S
+from fusion.state import STATE_DIM, S
 from fusion.types import Estimate, Measurement
 
 from .log import Log
@@ -128,16 +129,13 @@ class FilterpyEkf:
         if not self.initialized:
             found = self._initializer.offer(t, usable)
             if found is not None:
-                kf.x[POSE] = found.pose
-                kf.P[POSE, :] = 0.0
-                kf.P[:, POSE] = 0.0
-                kf.P[np.ix_(POSE, POSE)] = found.covariance
+                found.apply_to(kf.x, kf.P)
                 self.initialized = True
             usable = [m for m in usable if not self._models[m.source].absolute]
         if usable:
             ms = [self._models[m.source] for m in usable]
             z = np.concatenate([np.asarray(m.value, dtype=float) for m in usable])
-            R = _block_diag([self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
+            R = block_diag(*[self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
                              for m in usable])
             spans, i = [], 0
             for mm in ms:
@@ -157,16 +155,6 @@ class FilterpyEkf:
             kf.x[S.PSI] = (kf.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
         return Estimate(t, np.array(kf.x, dtype=float).reshape(STATE_DIM), np.array(kf.P, dtype=float))
 
-
-def _block_diag(blocks):
-    n = sum(b.shape[0] for b in blocks)
-    out = np.zeros((n, n))
-    i = 0
-    for b in blocks:
-        k = b.shape[0]
-        out[i : i + k, i : i + k] = b
-        i += k
-    return out
 
 
 # -- the benchmark ---------------------------------------------------------------------------------------

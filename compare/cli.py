@@ -15,7 +15,7 @@ import sys
 
 from fusion.errors import LocbenchError
 
-COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep")
+COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,11 +33,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _OncePerMessage(logging.Filter):
+    """Show each distinct warning once (the same log opened for many runs repeats its warnings)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._seen: set[tuple[str, str]] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        key = (record.name, record.getMessage())
+        if key in self._seen:
+            return False
+        self._seen.add(key)
+        return True
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    if not args.verbose:
+        for handler in logging.getLogger().handlers:
+            handler.addFilter(_OncePerMessage())
     try:
         return int(args.func(args) or 0)
     except LocbenchError as exc:

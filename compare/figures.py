@@ -340,7 +340,7 @@ def comparison_figures(groups: Sequence[GroupResult], out_dir: str | Path) -> li
         written.append(plot_trajectories(g, out / f"trajectories_{stem}.png"))
         written.append(plot_errors_vs_time(g, out / f"errors_{stem}.png"))
         written.append(plot_calibration(g, out / f"calibration_{stem}.png"))
-    for log_label, gs in by_log.items():
+    for _log_label, gs in by_log.items():
         columns = {f"{g.scenario.name}\n[{', '.join(_absolute_inputs(g))}]": g.cases for g in gs}
         if any(_ok(c) for c in columns.values()):
             written.append(plot_error_boxes(columns, out / f"error_boxes_{_slug(gs[0].log_name)}.png",

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
@@ -58,9 +58,9 @@ DEFAULT_WARMUP_S = 5.0
 #: Pose dimension of the NEES (X, Y, psi).
 POSE_DOF = 3
 
-LeverArm = Union[Callable[[np.ndarray, np.ndarray], np.ndarray], tuple[float, float], None]
-EstimateLike = Union[Trajectory, RunResult, tuple]
-ReferenceLike = Union[Trajectory, SourceSeries]
+LeverArm = Callable[[np.ndarray, np.ndarray], np.ndarray] | tuple[float, float] | None
+EstimateLike = Trajectory | RunResult | tuple
+ReferenceLike = Trajectory | SourceSeries
 
 
 # --------------------------------------------------------------------------- statistics

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -45,9 +44,8 @@ import numpy as np
 from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
-from fusion.state import S
 
-from .log import Log, Trajectory
+from .log import Log
 from .metrics import coherency_check
 from .pipeline import (
     CaseResult,
@@ -453,7 +451,7 @@ def paper_markdown(result: PaperResult, robot: RobotConfig) -> str:
     # ---- E2
     lines += ["## E2: model-uncertainty estimation and the coherency of position and velocity states (Fig. 6)", ""]
     rows = []
-    for g, c, coh in e2_checks(groups, robot):
+    for _g, c, coh in e2_checks(groups, robot):
         rows.append([c.estimator, fmt(c.calibration), fmt(coh.final_distance_error_m, 3),
                      fmt(float(np.max(np.abs(coh.distance_error_m))) if coh.t.size else None, 3),
                      fmt(coh.final_yaw_error_deg, 2),

@@ -452,7 +452,7 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                          warmup_s=warmup_s, workers=workers, progress=progress)
     meta = run_metadata()
     meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, warmup_s=warmup_s,
-                rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(l, scen[0], ()).log_label for l in logs],
+                rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
                 scenarios=[s.name for s in scen], estimators=list(estimators),
                 calibration=[bool(c) for c in calibration_modes(calibration)])
     return Comparison(results, robot, tmap, meta)

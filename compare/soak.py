@@ -320,14 +320,14 @@ def soak_table(results: Sequence[Mapping[str, Any]]) -> str:
     mib = 2.0**20
     rows = []
     for r in results:
-        f, l = r["step_us_first"], r["step_us_last"]
+        first, last = r["step_us_first"], r["step_us_last"]
         rows.append([
             r["estimator"], f"{r['duration_s']:.0f}", f"{r['window_s']:.0f}", str(r["nonfinite_ticks"]),
             f"{r['spd_failures']}/{r['spd_checks']}", f"{r['peak_rss_bytes'] / mib:.0f}",
             f"{r['rss_first_window_bytes'] / mib:.1f} -> {r['rss_end_bytes'] / mib:.1f}",
             f"{r['retained_output_growth_bytes'] / mib:.1f}",
             "-" if r["live_states_end"] is None else f"{r['live_states_first_window']} -> {r['live_states_end']}",
-            f"{f['p50']:.0f} / {f['mean']:.0f}", f"{l['p50']:.0f} / {l['mean']:.0f}",
+            f"{first['p50']:.0f} / {first['mean']:.0f}", f"{last['p50']:.0f} / {last['mean']:.0f}",
             f"{r['time_ratio_median']:.3f} / {r['time_ratio_mean']:.3f}",
             "ok" if r["ok"] else "FAIL: " + ", ".join(k for k, v in r["checks"].items() if not v)])
     return markdown_table(["estimator", "log [s]", "window [s]", "non-finite ticks", "SPD fail/checks",

@@ -67,7 +67,6 @@ their whole description, and only the driver writes files).
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
 import itertools
 import json

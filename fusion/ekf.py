@@ -60,12 +60,13 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import block_diag
 
 from .config import RobotConfig
 from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
-from .state import CALIBRATION, POSE, STATE_DIM, WHEEL_SPEEDS, S
+from .state import CALIBRATION, STATE_DIM, WHEEL_SPEEDS, S
 from .types import Estimate, Innovation, Measurement
 
 logger = logging.getLogger(__name__)
@@ -375,10 +376,7 @@ class Ekf:
         """Offer the tick to the initializer; fuse only relative sources until the pose is known."""
         found = self._initializer.offer(t, usable)
         if found is not None:
-            self.x[POSE] = found.pose
-            self.P[POSE, :] = 0.0
-            self.P[:, POSE] = 0.0
-            self.P[np.ix_(POSE, POSE)] = found.covariance
+            found.apply_to(self.x, self.P)
             self.initialized = True
             logger.debug("ekf: initialized at t=%.3f pose=%s", t, found.pose)
         return [m for m in usable if not self._models[m.source].absolute]
@@ -503,7 +501,7 @@ class Ekf:
             return
         H = np.vstack(rows_H)
         nu = np.concatenate(rows_nu)
-        R = _block_diag(blocks_R)
+        R = block_diag(*blocks_R)
         PHt = P @ H.T
         S_all = H @ PHt + R
         S_inv = np.linalg.inv(S_all)
@@ -546,16 +544,6 @@ def _gate_threshold(probability: float | None, dof: int) -> float | None:
 
     return float(chi2.ppf(probability, dof))
 
-
-def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
-    n = sum(b.shape[0] for b in blocks)
-    out = np.zeros((n, n))
-    i = 0
-    for b in blocks:
-        k = b.shape[0]
-        out[i : i + k, i : i + k] = b
-        i += k
-    return out
 
 
 def _innovations_to_arrays(innovations: Sequence[Innovation], tick: int, sources: tuple[str, ...]) -> InnovationArrays:

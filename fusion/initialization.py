@@ -29,7 +29,7 @@ import numpy as np
 
 from .config import RobotConfig
 from .measurements import GnssModel, PoseModel
-from .state import CALIBRATION, STATE_DIM
+from .state import CALIBRATION, POSE, STATE_DIM
 from .types import Measurement
 
 _ODOMETRY_FRAME_SIGMA = 1e-3  # [m], [rad]: the odometry frame's origin is known by definition
@@ -45,6 +45,13 @@ class InitialPose:
     t: float
     pose: np.ndarray
     covariance: np.ndarray
+
+    def apply_to(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Set the pose of an estimator's own x (8,) and P (8, 8) in place; pose cross-covariances are zeroed."""
+        x[POSE] = self.pose
+        P[POSE, :] = 0.0
+        P[:, POSE] = 0.0
+        P[np.ix_(POSE, POSE)] = self.covariance
 
 
 def prior_state(config: RobotConfig) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+from compare.log import Log, SourceSeries
 from fusion.alignment import (
     align_sources,
     apply_lever_arm,
@@ -20,8 +21,6 @@ from fusion.alignment import (
 )
 from fusion.config import Transform2D
 from fusion.errors import LocbenchError, LogError
-
-from compare.log import Log, SourceSeries
 
 LEVER = (0.30, 0.4)
 

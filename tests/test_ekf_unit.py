@@ -62,7 +62,7 @@ def test_relative_tick_corrects_only_wheel_speeds():
 def test_calibration_covariance_grows_without_absolute_sources():
     ekf = initialized_filter()
     before = np.diag(ekf.P)[CALIBRATION].copy()
-    for k in range(1, 200):
+    for _k in range(1, 200):
         t = ekf.t + TS
         ekf.step(t, [enc(t), gyro(t)])
     assert np.all(np.diag(ekf.P)[CALIBRATION] > before)
@@ -79,7 +79,7 @@ def test_absolute_tick_corrects_calibration():
 def test_calibration_off_holds_nominal_values():
     config = CONFIG.with_calibration(False)
     ekf = initialized_filter(config)
-    for k in range(100):
+    for _k in range(100):
         t = ekf.t + TS
         est = ekf.step(t, [enc(t), gyro(t, 0.3), pose(t, 2.0 + t, 1.0, 0.2 + t)])
     np.testing.assert_array_equal(est.x[CALIBRATION], config.geometry.nominal_calibration())

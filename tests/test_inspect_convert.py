@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from data_paths import require
 
 from compare.bags import bag_format, read_log, write_bag
 from compare.cli import main as cli_main
@@ -12,8 +13,6 @@ from compare.convert import convert_bag, infer_format
 from compare.inspect import format_inspection, inspect_log, topic_info
 from compare.sim import simulate
 from fusion.errors import LogError
-
-from data_paths import require
 
 
 @pytest.fixture(scope="module")

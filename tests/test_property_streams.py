@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from synthetic import synthetic_log
 
 from compare.config import load_robot_config
 from compare.estimators import make_estimator
+from fusion.errors import EstimatorError
 from fusion.types import Measurement
-from synthetic import synthetic_log
 
 RATE_HZ = 60.0
 
@@ -128,10 +129,11 @@ def test_smoother_survives_random_streams(config, base, p):
     check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=0.5, max_burst_s=1.0))
 
 
-@pytest.mark.xfail(reason="known: the fixed-lag smoother raises gtsam's RuntimeError (underconstrained system) "
-                          "after more than its lag of ticks without any measurement", strict=False)
-def test_smoother_survives_a_silence_longer_than_its_lag(config, base):
+def test_smoother_silence_gives_a_clear_error(config, base):
+    """Known limitation: about 2 s with no measurement at all leaves gtsam's window numerically
+    indeterminate; the smoother says so with an EstimatorError, not a raw gtsam RuntimeError."""
     pytest.importorskip("gtsam")
     short = [m for m in base if m.t < base[0].t + 1.0]
     p = dict(seed=0, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=0.0, bursts=[])
-    check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))
+    with pytest.raises(EstimatorError, match="no measurement"):
+        check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))

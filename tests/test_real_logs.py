@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from data_paths import require
 
 from compare.bags import read_log
 from compare.config import builtin_config, load_robot_config
@@ -18,8 +19,6 @@ from compare.metrics import score_run
 from compare.runner import run_estimator
 from compare.scenarios import builtin_scenario
 from compare.textlog import read_mrclam
-
-from data_paths import require
 
 pytestmark = pytest.mark.slow
 

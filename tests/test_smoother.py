@@ -9,6 +9,8 @@ import pytest
 
 pytest.importorskip("gtsam")
 
+from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
+
 from baselines.gtsam_graph import FactorSpec, linearize_factor, whitening  # noqa: E402
 from baselines.smoother import (  # noqa: E402
     FixedLagSmoother,
@@ -25,8 +27,6 @@ from compare.runner import run_estimator, tick_schedule  # noqa: E402
 from fusion import STATE_DIM, S  # noqa: E402
 from fusion.angles import wrap_angle  # noqa: E402
 from fusion.errors import ConfigError  # noqa: E402
-
-from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
 
 CONFIG = load_robot_config()
 MODEL = CONFIG.model

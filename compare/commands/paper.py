@@ -20,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seeds", default="0", help="comma list of simulator seeds (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
     p.add_argument("--quick", action="store_true",
-                   help=f"shorter E1/E2 logs (for tests; E3 and E4 stay complete)")
+                   help="shorter E1/E2 logs (for tests; E3 and E4 stay complete)")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
