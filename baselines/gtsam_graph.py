@@ -224,7 +224,7 @@ class FixedLagGraph:
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise EstimatorError(
                 f"gtsam could not solve the fixed-lag window at t={max(self._timestamps.values()):.3f} s "
-                f"({first}); this happens after about 2 s with no measurement at all"
+                f"({first})"
             ) from exc
         self.stats.update_ns += time.perf_counter_ns() - start
         self.stats.updates += 1

@@ -374,7 +374,10 @@ class FixedLagSmoother:
             return self._estimate(t)
         self._ticks_since_state += 1
         self._advance_prediction(t)
-        if self._ticks_since_state < self.every_n_ticks:
+        # a state is due every N ticks, but not while nothing at all has arrived since the last one:
+        # a stretch of states tied only by motion factors leaves gtsam's system numerically
+        # indeterminate after ~2 s, and carries no information the next state's motion factor lacks
+        if self._ticks_since_state < self.every_n_ticks or not (usable or self._pending):
             self._pending.extend((m, t - self._t_state) for m in usable)
             x = self._run_x.copy()
             x[S.PSI] = wrap_angle(x[S.PSI])

@@ -18,7 +18,6 @@ from synthetic import synthetic_log
 
 from compare.config import load_robot_config
 from compare.estimators import make_estimator
-from fusion.errors import EstimatorError
 from fusion.types import Measurement
 
 RATE_HZ = 60.0
@@ -129,11 +128,9 @@ def test_smoother_survives_random_streams(config, base, p):
     check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=0.5, max_burst_s=1.0))
 
 
-def test_smoother_silence_gives_a_clear_error(config, base):
-    """Known limitation: about 2 s with no measurement at all leaves gtsam's window numerically
-    indeterminate; the smoother says so with an EstimatorError, not a raw gtsam RuntimeError."""
+def test_smoother_survives_a_silence_longer_than_its_lag(config, base):
+    """No state is added while nothing arrives, so a silence longer than the lag is one motion factor."""
     pytest.importorskip("gtsam")
     short = [m for m in base if m.t < base[0].t + 1.0]
     p = dict(seed=0, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=0.0, bursts=[])
-    with pytest.raises(EstimatorError, match="no measurement"):
-        check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))
+    check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))

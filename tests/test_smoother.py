@@ -292,3 +292,15 @@ def test_calibration_cuts_outage_drift():
             drift[label, calibration] = float(np.linalg.norm(run.x[-1, :2] - xy[0]))
     assert drift["smoother", True] <= 0.10 * drift["smoother", False], drift
     assert drift["smoother", True] <= 1.5 * drift["ekf", True], drift
+
+
+@pytest.mark.parametrize("batch", [False, True])
+def test_a_silence_longer_than_the_lag_then_tracking_resumes(short_log, batch):
+    t0 = short_log.t_start
+    silent = lambda s: s.select(~((s.t >= t0 + 10.0) & (s.t < t0 + 14.0)))  # noqa: E731 - 4 s of nothing at all
+    log = short_log.with_sources({n: silent(s) for n, s in short_log.sources.items()})
+    run = run_estimator(FixedLagSmoother(CONFIG, batch=batch, every_n_ticks=1 if not batch else 6), log, rate_hz=60.0)
+    assert np.all(np.isfinite(run.x))
+    after = (run.t > t0 + 16.0) & (run.t <= log.reference.t[-1])
+    xy, _ = log.reference.interpolate(run.t[after])
+    assert np.max(np.linalg.norm(run.x[after, :2] - xy, axis=1)) < 0.05
