@@ -6,9 +6,6 @@ import json
 
 import pytest
 
-pytest.importorskip("gtsam")
-pytest.importorskip("filterpy")
-
 from compare.cli import main  # noqa: E402
 
 

@@ -13,17 +13,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
-
-from compare.config import load_robot_config  # noqa: E402
-from compare.logio import open_log  # noqa: E402
-from compare.runner import run_estimator, tick_schedule  # noqa: E402
-from fusion import STATE_DIM, Measurement, S  # noqa: E402
-from fusion import _ekf_kernels as kernels  # noqa: E402
-from fusion.config import SourceConfig  # noqa: E402
-from fusion.ekf import Ekf, run_offline  # noqa: E402
-from fusion.errors import ConfigError, EstimatorError  # noqa: E402
-from fusion.measurements import GnssModel, MeasurementModel  # noqa: E402
+from compare.config import load_robot_config
+from compare.logio import open_log
+from compare.runner import run_estimator, tick_schedule
+from fusion import STATE_DIM, Measurement, S
+from fusion import _ekf_kernels as kernels
+from fusion.config import SourceConfig
+from fusion.ekf import Ekf, run_offline
+from fusion.errors import ConfigError, EstimatorError
+from fusion.measurements import GnssModel, MeasurementModel
 
 CONFIG = load_robot_config()
 TOL = 1e-9

@@ -18,16 +18,6 @@ from compare.scenarios import builtin_scenario
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _smoother_available() -> str | None:
-    try:
-        import gtsam  # noqa: F401
-
-        from baselines.smoother import FixedLagSmoother  # noqa: F401
-    except Exception as exc:  # pragma: no cover - depends on the install
-        return f"smoother not importable: {exc}"
-    return None
-
-
 def test_paper_quick_cli(tmp_path, capsys):
     out = tmp_path / "paper"
     rc = main(["paper", "-o", str(out), "--quick", "--estimators", "ekf", "-q"])
@@ -56,9 +46,6 @@ def test_paper_quick_cli(tmp_path, capsys):
 
 
 def test_e3_drift_reduction_smoother():
-    reason = _smoother_available()
-    if reason:
-        pytest.skip(reason)
     (g,) = run_groups([GroupSpec("sim:0", builtin_scenario("e3_total_outage"),
                                  (RunSpec("smoother", True), RunSpec("smoother", False)), "E3")], workers=1)
     on, off = (c.metrics["outage"][-1]["drift_m"] for c in g.cases)

@@ -8,8 +8,6 @@ time, with a symmetric positive semi-definite covariance, and no estimator may r
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -31,18 +29,6 @@ def config():
 @pytest.fixture(scope="module")
 def base(config):
     return synthetic_log(config, duration_s=6.0, seed=1).measurements()
-
-
-def _available(name: str) -> bool:
-    module = {"dead-reckoning": "baselines.dead_reckoning", "generic-ekf": "baselines.generic_ekf",
-              "smoother": "baselines.smoother"}.get(name)
-    if module is None:
-        return True
-    try:
-        importlib.import_module(module)
-    except ImportError:
-        return False
-    return True
 
 
 streams = st.fixed_dictionaries({
@@ -105,14 +91,10 @@ def check_run(estimator, ticks):
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(p=streams)
 def test_estimators_survive_random_streams(config, base, name, p):
-    if not _available(name):
-        pytest.skip(f"{name} is not importable")
     check_run(make_estimator(name, config), damaged_ticks(base, p))
 
 
 def test_dead_reckoning_drops_non_finite_values(config, base):
-    if not _available("dead-reckoning"):
-        pytest.skip("dead-reckoning is not importable")
     p = dict(seed=3, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=1.0, bursts=[])
     check_run(make_estimator("dead-reckoning", config), damaged_ticks(base[:200], p))
 
@@ -121,16 +103,12 @@ def test_dead_reckoning_drops_non_finite_values(config, base):
 @given(p=streams)
 def test_smoother_survives_random_streams(config, base, p):
     """Slow: few examples, 1.5 s of data; silences kept shorter than the smoother's 2 s lag (see below)."""
-    pytest.importorskip("gtsam")
-    if not _available("smoother"):
-        pytest.skip("smoother is not importable")
     short = [m for m in base if m.t < base[0].t + 1.5]
     check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=0.5, max_burst_s=1.0))
 
 
 def test_smoother_survives_a_silence_longer_than_its_lag(config, base):
     """No state is added while nothing arrives, so a silence longer than the lag is one motion factor."""
-    pytest.importorskip("gtsam")
     short = [m for m in base if m.t < base[0].t + 1.0]
     p = dict(seed=0, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=0.0, bursts=[])
     check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))

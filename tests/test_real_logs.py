@@ -124,7 +124,6 @@ def test_husky_calibration_does_not_help_here(husky_config, husky_protocol):
 
 
 def test_husky_smoother_withheld_gnss(husky_config, husky_protocol):
-    pytest.importorskip("gtsam")
     config = husky_config.with_calibration(False)
     run, window, drift = _protocol("smoother", config, husky_protocol)
     assert window["position_rmse_m"] == pytest.approx(4.86, rel=0.1)

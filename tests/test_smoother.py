@@ -6,9 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
-pytest.importorskip("gtsam")
-
 from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
 
 from baselines.gtsam_graph import FactorSpec, linearize_factor, whitening  # noqa: E402
@@ -226,7 +223,7 @@ def test_calibration_off_holds_nominal(short_log):
 
 
 def test_causal_estimate_agrees_with_the_ekf(short_log, smoother_run):
-    ekf_module = pytest.importorskip("fusion.ekf", reason="fusion.ekf (the paper's EKF) is not importable yet")
+    from fusion import ekf as ekf_module
     _, run = smoother_run
     ekf_run = run_estimator(ekf_module.Ekf(CONFIG), short_log, rate_hz=60.0)
     ok = run.t > short_log.t_start + 5.0

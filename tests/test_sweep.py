@@ -163,7 +163,6 @@ def test_identical_results_local_2_workers_and_dask(local1, tmp_path):
     out2 = tmp_path / "local2"
     run_sweep(spec_of(SMALL), out2, LocalExecutor(2))
     assert deterministic(out2) == deterministic(out1)
-    pytest.importorskip("distributed")
     out3 = tmp_path / "dask"
     result = run_sweep(spec_of(SMALL), out3, DaskExecutor(None, workers=2))
     assert result.ok and result.metadata["executor"] == "dask"
