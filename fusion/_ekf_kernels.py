@@ -151,6 +151,22 @@ def workspace_size(max_meas):
 
 
 @njit(cache=True)
+def _write_innovation(innov_i, innov_off_S, innov_nis, innov_nu, innov_S, rec, si, dim, gated, nu_off, S_off,
+                      nis, nu, S):
+    """Store innovation record ``rec``: source row si, its dim rows of nu and the dim x dim S."""
+    innov_i[rec, 0] = si
+    innov_i[rec, 1] = dim
+    innov_i[rec, 2] = gated
+    innov_i[rec, 3] = nu_off
+    innov_off_S[rec] = S_off
+    innov_nis[rec] = nis
+    for r in range(dim):
+        innov_nu[nu_off + r] = nu[r]
+        for c in range(dim):
+            innov_S[S_off + dim * r + c] = S[r, c]
+
+
+@njit(cache=True)
 def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
             innov_i, innov_off_S, innov_nis, innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi):
     """Correct x, P in place with measurements lo..hi-1 (the tick's), as ``fusion.ekf.Ekf`` describes.
@@ -228,16 +244,8 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
             else:
                 nis = np.dot(nu, np.linalg.solve(Sm[:dim, :dim].copy(), nu))
             if nis > gate:
-                innov_i[rec, 0] = si
-                innov_i[rec, 1] = dim
-                innov_i[rec, 2] = 1
-                innov_i[rec, 3] = nu_off
-                innov_off_S[rec] = S_off
-                innov_nis[rec] = nis
-                for r in range(dim):
-                    innov_nu[nu_off + r] = nu[r]
-                    for c in range(dim):
-                        innov_S[S_off + dim * r + c] = Sm[r, c]
+                _write_innovation(innov_i, innov_off_S, innov_nis, innov_nu, innov_S,
+                                  rec, si, dim, 1, nu_off, S_off, nis, nu, Sm)
                 nu_off += dim
                 S_off += dim * dim
                 rec += 1
@@ -379,16 +387,8 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
                 nis = _quad_inv(Ls, k, nu_s, w)
             else:
                 nis = np.dot(nu_s[:k], np.linalg.solve(Ss[:k, :k].copy(), nu_s[:k]))
-            innov_i[rec, 0] = si
-            innov_i[rec, 1] = k
-            innov_i[rec, 2] = 0
-            innov_i[rec, 3] = nu_off
-            innov_off_S[rec] = S_off
-            innov_nis[rec] = nis
-            for a in range(k):
-                innov_nu[nu_off + a] = nu_s[a]
-                for b in range(k):
-                    innov_S[S_off + k * a + b] = Ss[a, b]
+            _write_innovation(innov_i, innov_off_S, innov_nis, innov_nu, innov_S,
+                              rec, si, k, 0, nu_off, S_off, nis, nu_s, Ss)
             nu_off += k
             S_off += k * k
             rec += 1

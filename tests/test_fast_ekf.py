@@ -7,11 +7,11 @@ reference numpy backend that calls the shared model's classes directly.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from states import random_states
 
 from compare.config import load_robot_config
 from compare.logio import open_log
@@ -32,16 +32,6 @@ def sim_ticks():
     log = open_log("sim")
     return log, tick_schedule(log, CONFIG.estimator.rate_hz)
 
-
-def random_states(n, seed=0):
-    rng = np.random.default_rng(seed)
-    x = np.empty((n, STATE_DIM))
-    x[:, :2] = rng.uniform(-100, 100, (n, 2))
-    x[:, S.PSI] = rng.uniform(-math.pi, math.pi, n)
-    x[:, [S.WR, S.WL]] = rng.uniform(-8, 8, (n, 2))
-    x[:, [S.RR, S.RL]] = rng.uniform(0.1, 0.15, (n, 2))
-    x[:, S.B] = rng.uniform(-0.05, 0.05, n)
-    return x
 
 
 # -- the EKF packs each source's kernel parameters correctly (the kernels themselves are the shared

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from states import central_difference, random_states
 
 from fusion import (
     STATE_DIM,
@@ -28,30 +29,6 @@ MEASUREMENT_MODELS = [
 ]
 
 
-def random_states(n, seed=0):
-    rng = np.random.default_rng(seed)
-    x = np.empty((n, STATE_DIM))
-    x[:, S.X] = rng.uniform(-100, 100, n)
-    x[:, S.Y] = rng.uniform(-100, 100, n)
-    x[:, S.PSI] = rng.uniform(-math.pi, math.pi, n)
-    x[:, S.WR] = rng.uniform(-8, 8, n)
-    x[:, S.WL] = rng.uniform(-8, 8, n)
-    x[:, S.RR] = rng.uniform(0.1, 0.15, n)
-    x[:, S.RL] = rng.uniform(0.1, 0.15, n)
-    x[:, S.B] = rng.uniform(-0.01, 0.01, n)
-    return x
-
-
-def central_difference(fun, x, eps=1e-6):
-    y0 = fun(x)
-    J = np.zeros((y0.size, x.size))
-    for j in range(x.size):
-        step = eps * max(1.0, abs(x[j]))
-        xp, xm = x.copy(), x.copy()
-        xp[j] += step
-        xm[j] -= step
-        J[:, j] = (fun(xp) - fun(xm)) / (2 * step)
-    return J
 
 
 def relative_error(A, B):

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
+from states import central_difference, random_states
 from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
 
 from baselines.gtsam_graph import FactorSpec, linearize_factor, whitening  # noqa: E402
@@ -30,28 +29,6 @@ MODEL = CONFIG.model
 TS = 1.0 / 60.0
 
 
-def random_states(n, seed=0):
-    rng = np.random.default_rng(seed)
-    x = np.empty((n, STATE_DIM))
-    x[:, S.X] = rng.uniform(-100, 100, n)
-    x[:, S.Y] = rng.uniform(-100, 100, n)
-    x[:, S.PSI] = rng.uniform(-math.pi, math.pi, n)
-    x[:, S.WR] = rng.uniform(-8, 8, n)
-    x[:, S.WL] = rng.uniform(-8, 8, n)
-    x[:, S.RR] = rng.uniform(0.1, 0.15, n)
-    x[:, S.RL] = rng.uniform(0.1, 0.15, n)
-    x[:, S.B] = rng.uniform(-0.05, 0.05, n)
-    return x
-
-
-def central_difference(fun, x, eps=1e-6):
-    x = np.asarray(x, dtype=float)
-    cols = []
-    for i in range(x.size):
-        d = np.zeros_like(x)
-        d[i] = eps
-        cols.append((fun(x + d) - fun(x - d)) / (2 * eps))
-    return np.column_stack(cols)
 
 
 def _error_only(spec, xs):
