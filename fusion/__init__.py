@@ -1,7 +1,7 @@
 """locbench's fusion core: the shared differential-drive model, measurement
 models, types, the estimator interface, the paper's EKF and frame alignment.
 
-Depends on numpy and scipy only (no gtsam, no ROS).
+Depends on numpy, scipy and numba only (no gtsam, no ROS).
 """
 
 from .config import EstimatorSettings, RobotConfig, SourceConfig, Transform2D
