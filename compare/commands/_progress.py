@@ -7,7 +7,7 @@ import sys
 
 
 @contextlib.contextmanager
-def progress_bar(desc: str, quiet: bool = False):
+def progress_bar(desc: str, quiet: bool = False, unit: str = "run"):
     """Yield a callback progress(done, total, label) for the library functions, or None."""
     if quiet or not sys.stderr.isatty():
         yield None
@@ -19,8 +19,9 @@ def progress_bar(desc: str, quiet: bool = False):
     def progress(done: int, total: int, label: str) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True)
-        bar.set_postfix_str(label[-60:], refresh=False)
+            bar = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, dynamic_ncols=True)
+        if label:
+            bar.set_postfix_str(label[-60:], refresh=False)
         bar.update(done - bar.n)
 
     try:

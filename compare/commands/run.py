@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ from ..logio import open_log
 from ..metrics import score_run
 from ..runner import RunResult, run_estimator, tick_schedule
 from ..scenarios import Outage, Scenario, builtin_scenario, load_scenario
+from ._progress import progress_bar
 
 
 @dataclass(frozen=True)
@@ -99,20 +99,10 @@ def main(args: argparse.Namespace) -> int:
         options["every_n_ticks"] = args.every
     if options and not args.estimator.startswith("smoother"):
         raise ConfigError("--lag and --every apply to the smoother only")
-    bar = None
-    progress = None
-    if not args.quiet and sys.stderr.isatty():
-        from tqdm import tqdm
-
-        bar = tqdm(total=int(log.duration_s * robot.estimator.rate_hz), unit="tick", desc=args.estimator)
-
-        def progress(k: int) -> None:
-            bar.update(k - bar.n)
-    try:
+    total_ticks = int(log.duration_s * robot.estimator.rate_hz)
+    with progress_bar(args.estimator, args.quiet, unit="tick") as bar:
+        progress = None if bar is None else (lambda k: bar(k, total_ticks, ""))
         run, metrics = run_log(log, args.estimator, robot, scenario, progress=progress, **options)
-    finally:
-        if bar is not None:
-            bar.close()
     paths = write_run_outputs(args.out, run)
     print(f"{run.estimator} on {log.name}: {run.t.size} ticks, {run.duration_s:.1f} s of log "
           f"in {run.wall_s:.2f} s ({run.duration_s / max(run.wall_s, 1e-9):.0f}x real time)")
