@@ -36,8 +36,8 @@ NIS exceeds the configured quantile (off by default, as in the paper).
 Speed. The filter has two implementations of the same tick, chosen per
 instance (``backend``):
 
-- ``"compiled"`` (default when numba is installed and every source uses one
-  of the four built-in measurement models): the predict and correct of a tick
+- ``"compiled"`` (default when every source uses one of the four built-in
+  measurement models): the predict and correct of a tick
   run as numba kernels (``fusion._ekf_kernels``) on preallocated buffers,
   with Cholesky solves instead of general-purpose LAPACK calls. ``step`` and
   ``tick`` (the online, streaming path) call the per-tick kernel;
@@ -48,8 +48,8 @@ instance (``backend``):
 - ``"numpy"``: the reference implementation that calls the shared model's
   classes (``DiffDriveModel.f/F/Q``, ``MeasurementModel.h/H/residual``)
   directly. It is used for sources of any other model class (adding a
-  source needs no kernel), when numba is missing, and as the test oracle
-  the compiled kernels are checked against.
+  source needs no kernel), and as the test oracle the compiled kernels are
+  checked against.
 """
 
 from __future__ import annotations
@@ -77,12 +77,9 @@ _KERNEL_MODELS = (EncoderModel, GyroModel, GnssModel, PoseModel)
 
 
 def _load_kernels():
-    """fusion._ekf_kernels, or None when numba is not installed (imported on first use: numba is slow to import)."""
-    try:
-        from . import _ekf_kernels
-    except ImportError as exc:  # pragma: no cover - numba is a dependency
-        logger.warning("ekf: numba not importable (%s); using the numpy implementation", exc)
-        return None
+    """fusion._ekf_kernels, imported on first use (compiling or loading its cached machine code takes time)."""
+    from . import _ekf_kernels
+
     return _ekf_kernels
 
 
@@ -169,9 +166,8 @@ class Ekf:
             unsupported = [n for n, m in self._models.items() if type(m) not in _KERNEL_MODELS]
             kernels = _load_kernels() if not unsupported else None
             if kernels is None and backend == "compiled":
-                why = (f"source(s) {', '.join(unsupported)} use a measurement model without a compiled kernel"
-                       if unsupported else "numba is not installed")
-                raise ConfigError(f"ekf: backend 'compiled' unavailable: {why}")
+                raise ConfigError(f"ekf: backend 'compiled' unavailable: source(s) {', '.join(unsupported)} "
+                                  "use a measurement model without a compiled kernel")
             if kernels is not None:
                 self._setup_kernels(kernels)
         self.backend = "compiled" if self._kernels is not None else "numpy"
