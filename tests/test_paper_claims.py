@@ -51,7 +51,7 @@ def total_outage_drifts():
 
 
 def test_total_outage_drift_reduction_at_least_90_percent(total_outage_drifts):
-    # measured: with 0.32/0.18/0.23 m, without 4.58/5.21/4.75 m (paper: 0.35 m against 5.3 m)
+    # measured: with 0.31/0.18/0.23 m, without 4.58/5.21/4.74 m (paper: 0.35 m against 5.3 m)
     ratios = [total_outage_drifts[s, True][0] / total_outage_drifts[s, False][0] for s in (0, 1, 2)]
     assert np.median(ratios) <= 0.10, ratios
     without = [total_outage_drifts[s, False][0] for s in (0, 1, 2)]
@@ -59,7 +59,7 @@ def test_total_outage_drift_reduction_at_least_90_percent(total_outage_drifts):
 
 
 def test_total_outage_final_yaw_error_under_2_degrees(total_outage_drifts):
-    # measured: 0.61/0.31/0.29 deg with calibration, 12-13 deg without (paper: <2 deg against 7 deg)
+    # measured: 0.60/0.31/0.29 deg with calibration, 12-13 deg without (paper: <2 deg against 7 deg)
     yaw = [total_outage_drifts[s, True][1] for s in (0, 1, 2)]
     assert np.median(yaw) < 2.0, yaw
 
@@ -74,7 +74,7 @@ def full_runs():
 
 
 def test_gnss_only_median_yaw_error_at_most_1_degree():
-    # measured: 0.074 deg median over ticks for seeds 0-2 (paper: 1 deg median)
+    # measured: 0.075 deg median over ticks for seeds 0-2 (paper: 1 deg median)
     config = CONFIG.with_sources(["encoders", "gyro", "gnss"])
     scenario = builtin_scenario("e1_gnss_only")
     medians = []
@@ -88,7 +88,7 @@ def test_gnss_only_median_yaw_error_at_most_1_degree():
 
 
 def test_calibration_converges_to_true_values(full_runs):
-    # measured at t = 220 s over 10 seeds: |radius error| <= 3.3e-5 m, |bias error| <= 1.3e-4 rad/s
+    # measured at t = 220 s over 10 seeds: |radius error| <= 3.1e-5 m, |bias error| <= 1.3e-4 rad/s
     radius_errors, bias_errors = [], []
     for log, run in full_runs:
         k = int(np.searchsorted(run.t, log.t_start + OUTAGE_S[0]))
@@ -101,7 +101,7 @@ def test_calibration_converges_to_true_values(full_runs):
 
 
 def test_pose_nees_consistent_over_10_seeds(full_runs):
-    # measured: 83.7 % of ticks inside the band, mean averaged NEES 3.06 (3 dof)
+    # measured: 86.4 % of ticks inside the band, mean averaged NEES 3.22 (3 dof); seeds 10-19: 86.6 %, 3.20
     nees = [pose_nees(run, log.reference, t_min=log.t_start + 5.0).nees for log, run in full_runs]
     ticks = min(len(n) for n in nees)
     result = averaged_nees([n[:ticks] for n in nees])

@@ -8,8 +8,8 @@ geometry:
   wheel_radius_left_m: 0.125
   gyro_bias_rad_s: 0.0
 process_noise:
-  X: 1.0e-5
-  Y: 1.0e-5
+  X: 7.0e-6
+  Y: 7.0e-6
   psi: 1.0e-6
   wR: 4.0
   wL: 4.0
