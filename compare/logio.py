@@ -5,6 +5,7 @@
     open_log("sim:3:mapping")     # the shorter mapping run of seed 3
     open_log("runs/yape_main_seed3")       # a ROS 2 bag folder (sqlite3 or mcap)
     open_log("data/husky.bag", robot_config=cfg, topic_map="configs/sources/husky.yaml")
+    open_log("data/mrclam/D6_R1")          # an MRCLAM text dataset (stem or either file; no topic map)
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def parse_sim_spec(spec: str) -> tuple[int, str] | None:
 
 def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
              topic_map: TopicMap | str | Path | None = None) -> Log:
-    """A Log from "sim[:SEED[:RUN]]" (in memory, no bag written) or a bag path.
+    """A Log from "sim[:SEED[:RUN]]" (in memory, no bag written), an MRCLAM text dataset or a bag path.
 
     robot_config: default the built-in yape (compare.config.load_robot_config()).
     topic_map: a TopicMap or a YAML path; default configs/sources/yape.yaml.
@@ -58,8 +59,11 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
             seed, run = parsed
             return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)
     from .bags import read_log
+    from .textlog import is_mrclam, read_mrclam
 
     path = Path(spec)
+    if is_mrclam(path):
+        return read_mrclam(path, robot_config)
     if not path.exists():
-        raise LogError(f"{path}: no such log (a bag path, or sim, sim:SEED, sim:SEED:mapping)")
+        raise LogError(f"{path}: no such log (a bag path, an MRCLAM stem, or sim, sim:SEED, sim:SEED:mapping)")
     return read_log(path, topic_map=topic_map, robot_config=robot_config)
