@@ -42,7 +42,7 @@ import numpy as np
 import pymap3d
 
 from fusion.angles import wrap_angle
-from fusion.config import RobotConfig, Transform2D, _as_mapping, _check_keys, build_flat_dataclass
+from fusion.config import RobotConfig, Transform2D, as_mapping, build_flat_dataclass, check_keys
 from fusion.errors import ConfigError, LogError
 from fusion.measurements import GnssModel
 from fusion.model import DiffDriveModel, RobotGeometry
@@ -167,16 +167,16 @@ class SimConfig:
 
     @classmethod
     def from_mapping(cls, data: Any, where: str = "sim config") -> SimConfig:
-        data = _as_mapping(data, where)
+        data = as_mapping(data, where)
         allowed = set(cls._SECTIONS) | {"frames"}
-        _check_keys(data, allowed, allowed, where)
+        check_keys(data, allowed, allowed, where)
         sections = {}
         for key, section_cls in cls._SECTIONS.items():
             obj = build_flat_dataclass(section_cls, data[key], f"{where}: {key}")
             _check_ranges(obj, f"{where}: {key}")
             sections[key] = obj
-        frames = _as_mapping(data["frames"], f"{where}: frames")
-        _check_keys(frames, {"T_map_enu", "datum"}, {"T_map_enu", "datum"}, f"{where}: frames")
+        frames = as_mapping(data["frames"], f"{where}: frames")
+        check_keys(frames, {"T_map_enu", "datum"}, {"T_map_enu", "datum"}, f"{where}: frames")
         T = build_flat_dataclass(Transform2D, frames["T_map_enu"], f"{where}: frames.T_map_enu")
         datum = build_flat_dataclass(Datum, frames["datum"], f"{where}: frames.datum")
         if not -90.0 <= datum.lat_deg <= 90.0:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from fusion.config import RobotConfig, _as_bool, _as_float, _as_mapping, _check_keys
+from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
 
 from .log import CalibrationTruth, Log, SourceSeries, Trajectory
@@ -182,45 +182,45 @@ class NavSatFixOptions:
 
 
 def _parse_no_options(data: Mapping[str, Any], where: str) -> NoOptions:
-    _check_keys(data, set(), set(), where)
+    check_keys(data, set(), set(), where)
     return NoOptions()
 
 
 def _parse_joint_state(data: Mapping[str, Any], where: str) -> JointStateOptions:
-    _check_keys(data, {"right_joint", "left_joint"}, {"right_joint", "left_joint"}, where)
+    check_keys(data, {"right_joint", "left_joint"}, {"right_joint", "left_joint"}, where)
     return JointStateOptions(_as_str(data["right_joint"], f"{where}.right_joint"),
                              _as_str(data["left_joint"], f"{where}.left_joint"))
 
 
 def _parse_imu(data: Mapping[str, Any], where: str) -> ImuOptions:
-    _check_keys(data, {"mounting", "use_covariance"}, set(), where)
+    check_keys(data, {"mounting", "use_covariance"}, set(), where)
     rpy = (0.0, 0.0, 0.0)
     if "mounting" in data:
-        m = _as_mapping(data["mounting"], f"{where}.mounting")
-        _check_keys(m, {"roll_rad", "pitch_rad", "yaw_rad"}, set(), f"{where}.mounting")
-        rpy = tuple(_as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        m = as_mapping(data["mounting"], f"{where}.mounting")
+        check_keys(m, {"roll_rad", "pitch_rad", "yaw_rad"}, set(), f"{where}.mounting")
+        rpy = tuple(as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
         for k, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), rpy):
             if not math.isfinite(v):
                 raise ConfigError(f"{where}.mounting.{k} must be finite, got {v!r}")
-    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else False
+    use_cov = as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else False
     return ImuOptions(rpy, use_cov)
 
 
 def _parse_navsatfix(data: Mapping[str, Any], where: str) -> NavSatFixOptions:
-    _check_keys(data, {"datum", "use_covariance", "min_status"}, set(), where)
+    check_keys(data, {"datum", "use_covariance", "min_status"}, set(), where)
     datum = None
     if "datum" in data and data["datum"] is not None:
-        d = _as_mapping(data["datum"], f"{where}.datum")
-        _check_keys(d, {"lat_deg", "lon_deg", "alt_m"}, {"lat_deg", "lon_deg"}, f"{where}.datum")
-        lat = _as_float(d["lat_deg"], f"{where}.datum.lat_deg")
-        lon = _as_float(d["lon_deg"], f"{where}.datum.lon_deg")
-        alt = _as_float(d.get("alt_m", 0.0), f"{where}.datum.alt_m")
+        d = as_mapping(data["datum"], f"{where}.datum")
+        check_keys(d, {"lat_deg", "lon_deg", "alt_m"}, {"lat_deg", "lon_deg"}, f"{where}.datum")
+        lat = as_float(d["lat_deg"], f"{where}.datum.lat_deg")
+        lon = as_float(d["lon_deg"], f"{where}.datum.lon_deg")
+        alt = as_float(d.get("alt_m", 0.0), f"{where}.datum.alt_m")
         if not -90.0 <= lat <= 90.0:
             raise ConfigError(f"{where}.datum.lat_deg must lie in [-90, 90], got {lat!r}")
         if not -180.0 <= lon <= 360.0:
             raise ConfigError(f"{where}.datum.lon_deg must lie in [-180, 360], got {lon!r}")
         datum = Datum(lat, lon, alt)
-    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else True
+    use_cov = as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else True
     min_status = _as_int(data["min_status"], f"{where}.min_status") if "min_status" in data else STATUS_FIX
     if not STATUS_NO_FIX <= min_status <= STATUS_GBAS_FIX:
         raise ConfigError(f"{where}.min_status must lie in [-1, 2], got {min_status!r}")
@@ -430,19 +430,19 @@ class OdometryOptions:
 
 
 def _parse_pose_covariance(data: Mapping[str, Any], where: str) -> PoseCovarianceOptions:
-    _check_keys(data, {"use_covariance"}, set(), where)
-    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else True
+    check_keys(data, {"use_covariance"}, set(), where)
+    use_cov = as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else True
     return PoseCovarianceOptions(use_cov)
 
 
 def _parse_odometry(data: Mapping[str, Any], where: str) -> OdometryOptions:
-    _check_keys(data, {"track_width_m", "use_covariance"}, set(), where)
+    check_keys(data, {"track_width_m", "use_covariance"}, set(), where)
     track = None
     if data.get("track_width_m") is not None:
-        track = _as_float(data["track_width_m"], f"{where}.track_width_m")
+        track = as_float(data["track_width_m"], f"{where}.track_width_m")
         if not (math.isfinite(track) and track > 0):
             raise ConfigError(f"{where}.track_width_m must be a positive number of metres, got {track!r}")
-    use_cov = _as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else False
+    use_cov = as_bool(data["use_covariance"], f"{where}.use_covariance") if "use_covariance" in data else False
     return OdometryOptions(track, use_cov)
 
 
@@ -611,19 +611,19 @@ class TopicMap:
 
     @classmethod
     def from_mapping(cls, data: Any, where: str = "topic map") -> TopicMap:
-        data = _as_mapping(data, where)
-        _check_keys(data, {"sources", "stamp"}, {"sources"}, where)
+        data = as_mapping(data, where)
+        check_keys(data, {"sources", "stamp"}, {"sources"}, where)
         stamp = data.get("stamp", "header")
         if stamp not in STAMP_MODES:
             raise ConfigError(f"{where}: stamp must be one of {', '.join(STAMP_MODES)}, got {stamp!r}")
-        sources_map = _as_mapping(data["sources"], f"{where}: sources")
+        sources_map = as_mapping(data["sources"], f"{where}: sources")
         if not sources_map:
             raise ConfigError(f"{where}: sources must name at least one source")
         sources: dict[str, SourceSpec] = {}
         topics: dict[str, str] = {}
         for name, spec in sources_map.items():
             w = f"{where}: sources.{name}"
-            spec = _as_mapping(spec, w)
+            spec = as_mapping(spec, w)
             missing = sorted({"topic", "type"} - set(spec))
             if missing:
                 raise ConfigError(f"{w}: missing required key(s) {', '.join(missing)}")

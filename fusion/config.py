@@ -26,25 +26,25 @@ def _where(where: str, key: str) -> str:
     return f"{where}: {key}" if where else key
 
 
-def _as_float(value: Any, where: str) -> float:
+def as_float(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where} must be a number, got {type(value).__name__} {value!r}")
     return float(value)
 
 
-def _as_bool(value: Any, where: str) -> bool:
+def as_bool(value: Any, where: str) -> bool:
     if not isinstance(value, bool):
         raise ConfigError(f"{where} must be true or false, got {value!r}")
     return value
 
 
-def _as_mapping(value: Any, where: str) -> Mapping[str, Any]:
+def as_mapping(value: Any, where: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise ConfigError(f"{where} must be a mapping, got {type(value).__name__}")
     return value
 
 
-def _check_keys(data: Mapping[str, Any], allowed: set[str], required: set[str], where: str) -> None:
+def check_keys(data: Mapping[str, Any], allowed: set[str], required: set[str], where: str) -> None:
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; allowed: {', '.join(sorted(allowed))}")
@@ -60,21 +60,21 @@ def build_flat_dataclass(cls: type, data: Any, where: str, extra: Mapping[str, A
     dataclass's own ``__post_init__`` checks ranges, and its ConfigError is
     re-raised with ``where`` in front.
     """
-    data = _as_mapping(data, where)
+    data = as_mapping(data, where)
     names = {f.name: f for f in fields(cls) if f.init}
     extra = dict(extra or {})
     allowed = set(names) - set(extra)
     required = {
         n for n, f in names.items() if n not in extra and f.default is MISSING and f.default_factory is MISSING
     }
-    _check_keys(data, allowed, required, where)
+    check_keys(data, allowed, required, where)
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         default = names[name].default
         if isinstance(default, bool):
-            kwargs[name] = _as_bool(value, f"{where}.{name}")
+            kwargs[name] = as_bool(value, f"{where}.{name}")
         else:
-            kwargs[name] = _as_float(value, f"{where}.{name}")
+            kwargs[name] = as_float(value, f"{where}.{name}")
     kwargs.update(extra)
     try:
         return cls(**kwargs)
@@ -197,8 +197,8 @@ class RobotConfig:
     @classmethod
     def from_mapping(cls, data: Any, where: str = "") -> RobotConfig:
         """Validate and build from a nested mapping (see configs/robots/yape.yaml)."""
-        data = _as_mapping(data, where or "robot config")
-        _check_keys(
+        data = as_mapping(data, where or "robot config")
+        check_keys(
             data,
             {"name", "geometry", "process_noise", "estimator", "sources", "frames"},
             {"name", "geometry", "sources"},
@@ -210,7 +210,7 @@ class RobotConfig:
         geometry = build_flat_dataclass(RobotGeometry, data["geometry"], _where(where, "geometry"))
         process_noise = build_flat_dataclass(ProcessNoise, data.get("process_noise", {}), _where(where, "process_noise"))
         estimator = _estimator_from_mapping(data.get("estimator", {}), _where(where, "estimator"))
-        sources_map = _as_mapping(data["sources"], _where(where, "sources"))
+        sources_map = as_mapping(data["sources"], _where(where, "sources"))
         if not sources_map:
             raise ConfigError(f"{_where(where, 'sources')} must name at least one source")
         sources = {
@@ -219,8 +219,8 @@ class RobotConfig:
         }
         T_work_enu = Transform2D()
         if "frames" in data:
-            frames = _as_mapping(data["frames"], _where(where, "frames"))
-            _check_keys(frames, {"T_work_enu"}, set(), _where(where, "frames"))
+            frames = as_mapping(data["frames"], _where(where, "frames"))
+            check_keys(frames, {"T_work_enu"}, set(), _where(where, "frames"))
             if "T_work_enu" in frames:
                 T_work_enu = build_flat_dataclass(Transform2D, frames["T_work_enu"], _where(where, "frames.T_work_enu"))
         return cls(name, geometry, process_noise, estimator, sources, T_work_enu)
@@ -231,19 +231,19 @@ def _replace(obj, **changes):
 
 
 def _estimator_from_mapping(data: Any, where: str) -> EstimatorSettings:
-    data = _as_mapping(data, where)
-    _check_keys(data, {"rate_hz", "calibration", "initial_sigma"}, set(), where)
+    data = as_mapping(data, where)
+    check_keys(data, {"rate_hz", "calibration", "initial_sigma"}, set(), where)
     kwargs: dict[str, Any] = {}
     if "rate_hz" in data:
-        kwargs["rate_hz"] = _as_float(data["rate_hz"], f"{where}.rate_hz")
+        kwargs["rate_hz"] = as_float(data["rate_hz"], f"{where}.rate_hz")
     if "calibration" in data:
-        kwargs["calibration"] = _as_bool(data["calibration"], f"{where}.calibration")
+        kwargs["calibration"] = as_bool(data["calibration"], f"{where}.calibration")
     if "initial_sigma" in data:
-        sig = _as_mapping(data["initial_sigma"], f"{where}.initial_sigma")
-        _check_keys(sig, set(STATE_NAMES), set(), f"{where}.initial_sigma")
+        sig = as_mapping(data["initial_sigma"], f"{where}.initial_sigma")
+        check_keys(sig, set(STATE_NAMES), set(), f"{where}.initial_sigma")
         values = EstimatorSettings().initial_sigma.copy()
         for key, value in sig.items():
-            v = _as_float(value, f"{where}.initial_sigma.{key}")
+            v = as_float(value, f"{where}.initial_sigma.{key}")
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"{where}.initial_sigma.{key} must be a positive standard deviation, got {v!r}")
             values[STATE_NAMES.index(key)] = v
@@ -255,7 +255,7 @@ def _estimator_from_mapping(data: Any, where: str) -> EstimatorSettings:
 
 
 def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: str) -> SourceConfig:
-    spec = dict(_as_mapping(spec, where))
+    spec = dict(as_mapping(spec, where))
     if "kind" not in spec:
         raise ConfigError(f"{where}: missing required key kind (one of {', '.join(MEASUREMENT_KINDS)})")
     kind = spec.pop("kind")
@@ -263,12 +263,12 @@ def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: s
         raise ConfigError(f"{where}.kind: unknown source kind {kind!r}; known: {', '.join(MEASUREMENT_KINDS)}")
     rate_hz = spec.pop("rate_hz", None)
     if rate_hz is not None:
-        rate_hz = _as_float(rate_hz, f"{where}.rate_hz")
+        rate_hz = as_float(rate_hz, f"{where}.rate_hz")
         if rate_hz <= 0:
             raise ConfigError(f"{where}.rate_hz must be positive, got {rate_hz!r}")
     gate = spec.pop("gate_probability", None)
     if gate is not None:
-        gate = _as_float(gate, f"{where}.gate_probability")
+        gate = as_float(gate, f"{where}.gate_probability")
         if not 0.0 < gate < 1.0:
             raise ConfigError(f"{where}.gate_probability must lie in (0, 1), got {gate!r}")
     cls = MEASUREMENT_KINDS[kind]
