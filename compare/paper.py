@@ -44,6 +44,8 @@ import numpy as np
 from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
+from fusion.model import DiffDriveModel, RobotGeometry
+from fusion.state import STATE_DIM, S
 
 from .log import Log
 from .metrics import coherency_check
@@ -113,8 +115,12 @@ def integrate_odometry(t: np.ndarray, wR: np.ndarray, wL: np.ndarray, RR, RL, tr
     pose from t_k to t_{k+1}. Returns xy (N, 2), yaw (N,).
     """
     t = np.asarray(t, dtype=float)
-    v = 0.5 * (wR * RR + wL * RL)
-    r = (wR * RR - wL * RL) / track_width_m if yaw_rate is None else np.asarray(yaw_rate, dtype=float)
+    states = np.zeros((STATE_DIM, t.size))  # states as columns: the shared model's body_velocity is elementwise
+    states[S.WR], states[S.WL], states[S.RR], states[S.RL] = wR, wL, RR, RL
+    # body_velocity uses the radii of the states and only the track width of the geometry
+    model = DiffDriveModel(RobotGeometry(track_width_m, float(np.mean(RR)), float(np.mean(RL))))
+    v, r_wheels = model.body_velocity(states)
+    r = r_wheels if yaw_rate is None else np.asarray(yaw_rate, dtype=float)
     dt = np.diff(t)
     yaw = start[2] + np.concatenate([[0.0], np.cumsum(r[:-1] * dt)])
     x = start[0] + np.concatenate([[0.0], np.cumsum(v[:-1] * np.cos(yaw[:-1]) * dt)])
