@@ -24,6 +24,7 @@ from fusion.config import Transform2D, build_flat_dataclass
 from fusion.errors import ConfigError
 
 from .config import load_yaml
+from .files import write_text
 
 
 def alignment_mapping(T_work_enu: Transform2D) -> dict:
@@ -49,13 +50,7 @@ def write_alignment_yaml(path: str | Path, T_work_enu: Transform2D, comments: It
     lines = [f"# {c}" if c else "#" for c in comments]
     lines.append(f"# yaw = {math.degrees(T_work_enu.yaw_rad):.6f} deg")
     body = yaml.safe_dump(alignment_mapping(T_work_enu), default_flow_style=False, sort_keys=False)
-    try:
-        if path.parent and not path.parent.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text("\n".join(lines) + "\n" + body)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
+    return write_text(path, "\n".join(lines) + "\n" + body, ConfigError)
 
 
 def read_alignment_yaml(path: str | Path) -> Transform2D:

@@ -27,6 +27,7 @@ import numpy as np
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
+from .files import make_dir
 from .log import Log
 from .topicmap import (
     TopicMap,
@@ -255,10 +256,7 @@ def write_simulated_bags(
 
     _check_format(fmt)
     out_dir = Path(out_dir)
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise LogError(f"{out_dir}: cannot create output folder ({exc.strerror or exc})") from None
+    make_dir(out_dir)
     written = []
     for run in runs:
         sim = simulate(seed, run, sim_config, robot_config)

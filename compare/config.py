@@ -15,6 +15,8 @@ import yaml
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 
+from .files import read_text
+
 _REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
@@ -38,10 +40,7 @@ def builtin_config(*parts: str) -> Path:
 def load_yaml(path: str | Path) -> Any:
     """Parse a YAML file; errors name the file (and line when YAML knows it)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    text = read_text(path, ConfigError)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
 
-from fusion.errors import LogError
 from fusion.state import STATE_NAMES
 
+from .files import make_dir, write_text
 from .log import Trajectory
 from .runner import RunResult
 from .tum import write_tum
@@ -25,17 +26,14 @@ def write_estimate_csv(path: str | Path, run: RunResult) -> Path:
     header = ["t", *STATE_NAMES, *(f"var_{n}" for n in STATE_NAMES)]
     variances = np.diagonal(run.P, axis1=1, axis2=2)
     table = np.column_stack([run.t, run.x, variances])
-    try:
-        np.savetxt(path, table, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
-    except OSError as exc:
-        raise LogError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
+    text = io.StringIO()
+    np.savetxt(text, table, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+    return write_text(path, text.getvalue())
 
 
 def write_run_outputs(out_dir: str | Path, run: RunResult, stem: str | None = None) -> dict[str, Path]:
     """Write ``<stem>.tum`` and ``<stem>.csv`` into out_dir (created); returns the paths."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = make_dir(out_dir)
     stem = stem or run.estimator
     paths = {"tum": write_tum(out_dir / f"{stem}.tum", estimate_trajectory(run)),
              "csv": write_estimate_csv(out_dir / f"{stem}.csv", run)}

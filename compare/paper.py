@@ -47,6 +47,7 @@ from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel, RobotGeometry
 from fusion.state import STATE_DIM, S
 
+from .files import make_dir
 from .log import Log
 from .metrics import coherency_check
 from .pipeline import (
@@ -273,10 +274,7 @@ def run_paper(out_dir: str | Path, seeds: Sequence[int] = (0,), estimators: Sequ
     t_start = time.perf_counter()
     robot = robot_config or load_robot_config()
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise LogError(f"{out}: cannot create output folder ({exc.strerror or exc})") from None
+    make_dir(out)
     specs = paper_groups(seeds, estimators, quick, robot)
     workers = default_workers() if workers is None else workers
     groups = run_groups(specs, robot, None, workers=workers, progress=progress)

@@ -21,6 +21,7 @@ from typing import Any
 
 from fusion.errors import LogError
 
+from .files import make_dir
 from .pipeline import CaseResult, Comparison, GroupResult, results_document, write_resolved_config
 
 logger = logging.getLogger(__name__)
@@ -190,10 +191,7 @@ class WrittenReport:
 def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool = True) -> WrittenReport:
     """Write results.json, report.md, figures/*.png and config/ of a comparison into out_dir."""
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise LogError(f"{out}: cannot create output folder ({exc.strerror or exc})") from None
+    make_dir(out)
     config = write_resolved_config(out / "config", comparison.robot_config, comparison.topic_map,
                                    [g.scenario for g in comparison.groups],
                                    {k: comparison.metadata.get(k) for k in

@@ -39,6 +39,7 @@ import numpy as np
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
+from .files import read_text
 from .log import Log, SourceSeries, Trajectory
 
 logger = logging.getLogger(__name__)
@@ -72,12 +73,7 @@ def read_table(path: str | Path, columns: int, names: tuple[str, ...]) -> np.nda
     a LogError naming the file, the line and the field.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError:
-        raise LogError(f"{path}: not a text file") from None
+    text = read_text(path)
     rows = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         stripped = line.strip()

@@ -17,6 +17,7 @@ import numpy as np
 
 from fusion.errors import LogError
 
+from .files import read_text, write_text
 from .log import CalibrationTruth, Trajectory
 from .topicmap import quaternion_from_yaw, yaw_from_quaternion
 
@@ -30,11 +31,7 @@ def write_tum(path: str | Path, trajectory: Trajectory) -> Path:
     lines = ["# t x y z qx qy qz qw"]
     for t, (x, y), (qx, qy, qz, qw) in zip(trajectory.t, trajectory.xy, q):
         lines.append(f"{float(t)!r} {x:.9f} {y:.9f} 0.0 {qx:.12f} {qy:.12f} {qz:.12f} {qw:.12f}")
-    try:
-        path.write_text("\n".join(lines) + "\n")
-    except OSError as exc:
-        raise LogError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
+    return write_text(path, "\n".join(lines) + "\n")
 
 
 def read_tum(path: str | Path) -> Trajectory:
@@ -53,19 +50,12 @@ def write_calibration_csv(path: str | Path, calibration: CalibrationTruth) -> Pa
     lines = [",".join(CALIBRATION_COLUMNS)]
     for t, rr, rl, b in zip(calibration.t, calibration.RR, calibration.RL, calibration.b):
         lines.append(f"{float(t)!r},{rr:.15g},{rl:.15g},{b:.15g}")
-    try:
-        path.write_text("\n".join(lines) + "\n")
-    except OSError as exc:
-        raise LogError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    return path
+    return write_text(path, "\n".join(lines) + "\n")
 
 
 def read_calibration_csv(path: str | Path) -> CalibrationTruth:
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    text = read_text(path)
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines or tuple(c.strip() for c in lines[0].split(",")) != CALIBRATION_COLUMNS:
         raise LogError(f"{path}: expected a header line {','.join(CALIBRATION_COLUMNS)}")
@@ -79,10 +69,7 @@ def read_calibration_csv(path: str | Path) -> CalibrationTruth:
 
 
 def _read_table(path: Path, ncols: int, what: str) -> np.ndarray:
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    text = read_text(path)
     rows = []
     for lineno, line in enumerate(text.splitlines(), 1):
         line = line.strip()
