@@ -25,7 +25,7 @@ from fusion.config import RobotConfig
 from fusion.errors import EstimatorError
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.state import CALIBRATION, S
-from fusion.types import Estimate, Measurement
+from fusion.types import Estimate, Measurement, tick_interval
 
 
 class DeadReckoning:
@@ -52,12 +52,9 @@ class DeadReckoning:
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         t = float(t)
-        if self.t is not None:
-            Ts = t - self.t
-            if Ts < 0:
-                raise EstimatorError(f"dead-reckoning: tick time went backwards ({t:.6f} after {self.t:.6f})")
-            if Ts > 0 and self.initialized:
-                self._predict(Ts)
+        Ts = tick_interval("dead-reckoning", self.t, t)
+        if Ts > 0 and self.initialized:
+            self._predict(Ts)
         self.t = t
         for m in measurements:
             if m.source not in self._kinds:

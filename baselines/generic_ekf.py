@@ -52,7 +52,7 @@ from fusion.config import RobotConfig
 from fusion.errors import EstimatorError
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
-from fusion.types import Estimate, Measurement
+from fusion.types import Estimate, Measurement, tick_interval
 
 GX, GY, GYAW, GVX, GVY, GR = range(6)
 GENERIC_DIM = 6
@@ -113,12 +113,9 @@ class GenericEkf:
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         t = float(t)
-        if self.t is not None:
-            dt = t - self.t
-            if dt < 0:
-                raise EstimatorError(f"generic-ekf: tick time went backwards ({t:.6f} after {self.t:.6f})")
-            if dt > 0:
-                self._predict(dt)
+        dt = tick_interval("generic-ekf", self.t, t)
+        if dt > 0:
+            self._predict(dt)
         self.t = t
         for m in measurements:
             if m.source not in self._models:

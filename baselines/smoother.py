@@ -93,7 +93,7 @@ from fusion.initialization import PoseInitializer, prior_state
 from fusion.measurements import MeasurementModel
 from fusion.model import DiffDriveModel
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
-from fusion.types import Estimate, Measurement
+from fusion.types import Estimate, Measurement, tick_interval
 
 from .gtsam_graph import FactorSpec, FixedLagGraph
 
@@ -362,8 +362,7 @@ class FixedLagSmoother:
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         """Advance to tick time t [s] with the measurements since the last tick; the causal estimate."""
         t = float(t)
-        if self._t_last is not None and t < self._t_last:
-            raise EstimatorError(f"{self.name}: tick time went backwards ({t:.6f} after {self._t_last:.6f})")
+        tick_interval(self.name, self._t_last, t)
         self._t_last = t
         usable = self._usable(measurements)
         if self._graph is None:

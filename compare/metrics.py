@@ -108,11 +108,6 @@ class ErrorStats:
         return {k: (v if k == "count" else _num(v)) for k, v in asdict(self).items()}
 
 
-def error_stats(errors: Any) -> ErrorStats:
-    """``ErrorStats.from_errors``."""
-    return ErrorStats.from_errors(errors)
-
-
 # --------------------------------------------------------------------------- inputs
 
 

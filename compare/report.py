@@ -22,7 +22,7 @@ from typing import Any
 from fusion.errors import LogError
 
 from .files import make_dir
-from .pipeline import CaseResult, Comparison, GroupResult, results_document, write_resolved_config
+from .pipeline import CaseResult, Comparison, results_document, write_resolved_config
 
 logger = logging.getLogger(__name__)
 
@@ -205,7 +205,3 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
     report = out / "report.md"
     report.write_text(comparison_markdown(comparison, figs, out))
     return WrittenReport(results, report, figs, config)
-
-
-def group_by(groups: Sequence[GroupResult], experiment: str) -> list[GroupResult]:
-    return [g for g in groups if g.experiment == experiment]

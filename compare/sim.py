@@ -45,7 +45,6 @@ from fusion.angles import wrap_angle
 from fusion.config import RobotConfig, Transform2D, as_mapping, build_flat_dataclass, check_keys
 from fusion.errors import ConfigError, LogError
 from fusion.measurements import GnssModel
-from fusion.model import DiffDriveModel, RobotGeometry
 from fusion.state import STATE_DIM, S
 
 from .log import CalibrationTruth, Log, Trajectory
@@ -627,14 +626,6 @@ def _simulate(seed: int, run: str, cfg: SimConfig, robot: RobotConfig, duration_
         name=run_name(seed, run), seed=seed, run=run, truth_ns=_readonly(grid_ns[keep]), truth=_readonly(truth),
         topics=topics, T_map_enu=cfg.T_map_enu, datum=cfg.datum, true_radius_right_m=RR, true_radius_left_m=RL,
         gnss_degraded_from_ns=int(epoch_ns + round(t_deg * 1e9)) if degraded_s > 0 else None, config=cfg)
-
-
-def true_model(sim: SimRun, robot: RobotConfig | None = None) -> DiffDriveModel:
-    """The DiffDriveModel with the run's true radii (for checks against the truth)."""
-    robot = robot or _default_robot()
-    g = robot.geometry
-    return DiffDriveModel(RobotGeometry(g.track_width_m, sim.true_radius_right_m, sim.true_radius_left_m,
-                                        float(sim.truth[0, S.B])), robot.process_noise)
 
 
 def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None = None,

@@ -67,7 +67,7 @@ from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
 from .state import CALIBRATION, STATE_DIM, WHEEL_SPEEDS, S
-from .types import Estimate, Innovation, Measurement
+from .types import Estimate, Innovation, Measurement, tick_interval
 
 logger = logging.getLogger(__name__)
 
@@ -191,12 +191,9 @@ class Ekf:
         if self._kernels is not None:
             self.x = self.x.copy()  # the state arrays are replaced, never changed under a caller's feet
             self.P = self.P.copy()
-        if self.t is not None:
-            Ts = t - self.t
-            if Ts < 0:
-                raise EstimatorError(f"ekf: tick time went backwards ({t:.6f} after {self.t:.6f})")
-            if Ts > 0:
-                self._predict(Ts)
+        Ts = tick_interval("ekf", self.t, t)
+        if Ts > 0:
+            self._predict(Ts)
         self.t = t
         usable = self._usable(measurements)
         if not self.initialized:

@@ -36,11 +36,3 @@ POSE = np.array([S.X, S.Y, S.PSI])
 WHEEL_SPEEDS = np.array([S.WR, S.WL])
 # The model-uncertainty states of the paper: both wheel radii and the gyro bias.
 CALIBRATION = np.array([S.RR, S.RL, S.B])
-
-
-def state_index(name: str) -> int:
-    """Index of a state given its name as in STATE_NAMES (e.g. ``"psi"``)."""
-    try:
-        return STATE_NAMES.index(name)
-    except ValueError:
-        raise KeyError(f"unknown state {name!r}; states are {', '.join(STATE_NAMES)}") from None

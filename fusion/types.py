@@ -15,6 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .errors import EstimatorError
 from .state import STATE_DIM
 
 
@@ -74,3 +75,13 @@ class Estimator(Protocol):
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         """Advance to tick time t [s] and fuse the measurements that arrived since the last tick."""
+
+
+def tick_interval(estimator: str, t_previous: float | None, t: float) -> float:
+    """Seconds since the previous tick (0 on the first); EstimatorError when time goes backwards."""
+    if t_previous is None:
+        return 0.0
+    Ts = t - t_previous
+    if Ts < 0:
+        raise EstimatorError(f"{estimator}: tick time went backwards ({t:.6f} after {t_previous:.6f})")
+    return Ts

@@ -16,7 +16,7 @@ from compare.estimators import ESTIMATOR_NAMES, make_estimator
 from compare.logio import open_log
 from compare.pipeline import crop_log
 from compare.runner import run_estimator, tick_schedule
-from fusion import Estimate, Estimator
+from fusion import Estimate, Estimator, EstimatorError
 
 CONFIG = load_robot_config()
 DURATION_S = 40.0
@@ -112,3 +112,13 @@ def test_every_estimator_receives_the_identical_tick_sequence(runs, ticks):
     assert sum(len(ms) for _, ms in reference) == sum(len(t.measurements) for t in ticks)
     for name, seen in sequences.items():
         assert seen == reference, name
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_time_going_backwards_is_a_clear_error(name, ticks):
+    estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
+    estimator.reset()
+    for tick in ticks[:3]:
+        estimator.step(tick.t, tick.measurements)
+    with pytest.raises(EstimatorError, match="backwards"):
+        estimator.step(ticks[0].t, ())
