@@ -154,8 +154,7 @@ class GenericEkf:
         elif model.kind == "gyro":
             self._update(z[:1], [GR], R_meas[:1, :1], ())
         elif model.kind == "gnss":
-            a = self.s[GYAW] + model.lever_arm_alpha_rad
-            p = z - model.lever_arm_d_m * np.array([math.cos(a), math.sin(a)])  # navsat_transform's offset removal
+            p = z - model.antenna_offset(self.s[GYAW])  # navsat_transform's offset removal
             self._update(p, [GX, GY], R_meas, ())
         elif model.kind == "pose":
             self._update(z, [GX, GY, GYAW], R_meas, (2,))

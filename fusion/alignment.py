@@ -39,6 +39,7 @@ import numpy as np
 from .angles import unwrap_angle, wrap_angle
 from .config import Transform2D
 from .errors import LogError
+from .measurements import lever_arm_offset
 
 __all__ = [
     "AlignmentResult",
@@ -498,9 +499,7 @@ def apply_lever_arm(xy: np.ndarray, yaw_rad: np.ndarray, d_m: float, alpha_rad: 
     xy: (N, 2) [m]; yaw_rad: (N,) [rad]; d_m [m], alpha_rad [rad] the
     antenna's offset in the body frame. Returns (N, 2).
     """
-    xy = np.asarray(xy, dtype=float)
-    a = np.asarray(yaw_rad, dtype=float) + alpha_rad
-    return xy + d_m * np.column_stack([np.cos(a), np.sin(a)])
+    return np.asarray(xy, dtype=float) + lever_arm_offset(yaw_rad, d_m, alpha_rad)
 
 
 @dataclass(frozen=True)

@@ -133,8 +133,7 @@ class PoseInitializer:
         sigma_p2 = float(np.max(np.linalg.eigvalsh(R)))
         # heading from two noisy fixes, plus an allowance for curvature over the baseline
         sigma_yaw = math.hypot(math.sqrt(2 * sigma_p2) / length, 0.1)
-        a = heading + model.lever_arm_alpha_rad
-        xy = p - model.lever_arm_d_m * np.array([math.cos(a), math.sin(a)])
+        xy = p - model.antenna_offset(heading)
         P = np.zeros((3, 3))
         P[:2, :2] = R + np.eye(2) * (model.lever_arm_d_m * sigma_yaw) ** 2
         P[2, 2] = sigma_yaw**2

@@ -146,6 +146,10 @@ class GnssModel(MeasurementModel):
     def kernel_params(self) -> tuple[float, float]:
         return float(self.lever_arm_d_m), float(self.lever_arm_alpha_rad)
 
+    def antenna_offset(self, yaw_rad) -> np.ndarray:
+        """Antenna minus reference point in the working frame at yaw(s) yaw_rad: (2,) or (N, 2) [m]."""
+        return lever_arm_offset(yaw_rad, self.lever_arm_d_m, self.lever_arm_alpha_rad)
+
     @property
     def R(self) -> np.ndarray:
         return np.eye(2) * self.sigma_m**2
@@ -170,6 +174,12 @@ class PoseModel(MeasurementModel):
     @property
     def R(self) -> np.ndarray:
         return np.diag([self.sigma_xy_m**2, self.sigma_xy_m**2, self.sigma_yaw_rad**2])
+
+
+def lever_arm_offset(yaw_rad, d_m: float, alpha_rad: float) -> np.ndarray:
+    """d [cos(yaw + alpha), sin(yaw + alpha)] (paper eq. 6): (2,) for a scalar yaw, (N, 2) for (N,) yaws."""
+    a = np.asarray(yaw_rad, dtype=float) + alpha_rad
+    return d_m * np.stack([np.cos(a), np.sin(a)], axis=-1)
 
 
 MEASUREMENT_KINDS: dict[str, type[MeasurementModel]] = {

@@ -112,3 +112,12 @@ def test_body_velocity_round_trip():
     x[[S.WR, S.WL, S.RR, S.RL]] = [w_r, w_l, GEOMETRY.wheel_radius_right_m, GEOMETRY.wheel_radius_left_m]
     v, r = MODEL.body_velocity(x)
     assert v == pytest.approx(0.6) and r == pytest.approx(0.3)
+
+
+def test_antenna_offset_is_the_gnss_model_minus_the_reference_point():
+    model = GnssModel(lever_arm_d_m=0.3, lever_arm_alpha_rad=0.4)
+    xs = random_states(50, seed=5)
+    offsets = model.antenna_offset(xs[:, S.PSI])
+    assert offsets.shape == (50, 2)
+    for x, offset in zip(xs, offsets, strict=True):
+        np.testing.assert_allclose(offset, model.h(x) - x[[S.X, S.Y]], rtol=0, atol=1e-12)
