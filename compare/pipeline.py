@@ -519,21 +519,21 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
 
 def topic_map_mapping(topic_map: TopicMap) -> dict[str, Any]:
     """The resolved topic map in the configs/sources/*.yaml layout."""
-    from .topicmap import ImuOptions, JointStateOptions, NavSatFixOptions
+    from .topicmap import ImuOptions, NavSatFixOptions
 
     sources = {}
     for name, spec in topic_map.sources.items():
         d: dict[str, Any] = {"topic": spec.topic, "type": spec.msgtype, "stamp": spec.stamp}
         o = spec.options
-        if isinstance(o, JointStateOptions):
-            d.update(right_joint=o.right_joint, left_joint=o.left_joint)
-        elif isinstance(o, ImuOptions):
+        if isinstance(o, ImuOptions):
             d["mounting"] = dict(zip(("roll_rad", "pitch_rad", "yaw_rad"), o.mounting_rpy_rad))
             d["use_covariance"] = o.use_covariance
         elif isinstance(o, NavSatFixOptions):
             if o.datum is not None:
                 d["datum"] = dataclasses.asdict(o.datum)
             d.update(use_covariance=o.use_covariance, min_status=o.min_status)
+        else:  # flat options (JointState, PoseWithCovarianceStamped, Odometry): the YAML keys are the field names
+            d.update({f.name: getattr(o, f.name) for f in dataclasses.fields(o) if getattr(o, f.name) is not None})
         sources[name] = d
     return _plain({"sources": sources, "stamp": topic_map.stamp})
 

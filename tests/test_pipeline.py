@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+from collections.abc import Mapping
 
+import numpy as np
 import pytest
 import yaml
 
-from compare.config import load_robot_config
+from compare.config import builtin_config, load_robot_config
 from compare.logio import open_log
 from compare.pipeline import (
     GroupSpec,
@@ -17,12 +20,12 @@ from compare.pipeline import (
     crop_log,
     resolve_scenario,
     results_document,
-    robot_config_mapping,
     run_groups,
-    scenario_mapping,
+    write_resolved_config,
 )
-from compare.scenarios import Scenario
-from fusion.config import RobotConfig
+from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
+from compare.topicmap import CONVERTERS, TopicMap, load_topic_map
+from fusion.config import EstimatorSettings, RobotConfig, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 
 SHORT_S = 60.0
@@ -93,14 +96,131 @@ def test_parallel_results_equal_sequential(short_log):
         assert a.cases[0].metrics["position_rmse_m"] == b.cases[0].metrics["position_rmse_m"]
 
 
-def test_resolved_config_round_trips(tmp_path):
-    robot = load_robot_config()
-    again = RobotConfig.from_mapping(yaml.safe_load(yaml.safe_dump(robot_config_mapping(robot))), "resolved")
-    assert again.geometry == robot.geometry and again.T_work_enu == robot.T_work_enu
-    assert set(again.sources) == set(robot.sources)
-    scen = resolve_scenario("e3_total_outage")
-    back = Scenario.from_mapping(yaml.safe_load(yaml.safe_dump(scenario_mapping(scen))))
-    assert back.operations == scen.operations and back.name == scen.name
+def assert_same(loaded, expected, where="config"):
+    """Every field of two (nested) config objects is equal: dataclasses field by field (fields with
+    compare=False excepted), mappings key by key, arrays and sequences element by element."""
+    if dataclasses.is_dataclass(expected):
+        assert type(loaded) is type(expected), f"{where}: {type(loaded).__name__} != {type(expected).__name__}"
+        for f in dataclasses.fields(expected):
+            if f.compare:
+                assert_same(getattr(loaded, f.name), getattr(expected, f.name), f"{where}.{f.name}")
+    elif isinstance(expected, Mapping):
+        assert isinstance(loaded, Mapping) and list(loaded) == list(expected), f"{where}: keys {list(loaded)}"
+        for key in expected:
+            assert_same(loaded[key], expected[key], f"{where}.{key}")
+    elif isinstance(expected, np.ndarray | list | tuple):
+        assert len(loaded) == len(expected), f"{where}: length {len(loaded)} != {len(expected)}"
+        for i, (a, b) in enumerate(zip(loaded, expected)):
+            assert_same(a, b, f"{where}[{i}]")
+    else:
+        assert type(loaded) is type(expected) or {type(loaded), type(expected)} <= {int, float, np.float64}, \
+            f"{where}: {loaded!r} ({type(loaded).__name__}) != {expected!r} ({type(expected).__name__})"
+        assert loaded == expected, f"{where}: {loaded!r} != {expected!r}"
+
+
+def _changed(value, where):
+    """A valid value that differs from ``value`` (so a field the writer drops cannot round-trip by its default)."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, float):
+        return 0.9 * value + 0.001 if value > 0 else value - 0.25 if value < 0 else 0.25
+    if isinstance(value, int):
+        return value + 1
+    if isinstance(value, str):
+        return value + "_changed"
+    raise AssertionError(f"{where}: no variant for {value!r}")
+
+
+def changed_dataclass(obj, where, keep=()):
+    values = {f.name: _changed(getattr(obj, f.name), f"{where}.{f.name}")
+              for f in dataclasses.fields(obj) if f.init and f.name not in keep}
+    return dataclasses.replace(obj, **values)
+
+
+def changed_robot(robot: RobotConfig) -> RobotConfig:
+    """The robot with every field changed: geometry, noise, estimator settings, every source's model,
+    rate and gate, and the frame transform."""
+    geometry = changed_dataclass(robot.geometry, "geometry")
+    sources = {}
+    for name, src in robot.sources.items():
+        model = changed_dataclass(src.model, name, keep=("track_width_m",))
+        if hasattr(model, "track_width_m"):  # the gyro's track is the geometry's (not a key of its own)
+            model = dataclasses.replace(model, track_width_m=geometry.track_width_m)
+        sources[name] = SourceConfig(name, model, rate_hz=7.5 if src.rate_hz is None else src.rate_hz + 1.0,
+                                     gate_probability=0.95 if src.gate_probability is None
+                                     else 0.5 * src.gate_probability)
+    estimator = EstimatorSettings(rate_hz=robot.estimator.rate_hz + 15.0, calibration=not robot.estimator.calibration,
+                                  initial_sigma=robot.estimator.initial_sigma * 0.5)
+    return RobotConfig(robot.name + "_changed", geometry, changed_dataclass(robot.process_noise, "process_noise"),
+                       estimator, sources, Transform2D(12.5, -3.25, 0.75))
+
+
+#: one source per converter, each option away from its default
+EVERY_CONVERTER = {"stamp": "receive", "sources": {
+    "encoders": {"topic": "/joints", "type": "sensor_msgs/msg/JointState", "right_joint": "r", "left_joint": "l"},
+    "gyro": {"topic": "/imu", "type": "sensor_msgs/msg/Imu", "use_covariance": True, "stamp": "header",
+             "mounting": {"roll_rad": 0.1, "pitch_rad": -0.2, "yaw_rad": 1.5}},
+    "gnss": {"topic": "/fix", "type": "sensor_msgs/msg/NavSatFix", "use_covariance": False, "min_status": 1,
+             "datum": {"lat_deg": 45.5, "lon_deg": 9.25, "alt_m": 120.5}},
+    "map_pose": {"topic": "/pose", "type": "geometry_msgs/msg/PoseStamped"},
+    "amcl_pose": {"topic": "/amcl", "type": "geometry_msgs/msg/PoseWithCovarianceStamped", "use_covariance": False},
+    "odom": {"topic": "/odom", "type": "nav_msgs/msg/Odometry", "track_width_m": 0.75, "use_covariance": True},
+}}
+
+
+def test_every_converter_of_the_topic_map_is_exercised():
+    tmap = TopicMap.from_mapping(EVERY_CONVERTER)
+    assert {s.msgtype for s in tmap.sources.values()} == set(CONVERTERS)
+
+
+@pytest.mark.parametrize("robot_file, topic_map", [
+    ("yape.yaml", builtin_config("sources", "yape.yaml")),
+    ("husky.yaml", builtin_config("sources", "husky.yaml")),
+    ("mrclam.yaml", EVERY_CONVERTER),
+    ("yape.yaml", None),
+])
+@pytest.mark.parametrize("variant", ["as configured", "every field changed"])
+def test_resolved_config_round_trips(tmp_path, robot_file, topic_map, variant):
+    """What write_resolved_config writes loads back to the very same robot config, topic map and scenarios."""
+    robot = load_robot_config(builtin_config("robots", robot_file))
+    if variant != "as configured":
+        robot = changed_robot(robot)
+    tmap = None
+    if isinstance(topic_map, dict):
+        tmap = TopicMap.from_mapping(topic_map)
+    elif topic_map is not None:
+        tmap = load_topic_map(topic_map)
+    scenarios = [builtin_scenario(name) for name in builtin_scenario_names()]
+    if variant != "as configured":
+        scenarios = [dataclasses.replace(s, name=f"{s.name}_changed", seed=s.seed + 7, description=s.description + "!",
+                                         experiment="E2" if s.experiment != "E2" else None) for s in scenarios]
+    extra = {"seeds": [0, 3], "quick": True, "radius_errors": [-0.01, 0.005]}
+    written = write_resolved_config(tmp_path, robot, tmap, scenarios + scenarios[:1], extra)
+
+    assert_same(load_robot_config(tmp_path / "robot.yaml"), robot, "robot")
+    if tmap is None:
+        assert not (tmp_path / "topic_map.yaml").exists()
+    else:
+        again = load_topic_map(tmp_path / "topic_map.yaml")
+        assert again.path == str(tmp_path / "topic_map.yaml")  # the only field that may differ: where it was read
+        assert_same(dataclasses.replace(again, path=tmap.path), tmap, "topic_map")
+    files = sorted((tmp_path / "scenarios").glob("*.yaml"))
+    assert [p.stem for p in files] == sorted(s.name for s in scenarios)
+    for s in scenarios:
+        assert_same(load_scenario(tmp_path / "scenarios" / f"{s.name}.yaml"), s, f"scenario {s.name}")
+    assert yaml.safe_load((tmp_path / "run.yaml").read_text()) == extra
+    assert sorted(written) == sorted([tmp_path / "robot.yaml", tmp_path / "run.yaml", *files]
+                                     + ([tmp_path / "topic_map.yaml"] if tmap is not None else []))
+
+
+def test_round_trip_check_sees_a_dropped_field(tmp_path):
+    """The comparison above fails when the writer loses a field (here: a gate the loader defaults to None)."""
+    robot = changed_robot(load_robot_config())
+    write_resolved_config(tmp_path, robot, None, [])
+    data = yaml.safe_load((tmp_path / "robot.yaml").read_text())
+    del data["sources"]["gnss"]["gate_probability"]
+    with pytest.raises(AssertionError, match=r"robot\.sources\.gnss\.gate_probability"):
+        assert_same(RobotConfig.from_mapping(data, "edited"), robot, "robot")
 
 
 def test_bad_inputs_raise():
