@@ -1,9 +1,19 @@
 """The ``locbench`` command: thin wrappers over library functions.
 
 Each subcommand lives in ``compare/commands/<name>.py`` with
-``add_parser(subparsers)`` registering it and setting ``func(args) -> int``.
-Only this layer prints and chooses exit codes; library errors
-(``LocbenchError``) become one-line messages and exit code 2.
+``add_parser(subparsers)`` registering it and setting ``func(args) -> int``;
+every name in ``COMMANDS`` must import (a broken command module is an error,
+never a silently missing subcommand). Only this layer prints and chooses exit
+codes:
+
+- 0: success;
+- 1: the command ran to the end but part of its work failed (a failed case of
+  ``compare`` or ``paper``, a failed cell of ``sweep``, a failed check of
+  ``soak``); the outputs are written and name the failures;
+- 2: an error stopped the command: a library error (``LocbenchError``: bad
+  config, log or option), printed as one line ``locbench CMD: error: ...``,
+  or a usage error from argparse;
+- 130: interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -23,13 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"compare.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"compare.commands.{name}":
-                continue  # command not built yet
-            raise
-        module.add_parser(sub)
+        importlib.import_module(f"compare.commands.{name}").add_parser(sub)
     return parser
 
 
@@ -59,7 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except LocbenchError as exc:
-        print(f"locbench {args.command}: error: {exc}", file=sys.stderr)
+        # one line, whatever the message holds: scripts grep it and the traceback is noise here
+        message = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
+        print(f"locbench {args.command}: error: {message or type(exc).__name__}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

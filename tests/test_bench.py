@@ -11,7 +11,7 @@ from compare.cli import main  # noqa: E402
 
 def test_bench_command_writes_schema(tmp_path, capsys):
     out = tmp_path / "bench"
-    rc = main(["bench", "-o", str(out), "--duration", "20", "--repeats", "1", "--batch-duration", "3",
+    rc = main(["bench", "-o", str(out), "--duration", "10", "--repeats", "1", "--batch-duration", "1",
                "--estimators", "ekf", "ekf-online", "filterpy-ekf", "smoother", "smoother-every6",
                "smoother-batch", "dead-reckoning"])
     assert rc == 0
@@ -30,11 +30,13 @@ def test_bench_command_writes_schema(tmp_path, capsys):
         assert all(estimators[name]["step_time_us"][k] > 0 for k in ("p50", "p99", "max"))
     assert data["ratios"]["ekf_vs_filterpy"] > 0
     assert 0 <= estimators["smoother"]["callbacks"]["callback_share"] <= 1
-    assert estimators["smoother-batch"]["cropped_s"] == 3
-    assert data["duration_s"] == pytest.approx(20, abs=0.1)
+    assert estimators["smoother-batch"]["cropped_s"] == 1
+    assert data["duration_s"] == pytest.approx(10, abs=0.1)
     assert "ekf_vs_filterpy" in capsys.readouterr().out
 
 
 def test_unknown_configuration_is_a_clean_error(capsys):
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as info:
         main(["bench", "--estimators", "nope"])
+    assert info.value.code == 2
+    assert "invalid choice: 'nope'" in capsys.readouterr().err
