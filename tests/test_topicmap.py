@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+from fractions import Fraction
 
 import numpy as np
 import pymap3d
@@ -221,9 +222,28 @@ def test_yaw_quaternion_round_trip():
     np.testing.assert_allclose(yaw_from_quaternion(quaternion_from_yaw(yaw)), yaw, atol=1e-12)
 
 
+def _error_in_ulps(seconds: np.ndarray, ns: np.ndarray) -> np.ndarray:
+    """|seconds - ns / 1e9| in units of the float spacing at each value, the reference exact (fractions)."""
+    return np.array([float(abs(Fraction(float(s)) - Fraction(int(n), 10**9)) / Fraction(float(np.spacing(s))))
+                     for s, n in zip(seconds, ns)])
+
+
 def test_ns_to_s_keeps_nanoseconds():
-    ns = np.array([T0 + 1, T0 + 999_999_999], dtype=np.int64)
-    assert ns_to_s(ns)[1] - ns_to_s(ns)[0] == pytest.approx(0.999999998, abs=5e-7)
+    """Epoch nanoseconds (~1.7e18) do not fit a float64 (2**53 ~ 9e15): ``ns * 1e-9`` rounds twice and is
+    often one float step (238 ns) off; ns_to_s must give the float nearest to the exact ns / 1e9."""
+    rng = np.random.default_rng(0)
+    ns = np.concatenate([
+        np.array([0, 1, 999_999_999, 1_000_000_000, T0, T0 + 1, T0 + 999_999_999,
+                  1_700_000_470_502_694_018],  # ns * 1e-9 is 1.47 float steps off here
+                 dtype=np.int64),
+        rng.integers(1_500_000_000 * 10**9, 1_900_000_000 * 10**9, 500, dtype=np.int64),  # 2017 .. 2030
+        rng.integers(0, 10**13, 100, dtype=np.int64),  # simulated logs: seconds since start
+    ])
+    assert np.all(_error_in_ulps(ns_to_s(ns), ns) <= 0.5 + 1e-6)
+    # the check has teeth: the naive conversions miss on many of these stamps
+    naive = _error_in_ulps(ns * 1e-9, ns)
+    assert np.count_nonzero(naive > 0.5 + 1e-6) > 100 and naive.max() > 1.4
+    assert np.count_nonzero(_error_in_ulps(ns.astype(float) / 1e9, ns) > 0.5 + 1e-6) > 50
 
 
 def test_log_from_rows_missing_topic_and_wrong_type(robot, tmap):
