@@ -152,10 +152,21 @@ def test_sweep_writes_results_summary_and_figures(local1):
     assert "outage_duration_s=4" in summary and "Failures" in summary
     assert (out / "figures" / "drift_vs_outage_duration_s.png").stat().st_size > 1000
     assert len(list(cells_dir(out).glob("*.json"))) == 16
-    # longer outage, more drift (dead reckoning from the same start)
-    drift = {(r["estimator"], r["calibration"], r["seed"], r["parameters"]["outage_duration_s"]):
-             r["metrics"]["outage"][-1]["distance_m"] for r in doc["runs"]}
-    assert drift[("ekf", True, 0, 8)] > drift[("ekf", True, 0, 4)]
+    # the outage parameter shapes the scored window, and a longer outage means more drift: for every
+    # (estimator, calibration, seed), the drift at the end of the outage grows with its length
+    drift: dict[tuple, dict[float, float]] = {}
+    for r in doc["runs"]:
+        (window,) = r["metrics"]["outage"]
+        length = r["parameters"]["outage_duration_s"]
+        assert window["t0"] == pytest.approx(8.0, abs=0.02)
+        assert window["t1"] - window["t0"] == pytest.approx(length, abs=0.02)
+        assert 0 < window["drift_m"] < 0.2 * window["distance_m"]
+        drift.setdefault((r["estimator"], r["calibration"], r["seed"]), {})[length] = window["drift_m"]
+    assert len(drift) == 2 * 2 * 2
+    for key, by_length in drift.items():
+        lengths = sorted(by_length)
+        assert lengths == [4, 8]
+        assert all(by_length[a] < by_length[b] for a, b in zip(lengths, lengths[1:])), (key, by_length)
 
 
 def test_identical_results_local_2_workers_and_dask(local1, tmp_path):
