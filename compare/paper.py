@@ -4,7 +4,7 @@
 main run) for every estimator (default the EKF and the smoother), each with
 and without model-uncertainty estimation, and writes
 
-- ``results.json``: ``{"metadata", "runs": [...], "sensitivity": [...], "summary": {...}}``;
+- ``results.json``: ``{"metadata", "runs": [...], "sensitivity": [E4 rows], "summary": {"E2": [...], "E3": {...}}}``;
   every run names its log, scenario, estimator, calibration and experiment;
 - ``report.md``: our numbers next to the paper's, with the differences explained;
 - ``figures/*.png`` (E1 box plots vs map pose and vs GNSS, E2 coherency, E3
@@ -258,6 +258,21 @@ def e2_checks(groups: Sequence[GroupResult], robot_config: RobotConfig, warmup_s
     return out
 
 
+def e2_summary(groups: Sequence[GroupResult], robot_config: RobotConfig) -> list[dict[str, Any]]:
+    """Per E2 run: the coherency figures of the report's E2 table (None where the run has no ticks)."""
+    rows = []
+    for g, c, coh in e2_checks(groups, robot_config):
+        empty = coh.t.size == 0
+        rows.append({
+            "log": _seed_of(g), "estimator": c.estimator, "calibration": c.calibration,
+            "final_distance_error_m": None if empty else coh.final_distance_error_m,
+            "max_abs_distance_error_m": None if empty else float(np.max(np.abs(coh.distance_error_m))),
+            "final_yaw_error_deg": None if empty else coh.final_yaw_error_deg,
+            "max_abs_yaw_error_deg": None if empty else float(np.degrees(np.max(np.abs(coh.yaw_error_rad)))),
+            "distance_m": None if empty else float(coh.s_pose_m[-1])})
+    return rows
+
+
 def run_paper(out_dir: str | Path, seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "smoother"),
               progress: Progress | None = None, *, quick: bool = False, workers: int | None = None,
               figures: bool = True, robot_config: RobotConfig | None = None) -> PaperResult:
@@ -284,7 +299,7 @@ def run_paper(out_dir: str | Path, seeds: Sequence[int] = (0,), estimators: Sequ
     sensitivity: list[OdometryRun] = []
     for seed in seeds:
         sensitivity += odometry_sensitivity(open_log(f"sim:{seed}", robot_config=robot), robot)
-    summary = {"E3": e3_summary(groups),
+    summary = {"E2": e2_summary(groups, robot), "E3": e3_summary(groups),
                "E4": [r.row() for r in sensitivity]}
     elapsed = time.perf_counter() - t_start
     result = PaperResult(out, groups, sensitivity, summary, elapsed)
@@ -299,7 +314,7 @@ def run_paper(out_dir: str | Path, seeds: Sequence[int] = (0,), estimators: Sequ
     meta["elapsed_s"] = result.elapsed_s
     doc = results_document(groups, meta)
     doc["sensitivity"] = summary["E4"]
-    doc["summary"] = {"E3": summary["E3"]}
+    doc["summary"] = {"E2": summary["E2"], "E3": summary["E3"]}
     result.results = write_json(out / "results.json", doc)
     write_resolved_config(out / "config", robot, load_topic_map(), [g.scenario for g in groups],
                           {"seeds": list(seeds), "estimators": list(estimators), "quick": quick,
@@ -454,13 +469,10 @@ def paper_markdown(result: PaperResult, robot: RobotConfig) -> str:
 
     # ---- E2
     lines += ["## E2: model-uncertainty estimation and the coherency of position and velocity states (Fig. 6)", ""]
-    rows = []
-    for _g, c, coh in e2_checks(groups, robot):
-        rows.append([c.estimator, fmt(c.calibration), fmt(coh.final_distance_error_m, 3),
-                     fmt(float(np.max(np.abs(coh.distance_error_m))) if coh.t.size else None, 3),
-                     fmt(coh.final_yaw_error_deg, 2),
-                     fmt(float(np.degrees(np.max(np.abs(coh.yaw_error_rad)))) if coh.t.size else None, 2),
-                     fmt(float(coh.s_pose_m[-1]) if coh.t.size else None, 1)])
+    e2 = result.summary["E2"] if "E2" in result.summary else e2_summary(groups, robot)
+    rows = [[v["estimator"], fmt(v["calibration"]), fmt(v["final_distance_error_m"], 3),
+             fmt(v["max_abs_distance_error_m"], 3), fmt(v["final_yaw_error_deg"], 2),
+             fmt(v["max_abs_yaw_error_deg"], 2), fmt(v["distance_m"], 1)] for v in e2]
     lines += [markdown_table(["estimator", "calibration", "distance error at the end [m]", "max |distance error| [m]",
                               "yaw error at the end [deg]", "max |yaw error| [deg]", "distance [m]"], rows), ""]
     lines += ["Distance error = path length of the estimated positions minus the integral of the estimated speed; "

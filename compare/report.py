@@ -41,8 +41,10 @@ def fmt(value: Any, digits: int = 3) -> str:
 
 
 def markdown_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
-    """A GitHub-flavoured markdown table (cells converted with ``str``)."""
-    lines = ["| " + " | ".join(headers) + " |", "| " + " | ".join("---" for _ in headers) + " |"]
+    """A GitHub-flavoured markdown table (cells converted with ``str``; a '|' in a header is escaped,
+    one in a cell becomes '/')."""
+    lines = ["| " + " | ".join(h.replace("|", "\\|") for h in headers) + " |",
+             "| " + " | ".join("---" for _ in headers) + " |"]
     for row in rows:
         lines.append("| " + " | ".join(str(c).replace("|", "/").replace("\n", " ") for c in row) + " |")
     return "\n".join(lines)

@@ -48,6 +48,8 @@ def test_write_comparison(comparison, tmp_path):
 
 def test_markdown_table():
     assert markdown_table(["a", "b"], [[1, "x|y"]]).splitlines() == ["| a | b |", "| --- | --- |", "| 1 | x/y |"]
+    # a '|' in a header would split it into two columns: escaped
+    assert markdown_table(["max |e|", "b"], []).splitlines()[0] == "| max \\|e\\| | b |"
 
 
 def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
