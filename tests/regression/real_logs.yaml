@@ -1,0 +1,161 @@
+# Regression figures of the real logs in ../shared/data: the values the committed code and
+# configs produce, each with the band it may move in. tests/test_real_logs.py recomputes every
+# figure (tests/real_log_figures.py says how) and compares it with this file.
+#
+# Do not edit values by hand. After an intended change, run
+#     python tests/update_baselines.py [GROUP ...]
+# which recomputes the figures and rewrites this file, and review the diff: one line per
+# figure that moved.
+#
+# value: as measured (4 significant digits); tolerance: rel (fraction of |value|) or abs (in
+# the figure's unit); better: lower | higher | none. Beyond the band on the worse side (or on
+# either side for none) the test fails; on the better side it passes with a warning
+# (BaselineImprovement) until the new value is recorded. Tolerances and directions are
+# reviewed here; the update command keeps them.
+
+husky.data.yaw_rate_ratio_total:
+  what: "husky_test1.bag data: IMU / odometry-twist total heading change over the bag [-]"
+  group: husky_track_fit
+  value: 1.04
+  tolerance: {abs: 0.01}
+  better: none
+
+husky.data.yaw_rate_ratio_turns:
+  what: "husky_test1.bag data: IMU / odometry-twist yaw rate, LSQ with a bias over 10 s windows that turn > 0.3 rad [-]"
+  group: husky_track_fit
+  value: 1.057
+  tolerance: {abs: 0.01}
+  better: none
+
+husky.dead-reckoning.window_rmse_m:
+  what: "dead-reckoning (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
+  group: husky_references
+  value: 21.47
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.cal_off.drift_m:
+  what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
+  group: husky_ekf
+  value: 7.772
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.cal_off.window_max_m:
+  what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: largest error vs a withheld fix [m]"
+  group: husky_ekf
+  value: 8.919
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.cal_off.window_rmse_m:
+  what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
+  group: husky_ekf
+  value: 5.143
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.cal_on.drift_m:
+  what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
+  group: husky_ekf
+  value: 16.44
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.cal_on.window_max_m:
+  what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: largest error vs a withheld fix [m]"
+  group: husky_ekf
+  value: 16.92
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.cal_on.window_rmse_m:
+  what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
+  group: husky_ekf
+  value: 9.805
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.ekf.odometry_only.end_distance_m:
+  what: "EKF on encoders + gyro only (no GNSS), husky_test1.bag: distance of the end point from the start [m] (the GNSS fixes end 13.5 m from the start)"
+  group: husky_odometry
+  value: 11.43
+  tolerance: {abs: 0.5}
+  better: none
+
+husky.generic-ekf.window_rmse_m:
+  what: "generic-ekf (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
+  group: husky_references
+  value: 5.073
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.smoother.cal_off.drift_m:
+  what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
+  group: husky_smoother
+  value: 7.316
+  tolerance: {rel: 0.03}
+  better: lower
+
+husky.smoother.cal_off.window_rmse_m:
+  what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
+  group: husky_smoother
+  value: 4.864
+  tolerance: {rel: 0.03}
+  better: lower
+
+mrclam.ekf.cal_off.drift_m:
+  what: "EKF without calibration (radii and bias nominal), MRCLAM D6 robot 1, map pose withheld 220-350 s: position error at the end of the window [m]"
+  group: mrclam_ekf
+  value: 0.9495
+  tolerance: {rel: 0.03}
+  better: lower
+
+mrclam.ekf.cal_off.rmse_m:
+  what: "EKF without calibration (radii and bias nominal), MRCLAM D6 robot 1, map pose withheld 220-350 s: position RMSE vs motion capture, whole run [m]"
+  group: mrclam_ekf
+  value: 0.2031
+  tolerance: {rel: 0.03}
+  better: lower
+
+mrclam.ekf.cal_off.yaw_drift_deg:
+  what: "EKF without calibration (radii and bias nominal), MRCLAM D6 robot 1, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
+  group: mrclam_ekf
+  value: 53.98
+  tolerance: {rel: 0.03}
+  better: lower
+
+mrclam.ekf.cal_on.drift_m:
+  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: position error at the end of the window [m]"
+  group: mrclam_ekf
+  value: 0.2391
+  tolerance: {rel: 0.03}
+  better: lower
+
+mrclam.ekf.cal_on.final_radius_left_m:
+  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated left wheel radius at the end [m] (nominal 0.036 m; it absorbs the command-vs-real speed error)"
+  group: mrclam_ekf
+  value: 0.0348
+  tolerance: {abs: 0.0005}
+  better: none
+
+mrclam.ekf.cal_on.final_radius_right_m:
+  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated right wheel radius at the end [m] (nominal 0.036 m; it absorbs the command-vs-real speed error)"
+  group: mrclam_ekf
+  value: 0.03405
+  tolerance: {abs: 0.0005}
+  better: none
+
+mrclam.ekf.cal_on.rmse_m:
+  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: position RMSE vs motion capture, whole run [m]"
+  group: mrclam_ekf
+  value: 0.1419
+  tolerance: {rel: 0.03}
+  better: lower
+
+mrclam.ekf.cal_on.yaw_drift_deg:
+  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
+  group: mrclam_ekf
+  value: 11.43
+  tolerance: {rel: 0.03}
+  better: lower
