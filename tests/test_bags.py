@@ -22,6 +22,8 @@ from compare.topicmap import TopicMap, TopicRows, load_topic_map
 from fusion.errors import LogError
 
 SEED = 3
+#: the tests of the bags written once per format (module fixture `written`): one worker, slow
+WRITTEN = pytest.mark.xdist_group("bags_written")
 
 
 @pytest.fixture(scope="module")
@@ -42,6 +44,8 @@ def _small_rows(n=50, run="mapping"):
     return {topic: rows.take(np.arange(n)) for topic, rows in sim.topics.items()}
 
 
+@pytest.mark.slow
+@WRITTEN
 def test_round_trip_equals_in_memory_log(written, memory_log):
     log = read_log(written.bag)  # detects ROS 1 / ROS 2 and the storage itself
     assert log.name == memory_log.name == "yape_main_seed3"
@@ -67,6 +71,8 @@ def test_round_trip_equals_in_memory_log(written, memory_log):
     assert bag_format(written.bag)[1] == {"ros2": "sqlite3", "mcap": "mcap", "ros1": "bag"}[written.fmt]
 
 
+@pytest.mark.slow
+@WRITTEN
 def test_layout_and_sidecars(written):
     assert written.bag.name == ("yape_main_seed3.bag" if written.fmt == "ros1" else "yape_main_seed3")
     tum, calib = sidecar_paths(written.bag)
@@ -77,6 +83,8 @@ def test_layout_and_sidecars(written):
     assert calib.read_text().splitlines()[0] == "t,RR,RL,b"
 
 
+@pytest.mark.slow
+@WRITTEN
 @pytest.mark.parametrize("written", ["ros2"], indirect=True)
 def test_independent_anyreader_check(written):
     """Plain rosbags, not our reader: topics, types, rates, a few message fields."""
@@ -180,6 +188,7 @@ def test_bad_paths(tmp_path):
         write_bag(tmp_path / "c", rows.values(), "ros3")
 
 
+@pytest.mark.slow
 def test_cli_simulate(tmp_path, capsys):
     out = tmp_path / "sim"
     assert cli_main(["simulate", "--seed", "3", "-o", str(out), "--run", "mapping", "--format", "ros1"]) == 0

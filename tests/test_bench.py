@@ -9,6 +9,7 @@ import pytest
 from compare.cli import main  # noqa: E402
 
 
+@pytest.mark.slow
 def test_bench_command_writes_schema(tmp_path, capsys):
     out = tmp_path / "bench"
     rc = main(["bench", "-o", str(out), "--duration", "10", "--repeats", "1", "--batch-duration", "1",

@@ -78,6 +78,7 @@ def test_convert_round_trip(small_bag, tmp_path, fmt):
         np.testing.assert_array_equal(a.source(name).z, b.source(name).z)
 
 
+@pytest.mark.slow
 def test_convert_husky_to_mcap_reads_the_same(tmp_path):
     bag = require("husky_test1.bag")
     config = load_robot_config(builtin_config("robots", "husky.yaml"))

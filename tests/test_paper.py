@@ -18,7 +18,8 @@ from compare.pipeline import check_results_entry
 ROOT = Path(__file__).resolve().parents[1]
 
 
-pytestmark = pytest.mark.xdist_group("paper_quick")  # one worker runs the module: the paper runs once
+#: the tests of the one `locbench paper --quick` run: one worker runs them, so the paper runs once
+PAPER_RUN = pytest.mark.xdist_group("paper_quick")
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +57,8 @@ def shows(cell: str, value, digits: int) -> bool:
     return cell == f"{value:.{digits}f}"
 
 
+@pytest.mark.slow
+@PAPER_RUN
 def test_paper_quick_cli_writes_everything(paper):
     rc, out, doc, report, printed = paper
     assert rc == 0
@@ -80,6 +83,8 @@ def test_paper_quick_cli_writes_everything(paper):
     assert f"drift {v['drift_with_m']:.3f} m with estimation, {v['drift_without_m']:.2f} m without" in printed
 
 
+@pytest.mark.slow
+@PAPER_RUN
 def test_paper_summary_is_computed_from_the_runs(paper):
     _, _, doc, _, _ = paper
     (on,) = [e for e in doc["runs"] if e["experiment"] == "E3" and e["calibration"]]
@@ -94,6 +99,8 @@ def test_paper_summary_is_computed_from_the_runs(paper):
     assert [(r["estimator"], r["calibration"]) for r in doc["summary"]["E2"]] == [("ekf", True), ("ekf", False)]
 
 
+@pytest.mark.slow
+@PAPER_RUN
 def test_paper_report_shows_the_results(paper):
     """Every number of the E1-E4 tables of report.md is the one in results.json."""
     _, _, doc, report, _ = paper
@@ -133,6 +140,8 @@ def test_paper_report_shows_the_results(paper):
         assert shows(row[4], r["final_yaw_deg"], 1)
 
 
+@pytest.mark.slow
+@PAPER_RUN
 def test_paper_quick_results_show_the_papers_effects(paper):
     """Our figures (not the paper's constants) show what the paper claims. The 90 % E3 reduction over seeds
     is asserted in tests/test_paper_claims.py; here, the seed-0 run of the command."""

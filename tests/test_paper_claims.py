@@ -18,7 +18,7 @@ from fusion import CALIBRATION
 from fusion.angles import wrap_angle
 from fusion.ekf import Ekf
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("paper_claims")]  # one worker: the runs are made once
 CONFIG = load_robot_config()
 OUTAGE_S = (220.0, 350.0)
 

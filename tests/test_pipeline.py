@@ -36,6 +36,10 @@ def short_log():
     return crop_log(open_log("sim:0"), SHORT_S)
 
 
+#: the tests of the module fixture `groups`: one worker computes it
+GROUPS = pytest.mark.xdist_group("pipeline_groups")
+
+
 @pytest.fixture(scope="module")
 def groups(short_log):
     outage = Scenario.from_mapping({"name": "short_outage", "experiment": "E3", "operations": [
@@ -45,6 +49,7 @@ def groups(short_log):
     return run_groups([GroupSpec(short_log, outage, runs, "E3"), GroupSpec(short_log, e1, runs[:2], "E1")])
 
 
+@GROUPS
 def test_schema_of_every_entry(groups):
     doc = json.loads(json.dumps(results_document(groups, {"versions": {}}), allow_nan=False))
     assert len(doc["runs"]) == 5
@@ -70,12 +75,14 @@ def test_schema_of_every_entry(groups):
                for e in e3)
 
 
+@GROUPS
 def test_every_estimator_of_a_group_gets_the_identical_ticks(groups):
     for g in groups:
         assert len({c.ticks_sha1 for c in g.cases}) == 1
         assert all(c.ticks_sha1 == g.ticks_sha1 and c.t.size == g.ticks for c in g.cases)
 
 
+@GROUPS
 def test_withheld_source_is_not_fused_and_is_a_reference(groups):
     g = groups[1]
     assert "map_pose" not in g.cases[0].fused
@@ -85,6 +92,7 @@ def test_withheld_source_is_not_fused_and_is_a_reference(groups):
     assert ekf.metrics["vs_map_pose"]["yaw_deg"]["median"] < 5.0
 
 
+@pytest.mark.slow
 def test_parallel_results_equal_sequential(short_log):
     scen = resolve_scenario("nominal")
     specs = [GroupSpec("sim:0", scen, (RunSpec("dead-reckoning", True),)),

@@ -4,6 +4,8 @@ import logging
 import pathlib
 import re
 
+import pytest
+
 REPO = pathlib.Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
 
@@ -22,6 +24,7 @@ def test_quick_start_has_exactly_two_commands():
     assert "pytest" in commands[1]
 
 
+@pytest.mark.slow
 def test_python_examples_run(capsys):
     blocks = python_blocks()
     assert len(blocks) >= 2

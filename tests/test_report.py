@@ -16,12 +16,18 @@ from compare.report import markdown_table, write_comparison
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+#: the tests of the module fixture `comparison`: one worker computes it
+COMPARISON = pytest.mark.xdist_group("report_comparison")
+
+
 @pytest.fixture(scope="module")
 def comparison():
     log = crop_log(open_log("sim:0"), 45.0)
     return run_comparison([log], ["ekf", "dead-reckoning"], ["nominal", "e1_map_only"], "both")
 
 
+@pytest.mark.slow
+@COMPARISON
 def test_write_comparison(comparison, tmp_path):
     written = write_comparison(comparison, tmp_path)
     doc = json.loads((tmp_path / "results.json").read_text())
@@ -52,6 +58,7 @@ def test_markdown_table():
     assert markdown_table(["max |e|", "b"], []).splitlines()[0] == "| max \\|e\\| | b |"
 
 
+@pytest.mark.slow
 def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
     from compare.bags import write_simulated_bags
 

@@ -9,6 +9,7 @@ import pytest
 from compare.sim import long_route, simulate
 from compare.soak import soak, soak_log, soak_table
 
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("soak")]  # one worker: the soak runs once
 DURATION_S, WINDOW_S = 360.0, 60.0
 
 

@@ -126,6 +126,10 @@ def deterministic(out: Path) -> bytes:
     return (out / "results.deterministic.json").read_bytes()
 
 
+#: the tests that run sweeps; those of the module fixture `local1` on one worker, which runs it once
+LOCAL1 = pytest.mark.xdist_group("sweep_local1")
+
+
 @pytest.fixture(scope="module")
 def local1(tmp_path_factory):
     out = tmp_path_factory.mktemp("local1")
@@ -133,6 +137,8 @@ def local1(tmp_path_factory):
     return out, result
 
 
+@pytest.mark.slow
+@LOCAL1
 def test_sweep_writes_results_summary_and_figures(local1):
     out, result = local1
     assert result.ok and len(result.computed) == 16
@@ -169,6 +175,8 @@ def test_sweep_writes_results_summary_and_figures(local1):
         assert all(by_length[a] < by_length[b] for a, b in zip(lengths, lengths[1:])), (key, by_length)
 
 
+@pytest.mark.slow
+@LOCAL1
 def test_identical_results_local_2_workers_and_dask(local1, tmp_path):
     out1, _ = local1
     out2 = tmp_path / "local2"
@@ -180,6 +188,8 @@ def test_identical_results_local_2_workers_and_dask(local1, tmp_path):
     assert deterministic(out3) == deterministic(out1)
 
 
+@pytest.mark.slow
+@LOCAL1
 def test_resume_recomputes_only_missing_cells(local1, tmp_path):
     out1, first = local1
     out = tmp_path / "resume"
@@ -196,6 +206,7 @@ def test_resume_recomputes_only_missing_cells(local1, tmp_path):
     assert again.computed == []
 
 
+@pytest.mark.slow
 def test_failing_cell_is_reported_and_others_complete(tmp_path):
     data = dict(SMALL, seeds=[0], logs=["sim", str(tmp_path / "missing.bag")], estimators=["ekf"],
                 calibration=True, parameters={"outage_start_s": 8, "outage_duration_s": 4})
