@@ -165,12 +165,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def open_raw_enu_log(spec: str, robot: RobotConfig, topics: str | None):
     """Open a log through ``compare.logio.open_log`` with T_work_enu = identity (GNSS stays in raw ENU)."""
-    try:
-        from compare.logio import open_log
-    except ModuleNotFoundError as exc:  # pragma: no cover - depends on the build state of the tree
-        if exc.name == "compare.logio":
-            raise LogError("align: compare.logio (log readers) is not available") from None
-        raise
+    from compare.logio import open_log
+
     raw_robot = dataclasses.replace(robot, T_work_enu=Transform2D())
     return open_log(spec, raw_robot, topics)
 
