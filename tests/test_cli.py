@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 
 import pytest
@@ -125,3 +126,16 @@ def test_config_errors_are_library_errors_too(tmp_path, capsys):
     (line,) = capsys.readouterr().err.splitlines()
     assert line.startswith("locbench run: error: ") and "robot.yaml" in line
     assert issubclass(ConfigError, cli.LocbenchError)
+
+
+def test_process_exit_codes(tmp_path):
+    """The codes reach the shell: ``python -m compare.cli`` (what the ``locbench`` script runs) exits with them."""
+    def run(*argv):
+        return subprocess.run([sys.executable, "-m", "compare.cli", *argv], capture_output=True, text=True, timeout=120)
+
+    ok = run("sweep", str(builtin_config("sweeps", "quick.yaml")), "--list")
+    assert ok.returncode == 0 and ok.stdout.strip(), ok.stderr
+    error = run("inspect", str(tmp_path / "no_such.bag"))
+    assert error.returncode == 2 and error.stderr.startswith("locbench inspect: error: ")
+    usage = run("nope")
+    assert usage.returncode == 2 and "invalid choice" in usage.stderr
