@@ -12,6 +12,10 @@ corrects. Absolute measurements are used only to initialize.
 
 The covariance is propagated with the shared F and Q (P+ = F P F' + Q(Ts)),
 so it stays symmetric positive definite and grows without bound, as it should.
+
+It estimates no calibration, whatever ``estimator.calibrate`` says (as with
+``calibration: true``): it always works in, and returns, the paper's 8-state
+layout, with the configured track width.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ class DeadReckoning:
     name = "dead-reckoning"
 
     def __init__(self, config: RobotConfig) -> None:
+        config = config.without_track_state()  # nominal everything: the track is the geometry's
         self.config = config
         self.model = config.model
         self._nominal = config.geometry.nominal_calibration()

@@ -38,6 +38,8 @@ covariance is block diagonal: the pose block of the filter's P, the wheel
 speeds' block propagated from the (vx, yaw_rate) block through that linear
 map, and the prior variances (``initial_sigma**2``) for the calibration
 entries it does not estimate; symmetric positive definite by construction.
+It estimates no calibration, whatever ``estimator.calibrate`` says, so it
+always returns the 8-state layout (a calibrated track is not a state here).
 """
 
 from __future__ import annotations
@@ -83,6 +85,7 @@ class GenericEkf:
     name = "generic-ekf"
 
     def __init__(self, config: RobotConfig, process_noise: Sequence[float] | None = None) -> None:
+        config = config.without_track_state()  # it has no calibration states: the paper's 8-state output
         self.config = config
         self.model = config.model
         g = config.geometry

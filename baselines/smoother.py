@@ -7,10 +7,12 @@ residual), handed to ``baselines.gtsam_graph`` which alone speaks gtsam.
 Graph
 -----
 One variable per state, the full paper state x = [X, Y, psi, wR, wL, RR, RL, b]
-(paper eq. 1) as an 8-vector, so the calibration variables (radii, bias) are
-graph variables in every state, tied between consecutive states by the random
-walk the shared Q gives them. There are no separate calibration keys, so no
-key can leave the window because its timestamp was not refreshed.
+(paper eq. 1) as an 8-vector -- or the 9-vector with the effective track T
+when the track is calibrated (``RobotConfig.layout``) -- so the calibration
+variables (radii, bias, track) are graph variables in every state, tied
+between consecutive states by the random walk the shared Q gives them. There
+are no separate calibration keys, so no key can leave the window because its
+timestamp was not refreshed.
 
 - Motion factor between states i and j, Ts = t_j - t_i (paper eq. 2):
   e = x_j - f(x_i, Ts) with the psi component wrapped, Jacobians [-F(x_i, Ts), I],
@@ -24,10 +26,13 @@ key can leave the window because its timestamp was not refreshed.
   one factor per source and state instead (same optimum, ~30 % slower).
 - Prior factor on the first state: ``prior_state`` with the pose replaced by
   the ``PoseInitializer``'s pose and covariance (exactly as the EKF starts).
-- Calibration off (the paper's ablation): every state also gets a "pin"
-  factor x[RR, RL, b] - nominal with small positive sigmas
-  (``pin_sigma``, default 1e-6 m, 1e-6 m, 1e-6 rad/s), so they stay at nominal
-  while every covariance stays positive definite.
+- Calibration groups not calibrated (``estimator.calibrate``; with
+  calibration off, the paper's ablation, the radii and the bias): every state
+  also gets a "pin" factor x[frozen] - nominal on exactly those groups'
+  states, with small positive sigmas (``pin_sigma``, default 1e-6 m, 1e-6 m,
+  1e-6 rad/s for RR, RL, b), so they stay at nominal while every covariance
+  stays positive definite. (T is a state only when it is calibrated, so it
+  is never pinned.)
 
 States every N-th tick (``every_n_ticks``)
 ------------------------------------------
@@ -92,7 +97,7 @@ from fusion.errors import ConfigError, EstimatorError
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.measurements import MeasurementModel
 from fusion.model import DiffDriveModel
-from fusion.state import CALIBRATION, POSE, STATE_DIM, S
+from fusion.state import CALIBRATION, POSE, STATE_DIM, S, StateLayout
 from fusion.types import Estimate, Measurement, tick_interval
 
 from .gtsam_graph import FactorSpec, FixedLagGraph
@@ -103,12 +108,16 @@ logger = logging.getLogger(__name__)
 # X, Y and b enter every factor linearly, so they never need relinearizing on their own account;
 # psi (heading in the motion and lever-arm terms), the wheel speeds and the radii do.
 DEFAULT_RELINEARIZE_THRESHOLD = np.array([1.0, 1.0, 0.02, 0.5, 0.5, 5e-4, 5e-4, 0.1])
+# The effective track T [m] enters the yaw rate as 1/T, as nonlinearly as the radii enter it as R:
+# the same relative threshold (5e-4 m on a ~0.125 m radius, 0.4 %) on a ~0.5 m track.
+DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M = 2e-3
+# pin sigmas of RR, RL [m] and b [rad/s] (the states a frozen group may hold)
 DEFAULT_PIN_SIGMA = np.array([1e-6, 1e-6, 1e-6])
 
 
 @dataclass(frozen=True)
 class SmoothedTrajectory:
-    """Smoothed states: t (N,) [s], x (N, 8) in state order (psi wrapped)."""
+    """Smoothed states: t (N,) [s], x (N, n) in state order (psi wrapped; n the layout's dimension)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -144,7 +153,7 @@ class IntervalPropagator:
         if key != self._key:
             self._key = key
             self._xs = [np.array(x, dtype=float)]
-            self._Js = [np.eye(STATE_DIM)]
+            self._Js = [np.eye(x.size)]
         f, h = self.model.f, self.step_s
         xs = self._xs
         while len(xs) <= steps:
@@ -163,8 +172,9 @@ def motion_error(propagator: IntervalPropagator, steps: int = 1):
 
     f and F are the shared model's, composed ``steps`` times over the
     propagator's step (steps = 1: f(x_i, Ts) and F(x_i, Ts) with Ts the step).
+    States of either layout (the identity block is the state's size).
     """
-    eye = np.eye(STATE_DIM)
+    eyes: dict[int, np.ndarray] = {}
 
     def error(xs, want_jacobians):
         x_i, x_j = xs
@@ -173,6 +183,9 @@ def motion_error(propagator: IntervalPropagator, steps: int = 1):
         e[S.PSI] = wrap_angle(e[S.PSI])
         if not want_jacobians:
             return e, None
+        eye = eyes.get(e.size)
+        if eye is None:
+            eye = eyes[e.size] = np.eye(e.size)
         return e, [-F, eye]
 
     return error
@@ -215,7 +228,7 @@ def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, Interv
     def error(xs, want_jacobians):
         (x,) = xs
         e = np.empty(total)
-        J = np.empty((total, STATE_DIM)) if want_jacobians else None
+        J = np.empty((total, x.size)) if want_jacobians else None
         for meas, propagator, steps, idx, Z, n, angles, generic in plan:
             if steps:
                 x_m, F = propagator(x, steps, want_jacobians)
@@ -240,9 +253,9 @@ def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, Interv
 
 
 def prior_error(x0: np.ndarray):
-    """e(x) = x - x0 (psi wrapped), Jacobian I."""
+    """e(x) = x - x0 (psi wrapped), Jacobian I; x0 (n,) of either layout."""
     x0 = np.array(x0, dtype=float)
-    eye = np.eye(STATE_DIM)
+    eye = np.eye(x0.size)
 
     def error(xs, want_jacobians):
         e = xs[0] - x0
@@ -252,24 +265,32 @@ def prior_error(x0: np.ndarray):
     return error
 
 
-def pin_error(nominal: np.ndarray):
-    """e(x) = x[RR, RL, b] - nominal, Jacobian the selection rows (calibration off)."""
+def pin_error(nominal: np.ndarray, indices: Sequence[int] = tuple(CALIBRATION), state_dim: int = STATE_DIM):
+    """e(x) = x[indices] - nominal, Jacobian the selection rows (the frozen calibration states).
+
+    Default: x[RR, RL, b] of the 8-state layout (calibration off).
+    """
     nominal = np.array(nominal, dtype=float)
-    J = np.zeros((CALIBRATION.size, STATE_DIM))
-    J[np.arange(CALIBRATION.size), CALIBRATION] = 1.0
+    indices = np.asarray(indices, dtype=int)
+    if nominal.shape != indices.shape:
+        raise ValueError(f"pin_error: {indices.size} indices but nominal of shape {nominal.shape}")
+    J = np.zeros((indices.size, int(state_dim)))
+    J[np.arange(indices.size), indices] = 1.0
 
     def error(xs, want_jacobians):
-        return xs[0][CALIBRATION] - nominal, ([J] if want_jacobians else None)
+        return xs[0][indices] - nominal, ([J] if want_jacobians else None)
 
     return error
 
 
-def _ignores_pose(model: MeasurementModel) -> bool:
-    """True when h does not depend on X, Y, psi (zero pose columns of H at probe states)."""
+def _ignores_pose(model: MeasurementModel, layout: StateLayout) -> bool:
+    """True when h does not depend on X, Y, psi (zero pose columns of H at probe states of the layout)."""
     rng = np.random.default_rng(12345)
     for _ in range(3):
         x = np.concatenate([rng.uniform(-50, 50, 2), rng.uniform(-3, 3, 1), rng.uniform(-8, 8, 2),
                             rng.uniform(0.05, 0.5, 2), rng.uniform(-0.1, 0.1, 1)])
+        if layout.track:
+            x = np.append(x, rng.uniform(0.2, 2.0))
         if np.any(model.H(x)[:, POSE] != 0.0):
             return False
     return True
@@ -282,13 +303,16 @@ class FixedLagSmoother:
     config: the robot. batch: ``gtsam.BatchFixedLagSmoother`` instead of
     iSAM2. lag_s: window [s]. every_n_ticks: a state every N-th tick (see the
     module docstring). covariance_every_n: compute the newest state's marginal
-    covariance every n-th state (1: always). relinearize_threshold: (8,)
-    per-component iSAM2 thresholds in state units. group_measurements:
+    covariance every n-th state (1: always). relinearize_threshold: (n,)
+    per-component iSAM2 thresholds in state units for the config's layout, or
+    (8,) for the paper's states (T then gets
+    DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M). group_measurements:
     "state" (one stacked factor per state and update) or "source" (one per
     source). integrate_per_tick: with every_n_ticks > 1, compose the shared
     model once per tick inside the motion factor (default; as accurate as
     states at every tick) instead of one step of N ticks.
-    pin_sigma: (3,) sigmas holding RR, RL, b at nominal when calibration is off.
+    pin_sigma: (3,) sigmas holding RR, RL, b at nominal when their group is
+    not calibrated.
     """
 
     def __init__(
@@ -319,11 +343,17 @@ class FixedLagSmoother:
         self.lag_s = float(lag_s)
         self.every_n_ticks = int(every_n_ticks)
         self.covariance_every_n = int(covariance_every_n)
-        self.relinearize_threshold = np.array(
+        self.layout = config.layout
+        n = self.layout.dim
+        threshold = np.array(
             DEFAULT_RELINEARIZE_THRESHOLD if relinearize_threshold is None else relinearize_threshold, dtype=float
         )
-        if self.relinearize_threshold.shape != (STATE_DIM,) or np.any(self.relinearize_threshold <= 0):
-            raise ConfigError("smoother: relinearize_threshold must give 8 positive thresholds in state units")
+        if threshold.shape == (STATE_DIM,) and n > STATE_DIM:
+            threshold = np.append(threshold, DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M)
+        if threshold.shape != (n,) or np.any(threshold <= 0):
+            raise ConfigError(f"smoother: relinearize_threshold must give {n} positive thresholds in state units "
+                              f"({', '.join(self.layout.names)})")
+        self.relinearize_threshold = threshold
         self.relinearize_skip = int(relinearize_skip)
         self.group_measurements = group_measurements
         self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
@@ -331,14 +361,19 @@ class FixedLagSmoother:
             raise ConfigError("smoother: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
         self.integrate_per_tick = bool(integrate_per_tick)
         self.calibration = config.estimator.calibration
+        self.calibrate = config.calibrate
         self.model = config.model
         self._tick_s = config.estimator.tick_s
         self._models = {name: src.model for name, src in config.sources.items()}
         self._Q_cache: dict[float, np.ndarray] = {}
-        self._pose_free = {name: _ignores_pose(m) for name, m in self._models.items()}
+        self._pose_free = {name: _ignores_pose(m, self.layout) for name, m in self._models.items()}
         self._R = {name: m.R for name, m in self._models.items()}
-        self._nominal = config.geometry.nominal_calibration()
-        self._pin_cov = np.diag(self.pin_sigma**2)
+        # the frozen groups' states, their nominal values and pin sigmas (T is never frozen: see the docstring)
+        self._frozen = config.frozen_states
+        nominal = dict(zip(self.layout.calibration.tolist(), config.geometry.nominal_state_values(self.layout)))
+        pin_sigma = dict(zip(CALIBRATION.tolist(), self.pin_sigma))
+        self._nominal = np.array([nominal[i] for i in self._frozen.tolist()], dtype=float)
+        self._pin_cov = np.diag(np.array([pin_sigma[i] for i in self._frozen.tolist()], dtype=float) ** 2)
         self._initializer = PoseInitializer(config)
         self.reset()
 
@@ -397,7 +432,7 @@ class FixedLagSmoother:
                 store[index] = (self._graph_time(index), self._graph.estimate(index))
         order = sorted(store)
         t = np.array([store[i][0] for i in order], dtype=float)
-        x = np.array([store[i][1] for i in order], dtype=float).reshape(-1, STATE_DIM)
+        x = np.array([store[i][1] for i in order], dtype=float).reshape(-1, self.layout.dim)
         if x.size:
             x[:, S.PSI] = wrap_angle(x[:, S.PSI])
         return SmoothedTrajectory(t, x)
@@ -450,18 +485,17 @@ class FixedLagSmoother:
         return specs
 
     def _pin(self, index: int) -> list[FactorSpec]:
-        if self.calibration:
+        if self._frozen.size == 0:
             return []
-        return [FactorSpec((index,), pin_error(self._nominal), self._pin_cov, "pin")]
+        return [FactorSpec((index,), pin_error(self._nominal, self._frozen, self.layout.dim), self._pin_cov, "pin")]
 
     def _start(self, t: float, found, usable: list[Measurement]) -> None:
         """First state: the prior with the initializer's pose; fuse this tick's relative measurements."""
         x0, P0 = self._x_prior.copy(), self._P_prior.copy()
         found.apply_to(x0, P0)
-        if not self.calibration:
-            x0[CALIBRATION] = self._nominal
+        x0[self._frozen] = self._nominal
         self._graph = FixedLagGraph(
-            self.lag_s, STATE_DIM, batch=self.batch,
+            self.lag_s, self.layout.dim, batch=self.batch,
             relinearize_threshold=self.relinearize_threshold, relinearize_skip=self.relinearize_skip,
         )
         self._times: dict[int, float] = {}

@@ -45,7 +45,6 @@ import numpy as np
 
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError, LogError
-from fusion.state import STATE_NAMES
 
 from .log import CalibrationTruth, Log, SourceSeries, Trajectory, crop_log  # noqa: F401 (re-exported)
 from .metrics import (
@@ -510,8 +509,7 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
         "name": config.name,
         "geometry": dataclasses.asdict(config.geometry),
         "process_noise": dataclasses.asdict(config.process_noise),
-        "estimator": {"rate_hz": config.estimator.rate_hz, "calibration": config.estimator.calibration,
-                      "initial_sigma": dict(zip(STATE_NAMES, config.estimator.initial_sigma.tolist()))},
+        "estimator": config.estimator.to_mapping(),
         "sources": sources,
         "frames": {"T_work_enu": dataclasses.asdict(config.T_work_enu)},
     })

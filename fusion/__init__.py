@@ -15,11 +15,22 @@ from .measurements import (
     PoseModel,
 )
 from .model import DiffDriveModel, ProcessNoise, RobotGeometry
-from .state import CALIBRATION, POSE, STATE_DIM, STATE_NAMES, STATE_UNITS, WHEEL_SPEEDS, S
+from .state import (
+    CALIBRATION,
+    CALIBRATION_GROUPS,
+    POSE,
+    STATE_DIM,
+    STATE_NAMES,
+    STATE_UNITS,
+    WHEEL_SPEEDS,
+    S,
+    StateLayout,
+)
 from .types import Estimate, Estimator, Innovation, Measurement
 
 __all__ = [
     "CALIBRATION",
+    "CALIBRATION_GROUPS",
     "MEASUREMENT_KINDS",
     "POSE",
     "STATE_DIM",
@@ -46,5 +57,6 @@ __all__ = [
     "RobotGeometry",
     "S",
     "SourceConfig",
+    "StateLayout",
     "Transform2D",
 ]

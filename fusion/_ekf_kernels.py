@@ -11,14 +11,19 @@ finite differences). A source whose model is not one of the four built-in
 classes makes ``fusion.ekf.Ekf`` use its reference numpy path, which calls
 the model classes' methods.
 
+Every kernel works on either state layout (``fusion.state``): n = 8 states,
+or 9 with the effective track T. The layout is the length of x; every loop
+runs to n, so the 8-state arithmetic is the same, operation for operation,
+as before the track state existed.
+
 Packed layouts (all float64 unless said):
 
-- ``model_params`` (9,): [track width T, q_X, q_Y, q_psi, q_wR, q_wL, q_RR, q_RL, q_b]
-  (the process-noise densities, so Q(Ts) = diag(q) Ts).
+- ``model_params`` (1 + n,): [track width T, q_X, q_Y, q_psi, q_wR, q_wL, q_RR, q_RL, q_b (, q_T)]
+  (the process-noise densities, so Q(Ts) = diag(q) Ts; with 9 states T comes from x).
 - ``sources`` (n_sources, SRC_COLS): per configured source
   [kind, dim, absolute, gate (inf: none), p0, p1, R (3x3 row-major, top-left dim x dim)],
   kind one of KIND_*; gyro: p0 = T; gnss: p0 = d, p1 = alpha.
-- ``masks`` (2, 8): gain-row masks [without absolute source, with one].
+- ``masks`` (2, n): gain-row masks [without absolute source, with one].
 - measurements: ``meas_src`` (N,) int64 source row (``-1``: skip), ``meas_f``
   (N, MEAS_COLS) [value (3), covariance (3x3 row-major), has covariance (0/1)].
 - innovation records: ``innov_i`` (M, 4) int64 [source row, rows, gated, offset
@@ -49,9 +54,6 @@ SRC_COLS = SRC_R + 9
 MEAS_VAL, MEAS_COV, MEAS_HAS_COV = 0, 3, 12
 MEAS_COLS = 13
 TWO_PI = 2.0 * math.pi
-
-# tick status flags returned by ekf_tick (besides the counts)
-_N = 8
 
 
 # -- small dense linear algebra (SPD solves by Cholesky, no LAPACK calls) -------------------------------
@@ -121,33 +123,36 @@ def _inverse_spd(A, n, L, Li, out):
 
 @njit(cache=True)
 def predict(x, P, Ts, model_params, xn, F, tmp):
-    """x, P <- f(x, Ts), F P F' + Q(Ts) in place (xn, F, tmp scratch)."""
+    """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes)."""
+    n_x = x.shape[0]
     T = model_params[0]
     transition_jacobian(x, Ts, T, F)
     transition(x, Ts, T, xn)
-    for i in range(_N):
+    for i in range(n_x):
         x[i] = xn[i]
     # tmp = F P
-    for i in range(_N):
-        for j in range(_N):
+    for i in range(n_x):
+        for j in range(n_x):
             s = 0.0
-            for k in range(_N):
+            for k in range(n_x):
                 s += F[i, k] * P[k, j]
             tmp[i, j] = s
     # P = tmp F' + Q
-    for i in range(_N):
-        for j in range(_N):
+    for i in range(n_x):
+        for j in range(n_x):
             s = 0.0
-            for k in range(_N):
+            for k in range(n_x):
                 s += tmp[i, k] * F[j, k]
             P[i, j] = s
         P[i, i] += model_params[1 + i] * Ts
 
 
-def workspace_size(max_meas):
-    """Lengths of the float and int workspaces ``correct`` needs for ticks of up to max_meas measurements."""
+def workspace_size(max_meas, n=8):
+    """Lengths of the float and int workspaces ``correct`` needs for ticks of up to max_meas measurements
+    on n states (8: 6 r^2 + 40 r + 320 floats, r = 3 max_meas)."""
     r = 3 * max(int(max_meas), 1)
-    return 6 * r * r + 40 * r + 320, 4 * r + 8
+    n = int(n)
+    return 6 * r * r + (4 * n + 8) * r + 4 * n * n + 64, 4 * r + 8
 
 
 @njit(cache=True)
@@ -181,19 +186,20 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
     the return value is the number of gated measurements. ws, wsi: float and
     int64 scratch of at least ``workspace_size(hi - lo)`` (no allocation here).
     """
+    n_x = x.shape[0]
     n_meas = hi - lo
     rc = 3 * n_meas
     o = 0
-    Hs = ws[o : o + rc * _N].reshape(rc, _N)
-    o += rc * _N
+    Hs = ws[o : o + rc * n_x].reshape(rc, n_x)
+    o += rc * n_x
     nus = ws[o : o + rc]
     o += rc
     blk_R = ws[o : o + 9 * n_meas].reshape(n_meas, 3, 3)
     o += 9 * n_meas
     z_hat = ws[o : o + 3]
     o += 3
-    Hm = ws[o : o + 3 * _N].reshape(3, _N)
-    o += 3 * _N
+    Hm = ws[o : o + 3 * n_x].reshape(3, n_x)
+    o += 3 * n_x
     Sm = ws[o : o + 9].reshape(3, 3)
     o += 9
     Lm = ws[o : o + 9].reshape(3, 3)
@@ -232,10 +238,10 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
             for r in range(dim):
                 for c in range(dim):
                     s = 0.0
-                    for i in range(_N):
+                    for i in range(n_x):
                         if Hm[r, i] != 0.0:
                             t = 0.0
-                            for j in range(_N):
+                            for j in range(n_x):
                                 t += P[i, j] * Hm[c, j]
                             s += Hm[r, i] * t
                     Sm[r, c] = s + R[r, c]
@@ -255,7 +261,7 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
         for r in range(dim):
             for c in range(dim):
                 blk_R[nb, r, c] = R[r, c]
-            for j in range(_N):
+            for j in range(n_x):
                 Hs[m + r, j] = Hm[r, j]
             nus[m + r] = nu[r]
             row_src[m + r] = si
@@ -265,13 +271,13 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
             any_absolute = True
     blk_start[nb] = m
     if m > 0:
-        # PHt (8, m), S = H PHt + R (m, m)
-        PHt = ws[o : o + _N * m].reshape(_N, m)
-        o += _N * m
-        for i in range(_N):
+        # PHt (n, m), S = H PHt + R (m, m)
+        PHt = ws[o : o + n_x * m].reshape(n_x, m)
+        o += n_x * m
+        for i in range(n_x):
             for r in range(m):
                 s = 0.0
-                for j in range(_N):
+                for j in range(n_x):
                     if Hs[r, j] != 0.0:
                         s += P[i, j] * Hs[r, j]
                 PHt[i, r] = s
@@ -280,7 +286,7 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
         for r in range(m):
             for c in range(r + 1):
                 s = 0.0
-                for j in range(_N):
+                for j in range(n_x):
                     if Hs[r, j] != 0.0:
                         s += Hs[r, j] * PHt[j, c]
                 S_all[r, c] = s
@@ -300,61 +306,61 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
         _inverse_spd(S_all, m, L, Li, S_inv)
         # K = PHt S^-1, rows masked
         mask = masks[1] if any_absolute else masks[0]
-        K = ws[o : o + _N * m].reshape(_N, m)
-        o += _N * m
-        for i in range(_N):
+        K = ws[o : o + n_x * m].reshape(n_x, m)
+        o += n_x * m
+        for i in range(n_x):
             for c in range(m):
                 s = 0.0
                 for r in range(m):
                     s += PHt[i, r] * S_inv[r, c]
                 K[i, c] = s * mask[i]
-        for i in range(_N):
+        for i in range(n_x):
             s = 0.0
             for r in range(m):
                 s += K[i, r] * nus[r]
             x[i] += s
         x[2] = wrap(x[2])
         # Joseph form: A = I - K H; P = A P A' + K R K'
-        A = ws[o : o + _N * _N].reshape(_N, _N)
-        o += _N * _N
-        for i in range(_N):
-            for j in range(_N):
+        A = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        o += n_x * n_x
+        for i in range(n_x):
+            for j in range(n_x):
                 s = 0.0
                 for r in range(m):
                     s += K[i, r] * Hs[r, j]
                 A[i, j] = (1.0 if i == j else 0.0) - s
-        AP = ws[o : o + _N * _N].reshape(_N, _N)
-        o += _N * _N
-        for i in range(_N):
-            for j in range(_N):
+        AP = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        o += n_x * n_x
+        for i in range(n_x):
+            for j in range(n_x):
                 s = 0.0
-                for k in range(_N):
+                for k in range(n_x):
                     s += A[i, k] * P[k, j]
                 AP[i, j] = s
-        KR = ws[o : o + _N * m].reshape(_N, m)
-        o += _N * m
+        KR = ws[o : o + n_x * m].reshape(n_x, m)
+        o += n_x * m
         for b in range(nb):
             b0 = blk_start[b]
             d = blk_start[b + 1] - b0
-            for i in range(_N):
+            for i in range(n_x):
                 for c in range(d):
                     s = 0.0
                     for r in range(d):
                         s += K[i, b0 + r] * blk_R[b, r, c]
                     KR[i, b0 + c] = s
-        Pn = ws[o : o + _N * _N].reshape(_N, _N)
-        o += _N * _N
-        for i in range(_N):
-            for j in range(_N):
+        Pn = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        o += n_x * n_x
+        for i in range(n_x):
+            for j in range(n_x):
                 s = 0.0
-                for k in range(_N):
+                for k in range(n_x):
                     s += AP[i, k] * A[j, k]
                 t = 0.0
                 for r in range(m):
                     t += KR[i, r] * K[j, r]
                 Pn[i, j] = s + t
-        for i in range(_N):
-            for j in range(i, _N):
+        for i in range(n_x):
+            for j in range(i, n_x):
                 v = 0.5 * (Pn[i, j] + Pn[j, i])
                 P[i, j] = v
                 P[j, i] = v
@@ -403,19 +409,20 @@ def run_ticks(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, mea
               out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi):
     """The whole-log loop: for each tick k, predict from the previous tick and correct with its measurements.
 
-    x0 (8,), P0 (8, 8): the state after the tick before tick 0, whose time is
+    x0 (n,), P0 (n, n): the state after the tick before tick 0, whose time is
     t_prev; tick_t (K,) [s]; tick_lo (K+1,) measurement offsets (tick k has
-    measurements tick_lo[k]..tick_lo[k+1]-1). Writes out_x (K, 8), out_P
-    (K, 8, 8) and innovation records (innov_tick (M,): each record's tick).
+    measurements tick_lo[k]..tick_lo[k+1]-1). Writes out_x (K, n), out_P
+    (K, n, n) and innovation records (innov_tick (M,): each record's tick).
     ws, wsi: scratch of ``workspace_size`` of the largest tick.
     Returns (records, gated measurements); raises nothing (times are checked
     by the caller).
     """
+    n_x = x0.shape[0]
     x = x0.copy()
     P = P0.copy()
-    xn = np.empty(_N)
-    F = np.empty((_N, _N))
-    tmp = np.empty((_N, _N))
+    xn = np.empty(n_x)
+    F = np.empty((n_x, n_x))
+    tmp = np.empty((n_x, n_x))
     counts = np.zeros(3, dtype=np.int64)
     rec, nu_off, S_off = 0, 0, 0
     n_gated = 0
@@ -434,8 +441,8 @@ def run_ticks(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, mea
             rec += counts[0]
             nu_off += counts[1]
             S_off += counts[2]
-        for i in range(_N):
+        for i in range(n_x):
             out_x[k, i] = x[i]
-            for j in range(_N):
+            for j in range(n_x):
                 out_P[k, i, j] = P[i, j]
     return rec, n_gated

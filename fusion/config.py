@@ -10,7 +10,7 @@ scipy only.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Any
 
@@ -19,7 +19,16 @@ import numpy as np
 from .errors import ConfigError
 from .measurements import MEASUREMENT_KINDS, GyroModel, MeasurementModel
 from .model import DiffDriveModel, ProcessNoise, RobotGeometry
-from .state import STATE_DIM, STATE_NAMES
+from .state import (
+    CALIBRATION_GROUPS,
+    DEFAULT_CALIBRATION,
+    GROUP_NAMES,
+    STATE_DIM,
+    STATE_NAMES,
+    TRACK_NAME,
+    StateLayout,
+    calibration_groups,
+)
 
 
 def _where(where: str, key: str) -> str:
@@ -100,31 +109,74 @@ class SourceConfig:
         return self.model.kind
 
 
+# default prior sigma of the effective track, as a fraction of the nominal track width (see EstimatorSettings)
+TRACK_SIGMA_FRACTION = 0.1
+
+
 @dataclass(frozen=True)
 class EstimatorSettings:
     """Settings every estimator shares.
 
-    rate_hz: tick rate (paper: 60 Hz). calibration: estimate radii and bias
-    online (False is the paper's ablation: held at nominal). initial_sigma:
-    (8,) standard deviations of the initial belief, in state units.
+    rate_hz: tick rate (paper: 60 Hz). calibrate: the calibration groups
+    estimated online, in canonical order, any subset of ("radii", "bias",
+    "track"); the paper's choice is ("radii", "bias"), and () is its ablation
+    (everything held at nominal). A group not listed is frozen at its nominal
+    value; the effective track T is a state only when "track" is listed.
+    initial_sigma: (8,) standard deviations of the initial belief of the
+    paper's states, in state units. initial_sigma_track_m: that of T [m];
+    None means TRACK_SIGMA_FRACTION (10 %) of the nominal track width, which
+    covers the few per cent by which a wheeled robot's effective track
+    differs from the measured one (tyre contact patches, compliance) at
+    3 sigma, while keeping T ten sigmas away from zero, where the yaw rate
+    (wR RR - wL RL) / T is singular. A skid-steer robot whose effective
+    track is ~2x the physical one should configure the nominal track near
+    the effective one (or a larger sigma).
     """
 
     rate_hz: float = 60.0
-    calibration: bool = True
+    calibrate: tuple[str, ...] = DEFAULT_CALIBRATION
     initial_sigma: np.ndarray = field(
         default_factory=lambda: np.array([10.0, 10.0, math.pi, 1.0, 1.0, 0.005, 0.005, 0.01])
     )
+    initial_sigma_track_m: float | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ConfigError(f"estimator.rate_hz must be positive, got {self.rate_hz!r}")
+        object.__setattr__(self, "calibrate", calibration_groups(self.calibrate, "estimator.calibrate"))
         sigma = np.asarray(self.initial_sigma, dtype=float)
         if sigma.shape != (STATE_DIM,) or not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
             raise ConfigError("estimator.initial_sigma must give 8 positive finite standard deviations")
+        track = self.initial_sigma_track_m
+        if track is not None and not (math.isfinite(track) and track > 0):
+            raise ConfigError(f"estimator.initial_sigma.T must be a positive standard deviation [m], got {track!r}")
+
+    @property
+    def calibration(self) -> bool:
+        """True when any calibration group is estimated online (the short form ``estimator.calibration``)."""
+        return bool(self.calibrate)
+
+    @property
+    def layout(self) -> StateLayout:
+        """The state layout these groups need (9 states with the track, else the paper's 8)."""
+        return StateLayout.for_groups(self.calibrate)
 
     @property
     def tick_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    def track_sigma_m(self, track_width_m: float) -> float:
+        """The prior sigma of T [m] for a nominal track width [m]."""
+        if self.initial_sigma_track_m is not None:
+            return float(self.initial_sigma_track_m)
+        return TRACK_SIGMA_FRACTION * float(track_width_m)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The ``estimator`` section of a robot config that loads back to these settings."""
+        sigma = dict(zip(STATE_NAMES, np.asarray(self.initial_sigma, dtype=float).tolist()))
+        if self.initial_sigma_track_m is not None:
+            sigma[TRACK_NAME] = float(self.initial_sigma_track_m)
+        return {"rate_hz": float(self.rate_hz), "calibrate": list(self.calibrate), "initial_sigma": sigma}
 
 
 @dataclass(frozen=True)
@@ -170,16 +222,33 @@ class RobotConfig:
     T_work_enu: Transform2D = field(default_factory=Transform2D)
 
     @property
-    def model(self) -> DiffDriveModel:
-        """The shared model for this robot.
+    def calibrate(self) -> tuple[str, ...]:
+        """The calibration groups estimated online (canonical order; see ``EstimatorSettings``)."""
+        return self.estimator.calibrate
 
-        With calibration off (the paper's ablation) the radii and bias are
-        fixed parameters, not random walks: their spectral densities are zero.
+    @property
+    def layout(self) -> StateLayout:
+        """The state layout of this robot's estimators (with T only when the track is calibrated)."""
+        return self.estimator.layout
+
+    @property
+    def frozen_states(self) -> np.ndarray:
+        """Indices of the layout's calibration states held at nominal (the groups not calibrated)."""
+        return self.layout.frozen(self.calibrate)
+
+    @property
+    def model(self) -> DiffDriveModel:
+        """The shared model for this robot, in its state layout.
+
+        A calibration group that is not estimated holds fixed parameters,
+        not random walks: its states' spectral densities are zero (with
+        calibration off, the paper's ablation, the radii and the bias).
         """
         noise = self.process_noise
-        if not self.estimator.calibration:
-            noise = replace(noise, RR=0.0, RL=0.0, b=0.0)
-        return DiffDriveModel(self.geometry, noise)
+        frozen = [g for g in GROUP_NAMES if g not in self.calibrate]
+        if frozen:
+            noise = replace(noise, **{_STATE_NAME[i]: 0.0 for g in frozen for i in CALIBRATION_GROUPS[g]})
+        return DiffDriveModel(self.geometry, noise, self.layout)
 
     def with_sources(self, names) -> RobotConfig:
         """A copy that keeps only the named sources (in the given order)."""
@@ -188,8 +257,21 @@ class RobotConfig:
             raise ConfigError(f"unknown source(s) {', '.join(missing)}; configured: {', '.join(self.sources)}")
         return _replace(self, sources={n: self.sources[n] for n in names})
 
-    def with_calibration(self, enabled: bool) -> RobotConfig:
-        return _replace(self, estimator=_replace(self.estimator, calibration=bool(enabled)))
+    def with_calibration(self, calibrate: bool | Iterable[str]) -> RobotConfig:
+        """A copy estimating these calibration groups: True = the paper's (radii, bias), False = none,
+        or an iterable of group names (ConfigError for an unknown or repeated one)."""
+        if isinstance(calibrate, (bool, np.bool_)):
+            groups = DEFAULT_CALIBRATION if calibrate else ()
+        else:
+            groups = calibration_groups(calibrate, "calibrate")
+        return _replace(self, estimator=_replace(self.estimator, calibrate=groups))
+
+    def without_track_state(self) -> RobotConfig:
+        """A copy in the paper's 8-state layout: the track, if calibrated, held at the geometry's width
+        (the other groups as they are). For estimators that estimate no calibration (the references)."""
+        if not self.layout.track:
+            return self
+        return self.with_calibration([g for g in self.calibrate if g != "track"])
 
     def with_rate(self, rate_hz: float) -> RobotConfig:
         return _replace(self, estimator=_replace(self.estimator, rate_hz=float(rate_hz)))
@@ -230,23 +312,37 @@ def _replace(obj, **changes):
     return replace(obj, **changes)
 
 
+_STATE_NAME = {i: name for i, name in enumerate((*STATE_NAMES, TRACK_NAME))}
+
+
 def _estimator_from_mapping(data: Any, where: str) -> EstimatorSettings:
     data = as_mapping(data, where)
-    check_keys(data, {"rate_hz", "calibration", "initial_sigma"}, set(), where)
+    check_keys(data, {"rate_hz", "calibration", "calibrate", "initial_sigma"}, set(), where)
     kwargs: dict[str, Any] = {}
     if "rate_hz" in data:
         kwargs["rate_hz"] = as_float(data["rate_hz"], f"{where}.rate_hz")
-    if "calibration" in data:
-        kwargs["calibration"] = as_bool(data["calibration"], f"{where}.calibration")
+    if "calibration" in data and "calibrate" in data:
+        raise ConfigError(f"{where}: give either calibrate (a list of groups) or calibration (true/false), not both")
+    if "calibration" in data:  # the short form: true = the paper's radii and bias, false = none
+        kwargs["calibrate"] = DEFAULT_CALIBRATION if as_bool(data["calibration"], f"{where}.calibration") else ()
+    if "calibrate" in data:
+        value = data["calibrate"]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}.calibrate must be a list of calibration groups "
+                              f"(any of {', '.join(GROUP_NAMES)}), got {value!r}")
+        kwargs["calibrate"] = calibration_groups(value, f"{where}.calibrate")
     if "initial_sigma" in data:
         sig = as_mapping(data["initial_sigma"], f"{where}.initial_sigma")
-        check_keys(sig, set(STATE_NAMES), set(), f"{where}.initial_sigma")
+        check_keys(sig, {*STATE_NAMES, TRACK_NAME}, set(), f"{where}.initial_sigma")
         values = EstimatorSettings().initial_sigma.copy()
         for key, value in sig.items():
             v = as_float(value, f"{where}.initial_sigma.{key}")
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"{where}.initial_sigma.{key} must be a positive standard deviation, got {v!r}")
-            values[STATE_NAMES.index(key)] = v
+            if key == TRACK_NAME:
+                kwargs["initial_sigma_track_m"] = v
+            else:
+                values[STATE_NAMES.index(key)] = v
         kwargs["initial_sigma"] = values
     try:
         return EstimatorSettings(**kwargs)

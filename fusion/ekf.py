@@ -24,11 +24,15 @@ wheel-speed sub-block (a Schmidt-Kalman "consider" update):
   as predicted (so the calibration covariance keeps growing under Q), and the
   cross-covariances with the corrected states are updated consistently.
 
-With calibration switched off (the paper's ablation) the radii and bias
-are fixed parameters at their nominal values: their rows of K are masked at
-every tick, their process noise is zero (``RobotConfig.model``) and their
-prior sigma tiny (``initialization.FROZEN_CALIBRATION_SIGMA``), so they
-neither move nor discount the gyro.
+Calibration per group (``estimator.calibrate``: radii, bias, track). A
+group that is not calibrated holds fixed parameters at their nominal values
+(with calibration off, the paper's ablation, both radii and the bias): its
+rows of K are masked at every tick, its process noise is zero
+(``RobotConfig.model``) and its prior sigma tiny
+(``initialization.FROZEN_CALIBRATION_SIGMA``), so it neither moves nor
+discounts the gyro. The effective track T is a state (the 9-state layout)
+only when "track" is calibrated; otherwise the model uses the configured
+track width. Both backends run on either layout.
 
 Optional chi-square gating per source rejects a measurement whose own
 NIS exceeds the configured quantile (off by default, as in the paper).
@@ -66,7 +70,7 @@ from .config import RobotConfig
 from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
-from .state import CALIBRATION, STATE_DIM, WHEEL_SPEEDS, S
+from .state import WHEEL_SPEEDS, S
 from .types import Estimate, Innovation, Measurement, tick_interval
 
 logger = logging.getLogger(__name__)
@@ -120,7 +124,8 @@ class InnovationArrays:
 
 @dataclass(frozen=True)
 class OfflineRun:
-    """What ``Ekf.run_ticks`` computed: t (K,) [s], x (K, 8), P (K, 8, 8) after each tick, and the innovations."""
+    """What ``Ekf.run_ticks`` computed: t (K,) [s], x (K, n), P (K, n, n) after each tick (n the config's
+    layout dimension), and the innovations."""
 
     t: np.ndarray
     x: np.ndarray
@@ -152,13 +157,17 @@ class Ekf:
             raise ConfigError(f"ekf: backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
         self.config = config
         self.model = config.model
+        self.layout = config.layout
+        self.calibrate = config.calibrate
         self.calibration = config.estimator.calibration
+        self._n = self.layout.dim
         self._models = {name: src.model for name, src in config.sources.items()}
         self._gates = {name: _gate_threshold(src.gate_probability, src.model.dim)
                        for name, src in config.sources.items()}
         self._R_default = {name: m.R for name, m in self._models.items()}
-        self._mask_relative = _row_mask(corrected_without_absolute, not self.calibration)
-        self._mask_absolute = _row_mask(range(STATE_DIM), not self.calibration)
+        frozen = config.frozen_states
+        self._mask_relative = _row_mask(self._n, corrected_without_absolute, frozen)
+        self._mask_absolute = _row_mask(self._n, range(self._n), frozen)
         self._initializer = PoseInitializer(config)
         self._pending: list[Measurement] = []
         self._kernels = None
@@ -225,8 +234,8 @@ class Ekf:
                  for tk in ticks]
         K = len(pairs)
         t = np.array([p[0] for p in pairs], dtype=float)
-        out_x = np.empty((K, STATE_DIM))
-        out_P = np.empty((K, STATE_DIM, STATE_DIM))
+        out_x = np.empty((K, self._n))
+        out_P = np.empty((K, self._n, self._n))
         head: list[InnovationArrays] = []
         k = 0
         while k < K and (self._kernels is None or not self.initialized):
@@ -248,7 +257,7 @@ class Ekf:
         innov_nu = np.empty(3 * n_meas)
         innov_S = np.empty(cap_S)
         innov_tick = np.empty(n_meas, dtype=np.int64)
-        ws_n, wsi_n = ker.workspace_size(int(np.max(np.diff(tick_lo))) if tick_lo.size > 1 else 1)
+        ws_n, wsi_n = ker.workspace_size(int(np.max(np.diff(tick_lo))) if tick_lo.size > 1 else 1, self._n)
         t_prev = self.t if self.t is not None else t[k]
         n_rec, n_gated = ker.run_ticks(self.x, self.P, t_prev, t[k:], tick_lo, self._model_params, self._sources,
                                        self._masks, meas_src, meas_f, out_x[k:], out_P[k:], innov_i, innov_off_S,
@@ -309,12 +318,13 @@ class Ekf:
             sources[i, kernels.SRC_R : kernels.SRC_R + 9] = R.reshape(-1)
         self._sources = sources
         self._model_params = np.concatenate([[self.model.geometry.track_width_m],
-                                             self.model.process_noise.densities()])
+                                             self.model.process_noise.densities(self.layout)])
         self._masks = np.vstack([self._mask_relative, self._mask_absolute])
-        self._xn = np.empty(STATE_DIM)
-        self._F = np.empty((STATE_DIM, STATE_DIM))
-        self._tmp = np.empty((STATE_DIM, STATE_DIM))
+        self._xn = np.empty(self._n)
+        self._F = np.empty((self._n, self._n))
+        self._tmp = np.empty((self._n, self._n))
         self._counts = np.zeros(3, dtype=np.int64)
+        self._meas_columns = (kernels.MEAS_VAL, kernels.MEAS_COV, kernels.MEAS_HAS_COV)
         self._grow(8)
 
     def _grow(self, n: int) -> None:
@@ -328,7 +338,7 @@ class Ekf:
         self._innov_nis = np.empty(n)
         self._innov_nu = np.empty(3 * n)
         self._innov_S = np.empty(9 * n * n)
-        ws_n, wsi_n = ker.workspace_size(n)
+        ws_n, wsi_n = ker.workspace_size(n, self._n)
         self._ws = np.empty(ws_n)
         self._wsi = np.empty(wsi_n, dtype=np.int64)
 
@@ -383,17 +393,18 @@ class Ekf:
         if n > self._cap:
             self._grow(max(n, 2 * self._cap))
         meas_src, meas_f, index = self._meas_src, self._meas_f, self._index
+        val, cov0, has_cov = self._meas_columns
         for i, m in enumerate(usable):
             meas_src[i] = index[m.source]
             d = self._dims[m.source]
-            meas_f[i, :d] = m.value
+            meas_f[i, val : val + d] = m.value
             if m.covariance is None:
-                meas_f[i, 12] = 0.0
+                meas_f[i, has_cov] = 0.0
             else:
                 cov = np.zeros((3, 3))
                 cov[:d, :d] = m.covariance
-                meas_f[i, 3:12] = cov.reshape(-1)
-                meas_f[i, 12] = 1.0
+                meas_f[i, cov0 : cov0 + 9] = cov.reshape(-1)
+                meas_f[i, has_cov] = 1.0
         n_gated = self._kernels.correct(self.x, self.P, self._sources, self._masks, meas_src, meas_f, 0, n,
                                         self._innov_i, self._innov_off_S, self._innov_nis, self._innov_nu,
                                         self._innov_S, 0, 0, 0, self._counts, self._ws, self._wsi)
@@ -447,15 +458,15 @@ class Ekf:
                     shape = np.asarray(v).shape
                     if shape != (d,):
                         raise EstimatorError(f"ekf: source {name!r} gave a value of shape {shape}, expected ({d},)")
-            meas_f[sel, :d] = V
+            meas_f[sel, ker.MEAS_VAL : ker.MEAS_VAL + d] = V
             finite[sel] &= np.isfinite(V).all(axis=1)
             with_cov = [i for i in sel if flat[i].covariance is not None]
             if with_cov:
                 C = np.array([np.asarray(flat[i].covariance, dtype=float).reshape(d, d) for i in with_cov])
                 full = np.zeros((len(with_cov), 3, 3))
                 full[:, :d, :d] = C
-                meas_f[with_cov, 3:12] = full.reshape(-1, 9)
-                meas_f[with_cov, 12] = 1.0
+                meas_f[with_cov, ker.MEAS_COV : ker.MEAS_COV + 9] = full.reshape(-1, 9)
+                meas_f[with_cov, ker.MEAS_HAS_COV] = 1.0
                 finite[with_cov] &= np.isfinite(C).all(axis=(1, 2))
         bad = int(N - np.count_nonzero(finite))
         if bad:
@@ -502,7 +513,7 @@ class Ekf:
         K *= (self._mask_absolute if any_absolute else self._mask_relative)[:, None]
         self.x = x + K @ nu
         self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
-        A = np.eye(STATE_DIM) - K @ H
+        A = np.eye(self._n) - K @ H
         P_new = A @ P @ A.T + K @ R @ K.T
         self.P = 0.5 * (P_new + P_new.T)
         self._record_innovations(t, groups, rows_nu, S_all)
@@ -522,11 +533,11 @@ class Ekf:
             self._innovations.append(Innovation(t, source, nu_s, S_s, nis))
 
 
-def _row_mask(corrected: Iterable[int], freeze_calibration: bool) -> np.ndarray:
-    mask = np.zeros(STATE_DIM)
+def _row_mask(n: int, corrected: Iterable[int], frozen: np.ndarray) -> np.ndarray:
+    """(n,) gain-row mask: 1 on the corrected states, 0 elsewhere and on the frozen calibration states."""
+    mask = np.zeros(n)
     mask[list(corrected)] = 1.0
-    if freeze_calibration:
-        mask[CALIBRATION] = 0.0
+    mask[frozen] = 0.0
     return mask
 
 

@@ -1,7 +1,8 @@
 """Initial pose from the first absolute measurements, shared by every estimator.
 
 Estimators start from the configured prior (pose at the origin, wheel speeds
-zero, calibration states nominal, covariance ``initial_sigma**2``). The pose
+zero, calibration states nominal -- the effective track, when it is a state,
+at the geometry's track width -- covariance ``initial_sigma**2``). The pose
 is then set once from the absolute sources:
 
 whichever of these comes first:
@@ -29,12 +30,12 @@ import numpy as np
 
 from .config import RobotConfig
 from .measurements import GnssModel, PoseModel
-from .state import CALIBRATION, POSE, STATE_DIM
+from .state import POSE
 from .types import Measurement
 
 _ODOMETRY_FRAME_SIGMA = 1e-3  # [m], [rad]: the odometry frame's origin is known by definition
-# With calibration off, radii [m] and bias [rad/s] are fixed parameters; a tiny
-# sigma (not zero) keeps P positive definite without weighting anything.
+# A calibration group that is not estimated (radii [m], bias [rad/s]) holds fixed
+# parameters; a tiny sigma (not zero) keeps P positive definite without weighting anything.
 FROZEN_CALIBRATION_SIGMA = 1e-6
 
 
@@ -47,7 +48,7 @@ class InitialPose:
     covariance: np.ndarray
 
     def apply_to(self, x: np.ndarray, P: np.ndarray) -> None:
-        """Set the pose of an estimator's own x (8,) and P (8, 8) in place; pose cross-covariances are zeroed."""
+        """Set the pose of an estimator's own x (n,) and P (n, n) in place; pose cross-covariances are zeroed."""
         x[POSE] = self.pose
         P[POSE, :] = 0.0
         P[:, POSE] = 0.0
@@ -55,16 +56,19 @@ class InitialPose:
 
 
 def prior_state(config: RobotConfig) -> tuple[np.ndarray, np.ndarray]:
-    """The configured prior: x0 (8,) and P0 (8, 8).
+    """The configured prior in the config's layout: x0 (n,) and P0 (n, n).
 
-    Calibration states start at nominal; with calibration off their sigma is
-    FROZEN_CALIBRATION_SIGMA (they are parameters, not estimated).
+    Calibration states start at nominal (T at ``geometry.track_width_m``);
+    the states of a group that is not calibrated get FROZEN_CALIBRATION_SIGMA
+    (they are parameters, not estimated).
     """
-    x0 = np.zeros(STATE_DIM)
-    x0[CALIBRATION] = config.geometry.nominal_calibration()
+    layout = config.layout
+    x0 = np.zeros(layout.dim)
+    x0[layout.calibration] = config.geometry.nominal_state_values(layout)
     sigma = np.asarray(config.estimator.initial_sigma, dtype=float).copy()
-    if not config.estimator.calibration:
-        sigma[CALIBRATION] = FROZEN_CALIBRATION_SIGMA
+    if layout.track:
+        sigma = np.append(sigma, config.estimator.track_sigma_m(config.geometry.track_width_m))
+    sigma[config.frozen_states] = FROZEN_CALIBRATION_SIGMA
     return x0, np.diag(sigma**2)
 
 

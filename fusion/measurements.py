@@ -1,7 +1,8 @@
 """Measurement models, one per source kind (paper Section IV-C).
 
 Each model owns ``h(x)`` (predicted measurement), ``H(x)`` (its Jacobian,
-shape (m, 8); for the built-in kinds both are the compiled kernels of
+shape (m, n) for x of either state layout, n = 8 or 9 with the effective
+track T; for the built-in kinds both are the compiled kernels of
 ``fusion.model_kernels``, the one definition every estimator uses), a default noise covariance ``R`` (m, m) used when a
 measurement carries none, and ``residual(z, z_hat)`` that wraps angle
 components to [-pi, pi). ``absolute`` says whether the source observes the
@@ -24,7 +25,9 @@ import numpy as np
 from . import model_kernels as kernels
 from .angles import wrap_angle
 from .errors import ConfigError
-from .state import STATE_DIM
+from .state import LAYOUTS
+
+_VALID_DIMS = tuple(layout.dim for layout in LAYOUTS)
 
 
 def _positive(name: str, value: float) -> float:
@@ -52,10 +55,13 @@ class MeasurementModel:
     def _kernel(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self.kernel_kind is None:  # pragma: no cover - a new kind overrides h and H
             raise NotImplementedError(f"{type(self).__name__} must define h and H")
+        x = np.asarray(x, dtype=float)
+        if x.ndim != 1 or x.size not in _VALID_DIMS:  # the kernels do not check bounds
+            raise ValueError(f"{self.kind}: a state must have shape (n,) with n in {_VALID_DIMS}, got {x.shape}")
         z_hat = np.empty(self.dim)
-        J = np.empty((self.dim, STATE_DIM))
+        J = np.empty((self.dim, x.size))
         p0, p1 = self.kernel_params
-        kernels.measure(self.kernel_kind, p0, p1, np.asarray(x, dtype=float), z_hat, J)
+        kernels.measure(self.kernel_kind, p0, p1, x, z_hat, J)
         return z_hat, J
 
     @property
@@ -63,11 +69,11 @@ class MeasurementModel:
         raise NotImplementedError
 
     def h(self, x: np.ndarray) -> np.ndarray:
-        """Predicted measurement (m,) at state x (8,)."""
+        """Predicted measurement (m,) at state x (n,) of either layout."""
         return self._kernel(x)[0]
 
     def H(self, x: np.ndarray) -> np.ndarray:
-        """Jacobian dh/dx (m, 8) at state x (8,)."""
+        """Jacobian dh/dx (m, n) at state x (n,)."""
         return self._kernel(x)[1]
 
     def residual(self, z: np.ndarray, z_hat: np.ndarray) -> np.ndarray:
@@ -97,7 +103,11 @@ class EncoderModel(MeasurementModel):
 
 @dataclass(frozen=True)
 class GyroModel(MeasurementModel):
-    """Gyro yaw rate (paper eq. 7): z = (wR RR - wL RL) / T + b [rad/s]."""
+    """Gyro yaw rate (paper eq. 7): z = (wR RR - wL RL) / T + b [rad/s].
+
+    T is ``track_width_m`` (the configured geometry's) in the 8-state layout
+    and the state x[S.T] in the track layout.
+    """
 
     track_width_m: float = 0.5
     sigma_rad_s: float = 0.005

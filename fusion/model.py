@@ -15,7 +15,7 @@ import numpy as np
 
 from . import model_kernels as kernels
 from .errors import ConfigError
-from .state import STATE_DIM, STATE_NAMES, S
+from .state import BASE_LAYOUT, LAYOUTS, STATE_NAMES, TRACK_NAME, S, StateLayout
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,11 @@ class RobotGeometry:
         """[RR, RL, b] at their nominal values."""
         return np.array([self.wheel_radius_right_m, self.wheel_radius_left_m, self.gyro_bias_rad_s])
 
+    def nominal_state_values(self, layout: StateLayout) -> np.ndarray:
+        """Nominal values of ``layout.calibration``'s states: [RR, RL, b] or [RR, RL, b, T]."""
+        nominal = self.nominal_calibration()
+        return np.append(nominal, self.track_width_m) if layout.track else nominal
+
 
 @dataclass(frozen=True)
 class ProcessNoise:
@@ -55,6 +60,13 @@ class ProcessNoise:
     the sampling time, so ``Q(Ts) = diag(q) * Ts``. Wheel speeds get a large
     density (the model assumes them constant between ticks), calibration
     states a tiny one (slowly varying parameters).
+
+    T [m^2/s] drives the effective track width when it is a state (the track
+    layout; unused otherwise). Its default 1e-8 m^2/s lets T wander by
+    sqrt(1e-8 * 600) ~ 2.4 mm in 10 minutes (0.5 % of a 0.5 m track): on the
+    scale of the radii's default (1e-9 m^2/s on a 10x smaller value), i.e. a
+    slowly varying parameter that still follows a change of surface over
+    minutes, without letting the gyro's noise leak into it from tick to tick.
     """
 
     X: float = 1e-4
@@ -65,16 +77,17 @@ class ProcessNoise:
     RR: float = 1e-9
     RL: float = 1e-9
     b: float = 1e-9
+    T: float = 1e-8
 
     def __post_init__(self) -> None:
-        for name in STATE_NAMES:
+        for name in (*STATE_NAMES, TRACK_NAME):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ConfigError(f"process_noise.{name} must be a non-negative spectral density, got {value!r}")
 
-    def densities(self) -> np.ndarray:
-        """The 8 densities in state order."""
-        return np.array([getattr(self, name) for name in STATE_NAMES], dtype=float)
+    def densities(self, layout: StateLayout = BASE_LAYOUT) -> np.ndarray:
+        """The layout's densities in state order: (8,), or (9,) with T's last."""
+        return np.array([getattr(self, name) for name in layout.names], dtype=float)
 
 
 @dataclass(frozen=True)
@@ -85,33 +98,43 @@ class DiffDriveModel:
 
         X+ = X + v cos(psi) Ts,  Y+ = Y + v sin(psi) Ts,  psi+ = psi + r Ts
 
-    and wheel speeds, radii and bias constant (random walks under Q).
+    and wheel speeds, radii and bias constant (random walks under Q). T is
+    the geometry's track width in the 8-state layout, and the state x[S.T]
+    (constant, a random walk under Q) in the 9-state track layout: f and F
+    take x of either layout (by its length); ``Q`` is of ``layout``'s size.
     """
 
     geometry: RobotGeometry
     process_noise: ProcessNoise = field(default_factory=ProcessNoise)
+    layout: StateLayout = BASE_LAYOUT
 
     def f(self, x: np.ndarray, Ts: float) -> np.ndarray:
-        """Predicted state after Ts seconds. x: (8,), returns a new (8,) array."""
-        out = np.empty(STATE_DIM)
-        kernels.transition(np.asarray(x, dtype=float), float(Ts), self.geometry.track_width_m, out)
+        """Predicted state after Ts seconds. x: (n,) of a state layout, returns a new (n,) array."""
+        x = _state(x)
+        out = np.empty(x.size)
+        kernels.transition(x, float(Ts), self.geometry.track_width_m, out)
         return out
 
     def F(self, x: np.ndarray, Ts: float) -> np.ndarray:
-        """Jacobian df/dx at x, (8, 8)."""
-        J = np.empty((STATE_DIM, STATE_DIM))
-        kernels.transition_jacobian(np.asarray(x, dtype=float), float(Ts), self.geometry.track_width_m, J)
+        """Jacobian df/dx at x (n,), (n, n)."""
+        x = _state(x)
+        J = np.empty((x.size, x.size))
+        kernels.transition_jacobian(x, float(Ts), self.geometry.track_width_m, J)
         return J
 
     def Q(self, Ts: float) -> np.ndarray:
-        """Discrete process noise over Ts seconds, (8, 8) diagonal."""
-        return np.diag(self.process_noise.densities() * Ts)
+        """Discrete process noise over Ts seconds, (n, n) diagonal for the model's layout."""
+        return np.diag(self.process_noise.densities(self.layout) * Ts)
+
+    def track_width(self, x: np.ndarray):
+        """The track width T [m] the model uses at x (n,) or states as columns (n, ...): x[S.T] or the geometry's."""
+        return x[S.T] if len(x) > BASE_LAYOUT.dim else self.geometry.track_width_m
 
     def body_velocity(self, x: np.ndarray) -> tuple[float, float]:
-        """(forward speed [m/s], yaw rate [rad/s]) implied by the state."""
+        """(forward speed [m/s], yaw rate [rad/s]) implied by the state (either layout)."""
         right = x[S.WR] * x[S.RR]
         left = x[S.WL] * x[S.RL]
-        return 0.5 * (right + left), (right - left) / self.geometry.track_width_m
+        return 0.5 * (right + left), (right - left) / self.track_width(x)
 
     def wheel_speeds_from_body(self, v_m_s, yaw_rate_rad_s) -> tuple[np.ndarray, np.ndarray]:
         """Nominal (wR, wL) [rad/s] that produce a body twist (inverse of body_velocity)."""
@@ -119,3 +142,14 @@ class DiffDriveModel:
         half = 0.5 * g.track_width_m * np.asarray(yaw_rate_rad_s)
         v = np.asarray(v_m_s)
         return (v + half) / g.wheel_radius_right_m, (v - half) / g.wheel_radius_left_m
+
+
+_VALID_DIMS = tuple(layout.dim for layout in LAYOUTS)
+
+
+def _state(x) -> np.ndarray:
+    """x as a float (n,) array of a valid layout (ValueError otherwise: the kernels do not check bounds)."""
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size not in _VALID_DIMS:
+        raise ValueError(f"a state must have shape (n,) with n in {_VALID_DIMS}, got {x.shape}")
+    return x

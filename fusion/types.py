@@ -16,7 +16,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .errors import EstimatorError
-from .state import STATE_DIM
+from .state import LAYOUTS
+
+_VALID_DIMS = tuple(layout.dim for layout in LAYOUTS)
 
 
 @dataclass(frozen=True)
@@ -37,15 +39,26 @@ class Measurement:
 
 @dataclass(frozen=True)
 class Estimate:
-    """The estimator's belief at time t [s]: mean x (8,) and covariance P (8, 8)."""
+    """The estimator's belief at time t [s]: mean x (n,) and covariance P (n, n).
+
+    n is the size of a state layout (``fusion.state``): 8, the paper's
+    states, or 9 with the effective track T.
+    """
 
     t: float
     x: np.ndarray
     P: np.ndarray
 
     def __post_init__(self) -> None:
-        if self.x.shape != (STATE_DIM,) or self.P.shape != (STATE_DIM, STATE_DIM):
-            raise ValueError(f"Estimate needs x of shape (8,) and P of (8, 8), got {self.x.shape} and {self.P.shape}")
+        n = self.x.shape[0] if self.x.ndim == 1 else -1
+        if n not in _VALID_DIMS or self.P.shape != (n, n):
+            raise ValueError(f"Estimate needs x of shape (n,) and P of (n, n) with n in {_VALID_DIMS} "
+                             f"(the state layouts), got {self.x.shape} and {self.P.shape}")
+
+    @property
+    def layout(self):
+        """The ``fusion.state.StateLayout`` of x."""
+        return next(la for la in LAYOUTS if la.dim == self.x.shape[0])
 
 
 @dataclass(frozen=True)
