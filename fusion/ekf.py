@@ -259,10 +259,10 @@ class Ekf:
         innov_tick = np.empty(n_meas, dtype=np.int64)
         ws_n, wsi_n = ker.workspace_size(int(np.max(np.diff(tick_lo))) if tick_lo.size > 1 else 1, self._n)
         t_prev = self.t if self.t is not None else t[k]
-        n_rec, n_gated = ker.run_ticks(self.x, self.P, t_prev, t[k:], tick_lo, self._model_params, self._sources,
-                                       self._masks, meas_src, meas_f, out_x[k:], out_P[k:], innov_i, innov_off_S,
-                                       innov_nis, innov_nu, innov_S, innov_tick,
-                                       np.empty(ws_n), np.empty(wsi_n, dtype=np.int64))
+        n_rec, n_gated = self._k_run_ticks(
+            self.x, self.P, t_prev, t[k:], tick_lo, self._model_params, self._sources, self._masks, meas_src, meas_f,
+            out_x[k:], out_P[k:], innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick,
+            np.empty(ws_n), np.empty(wsi_n, dtype=np.int64))
         recs = (innov_i[:n_rec], innov_off_S[:n_rec], innov_nis[:n_rec], innov_nu, innov_S)
         if n_gated:
             gated_src = innov_i[:n_rec][innov_i[:n_rec, 2] == 1, 0]
@@ -324,6 +324,8 @@ class Ekf:
         self._F = np.empty((self._n, self._n))
         self._tmp = np.empty((self._n, self._n))
         self._counts = np.zeros(3, dtype=np.int64)
+        # the kernels compiled for this layout (kernels.predict etc. would dispatch on x's length every call)
+        self._k_predict, self._k_correct, self._k_run_ticks = kernels.LAYOUT_KERNELS[self._n]
         self._meas_columns = (kernels.MEAS_VAL, kernels.MEAS_COV, kernels.MEAS_HAS_COV)
         self._grow(8)
 
@@ -344,7 +346,7 @@ class Ekf:
 
     def _predict(self, Ts: float) -> None:
         if self._kernels is not None:
-            self._kernels.predict(self.x, self.P, Ts, self._model_params, self._xn, self._F, self._tmp)
+            self._k_predict(self.x, self.P, Ts, self._model_params, self._xn, self._F, self._tmp)
             return
         F = self.model.F(self.x, Ts)
         self.x = self.model.f(self.x, Ts)
@@ -405,9 +407,9 @@ class Ekf:
                 cov[:d, :d] = m.covariance
                 meas_f[i, cov0 : cov0 + 9] = cov.reshape(-1)
                 meas_f[i, has_cov] = 1.0
-        n_gated = self._kernels.correct(self.x, self.P, self._sources, self._masks, meas_src, meas_f, 0, n,
-                                        self._innov_i, self._innov_off_S, self._innov_nis, self._innov_nu,
-                                        self._innov_S, 0, 0, 0, self._counts, self._ws, self._wsi)
+        n_gated = self._k_correct(self.x, self.P, self._sources, self._masks, meas_src, meas_f, 0, n,
+                                  self._innov_i, self._innov_off_S, self._innov_nis, self._innov_nu,
+                                  self._innov_S, 0, 0, 0, self._counts, self._ws, self._wsi)
         n_rec = int(self._counts[0])
         self._last_records = (t, self._innov_i[:n_rec].copy(), self._innov_off_S[:n_rec].copy(),
                               self._innov_nis[:n_rec].copy(), self._innov_nu[: self._counts[1]].copy(),

@@ -9,9 +9,12 @@ definition for every estimator. ``cache=True`` keeps the machine code in
 
 State layouts (fusion.state): x = [X, Y, psi, wR, wL, RR, RL, b] (8), or
 x = [X, Y, psi, wR, wL, RR, RL, b, T] (9) with the effective track width T as
-a calibration state. Every kernel takes either: the layout is x's length, and
-with 9 states T is x[8] instead of the configured track width argument.
-Loops run to the layout's dimension; the arithmetic of the 8-state layout is
+a calibration state. Every entry point (``transition``,
+``transition_jacobian``, ``measure``) takes either: the layout is x's length,
+and with 9 states T is x[8] instead of the configured track width argument.
+Their bodies are written once (``_layout_model``) and compiled per layout
+with the dimension a compile-time constant (``MODEL_KERNELS[n]``, which the
+compiled EKF calls directly), so the arithmetic of the 8-state layout is
 exactly what it was before the track state existed (bit for bit).
 """
 
@@ -37,84 +40,124 @@ def wrap(a):
     return (a + math.pi) % TWO_PI - math.pi
 
 
+def _layout_model(n_x):
+    """transition, transition_jacobian and measure for states of n_x components (a compile-time constant).
+
+    Written once for both layouts; numba compiles each with its loop bounds
+    known (as fast as fixed-size loops; the 8-state code is the pre-track one).
+    """
+
+    @njit(cache=True)
+    def transition(x, Ts, T, out):
+        """out = f(x, Ts) (paper eq. 2). x, out: (8,) or (9,); T track width [m], replaced by x[8] in the 9-state layout."""
+        if n_x > _BASE_DIM:
+            T = x[_TRACK]
+        right = x[3] * x[5]
+        left = x[4] * x[6]
+        v = 0.5 * (right + left)
+        for i in range(n_x):
+            out[i] = x[i]
+        out[0] = x[0] + v * math.cos(x[2]) * Ts
+        out[1] = x[1] + v * math.sin(x[2]) * Ts
+        out[2] = x[2] + (right - left) / T * Ts
+
+
+    @njit(cache=True)
+    def transition_jacobian(x, Ts, T, J):
+        """J = F(x, Ts) = df/dx, (n, n) for x (n,); with 9 states dpsi+/dT = -(wR RR - wL RL) / T^2 Ts."""
+        if n_x > _BASE_DIM:
+            T = x[_TRACK]
+        psi, wR, wL, RR, RL = x[2], x[3], x[4], x[5], x[6]
+        c, s = math.cos(psi), math.sin(psi)
+        v = 0.5 * (wR * RR + wL * RL)
+        hc, hs, k = 0.5 * c * Ts, 0.5 * s * Ts, Ts / T
+        for i in range(n_x):
+            for j in range(n_x):
+                J[i, j] = 0.0
+            J[i, i] = 1.0
+        J[0, 2] = -v * s * Ts
+        J[1, 2] = v * c * Ts
+        J[0, 3], J[0, 4], J[0, 5], J[0, 6] = hc * RR, hc * RL, hc * wR, hc * wL
+        J[1, 3], J[1, 4], J[1, 5], J[1, 6] = hs * RR, hs * RL, hs * wR, hs * wL
+        J[2, 3], J[2, 4], J[2, 5], J[2, 6] = k * RR, -k * RL, k * wR, -k * wL
+        if n_x > _BASE_DIM:
+            J[2, _TRACK] = -(wR * RR - wL * RL) / (T * T) * Ts
+
+
+    @njit(cache=True)
+    def measure(kind, p0, p1, x, z_hat, H):
+        """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,) (rows 0..dim-1, columns 0..n-1 written)."""
+        dim = 1 if kind == KIND_GYRO else (3 if kind == KIND_POSE else 2)
+        for r in range(dim):
+            for j in range(n_x):
+                H[r, j] = 0.0
+        if kind == KIND_ENCODERS:  # z = [wR, wL]
+            z_hat[0] = x[3]
+            z_hat[1] = x[4]
+            H[0, 3] = 1.0
+            H[1, 4] = 1.0
+        elif kind == KIND_GYRO:  # z = (wR RR - wL RL) / T + b (paper eq. 7); T = p0, or x[8] with 9 states
+            T = x[_TRACK] if n_x > _BASE_DIM else p0
+            z_hat[0] = (x[3] * x[5] - x[4] * x[6]) / T + x[7]
+            H[0, 3] = x[5] / T
+            H[0, 4] = -x[6] / T
+            H[0, 5] = x[3] / T
+            H[0, 6] = -x[4] / T
+            H[0, 7] = 1.0
+            if n_x > _BASE_DIM:
+                H[0, _TRACK] = -(x[3] * x[5] - x[4] * x[6]) / (T * T)
+        elif kind == KIND_GNSS:  # z = [X + d cos(psi + alpha), Y + d sin(psi + alpha)] (paper eq. 6)
+            d = p0
+            a = x[2] + p1
+            z_hat[0] = x[0] + d * math.cos(a)
+            z_hat[1] = x[1] + d * math.sin(a)
+            H[0, 0] = 1.0
+            H[1, 1] = 1.0
+            H[0, 2] = -d * math.sin(a)
+            H[1, 2] = d * math.cos(a)
+        else:  # pose: z = [X, Y, psi] (paper eq. 5), residual wraps psi
+            z_hat[0] = x[0]
+            z_hat[1] = x[1]
+            z_hat[2] = x[2]
+            H[0, 0] = 1.0
+            H[1, 1] = 1.0
+            H[2, 2] = 1.0
+        return dim
+
+    return transition, transition_jacobian, measure
+
+
+MODEL_KERNELS = {n_x: _layout_model(n_x) for n_x in (_BASE_DIM, _BASE_DIM + 1)}
+_transition_8, _jacobian_8, _measure_8 = MODEL_KERNELS[_BASE_DIM]
+_transition_9, _jacobian_9, _measure_9 = MODEL_KERNELS[_BASE_DIM + 1]
+
+
+# -- the entry points: either layout, by the length of x ---------------------------------------------------
+
+
 @njit(cache=True)
 def transition(x, Ts, T, out):
     """out = f(x, Ts) (paper eq. 2). x, out: (8,) or (9,); T track width [m], replaced by x[8] in the 9-state layout."""
-    n = x.shape[0]
-    if n > _BASE_DIM:
-        T = x[_TRACK]
-    right = x[3] * x[5]
-    left = x[4] * x[6]
-    v = 0.5 * (right + left)
-    for i in range(n):
-        out[i] = x[i]
-    out[0] = x[0] + v * math.cos(x[2]) * Ts
-    out[1] = x[1] + v * math.sin(x[2]) * Ts
-    out[2] = x[2] + (right - left) / T * Ts
+    if x.shape[0] == _BASE_DIM:
+        _transition_8(x, Ts, T, out)
+    else:
+        _transition_9(x, Ts, T, out)
 
 
 @njit(cache=True)
 def transition_jacobian(x, Ts, T, J):
     """J = F(x, Ts) = df/dx, (n, n) for x (n,); with 9 states dpsi+/dT = -(wR RR - wL RL) / T^2 Ts."""
-    n = x.shape[0]
-    if n > _BASE_DIM:
-        T = x[_TRACK]
-    psi, wR, wL, RR, RL = x[2], x[3], x[4], x[5], x[6]
-    c, s = math.cos(psi), math.sin(psi)
-    v = 0.5 * (wR * RR + wL * RL)
-    hc, hs, k = 0.5 * c * Ts, 0.5 * s * Ts, Ts / T
-    for i in range(n):
-        for j in range(n):
-            J[i, j] = 0.0
-        J[i, i] = 1.0
-    J[0, 2] = -v * s * Ts
-    J[1, 2] = v * c * Ts
-    J[0, 3], J[0, 4], J[0, 5], J[0, 6] = hc * RR, hc * RL, hc * wR, hc * wL
-    J[1, 3], J[1, 4], J[1, 5], J[1, 6] = hs * RR, hs * RL, hs * wR, hs * wL
-    J[2, 3], J[2, 4], J[2, 5], J[2, 6] = k * RR, -k * RL, k * wR, -k * wL
-    if n > _BASE_DIM:
-        J[2, _TRACK] = -(wR * RR - wL * RL) / (T * T) * Ts
+    if x.shape[0] == _BASE_DIM:
+        _jacobian_8(x, Ts, T, J)
+    else:
+        _jacobian_9(x, Ts, T, J)
 
 
 @njit(cache=True)
 def measure(kind, p0, p1, x, z_hat, H):
-    """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,) (rows 0..dim-1, columns 0..n-1 written)."""
-    n = x.shape[0]
-    dim = 1 if kind == KIND_GYRO else (3 if kind == KIND_POSE else 2)
-    for r in range(dim):
-        for j in range(n):
-            H[r, j] = 0.0
-    if kind == KIND_ENCODERS:  # z = [wR, wL]
-        z_hat[0] = x[3]
-        z_hat[1] = x[4]
-        H[0, 3] = 1.0
-        H[1, 4] = 1.0
-    elif kind == KIND_GYRO:  # z = (wR RR - wL RL) / T + b (paper eq. 7); T = p0, or x[8] with 9 states
-        T = x[_TRACK] if n > _BASE_DIM else p0
-        z_hat[0] = (x[3] * x[5] - x[4] * x[6]) / T + x[7]
-        H[0, 3] = x[5] / T
-        H[0, 4] = -x[6] / T
-        H[0, 5] = x[3] / T
-        H[0, 6] = -x[4] / T
-        H[0, 7] = 1.0
-        if n > _BASE_DIM:
-            H[0, _TRACK] = -(x[3] * x[5] - x[4] * x[6]) / (T * T)
-    elif kind == KIND_GNSS:  # z = [X + d cos(psi + alpha), Y + d sin(psi + alpha)] (paper eq. 6)
-        d = p0
-        a = x[2] + p1
-        z_hat[0] = x[0] + d * math.cos(a)
-        z_hat[1] = x[1] + d * math.sin(a)
-        H[0, 0] = 1.0
-        H[1, 1] = 1.0
-        H[0, 2] = -d * math.sin(a)
-        H[1, 2] = d * math.cos(a)
-    else:  # pose: z = [X, Y, psi] (paper eq. 5), residual wraps psi
-        z_hat[0] = x[0]
-        z_hat[1] = x[1]
-        z_hat[2] = x[2]
-        H[0, 0] = 1.0
-        H[1, 1] = 1.0
-        H[2, 2] = 1.0
-    return dim
+    """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,); returns dim."""
+    if x.shape[0] == _BASE_DIM:
+        return _measure_8(kind, p0, p1, x, z_hat, H)
+    return _measure_9(kind, p0, p1, x, z_hat, H)
 
 
