@@ -46,10 +46,15 @@ from .model_kernels import (  # noqa: F401 (the shared model, compiled once for 
     KIND_GNSS,
     KIND_GYRO,
     KIND_POSE,
-    MODEL_KERNELS,
     measure,
+    measure_dim8,
+    measure_dim9,
     transition,
+    transition_dim8,
+    transition_dim9,
     transition_jacobian,
+    transition_jacobian_dim8,
+    transition_jacobian_dim9,
     wrap,
 )
 from .state import BASE_LAYOUT, TRACK_LAYOUT
@@ -158,15 +163,21 @@ def _layout_kernels(n_x):
     its loop bounds known, as fast as hand-written 8-state loops, and the
     8-state machine code is that of the filter before the track state existed.
     """
-    # the shared model's kernels compiled for this layout (fusion.model_kernels)
-    layout_transition, layout_jacobian, layout_measure = MODEL_KERNELS[n_x]
+    # Only the int n_x may be captured: numba keys its cache on the closure's variables, and a captured
+    # dispatcher gives a new key in every process (a recompile each time). So the n_x versions of the
+    # kernels called here are chosen by module globals in branches on the constant n_x, which numba
+    # prunes at compile time (no dispatch at run time).
 
     @njit(cache=True)
-    def predict(x, P, Ts, model_params, xn, F, tmp):
+    def predict_n(x, P, Ts, model_params, xn, F, tmp):
         """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes)."""
         T = model_params[0]
-        layout_jacobian(x, Ts, T, F)
-        layout_transition(x, Ts, T, xn)
+        if n_x == _BASE_DIM:
+            transition_jacobian_dim8(x, Ts, T, F)
+            transition_dim8(x, Ts, T, xn)
+        else:
+            transition_jacobian_dim9(x, Ts, T, F)
+            transition_dim9(x, Ts, T, xn)
         for i in range(n_x):
             x[i] = xn[i]
         # tmp = F P
@@ -186,7 +197,7 @@ def _layout_kernels(n_x):
             P[i, i] += model_params[1 + i] * Ts
 
     @njit(cache=True)
-    def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
+    def correct_n(x, P, sources, masks, meas_src, meas_f, lo, hi,
                 innov_i, innov_off_S, innov_nis, innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi):
         """Correct x, P in place with measurements lo..hi-1 (the tick's), as ``fusion.ekf.Ekf`` describes.
 
@@ -236,7 +247,10 @@ def _layout_kernels(n_x):
             if si < 0:
                 continue
             kind = int(sources[si, SRC_KIND])
-            dim = layout_measure(kind, sources[si, SRC_P0], sources[si, SRC_P1], x, z_hat, Hm)
+            if n_x == _BASE_DIM:
+                dim = measure_dim8(kind, sources[si, SRC_P0], sources[si, SRC_P1], x, z_hat, Hm)
+            else:
+                dim = measure_dim9(kind, sources[si, SRC_P0], sources[si, SRC_P1], x, z_hat, Hm)
             for r in range(dim):
                 nu[r] = meas_f[q, MEAS_VAL + r] - z_hat[r]
             if kind == KIND_POSE:
@@ -418,7 +432,7 @@ def _layout_kernels(n_x):
 
 
     @njit(cache=True)
-    def run_ticks(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
+    def run_ticks_n(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
                   out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi):
         """The whole-log loop: for each tick k, predict from the previous tick and correct with its measurements.
 
@@ -442,12 +456,19 @@ def _layout_kernels(n_x):
         for k in range(tick_t.size):
             Ts = tick_t[k] - t_last
             if Ts > 0.0:
-                predict(x, P, Ts, model_params, xn, F, tmp)
+                if n_x == _BASE_DIM:
+                    predict_dim8(x, P, Ts, model_params, xn, F, tmp)
+                else:
+                    predict_dim9(x, P, Ts, model_params, xn, F, tmp)
             t_last = tick_t[k]
             lo, hi = tick_lo[k], tick_lo[k + 1]
             if hi > lo:
-                n_gated += correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
-                                   innov_i, innov_off_S, innov_nis, innov_nu, innov_S, rec, nu_off, S_off, counts, ws, wsi)
+                if n_x == _BASE_DIM:
+                    n_gated += correct_dim8(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S,
+                                          innov_nis, innov_nu, innov_S, rec, nu_off, S_off, counts, ws, wsi)
+                else:
+                    n_gated += correct_dim9(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S,
+                                          innov_nis, innov_nu, innov_S, rec, nu_off, S_off, counts, ws, wsi)
                 for r in range(rec, rec + counts[0]):
                     innov_tick[r] = k
                 rec += counts[0]
@@ -459,13 +480,13 @@ def _layout_kernels(n_x):
                     out_P[k, i, j] = P[i, j]
         return rec, n_gated
 
-    return predict, correct, run_ticks
+    return predict_n, correct_n, run_ticks_n
 
 
 # (predict, correct, run_ticks) per state dimension; fusion.ekf calls these directly (no dispatch on x)
 LAYOUT_KERNELS = {layout.dim: _layout_kernels(layout.dim) for layout in (BASE_LAYOUT, TRACK_LAYOUT)}
-_predict_8, _correct_8, _run_ticks_8 = LAYOUT_KERNELS[BASE_LAYOUT.dim]
-_predict_9, _correct_9, _run_ticks_9 = LAYOUT_KERNELS[TRACK_LAYOUT.dim]
+predict_dim8, correct_dim8, run_ticks_dim8 = LAYOUT_KERNELS[BASE_LAYOUT.dim]
+predict_dim9, correct_dim9, run_ticks_dim9 = LAYOUT_KERNELS[TRACK_LAYOUT.dim]
 
 
 # -- the entry points: either layout, by the length of x ---------------------------------------------------
@@ -475,9 +496,9 @@ _predict_9, _correct_9, _run_ticks_9 = LAYOUT_KERNELS[TRACK_LAYOUT.dim]
 def predict(x, P, Ts, model_params, xn, F, tmp):
     """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes)."""
     if x.shape[0] == _BASE_DIM:
-        _predict_8(x, P, Ts, model_params, xn, F, tmp)
+        predict_dim8(x, P, Ts, model_params, xn, F, tmp)
     else:
-        _predict_9(x, P, Ts, model_params, xn, F, tmp)
+        predict_dim9(x, P, Ts, model_params, xn, F, tmp)
 
 
 @njit(cache=True)
@@ -485,9 +506,9 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
             innov_i, innov_off_S, innov_nis, innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi):
     """Correct x (n,), P (n, n) in place with measurements lo..hi-1 (see ``_layout_kernels``' correct)."""
     if x.shape[0] == _BASE_DIM:
-        return _correct_8(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S, innov_nis,
+        return correct_dim8(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S, innov_nis,
                           innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi)
-    return _correct_9(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S, innov_nis,
+    return correct_dim9(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S, innov_nis,
                       innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi)
 
 
@@ -496,7 +517,7 @@ def run_ticks(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, mea
               out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi):
     """The whole-log loop on x0 (n,), P0 (n, n) (see ``_layout_kernels``' run_ticks)."""
     if x0.shape[0] == _BASE_DIM:
-        return _run_ticks_8(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
+        return run_ticks_dim8(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
                             out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi)
-    return _run_ticks_9(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
+    return run_ticks_dim9(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
                         out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi)

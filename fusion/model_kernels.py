@@ -13,9 +13,9 @@ a calibration state. Every entry point (``transition``,
 ``transition_jacobian``, ``measure``) takes either: the layout is x's length,
 and with 9 states T is x[8] instead of the configured track width argument.
 Their bodies are written once (``_layout_model``) and compiled per layout
-with the dimension a compile-time constant (``MODEL_KERNELS[n]``, which the
-compiled EKF calls directly), so the arithmetic of the 8-state layout is
-exactly what it was before the track state existed (bit for bit).
+with the dimension a compile-time constant (``MODEL_KERNELS[n]``), so the
+arithmetic of the 8-state layout is exactly what it was before the track
+state existed (bit for bit).
 """
 
 from __future__ import annotations
@@ -128,8 +128,8 @@ def _layout_model(n_x):
 
 
 MODEL_KERNELS = {n_x: _layout_model(n_x) for n_x in (_BASE_DIM, _BASE_DIM + 1)}
-_transition_8, _jacobian_8, _measure_8 = MODEL_KERNELS[_BASE_DIM]
-_transition_9, _jacobian_9, _measure_9 = MODEL_KERNELS[_BASE_DIM + 1]
+transition_dim8, transition_jacobian_dim8, measure_dim8 = MODEL_KERNELS[_BASE_DIM]
+transition_dim9, transition_jacobian_dim9, measure_dim9 = MODEL_KERNELS[_BASE_DIM + 1]
 
 
 # -- the entry points: either layout, by the length of x ---------------------------------------------------
@@ -139,25 +139,25 @@ _transition_9, _jacobian_9, _measure_9 = MODEL_KERNELS[_BASE_DIM + 1]
 def transition(x, Ts, T, out):
     """out = f(x, Ts) (paper eq. 2). x, out: (8,) or (9,); T track width [m], replaced by x[8] in the 9-state layout."""
     if x.shape[0] == _BASE_DIM:
-        _transition_8(x, Ts, T, out)
+        transition_dim8(x, Ts, T, out)
     else:
-        _transition_9(x, Ts, T, out)
+        transition_dim9(x, Ts, T, out)
 
 
 @njit(cache=True)
 def transition_jacobian(x, Ts, T, J):
     """J = F(x, Ts) = df/dx, (n, n) for x (n,); with 9 states dpsi+/dT = -(wR RR - wL RL) / T^2 Ts."""
     if x.shape[0] == _BASE_DIM:
-        _jacobian_8(x, Ts, T, J)
+        transition_jacobian_dim8(x, Ts, T, J)
     else:
-        _jacobian_9(x, Ts, T, J)
+        transition_jacobian_dim9(x, Ts, T, J)
 
 
 @njit(cache=True)
 def measure(kind, p0, p1, x, z_hat, H):
     """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,); returns dim."""
     if x.shape[0] == _BASE_DIM:
-        return _measure_8(kind, p0, p1, x, z_hat, H)
-    return _measure_9(kind, p0, p1, x, z_hat, H)
+        return measure_dim8(kind, p0, p1, x, z_hat, H)
+    return measure_dim9(kind, p0, p1, x, z_hat, H)
 
 
