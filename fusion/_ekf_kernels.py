@@ -483,7 +483,7 @@ def _layout_kernels(n_x):
     return predict_n, correct_n, run_ticks_n
 
 
-# (predict, correct, run_ticks) per state dimension; fusion.ekf calls these directly (no dispatch on x)
+# (predict, correct, run_ticks) per state dimension; fusion.ekf calls those of its layout directly
 LAYOUT_KERNELS = {layout.dim: _layout_kernels(layout.dim) for layout in (BASE_LAYOUT, TRACK_LAYOUT)}
 predict_dim8, correct_dim8, run_ticks_dim8 = LAYOUT_KERNELS[BASE_LAYOUT.dim]
 predict_dim9, correct_dim9, run_ticks_dim9 = LAYOUT_KERNELS[TRACK_LAYOUT.dim]
@@ -507,9 +507,9 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
     """Correct x (n,), P (n, n) in place with measurements lo..hi-1 (see ``_layout_kernels``' correct)."""
     if x.shape[0] == _BASE_DIM:
         return correct_dim8(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S, innov_nis,
-                          innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi)
+                            innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi)
     return correct_dim9(x, P, sources, masks, meas_src, meas_f, lo, hi, innov_i, innov_off_S, innov_nis,
-                      innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi)
+                        innov_nu, innov_S, rec0, nu_off0, S_off0, counts, ws, wsi)
 
 
 @njit(cache=True)
@@ -518,6 +518,6 @@ def run_ticks(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, mea
     """The whole-log loop on x0 (n,), P0 (n, n) (see ``_layout_kernels``' run_ticks)."""
     if x0.shape[0] == _BASE_DIM:
         return run_ticks_dim8(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
-                            out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi)
+                              out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi)
     return run_ticks_dim9(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, meas_src, meas_f,
-                        out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi)
+                          out_x, out_P, innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick, ws, wsi)

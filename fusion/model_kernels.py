@@ -24,9 +24,11 @@ import math
 
 from numba import njit
 
+from .state import BASE_LAYOUT, TRACK_LAYOUT, S
+
 TWO_PI = 2.0 * math.pi
-_BASE_DIM = 8  # the paper's layout; a 9th state is the effective track T
-_TRACK = 8  # index of T (fusion.state.S.T)
+_BASE_DIM = BASE_LAYOUT.dim  # the paper's layout; with one more state, the effective track T
+_TRACK = int(S.T)  # index of T
 
 KIND_ENCODERS = 0
 KIND_GYRO = 1
@@ -127,9 +129,9 @@ def _layout_model(n_x):
     return transition, transition_jacobian, measure
 
 
-MODEL_KERNELS = {n_x: _layout_model(n_x) for n_x in (_BASE_DIM, _BASE_DIM + 1)}
-transition_dim8, transition_jacobian_dim8, measure_dim8 = MODEL_KERNELS[_BASE_DIM]
-transition_dim9, transition_jacobian_dim9, measure_dim9 = MODEL_KERNELS[_BASE_DIM + 1]
+MODEL_KERNELS = {layout.dim: _layout_model(layout.dim) for layout in (BASE_LAYOUT, TRACK_LAYOUT)}
+transition_dim8, transition_jacobian_dim8, measure_dim8 = MODEL_KERNELS[BASE_LAYOUT.dim]
+transition_dim9, transition_jacobian_dim9, measure_dim9 = MODEL_KERNELS[TRACK_LAYOUT.dim]
 
 
 # -- the entry points: either layout, by the length of x ---------------------------------------------------
