@@ -501,6 +501,8 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
             d["rate_hz"] = src.rate_hz
         if src.gate_probability is not None:
             d["gate_probability"] = src.gate_probability
+        if src.robust.kernel != "none":
+            d["robust"] = src.robust.to_mapping()
         for f in dataclasses.fields(src.model):
             if f.init and f.name != "track_width_m":
                 d[f.name] = getattr(src.model, f.name)

@@ -91,23 +91,99 @@ def build_flat_dataclass(cls: type, data: Any, where: str, extra: Mapping[str, A
         raise ConfigError(f"{where}: {exc}") from None
 
 
+ROBUST_KERNELS = ("none", "gate", "huber", "cauchy")
+# default widths k of the M-estimators, in whitened units (sigmas): the 95 %-efficiency constants
+DEFAULT_ROBUST_K = {"huber": 1.345, "cauchy": 2.3849}
+
+
+@dataclass(frozen=True)
+class RobustLoss:
+    """How a source's residuals are weighted (issue 12: one config, honoured by every estimator).
+
+    kernel: "none" (plain least squares, the paper's choice), "gate" (reject a
+    measurement whose NIS exceeds the chi-square quantile ``probability``),
+    "huber" or "cauchy" (M-estimators of width ``k`` in whitened units,
+    sigmas; defaults ``DEFAULT_ROBUST_K``). Estimators apply it per
+    measurement; one that cannot must refuse the config (fusion.capabilities).
+    """
+
+    kernel: str = "none"
+    probability: float | None = None
+    k: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kernel not in ROBUST_KERNELS:
+            raise ConfigError(f"robust.kernel must be one of {', '.join(ROBUST_KERNELS)}, got {self.kernel!r}")
+        if self.kernel == "gate":
+            p = self.probability
+            if p is None or not (math.isfinite(p) and 0.0 < p < 1.0):
+                raise ConfigError(f"robust.probability of a gate must lie in (0, 1), got {p!r}")
+        elif self.probability is not None:
+            raise ConfigError(f"robust.probability applies to kernel gate only, not {self.kernel!r}")
+        if self.kernel in DEFAULT_ROBUST_K:
+            if self.k is None:
+                object.__setattr__(self, "k", DEFAULT_ROBUST_K[self.kernel])
+            elif not (math.isfinite(self.k) and self.k > 0.0):
+                raise ConfigError(f"robust.k must be a positive width in sigmas, got {self.k!r}")
+        elif self.k is not None:
+            raise ConfigError(f"robust.k applies to kernels huber and cauchy only, not {self.kernel!r}")
+
+    def to_mapping(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"kernel": self.kernel}
+        if self.probability is not None:
+            out["probability"] = float(self.probability)
+        if self.k is not None:
+            out["k"] = float(self.k)
+        return out
+
+
+NO_ROBUST_LOSS = RobustLoss()
+
+
 @dataclass(frozen=True)
 class SourceConfig:
-    """One configured source: its name, measurement model, nominal rate and gate.
+    """One configured source: its name, measurement model, nominal rate and robust loss.
 
-    gate_probability: None for no gating (the paper's choice), else the
-    chi-square acceptance probability (e.g. 0.997) of the innovation gate.
+    robust: the residual weighting (``RobustLoss``; none by default, the
+    paper's choice). gate_probability: the short form of
+    ``RobustLoss("gate", probability)`` (e.g. 0.997); give one or the other.
+    Estimators read ``loss``, which resolves the two.
     """
 
     name: str
     model: MeasurementModel
     rate_hz: float | None = None
     gate_probability: float | None = None
+    robust: RobustLoss = NO_ROBUST_LOSS
+
+    def __post_init__(self) -> None:
+        if self.gate_probability is not None:
+            p = self.gate_probability
+            if not (math.isfinite(p) and 0.0 < p < 1.0):
+                raise ConfigError(f"sources.{self.name}.gate_probability must lie in (0, 1), got {p!r}")
+            if self.robust.kernel != "none":
+                raise ConfigError(f"sources.{self.name}: give gate_probability (the short form of a gate) or "
+                                  f"robust, not both")
 
     @property
     def kind(self) -> str:
         return self.model.kind
 
+    @property
+    def loss(self) -> RobustLoss:
+        """The robust loss in force: ``robust``, or the gate that ``gate_probability`` stands for."""
+        if self.gate_probability is not None:
+            return RobustLoss("gate", probability=self.gate_probability)
+        return self.robust
+
+
+# What an estimator does with a measurement whose stamp lies before the previous tick (it arrived late):
+# fuse it now as if current, discard it, or place it at its stamp (the EKF replays its history; a
+# smoother attaches it to the state at its stamp). None in the config: each estimator's own default.
+LATE_POLICIES = ("apply", "drop", "replay")
+# how far back a replay may reach [s]: covers the transport delays of GNSS receivers and map-based
+# localizers (0.1 to 1 s) with a margin
+DEFAULT_HISTORY_S = 2.0
 
 # default prior sigma of the effective track, as a fraction of the nominal track width (see EstimatorSettings)
 TRACK_SIGMA_FRACTION = 0.1
@@ -117,7 +193,10 @@ TRACK_SIGMA_FRACTION = 0.1
 class EstimatorSettings:
     """Settings every estimator shares.
 
-    rate_hz: tick rate (paper: 60 Hz). calibrate: the calibration groups
+    rate_hz: tick rate (paper: 60 Hz). late_measurements: what to do with a
+    measurement that arrives after the tick its stamp belongs to, one of
+    LATE_POLICIES, or None for each estimator's own default; history_s: how
+    far back a replay may reach [s]. calibrate: the calibration groups
     estimated online, in canonical order, any subset of ("radii", "bias",
     "track"); the paper's choice is ("radii", "bias"), and () is its ablation
     (everything held at nominal). A group not listed is frozen at its nominal
@@ -139,8 +218,15 @@ class EstimatorSettings:
         default_factory=lambda: np.array([10.0, 10.0, math.pi, 1.0, 1.0, 0.005, 0.005, 0.01])
     )
     initial_sigma_track_m: float | None = None
+    late_measurements: str | None = None
+    history_s: float = DEFAULT_HISTORY_S
 
     def __post_init__(self) -> None:
+        if self.late_measurements is not None and self.late_measurements not in LATE_POLICIES:
+            raise ConfigError(f"estimator.late_measurements must be one of {', '.join(LATE_POLICIES)}, "
+                              f"got {self.late_measurements!r}")
+        if not (math.isfinite(self.history_s) and self.history_s > 0):
+            raise ConfigError(f"estimator.history_s must be a positive number of seconds, got {self.history_s!r}")
         if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
             raise ConfigError(f"estimator.rate_hz must be positive, got {self.rate_hz!r}")
         object.__setattr__(self, "calibrate", calibration_groups(self.calibrate, "estimator.calibrate"))
@@ -176,7 +262,11 @@ class EstimatorSettings:
         sigma = dict(zip(STATE_NAMES, np.asarray(self.initial_sigma, dtype=float).tolist()))
         if self.initial_sigma_track_m is not None:
             sigma[TRACK_NAME] = float(self.initial_sigma_track_m)
-        return {"rate_hz": float(self.rate_hz), "calibrate": list(self.calibrate), "initial_sigma": sigma}
+        out: dict[str, Any] = {"rate_hz": float(self.rate_hz), "calibrate": list(self.calibrate),
+                               "initial_sigma": sigma, "history_s": float(self.history_s)}
+        if self.late_measurements is not None:
+            out["late_measurements"] = self.late_measurements
+        return out
 
 
 @dataclass(frozen=True)
@@ -317,8 +407,16 @@ _STATE_NAME = {i: name for i, name in enumerate((*STATE_NAMES, TRACK_NAME))}
 
 def _estimator_from_mapping(data: Any, where: str) -> EstimatorSettings:
     data = as_mapping(data, where)
-    check_keys(data, {"rate_hz", "calibration", "calibrate", "initial_sigma"}, set(), where)
+    check_keys(data, {"rate_hz", "calibration", "calibrate", "initial_sigma", "late_measurements", "history_s"},
+               set(), where)
     kwargs: dict[str, Any] = {}
+    if "late_measurements" in data:
+        policy = data["late_measurements"]
+        if policy not in LATE_POLICIES:
+            raise ConfigError(f"{where}.late_measurements must be one of {', '.join(LATE_POLICIES)}, got {policy!r}")
+        kwargs["late_measurements"] = policy
+    if "history_s" in data:
+        kwargs["history_s"] = as_float(data["history_s"], f"{where}.history_s")
     if "rate_hz" in data:
         kwargs["rate_hz"] = as_float(data["rate_hz"], f"{where}.rate_hz")
     if "calibration" in data and "calibrate" in data:
@@ -367,7 +465,26 @@ def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: s
         gate = as_float(gate, f"{where}.gate_probability")
         if not 0.0 < gate < 1.0:
             raise ConfigError(f"{where}.gate_probability must lie in (0, 1), got {gate!r}")
+    robust = NO_ROBUST_LOSS
+    if "robust" in spec:
+        if gate is not None:
+            raise ConfigError(f"{where}: give gate_probability (the short form of a gate) or robust, not both")
+        robust = _robust_from_mapping(spec.pop("robust"), f"{where}.robust")
     cls = MEASUREMENT_KINDS[kind]
     extra = {"track_width_m": geometry.track_width_m} if cls is GyroModel else None
     model = build_flat_dataclass(cls, spec, where, extra=extra)
-    return SourceConfig(name=name, model=model, rate_hz=rate_hz, gate_probability=gate)
+    return SourceConfig(name=name, model=model, rate_hz=rate_hz, gate_probability=gate, robust=robust)
+
+
+def _robust_from_mapping(data: Any, where: str) -> RobustLoss:
+    data = as_mapping(data, where)
+    check_keys(data, {"kernel", "probability", "k"}, {"kernel"}, where)
+    kernel = data["kernel"]
+    if kernel not in ROBUST_KERNELS:
+        raise ConfigError(f"{where}.kernel must be one of {', '.join(ROBUST_KERNELS)}, got {kernel!r}")
+    probability = as_float(data["probability"], f"{where}.probability") if "probability" in data else None
+    k = as_float(data["k"], f"{where}.k") if "k" in data else None
+    try:
+        return RobustLoss(kernel, probability=probability, k=k)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None

@@ -162,7 +162,7 @@ class Ekf:
         self.calibration = config.estimator.calibration
         self._n = self.layout.dim
         self._models = {name: src.model for name, src in config.sources.items()}
-        self._gates = {name: _gate_threshold(src.gate_probability, src.model.dim)
+        self._gates = {name: _gate_threshold(src.loss.probability if src.loss.kernel == "gate" else None, src.model.dim)
                        for name, src in config.sources.items()}
         self._R_default = {name: m.R for name, m in self._models.items()}
         frozen = config.frozen_states

@@ -28,13 +28,22 @@ class Measurement:
     t: stamp [s] on the log's clock; source: the source's name as configured
     (``"encoders"``, ``"gyro"``, ``"gnss"``, ``"map_pose"``, ...); value: (m,)
     in SI units and the working frame; covariance: (m, m), or None to use the
-    source's configured noise.
+    source's configured noise; t_arrival: when it reached the estimator [s] on
+    the same clock (the bag's record time, or a modelled transport delay),
+    None meaning on time (= t). Ticks deliver measurements by arrival;
+    estimators place them by stamp (``arrival``).
     """
 
     t: float
     source: str
     value: np.ndarray
     covariance: np.ndarray | None = None
+    t_arrival: float | None = None
+
+    @property
+    def arrival(self) -> float:
+        """The arrival time [s]: t_arrival, or the stamp when it arrived on time."""
+        return self.t if self.t_arrival is None else self.t_arrival
 
 
 @dataclass(frozen=True)
