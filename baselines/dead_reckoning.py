@@ -8,7 +8,9 @@ odometry): psi+ = psi + (gyro - b_nominal) Ts. Without a gyro source the
 wheels give the yaw rate too (the shared model as it is). Inputs are held
 (zero-order) between samples: each tick integrates the previous tick's
 inputs over Ts, then takes this tick's samples, as the EKF predicts and then
-corrects. Absolute measurements are used only to initialize.
+corrects. Absolute measurements are used only to initialize. Samples with a
+non-finite value or covariance are skipped and counted in ``dropped``, as
+every estimator here does.
 
 The covariance is propagated with the shared F and Q (P+ = F P F' + Q(Ts)),
 so it stays symmetric positive definite and grows without bound, as it should.
@@ -49,6 +51,7 @@ class DeadReckoning:
         self.initialized = False
         self._gyro_rate: float | None = None
         self._initializer.reset()
+        self.dropped: dict[str, int] = {}
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         t = float(t)
@@ -66,7 +69,9 @@ class DeadReckoning:
                 self.initialized = True
         for m in measurements:
             value = np.asarray(m.value, dtype=float)
-            if not np.isfinite(value).all():
+            if not np.isfinite(value).all() or (
+                    m.covariance is not None and not np.isfinite(np.asarray(m.covariance, dtype=float)).all()):
+                self.dropped["non-finite"] = self.dropped.get("non-finite", 0) + 1
                 continue
             kind = self._kinds[m.source]
             if kind == "encoders":

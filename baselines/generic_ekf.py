@@ -27,7 +27,8 @@ Measurements, fused on the axes r_l would be configured to fuse:
   linearized, as in r_l);
 - map pose -> (x, y, yaw).
 
-Yaw residuals are wrapped; the covariance update is in Joseph form. The pose
+Yaw residuals are wrapped; the covariance update is in Joseph form. A sample
+with a non-finite value or covariance is skipped and counted in ``dropped``. The pose
 starts at the ``PoseInitializer``'s pose (as every estimator here does);
 until then the prior estimate is returned and only velocities are fused.
 
@@ -108,6 +109,7 @@ class GenericEkf:
         self.t: float | None = None
         self.initialized = False
         self._initializer.reset()
+        self.dropped: dict[str, int] = {}
 
     # -- Estimator protocol ----------------------------------------------------------------------------
 
@@ -120,7 +122,12 @@ class GenericEkf:
         for m in measurements:
             if m.source not in self._models:
                 raise EstimatorError(f"generic-ekf: measurement from unknown source {m.source!r}")
-        usable = [m for m in measurements if np.isfinite(np.asarray(m.value, dtype=float)).all()]
+        usable = []
+        for m in measurements:
+            if _finite(m):
+                usable.append(m)
+            else:  # a non-finite value or covariance would poison s and P
+                self.dropped["non-finite"] = self.dropped.get("non-finite", 0) + 1
         if not self.initialized:
             found = self._initializer.offer(t, usable)
             if found is not None:
@@ -191,3 +198,10 @@ class GenericEkf:
         P[np.ix_([S.WR, S.WL], [S.WR, S.WL])] = self._B_inv @ self.P[np.ix_(idx, idx)] @ self._B_inv.T
         P[np.ix_(CALIBRATION, CALIBRATION)] = self._P_calibration
         return Estimate(t, x, 0.5 * (P + P.T))
+
+
+def _finite(m: Measurement) -> bool:
+    """True when the measurement's value and covariance (if any) are finite."""
+    if not np.isfinite(np.asarray(m.value, dtype=float)).all():
+        return False
+    return m.covariance is None or bool(np.isfinite(np.asarray(m.covariance, dtype=float)).all())

@@ -201,6 +201,11 @@ class FixedLagGraph:
         """States still in the window (not yet marginalized), oldest first."""
         return list(self._timestamps)
 
+    @property
+    def window_size(self) -> int:
+        """Number of variables gtsam itself still holds (not yet marginalized)."""
+        return int(self._smoother.getLinearizationPoint().size())
+
     def keys_leaving(self, t_new: float) -> list[int]:
         """States the next update with newest time t_new will marginalize (timestamp < t_new - lag)."""
         horizon = t_new - self.lag_s

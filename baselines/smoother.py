@@ -389,6 +389,11 @@ class FixedLagSmoother:
         """``baselines.gtsam_graph.GraphStats`` of the current run (time in callbacks vs inside gtsam), or None."""
         return None if self._graph is None else self._graph.stats
 
+    @property
+    def window_states(self) -> int:
+        """Number of states in the fixed-lag window (as gtsam holds them; 0 before the first state)."""
+        return 0 if self._graph is None else self._graph.window_size
+
     def smoothed_trajectory(self) -> SmoothedTrajectory:
         """Every state's smoothed estimate (at the moment it left the window, or now), in time order."""
         store = dict(self._smoothed)

@@ -121,12 +121,14 @@ def _inverse_spd(A, n, L, Li, out):
 
 @njit(cache=True)
 def predict(x, P, Ts, model_params, xn, F, tmp):
-    """x, P <- f(x, Ts), F P F' + Q(Ts) in place (xn, F, tmp scratch)."""
+    """x, P <- f(x, Ts) (psi wrapped), F P F' + Q(Ts) in place (xn, F, tmp scratch)."""
     T = model_params[0]
     transition_jacobian(x, Ts, T, F)
     transition(x, Ts, T, xn)
     for i in range(_N):
         x[i] = xn[i]
+    # a tick without a correction returns the prediction: its heading must be in [-pi, pi) too
+    x[2] = wrap(x[2])
     # tmp = F P
     for i in range(_N):
         for j in range(_N):

@@ -338,6 +338,7 @@ class Ekf:
             return
         F = self.model.F(self.x, Ts)
         self.x = self.model.f(self.x, Ts)
+        self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
         self.P = F @ self.P @ F.T + self.model.Q(Ts)
 
     def _usable(self, measurements: Iterable[Measurement]) -> list[Measurement]:

@@ -38,8 +38,12 @@ def synthetic_log(
     true_bias: float = TRUE_BIAS,
     outage: tuple[float, float] | None = None,
     name: str = "synthetic",
+    initial_pose: tuple[float, float, float] = (2.0, -1.0, 0.3),
 ) -> Log:
-    """A log of ``duration_s`` seconds; ``outage`` (t0, t1) removes gnss and map_pose samples in [t0, t1)."""
+    """A log of ``duration_s`` seconds; ``outage`` (t0, t1) removes gnss and map_pose samples in [t0, t1).
+
+    initial_pose: the true (X [m], Y [m], psi [rad]) at t = 0 (a heading near pi makes the run cross +-pi).
+    """
     rng = np.random.default_rng(seed)
     T = config.geometry.track_width_m
     RR, RL = true_radii
@@ -52,7 +56,7 @@ def synthetic_log(
     wR = (v + 0.5 * T * r) / RR
     wL = (v - 0.5 * T * r) / RL
     states = np.empty((n, STATE_DIM))
-    x = np.array([2.0, -1.0, 0.3, wR[0], wL[0], RR, RL, true_bias])
+    x = np.array([*initial_pose, wR[0], wL[0], RR, RL, true_bias], dtype=float)
     for k in range(n):
         x[S.WR], x[S.WL] = wR[k], wL[k]
         states[k] = x
