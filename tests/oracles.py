@@ -159,3 +159,129 @@ def assert_records_equal(actual, expected, what=""):
         np.testing.assert_allclose(a.nu, e.nu, rtol=0, atol=1e-9, err_msg=what)
         np.testing.assert_allclose(a.S, e.S, rtol=1e-9, atol=1e-15, err_msg=what)
         assert abs(a.nis - e.nis) <= 1e-7 * max(1.0, e.nis), (what, a.nis, e.nis)
+
+
+# -- the fixed-lag smoother's problem, solved in full (no marginalization) ---------------------------------
+
+
+def _compose(model, x, steps, step_s):
+    """(f composed ``steps`` times over step_s, its Jacobian: the product of the steps' F)."""
+    J = np.eye(STATE_DIM)
+    for _ in range(steps):
+        J = model.F(x, step_s) @ J
+        x = model.f(x, step_s)
+    return x, J
+
+
+def smoother_factors(config, ticks, every_n, pin_sigma=(1e-6, 1e-6, 1e-6)):
+    """The factor graph the smoother promises, for a run whose window never drops a state.
+
+    Returns (state tick indices, initial values (n, 8), factors), each factor
+    (state indices, function xs -> (e, [de/dx_i]), covariance): a prior on the
+    first state (prior_state with the initializer's pose), motion factors
+    x_j - f composed per tick over the interval (psi wrapped, Q of the interval),
+    measurement factors h(x_m) - z (angles wrapped) with x_m the state predicted
+    to the sample's tick (pose-free sources: the state itself), pins x[RR, RL, b]
+    = nominal when calibration is off. Assumes every tick brings a measurement.
+    """
+    from fusion.initialization import PoseInitializer, prior_state
+
+    model = config.model
+    nominal = config.geometry.nominal_calibration()
+    tick_s = 1.0 / config.estimator.rate_hz
+    init = PoseInitializer(config)
+    k0 = next(k for k, (t, ms) in enumerate(ticks) if init.offer(t, [m for m in ms if finite(m)]) is not None)
+    x0, P0 = prior_state(config)
+    init.result.apply_to(x0, P0)
+    eye = np.eye(STATE_DIM)
+    states, values = [k0], [x0.copy()]
+
+    def prior(xs, x0=x0):
+        e = xs[0] - x0
+        e[S.PSI] = wrap(e[S.PSI])
+        return e, [eye]
+
+    factors = [((0,), prior, P0)]
+
+    def measurement(i, m, steps, step_s):
+        mm = config.sources[m.source].model
+        if not np.any(mm.H(np.full(STATE_DIM, 0.3))[:, :3]):
+            steps = 0  # h ignores the pose, which is all f changes
+        z = np.asarray(m.value, dtype=float)
+
+        def error(xs):
+            x_m, J = _compose(model, xs[0], steps, step_s)
+            r = z - mm.h(x_m)
+            for a in mm.angle_components:
+                r[a] = wrap(r[a])
+            return -r, [mm.H(x_m) @ J]
+
+        factors.append(((i,), error, mm.R if m.covariance is None else np.asarray(m.covariance, dtype=float)))
+
+    def pin(i):
+        if not config.estimator.calibration:
+            J = eye[CALIBRATION]
+            factors.append(((i,), lambda xs: (xs[0][CALIBRATION] - nominal, [J]), np.diag(np.square(pin_sigma))))
+
+    for m in ticks[k0][1]:
+        if finite(m) and not config.sources[m.source].model.absolute:
+            measurement(0, m, 0, tick_s)
+    pin(0)
+    pending = []  # (measurement, ticks after the newest state)
+    for k in range(k0 + 1, len(ticks)):
+        since = k - states[-1]
+        ms = [m for m in ticks[k][1] if finite(m)]
+        if since < every_n:
+            pending += [(m, since) for m in ms]
+            continue
+        i, j = len(states) - 1, len(states)
+        Ts = ticks[k][0] - ticks[states[-1]][0]
+        step_s = Ts / since
+
+        def motion(xs, since=since, step_s=step_s):
+            x_pred, F = _compose(model, xs[0], since, step_s)
+            e = xs[1] - x_pred
+            e[S.PSI] = wrap(e[S.PSI])
+            return e, [-F, eye]
+
+        factors.append(((i, j), motion, model.Q(Ts)))
+        for m, n in pending:
+            measurement(i, m, n, step_s)
+        pending = []
+        for m in ms:
+            measurement(j, m, 0, step_s)
+        pin(j)
+        states.append(k)
+        values.append(_compose(model, values[-1], since, step_s)[0])
+    return states, np.array(values), factors
+
+
+def solve_factors(values, factors, iterations=20):
+    """Gauss-Newton on the whitened factors from ``values`` (zero variances: hard ties, sigma 1e-9)."""
+    X = np.array(values, dtype=float)
+    n = X.size
+    whitening = {}
+    for _idx, _error, cov in factors:
+        key = cov.tobytes()
+        if key not in whitening:
+            c = np.array(cov, dtype=float)
+            c[np.diag_indices_from(c)] = np.maximum(np.diag(c), 1e-18)
+            whitening[key] = np.linalg.inv(np.linalg.cholesky(c))
+    for _ in range(iterations):
+        A = np.zeros((n, n))
+        b = np.zeros(n)
+        for idx, error, cov in factors:
+            W = whitening[cov.tobytes()]
+            e, Js = error([X[i] for i in idx])
+            e = W @ e
+            blocks = [(i, W @ J) for i, J in zip(idx, Js)]
+            for i, Ji in blocks:
+                si = slice(i * STATE_DIM, (i + 1) * STATE_DIM)
+                b[si] -= Ji.T @ e
+                for j, Jj in blocks:
+                    A[si, j * STATE_DIM : (j + 1) * STATE_DIM] += Ji.T @ Jj
+        dx = np.linalg.solve(A, b)
+        X += dx.reshape(X.shape)
+        if np.max(np.abs(dx)) < 1e-12:
+            break
+    return X

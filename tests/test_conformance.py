@@ -1,25 +1,29 @@
 """One conformance suite, parametrized over every estimator behind the `Estimator` interface.
 
-Runs on a short simulated log (the first 40 s of the default robot): the
-interface, finite outputs, symmetric positive definite covariances, tracking
-of the truth when absolute sources are present, determinism, reset, and that
-the harness hands every estimator the identical tick sequence.
+Runs on a short simulated log (40 s of the default robot, a window in which
+the true heading crosses +-pi): the interface, finite outputs, symmetric
+positive definite covariances, psi in [-pi, pi), tracking of the truth when
+absolute sources are present, measurements with a non-finite covariance
+dropped without effect, determinism, reset, and that the harness hands every
+estimator the identical tick sequence.
 """
 
 import logging
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from compare.config import load_robot_config
 from compare.estimators import ESTIMATOR_NAMES, make_estimator
+from compare.log import Trajectory
 from compare.logio import open_log
-from compare.pipeline import crop_log
 from compare.runner import run_estimator, tick_schedule
-from fusion import Estimate, Estimator, EstimatorError
+from fusion import Estimate, Estimator, EstimatorError, Measurement, S
 
 CONFIG = load_robot_config()
-DURATION_S = 40.0
+WINDOW_S = (135.0, 175.0)  # [s] after the start of sim:1; the true heading crosses +-pi at ~158 s
 WARMUP_S = 5.0
 # position RMSE bound against truth after the warm-up [m]; dead reckoning ignores absolute
 # sources, so it only has to stay near the truth over these 40 s
@@ -28,13 +32,26 @@ TRACKING_BOUND_M = {"ekf": 0.05, "smoother": 0.05, "smoother-batch": 0.05, "dead
 OPTIONS = {"smoother-batch": {"every_n_ticks": 6}}  # the batch smoother is slow at 60 Hz states
 
 
+def window_log(log, t0_s, t1_s):
+    """The part of a log between t0_s and t1_s seconds after its start (sources and reference)."""
+    a, b = log.t_start + t0_s, log.t_start + t1_s
+    sources = {n: s.select((s.t >= a) & (s.t <= b)) for n, s in log.sources.items()}
+    ref = log.reference
+    keep = (ref.t >= a - 1.0) & (ref.t <= b + 1.0)
+    return replace(log, sources=sources, reference=Trajectory(ref.t[keep], ref.xy[keep], ref.yaw[keep]),
+                   calibration_truth=None)
+
+
 @pytest.fixture(scope="module")
 def short_log():
     logging.disable(logging.WARNING)
     try:
-        return crop_log(open_log("sim:1"), DURATION_S)
+        log = window_log(open_log("sim:1"), *WINDOW_S)
     finally:
         logging.disable(logging.NOTSET)
+    yaw = log.reference.yaw[log.reference.t > log.t_start + WARMUP_S]
+    assert np.any(np.abs(np.diff(yaw)) > math.pi)  # the truth crosses +-pi after the warm-up
+    return log
 
 
 @pytest.fixture(scope="module")
@@ -98,11 +115,53 @@ def test_tracks_truth_with_absolute_sources(name, runs, short_log):
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_heading_in_minus_pi_to_pi(name, runs, short_log):
+    _, run = runs[name]
+    assert np.all(run.x[:, S.PSI] >= -math.pi) and np.all(run.x[:, S.PSI] < math.pi)
+    # the estimate itself crossed +-pi after the warm-up (the check is not vacuous)
+    after = run.t > short_log.t_start + WARMUP_S
+    assert np.any(np.abs(np.diff(run.x[after, S.PSI])) > math.pi)
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_deterministic_and_reset(name, runs, short_log, ticks):
     recorder, first = runs[name]
-    again = run_estimator(recorder, short_log, ticks)  # run_estimator resets the same object
-    np.testing.assert_array_equal(first.x, again.x)
-    np.testing.assert_array_equal(first.P, again.P)
+    n = 900  # a prefix is enough: reset must return to the same start, and the run repeat bit for bit
+    again = run_estimator(recorder.inner, short_log, ticks[:n])  # run_estimator resets the same object
+    np.testing.assert_array_equal(first.x[:n], again.x)
+    np.testing.assert_array_equal(first.P[:n], again.P)
+
+
+def _with_bad_covariances(ticks, n):
+    """The first n ticks, with samples whose covariance is NaN or inf added (absurd values) from tick 60 on."""
+    out, added = [], 0
+    for k, tick in enumerate(ticks[:n]):
+        extra = []
+        if k >= 60 and k % 10 == 5:
+            cov = np.diag([0.01, 0.01, 1e-4])
+            cov[0, 1] = cov[1, 0] = np.nan
+            extra += [Measurement(tick.t, "map_pose", np.array([50.0, -50.0, 2.0]), cov),
+                      Measurement(tick.t, "gyro", np.array([3.0]), np.array([[np.inf]]))]
+        if k >= 60 and k % 10 == 8:
+            extra += [Measurement(tick.t, "encoders", np.array([-20.0, 20.0]), np.diag([np.inf, 1.0])),
+                      Measurement(tick.t, "gnss", np.array([80.0, 80.0]), np.full((2, 2), np.nan))]
+        added += len(extra)
+        out.append((tick.t, sorted(tick.measurements + tuple(extra), key=lambda m: m.t)))
+    return out, added
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_non_finite_covariance_is_dropped_counted_and_changes_nothing(name, runs, ticks):
+    _, clean = runs[name]
+    n = 600
+    bad, added = _with_bad_covariances(ticks, n)
+    estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
+    estimator.reset()
+    for k, (t, ms) in enumerate(bad):
+        est = estimator.step(t, ms)
+        np.testing.assert_array_equal(est.x, clean.x[k], err_msg=f"tick {k}")
+        np.testing.assert_array_equal(est.P, clean.P[k], err_msg=f"tick {k}")
+    assert estimator.dropped == {"non-finite": added}
 
 
 def test_every_estimator_receives_the_identical_tick_sequence(runs, ticks):

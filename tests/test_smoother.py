@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
+from oracles import smoother_factors, solve_factors
 from states import central_difference, random_states
 from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
 
@@ -122,6 +125,80 @@ def test_prior_and_pin_jacobians_match_finite_differences():
         np.testing.assert_allclose(J, central_difference(lambda v, s=spec: _error_only(s, [v]), x), atol=1e-8)
 
 
+def test_prior_wraps_psi_and_pin_is_the_calibration_offset():
+    x0 = random_states(1, 8)[0]
+    x = x0.copy()
+    x[S.PSI] = x0[S.PSI] + 2 * math.pi - 0.01
+    x[S.X] += 0.5
+    e, _ = prior_error(x0)([x], False)
+    np.testing.assert_allclose(e, np.eye(STATE_DIM)[S.X] * 0.5 - np.eye(STATE_DIM)[S.PSI] * 0.01, atol=1e-12)
+    nominal = CONFIG.geometry.nominal_calibration()
+    e, (J,) = pin_error(nominal)([x], True)
+    np.testing.assert_array_equal(e, x[5:] - nominal)
+    np.testing.assert_array_equal(J, np.eye(STATE_DIM)[5:])
+
+
+def test_interval_propagator_is_the_model_composed_per_step():
+    x = random_states(1, 9)[0]
+    propagator = IntervalPropagator(MODEL, TS)
+    x_m, J = x.copy(), np.eye(STATE_DIM)
+    for m in range(5):
+        got, got_J = propagator(x, m, True)
+        np.testing.assert_allclose(got, x_m, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got_J, J, rtol=0, atol=1e-12)
+        J = MODEL.F(x_m, TS) @ J
+        x_m = MODEL.f(x_m, TS)
+    got, none = propagator(x, 4, False)
+    assert none is None
+    np.testing.assert_allclose(propagator(x + 1e-3, 2, False)[0], MODEL.f(MODEL.f(x + 1e-3, TS), TS), atol=1e-12)
+
+
+# -- the smoother solves the problem it promises (oracle: tests/oracles.py, Gauss-Newton in full) ---------
+
+# 1.2 s whose true heading crosses +pi; a state every 3rd tick, so samples of skipped ticks are attached
+# through the shared model's prediction; the lag exceeds the run, so the window keeps every state
+MAP_LOG = synthetic_log(CONFIG, duration_s=1.2, seed=7, initial_pose=(2.0, -1.0, math.pi - 0.06))
+MAP_EVERY_N = 3
+
+
+def _map_ticks():
+    ticks = [(tk.t, list(tk.measurements)) for tk in tick_schedule(MAP_LOG, 60.0)]
+    out = []
+    for k, (t, ms) in enumerate(ticks):  # some samples carry their own covariance
+        out.append((t, [type(m)(m.t, m.source, m.value, np.diag([4e-4, 9e-4])) if m.source == "gnss" and k % 2 else m
+                        for m in ms]))
+    return out
+
+
+@pytest.fixture(scope="module", params=[True, False], ids=["calibration", "no-calibration"])
+def map_solution(request):
+    config = CONFIG.with_calibration(request.param)
+    ticks = _map_ticks()
+    states, values, factors = smoother_factors(config, ticks, MAP_EVERY_N)
+    return config, ticks, np.array([ticks[k][0] for k in states]), solve_factors(values, factors)
+
+
+@pytest.mark.parametrize("batch", [True, False], ids=["batch", "isam2"])
+def test_smoothed_states_are_the_full_problems_optimum(map_solution, batch):
+    config, ticks, t_states, X = map_solution
+    if not batch and not config.estimator.calibration:
+        pytest.skip("iSAM2 against the oracle once is enough (calibration on)")
+    est = FixedLagSmoother(config, batch=batch, lag_s=10.0, every_n_ticks=MAP_EVERY_N)
+    for t, ms in ticks:
+        est.step(t, ms)
+    smoothed = est.smoothed_trajectory()
+    np.testing.assert_array_equal(smoothed.t, t_states)
+    assert np.all(smoothed.x[:, S.PSI] >= -math.pi) and np.all(smoothed.x[:, S.PSI] < math.pi)
+    assert np.max(X[:, S.PSI]) > math.pi  # the heading crossed pi (the oracle does not wrap between states)
+    d = smoothed.x - X
+    d[:, S.PSI] = wrap_angle(d[:, S.PSI])
+    # batch LM converges to the optimum; iSAM2 relinearizes lazily (per-variable thresholds)
+    tol = 1e-5 if batch else 5e-4
+    assert np.max(np.abs(d)) < tol, np.max(np.abs(d), axis=0)
+    if not config.estimator.calibration:
+        assert np.max(np.abs(smoothed.x[:, 5:] - config.geometry.nominal_calibration())) < 1e-7  # pinned
+
+
 # -- behaviour on a synthetic log ----------------------------------------------------------------------
 
 
@@ -130,10 +207,36 @@ def short_log():
     return synthetic_log(CONFIG, duration_s=25.0, seed=3)
 
 
+class WindowRecorder:
+    """Steps a smoother and records how many states its window holds after each tick."""
+
+    def __init__(self, inner):
+        self.inner, self.name, self.window = inner, inner.name, []
+
+    def reset(self):
+        self.window.clear()
+        self.inner.reset()
+
+    def step(self, t, measurements):
+        estimate = self.inner.step(t, measurements)
+        self.window.append(self.inner.window_states)
+        return estimate
+
+    def smoothed_trajectory(self):
+        return self.inner.smoothed_trajectory()
+
+
 @pytest.fixture(scope="module")
 def smoother_run(short_log):
-    est = FixedLagSmoother(CONFIG)
+    est = WindowRecorder(FixedLagSmoother(CONFIG))
     return est, run_estimator(est, short_log, rate_hz=60.0)
+
+
+def _first_state_tick(config, log, ticks):
+    from fusion.initialization import PoseInitializer
+
+    init = PoseInitializer(config)
+    return next(k for k, tk in enumerate(ticks) if init.offer(tk.t, tk.measurements) is not None)
 
 
 def _position_rmse(log, t, x, after_s=5.0):
@@ -156,19 +259,35 @@ def test_names_and_factory():
 def test_smoother_tracks_truth_and_calibration(short_log, smoother_run):
     est, run = smoother_run
     assert _position_rmse(short_log, run.t, run.x) < 0.02
-    smoothed = run.smoothed
-    assert isinstance(smoothed, SmoothedTrajectory)
-    assert smoothed.x.shape == (len(smoothed), STATE_DIM) and np.all(np.diff(smoothed.t) > 0)
-    assert _position_rmse(short_log, smoothed.t, smoothed.x) <= _position_rmse(short_log, run.t, run.x) * 1.05
     final = run.x[-1]
     assert abs(final[S.RR] - TRUE_RR) < 5e-4 and abs(final[S.RL] - TRUE_RL) < 5e-4
     assert abs(final[S.B] - TRUE_BIAS) < 3e-3
 
 
-def test_covariances_symmetric_positive_definite(smoother_run):
-    _, run = smoother_run
-    np.testing.assert_allclose(run.P, np.transpose(run.P, (0, 2, 1)), atol=0.0)
-    assert np.all(np.linalg.eigvalsh(run.P)[:, 0] > 0)
+def test_smoothed_trajectory_covers_every_state_and_beats_the_causal_estimate(short_log, smoother_run):
+    """Every state (one per tick from the first, here), at its own time, the newest one included; the
+    fixed-lag estimates, which saw up to lag_s of later data, are clearly better than the causal ones."""
+    est, run = smoother_run
+    ticks = tick_schedule(short_log, 60.0)
+    assert all(tk.measurements for tk in ticks)  # so a state is due at every tick
+    k0 = _first_state_tick(CONFIG, short_log, ticks)
+    smoothed = run.smoothed
+    assert isinstance(smoothed, SmoothedTrajectory)
+    assert smoothed.x.shape == (len(smoothed), STATE_DIM)
+    np.testing.assert_array_equal(smoothed.t, run.t[k0:])
+    np.testing.assert_allclose(smoothed.x[-1], run.x[-1], rtol=0, atol=1e-12)  # the newest: the causal estimate
+    assert np.all(smoothed.x[:, S.PSI] >= -math.pi) and np.all(smoothed.x[:, S.PSI] < math.pi)
+    causal = _position_rmse(short_log, run.t, run.x)
+    assert _position_rmse(short_log, smoothed.t, smoothed.x) <= 0.95 * causal
+
+
+def test_window_holds_lag_times_state_rate_states(smoother_run):
+    est, run = smoother_run
+    window = np.array(est.window)
+    bound = est.inner.lag_s * 60.0 + 2  # states at 60 Hz; gtsam keeps a state until it is older than the lag
+    assert window.max() <= bound, window.max()
+    assert window.max() >= bound - 4  # the window did fill
+    assert window[-1] >= bound - 4
 
 
 def test_prior_until_initialized_then_initializer_pose(short_log, smoother_run):
@@ -180,14 +299,6 @@ def test_prior_until_initialized_then_initializer_pose(short_log, smoother_run):
     after = np.argmax(run.t >= first_pose)
     z0 = short_log.source("map_pose").z[0]
     np.testing.assert_allclose(run.x[after, :2], z0[:2], atol=0.2)
-
-
-def test_deterministic(short_log, smoother_run):
-    _, run = smoother_run
-    ticks = tick_schedule(short_log, 60.0)[:600]
-    again = run_estimator(FixedLagSmoother(CONFIG), short_log, ticks)
-    np.testing.assert_array_equal(again.x, run.x[:600])
-    np.testing.assert_array_equal(again.P, run.P[:600])
 
 
 def test_calibration_off_holds_nominal(short_log):
@@ -212,10 +323,12 @@ def test_causal_estimate_agrees_with_the_ekf(short_log, smoother_run):
 
 def test_every_sixth_tick_as_accurate_as_every_tick(short_log, smoother_run):
     _, run = smoother_run
-    est6 = FixedLagSmoother(CONFIG, every_n_ticks=6)
+    est6 = WindowRecorder(FixedLagSmoother(CONFIG, every_n_ticks=6))
     run6 = run_estimator(est6, short_log, rate_hz=60.0)
     assert _position_rmse(short_log, run6.t, run6.x) < 1.1 * _position_rmse(short_log, run.t, run.x)
-    assert len(run6.smoothed) == pytest.approx(len(run.smoothed) / 6, abs=2)
+    k0 = _first_state_tick(CONFIG, short_log, tick_schedule(short_log, 60.0))
+    np.testing.assert_array_equal(run6.smoothed.t, run6.t[k0::6])  # a state every 6th tick
+    assert max(est6.window) <= 2.0 * 10 + 2
     assert np.all(np.linalg.eigvalsh(run6.P)[:, 0] > 0)
 
 

@@ -1,0 +1,512 @@
+#!/usr/bin/env python
+"""Curated mutation testing of the estimator internals (independent of the locbench CLI).
+
+Each mutant is one deliberate bug: an exact text replacement in one file of
+``fusion/`` or ``baselines/`` (the EKF's compiled kernels and its numpy path,
+the shared model's kernels, the smoother and its gtsam graph, gating, masking,
+calibration freezing, angle wrapping, marginalization, initialization, dead
+reckoning, the generic EKF, alignment). For each mutant this command
+
+1. copies the repository to a temporary folder (without .venv, .git, __pycache__),
+2. applies the mutant (failing loudly unless the text occurs exactly once),
+3. checks that Python imports the mutated module from the copy (not from the
+   editable install), then runs the mutant's fast test files with pytest
+   (the venv's python, cwd and PYTHONPATH the copy, its own NUMBA_CACHE_DIR),
+   with a timeout,
+
+and reports each mutant as killed (the tests failed), survived (they passed),
+timeout or error, with the mutation score. Every curated mutant must be killed.
+
+    python tools/mutants.py [--list] [--only NAME ...] [--jobs N] [--timeout S]
+
+Compiling the numba kernels takes ~30 s, so each worker first compiles them
+once into a seed cache for its copy's path, and each mutant gets its own copy
+of that cache, less the entries of the numba modules the mutant touches (and
+of those that inline them): a mutated kernel is always compiled afresh.
+A baseline run of every selected test file on the unmutated copy must pass
+first, or the results would mean nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COPY_IGNORE = (".venv", ".git", "__pycache__", ".pytest_cache", "mutants", "*.egg-info", "runs", "out")
+
+EKF = ("tests/test_ekf_unit.py", "tests/test_fast_ekf.py")
+CONFORMANCE = ("tests/test_conformance.py",)
+SMOOTHER = ("tests/test_smoother.py",)
+REFERENCES = ("tests/test_references.py",)
+MODEL = ("tests/test_model.py",)
+ALIGNMENT = ("tests/test_alignment.py",)
+
+# numba modules, and the numba modules that compile (inline) each one's functions into their own
+NUMBA_DEPENDENTS = {
+    "fusion/model_kernels.py": ("model_kernels", "_ekf_kernels"),
+    "fusion/_ekf_kernels.py": ("_ekf_kernels",),
+}
+
+# a script that compiles every kernel the tests use (run once per worker, into its seed cache)
+WARM_UP = """
+import numpy as np
+from compare.config import load_robot_config
+from fusion import Measurement
+from fusion.ekf import Ekf
+config = load_robot_config()
+ticks = [(0.0, [Measurement(0.0, "map_pose", np.zeros(3)), Measurement(0.0, "encoders", np.ones(2))]),
+         (0.1, [Measurement(0.1, "encoders", np.ones(2)), Measurement(0.1, "gyro", np.zeros(1)),
+                Measurement(0.1, "gnss", np.zeros(2))])]
+for t, ms in ticks:
+    Ekf(config).step(t, ms)
+Ekf(config).run_ticks(ticks)
+for m in config.sources.values():
+    m.model.h(np.ones(8)), m.model.H(np.ones(8))
+config.model.f(np.ones(8), 0.1), config.model.F(np.ones(8), 0.1)
+"""
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """One deliberate bug: replace ``old`` (exactly once) by ``new`` in ``path``; ``tests`` must then fail."""
+
+    name: str
+    path: str
+    old: str
+    new: str
+    tests: tuple[str, ...]
+    what: str
+
+
+def _m(name, path, old, new, tests, what):
+    return Mutant(name, path, old, new, tuple(tests), what)
+
+
+K, E, SM, G = "fusion/_ekf_kernels.py", "fusion/ekf.py", "baselines/smoother.py", "baselines/gtsam_graph.py"
+MK = "fusion/model_kernels.py"
+
+MUTANTS: tuple[Mutant, ...] = (
+    # -- the EKF's compiled kernels (fusion/_ekf_kernels.py) --------------------------------------------
+    _m("kernel-joseph-simple-form", K, "                Pn[i, j] = s + t\n", "                Pn[i, j] = AP[i, j]\n",
+       EKF, "P = (I - K H) P instead of the Joseph form"),
+    _m("kernel-joseph-without-KRK", K, "                Pn[i, j] = s + t\n", "                Pn[i, j] = s\n",
+       EKF, "Joseph form without the K R K' term"),
+    _m("kernel-no-psi-wrap-after-update", K, "        x[2] = wrap(x[2])\n        # Joseph form", "        # Joseph form",
+       EKF, "post-update psi wrap removed"),
+    _m("kernel-no-psi-wrap-after-predict", K, "    # a tick without a correction returns the prediction: its heading must be in [-pi, pi) too\n    x[2] = wrap(x[2])\n",
+       "",
+       EKF, "predicted psi not wrapped"),
+    _m("kernel-gain-rows-not-masked", K, "K[i, c] = s * mask[i]", "K[i, c] = s",
+       EKF, "every gain row corrected on every tick"),
+    _m("kernel-always-relative-mask", K, "mask = masks[1] if any_absolute else masks[0]", "mask = masks[0]",
+       EKF, "absolute ticks correct only the wheel speeds"),
+    _m("kernel-always-absolute-mask", K, "mask = masks[1] if any_absolute else masks[0]", "mask = masks[1]",
+       EKF, "relative ticks correct the pose and calibration too"),
+    _m("kernel-gate-doubled", K, "            if nis > gate:", "            if nis > 2.0 * gate:",
+       EKF, "gate threshold twice the chi-square quantile"),
+    _m("kernel-gate-S-without-R", K, "                    Sm[r, c] = s + R[r, c]", "                    Sm[r, c] = s",
+       EKF, "gate NIS from H P H' without R"),
+    _m("kernel-gated-record-not-flagged", K, "rec, si, dim, 1, nu_off, S_off, nis, nu, Sm)",
+       "rec, si, dim, 0, nu_off, S_off, nis, nu, Sm)", EKF, "gated innovation recorded as fused"),
+    _m("kernel-S-R-doubled", K, "S_all[b0 + r, b0 + c] += blk_R[b, r, c]", "S_all[b0 + r, b0 + c] += 2.0 * blk_R[b, r, c]",
+       EKF, "stacked S = H P H' + 2 R"),
+    _m("kernel-pose-residual-not-wrapped", K, "            nu[2] = wrap(nu[2])", "            nu[2] = nu[2]",
+       EKF, "map-pose yaw residual not wrapped"),
+    _m("kernel-Q-not-times-Ts", K, "P[i, i] += model_params[1 + i] * Ts", "P[i, i] += model_params[1 + i]",
+       EKF, "Q = diag(q) instead of diag(q) Ts"),
+    _m("kernel-predict-without-F-transpose", K, "                s += tmp[i, k] * F[j, k]",
+       "                s += tmp[i, k] * (1.0 if j == k else 0.0)", EKF, "P_pred = F P + Q"),
+    _m("kernel-sample-covariance-ignored", K,
+       "R[r, c] = meas_f[q, MEAS_COV + 3 * r + c] if has_cov else sources[si, SRC_R + 3 * r + c]",
+       "R[r, c] = sources[si, SRC_R + 3 * r + c]", EKF, "a measurement's own covariance ignored"),
+    _m("kernel-fused-nis-halved", K, "                nis = _quad_inv(Ls, k, nu_s, w)", "                nis = 0.5 * _quad_inv(Ls, k, nu_s, w)",
+       EKF, "per-source NIS of fused measurements wrong"),
+    _m("kernel-run-ticks-skips-short-predictions", K, "        if Ts > 0.0:\n            predict(",
+       "        if Ts > 0.02:\n            predict(", EKF, "the whole-log loop skips predictions"),
+    # -- the shared model's kernels (fusion/model_kernels.py) -------------------------------------------
+    _m("model-transition-cos-sin-swapped", MK, "out[0] = x[0] + v * math.cos(x[2]) * Ts", "out[0] = x[0] + v * math.sin(x[2]) * Ts",
+       MODEL + EKF, "X advances with sin(psi)"),
+    _m("model-jacobian-sign", MK, "J[0, 2] = -v * s * Ts", "J[0, 2] = v * s * Ts", MODEL, "dX/dpsi sign"),
+    _m("model-gyro-without-bias", MK, "z_hat[0] = (x[3] * x[5] - x[4] * x[6]) / T + x[7]",
+       "z_hat[0] = (x[3] * x[5] - x[4] * x[6]) / T", MODEL, "gyro model without the bias"),
+    _m("model-lever-arm-sign", MK, "z_hat[0] = x[0] + d * math.cos(a)", "z_hat[0] = x[0] - d * math.cos(a)",
+       MODEL, "GNSS lever arm subtracted"),
+    _m("model-wrap-is-identity", MK, "    return (a + math.pi) % TWO_PI - math.pi", "    return a",
+       EKF, "the compiled wrap does nothing"),
+    # -- the EKF's numpy path and its set-up (fusion/ekf.py) ---------------------------------------------
+    _m("numpy-joseph-simple-form", E, "P_new = A @ P @ A.T + K @ R @ K.T", "P_new = A @ P",
+       EKF, "P = (I - K H) P instead of the Joseph form"),
+    _m("numpy-no-psi-wrap-after-update", E,
+       "        self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi\n        A = np.eye",
+       "        A = np.eye", EKF, "post-update psi wrap removed"),
+    _m("numpy-no-psi-wrap-after-predict", E,
+       "        self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi\n        self.P = F",
+       "        self.P = F", EKF, "predicted psi not wrapped"),
+    _m("numpy-gain-rows-not-masked", E, "        K *= (self._mask_absolute if any_absolute else self._mask_relative)[:, None]\n",
+       "", EKF, "every gain row corrected on every tick"),
+    _m("numpy-masks-swapped", E, "K *= (self._mask_absolute if any_absolute else self._mask_relative)",
+       "K *= (self._mask_relative if any_absolute else self._mask_absolute)", EKF, "relative and absolute masks swapped"),
+    _m("numpy-gate-S-without-R", E, "                S_m = H @ P @ H.T + R\n", "                S_m = H @ P @ H.T\n",
+       EKF, "gate NIS from H P H' without R"),
+    _m("numpy-sample-covariance-ignored", E,
+       "            R = self._R_default[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)",
+       "            R = self._R_default[m.source]", EKF, "a measurement's own covariance ignored"),
+    _m("step-accepts-nan-covariance", E,
+       "            if not all(map(isfinite, value.tolist())) or (\n"
+       "                    m.covariance is not None and not np.all(np.isfinite(m.covariance))):",
+       "            if not all(map(isfinite, value.tolist())):", EKF, "a NaN covariance is fused (step)"),
+    _m("run-ticks-accepts-nan-covariance", E, "                finite[with_cov] &= np.isfinite(C).all(axis=(1, 2))\n",
+       "", EKF, "a NaN covariance is fused (run_ticks)"),
+    _m("calibration-rows-not-frozen", E, "    if freeze_calibration:\n        mask[CALIBRATION] = 0.0",
+       "    if False:\n        mask[CALIBRATION] = 0.0", EKF, "calibration off still corrects radii and bias"),
+    _m("gate-with-one-dof", E, "_gate_threshold(src.gate_probability, src.model.dim)", "_gate_threshold(src.gate_probability, 1)",
+       EKF, "chi-square quantile of 1 dof for every source"),
+    _m("absolute-fused-before-initialization", E, "        return [m for m in usable if not self._models[m.source].absolute]",
+       "        return usable", EKF, "the initializing fix is fused again"),
+    # -- configuration and initialization shared by every estimator ---------------------------------------
+    _m("calibration-off-keeps-Q", "fusion/config.py", "noise = replace(noise, RR=0.0, RL=0.0, b=0.0)", "noise = noise",
+       EKF, "calibration off: radii and bias still random walks"),
+    _m("calibration-off-prior-not-tiny", "fusion/initialization.py", "        sigma[CALIBRATION] = FROZEN_CALIBRATION_SIGMA\n",
+       "        pass\n", EKF, "calibration off: the configured calibration prior"),
+    _m("initializer-ignores-reversing", "fusion/initialization.py", "            heading += math.pi", "            heading += 0.0",
+       EKF, "GNSS heading wrong when reversing"),
+    _m("initializer-ignores-lever-arm", "fusion/initialization.py", "        xy = p - model.antenna_offset(heading)",
+       "        xy = p", EKF, "initial position is the antenna's"),
+    _m("initial-pose-keeps-cross-covariances", "fusion/initialization.py", "        P[POSE, :] = 0.0\n        P[:, POSE] = 0.0\n",
+       "", EKF, "initial pose keeps the prior's cross-covariances"),
+    # -- the fixed-lag smoother (baselines/smoother.py, baselines/gtsam_graph.py) ---------------------------
+    _m("smoother-keeps-no-marginalized-state", SM, "for old in graph.keys_leaving(t):", "for old in []:",
+       SMOOTHER, "states leaving the window are not kept"),
+    _m("smoother-never-marginalizes", G, "self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)",
+       "self._smoother = gtsam.IncrementalFixedLagSmoother(1e9, params)", SMOOTHER, "gtsam keeps every state"),
+    _m("graph-forgets-no-timestamp", G, "                del self._timestamps[index]\n", "                pass\n",
+       SMOOTHER, "marginalized states still counted as live"),
+    _m("smoother-motion-psi-not-wrapped", SM, "        e = x_j - x_pred\n        e[S.PSI] = wrap_angle(e[S.PSI])\n",
+       "        e = x_j - x_pred\n", SMOOTHER, "motion residual's psi not wrapped"),
+    _m("smoother-motion-jacobian-sign", SM, "return e, [-F, eye]", "return e, [F, eye]", SMOOTHER, "motion Jacobian +F"),
+    _m("smoother-measurement-sign", SM, "e[idx] = -r.reshape(-1)", "e[idx] = r.reshape(-1)", SMOOTHER,
+       "measurement error z - h instead of h - z"),
+    _m("smoother-prior-psi-not-wrapped", SM, "        e = xs[0] - x0\n        e[S.PSI] = wrap_angle(e[S.PSI])\n",
+       "        e = xs[0] - x0\n", SMOOTHER, "prior residual's psi not wrapped"),
+    _m("smoother-no-pin", SM, "        if self.calibration:\n            return []", "        if True:\n            return []",
+       SMOOTHER, "calibration off: radii and bias not pinned"),
+    _m("propagator-chain-rule-order", SM, "F(xs[m], h) @ Js[m]", "Js[m] @ F(xs[m], h)", SMOOTHER,
+       "composed Jacobian multiplied in the wrong order"),
+    _m("skipped-tick-measurements-not-predicted", SM, "lambda dt: min(steps, max(1, int(round(dt / step_s))))",
+       "lambda dt: 0", SMOOTHER, "measurements at skipped ticks attached without the prediction"),
+    _m("skipped-tick-measurements-one-tick-late", SM, "lambda dt: min(steps, max(1, int(round(dt / step_s))))",
+       "lambda dt: min(steps, max(1, int(round(dt / step_s)) + 1))", SMOOTHER, "predicted one tick too far"),
+    _m("smoother-motion-noise-of-one-tick", SM, "factors = [FactorSpec((i, j), motion, self._Q(Ts), \"motion\")]\n            factors += self._measurement_factors(\n",
+       "factors = [FactorSpec((i, j), motion, self._Q(Ts / steps), \"motion\")]\n            factors += self._measurement_factors(\n",
+       SMOOTHER, "motion factor noise Q(Ts / N)"),
+    _m("smoother-prior-covariance-scaled", SM, "prior_error(x0), P0, \"prior\")", "prior_error(x0), 100.0 * P0, \"prior\")",
+       SMOOTHER, "prior factor 100 times too weak"),
+    _m("smoother-sample-covariance-ignored", SM,
+       "            R = self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)",
+       "            R = self._R[m.source]", SMOOTHER, "a measurement's own covariance ignored"),
+    _m("smoother-accepts-nan-covariance", SM,
+       "            if not all(map(math.isfinite, value.tolist())) or (\n"
+       "                    m.covariance is not None and not np.isfinite(m.covariance).all()):",
+       "            if not all(map(math.isfinite, value.tolist())):", CONFORMANCE, "a NaN covariance reaches gtsam"),
+    _m("smoother-output-psi-not-wrapped", SM, "        x = self._x_state.copy()\n        x[S.PSI] = wrap_angle(x[S.PSI])\n",
+       "        x = self._x_state.copy()\n", CONFORMANCE, "causal estimate's psi not wrapped"),
+    _m("smoothed-psi-not-wrapped", SM, "            x[:, S.PSI] = wrap_angle(x[:, S.PSI])", "            pass",
+       SMOOTHER, "smoothed trajectory's psi not wrapped"),
+    # -- the references ---------------------------------------------------------------------------------
+    _m("dead-reckoning-heading-from-wheels", "baselines/dead_reckoning.py", "if self._has_gyro and self._gyro_rate is not None:",
+       "if False:", REFERENCES, "dead reckoning ignores the gyro"),
+    _m("dead-reckoning-without-Q", "baselines/dead_reckoning.py", "P = F @ self.P @ F.T + self.model.Q(Ts)",
+       "P = F @ self.P @ F.T", REFERENCES, "dead reckoning covariance without Q"),
+    _m("dead-reckoning-accepts-nan-covariance", "baselines/dead_reckoning.py",
+       "            if not np.isfinite(value).all() or (\n"
+       "                    m.covariance is not None and not np.isfinite(np.asarray(m.covariance, dtype=float)).all()):",
+       "            if not np.isfinite(value).all():", CONFORMANCE, "dead reckoning uses samples with a NaN covariance"),
+    _m("generic-ekf-ignores-lever-arm", "baselines/generic_ekf.py", "p = z - model.antenna_offset(self.s[GYAW])", "p = z",
+       REFERENCES, "generic EKF fuses the antenna position as the robot's"),
+    _m("generic-ekf-yaw-residual-not-wrapped", "baselines/generic_ekf.py", "            nu[i] = wrap_angle(nu[i])",
+       "            nu[i] = nu[i]", CONFORMANCE, "generic EKF's map-pose yaw residual not wrapped"),
+    _m("generic-ekf-Q-not-times-dt", "baselines/generic_ekf.py", "np.diag(self._q * dt)", "np.diag(self._q)",
+       REFERENCES, "generic EKF Q without dt"),
+    _m("generic-ekf-yaw-rate-sign", "baselines/generic_ekf.py", "s_next[GYAW] += s[GR] * dt", "s_next[GYAW] -= s[GR] * dt",
+       REFERENCES, "generic EKF turns the wrong way"),
+    _m("generic-ekf-accepts-nan-covariance", "baselines/generic_ekf.py",
+       "    return m.covariance is None or bool(np.isfinite(np.asarray(m.covariance, dtype=float)).all())",
+       "    return True", CONFORMANCE, "generic EKF fuses a NaN covariance"),
+    # -- frame alignment (Horn) --------------------------------------------------------------------------
+    _m("horn-2d-rotation-sign", "fusion/alignment.py", "s_sin = float(w @ (pc[:, 0] * qc[:, 1] - pc[:, 1] * qc[:, 0]))",
+       "s_sin = float(w @ (pc[:, 1] * qc[:, 0] - pc[:, 0] * qc[:, 1]))", ALIGNMENT, "Horn 2-D rotates the wrong way"),
+    _m("horn-2d-translation-unrotated", "fusion/alignment.py", "    t = q_bar - R @ p_bar\n    transform = Transform2D(",
+       "    t = q_bar - p_bar\n    transform = Transform2D(",
+       ALIGNMENT, "Horn 2-D translation without the rotation"),
+)
+
+
+# -- mechanics -------------------------------------------------------------------------------------------
+
+
+class MutantError(RuntimeError):
+    """A mutant cannot be applied (its text is missing or not unique)."""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What the tests did with one mutant: status killed | survived | timeout | error."""
+
+    name: str
+    status: str
+    seconds: float
+    detail: str = ""
+
+
+def mutate_text(text: str, mutant: Mutant) -> str:
+    """``text`` with the mutant's replacement applied; MutantError unless ``old`` occurs exactly once."""
+    count = text.count(mutant.old)
+    if count != 1:
+        raise MutantError(f"mutant {mutant.name}: the text to replace occurs {count} times in {mutant.path} "
+                          f"(expected exactly once): {mutant.old!r}")
+    return text.replace(mutant.old, mutant.new)
+
+
+def apply_mutant(root: Path, mutant: Mutant) -> None:
+    path = root / mutant.path
+    if not path.is_file():
+        raise MutantError(f"mutant {mutant.name}: no file {mutant.path}")
+    path.write_text(mutate_text(path.read_text(), mutant))
+
+
+def check_mutants(mutants: Iterable[Mutant], root: Path = ROOT) -> None:
+    """Every mutant applies to the sources at ``root`` (exactly one match) and names existing tests."""
+    names = set()
+    for mutant in mutants:
+        if mutant.name in names:
+            raise MutantError(f"mutant {mutant.name}: name used twice")
+        names.add(mutant.name)
+        if mutant.old == mutant.new:
+            raise MutantError(f"mutant {mutant.name}: replacement equals the original")
+        mutate_text((root / mutant.path).read_text(), mutant)
+        for test in mutant.tests:
+            if not (root / test).is_file():
+                raise MutantError(f"mutant {mutant.name}: no test file {test}")
+
+
+def classify(returncode: int | None) -> str:
+    """pytest's exit code -> status: 1 (tests failed) killed, 0 survived, None timeout, else error."""
+    if returncode is None:
+        return "timeout"
+    return {0: "survived", 1: "killed"}.get(returncode, "error")
+
+
+def mutation_score(outcomes: Sequence[Outcome]) -> float:
+    """Killed (or timed out) over the mutants that ran (errors excluded); 1.0 when none ran."""
+    ran = [o for o in outcomes if o.status != "error"]
+    return sum(o.status in ("killed", "timeout") for o in ran) / len(ran) if ran else 1.0
+
+
+def format_report(outcomes: Sequence[Outcome], mutants: Sequence[Mutant]) -> str:
+    what = {m.name: m for m in mutants}
+    width = max([len(o.name) for o in outcomes] + [6])
+    lines = [f"{'mutant':<{width}}  {'status':<8}  {'time':>6}  what"]
+    for o in outcomes:
+        m = what.get(o.name)
+        lines.append(f"{o.name:<{width}}  {o.status:<8}  {o.seconds:5.0f}s  {m.what if m else ''}"
+                     + (f"  [{o.detail}]" if o.detail else ""))
+    counts = {s: sum(o.status == s for o in outcomes) for s in ("killed", "survived", "timeout", "error")}
+    lines.append("")
+    lines.append(f"{len(outcomes)} mutants: {counts['killed']} killed, {counts['survived']} survived, "
+                 f"{counts['timeout']} timeout, {counts['error']} errors; mutation score "
+                 f"{100 * mutation_score(outcomes):.1f} %")
+    survivors = [o.name for o in outcomes if o.status == "survived"]
+    if survivors:
+        lines.append("survived: " + ", ".join(survivors))
+    return "\n".join(lines)
+
+
+def default_python() -> str:
+    venv = ROOT / ".venv" / "bin" / "python"
+    return str(venv) if venv.is_file() else sys.executable
+
+
+def copy_repository(destination: Path, source: Path = ROOT) -> Path:
+    if destination.exists():
+        shutil.rmtree(destination)
+    shutil.copytree(source, destination, ignore=shutil.ignore_patterns(*COPY_IGNORE))
+    return destination
+
+
+def module_name(path: str) -> str:
+    return path[: -len(".py")].replace("/", ".")
+
+
+class Worker:
+    """One slot: a fixed copy path (so the seed numba cache matches it) and its seed cache."""
+
+    def __init__(self, base: Path, index: int, python: str) -> None:
+        self.base = base / f"slot{index}"
+        self.repo = self.base / "repo"
+        self.seed = self.base / "numba-seed"
+        self.python = python
+        self._count = 0
+
+    def env(self, cache: Path) -> dict[str, str]:
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(self.repo)
+        env["NUMBA_CACHE_DIR"] = str(cache)
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env.setdefault("LOCBENCH_DATA", str(ROOT.parent / "shared" / "data"))
+        env.pop("MUTANT_UNDER_TEST", None)
+        return env
+
+    def prepare(self) -> None:
+        copy_repository(self.repo)
+        self.seed.mkdir(parents=True, exist_ok=True)
+        done = subprocess.run([self.python, "-c", WARM_UP], cwd=self.repo, env=self.env(self.seed),
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"compiling the kernels failed in {self.repo}:\n{done.stderr[-3000:]}")
+
+    def fresh_cache(self, touched: str | None) -> Path:
+        self._count += 1
+        cache = self.base / f"numba-{self._count}"
+        if cache.exists():
+            shutil.rmtree(cache)
+        shutil.copytree(self.seed, cache)
+        stems = NUMBA_DEPENDENTS.get(touched or "", ())
+        for f in cache.rglob("*"):
+            if f.is_file() and any(f.name.startswith(stem + ".") for stem in stems):
+                f.unlink()
+        return cache
+
+    def imported_from_copy(self, module: str, cache: Path) -> str | None:
+        """None when ``module`` is imported from this slot's copy, else what went wrong."""
+        code = f"import importlib; print(importlib.import_module({module!r}).__file__)"
+        done = subprocess.run([self.python, "-c", code], cwd=self.repo, env=self.env(cache),
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            return f"import failed: {done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode}"
+        where = Path(done.stdout.strip().splitlines()[-1]).resolve()
+        if self.repo.resolve() not in where.parents:
+            return f"{module} imported from {where}, not from the copy"
+        return None
+
+    def run_tests(self, tests: Sequence[str], cache: Path, timeout_s: float) -> tuple[int | None, str]:
+        cmd = [self.python, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow", *tests]
+        try:
+            done = subprocess.run(cmd, cwd=self.repo, env=self.env(cache), capture_output=True, text=True,
+                                  timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None, f"timeout after {timeout_s:.0f} s"
+        lines = [ln for ln in done.stdout.strip().splitlines() if ln.strip()]
+        failed = [ln.split(" - ")[0][len("FAILED "):] for ln in lines if ln.startswith("FAILED ")]
+        if done.returncode == 1 and failed:
+            return 1, f"first failure: {failed[0]}"
+        return done.returncode, lines[-1] if lines else done.stderr.strip()[-200:]
+
+    def baseline(self, tests: Sequence[str], timeout_s: float) -> Outcome:
+        start = time.perf_counter()
+        copy_repository(self.repo)
+        cache = self.fresh_cache(None)
+        problem = self.imported_from_copy("fusion.ekf", cache)
+        if problem:
+            return Outcome("baseline", "error", time.perf_counter() - start, problem)
+        rc, detail = self.run_tests(tests, cache, timeout_s)
+        shutil.rmtree(cache, ignore_errors=True)
+        return Outcome("baseline", "survived" if rc == 0 else "error", time.perf_counter() - start, detail)
+
+    def run(self, mutant: Mutant, timeout_s: float) -> Outcome:
+        start = time.perf_counter()
+        copy_repository(self.repo)
+        apply_mutant(self.repo, mutant)
+        cache = self.fresh_cache(mutant.path)
+        try:
+            problem = self.imported_from_copy(module_name(mutant.path), cache)
+            if problem:
+                return Outcome(mutant.name, "error", time.perf_counter() - start, problem)
+            rc, detail = self.run_tests(mutant.tests, cache, timeout_s)
+            status = classify(rc)
+            return Outcome(mutant.name, status, time.perf_counter() - start, detail)
+        finally:
+            shutil.rmtree(cache, ignore_errors=True)
+
+
+def run_mutants(mutants: Sequence[Mutant], jobs: int, timeout_s: float, python: str, log=print) -> list[Outcome]:
+    check_mutants(mutants)
+    jobs = max(1, min(jobs, len(mutants)))
+    with tempfile.TemporaryDirectory(prefix="locbench-mutants-") as tmp:
+        workers = [Worker(Path(tmp), i, python) for i in range(jobs)]
+        log(f"compiling the kernels for {jobs} worker(s) ...")
+        with ThreadPoolExecutor(jobs) as pool:
+            list(pool.map(Worker.prepare, workers))
+        tests = sorted({t for m in mutants for t in m.tests})
+        log(f"baseline: {' '.join(tests)} on the unmutated copy ...")
+        base = workers[0].baseline(tests, 4 * timeout_s)
+        if base.status != "survived":
+            raise RuntimeError(f"the tests fail on the unmutated copy ({base.detail}); fix that first")
+        log(f"baseline passed in {base.seconds:.0f} s")
+        free = list(workers)
+        lock = threading.Lock()
+        outcomes: dict[str, Outcome] = {}
+
+        def one(mutant: Mutant) -> None:
+            with lock:
+                worker = free.pop()
+            try:
+                outcome = worker.run(mutant, timeout_s)
+            finally:
+                with lock:
+                    free.append(worker)
+            outcomes[mutant.name] = outcome
+            log(f"  {outcome.status:<8} {outcome.seconds:5.0f}s  {mutant.name}  {outcome.detail}")
+
+        with ThreadPoolExecutor(jobs) as pool:
+            list(pool.map(one, mutants))
+    return [outcomes[m.name] for m in mutants]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--list", action="store_true", help="list the curated mutants and exit")
+    parser.add_argument("--only", action="append", metavar="NAME", help="run only this mutant (repeatable)")
+    parser.add_argument("--jobs", type=int, default=2, help="mutants run in parallel (default 2)")
+    parser.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant's test run (default 600)")
+    parser.add_argument("--python", default=default_python(), help="the interpreter to test with (default: .venv)")
+    args = parser.parse_args(argv)
+    if args.list:
+        try:
+            check_mutants(MUTANTS)
+        except MutantError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        for m in MUTANTS:
+            print(f"{m.name:<44} {m.path:<28} {m.what}")
+        print(f"{len(MUTANTS)} mutants")
+        return 0
+    mutants = list(MUTANTS)
+    if args.only:
+        known = {m.name for m in MUTANTS}
+        unknown = [n for n in args.only if n not in known]
+        if unknown:
+            parser.error(f"unknown mutant(s): {', '.join(unknown)} (see --list)")
+        mutants = [m for m in MUTANTS if m.name in set(args.only)]
+    try:
+        outcomes = run_mutants(mutants, args.jobs, args.timeout, args.python)
+    except (MutantError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print()
+    print(format_report(outcomes, mutants))
+    return 0 if all(o.status == "killed" for o in outcomes) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
