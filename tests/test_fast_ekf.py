@@ -7,10 +7,11 @@ reference numpy backend that calls the shared model's classes directly.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+from oracles import ekf_tick
 from states import random_states
 
 from compare.config import load_robot_config
@@ -21,7 +22,7 @@ from fusion import _ekf_kernels as kernels
 from fusion.config import SourceConfig
 from fusion.ekf import Ekf, run_offline
 from fusion.errors import ConfigError, EstimatorError
-from fusion.measurements import GnssModel, MeasurementModel
+from fusion.measurements import EncoderModel, GnssModel, GyroModel, MeasurementModel
 
 CONFIG = load_robot_config()
 TOL = 1e-9
@@ -162,8 +163,68 @@ def test_per_sample_covariance_is_used_on_both_paths():
     assert np.max(np.abs(xs - off.x)) <= TOL and np.max(np.abs(xs - xr)) <= TOL
 
 
-def test_custom_measurement_model_falls_back_to_numpy():
-    from dataclasses import dataclass
+def _numpy_subclass(model):
+    """The same model as a subclass whose h and H are plain numpy (no compiled kernel)."""
+    from dataclasses import asdict
+
+    kind = type(model)
+
+    def h(self, x):
+        x = np.asarray(x, dtype=float)
+        if isinstance(self, EncoderModel):
+            return x[[S.WR, S.WL]].copy()
+        if isinstance(self, GyroModel):
+            return np.array([(x[S.WR] * x[S.RR] - x[S.WL] * x[S.RL]) / self.track_width_m + x[S.B]])
+        if isinstance(self, GnssModel):
+            a = x[S.PSI] + self.lever_arm_alpha_rad
+            return x[[S.X, S.Y]] + self.lever_arm_d_m * np.array([np.cos(a), np.sin(a)])
+        return x[[S.X, S.Y, S.PSI]].copy()
+
+    def H(self, x):
+        return _analytic_H(self, x)
+
+    cls = type(f"Numpy{kind.__name__}", (kind,), {"h": h, "H": H, "__module__": __name__})
+    return dataclass(frozen=True)(cls)(**asdict(model))
+
+
+def _analytic_H(model, x):
+    J = np.zeros((model.dim, STATE_DIM))
+    if isinstance(model, EncoderModel):
+        J[0, S.WR] = J[1, S.WL] = 1.0
+    elif isinstance(model, GyroModel):
+        T = model.track_width_m
+        J[0, [S.WR, S.WL, S.RR, S.RL, S.B]] = [x[S.RR] / T, -x[S.RL] / T, x[S.WR] / T, -x[S.WL] / T, 1.0]
+    elif isinstance(model, GnssModel):
+        a = x[S.PSI] + model.lever_arm_alpha_rad
+        J[0, S.X] = J[1, S.Y] = 1.0
+        J[:, S.PSI] = model.lever_arm_d_m * np.array([-np.sin(a), np.cos(a)])
+    else:
+        J[[0, 1, 2], [S.X, S.Y, S.PSI]] = 1.0
+    return J
+
+
+def test_custom_measurement_models_fall_back_to_numpy_with_the_same_estimates(sim_ticks):
+    """Subclasses of the built-in models with plain-numpy h and H: the numpy backend, the same numbers."""
+    log, ticks = sim_ticks
+    ticks = ticks[:1800]
+    config = replace(CONFIG, sources={n: replace(s, model=_numpy_subclass(s.model)) for n, s in CONFIG.sources.items()})
+    for name, source in config.sources.items():
+        x = random_states(1, seed=3)[0]
+        assert type(source.model) is not type(CONFIG.sources[name].model)
+        np.testing.assert_allclose(source.model.h(x), CONFIG.sources[name].model.h(x), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(source.model.H(x), CONFIG.sources[name].model.H(x), rtol=0, atol=1e-12)
+    custom = Ekf(config)
+    assert custom.backend == "numpy"
+    with pytest.raises(ConfigError, match="compiled"):
+        Ekf(config, backend="compiled")
+    ran = custom.run_ticks(ticks)
+    fast = run_offline(CONFIG, ticks)
+    _assert_same(ran.x, ran.P, fast.x, fast.P, "numpy subclasses")
+    assert len(ran.innovations) == len(fast.innovations)
+    np.testing.assert_allclose(ran.innovations.nis, fast.innovations.nis, rtol=1e-9, atol=1e-12)
+
+
+def test_a_new_measurement_kind_runs_on_the_numpy_path():
     from typing import ClassVar
 
     @dataclass(frozen=True)
@@ -188,6 +249,15 @@ def test_custom_measurement_model_falls_back_to_numpy():
     with pytest.raises(ConfigError, match="compiled"):
         Ekf(config, backend="compiled")
     ekf = Ekf(config)
-    off = ekf.run_ticks([(0.0, [Measurement(0.0, "map_pose", np.zeros(3))]),
-                         (0.1, [Measurement(0.1, "speed", np.array([0.3]))])])
+    ticks = [(0.0, [Measurement(0.0, "map_pose", np.zeros(3))]),
+             (0.1, [Measurement(0.1, "speed", np.array([0.3]))])]
+    off = ekf.run_ticks(ticks)
     assert off.x.shape == (2, STATE_DIM) and len(off.innovations) == 1
+    # the update is the textbook one on the new model (the oracle of tests/oracles.py)
+    expected = ekf_tick(config, off.x[0], off.P[0], 0.1, ticks[1][1])
+    np.testing.assert_allclose(off.x[1], expected.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(off.P[1], expected.P, rtol=0, atol=1e-12)
+    assert off.x[1, S.WR] > 0 and off.x[1, S.WL] > 0  # a forward speed spreads onto both wheels
+    record = off.innovations.record(0)
+    np.testing.assert_allclose(record.nu, expected.records[0].nu, atol=1e-12)
+    np.testing.assert_allclose(record.S, expected.records[0].S, rtol=1e-12)

@@ -3,7 +3,8 @@
 A short synthetic log's measurements are damaged by hypothesis-chosen drops, duplicates,
 reorders (within a tick and across ticks: late arrivals), bursts (a window held back and
 delivered at once) and non-finite values; every tick's estimate must be finite, at the tick
-time, with a symmetric positive semi-definite covariance, and no estimator may raise.
+time, with its heading in [-pi, pi) and a symmetric positive semi-definite covariance, and no
+estimator may raise.
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ def check_run(estimator, ticks):
         est = estimator.step(t, batch)
         assert est.t == pytest.approx(t)
         assert np.all(np.isfinite(est.x)), f"non-finite state at t={t}"
+        assert -np.pi <= est.x[2] < np.pi, f"heading {est.x[2]} outside [-pi, pi) at t={t}"
         P = np.asarray(est.P)
         assert np.all(np.isfinite(P)), f"non-finite covariance at t={t}"
         np.testing.assert_allclose(P, P.T, rtol=1e-6, atol=1e-9)

@@ -356,7 +356,9 @@ def test_calibration_cuts_outage_drift():
     """Paper Section V-C: gnss and map_pose removed from t = 220 s to 350 s; drift at the end of the outage.
 
     The smoother with calibration must show the paper's >= 90 % drift reduction, as the EKF does
-    (tests/test_paper_claims.py), and not drift more than 1.5 times the EKF.
+    (tests/test_paper_claims.py), and not drift more than 1.5 times the EKF. This is the suite's one
+    smoother E3 check. The run starts at 140 s (80 s before the outage, ample for the radii and bias to
+    settle, which takes ~30 s) to halve its cost.
     """
     from compare.sim import simulated_log
     from fusion.ekf import Ekf
@@ -366,6 +368,7 @@ def test_calibration_cuts_outage_drift():
     outage = (t0 + 220.0, t0 + 350.0)
     sources = {}
     for name, series in log.sources.items():
+        series = series.select(series.t >= t0 + 140.0)
         if name in ("gnss", "map_pose"):
             series = series.select(~((series.t >= outage[0]) & (series.t <= outage[1])))
         sources[name] = series
@@ -379,6 +382,7 @@ def test_calibration_cuts_outage_drift():
             drift[label, calibration] = float(np.linalg.norm(run.x[-1, :2] - xy[0]))
     assert drift["smoother", True] <= 0.10 * drift["smoother", False], drift
     assert drift["smoother", True] <= 1.5 * drift["ekf", True], drift
+    print(drift)
 
 
 @pytest.mark.parametrize("batch", [False, True])
