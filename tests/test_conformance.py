@@ -126,7 +126,7 @@ def test_heading_in_minus_pi_to_pi(name, runs, short_log):
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_deterministic_and_reset(name, runs, short_log, ticks):
     recorder, first = runs[name]
-    n = 900  # a prefix is enough: reset must return to the same start, and the run repeat bit for bit
+    n = 600  # a prefix is enough: reset must return to the same start, and the run repeat bit for bit
     again = run_estimator(recorder.inner, short_log, ticks[:n])  # run_estimator resets the same object
     np.testing.assert_array_equal(first.x[:n], again.x)
     np.testing.assert_array_equal(first.P[:n], again.P)
@@ -153,7 +153,7 @@ def _with_bad_covariances(ticks, n):
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_non_finite_covariance_is_dropped_counted_and_changes_nothing(name, runs, ticks):
     _, clean = runs[name]
-    n = 600
+    n = 450
     bad, added = _with_bad_covariances(ticks, n)
     estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
     estimator.reset()

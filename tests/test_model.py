@@ -121,3 +121,53 @@ def test_antenna_offset_is_the_gnss_model_minus_the_reference_point():
     assert offsets.shape == (50, 2)
     for x, offset in zip(xs, offsets, strict=True):
         np.testing.assert_allclose(offset, model.h(x) - x[[S.X, S.Y]], rtol=0, atol=1e-12)
+
+
+def test_residual_wraps_in_floating_point_even_for_integer_inputs():
+    r = PoseModel().residual(np.array([0, 0, 3]), np.array([0, 0, -3]))
+    assert r[2] == pytest.approx(6 - 2 * math.pi, abs=1e-12)
+    r = PoseModel().residual(np.array([0.0, 0.0, 3.0]), np.array([0, 0, -3]))
+    assert r[2] == pytest.approx(6 - 2 * math.pi, abs=1e-12)
+
+
+@pytest.mark.parametrize("make, key", [
+    (lambda: RobotGeometry(0.5, 0.125, 0.125, gyro_bias_rad_s=math.nan), "robot.gyro_bias_rad_s"),
+    (lambda: RobotGeometry(0.0, 0.125, 0.125), "robot.track_width_m"),
+    (lambda: EncoderModel(sigma_rad_s=0.0), "encoders.sigma_rad_s"),
+    (lambda: GyroModel(sigma_rad_s=-1.0), "gyro.sigma_rad_s"),
+    (lambda: GyroModel(track_width_m=math.inf), "robot.track_width_m"),
+    (lambda: GnssModel(sigma_m=0.0), "gnss.sigma_m"),
+    (lambda: GnssModel(lever_arm_d_m=-0.1), "gnss.lever_arm.d_m"),
+    (lambda: GnssModel(lever_arm_d_m=math.inf), "gnss.lever_arm.d_m"),
+    (lambda: GnssModel(lever_arm_alpha_rad=math.nan), "gnss.lever_arm.alpha_rad"),
+    (lambda: PoseModel(sigma_xy_m=0.0), "pose.sigma_xy_m"),
+    (lambda: PoseModel(sigma_yaw_rad=math.nan), "pose.sigma_yaw_rad"),
+    (lambda: ProcessNoise(wR=-1.0), "process_noise.wR"),
+])
+def test_bad_model_parameters_are_config_errors_naming_the_key(make, key):
+    from fusion.errors import ConfigError
+
+    with pytest.raises(ConfigError) as exc:
+        make()
+    assert str(exc.value).startswith(key + " must be")
+
+
+def test_boundary_parameters_are_valid():
+    assert GnssModel().lever_arm_d_m == 0.0  # no lever arm
+    assert ProcessNoise(RR=0.0, RL=0.0, b=0.0).densities()[5:].tolist() == [0.0, 0.0, 0.0]
+    assert RobotGeometry(0.5, 0.125, 0.125, gyro_bias_rad_s=-0.01).nominal_calibration().tolist() == [0.125, 0.125, -0.01]
+
+
+def test_a_model_without_kernel_must_define_h_and_H():
+    from dataclasses import dataclass
+    from typing import ClassVar
+
+    from fusion.measurements import MeasurementModel
+
+    @dataclass(frozen=True)
+    class Bare(MeasurementModel):
+        kind: ClassVar[str] = "bare"
+        dim: ClassVar[int] = 1
+
+    with pytest.raises(NotImplementedError, match="Bare must define h and H"):
+        Bare().h(np.zeros(STATE_DIM))

@@ -125,6 +125,16 @@ def test_prior_and_pin_jacobians_match_finite_differences():
         np.testing.assert_allclose(J, central_difference(lambda v, s=spec: _error_only(s, [v]), x), atol=1e-8)
 
 
+@pytest.mark.parametrize("turns", [-1, 1, 2])
+def test_motion_error_wraps_psi(turns):
+    x_i = random_states(1, 10)[0]
+    x_j = MODEL.f(x_i, TS)
+    x_j[S.PSI] += turns * 2 * math.pi + 0.01
+    x_j[S.Y] -= 0.2
+    e, _ = motion_error(IntervalPropagator(MODEL, TS), 1)([x_i, x_j], False)
+    np.testing.assert_allclose(e, np.eye(STATE_DIM)[S.PSI] * 0.01 - np.eye(STATE_DIM)[S.Y] * 0.2, atol=1e-9)
+
+
 def test_prior_wraps_psi_and_pin_is_the_calibration_offset():
     x0 = random_states(1, 8)[0]
     x = x0.copy()
@@ -330,6 +340,15 @@ def test_every_sixth_tick_as_accurate_as_every_tick(short_log, smoother_run):
     np.testing.assert_array_equal(run6.smoothed.t, run6.t[k0::6])  # a state every 6th tick
     assert max(est6.window) <= 2.0 * 10 + 2
     assert np.all(np.linalg.eigvalsh(run6.P)[:, 0] > 0)
+    # between states the causal estimate is the shared model's prediction, tick by tick
+    skipped = [k for k in range(k0 + 1, len(run6.t)) if (k - k0) % 6]
+    for k in skipped[::7]:
+        Ts = run6.t[k] - run6.t[k - 1]
+        F = MODEL.F(run6.x[k - 1], Ts)
+        x_pred = MODEL.f(run6.x[k - 1], Ts)
+        x_pred[S.PSI] = wrap_angle(x_pred[S.PSI])
+        np.testing.assert_allclose(run6.x[k], x_pred, rtol=0, atol=1e-9, err_msg=f"tick {k}")
+        np.testing.assert_allclose(run6.P[k], F @ run6.P[k - 1] @ F.T + MODEL.Q(Ts), rtol=1e-9, atol=1e-15)
 
 
 def test_covariance_every_n_keeps_spd(short_log):
@@ -382,7 +401,6 @@ def test_calibration_cuts_outage_drift():
             drift[label, calibration] = float(np.linalg.norm(run.x[-1, :2] - xy[0]))
     assert drift["smoother", True] <= 0.10 * drift["smoother", False], drift
     assert drift["smoother", True] <= 1.5 * drift["ekf", True], drift
-    print(drift)
 
 
 @pytest.mark.parametrize("batch", [False, True])

@@ -218,6 +218,8 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("smoother-sample-covariance-ignored", SM,
        "            R = self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)",
        "            R = self._R[m.source]", SMOOTHER, "a measurement's own covariance ignored"),
+    _m("smoother-causal-prediction-without-Q", SM, "        P = F @ P @ F.T + self._Q(dt)\n", "        P = F @ P @ F.T\n",
+       SMOOTHER, "between states the causal covariance is propagated without Q"),
     _m("smoother-accepts-nan-covariance", SM,
        "            if not all(map(math.isfinite, value.tolist())) or (\n"
        "                    m.covariance is not None and not np.isfinite(m.covariance).all()):",
