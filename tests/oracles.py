@@ -257,7 +257,10 @@ def smoother_factors(config, ticks, every_n, pin_sigma=(1e-6, 1e-6, 1e-6)):
 
 
 def solve_factors(values, factors, iterations=20):
-    """Gauss-Newton on the whitened factors from ``values`` (zero variances: hard ties, sigma 1e-9)."""
+    """Gauss-Newton on the whitened factors from ``values`` (zero variances: hard ties, sigma 1e-9).
+
+    Returns (X (n, 8) at the optimum, the information matrix J'J there (8n, 8n)).
+    """
     X = np.array(values, dtype=float)
     n = X.size
     whitening = {}
@@ -284,4 +287,4 @@ def solve_factors(values, factors, iterations=20):
         X += dx.reshape(X.shape)
         if np.max(np.abs(dx)) < 1e-12:
             break
-    return X
+    return X, A

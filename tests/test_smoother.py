@@ -185,17 +185,26 @@ def map_solution(request):
     config = CONFIG.with_calibration(request.param)
     ticks = _map_ticks()
     states, values, factors = smoother_factors(config, ticks, MAP_EVERY_N)
-    return config, ticks, np.array([ticks[k][0] for k in states]), solve_factors(values, factors)
+    X, information = solve_factors(values, factors)
+    newest = slice(information.shape[0] - STATE_DIM, None)
+    return config, ticks, np.array([ticks[k][0] for k in states]), X, np.linalg.inv(information)[newest, newest]
 
 
 @pytest.mark.parametrize("batch", [True, False], ids=["batch", "isam2"])
 def test_smoothed_states_are_the_full_problems_optimum(map_solution, batch):
-    config, ticks, t_states, X = map_solution
+    config, ticks, t_states, X, P_newest = map_solution
     if not batch and not config.estimator.calibration:
         pytest.skip("iSAM2 against the oracle once is enough (calibration on)")
     est = FixedLagSmoother(config, batch=batch, lag_s=10.0, every_n_ticks=MAP_EVERY_N)
-    for t, ms in ticks:
-        est.step(t, ms)
+    for t, ms in ticks:  # up to the last state (later samples would wait for the next one)
+        estimate = est.step(t, ms)
+        if t == t_states[-1]:
+            break
+    # the newest state's covariance is its marginal: the block of the inverse information matrix
+    scale = np.sqrt(np.outer(np.diag(P_newest), np.diag(P_newest)))
+    # (calibration off: the oracle ties the frozen states with sigma 1e-9 where gtsam constrains them)
+    assert np.max(np.abs(estimate.P - P_newest) / scale) < (1e-2 if not batch else 1e-5 if config.estimator.calibration
+                                                            else 1e-3)
     smoothed = est.smoothed_trajectory()
     np.testing.assert_array_equal(smoothed.t, t_states)
     assert np.all(smoothed.x[:, S.PSI] >= -math.pi) and np.all(smoothed.x[:, S.PSI] < math.pi)

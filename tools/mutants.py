@@ -220,6 +220,8 @@ MUTANTS: tuple[Mutant, ...] = (
        "            R = self._R[m.source]", SMOOTHER, "a measurement's own covariance ignored"),
     _m("smoother-causal-prediction-without-Q", SM, "        P = F @ P @ F.T + self._Q(dt)\n", "        P = F @ P @ F.T\n",
        SMOOTHER, "between states the causal covariance is propagated without Q"),
+    _m("smoother-no-marginal-covariance", SM, "if self._states_since_cov >= self.covariance_every_n or index == 0:",
+       "if index == 0:", SMOOTHER, "the newest state's covariance is the prediction's, never the marginal"),
     _m("smoother-accepts-nan-covariance", SM,
        "            if not all(map(math.isfinite, value.tolist())) or (\n"
        "                    m.covariance is not None and not np.isfinite(m.covariance).all()):",
