@@ -243,13 +243,14 @@ CASES = {
 
 def oracle_ticks(config):
     """The oracle log's ticks with per-sample covariances (full, off-diagonal), outliers and a repeated pose."""
-    out = []
+    out, n_gnss = [], 0
     for k, tick in enumerate(tick_schedule(ORACLE_LOG, CONFIG.estimator.rate_hz)):
         ms = []
         for m in tick.measurements:
             if m.source not in config.sources:
                 continue
-            if m.source == "gnss" and k % 3 == 0:
+            n_gnss += m.source == "gnss"
+            if m.source == "gnss" and n_gnss % 2:  # every other fix with its own covariance
                 m = Measurement(m.t, m.source, m.value, np.array([[6e-4, 2e-4], [2e-4, 9e-4]]))
             if m.source == "map_pose" and k % 17 == 0:
                 m = Measurement(m.t, m.source, m.value + np.array([0.6, -0.4, 0.3]))  # outlier, for the gate

@@ -173,10 +173,16 @@ MAP_EVERY_N = 3
 
 def _map_ticks():
     ticks = [(tk.t, list(tk.measurements)) for tk in tick_schedule(MAP_LOG, 60.0)]
-    out = []
-    for k, (t, ms) in enumerate(ticks):  # some samples carry their own covariance
-        out.append((t, [type(m)(m.t, m.source, m.value, np.diag([4e-4, 9e-4])) if m.source == "gnss" and k % 2 else m
-                        for m in ms]))
+    out, n_gnss = [], 0
+    for t, ms in ticks:  # every other GNSS fix carries its own covariance
+        tick = []
+        for m in ms:
+            if m.source == "gnss":
+                n_gnss += 1
+                if n_gnss % 2:
+                    m = type(m)(m.t, m.source, m.value, np.array([[2.5e-3, 1e-3], [1e-3, 4e-3]]))
+            tick.append(m)
+        out.append((t, tick))
     return out
 
 
