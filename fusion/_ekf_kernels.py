@@ -120,15 +120,20 @@ def _inverse_spd(A, n, L, Li, out):
 
 
 @njit(cache=True)
+def wrap_heading(x):
+    """Wrap x[2] (psi) to [-pi, pi) when it is outside (a tick that fuses nothing returns the prediction)."""
+    if x[2] >= math.pi or x[2] < -math.pi:
+        x[2] = wrap(x[2])
+
+
+@njit(cache=True)
 def predict(x, P, Ts, model_params, xn, F, tmp):
-    """x, P <- f(x, Ts) (psi wrapped), F P F' + Q(Ts) in place (xn, F, tmp scratch)."""
+    """x, P <- f(x, Ts), F P F' + Q(Ts) in place (xn, F, tmp scratch)."""
     T = model_params[0]
     transition_jacobian(x, Ts, T, F)
     transition(x, Ts, T, xn)
     for i in range(_N):
         x[i] = xn[i]
-    # a tick without a correction returns the prediction: its heading must be in [-pi, pi) too
-    x[2] = wrap(x[2])
     # tmp = F P
     for i in range(_N):
         for j in range(_N):
@@ -176,7 +181,7 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
     Every measurement is linearized at the predicted x; each is gated on its
     own NIS when its source has a gate; the rest are stacked into one update
     with the Kalman gain's rows masked (wheel speeds only without an absolute
-    source), Joseph form, symmetrized, psi wrapped. Innovation records are
+    source), Joseph form, symmetrized, psi wrapped (also when nothing is fused). Innovation records are
     written from record rec0 / offsets nu_off0, S_off0 on: gated ones in
     measurement order, then one per fused source in order of first appearance.
     counts (3,) int64 receives [records, nu rows, S entries] written;
@@ -394,6 +399,8 @@ def correct(x, P, sources, masks, meas_src, meas_f, lo, hi,
             nu_off += k
             S_off += k * k
             rec += 1
+    else:
+        wrap_heading(x)
     counts[0] = rec - rec0
     counts[1] = nu_off - nu_off0
     counts[2] = S_off - S_off0
@@ -436,6 +443,8 @@ def run_ticks(x0, P0, t_prev, tick_t, tick_lo, model_params, sources, masks, mea
             rec += counts[0]
             nu_off += counts[1]
             S_off += counts[2]
+        else:
+            wrap_heading(x)
         for i in range(_N):
             out_x[k, i] = x[i]
             for j in range(_N):

@@ -338,7 +338,6 @@ class Ekf:
             return
         F = self.model.F(self.x, Ts)
         self.x = self.model.f(self.x, Ts)
-        self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
         self.P = F @ self.P @ F.T + self.model.Q(Ts)
 
     def _usable(self, measurements: Iterable[Measurement]) -> list[Measurement]:
@@ -380,6 +379,7 @@ class Ekf:
         n = len(usable)
         if n == 0:
             self._innovations = []
+            self._kernels.wrap_heading(self.x)
             return
         if n > self._cap:
             self._grow(max(n, 2 * self._cap))
@@ -469,6 +469,7 @@ class Ekf:
     def _correct(self, t: float, usable: list[Measurement]) -> None:
         self._innovations = []
         if not usable:
+            self._wrap_heading()
             return
         x, P = self.x, self.P
         rows_H, rows_nu, blocks_R, groups = [], [], [], []
@@ -492,6 +493,7 @@ class Ekf:
             groups.append(m.source)
             any_absolute |= model.absolute
         if not rows_H:
+            self._wrap_heading()
             return
         H = np.vstack(rows_H)
         nu = np.concatenate(rows_nu)
@@ -507,6 +509,11 @@ class Ekf:
         P_new = A @ P @ A.T + K @ R @ K.T
         self.P = 0.5 * (P_new + P_new.T)
         self._record_innovations(t, groups, rows_nu, S_all)
+
+    def _wrap_heading(self) -> None:
+        """psi to [-pi, pi) when outside: a tick that fuses nothing returns the prediction as it is."""
+        if not -math.pi <= self.x[S.PSI] < math.pi:
+            self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
 
     def _record_innovations(self, t: float, groups: list[str], rows_nu: list[np.ndarray], S_all: np.ndarray) -> None:
         """Per-source innovation, innovation covariance and NIS of this tick."""

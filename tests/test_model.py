@@ -171,3 +171,19 @@ def test_a_model_without_kernel_must_define_h_and_H():
 
     with pytest.raises(NotImplementedError, match="Bare must define h and H"):
         Bare().h(np.zeros(STATE_DIM))
+
+
+def test_single_precision_inputs_are_computed_in_double_precision():
+    """A float32 state (e.g. read from a message) must not make the model compute in float32."""
+    x = random_states(1, seed=11)[0].astype(np.float32)
+    x64 = x.astype(float)
+    np.testing.assert_array_equal(MODEL.f(x, 0.1), MODEL.f(x64, 0.1))
+    np.testing.assert_array_equal(MODEL.F(x, 0.1), MODEL.F(x64, 0.1))
+    for model in MEASUREMENT_MODELS:
+        np.testing.assert_array_equal(model.h(x), model.h(x64))
+        np.testing.assert_array_equal(model.H(x), model.H(x64))
+    gnss = MEASUREMENT_MODELS[2]
+    yaw = np.float32(0.7)
+    np.testing.assert_array_equal(gnss.antenna_offset(yaw), gnss.antenna_offset(float(yaw)))
+    np.testing.assert_array_equal(gnss.antenna_offset(np.array([yaw, yaw])), gnss.antenna_offset(np.array([0.7, 0.7],
+                                  dtype=np.float32).astype(float)))

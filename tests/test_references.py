@@ -121,9 +121,11 @@ def test_generic_ekf_is_a_constant_velocity_ekf():
     ticks = _ticks()
     ekf = GenericEkf(CONFIG)
     k0 = next(k for k, (_, ms) in enumerate(ticks) if any(m.source == "map_pose" for m in ms))
+    headings = []
     for k, (t, ms) in enumerate(ticks):
         s_prev, P_prev = ekf.s.copy(), ekf.P.copy()
         est = ekf.step(t, ms)
+        headings.append(est.x[S.PSI])
         if k <= k0:
             continue
         s_e, P_e = _generic_oracle_step(ekf, s_prev, P_prev, t - ticks[k - 1][0], ms)
@@ -131,6 +133,7 @@ def test_generic_ekf_is_a_constant_velocity_ekf():
         np.testing.assert_allclose(ekf.P, P_e, rtol=0, atol=1e-12, err_msg=f"tick {k}")
         assert est.x[S.PSI] == pytest.approx(float(wrap_angle(s_e[2])), abs=1e-12)
         np.testing.assert_allclose(est.P[:3, :3], P_e[:3, :3], rtol=0, atol=1e-12)
+    assert np.any(np.abs(np.diff(headings[k0:])) > math.pi)  # it crossed +-pi (yaw residuals must wrap)
 
 
 def test_dead_reckoning_heading_drifts_with_the_uncorrected_bias(log):
