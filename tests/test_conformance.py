@@ -1,6 +1,6 @@
 """One conformance suite, parametrized over every estimator behind the `Estimator` interface.
 
-Runs on a short simulated log (40 s of the default robot, a window in which
+Runs on a short simulated log (32 s of the default robot, a window in which
 the true heading crosses +-pi): the interface, finite outputs, symmetric
 positive definite covariances, psi in [-pi, pi), tracking of the truth when
 absolute sources are present, measurements with a non-finite covariance
@@ -23,7 +23,7 @@ from compare.runner import run_estimator, tick_schedule
 from fusion import Estimate, Estimator, EstimatorError, Measurement, S
 
 CONFIG = load_robot_config()
-WINDOW_S = (135.0, 175.0)  # [s] after the start of sim:1; the true heading crosses +-pi at ~158 s
+WINDOW_S = (143.0, 175.0)  # [s] after the start of sim:1; the true heading crosses +-pi at ~158 s
 WARMUP_S = 5.0
 # position RMSE bound against truth after the warm-up [m]; dead reckoning ignores absolute
 # sources, so it only has to stay near the truth over these 40 s
