@@ -129,6 +129,13 @@ def _inverse_spd(A, n, L, Li, out):
     return False
 
 
+@njit(cache=True)
+def wrap_heading(x):
+    """Wrap x[2] (psi) to [-pi, pi) when it is outside (a tick that fuses nothing returns the prediction)."""
+    if x[2] >= math.pi or x[2] < -math.pi:
+        x[2] = wrap(x[2])
+
+
 def workspace_size(max_meas, n=8):
     """Lengths of the float and int workspaces ``correct`` needs for ticks of up to max_meas measurements
     on n states (8: 6 r^2 + 40 r + 320 floats, r = 3 max_meas)."""
@@ -204,7 +211,7 @@ def _layout_kernels(n_x):
         Every measurement is linearized at the predicted x; each is gated on its
         own NIS when its source has a gate; the rest are stacked into one update
         with the Kalman gain's rows masked (wheel speeds only without an absolute
-        source), Joseph form, symmetrized, psi wrapped. Innovation records are
+        source), Joseph form, symmetrized, psi wrapped (also when nothing is fused). Innovation records are
         written from record rec0 / offsets nu_off0, S_off0 on: gated ones in
         measurement order, then one per fused source in order of first appearance.
         counts (3,) int64 receives [records, nu rows, S entries] written;
@@ -425,6 +432,8 @@ def _layout_kernels(n_x):
                 nu_off += k
                 S_off += k * k
                 rec += 1
+        else:
+            wrap_heading(x)
         counts[0] = rec - rec0
         counts[1] = nu_off - nu_off0
         counts[2] = S_off - S_off0
@@ -474,6 +483,8 @@ def _layout_kernels(n_x):
                 rec += counts[0]
                 nu_off += counts[1]
                 S_off += counts[2]
+            else:
+                wrap_heading(x)
             for i in range(n_x):
                 out_x[k, i] = x[i]
                 for j in range(n_x):

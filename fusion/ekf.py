@@ -391,6 +391,7 @@ class Ekf:
         n = len(usable)
         if n == 0:
             self._innovations = []
+            self._kernels.wrap_heading(self.x)
             return
         if n > self._cap:
             self._grow(max(n, 2 * self._cap))
@@ -481,6 +482,7 @@ class Ekf:
     def _correct(self, t: float, usable: list[Measurement]) -> None:
         self._innovations = []
         if not usable:
+            self._wrap_heading()
             return
         x, P = self.x, self.P
         rows_H, rows_nu, blocks_R, groups = [], [], [], []
@@ -504,6 +506,7 @@ class Ekf:
             groups.append(m.source)
             any_absolute |= model.absolute
         if not rows_H:
+            self._wrap_heading()
             return
         H = np.vstack(rows_H)
         nu = np.concatenate(rows_nu)
@@ -519,6 +522,11 @@ class Ekf:
         P_new = A @ P @ A.T + K @ R @ K.T
         self.P = 0.5 * (P_new + P_new.T)
         self._record_innovations(t, groups, rows_nu, S_all)
+
+    def _wrap_heading(self) -> None:
+        """psi to [-pi, pi) when outside: a tick that fuses nothing returns the prediction as it is."""
+        if not -math.pi <= self.x[S.PSI] < math.pi:
+            self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
 
     def _record_innovations(self, t: float, groups: list[str], rows_nu: list[np.ndarray], S_all: np.ndarray) -> None:
         """Per-source innovation, innovation covariance and NIS of this tick."""
