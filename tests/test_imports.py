@@ -37,7 +37,8 @@ def test_only_baselines_imports_gtsam():
     offenders = []
     for path in REPO.glob("*/**/*.py"):
         rel = path.relative_to(REPO)
-        if rel.parts[0] in ("tests", ".git", "venv", ".venv") or rel.parts[0].startswith("."):
+        # mutants/: mutmut's working copy of the tree (tools are run by hand, see README)
+        if rel.parts[0] in ("tests", ".git", "venv", ".venv", "mutants") or rel.parts[0].startswith("."):
             continue
         text = path.read_text()
         if "import gtsam" in text or "from gtsam" in text:
