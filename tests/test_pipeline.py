@@ -25,7 +25,7 @@ from compare.pipeline import (
 )
 from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
 from compare.topicmap import CONVERTERS, TopicMap, load_topic_map
-from fusion.config import EstimatorSettings, RobotConfig, SourceConfig, Transform2D
+from fusion.config import EstimatorSettings, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 
 SHORT_S = 60.0
@@ -150,15 +150,20 @@ def changed_robot(robot: RobotConfig) -> RobotConfig:
     rate and gate, and the frame transform."""
     geometry = changed_dataclass(robot.geometry, "geometry")
     sources = {}
-    for name, src in robot.sources.items():
+    for i, (name, src) in enumerate(robot.sources.items()):
         model = changed_dataclass(src.model, name, keep=("track_width_m",))
         if hasattr(model, "track_width_m"):  # the gyro's track is the geometry's (not a key of its own)
             model = dataclasses.replace(model, track_width_m=geometry.track_width_m)
-        sources[name] = SourceConfig(name, model, rate_hz=7.5 if src.rate_hz is None else src.rate_hz + 1.0,
-                                     gate_probability=0.95 if src.gate_probability is None
-                                     else 0.5 * src.gate_probability)
-    estimator = EstimatorSettings(rate_hz=robot.estimator.rate_hz + 15.0, calibration=not robot.estimator.calibration,
-                                  initial_sigma=robot.estimator.initial_sigma * 0.5)
+        rate = 7.5 if src.rate_hz is None else src.rate_hz + 1.0
+        if i % 2:  # the long form of a robust loss on every other source, the gate's short form on the rest
+            sources[name] = SourceConfig(name, model, rate_hz=rate, robust=RobustLoss("cauchy", k=3.25 + i))
+        else:
+            sources[name] = SourceConfig(name, model, rate_hz=rate, gate_probability=0.95 if src.gate_probability is None
+                                         else 0.5 * src.gate_probability)
+    calibrate = ("radii", "bias", "track") if robot.estimator.calibrate != ("radii", "bias", "track") else ("radii",)
+    estimator = EstimatorSettings(rate_hz=robot.estimator.rate_hz + 15.0, calibrate=calibrate,
+                                  initial_sigma=robot.estimator.initial_sigma * 0.5, initial_sigma_track_m=0.0625,
+                                  late_measurements="drop", history_s=robot.estimator.history_s + 0.5)
     return RobotConfig(robot.name + "_changed", geometry, changed_dataclass(robot.process_noise, "process_noise"),
                        estimator, sources, Transform2D(12.5, -3.25, 0.75))
 
