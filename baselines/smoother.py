@@ -2,7 +2,8 @@
 
 Plain Python: the factors are error functions built from THE SHARED MODEL
 (``fusion.model.DiffDriveModel`` f/F/Q and ``fusion.measurements`` h/H/R/
-residual), handed to ``baselines.gtsam_graph`` which alone speaks gtsam.
+residual, whose arithmetic is ``fusion.model_kernels``), handed to
+``baselines.gtsam_graph`` which alone speaks gtsam.
 
 Graph
 -----
@@ -12,27 +13,34 @@ when the track is calibrated (``RobotConfig.layout``) -- so the calibration
 variables (radii, bias, track) are graph variables in every state, tied
 between consecutive states by the random walk the shared Q gives them. There
 are no separate calibration keys, so no key can leave the window because its
-timestamp was not refreshed.
+timestamp was not refreshed. The factors (their sum of squares is the
+problem; how they are grouped into gtsam factors is only bookkeeping):
 
-- Motion factor between states i and j, Ts = t_j - t_i (paper eq. 2):
+- Motion between states i and j, Ts = t_j - t_i (paper eq. 2):
   e = x_j - f(x_i, Ts) with the psi component wrapped, Jacobians [-F(x_i, Ts), I],
   covariance Q(Ts).
-- Measurement factor: e = -residual(z, h(x)) = h(x) - z (angles wrapped),
-  Jacobian H(x), covariance the measurement's own when it carries one, else
-  the source's configured R. All samples attached to one state in one update
-  form ONE stacked factor (block-diagonal covariance; samples of one source
-  share one evaluation of h and H), which keeps the number of Python
-  callbacks -- the main cost -- low; ``group_measurements="source"`` makes
-  one factor per source and state instead (same optimum, ~30 % slower).
-- Prior factor on the first state: ``prior_state`` with the pose replaced by
-  the ``PoseInitializer``'s pose and covariance (exactly as the EKF starts).
+- Measurement: e = -residual(z, h(x)) = h(x) - z (angles wrapped), Jacobian
+  H(x), covariance the measurement's own when it carries one, else the
+  source's configured R.
+- Prior on the first state: ``prior_state`` with the pose replaced by the
+  ``PoseInitializer``'s pose and covariance (exactly as the EKF starts).
 - Calibration groups not calibrated (``estimator.calibrate``; with
   calibration off, the paper's ablation, the radii and the bias): every state
-  also gets a "pin" factor x[frozen] - nominal on exactly those groups'
-  states, with small positive sigmas (``pin_sigma``, default 1e-6 m, 1e-6 m,
-  1e-6 rad/s for RR, RL, b), so they stay at nominal while every covariance
-  stays positive definite. (T is a state only when it is calibrated, so it
-  is never pinned.)
+  also gets a "pin" x[frozen] - nominal on exactly those groups' states, with
+  small positive sigmas (``pin_sigma``, default 1e-6 m, 1e-6 m, 1e-6 rad/s
+  for RR, RL, b), so they stay at nominal while every covariance stays
+  positive definite. (T is a state only when it is calibrated, so it is
+  never pinned.)
+
+**One callback per state.** gtsam calls a Python function to linearize each
+factor, and that call, not the arithmetic, is the cost. So the motion factor
+of a new state j, every least-squares measurement attached to j or to the
+interval before it, and j's pin form ONE gtsam factor on (x_i, x_j): its
+error is the stack of those parts, its noise the block-diagonal of theirs
+(``StackedError``). Measurement samples of one source at one state share one
+evaluation of h and H. Only a measurement with a robust loss (its kernel
+weighs its own residual) and a late measurement attached to an older state
+get factors of their own.
 
 States every N-th tick (``every_n_ticks``)
 ------------------------------------------
@@ -41,65 +49,98 @@ motion factor spans the N ticks (Ts = N / rate, noise Q(Ts)). Its
 prediction f is the shared model composed once per tick (N steps of
 Ts / N, Jacobian the product of the steps' F: ``IntervalPropagator``), which
 is exactly what the EKF integrates over those ticks with the wheel speeds
-held. A single Euler step of N ticks (``integrate_per_tick=False``) is a
-coarser discretization of eq. 2: it lags the heading by r Ts / 2 and, on the
-simulated log, costs ~2x the position error.
-
-A measurement that arrives at a skipped tick t (t_k < t < t_k+1) is attached
-to the preceding state k **through the shared model's prediction**:
-e = h(x_k(t)) - z with x_k(t) = f composed over the ticks to t, Jacobian
-H(x_k(t)) dx_k(t)/dx_k. This is the very model the motion factor assumes
-(wheel speeds, radii and bias held over the interval, the pose integrated),
-so it adds no time-alignment error; attaching to the nearest state instead
-would misplace a GNSS fix by up to N/2 ticks of travel. Sources whose h
-ignores the pose (encoders, gyro) are attached without prediction, since
-f changes only the pose. With N = 1 every factor is the plain h(x_k). These
+held. A measurement whose stamp falls on a skipped tick (t_k < t < t_k+1)
+is attached to the preceding state k **through the shared model's
+prediction**: e = h(x_k(t)) - z with x_k(t) = f composed over the ticks to t,
+Jacobian H(x_k(t)) dx_k(t)/dx_k. Sources whose h ignores the pose (encoders,
+gyro) are attached without prediction, since f changes only the pose. These
 factors are added at the next state's tick (one gtsam update per state); at
 skipped ticks the causal estimate is the shared model's prediction from the
 last state, tick by tick (mean f, covariance F P F' + Q), which does not yet
-use that interval's measurements.
+use that interval's measurements. A state is due every N ticks, but not
+while nothing at all has arrived since the last one: a stretch of states
+tied only by motion factors leaves gtsam's system numerically indeterminate
+after ~2 s, and carries no information the next state's motion factor lacks.
 
-Observability
--------------
-The paper's EKF corrects only the wheel speeds on ticks without absolute
-measurements. The smoother is a different estimator and uses every factor:
-through the gyro factor it keeps estimating the combination of radii and bias
-the gyro observes during outages. That is the honest smoothing answer, and the
-comparison shows what the EKF's choice costs or saves.
+Late measurements (``estimator.late_measurements``)
+---------------------------------------------------
+A measurement's stamp ``t`` places it; its arrival time only says when the
+smoother first sees it (a tick delivers what arrived since the last one).
+Its *stamp tick* is the first tick at or after the stamp (where an on-time
+schedule would have delivered it). Late means its stamp tick is an earlier
+tick than the one that delivered it. By default (and with ``replay``, the
+same behaviour) a late measurement is attached at its stamp exactly as if it
+had come on time: to the state at its stamp tick, or through the shared
+model's prediction to the state before it, in the next gtsam update. One
+whose stamp tick precedes the oldest state still in the window cannot be
+placed: it is dropped and counted (``dropped["too-old:SOURCE"]``). ``drop``
+discards every late measurement (``dropped["late:SOURCE"]``); ``apply``
+fuses it at its arrival tick as if current (what many robot EKFs do). The
+reach back is the window, ``lag_s``: ``estimator.history_s`` is the EKF's
+replay buffer and does not concern the smoother. With every measurement on
+time (t_arrival None or = t) none of this code runs, and the results are
+those of an on-time run, bit for bit.
+
+Robust losses and gates (``sources.NAME.robust``)
+-------------------------------------------------
+``huber`` / ``cauchy``: each sample of the source is its own factor with a
+``gtsam.noiseModel.Robust`` of that M-estimator and width k (in sigmas), so
+the kernel weighs that sample's Mahalanobis residual, re-evaluated at every
+relinearization. ``gate`` (``gate_probability``): a chi-square NIS test of
+each sample when it is inserted, against the predicted marginal: the causal
+prediction at its tick (mean x_pred, covariance P_pred; for a late sample,
+the current estimate and marginal of the state it attaches to, propagated to
+its tick), NIS = nu' (H P_pred H' + R)^-1 nu with nu = residual(z, h(x_pred)).
+A rejected sample never enters the graph; it is counted
+(``dropped["gated:SOURCE"]``) and recorded in ``last_innovations`` with
+gated=True, like the EKF's. Every sample tested by a gate is recorded (with
+its NIS); ``record_innovations=True`` records every sample of every source.
 
 Outputs and cost
 ----------------
 ``step`` returns the causal estimate of the newest state (what a robot would
 use), with the marginal covariance of the newest state (symmetrized). That
-covariance costs a Bayes-tree query per state for iSAM2 (tens of microseconds)
-and a full ``gtsam.Marginals`` over the window for the batch smoother
-(milliseconds); ``covariance_every_n`` computes it only on every n-th state and
-otherwise propagates the last one with F and Q (the prediction covariance,
+covariance costs a Bayes-tree query per state for iSAM2 (~15 us) and a
+``gtsam.Marginals`` over the window for the batch smoother (milliseconds);
+``covariance_every_n`` computes it only on every n-th state and otherwise
+propagates the last one with F and Q (the prediction covariance,
 conservative). ``smoothed_trajectory()`` returns every state's estimate at the
-moment it left the window (fixed-lag smoothed; states still in the window at
-the end get their final estimate), kept here because gtsam cannot read
-marginalized keys.
+moment it left the window, i.e. with up to ``lag_s`` of later data
+(fixed-lag smoothed; states still in the window at the end get their final
+estimate), with its marginal covariance then (``smoothed_covariance``, one
+more Bayes-tree query per state), kept here because gtsam cannot read
+marginalized keys. ``OfflineSmoother`` adds the whole-log optimum.
+
+Input guards (``fusion.plausibility``): a sample with a non-finite value or
+covariance is dropped and counted (``dropped["non-finite"]``); an absurd
+finite value, a covariance that is not SPD or a stamp that is not a finite
+time is an ``EstimatorError`` naming the source and the stamp; so is a
+non-finite estimate, with the time.
 """
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag
+from scipy.stats import chi2
 
-from fusion.angles import wrap_angle
-from fusion.config import RobotConfig
+from fusion import model_kernels
+from fusion.capabilities import Capabilities
+from fusion.config import LATE_POLICIES, RobotConfig
 from fusion.errors import ConfigError, EstimatorError
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.measurements import MeasurementModel
 from fusion.model import DiffDriveModel
-from fusion.state import CALIBRATION, POSE, STATE_DIM, S, StateLayout
-from fusion.types import Estimate, Measurement, tick_interval
+from fusion.plausibility import InputGuard, check_estimate
+from fusion.state import CALIBRATION, GROUP_NAMES, POSE, STATE_DIM, S, StateLayout
+from fusion.types import Estimate, Innovation, Measurement, tick_interval
 
+from . import _smoother_kernels as kernels
 from .gtsam_graph import FactorSpec, FixedLagGraph
 
 logger = logging.getLogger(__name__)
@@ -114,16 +155,39 @@ DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M = 2e-3
 # pin sigmas of RR, RL [m] and b [rad/s] (the states a frozen group may hold)
 DEFAULT_PIN_SIGMA = np.array([1e-6, 1e-6, 1e-6])
 
+_PI, _TWO_PI = math.pi, 2.0 * math.pi
+_PSI = int(S.PSI)
+
+
+def _wrap(a: float) -> float:
+    """A scalar angle to [-pi, pi), bit for bit as fusion.angles.wrap_angle."""
+    return (a + _PI) % _TWO_PI - _PI
+
 
 @dataclass(frozen=True)
 class SmoothedTrajectory:
-    """Smoothed states: t (N,) [s], x (N, n) in state order (psi wrapped; n the layout's dimension)."""
+    """Smoothed states of one run, in time order.
+
+    t: (N,) state times [s]. x: (N, n) estimates in state order (psi
+    wrapped; n the layout's dimension). P: (N, n, n) their marginal
+    covariances, or None when not computed. lag_s: how much later data each
+    estimate had at most [s] (the fixed-lag window; math.inf for the
+    whole-log optimum of ``OfflineSmoother``). States still in the window
+    when the run ended had less.
+    """
 
     t: np.ndarray
     x: np.ndarray
+    P: np.ndarray | None = None
+    lag_s: float = math.nan
 
     def __len__(self) -> int:
         return int(self.t.size)
+
+    @property
+    def sigma(self) -> np.ndarray | None:
+        """(N, n) marginal standard deviations, or None."""
+        return None if self.P is None else np.sqrt(np.diagonal(self.P, axis1=1, axis2=2))
 
 
 # -- error functions on the shared model (plain numpy) ----------------------------------------------
@@ -136,9 +200,8 @@ class IntervalPropagator:
     itself, m = 1 is f(x, step_s) and F(x, step_s), and the Jacobian of m > 1
     steps is the product of the steps' F (chain rule) -- exactly what a filter
     ticking every step_s computes. The chain from the last x is memoized, so
-    the motion factor of a state interval and the measurement factors
-    attached inside it (linearized at the same values by gtsam) share one
-    integration.
+    the motion part of a state interval and the measurements attached inside
+    it (linearized at the same values by gtsam) share one integration.
     """
 
     def __init__(self, model: DiffDriveModel, step_s: float) -> None:
@@ -167,6 +230,284 @@ class IntervalPropagator:
         return xs[steps], Js[steps]
 
 
+def _h_and_H(model: MeasurementModel):
+    """x (n,) -> (h(x) (m,), H(x) (m, n)) in one evaluation: one kernel call for the built-in models."""
+    cls = type(model)
+    if model.kernel_kind is not None and cls.h is MeasurementModel.h and cls.H is MeasurementModel.H:
+        kind, (p0, p1), m, measure = model.kernel_kind, model.kernel_params, model.dim, model_kernels.measure
+
+        def h_and_H(x):
+            z_hat = np.empty(m)
+            H = np.empty((m, x.size))
+            measure(kind, p0, p1, x, z_hat, H)
+            return z_hat, H
+
+        return h_and_H
+    return lambda x: (model.h(x), model.H(x))
+
+
+@dataclass(frozen=True)
+class MeasurementItem:
+    """One sample in a factor: the state slot it attaches to, its model, z (m,), R (m, m) and the
+    prediction (propagator, steps) from that state to its tick (None, 0: the state itself)."""
+
+    slot: int
+    model: MeasurementModel
+    z: np.ndarray
+    R: np.ndarray | None = None
+    propagator: IntervalPropagator | None = None
+    steps: int = 0
+
+
+def _compilable(model: MeasurementModel) -> bool:
+    """True for a built-in measurement model (its h, H, residual those of ``fusion.model_kernels``)."""
+    cls = type(model)
+    return (model.kernel_kind is not None and cls.h is MeasurementModel.h and cls.H is MeasurementModel.H
+            and cls.residual is MeasurementModel.residual and model.dim <= kernels.MAX_ITEM_DIM)
+
+
+def _angle_bits(model: MeasurementModel) -> int:
+    """The model's angle components as bits (bit c set: component c is an angle)."""
+    return sum(1 << c for c in model.angle_components)
+
+
+_NO_MATRIX = np.empty((0, 0))
+_NINE_ZEROS = [0.0] * 9
+
+
+class StackedError:
+    """The error of one gtsam factor: a stack of parts on 1 or 2 states, evaluated in one callback.
+
+    Parts, in row order: the motion part (``motion=(propagator, steps)``, on
+    slots 0 = x_i and 1 = x_j: e = x_j - f^steps(x_i) psi wrapped, J = [-F, I]);
+    measurement items (``MeasurementItem``: e = h(x_m) - z angles wrapped, J =
+    H(x_m) dx_m/dx on its slot; items of one model and prediction share one
+    evaluation of h and H and are stacked together, in the given order); and a
+    pin (``pin=(slot, indices, nominal)``: e = x[indices] - nominal, J the
+    selection rows). ``error(xs, want_jacobians) -> (e (m,), [J_slot (m, n)]
+    or None)``. ``covariance(n)`` is the block-diagonal covariance of the stack
+    in the same row order, as (m,) variances, from the parts' covariances
+    (``motion_covariance`` and ``pin_variances`` as variances, each item's R)
+    when all are given, else None: a sample whose R is not diagonal is
+    whitened inside the error (rows L^-1 e, L^-1 J with L L' = R, unit
+    variances), which is what gtsam's noise model would do to it.
+
+    compiled: evaluate with ``baselines._smoother_kernels.stacked_error`` (one
+    call into the shared model's kernels); None (default) when every part
+    allows it (built-in measurement models, one prediction step for the whole
+    factor, the shared transition), False for this numpy code (the reference).
+    """
+
+    def __init__(self, slots: int, items: Sequence[MeasurementItem] = (), motion=None, pin=None,
+                 motion_covariance: np.ndarray | None = None, pin_variances: np.ndarray | None = None,
+                 compiled: bool | None = None) -> None:
+        if motion is not None and slots != 2:
+            raise ValueError("a motion part needs two states (slots 0 and 1)")
+        self.slots = int(slots)
+        self._motion = None if motion is None else (motion[0], int(motion[1]))
+        blocks: list[np.ndarray | None] = []  # per row block: its covariance ((k,) variances or (k, k)), or None
+        if motion is not None:
+            blocks.append(None if motion_covariance is None else np.asarray(motion_covariance, dtype=float))
+        # group the items by (slot, model, prediction): one h/H evaluation per group
+        groups: dict[tuple, list] = {}
+        for item in items:
+            steps = int(item.steps) if item.propagator is not None else 0
+            key = (item.slot, id(item.model), id(item.propagator) if steps else 0, steps)
+            group = groups.get(key)
+            if group is None:
+                group = groups[key] = []
+            group.append(item)
+        self._items = [it for g in groups.values() for it in g]
+        # a sample with a full covariance is whitened here (e -> L^-1 e, J -> L^-1 J, L L' = R) so that the
+        # stack's noise stays diagonal: a block-diagonal Gaussian would need an SPD covariance, which a
+        # frozen state's zero motion variance (a hard constraint) is not
+        whitening: list[np.ndarray | None] = []  # per item in row order
+        for it in self._items:
+            R = it.R
+            if R is not None and R.ndim == 2 and np.any(R - np.diag(np.diag(R))):
+                whitening.append(np.linalg.inv(np.linalg.cholesky(R)))
+                blocks.append(np.ones(it.model.dim))
+            else:
+                whitening.append(None)
+                blocks.append(R)
+        rows = sum(it.model.dim for it in self._items)
+        self._pin = None
+        if pin is not None:
+            slot, indices, nominal = pin
+            indices = np.asarray(indices, dtype=int)
+            nominal = np.array(nominal, dtype=float)
+            if nominal.shape != indices.shape:
+                raise ValueError(f"pin: {indices.size} indices but nominal of shape {nominal.shape}")
+            self._pin = (int(slot), indices, nominal, rows, rows + indices.size)
+            rows += indices.size
+            blocks.append(None if pin_variances is None else np.asarray(pin_variances, dtype=float))
+        self._rows_after_motion = rows
+        self._blocks = blocks
+        self._packed = self._pack(whitening) if compiled is not False else None
+        if compiled and self._packed is None:
+            raise ValueError("this factor cannot be compiled (a measurement model without a kernel, or predictions "
+                             "of different steps or models)")
+        self.compiled = self._packed is not None
+        self._groups = None if self.compiled else self._numpy_groups(groups.values(), whitening)
+        self._templates: dict[int, tuple] = {}
+
+    def _numpy_groups(self, groups, whitening) -> list[tuple]:
+        """Per group of items: what the numpy evaluation needs (rows, stacked z, h/H, whitening)."""
+        out = []
+        offset = 0
+        r = 0
+        for members in groups:
+            first = members[0]
+            model = first.model
+            steps = int(first.steps) if first.propagator is not None else 0
+            m = model.dim
+            Z = np.array([np.asarray(it.z, dtype=float) for it in members]).reshape(len(members), m)
+            generic = type(model).residual is MeasurementModel.residual
+            whiten = []
+            for q in range(len(members)):
+                W = whitening[r + q]
+                if W is not None:
+                    whiten.append((offset + q * m, offset + (q + 1) * m, W))
+            out.append((first.slot, _h_and_H(model), first.propagator if steps else None, steps, offset,
+                        offset + m * len(members), Z, len(members), m, tuple(model.angle_components),
+                        None if generic else model.residual, tuple(whiten)))
+            offset += m * len(members)
+            r += len(members)
+        return out
+
+    def _pack(self, whitening) -> tuple[np.ndarray, np.ndarray] | None:
+        """The factor as (ints, floats) for ``_smoother_kernels.stacked_error``, or None when it cannot be."""
+        propagators = [it.propagator for it in self._items if it.propagator is not None and it.steps]
+        if self._motion is not None:
+            propagators.append(self._motion[0])
+        if propagators:
+            first = propagators[0]
+            if any(p.step_s != first.step_s or p.model is not first.model for p in propagators):
+                return None
+            model = first.model
+            if type(model).f is not DiffDriveModel.f or type(model).F is not DiffDriveModel.F:
+                return None
+            step_s, track = first.step_s, model.geometry.track_width_m
+        else:
+            step_s, track = 0.0, 0.0
+        if not all(_compilable(it.model) for it in self._items):
+            return None
+        items = self._items
+        motion_steps = self._motion[1] if self._motion is not None else 0
+        ints = [len(items), motion_steps, motion_steps, 0, 0]
+        floats = [step_s, track]
+        for it, W in zip(items, whitening):
+            model = it.model
+            steps = int(it.steps) if it.propagator is not None else 0
+            if steps and it.slot != 0:  # predictions start from the factor's first state only
+                return None
+            if steps > ints[kernels.I_MAX_STEPS]:
+                ints[kernels.I_MAX_STEPS] = steps
+            dim = model.dim
+            ints += (model.kernel_kind, it.slot, steps, dim, W is not None, _angle_bits(model))
+            z = np.asarray(it.z, dtype=float).tolist()
+            floats += model.kernel_params
+            floats += z + [0.0] * (kernels.MAX_ITEM_DIM - dim)
+            if W is None:
+                floats += _NINE_ZEROS
+            else:
+                padded = np.zeros((3, 3))
+                padded[:dim, :dim] = W
+                floats += padded.reshape(-1).tolist()
+        if self._pin is not None:
+            slot, indices, nominal, _, _ = self._pin
+            ints[kernels.I_PIN_SLOT], ints[kernels.I_PIN_N] = slot, indices.size
+            ints += indices.tolist()
+            floats += nominal.tolist()
+        return np.array(ints, dtype=np.int64), np.array(floats)
+
+    @property
+    def items(self) -> list[MeasurementItem]:
+        """The measurement items, in row order."""
+        return list(self._items)
+
+    def rows(self, n: int) -> int:
+        """Rows of the error for states of dimension n."""
+        return (n if self._motion is not None else 0) + self._rows_after_motion
+
+    def covariance(self, n: int) -> np.ndarray | None:
+        """The stack's noise for states of dimension n: (m,) variances (its blocks are diagonal, the samples
+        with a full covariance whitened in the error), or None when a part's covariance was not given."""
+        if any(b is None for b in self._blocks):
+            return None
+        return np.concatenate([b if b.ndim == 1 else np.diag(b) for b in self._blocks])
+
+    def _template(self, n: int):
+        """Constant Jacobian blocks (I of the motion part on x_j, the pin's selection rows) for dimension n."""
+        t = self._templates.get(n)
+        if t is None:
+            base = n if self._motion is not None else 0
+            Js = [np.zeros((base + self._rows_after_motion, n)) for _ in range(self.slots)]
+            if self._motion is not None:
+                Js[1][:n] = np.eye(n)
+            if self._pin is not None:
+                slot, indices, _, a, _ = self._pin
+                Js[slot][base + a + np.arange(indices.size), indices] = 1.0
+            t = self._templates[n] = (base, Js)
+        return t
+
+    def __call__(self, xs, want_jacobians):
+        packed = self._packed
+        if packed is not None:
+            x0 = xs[0]
+            x1 = xs[1] if self.slots == 2 else x0
+            n = x0.shape[0]
+            m = (n if self._motion is not None else 0) + self._rows_after_motion
+            e = np.empty(m)
+            if not want_jacobians:
+                kernels.stacked_error(x0, x1, False, packed[0], packed[1], e, _NO_MATRIX, _NO_MATRIX)
+                return e, None
+            J0 = np.zeros((m, n))
+            J1 = np.zeros((m, n)) if self.slots == 2 else J0
+            kernels.stacked_error(x0, x1, True, packed[0], packed[1], e, J0, J1)
+            return e, ([J0, J1] if self.slots == 2 else [J0])
+        return self._numpy(xs, want_jacobians)
+
+    def _numpy(self, xs, want_jacobians):
+        n = xs[0].size
+        base, templates = self._template(n)
+        e = np.empty(base + self._rows_after_motion)
+        Js = [J.copy() for J in templates] if want_jacobians else None
+        if self._motion is not None:
+            propagator, steps = self._motion
+            x_pred, F = propagator(xs[0], steps, want_jacobians)
+            d = xs[1] - x_pred
+            d[_PSI] = _wrap(d[_PSI])
+            e[:n] = d
+            if want_jacobians:
+                np.negative(F, out=Js[0][:n])
+        for slot, h_and_H, propagator, steps, a, b, Z, k, m, angles, residual, whiten in self._groups:
+            x = xs[slot]
+            F = None
+            if steps:
+                x, F = propagator(x, steps, want_jacobians)
+            z_hat, H = h_and_H(x)
+            if residual is None:  # the base class's z - z_hat with angle components wrapped, vectorized
+                r = Z - z_hat
+                for c in angles:
+                    r[:, c] = (r[:, c] + _PI) % _TWO_PI - _PI
+            else:  # a model with its own residual keeps it, sample by sample
+                r = np.array([residual(z, z_hat) for z in Z])
+            e[base + a : base + b] = -r.reshape(-1)
+            if want_jacobians:
+                if F is not None:
+                    H = H @ F
+                Js[slot][base + a : base + b].reshape(k, m, n)[...] = H
+            for r0, r1, W in whiten:
+                e[base + r0 : base + r1] = W @ e[base + r0 : base + r1]
+                if want_jacobians:
+                    Js[slot][base + r0 : base + r1] = W @ Js[slot][base + r0 : base + r1]
+        if self._pin is not None:
+            slot, indices, nominal, a, b = self._pin
+            e[base + a : base + b] = xs[slot][indices] - nominal
+        return e, Js
+
+
 def motion_error(propagator: IntervalPropagator, steps: int = 1):
     """e(x_i, x_j) = x_j - f(x_i, Ts), psi wrapped; Jacobians [-F(x_i, Ts), I].
 
@@ -174,21 +515,7 @@ def motion_error(propagator: IntervalPropagator, steps: int = 1):
     propagator's step (steps = 1: f(x_i, Ts) and F(x_i, Ts) with Ts the step).
     States of either layout (the identity block is the state's size).
     """
-    eyes: dict[int, np.ndarray] = {}
-
-    def error(xs, want_jacobians):
-        x_i, x_j = xs
-        x_pred, F = propagator(x_i, steps, want_jacobians)
-        e = x_j - x_pred
-        e[S.PSI] = wrap_angle(e[S.PSI])
-        if not want_jacobians:
-            return e, None
-        eye = eyes.get(e.size)
-        if eye is None:
-            eye = eyes[e.size] = np.eye(e.size)
-        return e, [-F, eye]
-
-    return error
+    return StackedError(2, motion=(propagator, int(steps)))
 
 
 def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, IntervalPropagator | None, int]]):
@@ -196,60 +523,11 @@ def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, Interv
 
     x_m is the state predicted m propagator steps after the state's time with
     the shared model (m = 0 or no propagator: x itself); the Jacobian is
-    H(x_m) dx_m/dx, i.e. H(x) for m = 0. Samples of one model at the same
-    x_m share one evaluation of h and H (they differ only in z), and their
-    rows are filled in one vectorized operation: the callback cost grows with
-    the number of distinct (model, m) pairs, not with the number of samples.
+    H(x_m) dx_m/dx, i.e. H(x) for m = 0. Rows in item order when the items
+    of one (model, m) are consecutive; samples of one model at the same x_m
+    share one evaluation of h and H.
     """
-    items = tuple(items)
-    # group the items by (measurement model, propagator, m): one h/H evaluation per group
-    groups: dict[tuple, list] = {}
-    row = 0
-    for meas, z, propagator, steps in items:
-        steps = int(steps) if propagator is not None else 0
-        key = (id(meas), id(propagator) if steps else 0, steps)
-        group = groups.get(key)
-        if group is None:
-            group = groups[key] = [meas, propagator if steps else None, steps, [], []]
-        group[3].append(row)
-        group[4].append(np.asarray(z, dtype=float))
-        row += meas.dim
-    total = row
-    plan = []
-    for meas, propagator, steps, starts, zs in groups.values():
-        m = meas.dim
-        idx = (np.asarray(starts)[:, None] + np.arange(m)).reshape(-1)
-        Z = np.array(zs, dtype=float).reshape(len(zs), m)
-        # the base class's residual is z - z_hat with angle components wrapped: vectorized here;
-        # a model with its own residual keeps it, sample by sample
-        generic = type(meas).residual is MeasurementModel.residual
-        plan.append((meas, propagator, steps, idx, Z, len(zs), tuple(meas.angle_components), generic))
-
-    def error(xs, want_jacobians):
-        (x,) = xs
-        e = np.empty(total)
-        J = np.empty((total, x.size)) if want_jacobians else None
-        for meas, propagator, steps, idx, Z, n, angles, generic in plan:
-            if steps:
-                x_m, F = propagator(x, steps, want_jacobians)
-            else:
-                x_m, F = x, None
-            z_hat = meas.h(x_m)
-            if generic:
-                r = Z - z_hat
-                for a in angles:
-                    r[:, a] = wrap_angle(r[:, a])
-            else:
-                r = np.array([meas.residual(z, z_hat) for z in Z])
-            e[idx] = -r.reshape(-1)
-            if want_jacobians:
-                H = meas.H(x_m)
-                if F is not None:
-                    H = H @ F
-                J[idx] = H if n == 1 else np.tile(H, (n, 1))
-        return e, ([J] if want_jacobians else None)
-
-    return error
+    return StackedError(1, [MeasurementItem(0, meas, z, None, prop, steps) for meas, z, prop, steps in items])
 
 
 def prior_error(x0: np.ndarray):
@@ -259,7 +537,7 @@ def prior_error(x0: np.ndarray):
 
     def error(xs, want_jacobians):
         e = xs[0] - x0
-        e[S.PSI] = wrap_angle(e[S.PSI])
+        e[_PSI] = _wrap(e[_PSI])
         return e, ([eye] if want_jacobians else None)
 
     return error
@@ -270,17 +548,8 @@ def pin_error(nominal: np.ndarray, indices: Sequence[int] = tuple(CALIBRATION), 
 
     Default: x[RR, RL, b] of the 8-state layout (calibration off).
     """
-    nominal = np.array(nominal, dtype=float)
-    indices = np.asarray(indices, dtype=int)
-    if nominal.shape != indices.shape:
-        raise ValueError(f"pin_error: {indices.size} indices but nominal of shape {nominal.shape}")
-    J = np.zeros((indices.size, int(state_dim)))
-    J[np.arange(indices.size), indices] = 1.0
-
-    def error(xs, want_jacobians):
-        return xs[0][indices] - nominal, ([J] if want_jacobians else None)
-
-    return error
+    del state_dim  # the Jacobian takes the state's own size
+    return StackedError(1, pin=(0, indices, nominal))
 
 
 def _ignores_pose(model: MeasurementModel, layout: StateLayout) -> bool:
@@ -296,50 +565,90 @@ def _ignores_pose(model: MeasurementModel, layout: StateLayout) -> bool:
     return True
 
 
+def _diagonal_or_full(R: np.ndarray) -> np.ndarray:
+    """R (m, m) as its variances (m,) when diagonal (the cheaper noise model), else as it is."""
+    R = np.asarray(R, dtype=float)
+    return np.diag(R).copy() if not np.any(R - np.diag(np.diag(R))) else R
+
+
+SMOOTHER_OPTIONS = ("batch", "lag_s", "every_n_ticks", "covariance_every_n", "relinearize_threshold",
+                    "relinearize_skip", "pin_sigma", "smoothed_covariance", "record_innovations", "initializer")
+SMOOTHER_CAPABILITIES = Capabilities(robust_kernels={"gate", "huber", "cauchy"}, late_policies=set(LATE_POLICIES),
+                                     calibration_groups=set(GROUP_NAMES), options=SMOOTHER_OPTIONS)
+
+
+@dataclass
+class _Pending:
+    """A sample waiting for the next state: attach to the newest state, ``steps`` ticks after it."""
+
+    m: Measurement
+    steps: int
+
 
 class FixedLagSmoother:
     """GTSAM fixed-lag smoother on the shared model, behind the ``Estimator`` interface.
 
-    config: the robot. batch: ``gtsam.BatchFixedLagSmoother`` instead of
-    iSAM2. lag_s: window [s]. every_n_ticks: a state every N-th tick (see the
-    module docstring). covariance_every_n: compute the newest state's marginal
+    config: the robot. Options (keyword only; an unknown one is a
+    ConfigError naming it): batch: ``gtsam.BatchFixedLagSmoother``
+    (Levenberg-Marquardt over the window at every update) instead of iSAM2.
+    lag_s: window [s]. every_n_ticks: a state every N-th tick (see the module
+    docstring). covariance_every_n: compute the newest state's marginal
     covariance every n-th state (1: always). relinearize_threshold: (n,)
     per-component iSAM2 thresholds in state units for the config's layout, or
     (8,) for the paper's states (T then gets
-    DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M). group_measurements:
-    "state" (one stacked factor per state and update) or "source" (one per
-    source). integrate_per_tick: with every_n_ticks > 1, compose the shared
-    model once per tick inside the motion factor (default; as accurate as
-    states at every tick) instead of one step of N ticks.
-    pin_sigma: (3,) sigmas holding RR, RL, b at nominal when their group is
-    not calibrated.
+    DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M). relinearize_skip: iSAM2 checks
+    relinearization every this many updates. pin_sigma: (3,) sigmas holding
+    RR, RL, b at nominal when their group is not calibrated.
+    smoothed_covariance: keep each state's marginal covariance when it leaves
+    the window (``SmoothedTrajectory.P``). record_innovations: record every
+    sample's innovation at insertion in ``last_innovations`` (gated sources
+    always are). initializer: the initial-pose source, an object with
+    ``offer(t, measurements) -> InitialPose | None`` and ``reset()``
+    (default ``fusion.initialization.PoseInitializer(config)``).
+
+    Public state: ``dropped`` {reason: count} (non-finite, gated:SOURCE,
+    late:SOURCE, too-old:SOURCE), ``last_innovations``, ``graph_stats``,
+    ``window_states``, ``smoothed_trajectory()``.
     """
+
+    name = "smoother"
+    capabilities = SMOOTHER_CAPABILITIES
+    _keep_all_factors = False  # OfflineSmoother keeps every factor for its whole-problem solve
 
     def __init__(
         self,
         config: RobotConfig,
+        *,
         batch: bool = False,
         lag_s: float = 2.0,
         every_n_ticks: int = 1,
         covariance_every_n: int = 1,
         relinearize_threshold: Sequence[float] | None = None,
         relinearize_skip: int = 1,
-        group_measurements: str = "state",
         pin_sigma: Sequence[float] | None = None,
-        integrate_per_tick: bool = True,
+        smoothed_covariance: bool = True,
+        record_innovations: bool = False,
+        initializer=None,
+        **unknown,
     ) -> None:
-        if int(every_n_ticks) < 1:
-            raise ConfigError(f"smoother: every_n_ticks must be >= 1, got {every_n_ticks!r}")
-        if int(covariance_every_n) < 1:
-            raise ConfigError(f"smoother: covariance_every_n must be >= 1, got {covariance_every_n!r}")
-        state_period = int(every_n_ticks) / config.estimator.rate_hz
-        if not (math.isfinite(lag_s) and lag_s > state_period):
-            raise ConfigError(f"smoother: lag_s must exceed the state period {state_period:.3f} s, got {lag_s!r}")
-        if group_measurements not in ("source", "state"):
-            raise ConfigError(f"smoother: group_measurements must be 'source' or 'state', got {group_measurements!r}")
-        self.config = config
         self.batch = bool(batch)
-        self.name = "smoother-batch" if self.batch else "smoother"
+        self.name = self._name(self.batch)
+        if unknown:
+            self.capabilities.check_options(self.name, unknown)
+        self.capabilities.check(self.name, config)
+        if int(every_n_ticks) < 1:
+            raise ConfigError(f"{self.name}: every_n_ticks must be >= 1, got {every_n_ticks!r}")
+        if int(covariance_every_n) < 1:
+            raise ConfigError(f"{self.name}: covariance_every_n must be >= 1, got {covariance_every_n!r}")
+        if int(relinearize_skip) < 1:
+            raise ConfigError(f"{self.name}: relinearize_skip must be >= 1, got {relinearize_skip!r}")
+        state_period = int(every_n_ticks) / config.estimator.rate_hz
+        if isinstance(lag_s, bool) or not isinstance(lag_s, (int, float)) or not (
+                math.isfinite(lag_s) and lag_s > state_period):
+            hint = " (for the whole-log optimum use OfflineSmoother)" if lag_s == math.inf else ""
+            raise ConfigError(f"{self.name}: lag_s must be a finite window longer than the state period "
+                              f"{state_period:.3f} s, got {lag_s!r}{hint}")
+        self.config = config
         self.lag_s = float(lag_s)
         self.every_n_ticks = int(every_n_ticks)
         self.covariance_every_n = int(covariance_every_n)
@@ -351,31 +660,47 @@ class FixedLagSmoother:
         if threshold.shape == (STATE_DIM,) and n > STATE_DIM:
             threshold = np.append(threshold, DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M)
         if threshold.shape != (n,) or np.any(threshold <= 0):
-            raise ConfigError(f"smoother: relinearize_threshold must give {n} positive thresholds in state units "
+            raise ConfigError(f"{self.name}: relinearize_threshold must give {n} positive thresholds in state units "
                               f"({', '.join(self.layout.names)})")
         self.relinearize_threshold = threshold
         self.relinearize_skip = int(relinearize_skip)
-        self.group_measurements = group_measurements
         self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
         if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
-            raise ConfigError("smoother: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
-        self.integrate_per_tick = bool(integrate_per_tick)
+            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
+        self.smoothed_covariance = bool(smoothed_covariance)
+        self.record_innovations = bool(record_innovations)
+        self.late_policy = config.estimator.late_measurements or "replay"
         self.calibration = config.estimator.calibration
         self.calibrate = config.calibrate
         self.model = config.model
-        self._tick_s = config.estimator.tick_s
         self._models = {name: src.model for name, src in config.sources.items()}
-        self._Q_cache: dict[float, np.ndarray] = {}
+        self._guard = InputGuard(self.name, self._models)
+        self._h_and_H = {name: _h_and_H(m) for name, m in self._models.items()}
         self._pose_free = {name: _ignores_pose(m, self.layout) for name, m in self._models.items()}
         self._R = {name: m.R for name, m in self._models.items()}
-        # the frozen groups' states, their nominal values and pin sigmas (T is never frozen: see the docstring)
+        self._R_noise = {name: _diagonal_or_full(R) for name, R in self._R.items()}
+        self._q = self.model.process_noise.densities(self.layout)
+        # robust losses and gates per source (fusion.config.RobustLoss)
+        self._robust: dict[str, tuple[str, float]] = {}
+        self._gate: dict[str, float] = {}
+        for name, src in config.sources.items():
+            loss = src.loss
+            if loss.kernel in ("huber", "cauchy"):
+                self._robust[name] = (loss.kernel, float(loss.k))
+            elif loss.kernel == "gate":
+                self._gate[name] = float(chi2.ppf(loss.probability, src.model.dim))
+        # the frozen groups' states, their nominal values and pin variances (T is never frozen: see the docstring)
         self._frozen = config.frozen_states
         nominal = dict(zip(self.layout.calibration.tolist(), config.geometry.nominal_state_values(self.layout)))
         pin_sigma = dict(zip(CALIBRATION.tolist(), self.pin_sigma))
         self._nominal = np.array([nominal[i] for i in self._frozen.tolist()], dtype=float)
-        self._pin_cov = np.diag(np.array([pin_sigma[i] for i in self._frozen.tolist()], dtype=float) ** 2)
-        self._initializer = PoseInitializer(config)
+        self._pin_variances = np.array([pin_sigma[i] for i in self._frozen.tolist()], dtype=float) ** 2
+        self._initializer = PoseInitializer(config) if initializer is None else initializer
         self.reset()
+
+    @staticmethod
+    def _name(batch: bool) -> str:
+        return "smoother-batch" if batch else "smoother"
 
     # -- Estimator protocol ---------------------------------------------------------------------------
 
@@ -384,40 +709,71 @@ class FixedLagSmoother:
         self._graph: FixedLagGraph | None = None
         self._initializer.reset()
         self._t_last: float | None = None
+        self._k = -1  # the current tick's number (0 at the first step)
+        self._tick_times: list[float] = []  # times of ticks _tick_base, _tick_base + 1, ...
+        self._tick_base = 0
+        # live states (in the window), oldest first: index, time [s], tick number
+        self._live_index: list[int] = []
+        self._live_t: list[float] = []
+        self._live_k: list[int] = []
         self._index = -1  # newest state
-        self._t_state = math.nan  # time of the newest state
         self._x_state = self._x_prior.copy()  # causal estimate of the newest state
         self._P_state = self._P_prior.copy()
-        self._ticks_since_state = 0
-        self._pending: list[tuple[Measurement, float]] = []  # (measurement, dt after the newest state)
+        self._pending: list[_Pending] = []  # samples for the interval after the newest state
+        self._late_factors: list[FactorSpec] = []  # factors on older states, for the next update
         self._states_since_cov = 0
-        self._smoothed: dict[int, tuple[float, np.ndarray]] = {}
+        self._smoothed_t: list[float] = []
+        self._smoothed_x: list[np.ndarray] = []
+        self._smoothed_P: list[np.ndarray] = []
+        self._innovations: list[Innovation] = []
         self.dropped: dict[str, int] = {}
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
-        """Advance to tick time t [s] with the measurements since the last tick; the causal estimate."""
+        """Advance to tick time t [s] with the measurements that arrived since the last tick; the causal estimate."""
         t = float(t)
+        if not math.isfinite(t):
+            raise EstimatorError(f"{self.name}: tick time must be finite, got {t!r}")
         tick_interval(self.name, self._t_last, t)
         self._t_last = t
-        usable = self._usable(measurements)
+        self._k += 1
+        self._tick_times.append(t)
+        if self._innovations:
+            self._innovations = []
+        check = self._guard.check
+        usable = []
+        for m in measurements:
+            if check(m):
+                usable.append(m)
+            else:
+                self._drop("non-finite")
         if self._graph is None:
             found = self._initializer.offer(t, usable)
             if found is None:
                 return Estimate(t, self._x_prior.copy(), self._P_prior.copy())
             self._start(t, found, usable)
             return self._estimate(t)
-        self._ticks_since_state += 1
         self._advance_prediction(t)
-        # a state is due every N ticks, but not while nothing at all has arrived since the last one:
-        # a stretch of states tied only by motion factors leaves gtsam's system numerically
-        # indeterminate after ~2 s, and carries no information the next state's motion factor lacks
-        if self._ticks_since_state < self.every_n_ticks or not (usable or self._pending):
-            self._pending.extend((m, t - self._t_state) for m in usable)
+        current = self._place(t, usable)
+        k_i = self._live_k[-1]
+        # a state is due every N ticks, but not while nothing at all has arrived since the last one (see the
+        # module docstring)
+        if self._k - k_i < self.every_n_ticks or not (current or self._pending or self._late_factors):
+            steps = self._k - k_i
+            self._pending.extend(_Pending(m, steps) for m in current)
             x = self._run_x.copy()
-            x[S.PSI] = wrap_angle(x[S.PSI])
-            return Estimate(t, x, self._run_P.copy())
-        self._add_state(t, usable)
+            x[_PSI] = _wrap(x[_PSI])
+            P = self._run_covariance()
+            check_estimate(self.name, t, x, P)
+            return Estimate(t, x, P.copy())
+        self._add_state(t, current)
         return self._estimate(t)
+
+    @property
+    def last_innovations(self) -> list[Innovation]:
+        """Innovations of the samples tested at the last tick (gated sources; every source with
+        record_innovations), one record per sample, gated ones flagged: nu = residual(z, h(x_pred)),
+        S = H P_pred H' + R, at the tick time."""
+        return self._innovations
 
     @property
     def graph_stats(self):
@@ -430,69 +786,158 @@ class FixedLagSmoother:
         return 0 if self._graph is None else self._graph.window_size
 
     def smoothed_trajectory(self) -> SmoothedTrajectory:
-        """Every state's smoothed estimate (at the moment it left the window, or now), in time order."""
-        store = dict(self._smoothed)
-        if self._graph is not None:
-            for index in self._graph.live_indices:
-                store[index] = (self._graph_time(index), self._graph.estimate(index))
-        order = sorted(store)
-        t = np.array([store[i][0] for i in order], dtype=float)
-        x = np.array([store[i][1] for i in order], dtype=float).reshape(-1, self.layout.dim)
-        if x.size:
-            x[:, S.PSI] = wrap_angle(x[:, S.PSI])
-        return SmoothedTrajectory(t, x)
+        """Every state's fixed-lag smoothed estimate, in time order: as it left the window (with ``lag_s`` of
+        later data), or, for the states still in the window, now."""
+        t, x, P = list(self._smoothed_t), list(self._smoothed_x), list(self._smoothed_P)
+        graph = self._graph
+        if graph is not None and self._live_index:
+            t += self._live_t
+            x += [graph.estimate(i) for i in self._live_index]
+            if self.smoothed_covariance:
+                P += graph.marginal_covariances(self._live_index)
+        n = self.layout.dim
+        x_arr = np.array(x, dtype=float).reshape(-1, n)
+        if x_arr.size:
+            x_arr[:, _PSI] = (x_arr[:, _PSI] + _PI) % _TWO_PI - _PI
+        P_arr = None
+        if self.smoothed_covariance:
+            P_arr = np.array(P, dtype=float).reshape(-1, n, n)
+            P_arr = 0.5 * (P_arr + np.swapaxes(P_arr, 1, 2))
+        return SmoothedTrajectory(np.array(t, dtype=float), x_arr, P_arr, self.lag_s)
 
-    # -- internals ------------------------------------------------------------------------------------
+    # -- placing measurements ---------------------------------------------------------------------------
 
-    def _usable(self, measurements: Sequence[Measurement]) -> list[Measurement]:
-        usable = []
-        for m in measurements:
-            model = self._models.get(m.source)
-            if model is None:
-                raise EstimatorError(
-                    f"{self.name}: measurement from unknown source {m.source!r}; configured: {', '.join(self._models)}"
-                )
-            value = m.value if isinstance(m.value, np.ndarray) else np.asarray(m.value, dtype=float)
-            if value.shape != (model.dim,):
-                raise EstimatorError(
-                    f"{self.name}: source {m.source!r} gave a value of shape {value.shape}, expected ({model.dim},)"
-                )
-            if not all(map(math.isfinite, value.tolist())) or (
-                    m.covariance is not None and not np.isfinite(m.covariance).all()):
-                self.dropped["non-finite"] = self.dropped.get("non-finite", 0) + 1
-                continue
-            usable.append(m)
-        return usable
+    def _drop(self, reason: str, count: int = 1) -> None:
+        if reason not in self.dropped:
+            logger.warning("%s: dropping measurements (%s); counting them in %s.dropped", self.name, reason,
+                           type(self).__name__)
+        self.dropped[reason] = self.dropped.get(reason, 0) + count
 
-    def _measurement_factors(self, index: int, pending, propagator: IntervalPropagator | None = None,
-                             steps_of=None) -> list[FactorSpec]:
-        """Factors on state ``index`` for (measurement, dt) pairs, dt [s] after the state's time.
+    def _stamp_tick(self, stamp: float) -> int:
+        """The number of the first tick at or after ``stamp`` among those kept (the current tick at most)."""
+        times = self._tick_times
+        if stamp > times[-2]:  # on time: after the previous tick
+            return self._k
+        return self._tick_base + bisect.bisect_left(times, stamp)
 
-        Samples are grouped per source (or per state); a sample of a source whose h ignores
-        the pose is attached with dt = 0 (f changes only the pose, so h(f(x, dt)) = h(x)).
-        """
-        groups: dict[str, list] = {}
-        for m, dt in pending:
-            model = self._models[m.source]
-            R = self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
-            if dt == 0.0 or self._pose_free[m.source]:
-                item = (model, np.asarray(m.value, dtype=float), None, 0)
-            elif propagator is not None:
-                item = (model, np.asarray(m.value, dtype=float), propagator, steps_of(dt))
-            else:
-                item = (model, np.asarray(m.value, dtype=float), IntervalPropagator(self.model, dt), 1)
-            groups.setdefault(m.source if self.group_measurements == "source" else "", []).append((item, R))
-        specs = []
-        for label, group in groups.items():
-            error = measurement_error([item for item, _ in group])
-            cov = group[0][1] if len(group) == 1 else block_diag(*[R for _, R in group])
-            specs.append(FactorSpec((index,), error, cov, label or "measurements"))
-        return specs
+    def _place(self, t: float, usable: list[Measurement]) -> list[Measurement]:
+        """Gate this tick's on-time samples; place late ones (see the module docstring). Returns the samples for
+        the current tick (on time, or late under ``apply``)."""
+        t_previous = self._tick_times[-2]
+        current = [m for m in usable if m.t > t_previous]
+        if len(current) < len(usable):
+            current += self._place_late([m for m in usable if not m.t > t_previous])
+        if self._gate or self.record_innovations:
+            current = [m for m in current if self._test(m, t, self._run_x, self._run_covariance())]
+        return current
 
-    def _pin(self, index: int) -> list[FactorSpec]:
-        if self._frozen.size == 0:
+    def _place_late(self, late: list[Measurement]) -> list[Measurement]:
+        """Late samples: dropped, applied now (returned) or attached at their stamp tick."""
+        policy = self.late_policy
+        if policy == "drop":
+            for m in late:
+                self._drop(f"late:{m.source}")
             return []
-        return [FactorSpec((index,), pin_error(self._nominal, self._frozen, self.layout.dim), self._pin_cov, "pin")]
+        if policy == "apply":
+            return late
+        k_newest = self._live_k[-1]
+        to_states: dict[int, list[MeasurementItem]] = {}  # position in the live lists -> items
+        robust: list[FactorSpec] = []
+        for m in late:
+            k_m = self._stamp_tick(m.t)
+            pos = bisect.bisect_right(self._live_k, k_m) - 1
+            if pos < 0:
+                self._drop(f"too-old:{m.source}")
+                continue
+            k_s = self._live_k[pos]
+            if not self._passes_gate_at(m, pos, k_m - k_s):
+                continue
+            if pos == len(self._live_k) - 1:  # in the interval after the newest state: waits with the pending ones
+                self._pending.append(_Pending(m, k_m - k_newest))
+            elif m.source in self._robust:
+                robust.append(self._robust_factor(m, self._item(m, 0, pos, k_m - k_s), self._live_index[pos]))
+            else:
+                to_states.setdefault(pos, []).append(self._item(m, 0, pos, k_m - k_s))
+        for pos, items in to_states.items():
+            stacked = StackedError(1, items)
+            self._late_factors.append(FactorSpec((self._live_index[pos],), stacked, stacked.covariance(self.layout.dim),
+                                                 "late"))
+        self._late_factors += robust
+        return []
+
+    def _interval_propagator(self, pos: int) -> IntervalPropagator:
+        """The propagator of the interval after live state ``pos`` (its tick step; not the newest state)."""
+        steps = self._live_k[pos + 1] - self._live_k[pos]
+        return IntervalPropagator(self.model, (self._live_t[pos + 1] - self._live_t[pos]) / steps)
+
+    def _item(self, m: Measurement, slot: int, pos: int, steps: int, propagator: IntervalPropagator | None = None
+              ) -> MeasurementItem:
+        """The factor item of sample m on ``slot``, ``steps`` ticks after live state ``pos``."""
+        R = self._R_noise[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        if steps == 0 or self._pose_free[m.source]:
+            return MeasurementItem(slot, self._models[m.source], m.value, R)
+        if propagator is None:
+            propagator = self._interval_propagator(pos)
+        return MeasurementItem(slot, self._models[m.source], m.value, R, propagator, steps)
+
+    def _passes_gate_at(self, m: Measurement, pos: int, steps: int) -> bool:
+        """Gate a late sample against the current estimate and marginal of live state ``pos``, propagated
+        ``steps`` ticks; True when it may be fused."""
+        if not (m.source in self._gate or self.record_innovations):
+            return True
+        if pos == len(self._live_index) - 1:  # the newest state: its estimate is at hand
+            x, P = self._x_state, self._P_state
+        else:
+            index = self._live_index[pos]
+            x, P = self._graph.estimate(index), self._graph.marginal_covariance(index)
+        k0 = self._live_k[pos]
+        times = self._tick_times
+        model = self.model
+        for k in range(k0, k0 + steps):
+            dt = times[k + 1 - self._tick_base] - times[k - self._tick_base]
+            F = model.F(x, dt)
+            x = model.f(x, dt)
+            P = F @ P @ F.T + np.diag(self._q * dt)
+        return self._test(m, self._t_last, x, 0.5 * (P + P.T))
+
+    def _test(self, m: Measurement, t: float, x_pred: np.ndarray, P_pred: np.ndarray) -> bool:
+        """The insertion test of sample m against the prediction (x_pred, P_pred); records its innovation.
+        True when it may be fused (no gate on its source, or inside it)."""
+        gate = self._gate.get(m.source)
+        if gate is None and not self.record_innovations:
+            return True
+        model = self._models[m.source]
+        z_hat, H = self._h_and_H[m.source](x_pred)
+        nu = model.residual(m.value, z_hat)
+        R = self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        S_m = H @ P_pred @ H.T + R
+        nis = float(nu @ np.linalg.solve(S_m, nu))
+        gated = gate is not None and nis > gate
+        self._innovations.append(Innovation(t, m.source, nu, S_m, nis, gated))
+        if gated:
+            self._drop(f"gated:{m.source}")
+        return not gated
+
+    # -- building the graph -----------------------------------------------------------------------------
+
+    def _split_robust(self, samples, slot: int, pos: int, propagator) -> tuple[list, list]:
+        """(least-squares items, [(measurement, item)] with a robust loss) of (measurement, steps) pairs on
+        ``slot``, ``steps`` ticks after live state ``pos``."""
+        plain, robust = [], []
+        for m, steps in samples:
+            item = self._item(m, slot, pos, steps, propagator)
+            if m.source in self._robust:
+                robust.append((m, item))
+            else:
+                plain.append(item)
+        return plain, robust
+
+    def _robust_factor(self, m: Measurement, item: MeasurementItem, index: int) -> FactorSpec:
+        """A sample with a robust loss: its own factor on state ``index`` (the kernel weighs its residual alone)."""
+        item = MeasurementItem(0, item.model, item.z, item.R, item.propagator, item.steps)
+        stacked = StackedError(1, [item])
+        return FactorSpec((index,), stacked, stacked.covariance(self.layout.dim), f"robust:{m.source}",
+                          self._robust[m.source])
 
     def _start(self, t: float, found, usable: list[Measurement]) -> None:
         """First state: the prior with the initializer's pose; fuse this tick's relative measurements."""
@@ -502,84 +947,145 @@ class FixedLagSmoother:
         self._graph = FixedLagGraph(
             self.lag_s, self.layout.dim, batch=self.batch,
             relinearize_threshold=self.relinearize_threshold, relinearize_skip=self.relinearize_skip,
+            keep_all=self._keep_all_factors,
         )
-        self._times: dict[int, float] = {}
         # absolute measurements of this tick gave the initial pose: not fused again (as the EKF does)
         relative = [m for m in usable if not self._models[m.source].absolute]
+        if self._gate or self.record_innovations:
+            relative = [m for m in relative if self._test(m, t, x0, P0)]
         x_init = x0.copy()
         for m in relative:  # a better linearization point for the wheel speeds
             if self._models[m.source].kind == "encoders":
                 x_init[[S.WR, S.WL]] = m.value
-        index = 0
-        factors = [FactorSpec((index,), prior_error(x0), P0, "prior")]
-        factors += self._measurement_factors(index, [(m, 0.0) for m in relative])
-        factors += self._pin(index)
-        self._commit(index, t, x_init, factors, P_pred=P0)
+        plain, robust = self._split_robust([(m, 0) for m in relative], 0, 0, None)
+        factors = [FactorSpec((0,), prior_error(x0), P0, "prior")]
+        pin = (0, self._frozen, self._nominal) if self._frozen.size else None
+        if plain or pin is not None:
+            stacked = StackedError(1, plain, pin=pin, pin_variances=self._pin_variances)
+            factors.append(FactorSpec((0,), stacked, stacked.covariance(self.layout.dim), "measurements"))
+        factors += [self._robust_factor(m, item, 0) for m, item in robust]
+        self._commit(0, t, x_init, factors, P0)
 
-    def _add_state(self, t: float, usable: list[Measurement]) -> None:
+    def _add_state(self, t: float, current: list[Measurement]) -> None:
+        """A new state j at tick t: one factor for motion, the interval's and this tick's samples and the pin."""
         i, j = self._index, self._index + 1
-        Ts = t - self._t_state
-        if self.integrate_per_tick:
-            # one shared-model step per tick, as the EKF integrates
-            steps = self._ticks_since_state
-            step_s = Ts / steps
-            propagator = IntervalPropagator(self.model, step_s)
-            motion = motion_error(propagator, steps)
-            factors = [FactorSpec((i, j), motion, self._Q(Ts), "motion")]
-            factors += self._measurement_factors(
-                i, self._pending, propagator, lambda dt: min(steps, max(1, int(round(dt / step_s))))
-            )
-        else:
-            motion = motion_error(IntervalPropagator(self.model, Ts), 1)
-            factors = [FactorSpec((i, j), motion, self._Q(Ts), "motion")]
-            factors += self._measurement_factors(i, self._pending)
-        factors += self._measurement_factors(j, [(m, 0.0) for m in usable])
-        factors += self._pin(j)
-        self._commit(j, t, self._run_x.copy(), factors, P_pred=self._run_P)
+        t_i = self._live_t[-1]
+        steps = self._k - self._live_k[-1]
+        Ts = t - t_i
+        propagator = IntervalPropagator(self.model, Ts / steps)
+        pos = len(self._live_k) - 1
+        pending_plain, pending_robust = self._split_robust(
+            [(p.m, min(steps, max(0, p.steps))) for p in self._pending], 0, pos, propagator)
+        current_plain, current_robust = self._split_robust([(m, 0) for m in current], 1, pos, propagator)
+        pin = (1, self._frozen, self._nominal) if self._frozen.size else None
+        stacked = StackedError(2, pending_plain + current_plain, motion=(propagator, steps), pin=pin,
+                               motion_covariance=self._q * Ts, pin_variances=self._pin_variances)
+        factors = [FactorSpec((i, j), stacked, stacked.covariance(self.layout.dim), "state")]
+        factors += [self._robust_factor(m, item, i) for m, item in pending_robust]
+        factors += [self._robust_factor(m, item, j) for m, item in current_robust]
+        if self._late_factors:
+            factors += self._late_factors
+            self._late_factors = []
+        self._commit(j, t, self._run_x, factors, None)
 
-    def _commit(self, index: int, t: float, x_init: np.ndarray, factors: list[FactorSpec], P_pred: np.ndarray):
+    def _commit(self, index: int, t: float, x_init: np.ndarray, factors: list[FactorSpec], P_pred):
         graph = self._graph
-        for old in graph.keys_leaving(t):  # read them while gtsam still can
-            self._smoothed[old] = (self._times.pop(old), graph.estimate(old))
+        leaving = graph.keys_leaving(t)
+        if leaving:  # read them while gtsam still can
+            self._smoothed_t += self._live_t[: len(leaving)]
+            self._smoothed_x += [graph.estimate(i) for i in leaving]
+            if self.smoothed_covariance:
+                self._smoothed_P += graph.marginal_covariances(leaving)
         graph.update({index: (t, x_init)}, factors)
-        self._times[index] = t
-        self._index, self._t_state = index, t
-        self._ticks_since_state = 0
+        if leaving:
+            del self._live_index[: len(leaving)], self._live_t[: len(leaving)], self._live_k[: len(leaving)]
+        self._live_index.append(index)
+        self._live_t.append(t)
+        self._live_k.append(self._k)
+        # keep the tick times from the one before the oldest live state (see _stamp_tick)
+        keep_from = self._live_k[0] - 1
+        if keep_from - self._tick_base > 256:
+            del self._tick_times[: keep_from - self._tick_base]
+            self._tick_base = keep_from
+        self._index = index
         self._pending = []
-        self._x_state = graph.estimate(index)
-        self._run_x, self._run_t = self._x_state.copy(), t
+        x = graph.estimate(index)
         self._states_since_cov += 1
         if self._states_since_cov >= self.covariance_every_n or index == 0:
             P = graph.marginal_covariance(index)
-            self._P_state = 0.5 * (P + P.T)
             self._states_since_cov = 0
         else:
-            self._P_state = 0.5 * (P_pred + P_pred.T)
-        self._run_P = self._P_state.copy()
-
-    def _graph_time(self, index: int) -> float:
-        return self._times[index]
+            P = self._run_covariance() if P_pred is None else P_pred
+        P = 0.5 * (P + P.T)
+        check_estimate(self.name, t, x, P)
+        self._x_state, self._P_state = x, P
+        self._run_x, self._run_t = x, t
+        self._run_P, self._run_from = P, None
 
     def _estimate(self, t: float) -> Estimate:
         x = self._x_state.copy()
-        x[S.PSI] = wrap_angle(x[S.PSI])
+        x[_PSI] = _wrap(x[_PSI])
         return Estimate(t, x, self._P_state.copy())
 
-    def _Q(self, dt: float) -> np.ndarray:
-        """The shared model's Q(dt), cached (the ticks are evenly spaced, so a handful of values)."""
-        Q = self._Q_cache.get(dt)
-        if Q is None:
-            if len(self._Q_cache) > 64:
-                self._Q_cache.clear()
-            Q = self._Q_cache[dt] = self.model.Q(dt)
-        return Q
-
     def _advance_prediction(self, t: float) -> None:
-        """The causal prediction to tick t: per tick from the last one, or in one step from the newest state."""
-        if self.integrate_per_tick:
-            x, P, dt = self._run_x, self._run_P, t - self._run_t
+        """The causal prediction to tick t from the last tick's: the mean now, its covariance when asked."""
+        dt = t - self._run_t
+        self._run_from = (self._run_x, self._run_covariance(), dt)
+        self._run_x = self.model.f(self._run_x, dt)
+        self._run_P = None
+        self._run_t = t
+
+    def _run_covariance(self) -> np.ndarray:
+        """The causal prediction's covariance at the current tick: F P F' + Q(dt) from the last tick's."""
+        if self._run_P is None:
+            x, P, dt = self._run_from
+            F = self.model.F(x, dt)
+            P = F @ P @ F.T
+            P[np.diag_indices_from(P)] += self._q * dt
+            self._run_P = 0.5 * (P + P.T)
+        return self._run_P
+
+
+class OfflineSmoother(FixedLagSmoother):
+    """The whole-log optimum (issue 12: the offline reference row), on the fixed-lag smoother's graph.
+
+    Online it is the fixed-lag smoother it is built as (same options, same
+    causal estimates per tick; ``batch`` chooses the window's solver), and it
+    also keeps every factor it creates. ``smoothed_trajectory()`` solves the
+    whole problem -- every state of the run, every factor, nothing
+    marginalized -- with Levenberg-Marquardt to convergence, started from the
+    fixed-lag smoothed states: the offline optimum (batch over the whole
+    log), ``lag_s`` = inf, no covariances (marginals over a whole log would
+    cost more than the solve). Measurements the online window dropped (too
+    old, gated) are not in it either.
+    """
+
+    _keep_all_factors = True
+
+    def __init__(self, config: RobotConfig, *, smoothed_covariance: bool = False, **options) -> None:
+        super().__init__(config, smoothed_covariance=smoothed_covariance, **options)
+
+    @staticmethod
+    def _name(batch: bool) -> str:
+        return "smoother-offline-batch" if batch else "smoother-offline"
+
+    def reset(self) -> None:
+        super().reset()
+        self._solved: tuple[int, SmoothedTrajectory] | None = None
+
+    def smoothed_trajectory(self) -> SmoothedTrajectory:
+        """The optimum of the whole problem over every state so far, in time order (solved once per run end)."""
+        if self._solved is not None and self._solved[0] == self._k:
+            return self._solved[1]
+        graph = self._graph
+        if graph is None:
+            out = SmoothedTrajectory(np.empty(0), np.empty((0, self.layout.dim)), None, math.inf)
         else:
-            x, P, dt = self._x_state, self._P_state, t - self._t_state
-        F = self.model.F(x, dt)
-        P = F @ P @ F.T + self._Q(dt)
-        self._run_x, self._run_P, self._run_t = self.model.f(x, dt), 0.5 * (P + P.T), t
+            # start from the fixed-lag smoothed states (as they left the window, or now), unwrapped as in the graph
+            estimates = self._smoothed_x + [graph.estimate(i) for i in self._live_index]
+            solution = graph.solve_all(dict(enumerate(estimates)))
+            x = np.array([solution[i] for i in range(len(estimates))], dtype=float)
+            x[:, _PSI] = (x[:, _PSI] + _PI) % _TWO_PI - _PI
+            out = SmoothedTrajectory(np.array(self._smoothed_t + self._live_t, dtype=float), x, None, math.inf)
+        self._solved = (self._k, out)
+        return out
