@@ -107,9 +107,11 @@ propagates the last one with F and Q (the prediction covariance,
 conservative). ``smoothed_trajectory()`` returns every state's estimate at the
 moment it left the window, i.e. with up to ``lag_s`` of later data
 (fixed-lag smoothed; states still in the window at the end get their final
-estimate), with its marginal covariance then (``smoothed_covariance``, one
-more Bayes-tree query per state), kept here because gtsam cannot read
-marginalized keys. ``OfflineSmoother`` adds the whole-log optimum.
+estimate), kept here because gtsam cannot read marginalized keys. Its
+marginal covariance then is optional (``smoothed_covariance``, off by
+default): it is not cheap, because the oldest state of the window sits
+deepest in iSAM2's Bayes tree (on the bench log it costs ~1 ms per state,
+about twice the rest of the smoother's work at a state every tick). ``OfflineSmoother`` adds the whole-log optimum.
 
 Input guards (``fusion.plausibility``): a sample with a non-finite value or
 covariance is dropped and counted (``dropped["non-finite"]``); an absurd
@@ -600,7 +602,7 @@ class FixedLagSmoother:
     relinearization every this many updates. pin_sigma: (3,) sigmas holding
     RR, RL, b at nominal when their group is not calibrated.
     smoothed_covariance: keep each state's marginal covariance when it leaves
-    the window (``SmoothedTrajectory.P``). record_innovations: record every
+    the window (``SmoothedTrajectory.P``; costly, see the module docstring). record_innovations: record every
     sample's innovation at insertion in ``last_innovations`` (gated sources
     always are). initializer: the initial-pose source, an object with
     ``offer(t, measurements) -> InitialPose | None`` and ``reset()``
@@ -626,7 +628,7 @@ class FixedLagSmoother:
         relinearize_threshold: Sequence[float] | None = None,
         relinearize_skip: int = 1,
         pin_sigma: Sequence[float] | None = None,
-        smoothed_covariance: bool = True,
+        smoothed_covariance: bool = False,
         record_innovations: bool = False,
         initializer=None,
         **unknown,
