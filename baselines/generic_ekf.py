@@ -27,8 +27,20 @@ Measurements, fused on the axes r_l would be configured to fuse:
   linearized, as in r_l);
 - map pose -> (x, y, yaw).
 
-Yaw residuals are wrapped; the covariance update is in Joseph form. A sample
-with a non-finite value or covariance is skipped and counted in ``dropped``. The pose
+Yaw residuals are wrapped; the covariance update is in Joseph form. A source
+with a gate (``robust: {kernel: gate}`` or ``gate_probability``) gets
+robot_localization's Mahalanobis test: a sample whose NIS on the fused axes,
+nu' (H P H' + R)^-1 nu, exceeds the chi-square quantile of that probability
+(degrees of freedom: the fused axes) is rejected and counted
+(``dropped["gated:SOURCE"]``); huber and cauchy losses are refused
+(``CAPABILITIES``). Input guards (``fusion.plausibility``, as every
+estimator here): a sample with a non-finite value or covariance is skipped
+and counted (``dropped["non-finite"]``), an absurd finite value is an
+``EstimatorError`` naming the source and the stamp, and so is a non-finite
+estimate, with the time. Late samples (stamp before the previous tick) are
+fused as they arrive (``estimator.late_measurements`` unset or ``apply``) or
+dropped and counted (``drop``, ``dropped["late:SOURCE"]``); ``replay`` is
+refused. The pose
 starts at the ``PoseInitializer``'s pose (as every estimator here does);
 until then the prior estimate is returned and only velocities are fused.
 
@@ -40,7 +52,9 @@ speeds' block propagated from the (vx, yaw_rate) block through that linear
 map, and the prior variances (``initial_sigma**2``) for the calibration
 entries it does not estimate; symmetric positive definite by construction.
 It estimates no calibration, whatever ``estimator.calibrate`` says, so it
-always returns the 8-state layout (a calibrated track is not a state here).
+always returns the 8-state layout (a calibrated track is not a state here):
+that is what this reference is for, so its capability check does not read
+``estimator.calibrate``.
 """
 
 from __future__ import annotations
@@ -49,11 +63,14 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.stats import chi2
 
 from fusion.angles import wrap_angle
+from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
-from fusion.errors import EstimatorError
+from fusion.errors import ConfigError
 from fusion.initialization import PoseInitializer, prior_state
+from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
 from fusion.types import Estimate, Measurement, tick_interval
 
@@ -61,6 +78,10 @@ GX, GY, GYAW, GVX, GVY, GR = range(6)
 GENERIC_DIM = 6
 # robot_localization's default process_noise_covariance for x, y, yaw, vx, vy, vyaw (per second)
 RL_PROCESS_NOISE = np.array([0.05, 0.05, 0.06, 0.025, 0.025, 0.02])
+# the axes each built-in source kind is fused on (the gate's degrees of freedom)
+FUSED_AXES = {"encoders": 2, "gyro": 1, "gnss": 2, "pose": 3}
+CAPABILITIES = Capabilities(robust_kernels={"gate"}, late_policies={"apply", "drop"},
+                            fused_kinds=set(FUSED_AXES), options={"process_noise"})
 
 
 def cv_transition(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -84,8 +105,12 @@ class GenericEkf:
     """Constant-velocity planar EKF without vehicle model; ``Estimator`` interface."""
 
     name = "generic-ekf"
+    capabilities = CAPABILITIES
 
-    def __init__(self, config: RobotConfig, process_noise: Sequence[float] | None = None) -> None:
+    def __init__(self, config: RobotConfig, process_noise: Sequence[float] | None = None, **options) -> None:
+        self.capabilities.check_options(self.name, options)
+        self.capabilities.check(self.name, config.with_calibration(False))  # never calibrates (see above)
+        self._drop_late = config.estimator.late_measurements == "drop"
         config = config.without_track_state()  # it has no calibration states: the paper's 8-state output
         self.config = config
         self.model = config.model
@@ -93,8 +118,11 @@ class GenericEkf:
         self._nominal = g.nominal_calibration()
         self._q = np.array(RL_PROCESS_NOISE if process_noise is None else process_noise, dtype=float)
         if self._q.shape != (GENERIC_DIM,) or np.any(self._q <= 0):
-            raise EstimatorError("generic-ekf: process_noise must give 6 positive densities")
+            raise ConfigError("generic-ekf: process_noise must give 6 positive densities")
         self._models = {name: src.model for name, src in config.sources.items()}
+        self._guard = InputGuard(self.name, self._models)
+        self._gate = {name: float(chi2.ppf(src.loss.probability, FUSED_AXES[src.kind]))
+                      for name, src in config.sources.items() if src.loss.kernel == "gate"}
         # d(vx, yaw_rate)/d(wR, wL) with nominal radii, and its inverse for the output mapping
         T = g.track_width_m
         self._B = np.array([[g.wheel_radius_right_m / 2, g.wheel_radius_left_m / 2],
@@ -118,19 +146,19 @@ class GenericEkf:
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         t = float(t)
-        dt = tick_interval("generic-ekf", self.t, t)
+        t_previous = self.t
+        dt = tick_interval(self.name, t_previous, t)
         if dt > 0:
             self._predict(dt)
         self.t = t
-        for m in measurements:
-            if m.source not in self._models:
-                raise EstimatorError(f"generic-ekf: measurement from unknown source {m.source!r}")
         usable = []
         for m in measurements:
-            if _finite(m):
+            if not self._guard.check(m):  # a non-finite value or covariance would poison s and P
+                self._drop("non-finite")
+            elif self._drop_late and t_previous is not None and m.t <= t_previous:
+                self._drop(f"late:{m.source}")
+            else:
                 usable.append(m)
-            else:  # a non-finite value or covariance would poison s and P
-                self.dropped["non-finite"] = self.dropped.get("non-finite", 0) + 1
         if not self.initialized:
             found = self._initializer.offer(t, usable)
             if found is not None:
@@ -143,6 +171,9 @@ class GenericEkf:
         for m in usable:
             self._fuse(m)
         return self._estimate(t)
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     # -- internals ---------------------------------------------------------------------------------
 
@@ -160,17 +191,22 @@ class GenericEkf:
             x8[[S.WR, S.WL]] = z
             x8[CALIBRATION] = self._nominal
             v, r = self.model.body_velocity(x8)  # nominal geometry
-            self._update(np.array([v, r]), [GVX, GR], self._B @ R_meas @ self._B.T, ())
+            update = (np.array([v, r]), [GVX, GR], self._B @ R_meas @ self._B.T, ())
         elif model.kind == "gyro":
-            self._update(z[:1], [GR], R_meas[:1, :1], ())
+            update = (z[:1], [GR], R_meas[:1, :1], ())
         elif model.kind == "gnss":
             p = z - model.antenna_offset(self.s[GYAW])  # navsat_transform's offset removal
-            self._update(p, [GX, GY], R_meas, ())
+            update = (p, [GX, GY], R_meas, ())
         elif model.kind == "pose":
-            self._update(z, [GX, GY, GYAW], R_meas, (2,))
-        # other kinds: not configured for this filter (r_l fuses only configured axes)
+            update = (z, [GX, GY, GYAW], R_meas, (2,))
+        else:  # other kinds: not configured for this filter (r_l fuses only configured axes)
+            return
+        if not self._update(*update, self._gate.get(m.source)):
+            self._drop(f"gated:{m.source}")
 
-    def _update(self, z: np.ndarray, axes: list[int], R: np.ndarray, angle_rows: tuple[int, ...]) -> None:
+    def _update(self, z: np.ndarray, axes: list[int], R: np.ndarray, angle_rows: tuple[int, ...],
+                gate: float | None = None) -> bool:
+        """Fuse z on ``axes``; False (nothing fused) when its NIS exceeds ``gate``."""
         H = np.zeros((len(axes), GENERIC_DIM))
         H[np.arange(len(axes)), axes] = 1.0
         nu = z - self.s[axes]
@@ -178,12 +214,15 @@ class GenericEkf:
             nu[i] = wrap_angle(nu[i])
         PHt = self.P @ H.T
         S_mat = H @ PHt + R
+        if gate is not None and float(nu @ np.linalg.solve(S_mat, nu)) > gate:
+            return False
         K = np.linalg.solve(S_mat, PHt.T).T
         self.s = self.s + K @ nu
         self.s[GYAW] = wrap_angle(self.s[GYAW])
         A = np.eye(GENERIC_DIM) - K @ H
         P = A @ self.P @ A.T + K @ R @ K.T
         self.P = 0.5 * (P + P.T)
+        return True
 
     def _estimate(self, t: float) -> Estimate:
         x = np.zeros(STATE_DIM)
@@ -200,11 +239,6 @@ class GenericEkf:
         idx = [GVX, GR]
         P[np.ix_([S.WR, S.WL], [S.WR, S.WL])] = self._B_inv @ self.P[np.ix_(idx, idx)] @ self._B_inv.T
         P[np.ix_(CALIBRATION, CALIBRATION)] = self._P_calibration
-        return Estimate(t, x, 0.5 * (P + P.T))
-
-
-def _finite(m: Measurement) -> bool:
-    """True when the measurement's value and covariance (if any) are finite."""
-    if not np.isfinite(np.asarray(m.value, dtype=float)).all():
-        return False
-    return m.covariance is None or bool(np.isfinite(np.asarray(m.covariance, dtype=float)).all())
+        P = 0.5 * (P + P.T)
+        check_estimate(self.name, t, x, P)
+        return Estimate(t, x, P)
