@@ -157,29 +157,3 @@ def stacked_error(x0, x1, want, ints, floats, e, J0, J1):
                     J0[row + c, idx] = 1.0
                 else:
                     J1[row + c, idx] = 1.0
-
-
-@njit(cache=True)
-def predict(x, P, dt, track, q, x_out, P_out):
-    """The causal prediction over dt [s]: x_out = f(x, dt), P_out = F P F' + diag(q) dt, symmetrized."""
-    n = x.shape[0]
-    F = np.empty((n, n))
-    mk.transition(x, dt, track, x_out)
-    mk.transition_jacobian(x, dt, track, F)
-    FP = np.empty((n, n))
-    for a in range(n):
-        for b in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc += F[a, k] * P[k, b]
-            FP[a, b] = acc
-    for a in range(n):
-        for b in range(a, n):
-            acc = 0.0
-            for k in range(n):
-                acc += FP[a, k] * F[b, k]
-            P_out[a, b] = acc
-    for a in range(n):
-        P_out[a, a] += q[a] * dt
-        for b in range(a + 1, n):
-            P_out[b, a] = P_out[a, b]

@@ -47,15 +47,21 @@ COPY_IGNORE = (".venv", ".git", "__pycache__", ".pytest_cache", "mutants", "*.eg
 
 EKF = ("tests/test_ekf_unit.py", "tests/test_fast_ekf.py")
 CONFORMANCE = ("tests/test_conformance.py",)
-SMOOTHER = ("tests/test_smoother.py",)
+SMOOTHER = ("tests/test_smoother.py", "tests/test_smoother_lagged.py")
+STACKED = ("tests/test_smoother_stacked.py",) + SMOOTHER
+LATE = ("tests/test_smoother_late.py",)
+ROBUST = ("tests/test_smoother_robust.py",)
+LAGGED = ("tests/test_smoother_lagged.py",)
+GUARDS = ("tests/test_estimator_guards.py",) + CONFORMANCE
 REFERENCES = ("tests/test_references.py",)
 MODEL = ("tests/test_model.py",)
 ALIGNMENT = ("tests/test_alignment.py",)
 
 # numba modules, and the numba modules that compile (inline) each one's functions into their own
 NUMBA_DEPENDENTS = {
-    "fusion/model_kernels.py": ("model_kernels", "_ekf_kernels"),
+    "fusion/model_kernels.py": ("model_kernels", "_ekf_kernels", "_smoother_kernels"),
     "fusion/_ekf_kernels.py": ("_ekf_kernels",),
+    "baselines/_smoother_kernels.py": ("_smoother_kernels",),
 }
 
 # a script that compiles every kernel the tests use (run once per worker, into its seed cache)
@@ -74,6 +80,10 @@ Ekf(config).run_ticks(ticks)
 for m in config.sources.values():
     m.model.h(np.ones(8)), m.model.H(np.ones(8))
 config.model.f(np.ones(8), 0.1), config.model.F(np.ones(8), 0.1)
+from baselines.smoother import FixedLagSmoother
+smoother = FixedLagSmoother(config)
+for t, ms in ticks + [(0.2, [Measurement(0.2, "encoders", np.ones(2))])]:
+    smoother.step(t, ms)
 """
 
 
@@ -94,6 +104,7 @@ def _m(name, path, old, new, tests, what):
 
 
 K, E, SM, G = "fusion/_ekf_kernels.py", "fusion/ekf.py", "baselines/smoother.py", "baselines/gtsam_graph.py"
+SK = "baselines/_smoother_kernels.py"
 MK = "fusion/model_kernels.py"
 
 MUTANTS: tuple[Mutant, ...] = (
@@ -174,7 +185,8 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("absolute-fused-before-initialization", E, "        return [m for m in usable if not self._models[m.source].absolute]",
        "        return usable", EKF, "the initializing fix is fused again"),
     # -- configuration and initialization shared by every estimator ---------------------------------------
-    _m("calibration-off-keeps-Q", "fusion/config.py", "noise = replace(noise, **{_STATE_NAME[i]: 0.0 for g in frozen for i in CALIBRATION_GROUPS[g]})", "noise = noise",
+    _m("calibration-off-keeps-Q", "fusion/config.py",
+       "noise = replace(noise, **{_STATE_NAME[i]: 0.0 for g in frozen for i in CALIBRATION_GROUPS[g]})", "noise = noise",
        EKF, "calibration off: radii and bias still random walks"),
     _m("calibration-off-prior-not-tiny", "fusion/initialization.py", "    sigma[config.frozen_states] = FROZEN_CALIBRATION_SIGMA\n",
        "    pass\n", EKF, "calibration off: the configured calibration prior"),
@@ -185,58 +197,90 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("initial-pose-keeps-cross-covariances", "fusion/initialization.py", "        P[POSE, :] = 0.0\n        P[:, POSE] = 0.0\n",
        "", EKF, "initial pose keeps the prior's cross-covariances"),
     # -- the fixed-lag smoother (baselines/smoother.py, baselines/gtsam_graph.py) ---------------------------
-    _m("smoother-keeps-no-marginalized-state", SM, "for old in graph.keys_leaving(t):", "for old in []:",
-       SMOOTHER, "states leaving the window are not kept"),
+    _m("smoother-keeps-no-marginalized-state", SM,
+       "            self._smoothed_t += self._live_t[: len(leaving)]\n"
+       "            self._smoothed_x += [graph.estimate(i) for i in leaving]\n",
+       "            pass\n", SMOOTHER, "states leaving the window are not kept"),
     _m("smoother-never-marginalizes", G, "self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)",
        "self._smoother = gtsam.IncrementalFixedLagSmoother(1e9, params)", SMOOTHER, "gtsam keeps every state"),
-    _m("graph-forgets-no-timestamp", G, "                del self._timestamps[index]\n", "                pass\n",
+    _m("graph-forgets-no-timestamp", G, "        while live and live[0][1] < horizon:\n            live.popleft()\n", "",
        SMOOTHER, "marginalized states still counted as live"),
-    _m("smoother-motion-psi-not-wrapped", SM, "        e = x_j - x_pred\n        e[S.PSI] = wrap_angle(e[S.PSI])\n",
-       "        e = x_j - x_pred\n", SMOOTHER, "motion residual's psi not wrapped"),
-    _m("smoother-motion-jacobian-sign", SM, "return e, [-F, eye]", "return e, [F, eye]", SMOOTHER, "motion Jacobian +F"),
-    _m("smoother-measurement-sign", SM, "e[idx] = -r.reshape(-1)", "e[idx] = r.reshape(-1)", SMOOTHER,
-       "measurement error z - h instead of h - z"),
-    _m("smoother-prior-psi-not-wrapped", SM, "        e = xs[0] - x0\n        e[S.PSI] = wrap_angle(e[S.PSI])\n",
+    _m("smoother-motion-psi-not-wrapped", SK, "        e[2] = _wrap(e[2])\n", "", STACKED,
+       "motion residual's psi not wrapped (compiled)"),
+    _m("numpy-motion-psi-not-wrapped", SM, "            d[_PSI] = _wrap(d[_PSI])\n", "", STACKED,
+       "motion residual's psi not wrapped (numpy reference)"),
+    _m("smoother-motion-jacobian-sign", SK, "J0[a, b] = -Jc[motion_steps, a, b]", "J0[a, b] = Jc[motion_steps, a, b]",
+       STACKED, "motion Jacobian +F (compiled)"),
+    _m("numpy-motion-jacobian-sign", SM, "np.negative(F, out=Js[0][:n])", "Js[0][:n] = F", STACKED,
+       "motion Jacobian +F (numpy reference)"),
+    _m("smoother-measurement-sign", SK, "            e[row + c] = -res\n", "            e[row + c] = res\n", STACKED,
+       "measurement error z - h instead of h - z (compiled)"),
+    _m("numpy-measurement-sign", SM, "e[base + a : base + b] = -r.reshape(-1)", "e[base + a : base + b] = r.reshape(-1)",
+       STACKED, "measurement error z - h instead of h - z (numpy reference)"),
+    _m("smoother-measurement-angle-not-wrapped", SK, "                res = _wrap(res)\n", "                pass\n",
+       STACKED, "map-pose yaw residual not wrapped (compiled)"),
+    _m("smoother-whitening-of-error-skipped", SK, "acc += floats[fb + ITEM_W + 3 * a + k] * e[row + k]",
+       "acc += (1.0 if a == k else 0.0) * e[row + k]", STACKED, "a full-covariance sample's error not whitened"),
+    _m("smoother-prior-psi-not-wrapped", SM, "        e = xs[0] - x0\n        e[_PSI] = _wrap(e[_PSI])\n",
        "        e = xs[0] - x0\n", SMOOTHER, "prior residual's psi not wrapped"),
-    _m("smoother-no-pin", SM, "        if self._frozen.size == 0:\n            return []", "        if True:\n            return []",
+    _m("smoother-no-pin", SM, "pin = (1, self._frozen, self._nominal) if self._frozen.size else None", "pin = None",
        SMOOTHER, "calibration off: radii and bias not pinned"),
     _m("propagator-chain-rule-order", SM, "F(xs[m], h) @ Js[m]", "Js[m] @ F(xs[m], h)", SMOOTHER,
-       "composed Jacobian multiplied in the wrong order"),
-    _m("skipped-tick-measurements-not-predicted", SM, "lambda dt: min(steps, max(1, int(round(dt / step_s))))",
-       "lambda dt: 0", SMOOTHER, "measurements at skipped ticks attached without the prediction"),
-    _m("skipped-tick-measurements-one-tick-late", SM, "lambda dt: min(steps, max(1, int(round(dt / step_s))))",
-       "lambda dt: min(steps, max(1, int(round(dt / step_s)) + 1))", SMOOTHER, "predicted one tick too far"),
-    _m("smoother-motion-noise-of-one-tick", SM,
-       "factors = [FactorSpec((i, j), motion, self._Q(Ts), \"motion\")]\n            factors += self._measurement_factors(\n",
-       "factors = [FactorSpec((i, j), motion, self._Q(Ts / steps), \"motion\")]\n"
-       "            factors += self._measurement_factors(\n",
+       "composed Jacobian multiplied in the wrong order (numpy reference)"),
+    _m("kernel-chain-rule-order", SK, "acc += F[a, k] * Jc[s - 1, k, b]", "acc += Jc[s - 1, a, k] * F[k, b]", STACKED,
+       "composed Jacobian multiplied in the wrong order (compiled)"),
+    _m("skipped-tick-measurements-not-predicted", SM, "[(p.m, min(steps, max(0, p.steps))) for p in self._pending]",
+       "[(p.m, 0) for p in self._pending]", SMOOTHER, "measurements at skipped ticks attached without the prediction"),
+    _m("skipped-tick-measurements-one-tick-late", SM, "[(p.m, min(steps, max(0, p.steps))) for p in self._pending]",
+       "[(p.m, min(steps, max(0, p.steps + 1))) for p in self._pending]", SMOOTHER, "predicted one tick too far"),
+    _m("smoother-motion-noise-of-one-tick", SM, "motion_covariance=self._q * Ts,", "motion_covariance=self._q * Ts / steps,",
        SMOOTHER, "motion factor noise Q(Ts / N)"),
     _m("smoother-prior-covariance-scaled", SM, "prior_error(x0), P0, \"prior\")", "prior_error(x0), 100.0 * P0, \"prior\")",
        SMOOTHER, "prior factor 100 times too weak"),
     _m("smoother-sample-covariance-ignored", SM,
-       "            R = self._R[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)",
-       "            R = self._R[m.source]", SMOOTHER, "a measurement's own covariance ignored"),
-    _m("smoother-causal-prediction-without-Q", SM, "        P = F @ P @ F.T + self._Q(dt)\n", "        P = F @ P @ F.T\n",
+       "        R = self._R_noise[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)",
+       "        R = self._R_noise[m.source]", SMOOTHER, "a measurement's own covariance ignored"),
+    _m("smoother-causal-prediction-without-Q", SM, "            P[np.diag_indices_from(P)] += self._q * dt\n", "",
        SMOOTHER, "between states the causal covariance is propagated without Q"),
     _m("smoother-no-marginal-covariance", SM, "if self._states_since_cov >= self.covariance_every_n or index == 0:",
        "if index == 0:", SMOOTHER, "the newest state's covariance is the prediction's, never the marginal"),
-    _m("smoother-accepts-nan-covariance", SM,
-       "            if not all(map(math.isfinite, value.tolist())) or (\n"
-       "                    m.covariance is not None and not np.isfinite(m.covariance).all()):",
-       "            if not all(map(math.isfinite, value.tolist())):", CONFORMANCE, "a NaN covariance reaches gtsam"),
-    _m("smoother-output-psi-not-wrapped", SM, "        x = self._x_state.copy()\n        x[S.PSI] = wrap_angle(x[S.PSI])\n",
+    _m("smoother-ignores-guard", SM, "            if check(m):\n                usable.append(m)", "            if True:\n"
+       "                usable.append(m)", CONFORMANCE, "a NaN covariance reaches gtsam"),
+    _m("smoother-output-psi-not-wrapped", SM, "        x = self._x_state.copy()\n        x[_PSI] = _wrap(x[_PSI])\n",
        "        x = self._x_state.copy()\n", CONFORMANCE, "causal estimate's psi not wrapped"),
-    _m("smoothed-psi-not-wrapped", SM, "            x[:, S.PSI] = wrap_angle(x[:, S.PSI])", "            pass",
+    _m("smoothed-psi-not-wrapped", SM, "            x_arr[:, _PSI] = (x_arr[:, _PSI] + _PI) % _TWO_PI - _PI", "            pass",
        SMOOTHER, "smoothed trajectory's psi not wrapped"),
+    # -- the smoother's late measurements, robust losses, gates, offline solve -----------------------------
+    _m("late-attached-at-arrival", SM, "        current = [m for m in usable if m.t > t_previous]\n",
+       "        current = list(usable)\n", LATE, "late samples fused at their arrival tick, not at their stamp"),
+    _m("late-stamp-tick-off-by-one", SM, "return self._tick_base + bisect.bisect_left(times, stamp)",
+       "return self._tick_base + bisect.bisect_left(times, stamp) + 1", LATE, "a late sample placed one tick late"),
+    _m("late-too-old-not-counted", SM, "                self._drop(f\"too-old:{m.source}\")\n",
+       "                pass\n", LATE, "too-old samples dropped silently"),
+    _m("late-drop-policy-applies", SM, "        if policy == \"drop\":", "        if policy == \"dropped\":", LATE,
+       "the drop policy fuses late samples"),
+    _m("robust-loss-ignored", G, "                model = gtsam.noiseModel.Robust.Create(_m_estimator(*robust), model)\n",
+       "                pass\n", ROBUST, "huber / cauchy silently least squares"),
+    _m("robust-huber-is-cauchy", G, "        return gtsam.noiseModel.mEstimator.Huber.Create(float(k))",
+       "        return gtsam.noiseModel.mEstimator.Cauchy.Create(float(k))", ROBUST, "huber builds a cauchy kernel"),
+    _m("gate-S-without-R", SM, "        S_m = H @ P_pred @ H.T + R\n", "        S_m = H @ P_pred @ H.T\n", ROBUST,
+       "smoother gate NIS from H P H' without R"),
+    _m("gate-never-rejects", SM, "        gated = gate is not None and nis > gate\n", "        gated = False\n", ROBUST,
+       "the smoother's gate rejects nothing"),
+    _m("gate-with-one-dof-smoother", SM, "float(chi2.ppf(loss.probability, src.model.dim))",
+       "float(chi2.ppf(loss.probability, 1))", ROBUST, "smoother gate quantile of 1 dof for every source"),
+    _m("offline-not-solved", G, "            result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()",
+       "            result = values", LAGGED, "the offline optimum is its starting point"),
     # -- the references ---------------------------------------------------------------------------------
     _m("dead-reckoning-heading-from-wheels", "baselines/dead_reckoning.py", "if self._has_gyro and self._gyro_rate is not None:",
        "if False:", REFERENCES, "dead reckoning ignores the gyro"),
     _m("dead-reckoning-without-Q", "baselines/dead_reckoning.py", "P = F @ self.P @ F.T + self.model.Q(Ts)",
        "P = F @ self.P @ F.T", REFERENCES, "dead reckoning covariance without Q"),
-    _m("dead-reckoning-accepts-nan-covariance", "baselines/dead_reckoning.py",
-       "            if not np.isfinite(value).all() or (\n"
-       "                    m.covariance is not None and not np.isfinite(np.asarray(m.covariance, dtype=float)).all()):",
-       "            if not np.isfinite(value).all():", CONFORMANCE, "dead reckoning uses samples with a NaN covariance"),
+    _m("dead-reckoning-ignores-guard", "baselines/dead_reckoning.py", "            if not self._guard.check(m):",
+       "            if not (self._guard.check(m) or True):", CONFORMANCE, "dead reckoning uses samples with a NaN covariance"),
+    _m("dead-reckoning-drop-policy-ignored", "baselines/dead_reckoning.py",
+       "self._drop_late = config.estimator.late_measurements == \"drop\"", "self._drop_late = False", GUARDS,
+       "dead reckoning ignores late_measurements: drop"),
     _m("generic-ekf-ignores-lever-arm", "baselines/generic_ekf.py", "p = z - model.antenna_offset(self.s[GYAW])", "p = z",
        REFERENCES, "generic EKF fuses the antenna position as the robot's"),
     _m("generic-ekf-yaw-residual-not-wrapped", "baselines/generic_ekf.py", "            nu[i] = wrap_angle(nu[i])",
@@ -245,9 +289,19 @@ MUTANTS: tuple[Mutant, ...] = (
        REFERENCES, "generic EKF Q without dt"),
     _m("generic-ekf-yaw-rate-sign", "baselines/generic_ekf.py", "s_next[GYAW] += s[GR] * dt", "s_next[GYAW] -= s[GR] * dt",
        REFERENCES, "generic EKF turns the wrong way"),
-    _m("generic-ekf-accepts-nan-covariance", "baselines/generic_ekf.py",
-       "    return m.covariance is None or bool(np.isfinite(np.asarray(m.covariance, dtype=float)).all())",
-       "    return True", CONFORMANCE, "generic EKF fuses a NaN covariance"),
+    _m("generic-ekf-ignores-guard", "baselines/generic_ekf.py", "            if not self._guard.check(m):",
+       "            if not (self._guard.check(m) or True):", CONFORMANCE, "generic EKF fuses a NaN covariance"),
+    _m("generic-ekf-gate-never-rejects", "baselines/generic_ekf.py",
+       "if gate is not None and float(nu @ np.linalg.solve(S_mat, nu)) > gate:", "if False:", GUARDS,
+       "generic EKF's gate rejects nothing"),
+    # -- the shared input guards (fusion/plausibility.py) -------------------------------------------------
+    _m("guard-accepts-absurd-values", "fusion/plausibility.py", "            if abs(v) > bound:", "            if False:",
+       GUARDS, "absurd finite values reach the estimators"),
+    _m("guard-accepts-nan-covariance", "fusion/plausibility.py",
+       "            if not np.isfinite(cov).all():\n                return False\n", "", GUARDS,
+       "a NaN covariance passes the guard"),
+    _m("guard-accepts-indefinite-covariance", "fusion/plausibility.py", "            np.linalg.cholesky(cov)\n",
+       "            pass\n", GUARDS, "a covariance that is not positive definite passes the guard"),
     # -- frame alignment (Horn) --------------------------------------------------------------------------
     _m("horn-2d-rotation-sign", "fusion/alignment.py", "s_sin = float(w @ (pc[:, 0] * qc[:, 1] - pc[:, 1] * qc[:, 0]))",
        "s_sin = float(w @ (pc[:, 1] * qc[:, 0] - pc[:, 0] * qc[:, 1]))", ALIGNMENT, "Horn 2-D rotates the wrong way"),
