@@ -125,6 +125,7 @@ from __future__ import annotations
 import bisect
 import logging
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -786,6 +787,17 @@ class FixedLagSmoother:
     def window_states(self) -> int:
         """Number of states in the fixed-lag window (as gtsam holds them; 0 before the first state)."""
         return 0 if self._graph is None else self._graph.window_size
+
+    @property
+    def retained_output_bytes(self) -> int:
+        """Bytes kept on purpose for past states (the smoothed trajectory: times, states, covariances), estimated
+        from the first one's Python objects (for a soak test to tell them from a leak)."""
+        if not self._smoothed_t:
+            return 0
+        per_state = sys.getsizeof(self._smoothed_t[0]) + sys.getsizeof(self._smoothed_x[0]) + 16
+        if self._smoothed_P:
+            per_state += sys.getsizeof(self._smoothed_P[0]) + 8
+        return len(self._smoothed_t) * per_state
 
     def smoothed_trajectory(self) -> SmoothedTrajectory:
         """Every state's fixed-lag smoothed estimate, in time order: as it left the window (with ``lag_s`` of

@@ -97,6 +97,9 @@ def test_states_leaving_the_window_keep_their_estimate_then():
     want[:, S.PSI] = wrap_angle(want[:, S.PSI])
     np.testing.assert_allclose(first, want, atol=1e-12)
     assert np.all(np.linalg.eigvalsh(smoothed.P) > 0)
+    # what it keeps on purpose: at least the arrays' bytes of every state that left
+    assert est.retained_output_bytes >= len(first) * 8 * (1 + 8 + 64)
+    assert FixedLagSmoother(CONFIG).retained_output_bytes == 0
 
 
 def test_a_window_must_be_finite():
