@@ -162,6 +162,11 @@ _PI, _TWO_PI = math.pi, 2.0 * math.pi
 _PSI = int(S.PSI)
 
 
+def _array_bytes(a: np.ndarray) -> int:
+    """An array's size in memory with its data (a view's data lives in the base it keeps alive)."""
+    return sys.getsizeof(a) + (0 if a.flags.owndata else a.nbytes)
+
+
 def _wrap(a: float) -> float:
     """A scalar angle to [-pi, pi), bit for bit as fusion.angles.wrap_angle."""
     return (a + _PI) % _TWO_PI - _PI
@@ -794,9 +799,9 @@ class FixedLagSmoother:
         from the first one's Python objects (for a soak test to tell them from a leak)."""
         if not self._smoothed_t:
             return 0
-        per_state = sys.getsizeof(self._smoothed_t[0]) + sys.getsizeof(self._smoothed_x[0]) + 16
+        per_state = sys.getsizeof(self._smoothed_t[0]) + _array_bytes(self._smoothed_x[0]) + 16
         if self._smoothed_P:
-            per_state += sys.getsizeof(self._smoothed_P[0]) + 8
+            per_state += _array_bytes(self._smoothed_P[0]) + 8
         return len(self._smoothed_t) * per_state
 
     def smoothed_trajectory(self) -> SmoothedTrajectory:
