@@ -20,11 +20,10 @@ from pathlib import Path
 
 import yaml
 
+from compare.config import load_yaml
+from compare.files import write_text
 from fusion.config import Transform2D, build_flat_dataclass
 from fusion.errors import ConfigError
-
-from .config import load_yaml
-from .files import write_text
 
 
 def alignment_mapping(T_work_enu: Transform2D) -> dict:

@@ -24,12 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from fusion.config import RobotConfig
-from fusion.errors import LogError
-
-from .files import make_dir
-from .log import Log
-from .topicmap import (
+from compare.files import make_dir
+from compare.log import Log
+from compare.topicmap import (
     TopicMap,
     TopicRows,
     check_topic_map,
@@ -38,7 +35,9 @@ from .topicmap import (
     resolve_topic_map,
     rows_from_messages,
 )
-from .tum import read_calibration_csv, read_tum, write_calibration_csv, write_tum
+from compare.tum import read_calibration_csv, read_tum, write_calibration_csv, write_tum
+from fusion.config import RobotConfig
+from fusion.errors import LogError
 
 logger = logging.getLogger(__name__)
 
@@ -252,7 +251,7 @@ def write_simulated_bags(
     Layout: out_dir/yape_<run>_seed<seed> (ROS 2 folder) or ...seed<seed>.bag (ROS 1).
     overwrite: replace existing outputs of the same names (otherwise LogError).
     """
-    from .sim import simulate
+    from compare.sim import simulate
 
     _check_format(fmt)
     out_dir = Path(out_dir)
@@ -323,7 +322,7 @@ def read_topic_rows(path: str | Path, wanted: Mapping[str, str] | None = None,
         with reader:
             available = {topic: info.msgtype for topic, info in reader.topics.items()}
             if wanted is None:
-                from .topicmap import CONVERTERS
+                from compare.topicmap import CONVERTERS
 
                 wanted = {t: m for t, m in available.items() if m in CONVERTERS}
             for topic, expected in wanted.items():
@@ -359,7 +358,7 @@ def read_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
     built-in yape robot config. The reference (<bag>.tum) and calibration
     truth (<bag>.calibration.csv) beside the bag are read when present.
     """
-    from .config import load_robot_config
+    from compare.config import load_robot_config
 
     root = bag_root(path)
     tmap = resolve_topic_map(topic_map)

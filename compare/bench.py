@@ -49,15 +49,14 @@ from typing import Any
 import numpy as np
 from scipy.linalg import block_diag
 
+from compare.log import Log
+from compare.metrics import ape, runtime_stats
+from compare.runner import RunResult, Tick, run_estimator, tick_schedule
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.state import STATE_DIM, S
 from fusion.types import Estimate, Measurement
-
-from .log import Log
-from .metrics import ape, runtime_stats
-from .runner import RunResult, Tick, run_estimator, tick_schedule
 
 logger = logging.getLogger(__name__)
 
@@ -220,9 +219,8 @@ class BenchResult:
 def _rmse(run_t, run_x, log: Log) -> float | None:
     if log.reference is None or run_t.size == 0:
         return None
+    from compare.log import Trajectory
     from fusion.state import S as _S
-
-    from .log import Trajectory
 
     traj = Trajectory(run_t, run_x[:, [_S.X, _S.Y]], run_x[:, _S.PSI])
     try:
@@ -328,7 +326,7 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
                 extra["callbacks"] = d
             entries[name] = _entry(name, what, run, log, _duration(use, log), **extra)
         else:  # dead-reckoning, generic-ekf
-            from .estimators import make_estimator
+            from compare.estimators import make_estimator
 
             run = run_estimator(make_estimator(name, config), log, ticks)
             entries[name] = _entry(name, "reference estimator, per tick via the runner", run, log, duration)
@@ -363,13 +361,13 @@ def bench(log_spec: str = "sim", output_dir: str | Path | None = None, duration_
 
     With output_dir, writes output_dir/bench.json and output_dir/bench.txt (the table).
     """
-    from .config import load_robot_config
-    from .logio import open_log
+    from compare.config import load_robot_config
+    from compare.logio import open_log
 
     config = robot_config if robot_config is not None else load_robot_config()
     log = open_log(log_spec, robot_config=config)
     if duration_s is not None:
-        from .pipeline import crop_log
+        from compare.pipeline import crop_log
 
         if not duration_s > 0:
             raise ConfigError(f"bench: duration must be positive, got {duration_s!r}")

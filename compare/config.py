@@ -12,10 +12,9 @@ from typing import Any
 
 import yaml
 
+from compare.files import read_text
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
-
-from .files import read_text
 
 _REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 

@@ -15,9 +15,8 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from compare.bags import FORMATS, _typestore, bag_format, bag_root
 from fusion.errors import LogError
-
-from .bags import FORMATS, _typestore, bag_format, bag_root
 
 logger = logging.getLogger(__name__)
 

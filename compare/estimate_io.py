@@ -7,12 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from compare.files import make_dir, write_text
+from compare.log import Trajectory
+from compare.runner import RunResult
+from compare.tum import write_tum
 from fusion.state import STATE_NAMES
-
-from .files import make_dir, write_text
-from .log import Trajectory
-from .runner import RunResult
-from .tum import write_tum
 
 
 def estimate_trajectory(run: RunResult) -> Trajectory:

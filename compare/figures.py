@@ -18,9 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from compare.pipeline import CaseResult, GroupResult  # noqa: E402
 from fusion.state import S  # noqa: E402
-
-from .pipeline import CaseResult, GroupResult  # noqa: E402
 
 logger = logging.getLogger(__name__)
 

@@ -12,18 +12,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from compare.log import Log
+from compare.topicmap import TopicMap
 from fusion.config import RobotConfig
 from fusion.errors import LogError
-
-from .log import Log
-from .topicmap import TopicMap
 
 SIM_PREFIX = "sim"
 
 
 def parse_sim_spec(spec: str) -> tuple[int, str] | None:
     """(seed, run) for "sim", "sim:SEED", "sim:SEED:RUN"; None if spec is not a sim spec."""
-    from .sim import RUNS
+    from compare.sim import RUNS
 
     parts = spec.split(":")
     if parts[0] != SIM_PREFIX:
@@ -54,12 +53,12 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
     if isinstance(spec, str):
         parsed = parse_sim_spec(spec)
         if parsed is not None and not Path(spec).exists():
-            from .sim import simulated_log
+            from compare.sim import simulated_log
 
             seed, run = parsed
             return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)
-    from .bags import read_log
-    from .textlog import is_mrclam, read_mrclam
+    from compare.bags import read_log
+    from compare.textlog import is_mrclam, read_mrclam
 
     path = Path(spec)
     if is_mrclam(path):

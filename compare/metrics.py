@@ -41,6 +41,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
+from compare.runner import RunResult
 from fusion.alignment import apply_lever_arm, horn_align_2d
 from fusion.angles import unwrap_angle, wrap_angle
 from fusion.config import RobotConfig, Transform2D
@@ -49,9 +51,6 @@ from fusion.measurements import GnssModel
 from fusion.model import DiffDriveModel, RobotGeometry
 from fusion.state import S
 from fusion.types import Innovation
-
-from .log import CalibrationTruth, Log, SourceSeries, Trajectory
-from .runner import RunResult
 
 #: Seconds from the log start excluded from accuracy statistics by default.
 DEFAULT_WARMUP_S = 5.0

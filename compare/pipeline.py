@@ -43,11 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from fusion.config import RobotConfig
-from fusion.errors import ConfigError, LocbenchError, LogError
-
-from .log import CalibrationTruth, Log, SourceSeries, Trajectory, crop_log  # noqa: F401 (re-exported)
-from .metrics import (
+from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory, crop_log  # noqa: F401 (re-exported)
+from compare.metrics import (
     DEFAULT_WARMUP_S,
     _gnss_lever_arm,
     _num,
@@ -56,9 +53,11 @@ from .metrics import (
     pose_errors,
     score_run,
 )
-from .runner import Tick, run_estimator, tick_schedule
-from .scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
-from .topicmap import TopicMap
+from compare.runner import Tick, run_estimator, tick_schedule
+from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
+from compare.topicmap import TopicMap
+from fusion.config import RobotConfig
+from fusion.errors import ConfigError, LocbenchError, LogError
 
 logger = logging.getLogger(__name__)
 
@@ -197,7 +196,7 @@ def tick_fingerprint(ticks: Sequence[Tick]) -> str:
 def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: TopicMap | str | Path | None) -> Log:
     if isinstance(log, Log):
         return log
-    from .logio import open_log
+    from compare.logio import open_log
 
     return open_log(log, robot_config=robot_config, topic_map=topic_map)
 
@@ -239,7 +238,7 @@ def source_scores(run, reference: SourceSeries, robot_config: RobotConfig, t_min
 
 
 def _empty_metrics(run, log: Log) -> dict[str, Any]:
-    from .metrics import runtime_stats
+    from compare.metrics import runtime_stats
 
     rt = runtime_stats(run.step_ns, log.duration_s, run.cpu_s)
     return {"estimator": run.estimator, "log": run.log, "reference": None, "position_rmse_m": None,
@@ -289,7 +288,7 @@ class _Job:
 
 def _run_one(name: str, calibration: bool, robot: RobotConfig, options: dict[str, Any], inputs: Log, ticks,
              rate_hz: float):
-    from .estimators import make_estimator
+    from compare.estimators import make_estimator
 
     config = robot.with_calibration(calibration)
     # the estimator is configured with the sources it is actually given: a withheld source must not be
@@ -355,7 +354,7 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
                progress: Progress | None = None) -> list[GroupResult]:
     """Run every group (in the given order in the output, whatever the worker count)."""
     if robot_config is None:
-        from .config import load_robot_config
+        from compare.config import load_robot_config
 
         robot_config = load_robot_config()
     jobs = [_Job(i, g, robot_config, topic_map, rate_hz, warmup_s, dict(estimator_options or {}))
@@ -428,9 +427,9 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                    warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
                    progress: Progress | None = None) -> Comparison:
     """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``."""
-    from .config import load_robot_config
-    from .estimators import ESTIMATOR_NAMES
-    from .topicmap import resolve_topic_map
+    from compare.config import load_robot_config
+    from compare.estimators import ESTIMATOR_NAMES
+    from compare.topicmap import resolve_topic_map
 
     if not logs:
         raise ConfigError("give at least one log")
@@ -519,7 +518,7 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
 
 def topic_map_mapping(topic_map: TopicMap) -> dict[str, Any]:
     """The resolved topic map in the configs/sources/*.yaml layout."""
-    from .topicmap import ImuOptions, NavSatFixOptions
+    from compare.topicmap import ImuOptions, NavSatFixOptions
 
     sources = {}
     for name, spec in topic_map.sources.items():

@@ -19,10 +19,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from compare.files import make_dir
+from compare.pipeline import CaseResult, Comparison, results_document, write_resolved_config
 from fusion.errors import LogError
-
-from .files import make_dir
-from .pipeline import CaseResult, Comparison, results_document, write_resolved_config
 
 logger = logging.getLogger(__name__)
 
@@ -200,7 +199,7 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
                                     ("logs", "scenarios", "estimators", "calibration", "rate_hz", "warmup_s")})
     figs: list[Path] = []
     if figures:
-        from .figures import comparison_figures
+        from compare.figures import comparison_figures
 
         figs = comparison_figures(comparison.groups, out / "figures")
     results = write_json(out / "results.json", results_document(comparison.groups, comparison.metadata))

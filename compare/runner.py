@@ -15,10 +15,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from compare.log import Log
 from fusion.errors import LogError
 from fusion.types import Estimate, Estimator, Measurement
-
-from .log import Log
 
 logger = logging.getLogger(__name__)
 

@@ -62,10 +62,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from compare.config import builtin_config, configs_dir, load_yaml
+from compare.log import Log, SourceSeries
 from fusion.errors import ConfigError, LogError
-
-from .config import builtin_config, configs_dir, load_yaml
-from .log import Log, SourceSeries
 
 #: Source kinds that observe the absolute position (their loss is an outage).
 ABSOLUTE_KINDS: tuple[str, ...] = ("gnss", "pose")

@@ -41,14 +41,8 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from fusion.angles import wrap_angle
-from fusion.config import RobotConfig, Transform2D, as_mapping, build_flat_dataclass, check_keys
-from fusion.errors import ConfigError, LogError
-from fusion.measurements import GnssModel
-from fusion.state import STATE_DIM, S
-
-from .log import CalibrationTruth, Log, Trajectory
-from .topicmap import (
+from compare.log import CalibrationTruth, Log, Trajectory
+from compare.topicmap import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
     STATUS_FIX,
@@ -63,6 +57,11 @@ from .topicmap import (
     quaternion_from_yaw,
     resolve_topic_map,
 )
+from fusion.angles import wrap_angle
+from fusion.config import RobotConfig, Transform2D, as_mapping, build_flat_dataclass, check_keys
+from fusion.errors import ConfigError, LogError
+from fusion.measurements import GnssModel
+from fusion.state import STATE_DIM, S
 
 logger = logging.getLogger(__name__)
 
@@ -213,7 +212,7 @@ def _check_ranges(obj: Any, where: str) -> None:
 
 def load_sim_config(path: str | Path | None = None) -> SimConfig:
     """Load the simulator config (default: the built-in configs/sim/yape.yaml)."""
-    from .config import builtin_config, load_yaml
+    from compare.config import builtin_config, load_yaml
 
     path = Path(path) if path is not None else builtin_config("sim", "yape.yaml")
     return SimConfig.from_mapping(load_yaml(path), where=str(path))
@@ -445,7 +444,7 @@ def simulate(seed: int = 0, run: str = "main", sim_config: SimConfig | None = No
 
 
 def _default_robot() -> RobotConfig:
-    from .config import load_robot_config
+    from compare.config import load_robot_config
 
     return load_robot_config()
 

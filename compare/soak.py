@@ -160,7 +160,7 @@ def _window_stats(step_ns: np.ndarray) -> dict[str, float]:
 
 def soak_log(seed: int = 0, duration_s: float = 3600.0, lap_s: float = 600.0, robot_config=None):
     """The simulated "long" run of a seed: duration_s long, in laps of lap_s (the main route, then standing)."""
-    from .sim import simulated_log
+    from compare.sim import simulated_log
 
     return simulated_log(seed, "long", robot_config=robot_config, duration_s=duration_s, lap_s=lap_s)
 
@@ -175,10 +175,10 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     duration_s: log length [s] (the log is cropped to it when given); window_s:
     length of the first and last windows compared [s] (at most half the log).
     """
-    from .config import load_robot_config
-    from .estimators import make_estimator
-    from .pipeline import crop_log
-    from .runner import tick_schedule
+    from compare.config import load_robot_config
+    from compare.estimators import make_estimator
+    from compare.pipeline import crop_log
+    from compare.runner import tick_schedule
 
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"soak: duration must be a positive number of seconds, got {duration_s!r}")
@@ -299,7 +299,7 @@ def soak(estimators: Sequence[str] = SOAK_ESTIMATORS, duration_s: float = 3600.0
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from .sweep import WORKER_ENV, _environment
+    from compare.sweep import WORKER_ENV, _environment
 
     ctx = multiprocessing.get_context("spawn")
     # one process per estimator (max_tasks_per_child=1): a fresh peak RSS for each
@@ -315,7 +315,7 @@ def soak(estimators: Sequence[str] = SOAK_ESTIMATORS, duration_s: float = 3600.0
 
 def soak_table(results: Sequence[Mapping[str, Any]]) -> str:
     """A markdown table of soak results."""
-    from .report import markdown_table
+    from compare.report import markdown_table
 
     mib = 2.0**20
     rows = []

@@ -132,7 +132,7 @@ class SweepSpec:
 
     @classmethod
     def from_mapping(cls, data: Any, where: str = "sweep", base_dir: str | Path = ".") -> SweepSpec:
-        from .estimators import ESTIMATOR_NAMES
+        from compare.estimators import ESTIMATOR_NAMES
 
         if not isinstance(data, Mapping):
             raise ConfigError(f"{where}: a sweep must be a mapping, got {type(data).__name__}")
@@ -171,7 +171,7 @@ class SweepSpec:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Load and validate a sweep YAML file (relative paths inside are relative to the file)."""
-    from .config import load_yaml
+    from compare.config import load_yaml
 
     path = Path(path)
     if not path.is_file():
@@ -331,7 +331,7 @@ def expand_logs(spec: SweepSpec) -> list[tuple[str, str, int | None]]:
 
 
 def _resolve_path(log: str, base_dir: str) -> str:
-    from .logio import parse_sim_spec
+    from compare.logio import parse_sim_spec
 
     try:
         if parse_sim_spec(log) is not None:
@@ -376,11 +376,10 @@ def expand(spec: SweepSpec) -> list[Cell]:
     Raises ConfigError (naming the sweep file and key) when a scenario, the
     robot config or a parameter cannot be resolved.
     """
+    from compare.config import load_robot_config
+    from compare.pipeline import resolve_scenario, robot_config_mapping, scenario_mapping, topic_map_mapping
+    from compare.topicmap import resolve_topic_map
     from fusion.config import RobotConfig
-
-    from .config import load_robot_config
-    from .pipeline import resolve_scenario, robot_config_mapping, scenario_mapping, topic_map_mapping
-    from .topicmap import resolve_topic_map
 
     where = spec.source
     base = Path(spec.base_dir)
@@ -409,7 +408,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
             scenarios.append(scenario_mapping(resolve_scenario(target)))
         except LocbenchError as exc:
             raise ConfigError(f"{where}: scenarios[{i}]: {exc}") from None
-    from .metrics import DEFAULT_WARMUP_S
+    from compare.metrics import DEFAULT_WARMUP_S
 
     global_axes = [k for k in spec.parameters if "." not in k or k.startswith("robot.")]
     robot_cache: dict[str, dict] = {}
@@ -494,14 +493,13 @@ def run_cell(description: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
+    from compare.estimators import make_estimator
+    from compare.logio import open_log
+    from compare.pipeline import crop_log, score_case, tick_fingerprint
+    from compare.runner import run_estimator, tick_schedule
+    from compare.scenarios import Scenario
+    from compare.topicmap import TopicMap
     from fusion.config import RobotConfig
-
-    from .estimators import make_estimator
-    from .logio import open_log
-    from .pipeline import crop_log, score_case, tick_fingerprint
-    from .runner import run_estimator, tick_schedule
-    from .scenarios import Scenario
-    from .topicmap import TopicMap
 
     robot = RobotConfig.from_mapping(copy.deepcopy(d["robot"]), where=f"cell {d['log']} robot")
     scenario = Scenario.from_mapping(copy.deepcopy(d["scenario"]), where=f"cell scenario {d['scenario']['name']}")
@@ -757,7 +755,7 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
         done += 1
         if progress is not None:
             progress(done, len(cells), cell.label)
-    from .pipeline import run_metadata
+    from compare.pipeline import run_metadata
 
     meta = run_metadata()
     meta.update(sweep=spec.name, source=spec.source, cells=len(cells), computed=len(computed),
@@ -830,7 +828,7 @@ def summary_groups(records: Sequence[Mapping[str, Any]]) -> dict[tuple, list[Map
 
 
 def summary_markdown(result: SweepResult, figure_paths: Sequence[Path] = ()) -> str:
-    from .report import fmt, markdown_table
+    from compare.report import fmt, markdown_table
 
     lines = [f"# Sweep {result.spec.name}", ""]
     if result.spec.description:

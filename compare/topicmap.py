@@ -34,10 +34,9 @@ from typing import Any
 import numpy as np
 import pymap3d
 
+from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
-
-from .log import CalibrationTruth, Log, SourceSeries, Trajectory
 
 logger = logging.getLogger(__name__)
 
@@ -650,7 +649,7 @@ class TopicMap:
 
 def load_topic_map(path: str | Path | None = None) -> TopicMap:
     """Load a topic map (default: the built-in configs/sources/yape.yaml)."""
-    from .config import builtin_config, load_yaml
+    from compare.config import builtin_config, load_yaml
 
     path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
     return TopicMap.from_mapping(load_yaml(path), where=str(path))

@@ -15,11 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from compare.files import read_text, write_text
+from compare.log import CalibrationTruth, Trajectory
+from compare.topicmap import quaternion_from_yaw, yaw_from_quaternion
 from fusion.errors import LogError
-
-from .files import read_text, write_text
-from .log import CalibrationTruth, Trajectory
-from .topicmap import quaternion_from_yaw, yaw_from_quaternion
 
 CALIBRATION_COLUMNS = ("t", "RR", "RL", "b")
 

@@ -6,18 +6,17 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
+from compare.commands._progress import progress_bar
+from compare.config import load_robot_config
+from compare.estimate_io import write_run_outputs
+from compare.estimators import ESTIMATOR_NAMES, make_estimator
+from compare.log import Log
+from compare.logio import open_log
+from compare.metrics import score_run
+from compare.runner import RunResult, run_estimator, tick_schedule
+from compare.scenarios import Outage, Scenario, builtin_scenario, load_scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
-
-from ..config import load_robot_config
-from ..estimate_io import write_run_outputs
-from ..estimators import ESTIMATOR_NAMES, make_estimator
-from ..log import Log
-from ..logio import open_log
-from ..metrics import score_run
-from ..runner import RunResult, run_estimator, tick_schedule
-from ..scenarios import Outage, Scenario, builtin_scenario, load_scenario
-from ._progress import progress_bar
 
 
 @dataclass(frozen=True)

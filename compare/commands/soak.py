@@ -14,7 +14,7 @@ from pathlib import Path
 
 
 def add_parser(subparsers) -> None:
-    from ..soak import BATCH_DURATION_S, SOAK_ESTIMATORS
+    from compare.soak import BATCH_DURATION_S, SOAK_ESTIMATORS
 
     p = subparsers.add_parser("soak", help="soak every estimator on a long simulated log",
                               description=__doc__.splitlines()[0])
@@ -31,7 +31,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..soak import SOAK_ESTIMATORS, soak, soak_table
+    from compare.soak import SOAK_ESTIMATORS, soak, soak_table
 
     def report(r) -> None:
         status = "ok" if r["ok"] else "FAIL " + ",".join(k for k, v in r["checks"].items() if not v)

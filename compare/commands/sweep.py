@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ._progress import progress_bar
+from compare.commands._progress import progress_bar
 
 
 def add_parser(subparsers) -> None:
@@ -29,7 +29,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..sweep import expand, load_sweep, make_executor, run_sweep
+    from compare.sweep import expand, load_sweep, make_executor, run_sweep
 
     spec = load_sweep(args.file)
     if args.list:
