@@ -361,8 +361,8 @@ def bench(log_spec: str = "sim", output_dir: str | Path | None = None, duration_
 
     With output_dir, writes output_dir/bench.json and output_dir/bench.txt (the table).
     """
-    from compare.config import load_robot_config
-    from compare.logio import open_log
+    from compare.io.config import load_robot_config
+    from compare.io.open_log import open_log
 
     config = robot_config if robot_config is not None else load_robot_config()
     log = open_log(log_spec, robot_config=config)

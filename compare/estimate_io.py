@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from compare.files import make_dir, write_text
+from compare.io.files import make_dir, write_text
+from compare.io.tum import write_tum
 from compare.log import Trajectory
 from compare.runner import RunResult
-from compare.tum import write_tum
 from fusion.state import STATE_NAMES
 
 

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from compare.files import make_dir
+from compare.io.files import make_dir
 from compare.log import Log
 from compare.metrics import coherency_check
 from compare.pipeline import (
@@ -203,7 +203,7 @@ def paper_groups(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf"
         spec = f"sim:{seed}"
         short: str | Log = spec
         if quick:
-            from compare.logio import open_log
+            from compare.io.open_log import open_log
 
             short = crop_log(open_log(spec, robot_config=robot_config), QUICK_CROP_S)
         # E3 first (the longest), then E1 and E2
@@ -276,9 +276,9 @@ def run_paper(out_dir: str | Path, seeds: Sequence[int] = (0,), estimators: Sequ
               progress: Progress | None = None, *, quick: bool = False, workers: int | None = None,
               figures: bool = True, robot_config: RobotConfig | None = None) -> PaperResult:
     """Reproduce E1-E4 on the simulated robot and write results.json, report.md, figures/, config/."""
-    from compare.config import load_robot_config
     from compare.estimators import ESTIMATOR_NAMES
-    from compare.topicmap import load_topic_map
+    from compare.io.config import load_robot_config
+    from compare.io.topicmap import load_topic_map
 
     if not seeds:
         raise ConfigError("give at least one seed")
@@ -293,7 +293,7 @@ def run_paper(out_dir: str | Path, seeds: Sequence[int] = (0,), estimators: Sequ
     workers = default_workers() if workers is None else workers
     groups = run_groups(specs, robot, None, workers=workers, progress=progress)
 
-    from compare.logio import open_log
+    from compare.io.open_log import open_log
 
     sensitivity: list[OdometryRun] = []
     for seed in seeds:
@@ -366,7 +366,7 @@ def paper_figures(result: PaperResult, robot: RobotConfig, out: Path) -> list[Pa
             written.append(F.plot_drift_bars(rows, out / "e3_drift.png"))
     sens = [r for r in result.sensitivity]
     if sens:
-        from compare.logio import open_log
+        from compare.io.open_log import open_log
 
         log0 = open_log(f"sim:{0 if not groups else _first_seed(groups)}", robot_config=robot)
         rad = [(r.label, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]

@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from compare.io.config import plain, robot_config_mapping
+from compare.io.topicmap import TopicMap
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory, crop_log  # noqa: F401 (re-exported)
 from compare.metrics import (
     DEFAULT_WARMUP_S,
@@ -55,7 +57,6 @@ from compare.metrics import (
 )
 from compare.runner import Tick, run_estimator, tick_schedule
 from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
-from compare.topicmap import TopicMap
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError, LogError
 
@@ -93,7 +94,7 @@ class RunSpec:
 class GroupSpec:
     """One (log, scenario) and the runs to do on it.
 
-    log: a log spec for ``compare.logio.open_log`` ("sim", "sim:3", a bag path)
+    log: a log spec for ``compare.io.open_log.open_log`` ("sim", "sim:3", a bag path)
     or an in-memory Log; experiment: the paper's experiment (E1..E4) or None.
     """
 
@@ -196,7 +197,7 @@ def tick_fingerprint(ticks: Sequence[Tick]) -> str:
 def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: TopicMap | str | Path | None) -> Log:
     if isinstance(log, Log):
         return log
-    from compare.logio import open_log
+    from compare.io.open_log import open_log
 
     return open_log(log, robot_config=robot_config, topic_map=topic_map)
 
@@ -354,7 +355,7 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
                progress: Progress | None = None) -> list[GroupResult]:
     """Run every group (in the given order in the output, whatever the worker count)."""
     if robot_config is None:
-        from compare.config import load_robot_config
+        from compare.io.config import load_robot_config
 
         robot_config = load_robot_config()
     jobs = [_Job(i, g, robot_config, topic_map, rate_hz, warmup_s, dict(estimator_options or {}))
@@ -427,9 +428,9 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                    warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
                    progress: Progress | None = None) -> Comparison:
     """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``."""
-    from compare.config import load_robot_config
     from compare.estimators import ESTIMATOR_NAMES
-    from compare.topicmap import resolve_topic_map
+    from compare.io.config import load_robot_config
+    from compare.io.topicmap import resolve_topic_map
 
     if not logs:
         raise ConfigError("give at least one log")
@@ -477,66 +478,6 @@ def run_metadata() -> dict[str, Any]:
             "platform": platform.platform(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return [_plain(v) for v in value.tolist()]
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items() if v is not None}
-    if isinstance(value, (np.floating, float)):
-        return float(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    return value
-
-
-def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
-    """The resolved robot config as a mapping in the configs/robots/*.yaml layout (loadable again)."""
-    sources = {}
-    for name, src in config.sources.items():
-        d: dict[str, Any] = {"kind": src.kind}
-        if src.rate_hz is not None:
-            d["rate_hz"] = src.rate_hz
-        if src.gate_probability is not None:
-            d["gate_probability"] = src.gate_probability
-        if src.robust.kernel != "none":
-            d["robust"] = src.robust.to_mapping()
-        for f in dataclasses.fields(src.model):
-            if f.init and f.name != "track_width_m":
-                d[f.name] = getattr(src.model, f.name)
-        sources[name] = d
-    return _plain({
-        "name": config.name,
-        "geometry": dataclasses.asdict(config.geometry),
-        "process_noise": dataclasses.asdict(config.process_noise),
-        "estimator": config.estimator.to_mapping(),
-        "sources": sources,
-        "frames": {"T_work_enu": dataclasses.asdict(config.T_work_enu)},
-    })
-
-
-def topic_map_mapping(topic_map: TopicMap) -> dict[str, Any]:
-    """The resolved topic map in the configs/sources/*.yaml layout."""
-    from compare.topicmap import ImuOptions, NavSatFixOptions
-
-    sources = {}
-    for name, spec in topic_map.sources.items():
-        d: dict[str, Any] = {"topic": spec.topic, "type": spec.msgtype, "stamp": spec.stamp}
-        o = spec.options
-        if isinstance(o, ImuOptions):
-            d["mounting"] = dict(zip(("roll_rad", "pitch_rad", "yaw_rad"), o.mounting_rpy_rad))
-            d["use_covariance"] = o.use_covariance
-        elif isinstance(o, NavSatFixOptions):
-            if o.datum is not None:
-                d["datum"] = dataclasses.asdict(o.datum)
-            d.update(use_covariance=o.use_covariance, min_status=o.min_status)
-        else:  # flat options (JointState, PoseWithCovarianceStamped, Odometry): the YAML keys are the field names
-            d.update({f.name: getattr(o, f.name) for f in dataclasses.fields(o) if getattr(o, f.name) is not None})
-        sources[name] = d
-    return _plain({"sources": sources, "stamp": topic_map.stamp})
-
-
 def scenario_mapping(scenario: Scenario) -> dict[str, Any]:
     """A scenario in the configs/scenarios/*.yaml layout (all operation parameters explicit)."""
     ops = []
@@ -548,12 +489,12 @@ def scenario_mapping(scenario: Scenario) -> dict[str, Any]:
                   for k, v in params.items()}
         if params.get("jumps") == ():
             params.pop("jumps")
-        ops.append({op.op: _plain(params)})
+        ops.append({op.op: plain(params)})
     out = {"name": scenario.name, "description": scenario.description, "seed": scenario.seed,
            "withheld": list(scenario.withheld), "operations": ops}
     if scenario.experiment is not None:
         out["experiment"] = scenario.experiment
-    return _plain(out)
+    return plain(out)
 
 
 def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_map: TopicMap | None,
@@ -571,7 +512,7 @@ def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_
 
     dump(out / "robot.yaml", robot_config_mapping(robot_config), "resolved robot config (all values explicit)")
     if topic_map is not None:
-        dump(out / "topic_map.yaml", topic_map_mapping(topic_map), "resolved topic map")
+        dump(out / "topic_map.yaml", topic_map.to_mapping(), "resolved topic map")
     seen = set()
     for s in scenarios:
         if s.name in seen:
@@ -579,7 +520,7 @@ def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_
         seen.add(s.name)
         dump(out / "scenarios" / f"{s.name}.yaml", scenario_mapping(s), "resolved scenario")
     if extra:
-        dump(out / "run.yaml", _plain(extra), "run settings")
+        dump(out / "run.yaml", plain(extra), "run settings")
     return written
 
 

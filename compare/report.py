@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from compare.files import make_dir
+from compare.io.files import make_dir
 from compare.pipeline import CaseResult, Comparison, results_document, write_resolved_config
 from fusion.errors import LogError
 

@@ -62,7 +62,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from compare.config import builtin_config, configs_dir, load_yaml
+from compare.io.config import builtin_config, configs_dir, load_yaml
 from compare.log import Log, SourceSeries
 from fusion.errors import ConfigError, LogError
 

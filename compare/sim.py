@@ -23,7 +23,7 @@ Header stamps carry jitter; bag record times add a latency. The truth (map
 frame, the estimators' working frame) is kept at 200 Hz together with the
 true calibration [RR, RL, b]. ``simulated_log(seed, run)`` converts the rows
 through the very same topic-map conversion a bag read goes through, so it
-equals writing the bags (``compare.bags``) and reading them back.
+equals writing the bags (``compare.io.bags``) and reading them back.
 
 Everything is deterministic for a given seed (numpy Generators spawned from
 ``SeedSequence([seed, run])``, one per noise process).
@@ -41,8 +41,7 @@ from typing import Any
 import numpy as np
 import pymap3d
 
-from compare.log import CalibrationTruth, Log, Trajectory
-from compare.topicmap import (
+from compare.io.converters import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
     STATUS_FIX,
@@ -50,13 +49,12 @@ from compare.topicmap import (
     STATUS_NO_FIX,
     STATUS_SBAS_FIX,
     Datum,
-    TopicMap,
     TopicRows,
-    log_from_rows,
     ns_to_s,
     quaternion_from_yaw,
-    resolve_topic_map,
 )
+from compare.io.topicmap import TopicMap, log_from_rows, resolve_topic_map
+from compare.log import CalibrationTruth, Log, Trajectory
 from fusion.angles import wrap_angle
 from fusion.config import RobotConfig, Transform2D, as_mapping, build_flat_dataclass, check_keys
 from fusion.errors import ConfigError, LogError
@@ -212,7 +210,7 @@ def _check_ranges(obj: Any, where: str) -> None:
 
 def load_sim_config(path: str | Path | None = None) -> SimConfig:
     """Load the simulator config (default: the built-in configs/sim/yape.yaml)."""
-    from compare.config import builtin_config, load_yaml
+    from compare.io.config import builtin_config, load_yaml
 
     path = Path(path) if path is not None else builtin_config("sim", "yape.yaml")
     return SimConfig.from_mapping(load_yaml(path), where=str(path))
@@ -444,7 +442,7 @@ def simulate(seed: int = 0, run: str = "main", sim_config: SimConfig | None = No
 
 
 def _default_robot() -> RobotConfig:
-    from compare.config import load_robot_config
+    from compare.io.config import load_robot_config
 
     return load_robot_config()
 
@@ -636,8 +634,8 @@ def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None
     duration_s, lap_s: length of the "long" run and of its laps [s] (only for run "long";
     default one hour of 10-minute laps).
 
-    Equal (to float precision) to ``compare.bags.read_log`` on the bags
-    ``compare.bags.write_simulated_bags`` writes for the same seed and run.
+    Equal (to float precision) to ``compare.io.bags.read_log`` on the bags
+    ``compare.io.bags.write_simulated_bags`` writes for the same seed and run.
     """
     sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s)
     robot = robot_config or _default_robot()

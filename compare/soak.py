@@ -175,8 +175,8 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     duration_s: log length [s] (the log is cropped to it when given); window_s:
     length of the first and last windows compared [s] (at most half the log).
     """
-    from compare.config import load_robot_config
     from compare.estimators import make_estimator
+    from compare.io.config import load_robot_config
     from compare.pipeline import crop_log
     from compare.runner import tick_schedule
 

@@ -171,7 +171,7 @@ class SweepSpec:
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Load and validate a sweep YAML file (relative paths inside are relative to the file)."""
-    from compare.config import load_yaml
+    from compare.io.config import load_yaml
 
     path = Path(path)
     if not path.is_file():
@@ -331,7 +331,7 @@ def expand_logs(spec: SweepSpec) -> list[tuple[str, str, int | None]]:
 
 
 def _resolve_path(log: str, base_dir: str) -> str:
-    from compare.logio import parse_sim_spec
+    from compare.io.open_log import parse_sim_spec
 
     try:
         if parse_sim_spec(log) is not None:
@@ -376,9 +376,9 @@ def expand(spec: SweepSpec) -> list[Cell]:
     Raises ConfigError (naming the sweep file and key) when a scenario, the
     robot config or a parameter cannot be resolved.
     """
-    from compare.config import load_robot_config
-    from compare.pipeline import resolve_scenario, robot_config_mapping, scenario_mapping, topic_map_mapping
-    from compare.topicmap import resolve_topic_map
+    from compare.io.config import load_robot_config, robot_config_mapping
+    from compare.io.topicmap import resolve_topic_map
+    from compare.pipeline import resolve_scenario, scenario_mapping
     from fusion.config import RobotConfig
 
     where = spec.source
@@ -398,7 +398,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
     topic_map = None
     if spec.topic_map:
         try:
-            topic_map = topic_map_mapping(resolve_topic_map(path(spec.topic_map)))
+            topic_map = resolve_topic_map(path(spec.topic_map)).to_mapping()
         except LocbenchError as exc:
             raise ConfigError(f"{where}: topic_map: {exc}") from None
     scenarios = []
@@ -494,11 +494,11 @@ def run_cell(description: Mapping[str, Any]) -> dict[str, Any]:
 
 def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     from compare.estimators import make_estimator
-    from compare.logio import open_log
+    from compare.io.open_log import open_log
+    from compare.io.topicmap import TopicMap
     from compare.pipeline import crop_log, score_case, tick_fingerprint
     from compare.runner import run_estimator, tick_schedule
     from compare.scenarios import Scenario
-    from compare.topicmap import TopicMap
     from fusion.config import RobotConfig
 
     robot = RobotConfig.from_mapping(copy.deepcopy(d["robot"]), where=f"cell {d['log']} robot")

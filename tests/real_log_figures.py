@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from compare.bags import read_log
-from compare.config import builtin_config, load_robot_config
 from compare.estimators import make_estimator
+from compare.io.bags import read_log
+from compare.io.config import builtin_config, load_robot_config
+from compare.io.textlog import read_mrclam
 from compare.log import Log
 from compare.metrics import score_run
 from compare.runner import RunResult, run_estimator
 from compare.scenarios import builtin_scenario
-from compare.textlog import read_mrclam
 from fusion.config import RobotConfig
 from fusion.state import S
 

@@ -376,7 +376,7 @@ def _log(T=T_TRUE, **kw) -> Log:
 
 
 def _robot_with_lever(lever=LEVER):
-    from compare.config import load_robot_config
+    from compare.io.config import load_robot_config
 
     robot = load_robot_config()
     gnss = robot.sources["gnss"]
@@ -403,8 +403,8 @@ def test_align_log_uses_the_robot_lever_arm_and_reports_truth_error():
 def test_alignment_yaml_is_includable_by_the_robot_config(tmp_path):
     import yaml
 
-    from compare.alignment_io import read_alignment_yaml, write_alignment_yaml
-    from compare.config import builtin_config, load_robot_config
+    from compare.io.alignment_yaml import read_alignment_yaml, write_alignment_yaml
+    from compare.io.config import builtin_config, load_robot_config
 
     T = Transform2D(1.25, -3.5, 0.123456789)
     path = write_alignment_yaml(tmp_path / "alignment.yaml", T, comments=["test"])
@@ -424,16 +424,16 @@ def test_cli_registers_align():
     assert callable(args.func)
 
 
-HAVE_LOGIO = importlib.util.find_spec("compare.logio") is not None
+HAVE_LOGIO = importlib.util.find_spec("compare.io.open_log") is not None
 
 
-@pytest.mark.skipif(not HAVE_LOGIO, reason="compare.logio (open_log, the simulated mapping run) is not built yet")
+@pytest.mark.skipif(not HAVE_LOGIO, reason="compare.io.open_log (open_log, the simulated mapping run) is not built yet")
 def test_end_to_end_on_simulated_mapping_run(tmp_path, capsys):
     """Acceptance: on the simulated mapping run, T_work_enu within 5 cm and 0.2 deg of the truth."""
-    from compare.alignment_io import read_alignment_yaml
     from compare.cli import main
     from compare.commands.align import as_transform2d, open_raw_enu_log
-    from compare.config import load_robot_config
+    from compare.io.alignment_yaml import read_alignment_yaml
+    from compare.io.config import load_robot_config
 
     log = open_raw_enu_log("sim:0:mapping", load_robot_config(), None)
     truth = as_transform2d(log.metadata.get("true_T_work_enu"))
@@ -455,7 +455,7 @@ HAVE_SIM = importlib.util.find_spec("compare.sim") is not None
 def test_acceptance_on_simulated_mapping_run_in_memory(seed):
     """Acceptance without open_log: compare.sim.simulated_log with T_work_enu = identity (raw ENU GNSS)."""
     from compare.commands.align import align_log
-    from compare.config import load_robot_config
+    from compare.io.config import load_robot_config
     from compare.sim import simulated_log
 
     raw = dataclasses.replace(load_robot_config(), T_work_enu=Transform2D())

@@ -1,6 +1,6 @@
 """Bad input: each case gives a clear error naming file, topic and field, or a warning and a count.
 
-Bags are written with compare.bags.write_bag from the simulated Yape rows (the first messages of
+Bags are written with compare.io.bags.write_bag from the simulated Yape rows (the first messages of
 the mapping run), damaged in one way each, and read with the built-in yape robot and topic map.
 """
 
@@ -12,11 +12,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compare.bags import read_log, write_bag
 from compare.cli import main as cli_main
-from compare.config import builtin_config, load_robot_config, load_yaml
+from compare.io.bags import read_log, write_bag
+from compare.io.config import builtin_config, load_robot_config, load_yaml
+from compare.io.converters import STATUS_NO_FIX, TopicRows
+from compare.io.topicmap import TopicMap
 from compare.sim import simulate
-from compare.topicmap import STATUS_NO_FIX, TopicMap, TopicRows
 from fusion.errors import ConfigError, LocbenchError, LogError
 
 N = 200
@@ -83,7 +84,7 @@ def test_topic_of_wrong_type(tmp_path, rows):
 
 def test_message_type_that_cannot_feed_the_source():
     with pytest.raises(ConfigError, match="cannot feed"):
-        from compare.topicmap import check_topic_map
+        from compare.io.topicmap import check_topic_map
 
         tmap = _topic_map(gyro=None, map_pose={"type": "nav_msgs/msg/Odometry"})
         check_topic_map(replace(tmap, sources={**tmap.sources, "gyro": replace(tmap.sources["map_pose"],

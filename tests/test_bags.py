@@ -7,7 +7,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from compare.bags import (
+from compare.cli import main as cli_main
+from compare.io.bags import (
     FORMATS,
     bag_format,
     read_log,
@@ -15,10 +16,10 @@ from compare.bags import (
     write_bag,
     write_simulated_bags,
 )
-from compare.cli import main as cli_main
-from compare.logio import open_log
+from compare.io.converters import TopicRows
+from compare.io.open_log import open_log
+from compare.io.topicmap import TopicMap, load_topic_map
 from compare.sim import simulate, simulated_log
-from compare.topicmap import TopicMap, TopicRows, load_topic_map
 from fusion.errors import LogError
 
 SEED = 3

@@ -16,7 +16,7 @@ import pytest
 import compare.cli as cli
 import compare.commands.inspect as inspect_command
 from compare.cli import COMMANDS, build_parser, main
-from compare.config import builtin_config
+from compare.io.config import builtin_config
 from fusion.errors import ConfigError, LogError
 
 

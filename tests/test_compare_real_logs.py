@@ -12,7 +12,7 @@ import real_log_figures as figures
 from data_paths import require
 
 from compare.cli import main
-from compare.config import builtin_config
+from compare.io.config import builtin_config
 from compare.pipeline import check_results_entry
 
 # the same worker as tests/test_real_logs.py: the library runs compared with are computed once

@@ -3,7 +3,7 @@
 import pytest
 import yaml
 
-from compare.config import builtin_config, load_robot_config
+from compare.io.config import builtin_config, load_robot_config
 from fusion import ConfigError
 
 

@@ -7,8 +7,7 @@ import copy
 import pytest
 import yaml
 
-from compare.config import builtin_config, load_robot_config
-from compare.pipeline import robot_config_mapping
+from compare.io.config import builtin_config, load_robot_config, robot_config_mapping
 from fusion.capabilities import Capabilities
 from fusion.config import DEFAULT_ROBUST_K, RobotConfig, RobustLoss
 from fusion.errors import ConfigError

@@ -15,10 +15,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
 from compare.estimators import ESTIMATOR_NAMES, make_estimator
+from compare.io.config import load_robot_config
+from compare.io.open_log import open_log
 from compare.log import Trajectory
-from compare.logio import open_log
 from compare.runner import run_estimator, tick_schedule
 from fusion import Estimate, Estimator, EstimatorError, Measurement, S
 

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from data_paths import require
 
-from compare.bags import bag_format, read_log, write_bag
 from compare.cli import main as cli_main
-from compare.config import builtin_config, load_robot_config
-from compare.convert import convert_bag, infer_format
-from compare.inspect import format_inspection, inspect_log, topic_info
+from compare.io.bag_summary import format_inspection, inspect_log, topic_info
+from compare.io.bags import bag_format, read_log, write_bag
+from compare.io.config import builtin_config, load_robot_config
+from compare.io.convert import convert_bag, infer_format
 from compare.sim import simulate
 from fusion.errors import LogError
 

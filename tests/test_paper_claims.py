@@ -9,8 +9,8 @@ import logging
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
-from compare.logio import open_log
+from compare.io.config import load_robot_config
+from compare.io.open_log import open_log
 from compare.metrics import averaged_nees, pose_nees
 from compare.runner import run_estimator, tick_schedule
 from compare.scenarios import builtin_scenario

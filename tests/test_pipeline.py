@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from compare.config import builtin_config, load_robot_config
-from compare.logio import open_log
+from compare.io.config import builtin_config, load_robot_config
+from compare.io.converters import CONVERTERS
+from compare.io.open_log import open_log
+from compare.io.topicmap import TopicMap, load_topic_map
 from compare.pipeline import (
     GroupSpec,
     RunSpec,
@@ -24,7 +26,6 @@ from compare.pipeline import (
     write_resolved_config,
 )
 from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
-from compare.topicmap import CONVERTERS, TopicMap, load_topic_map
 from fusion.config import EstimatorSettings, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 

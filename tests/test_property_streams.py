@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from synthetic import synthetic_log
 
-from compare.config import load_robot_config
 from compare.estimators import make_estimator
+from compare.io.config import load_robot_config
 from fusion.types import Measurement
 
 RATE_HZ = 60.0

@@ -19,7 +19,7 @@ import real_log_figures as figures
 from data_paths import data_dir
 from regression_baseline import BaselineImprovement, load_baseline
 
-from compare.textlog import read_mrclam
+from compare.io.textlog import read_mrclam
 from fusion.state import S
 
 # one worker runs the module, so the logs are read and every estimator run once

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from compare.cli import main
-from compare.logio import open_log
+from compare.io.open_log import open_log
 from compare.pipeline import check_results_entry, crop_log, run_comparison
 from compare.report import markdown_table, write_comparison
 
@@ -60,11 +60,11 @@ def test_markdown_table():
 
 @pytest.mark.slow
 def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
-    from compare.bags import write_simulated_bags
+    from compare.io.bags import write_simulated_bags
 
     (w,) = write_simulated_bags(tmp_path / "bags", seed=5, runs=("mapping",))
     # a topic map of its own (receive stamps instead of header stamps), written next to the bag
-    from compare.config import builtin_config
+    from compare.io.config import builtin_config
 
     tmap = yaml.safe_load(builtin_config("sources", "yape.yaml").read_text())
     tmap["stamp"] = "receive"

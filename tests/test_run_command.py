@@ -5,7 +5,7 @@ import pytest
 
 from compare.cli import main
 from compare.commands.run import OutageSpec
-from compare.tum import read_tum
+from compare.io.tum import read_tum
 from fusion import ConfigError
 
 

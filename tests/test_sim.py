@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 import yaml
 
-from compare.config import builtin_config, load_robot_config, load_yaml
-from compare.logio import open_log
+from compare.io.config import builtin_config, load_robot_config, load_yaml
+from compare.io.converters import STATUS_FIX, STATUS_GBAS_FIX, STATUS_NO_FIX, STATUS_SBAS_FIX
+from compare.io.open_log import open_log
+from compare.io.topicmap import load_topic_map
 from compare.sim import (
     MAIN_ROUTE,
     commanded_twist,
@@ -18,7 +20,6 @@ from compare.sim import (
     simulate,
     simulated_log,
 )
-from compare.topicmap import STATUS_FIX, STATUS_GBAS_FIX, STATUS_NO_FIX, STATUS_SBAS_FIX, load_topic_map
 from fusion.errors import ConfigError, LogError
 from fusion.measurements import GnssModel
 from fusion.model import DiffDriveModel, RobotGeometry

@@ -11,22 +11,19 @@ import pymap3d
 import pytest
 import yaml
 
-from compare.config import builtin_config, load_robot_config, load_yaml
-from compare.topicmap import (
+from compare.io.config import builtin_config, load_robot_config, load_yaml
+from compare.io.converters import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
     STATUS_NO_FIX,
-    TopicMap,
     TopicRows,
-    load_topic_map,
-    log_from_rows,
     normalize_msgtype,
     ns_to_s,
     quaternion_from_yaw,
-    series_from_rows,
     yaw_from_quaternion,
 )
+from compare.io.topicmap import TopicMap, load_topic_map, log_from_rows, series_from_rows
 from fusion.errors import ConfigError, LogError
 
 T0 = 1_700_000_000_000_000_000

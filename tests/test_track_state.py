@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from states import central_difference, random_states
 
-from compare.config import load_robot_config
+from compare.io.config import load_robot_config
 from fusion import (
     DiffDriveModel,
     EncoderModel,

@@ -164,16 +164,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def open_raw_enu_log(spec: str, robot: RobotConfig, topics: str | None):
-    """Open a log through ``compare.logio.open_log`` with T_work_enu = identity (GNSS stays in raw ENU)."""
-    from compare.logio import open_log
+    """Open a log through ``compare.io.open_log.open_log`` with T_work_enu = identity (GNSS stays in raw ENU)."""
+    from compare.io.open_log import open_log
 
     raw_robot = dataclasses.replace(robot, T_work_enu=Transform2D())
     return open_log(spec, raw_robot, topics)
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.alignment_io import write_alignment_yaml
-    from compare.config import load_robot_config
+    from compare.io.alignment_yaml import write_alignment_yaml
+    from compare.io.config import load_robot_config
 
     robot = load_robot_config(args.robot)
     log = open_raw_enu_log(args.log, robot, args.topics)

@@ -30,7 +30,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from compare.bench import bench
-    from compare.config import load_robot_config
+    from compare.io.config import load_robot_config
 
     robot = load_robot_config(args.robot) if args.robot else None
     result = bench(args.log, output_dir=args.output, duration_s=args.duration, estimators=args.estimators,

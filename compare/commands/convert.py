@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from compare.bags import FORMATS
+from compare.io.bags import FORMATS
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.convert import convert_bag
+    from compare.io.convert import convert_bag
 
     result = convert_bag(args.input, args.output, args.format, topics=args.topics)
     print(f"{result.src} ({result.src_format}) -> {result.dst} ({result.fmt})")

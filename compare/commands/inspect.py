@@ -21,8 +21,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.config import load_robot_config
-    from compare.inspect import format_inspection, inspect_log
+    from compare.io.bag_summary import format_inspection, inspect_log
+    from compare.io.config import load_robot_config
 
     robot = load_robot_config(args.robot) if args.robot else None
     ins = inspect_log(args.log, args.topics, robot)

@@ -7,11 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from compare.commands._progress import progress_bar
-from compare.config import load_robot_config
 from compare.estimate_io import write_run_outputs
 from compare.estimators import ESTIMATOR_NAMES, make_estimator
+from compare.io.config import load_robot_config
+from compare.io.open_log import open_log
 from compare.log import Log
-from compare.logio import open_log
 from compare.metrics import score_run
 from compare.runner import RunResult, run_estimator, tick_schedule
 from compare.scenarios import Outage, Scenario, builtin_scenario, load_scenario

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from compare.bags import FORMATS, write_simulated_bags
+from compare.io.bags import FORMATS, write_simulated_bags
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -25,7 +25,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.config import load_robot_config
+    from compare.io.config import load_robot_config
     from compare.sim import load_sim_config
 
     sim_config = load_sim_config(args.sim_config) if args.sim_config else None

@@ -3,7 +3,7 @@ which sources a topic map would produce from it (``locbench inspect``).
 
 ``inspect_log(path, topic_map=None, robot_config=None)`` returns an ``Inspection``;
 ``format_inspection`` renders it as text. Bags (ROS 1, ROS 2 sqlite3/mcap) and
-MRCLAM text robots (``compare.textlog``) are understood.
+MRCLAM text robots (``compare.io.textlog``) are understood.
 
 Per topic: message count, header-stamp span and mean rate (receive time for
 messages without a header), gaps longer than ``GAP_FACTOR`` median sample
@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from compare.topicmap import TopicMap, normalize_msgtype, ns_to_s, resolve_topic_map, rows_from_messages
+from compare.io.converters import normalize_msgtype, ns_to_s, rows_from_messages
+from compare.io.topicmap import TopicMap, resolve_topic_map
 from fusion.config import RobotConfig
 from fusion.errors import LocbenchError, LogError
 
@@ -114,7 +115,7 @@ def topic_info(topic: str, msgtype: str, stamps_ns: np.ndarray, stamp: str) -> T
 def _read_bag(path: Path) -> tuple[str, dict[str, str], dict[str, list], dict[str, np.ndarray], dict[str, str]]:
     from rosbags.highlevel import AnyReader
 
-    from compare.bags import _typestore, bag_format, bag_root
+    from compare.io.bags import _typestore, bag_format, bag_root
 
     root = bag_root(path)
     kind, storage = bag_format(root)
@@ -146,7 +147,7 @@ def _read_bag(path: Path) -> tuple[str, dict[str, str], dict[str, list], dict[st
 def _default_robot(topic_map_path: str | Path | None) -> RobotConfig | None:
     if topic_map_path is None:
         return None
-    from compare.config import configs_dir, load_robot_config
+    from compare.io.config import configs_dir, load_robot_config
 
     candidate = configs_dir() / "robots" / Path(topic_map_path).name
     if candidate.is_file():
@@ -157,12 +158,12 @@ def _default_robot(topic_map_path: str | Path | None) -> RobotConfig | None:
 def inspect_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
                 robot_config: RobotConfig | None = None) -> Inspection:
     """Inspect a bag or an MRCLAM text robot (see the module docstring)."""
-    from compare.textlog import is_mrclam
+    from compare.io.textlog import is_mrclam
 
     path = Path(path)
     if is_mrclam(path):
         return _inspect_mrclam(path)
-    from compare.bags import bag_root
+    from compare.io.bags import bag_root
 
     if not bag_root(path).exists():
         raise LogError(f"{path}: no such log")
@@ -187,7 +188,7 @@ def inspect_log(path: str | Path, topic_map: TopicMap | str | Path | None = None
 
 
 def _plan(spec, types, items, robot: RobotConfig | None, where: str) -> SourcePlan:
-    from compare.topicmap import series_from_rows_with_report
+    from compare.io.topicmap import series_from_rows_with_report
 
     if spec.topic not in types:
         return SourcePlan(spec.name, spec.topic, spec.msgtype, "missing topic",
@@ -217,7 +218,7 @@ def _plan(spec, types, items, robot: RobotConfig | None, where: str) -> SourcePl
 
 
 def _inspect_mrclam(path: Path) -> Inspection:
-    from compare.textlog import mrclam_paths, read_table
+    from compare.io.textlog import mrclam_paths, read_table
 
     odo, gt = mrclam_paths(path)
     topics = []

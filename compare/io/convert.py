@@ -6,7 +6,7 @@ Noetic, ROS 2 Humble), so a converted bag reads back through the same topic
 map to the same series. The format is ``fmt`` (ros1 | ros2 | mcap) or, when
 None, inferred from ``dst``: a name ending in ``.bag`` is ROS 1, ``.mcap`` a
 ROS 2 folder with mcap storage, anything else a ROS 2 sqlite3 folder.
-(Estimated trajectories are exported as TUM by ``compare.tum.write_tum``.)
+(Estimated trajectories are exported as TUM by ``compare.io.tum.write_tum``.)
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
-from compare.bags import FORMATS, _typestore, bag_format, bag_root
+from compare.io.bags import FORMATS, _typestore, bag_format, bag_root
 from fusion.errors import LogError
 
 logger = logging.getLogger(__name__)

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from compare.io.topicmap import TopicMap
 from compare.log import Log
-from compare.topicmap import TopicMap
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
@@ -47,7 +47,7 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
              topic_map: TopicMap | str | Path | None = None) -> Log:
     """A Log from "sim[:SEED[:RUN]]" (in memory, no bag written), an MRCLAM text dataset or a bag path.
 
-    robot_config: default the built-in yape (compare.config.load_robot_config()).
+    robot_config: default the built-in yape (compare.io.config.load_robot_config()).
     topic_map: a TopicMap or a YAML path; default configs/sources/yape.yaml.
     """
     if isinstance(spec, str):
@@ -57,8 +57,8 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
 
             seed, run = parsed
             return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)
-    from compare.bags import read_log
-    from compare.textlog import is_mrclam, read_mrclam
+    from compare.io.bags import read_log
+    from compare.io.textlog import is_mrclam, read_mrclam
 
     path = Path(spec)
     if is_mrclam(path):

@@ -10,7 +10,7 @@ Truth files sit beside a bag: ``<bagname>.tum`` (ground truth in the map
 frame, TUM format) and ``<bagname>.calibration.csv`` (t,RR,RL,b).
 
 ``read_log(path, topic_map, robot_config)`` turns any of the three into a
-``compare.log.Log`` through the topic map (``compare.topicmap``).
+``compare.log.Log`` through the topic map (``compare.io.topicmap``).
 """
 
 from __future__ import annotations
@@ -24,18 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from compare.files import make_dir
+from compare.io.converters import TopicRows, normalize_msgtype, rows_from_messages
+from compare.io.files import make_dir
+from compare.io.topicmap import TopicMap, check_topic_map, log_from_rows, resolve_topic_map
+from compare.io.tum import read_calibration_csv, read_tum, write_calibration_csv, write_tum
 from compare.log import Log
-from compare.topicmap import (
-    TopicMap,
-    TopicRows,
-    check_topic_map,
-    log_from_rows,
-    normalize_msgtype,
-    resolve_topic_map,
-    rows_from_messages,
-)
-from compare.tum import read_calibration_csv, read_tum, write_calibration_csv, write_tum
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
@@ -322,7 +315,7 @@ def read_topic_rows(path: str | Path, wanted: Mapping[str, str] | None = None,
         with reader:
             available = {topic: info.msgtype for topic, info in reader.topics.items()}
             if wanted is None:
-                from compare.topicmap import CONVERTERS
+                from compare.io.converters import CONVERTERS
 
                 wanted = {t: m for t, m in available.items() if m in CONVERTERS}
             for topic, expected in wanted.items():
@@ -358,7 +351,7 @@ def read_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
     built-in yape robot config. The reference (<bag>.tum) and calibration
     truth (<bag>.calibration.csv) beside the bag are read when present.
     """
-    from compare.config import load_robot_config
+    from compare.io.config import load_robot_config
 
     root = bag_root(path)
     tmap = resolve_topic_map(topic_map)

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from compare.files import read_text
+from compare.io.files import read_text
 from compare.log import Log, SourceSeries, Trajectory
 from fusion.config import RobotConfig
 from fusion.errors import LogError
@@ -160,7 +160,7 @@ def read_mrclam(
     (kind encoders); ``pose_source`` (kind pose) is produced when configured.
     The pose noise is drawn from ``numpy.random.default_rng(seed)``.
     """
-    from compare.config import builtin_config, load_robot_config
+    from compare.io.config import builtin_config, load_robot_config
 
     robot = robot_config if robot_config is not None else load_robot_config(builtin_config("robots", "mrclam.yaml"))
     odo_path, gt_path = mrclam_paths(path)

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from compare.files import read_text, write_text
+from compare.io.converters import quaternion_from_yaw, yaw_from_quaternion
+from compare.io.files import read_text, write_text
 from compare.log import CalibrationTruth, Trajectory
-from compare.topicmap import quaternion_from_yaw, yaw_from_quaternion
 from fusion.errors import LogError
 
 CALIBRATION_COLUMNS = ("t", "RR", "RL", "b")

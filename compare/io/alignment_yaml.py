@@ -6,7 +6,7 @@ The file holds only the top-level key the robot config understands:
       T_work_enu: {x_m: ..., y_m: ..., yaw_rad: ...}
 
 so ``include: [alignment.yaml]`` in a robot config (see
-``compare.config.load_robot_config``) picks it up. Residuals and provenance
+``compare.io.config.load_robot_config``) picks it up. Residuals and provenance
 go into comments, since ``RobotConfig.from_mapping`` rejects unknown keys.
 Note that ``include`` merges top-level keys with the including file winning:
 a robot config that has its own ``frames:`` block overrides the included one.
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import yaml
 
-from compare.config import load_yaml
-from compare.files import write_text
+from compare.io.config import load_yaml
+from compare.io.files import write_text
 from fusion.config import Transform2D, build_flat_dataclass
 from fusion.errors import ConfigError
 

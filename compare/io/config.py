@@ -1,22 +1,26 @@
-"""YAML loading with errors that name the file and the key.
+"""Robot configs as files: YAML loading (errors name the file and the key) and writing back.
 
-The typed models live in ``fusion.config``; this module only reads files
-and resolves the built-in ``configs/`` folder.
+The typed models live in ``fusion.config``; this module reads YAML, resolves
+the built-in ``configs/`` folder and ``include:``, and turns a resolved config
+back into the same YAML layout (``robot_config_mapping``): load and write side
+by side, so a result's ``config/robot.yaml`` loads again.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
-from compare.files import read_text
+from compare.io.files import read_text
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 
-_REPO_CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+_REPO_CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def configs_dir() -> Path:
@@ -84,3 +88,46 @@ def _merge_includes(data: dict, path: Path) -> dict:
             merged[key] = value
     merged.update(data)
     return merged
+
+
+# --------------------------------------------------------------------------- writing back
+
+
+def plain(value: Any) -> Any:
+    """Plain YAML/JSON values: arrays and tuples to lists, numpy numbers to Python ones, None-valued keys dropped."""
+    if isinstance(value, np.ndarray):
+        return [plain(v) for v in value.tolist()]
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (np.floating, float)):
+        return float(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    return value
+
+
+def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
+    """The resolved robot config as a mapping in the configs/robots/*.yaml layout (loadable again)."""
+    sources = {}
+    for name, src in config.sources.items():
+        d: dict[str, Any] = {"kind": src.kind}
+        if src.rate_hz is not None:
+            d["rate_hz"] = src.rate_hz
+        if src.gate_probability is not None:
+            d["gate_probability"] = src.gate_probability
+        if src.robust.kernel != "none":
+            d["robust"] = src.robust.to_mapping()
+        for f in dataclasses.fields(src.model):
+            if f.init and f.name != "track_width_m":
+                d[f.name] = getattr(src.model, f.name)
+        sources[name] = d
+    return plain({
+        "name": config.name,
+        "geometry": dataclasses.asdict(config.geometry),
+        "process_noise": dataclasses.asdict(config.process_noise),
+        "estimator": config.estimator.to_mapping(),
+        "sources": sources,
+        "frames": {"T_work_enu": dataclasses.asdict(config.T_work_enu)},
+    })

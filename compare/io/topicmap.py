@@ -1,0 +1,328 @@
+"""Topic maps: which bag topic is which source, and turning a topic's messages into its series.
+
+A topic map (``configs/sources/*.yaml``) names one entry per source::
+
+    sources:
+      encoders: {topic: /joint_states, type: sensor_msgs/msg/JointState,
+                 right_joint: right_wheel_joint, left_joint: left_wheel_joint}
+      gyro:     {topic: /imu/data, type: sensor_msgs/msg/Imu}
+      gnss:     {topic: /gnss/fix, type: sensor_msgs/msg/NavSatFix,
+                 datum: {lat_deg: 40.45, lon_deg: -3.727, alt_m: 680.0}}
+      map_pose: {topic: /map_pose, type: geometry_msgs/msg/PoseStamped}
+    stamp: header            # or receive (the bag's record time); per-source override allowed
+
+Every source's ``type`` selects a converter (``compare.io.converters``,
+where a new message type is added). This module holds the map itself
+(``TopicMap``, loaded and written back as a mapping) and the reading rules
+that turn one topic's rows into a ``SourceSeries`` (sorting, drops,
+duplicates), and assembles a ``Log``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from compare.io.config import plain
+from compare.io.converters import (
+    Converter,
+    ImuOptions,
+    NavSatFixOptions,
+    NoOptions,
+    TopicRows,
+    converter_for,
+    non_empty_str,
+    normalize_msgtype,
+    ns_to_s,
+)
+from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
+from fusion.config import RobotConfig, as_mapping, check_keys
+from fusion.errors import ConfigError, LogError
+
+logger = logging.getLogger(__name__)
+
+STAMP_MODES = ("header", "receive")
+
+# --------------------------------------------------------------------------- topic map model
+
+
+@dataclass(frozen=True)
+class SourceSpec:
+    """One topic-map entry: source name, topic, message type, stamp mode, converter options."""
+
+    name: str
+    topic: str
+    msgtype: str
+    stamp: str
+    options: Any = field(default_factory=NoOptions)
+
+    @property
+    def converter(self) -> Converter:
+        return converter_for(self.msgtype)
+
+
+@dataclass(frozen=True)
+class TopicMap:
+    """The sources of a bag, by source name (the robot config's source names)."""
+
+    sources: Mapping[str, SourceSpec]
+    stamp: str = "header"
+    path: str = ""
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The map in the configs/sources/*.yaml layout (loadable again with ``from_mapping``)."""
+        sources = {}
+        for name, spec in self.sources.items():
+            d: dict[str, Any] = {"topic": spec.topic, "type": spec.msgtype, "stamp": spec.stamp}
+            o = spec.options
+            if isinstance(o, ImuOptions):
+                d["mounting"] = dict(zip(("roll_rad", "pitch_rad", "yaw_rad"), (float(v) for v in o.mounting_rpy_rad)))
+                d["use_covariance"] = o.use_covariance
+            elif isinstance(o, NavSatFixOptions):
+                if o.datum is not None:
+                    d["datum"] = {k: float(v) for k, v in dataclasses.asdict(o.datum).items()}
+                d.update(use_covariance=o.use_covariance, min_status=int(o.min_status))
+            else:  # flat options (JointState, PoseWithCovarianceStamped, Odometry): the YAML keys are the field names
+                d.update({f.name: getattr(o, f.name) for f in dataclasses.fields(o) if getattr(o, f.name) is not None})
+            sources[name] = d
+        return plain({"sources": sources, "stamp": self.stamp})
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "topic map") -> TopicMap:
+        data = as_mapping(data, where)
+        check_keys(data, {"sources", "stamp"}, {"sources"}, where)
+        stamp = data.get("stamp", "header")
+        if stamp not in STAMP_MODES:
+            raise ConfigError(f"{where}: stamp must be one of {', '.join(STAMP_MODES)}, got {stamp!r}")
+        sources_map = as_mapping(data["sources"], f"{where}: sources")
+        if not sources_map:
+            raise ConfigError(f"{where}: sources must name at least one source")
+        sources: dict[str, SourceSpec] = {}
+        topics: dict[str, str] = {}
+        for name, spec in sources_map.items():
+            w = f"{where}: sources.{name}"
+            spec = as_mapping(spec, w)
+            missing = sorted({"topic", "type"} - set(spec))
+            if missing:
+                raise ConfigError(f"{w}: missing required key(s) {', '.join(missing)}")
+            topic = non_empty_str(spec["topic"], f"{w}.topic")
+            msgtype = normalize_msgtype(non_empty_str(spec["type"], f"{w}.type"))
+            conv = converter_for(msgtype, f"{w}.type")
+            src_stamp = spec.get("stamp", stamp)
+            if src_stamp not in STAMP_MODES:
+                raise ConfigError(f"{w}.stamp must be one of {', '.join(STAMP_MODES)}, got {src_stamp!r}")
+            rest = {k: v for k, v in spec.items() if k not in ("topic", "type", "stamp")}
+            try:
+                options = conv.parse_options(rest, w)
+            except ConfigError as exc:
+                msg = str(exc)
+                if "unknown key" in msg:
+                    msg += ", topic, type, stamp"
+                raise ConfigError(msg) from None
+            if topic in topics:
+                raise ConfigError(f"{w}.topic: {topic} is already the topic of source {topics[topic]}")
+            topics[topic] = str(name)
+            sources[str(name)] = SourceSpec(str(name), topic, msgtype, src_stamp, options)
+        return cls(sources, stamp, where)
+
+
+def load_topic_map(path: str | Path | None = None) -> TopicMap:
+    """Load a topic map (default: the built-in configs/sources/yape.yaml)."""
+    from compare.io.config import builtin_config, load_yaml
+
+    path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
+    return TopicMap.from_mapping(load_yaml(path), where=str(path))
+
+
+def resolve_topic_map(topic_map: TopicMap | str | Path | None) -> TopicMap:
+    if isinstance(topic_map, TopicMap):
+        return topic_map
+    return load_topic_map(topic_map)
+
+
+# --------------------------------------------------------------------------- rows -> Log
+
+
+#: A stamp more than this many seconds before an earlier message's stamp (in bag order) is a
+#: time jump backwards (a clock reset, a replayed segment), not out-of-order arrival: an error.
+MAX_BACKWARD_JUMP_S = 1.0
+
+
+@dataclass(frozen=True)
+class SeriesReport:
+    """What reading one source did: messages read, samples kept, reordered stamps, drops by reason."""
+
+    source: str
+    topic: str
+    messages: int
+    samples: int
+    reordered: int
+    dropped: Mapping[str, int]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "topic": self.topic, "messages": self.messages, "samples": self.samples,
+                "reordered": self.reordered, "dropped": dict(self.dropped)}
+
+
+def _bad_fields(rows: TopicRows, i: int) -> list[str]:
+    """Names of the numeric columns of row i with a non-finite entry."""
+    out = []
+    for key, value in rows.columns.items():
+        try:
+            v = np.asarray(value[i], dtype=float)
+        except (TypeError, ValueError):
+            continue
+        if not np.all(np.isfinite(v)):
+            out.append(key)
+    return out
+
+
+def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: RobotConfig,
+                                 where: str) -> tuple[SourceSeries, SeriesReport]:
+    """Convert one topic's rows into the named source's series, and report what was dropped.
+
+    Rules (bag order is arrival order, so out-of-order stamps are normal):
+
+    - stamps (header or receive, per the topic map) are sorted; a stamp more than
+      ``MAX_BACKWARD_JUMP_S`` before an earlier one is a time jump -> LogError;
+    - messages the converter cannot use (NavSatFix below min_status, ...) are
+      skipped by the converter and counted;
+    - samples with a non-finite value or covariance (NaN, inf) are dropped
+      with a warning naming the fields, and counted;
+    - a stamp seen twice with the same value (an exact duplicate message) is
+      dropped and counted; with a different value the first is kept and the
+      others counted as "conflicting duplicate stamp" (warning);
+    - nothing usable left -> LogError.
+    """
+    if normalize_msgtype(rows.msgtype) != spec.msgtype:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): expected {spec.msgtype}, "
+                       f"found {rows.msgtype}")
+    field_name = "header.stamp" if spec.stamp == "header" else "receive time"
+    n_msgs = len(rows)
+    if n_msgs == 0:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}) has no messages")
+    stamps = np.asarray(rows.header_ns if spec.stamp == "header" else rows.receive_ns, dtype=np.int64)
+    running_max = np.maximum.accumulate(stamps)
+    back = (running_max - stamps) * 1e-9
+    if np.any(back > MAX_BACKWARD_JUMP_S):
+        i = int(np.argmax(back > MAX_BACKWARD_JUMP_S))
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field {field_name}: time jumps back "
+                       f"{back[i]:.3f} s at message {i} ({ns_to_s(stamps[i]):.6f} after "
+                       f"{ns_to_s(running_max[i]):.6f}); more than {MAX_BACKWARD_JUMP_S} s is not out-of-order "
+                       f"arrival (a clock reset or a replayed segment?)")
+    order = np.argsort(stamps, kind="stable")
+    reordered = int(np.count_nonzero(order != np.arange(order.size)))
+    if reordered:
+        logger.info("%s: topic %s: %d messages out of stamp order; sorted", where, rows.topic, reordered)
+        rows = rows.take(order)
+        stamps = stamps[order]
+    out = spec.converter.convert(rows, spec.options, spec, robot, where)
+    dropped: dict[str, int] = dict(out.notes)
+    keep_idx = np.flatnonzero(out.keep)
+    t_ns = stamps[keep_idx]
+    z = np.asarray(out.z, dtype=float).reshape(keep_idx.size, -1)
+    cov = None if out.cov is None else np.asarray(out.cov, dtype=float)
+    finite = np.all(np.isfinite(z), axis=1)
+    if cov is not None:
+        finite &= np.all(np.isfinite(cov.reshape(cov.shape[0], -1)), axis=1)
+    if not np.all(finite):
+        bad = np.flatnonzero(~finite)
+        fields_seen = sorted({f for b in bad[:100] for f in _bad_fields(rows, int(keep_idx[b]))}) or ["value"]
+        logger.warning("%s: topic %s (source %s), field(s) %s: dropped %d of %d samples with NaN or infinite "
+                       "values (first at %.6f)", where, rows.topic, spec.name, ", ".join(fields_seen), bad.size,
+                       keep_idx.size, ns_to_s(t_ns[bad[0]]))
+        dropped["non-finite " + "/".join(fields_seen)] = int(bad.size)
+        t_ns, z = t_ns[finite], z[finite]
+        cov = None if cov is None else cov[finite]
+    if t_ns.size > 1:
+        same = np.concatenate([[False], np.diff(t_ns) == 0])
+        if np.any(same):
+            first = np.flatnonzero(~same)
+            group = np.cumsum(~same) - 1  # index into first of each sample's stamp group
+            ref = first[group]
+            equal = np.all(z == z[ref], axis=1)
+            if cov is not None:
+                equal &= np.all((cov == cov[ref]).reshape(cov.shape[0], -1), axis=1)
+            exact = same & equal
+            conflict = same & ~equal
+            if np.any(exact):
+                dropped["duplicate message"] = int(np.count_nonzero(exact))
+                logger.warning("%s: topic %s (source %s), field %s: dropped %d exact duplicate messages",
+                               where, rows.topic, spec.name, field_name, int(np.count_nonzero(exact)))
+            if np.any(conflict):
+                dropped["conflicting duplicate stamp"] = int(np.count_nonzero(conflict))
+                i = int(np.argmax(conflict))
+                logger.warning("%s: topic %s (source %s), field %s: %d messages repeat an earlier stamp with a "
+                               "different value (first at %.6f); the first message of each stamp is kept",
+                               where, rows.topic, spec.name, field_name, int(np.count_nonzero(conflict)),
+                               ns_to_s(t_ns[i]))
+            t_ns, z = t_ns[~same], z[~same]
+            cov = None if cov is None else cov[~same]
+    if t_ns.size == 0:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): none of its {n_msgs} messages is usable "
+                       f"({', '.join(f'{k}: {v}' for k, v in dropped.items()) or 'nothing converted'})")
+    kind = robot.sources[spec.name].kind
+    series = SourceSeries(spec.name, kind, ns_to_s(t_ns), z, cov)
+    return series, SeriesReport(spec.name, rows.topic, n_msgs, len(series), reordered, dropped)
+
+
+def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str) -> SourceSeries:
+    """Convert one topic's rows into the named source's series (see ``series_from_rows_with_report``)."""
+    return series_from_rows_with_report(rows, spec, robot, where)[0]
+
+
+def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") -> list[SourceSpec]:
+    """The topic-map sources the robot config knows (others are skipped), kinds checked."""
+    used = []
+    for name, spec in topic_map.sources.items():
+        if name not in robot.sources:
+            logger.info("%s: topic-map source %s is not configured for robot %s; skipped", where, name, robot.name)
+            continue
+        kind = robot.sources[name].kind
+        if kind not in spec.converter.kinds:
+            raise ConfigError(f"{topic_map.path}: sources.{name}: a {spec.msgtype} cannot feed a {kind!r} source "
+                              f"(it gives {', '.join(spec.converter.kinds)})")
+        used.append(spec)
+    if not used:
+        raise ConfigError(f"{topic_map.path}: none of its sources ({', '.join(topic_map.sources)}) is configured "
+                          f"for robot {robot.name} ({', '.join(robot.sources)})")
+    return used
+
+
+def log_from_rows(
+    name: str,
+    rows_by_topic: Mapping[str, TopicRows],
+    topic_map: TopicMap,
+    robot: RobotConfig,
+    where: str,
+    reference: Trajectory | None = None,
+    calibration_truth: CalibrationTruth | None = None,
+    metadata: Mapping[str, Any] | None = None,
+) -> Log:
+    """Assemble a Log from per-topic rows (from a bag or from the simulator).
+
+    Sources whose reading dropped samples list the counts, by reason, in
+    ``metadata["dropped"]`` ({source: {reason: count}}; absent when nothing was dropped).
+    """
+    sources: dict[str, SourceSeries] = {}
+    dropped: dict[str, dict[str, int]] = {}
+    for spec in check_topic_map(topic_map, robot, where):
+        rows = rows_by_topic.get(spec.topic)
+        if rows is None:
+            raise LogError(f"{where}: no topic {spec.topic} (source {spec.name}); it has "
+                           f"{', '.join(sorted(rows_by_topic)) or 'no topics'}")
+        series, report = series_from_rows_with_report(rows, spec, robot, where)
+        sources[spec.name] = series
+        if report.dropped:
+            dropped[spec.name] = dict(report.dropped)
+    meta = dict(metadata or {})
+    if dropped:  # only when something was dropped: {source: {reason: count}}
+        meta["dropped"] = dropped
+    return Log(name, sources, reference, calibration_truth, meta)
+
