@@ -3,7 +3,7 @@
 ``soak_estimator(name, duration_s=3600)`` steps one estimator over the
 simulated "long" run (laps of exactly one window, 10 min by default: the
 main route, then standing until the lap ends; same sensors;
-``compare.sim.long_route``), so the first and the last window hold the same
+``compare.sim.route.long_route``), so the first and the last window hold the same
 manoeuvres and sensor mix, at the robot's tick rate, and checks
 
 - **finite**: every estimate's x (8,) and P (8, 8) are finite (every tick);
@@ -160,7 +160,7 @@ def _window_stats(step_ns: np.ndarray) -> dict[str, float]:
 
 def soak_log(seed: int = 0, duration_s: float = 3600.0, lap_s: float = 600.0, robot_config=None):
     """The simulated "long" run of a seed: duration_s long, in laps of lap_s (the main route, then standing)."""
-    from compare.sim import simulated_log
+    from compare.sim.simulator import simulated_log
 
     return simulated_log(seed, "long", robot_config=robot_config, duration_s=duration_s, lap_s=lap_s)
 

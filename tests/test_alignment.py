@@ -447,16 +447,16 @@ def test_end_to_end_on_simulated_mapping_run(tmp_path, capsys):
     assert math.degrees(yaw_error(T.yaw_rad, truth.yaw_rad)) < 0.2
 
 
-HAVE_SIM = importlib.util.find_spec("compare.sim") is not None
+HAVE_SIM = importlib.util.find_spec("compare.sim.simulator") is not None
 
 
-@pytest.mark.skipif(not HAVE_SIM, reason="compare.sim (the simulated mapping run) is not built yet")
+@pytest.mark.skipif(not HAVE_SIM, reason="compare.sim.simulator (the simulated mapping run) is not built yet")
 @pytest.mark.parametrize("seed", [0, 1])
 def test_acceptance_on_simulated_mapping_run_in_memory(seed):
-    """Acceptance without open_log: compare.sim.simulated_log with T_work_enu = identity (raw ENU GNSS)."""
+    """Acceptance without open_log: compare.sim.simulator.simulated_log with T_work_enu = identity (raw ENU GNSS)."""
     from compare.commands.align import align_log
     from compare.io.config import load_robot_config
-    from compare.sim import simulated_log
+    from compare.sim.simulator import simulated_log
 
     raw = dataclasses.replace(load_robot_config(), T_work_enu=Transform2D())
     found = align_log(simulated_log(seed, "mapping", robot_config=raw), "gnss", "map_pose", raw)

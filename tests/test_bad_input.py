@@ -17,7 +17,7 @@ from compare.io.bags import read_log, write_bag
 from compare.io.config import builtin_config, load_robot_config, load_yaml
 from compare.io.converters import STATUS_NO_FIX, TopicRows
 from compare.io.topicmap import TopicMap
-from compare.sim import simulate
+from compare.sim.simulator import simulate
 from fusion.errors import ConfigError, LocbenchError, LogError
 
 N = 200

@@ -11,7 +11,7 @@ from compare.io.bag_summary import format_inspection, inspect_log, topic_info
 from compare.io.bags import bag_format, read_log, write_bag
 from compare.io.config import builtin_config, load_robot_config
 from compare.io.convert import convert_bag, infer_format
-from compare.sim import simulate
+from compare.sim.simulator import simulate
 from fusion.errors import LogError
 
 

@@ -60,7 +60,7 @@ def test_markdown_table():
 
 @pytest.mark.slow
 def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
-    from compare.io.bags import write_simulated_bags
+    from compare.sim.bags import write_simulated_bags
 
     (w,) = write_simulated_bags(tmp_path / "bags", seed=5, runs=("mapping",))
     # a topic map of its own (receive stamps instead of header stamps), written next to the bag

@@ -12,14 +12,9 @@ from compare.io.config import builtin_config, load_robot_config, load_yaml
 from compare.io.converters import STATUS_FIX, STATUS_GBAS_FIX, STATUS_NO_FIX, STATUS_SBAS_FIX
 from compare.io.open_log import open_log
 from compare.io.topicmap import load_topic_map
-from compare.sim import (
-    MAIN_ROUTE,
-    commanded_twist,
-    integrate_arcs,
-    load_sim_config,
-    simulate,
-    simulated_log,
-)
+from compare.sim.config import load_sim_config
+from compare.sim.route import MAIN_ROUTE, commanded_twist, integrate_arcs
+from compare.sim.simulator import simulate, simulated_log
 from fusion.errors import ConfigError, LogError
 from fusion.measurements import GnssModel
 from fusion.model import DiffDriveModel, RobotGeometry

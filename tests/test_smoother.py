@@ -394,7 +394,7 @@ def test_calibration_cuts_outage_drift():
     smoother E3 check. The run starts at 140 s, which halves its cost and gives the full run's drifts
     (EKF 0.31 m with calibration, 4.58 m without; smoother 0.33 m and 4.58 m).
     """
-    from compare.sim import simulated_log
+    from compare.sim.simulator import simulated_log
     from fusion.ekf import Ekf
 
     log = simulated_log(0, "main")

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.sim import long_route, simulate
+from compare.sim.route import long_route
+from compare.sim.simulator import simulate
 from compare.soak import soak, soak_log, soak_table
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("soak")]  # one worker: the soak runs once

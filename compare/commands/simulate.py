@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from compare.io.bags import FORMATS, write_simulated_bags
+from compare.io.bags import FORMATS
+from compare.sim.bags import write_simulated_bags
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -26,7 +27,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
-    from compare.sim import load_sim_config
+    from compare.sim.config import load_sim_config
 
     sim_config = load_sim_config(args.sim_config) if args.sim_config else None
     robot = load_robot_config(args.robot) if args.robot else None

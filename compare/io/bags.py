@@ -16,18 +16,15 @@ frame, TUM format) and ``<bagname>.calibration.csv`` (t,RR,RL,b).
 from __future__ import annotations
 
 import logging
-import shutil
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from compare.io.converters import TopicRows, normalize_msgtype, rows_from_messages
-from compare.io.files import make_dir
 from compare.io.topicmap import TopicMap, check_topic_map, log_from_rows, resolve_topic_map
-from compare.io.tum import read_calibration_csv, read_tum, write_calibration_csv, write_tum
+from compare.io.tum import read_calibration_csv, read_tum
 from compare.log import Log
 from fusion.config import RobotConfig
 from fusion.errors import LogError
@@ -48,7 +45,7 @@ def _typestore(ros1: bool):
 
 def bag_path(out_dir: str | Path, name: str, fmt: str) -> Path:
     """Where a bag called name is written in out_dir (a folder for ROS 2, name.bag for ROS 1)."""
-    _check_format(fmt)
+    check_format(fmt)
     return Path(out_dir) / (f"{name}.bag" if fmt == "ros1" else name)
 
 
@@ -67,7 +64,7 @@ def sidecar_paths(path: str | Path) -> tuple[Path, Path]:
     return root.parent / f"{stem}.tum", root.parent / f"{stem}.calibration.csv"
 
 
-def _check_format(fmt: str) -> None:
+def check_format(fmt: str) -> None:
     if fmt not in FORMATS:
         raise LogError(f"unknown bag format {fmt!r}; formats: {', '.join(FORMATS)}")
 
@@ -160,7 +157,7 @@ def write_bag(path: str | Path, topics: Iterable[TopicRows], fmt: str = "ros2") 
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
 
-    _check_format(fmt)
+    check_format(fmt)
     path = Path(path)
     if path.exists():
         raise LogError(f"{path}: exists already, not overwriting")
@@ -196,88 +193,6 @@ def write_bag(path: str | Path, topics: Iterable[TopicRows], fmt: str = "ros2") 
         raise LogError(f"{path}: cannot write bag ({exc})") from exc
     logger.debug("wrote %s (%s, %d topics)", path, fmt, len(topics))
     return path
-
-
-@dataclass(frozen=True)
-class TopicSummary:
-    topic: str
-    msgtype: str
-    count: int
-    rate_hz: float
-
-
-@dataclass(frozen=True)
-class WrittenRun:
-    """What write_simulated_bags wrote for one run."""
-
-    run: str
-    name: str
-    bag: Path
-    tum: Path
-    calibration: Path
-    fmt: str
-    topics: tuple[TopicSummary, ...]
-    duration_s: float
-    distance_m: float
-    true_radius_right_m: float
-    true_radius_left_m: float
-    true_gyro_bias_rad_s: float
-
-
-def summarize_rows(rows: TopicRows) -> TopicSummary:
-    n = len(rows)
-    span = (int(rows.header_ns[-1]) - int(rows.header_ns[0])) * 1e-9 if n > 1 else 0.0
-    return TopicSummary(rows.topic, normalize_msgtype(rows.msgtype), n, (n - 1) / span if span > 0 else 0.0)
-
-
-def write_simulated_bags(
-    out_dir: str | Path,
-    seed: int = 0,
-    fmt: str = "ros2",
-    runs: Sequence[str] = ("main", "mapping"),
-    sim_config=None,
-    robot_config: RobotConfig | None = None,
-    overwrite: bool = False,
-) -> list[WrittenRun]:
-    """Simulate the runs and write each as a bag with its .tum and .calibration.csv beside it.
-
-    Layout: out_dir/yape_<run>_seed<seed> (ROS 2 folder) or ...seed<seed>.bag (ROS 1).
-    overwrite: replace existing outputs of the same names (otherwise LogError).
-    """
-    from compare.sim import simulate
-
-    _check_format(fmt)
-    out_dir = Path(out_dir)
-    make_dir(out_dir)
-    written = []
-    for run in runs:
-        sim = simulate(seed, run, sim_config, robot_config)
-        bag = bag_path(out_dir, sim.name, fmt)
-        tum, calib = sidecar_paths(bag)
-        for p in (bag, tum, calib):
-            if p.exists():
-                if not overwrite:
-                    raise LogError(f"{p}: exists already (use overwrite / --force to replace it)")
-                _remove_output(p)
-        write_bag(bag, sim.topics.values(), fmt)
-        write_tum(tum, sim.reference)
-        write_calibration_csv(calib, sim.calibration_truth)
-        written.append(WrittenRun(
-            run=run, name=sim.name, bag=bag, tum=tum, calibration=calib, fmt=fmt,
-            topics=tuple(summarize_rows(r) for r in sim.topics.values()), duration_s=sim.duration_s,
-            distance_m=sim.distance_m, true_radius_right_m=sim.true_radius_right_m,
-            true_radius_left_m=sim.true_radius_left_m, true_gyro_bias_rad_s=float(sim.truth[0, 7])))
-    return written
-
-
-def _remove_output(path: Path) -> None:
-    """Remove one of our own previous outputs (a bag file, a rosbag2 folder, a truth file)."""
-    if path.is_dir():
-        if not (path / "metadata.yaml").is_file():
-            raise LogError(f"{path}: exists and is not a rosbag2 folder; not removing it")
-        shutil.rmtree(path)
-    else:
-        path.unlink()
 
 
 # --------------------------------------------------------------------------- reading

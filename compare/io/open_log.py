@@ -22,7 +22,7 @@ SIM_PREFIX = "sim"
 
 def parse_sim_spec(spec: str) -> tuple[int, str] | None:
     """(seed, run) for "sim", "sim:SEED", "sim:SEED:RUN"; None if spec is not a sim spec."""
-    from compare.sim import RUNS
+    from compare.sim.route import RUNS
 
     parts = spec.split(":")
     if parts[0] != SIM_PREFIX:
@@ -53,7 +53,7 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
     if isinstance(spec, str):
         parsed = parse_sim_spec(spec)
         if parsed is not None and not Path(spec).exists():
-            from compare.sim import simulated_log
+            from compare.sim.simulator import simulated_log
 
             seed, run = parsed
             return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)

@@ -1,0 +1,97 @@
+"""The simulated runs written as real ROS bags, with their truth files beside them (``locbench simulate``)."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from compare.io.bags import bag_path, check_format, sidecar_paths, write_bag
+from compare.io.converters import TopicRows, normalize_msgtype
+from compare.io.files import make_dir
+from compare.io.tum import write_calibration_csv, write_tum
+from compare.sim.simulator import simulate
+from fusion.config import RobotConfig
+from fusion.errors import LogError
+from fusion.state import S
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    topic: str
+    msgtype: str
+    count: int
+    rate_hz: float
+
+
+@dataclass(frozen=True)
+class WrittenRun:
+    """What write_simulated_bags wrote for one run."""
+
+    run: str
+    name: str
+    bag: Path
+    tum: Path
+    calibration: Path
+    fmt: str
+    topics: tuple[TopicSummary, ...]
+    duration_s: float
+    distance_m: float
+    true_radius_right_m: float
+    true_radius_left_m: float
+    true_gyro_bias_rad_s: float
+
+
+def summarize_rows(rows: TopicRows) -> TopicSummary:
+    n = len(rows)
+    span = (int(rows.header_ns[-1]) - int(rows.header_ns[0])) * 1e-9 if n > 1 else 0.0
+    return TopicSummary(rows.topic, normalize_msgtype(rows.msgtype), n, (n - 1) / span if span > 0 else 0.0)
+
+
+def write_simulated_bags(
+    out_dir: str | Path,
+    seed: int = 0,
+    fmt: str = "ros2",
+    runs: Sequence[str] = ("main", "mapping"),
+    sim_config=None,
+    robot_config: RobotConfig | None = None,
+    overwrite: bool = False,
+) -> list[WrittenRun]:
+    """Simulate the runs and write each as a bag with its .tum and .calibration.csv beside it.
+
+    Layout: out_dir/yape_<run>_seed<seed> (ROS 2 folder) or ...seed<seed>.bag (ROS 1).
+    overwrite: replace existing outputs of the same names (otherwise LogError).
+    """
+    check_format(fmt)
+    out_dir = Path(out_dir)
+    make_dir(out_dir)
+    written = []
+    for run in runs:
+        sim = simulate(seed, run, sim_config, robot_config)
+        bag = bag_path(out_dir, sim.name, fmt)
+        tum, calib = sidecar_paths(bag)
+        for p in (bag, tum, calib):
+            if p.exists():
+                if not overwrite:
+                    raise LogError(f"{p}: exists already (use overwrite / --force to replace it)")
+                _remove_output(p)
+        write_bag(bag, sim.topics.values(), fmt)
+        write_tum(tum, sim.reference)
+        write_calibration_csv(calib, sim.calibration_truth)
+        written.append(WrittenRun(
+            run=run, name=sim.name, bag=bag, tum=tum, calibration=calib, fmt=fmt,
+            topics=tuple(summarize_rows(r) for r in sim.topics.values()), duration_s=sim.duration_s,
+            distance_m=sim.distance_m, true_radius_right_m=sim.true_radius_right_m,
+            true_radius_left_m=sim.true_radius_left_m, true_gyro_bias_rad_s=float(sim.truth[0, S.B])))
+    return written
+
+
+def _remove_output(path: Path) -> None:
+    """Remove one of our own previous outputs (a bag file, a rosbag2 folder, a truth file)."""
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise LogError(f"{path}: exists and is not a rosbag2 folder; not removing it")
+        shutil.rmtree(path)
+    else:
+        path.unlink()
