@@ -58,7 +58,7 @@ from compare.pipeline import (
     write_resolved_config,
 )
 from compare.report import fmt, markdown_table, runtime_summary_table, write_json
-from compare.scenarios import builtin_scenario
+from compare.scenarios.scenario import builtin_scenario
 from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError

@@ -28,7 +28,6 @@ callback ``progress(done_runs, total_runs, label)``.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import logging
 import math
@@ -56,7 +55,7 @@ from compare.metrics import (
     score_run,
 )
 from compare.runner import Tick, run_estimator, tick_schedule
-from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
+from compare.scenarios.scenario import Scenario, resolve_scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError, LogError
 
@@ -67,19 +66,6 @@ Progress = Callable[[int, int, str], None]
 
 
 # --------------------------------------------------------------------------- specs
-
-
-def resolve_scenario(spec: str | Path | Scenario) -> Scenario:
-    """A Scenario from a Scenario, a YAML path or a built-in name (e.g. ``e3_total_outage``)."""
-    if isinstance(spec, Scenario):
-        return spec
-    path = Path(spec)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        return load_scenario(path)
-    if str(spec) in builtin_scenario_names():
-        return builtin_scenario(str(spec))
-    raise ConfigError(f"scenario {spec!r}: neither a YAML file nor a built-in scenario "
-                      f"({', '.join(builtin_scenario_names())})")
 
 
 @dataclass(frozen=True)
@@ -478,25 +464,6 @@ def run_metadata() -> dict[str, Any]:
             "platform": platform.platform(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
-def scenario_mapping(scenario: Scenario) -> dict[str, Any]:
-    """A scenario in the configs/scenarios/*.yaml layout (all operation parameters explicit)."""
-    ops = []
-    for op in scenario.operations:
-        params = {f.name: getattr(op, f.name) for f in dataclasses.fields(op)}
-        params = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else
-                      [dataclasses.asdict(j) if dataclasses.is_dataclass(j) else j for j in v]
-                      if isinstance(v, tuple) and v and dataclasses.is_dataclass(v[0]) else v)
-                  for k, v in params.items()}
-        if params.get("jumps") == ():
-            params.pop("jumps")
-        ops.append({op.op: plain(params)})
-    out = {"name": scenario.name, "description": scenario.description, "seed": scenario.seed,
-           "withheld": list(scenario.withheld), "operations": ops}
-    if scenario.experiment is not None:
-        out["experiment"] = scenario.experiment
-    return plain(out)
-
-
 def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_map: TopicMap | None,
                           scenarios: Iterable[Scenario], extra: dict[str, Any] | None = None) -> list[Path]:
     """Write out_dir/robot.yaml, topic_map.yaml (when known), scenarios/<name>.yaml, run.yaml."""
@@ -518,7 +485,7 @@ def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_
         if s.name in seen:
             continue
         seen.add(s.name)
-        dump(out / "scenarios" / f"{s.name}.yaml", scenario_mapping(s), "resolved scenario")
+        dump(out / "scenarios" / f"{s.name}.yaml", s.to_mapping(), "resolved scenario")
     if extra:
         dump(out / "run.yaml", plain(extra), "run settings")
     return written

@@ -378,7 +378,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
     """
     from compare.io.config import load_robot_config, robot_config_mapping
     from compare.io.topicmap import resolve_topic_map
-    from compare.pipeline import resolve_scenario, scenario_mapping
+    from compare.scenarios.scenario import resolve_scenario
     from fusion.config import RobotConfig
 
     where = spec.source
@@ -405,7 +405,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
     for i, s in enumerate(spec.scenarios):
         target = path(s) if s.endswith((".yaml", ".yml")) else s
         try:
-            scenarios.append(scenario_mapping(resolve_scenario(target)))
+            scenarios.append(resolve_scenario(target).to_mapping())
         except LocbenchError as exc:
             raise ConfigError(f"{where}: scenarios[{i}]: {exc}") from None
     from compare.metrics import DEFAULT_WARMUP_S
@@ -498,7 +498,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     from compare.io.topicmap import TopicMap
     from compare.pipeline import crop_log, score_case, tick_fingerprint
     from compare.runner import run_estimator, tick_schedule
-    from compare.scenarios import Scenario
+    from compare.scenarios.scenario import Scenario
     from fusion.config import RobotConfig
 
     robot = RobotConfig.from_mapping(copy.deepcopy(d["robot"]), where=f"cell {d['log']} robot")

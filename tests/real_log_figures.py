@@ -29,7 +29,7 @@ from compare.io.textlog import read_mrclam
 from compare.log import Log
 from compare.metrics import score_run
 from compare.runner import RunResult, run_estimator
-from compare.scenarios import builtin_scenario
+from compare.scenarios.scenario import builtin_scenario
 from fusion.config import RobotConfig
 from fusion.state import S
 

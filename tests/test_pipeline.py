@@ -20,12 +20,11 @@ from compare.pipeline import (
     calibration_modes,
     check_results_entry,
     crop_log,
-    resolve_scenario,
     results_document,
     run_groups,
     write_resolved_config,
 )
-from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
+from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario, resolve_scenario
 from fusion.config import EstimatorSettings, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from compare.cli import main
-from compare.commands.run import OutageSpec
 from compare.io.tum import read_tum
+from compare.scenarios.scenario import OutageSpec
 from fusion import ConfigError
 
 

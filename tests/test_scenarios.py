@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from compare.log import Log, SourceSeries, Trajectory
-from compare.scenarios import (
+from compare.scenarios.operations import (
     AddNoise,
     Disable,
     DropMessages,
@@ -14,12 +14,9 @@ from compare.scenarios import (
     Multipath,
     Outage,
     ScaleCovariance,
-    Scenario,
     added_sigma_for_scale,
-    builtin_scenario,
-    builtin_scenario_names,
-    load_scenario,
 )
+from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
 from fusion.errors import ConfigError, LogError
 
 T0 = 1000.0  # logs do not start at zero: scenario times are relative to t_start
@@ -161,7 +158,7 @@ def test_scale_covariance():
 
 
 def test_multipath_fixed_jump_offsets_exactly_the_window():
-    from compare.scenarios import Jump
+    from compare.scenarios.operations import Jump
 
     log = make_log(100.0)
     sc = Scenario("x", operations=(Multipath(("gnss",), jumps=(Jump(40.0, 3.0, (5.0, -1.0)),)),))
@@ -200,7 +197,7 @@ def test_drop_fraction():
 
 def test_seeded_operations_are_deterministic_and_seed_dependent():
     log = make_log(100.0)
-    from compare.scenarios import RandomJumps
+    from compare.scenarios.operations import RandomJumps
 
     ops = (
         AddNoise(("gnss",), sigma=(0.1,)),

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
 from pathlib import Path
 
 from compare.commands._progress import progress_bar
@@ -14,40 +13,9 @@ from compare.io.open_log import open_log
 from compare.log import Log
 from compare.metrics import score_run
 from compare.runner import RunResult, run_estimator, tick_schedule
-from compare.scenarios import Outage, Scenario, builtin_scenario, load_scenario
+from compare.scenarios.scenario import OutageSpec, Scenario, outage_scenario, resolve_scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
-
-
-@dataclass(frozen=True)
-class OutageSpec:
-    """One ``SOURCE:T0:T1`` option: source out from T0 to T1 seconds after the log start."""
-
-    source: str
-    t0_s: float
-    t1_s: float
-
-    @classmethod
-    def parse(cls, text: str) -> OutageSpec:
-        parts = text.split(":")
-        if len(parts) != 3:
-            raise ConfigError(f"--outage {text!r}: expected SOURCE:T0:T1 (seconds from the log start)")
-        try:
-            t0, t1 = float(parts[1]), float(parts[2])
-        except ValueError:
-            raise ConfigError(f"--outage {text!r}: T0 and T1 must be numbers of seconds") from None
-        if not 0 <= t0 < t1:
-            raise ConfigError(f"--outage {text!r}: need 0 <= T0 < T1")
-        return cls(parts[0], t0, t1)
-
-
-def outage_scenario(outages: list[OutageSpec], base: Scenario | None = None) -> Scenario:
-    """A scenario (base's operations, then one Outage per option)."""
-    operations = list(base.operations) if base else []
-    operations += [Outage(sources=(o.source,), start_s=o.t0_s, duration_s=o.t1_s - o.t0_s) for o in outages]
-    name = base.name if base else ("outage" if outages else "nominal")
-    return Scenario(name=name, operations=tuple(operations), withheld=base.withheld if base else (),
-                    experiment=base.experiment if base else None)
 
 
 def run_log(log: Log, estimator: str, robot: RobotConfig, scenario: Scenario, progress=None,
@@ -88,7 +56,7 @@ def main(args: argparse.Namespace) -> int:
         robot = robot.with_rate(args.rate)
     base = None
     if args.scenario:
-        base = load_scenario(args.scenario) if Path(args.scenario).exists() else builtin_scenario(args.scenario)
+        base = resolve_scenario(args.scenario)
     scenario = outage_scenario([OutageSpec.parse(o) for o in args.outage], base)
     log = open_log(args.log, robot, args.topics)
     options = {}
