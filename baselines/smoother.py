@@ -86,7 +86,6 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import block_diag
@@ -98,7 +97,7 @@ from fusion.initialization import PoseInitializer, prior_state
 from fusion.measurements import MeasurementModel
 from fusion.model import DiffDriveModel
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S, StateLayout
-from fusion.types import Estimate, Measurement, tick_interval
+from fusion.types import Estimate, Measurement, SmoothedTrajectory, tick_interval
 
 from .gtsam_graph import FactorSpec, FixedLagGraph
 
@@ -113,17 +112,6 @@ DEFAULT_RELINEARIZE_THRESHOLD = np.array([1.0, 1.0, 0.02, 0.5, 0.5, 5e-4, 5e-4, 
 DEFAULT_RELINEARIZE_THRESHOLD_TRACK_M = 2e-3
 # pin sigmas of RR, RL [m] and b [rad/s] (the states a frozen group may hold)
 DEFAULT_PIN_SIGMA = np.array([1e-6, 1e-6, 1e-6])
-
-
-@dataclass(frozen=True)
-class SmoothedTrajectory:
-    """Smoothed states: t (N,) [s], x (N, n) in state order (psi wrapped; n the layout's dimension)."""
-
-    t: np.ndarray
-    x: np.ndarray
-
-    def __len__(self) -> int:
-        return int(self.t.size)
 
 
 # -- error functions on the shared model (plain numpy) ----------------------------------------------

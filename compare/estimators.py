@@ -1,38 +1,133 @@
-"""Build estimators by name, for the CLI and the harness.
+"""The estimator registry: every estimator the harness can run, by name, with its factory and plot style.
 
 Names: ``ekf`` (the paper's filter), ``smoother`` (iSAM2 fixed-lag),
-``smoother-batch`` (batch fixed-lag), ``dead-reckoning`` and
-``generic-ekf`` (the references). gtsam is imported only when a smoother is
-asked for.
+``smoother-batch`` (batch fixed-lag), ``dead-reckoning`` and ``generic-ekf``
+(the references) are the compared estimators (``ESTIMATOR_NAMES``);
+``filterpy-ekf`` is a peer for timing only (``locbench bench``). An entry's
+class is imported when it is first used, so gtsam is imported only for a
+smoother and filterpy only for its peer.
+
+Whether an estimator can calibrate (estimate radii, bias or track online) is
+read from its class's declared ``capabilities`` (``fusion.capabilities``).
+A class that declares none yet takes the entry's ``undeclared_calibration``.
+
+Adding an estimator is adding its class (``baselines/``) and one
+``EstimatorEntry`` to ``ENTRIES`` here; the CLI, the comparison, sweeps,
+the soak, the bench and the figures take it from this list.
 """
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
+from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
+from fusion.state import GROUP_NAMES
 from fusion.types import Estimator
 
-ESTIMATOR_NAMES = ("ekf", "smoother", "smoother-batch", "dead-reckoning", "generic-ekf")
+
+@dataclass(frozen=True)
+class EstimatorEntry:
+    """One registered estimator.
+
+    name: the registry name (CLI, results.json); module, class_name: where
+    its class lives; options: fixed constructor options (``smoother-batch``:
+    batch=True); label: for plots and tables; colour, colour_off: its line
+    colour with and without model-uncertainty estimation (green-ish with,
+    red-ish without, as the paper draws them); line_style: matplotlib's;
+    peer: a peer implementation for timing, not one of the compared
+    estimators; undeclared_calibration: the calibration groups it can
+    estimate while its class declares no ``capabilities``.
+    """
+
+    name: str
+    module: str
+    class_name: str
+    label: str
+    colour: str
+    colour_off: str
+    line_style: str = "--"
+    options: Mapping[str, Any] = field(default_factory=dict)
+    peer: bool = False
+    undeclared_calibration: tuple[str, ...] = ()
+
+    @property
+    def estimator_class(self) -> type:
+        """The estimator's class (imported now)."""
+        return getattr(importlib.import_module(self.module), self.class_name)
+
+    @property
+    def capabilities(self) -> Capabilities | None:
+        """The class's declared ``fusion.capabilities.Capabilities``, or None when it declares none yet."""
+        # a class attribute, read from the class (never from an instance)
+        declared = getattr(self.estimator_class, "capabilities", None)
+        return declared if isinstance(declared, Capabilities) else None
+
+    @property
+    def calibration_groups(self) -> frozenset[str]:
+        """The calibration groups (radii, bias, track) it can estimate online."""
+        caps = self.capabilities
+        return caps.calibration_groups if caps is not None else frozenset(self.undeclared_calibration)
+
+    @property
+    def can_calibrate(self) -> bool:
+        return bool(self.calibration_groups)
+
+    def colour_for(self, calibration: bool) -> str:
+        return self.colour if calibration else self.colour_off
+
+    def calibration_modes(self, requested: Iterable[bool]) -> tuple[bool, ...]:
+        """The calibration settings to run: the requested ones, or only off for an estimator that cannot
+        calibrate (its runs with calibration on and off would be identical)."""
+        modes = tuple(dict.fromkeys(bool(m) for m in requested))
+        return modes if self.can_calibrate else (False,)
+
+    def make(self, config: RobotConfig, **options: Any) -> Estimator:
+        """A fresh estimator on ``config``; options go to its constructor after the entry's own."""
+        return self.estimator_class(config, **{**dict(self.options), **options})
+
+
+_ALL_GROUPS = tuple(GROUP_NAMES)
+
+ENTRIES: tuple[EstimatorEntry, ...] = (
+    EstimatorEntry("ekf", "fusion.ekf", "Ekf", "EKF (paper)", "tab:green", "tab:red", line_style="-",
+                   undeclared_calibration=_ALL_GROUPS),
+    EstimatorEntry("smoother", "baselines.smoother", "FixedLagSmoother", "fixed-lag smoother (iSAM2)", "tab:blue",
+                   "tab:brown", undeclared_calibration=_ALL_GROUPS),
+    EstimatorEntry("smoother-batch", "baselines.smoother", "FixedLagSmoother", "fixed-lag smoother (batch)",
+                   "tab:purple", "tab:pink", options={"batch": True}, undeclared_calibration=_ALL_GROUPS),
+    EstimatorEntry("dead-reckoning", "baselines.dead_reckoning", "DeadReckoning", "dead reckoning", "tab:gray",
+                   "black"),
+    EstimatorEntry("generic-ekf", "baselines.generic_ekf", "GenericEkf", "generic EKF (constant velocity)",
+                   "tab:orange", "gold"),
+    EstimatorEntry("filterpy-ekf", "baselines.filterpy_ekf", "FilterpyEkf", "EKF with filterpy (peer)", "tab:olive",
+                   "tab:cyan", peer=True),
+)
+REGISTRY: dict[str, EstimatorEntry] = {e.name: e for e in ENTRIES}
+#: The compared estimators (peers left out), in the registry's order.
+ESTIMATOR_NAMES: tuple[str, ...] = tuple(e.name for e in ENTRIES if not e.peer)
+
+
+def estimator_entry(name: str) -> EstimatorEntry:
+    """The registry entry of ``name`` (ConfigError naming the known ones)."""
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise ConfigError(f"unknown estimator {name!r}; known: {', '.join(REGISTRY)}") from None
 
 
 def make_estimator(name: str, config: RobotConfig, **options: Any) -> Estimator:
     """A fresh estimator called ``name`` on ``config``; options go to its constructor."""
-    if name == "ekf":
-        from fusion.ekf import Ekf
+    return estimator_entry(name).make(config, **options)
 
-        return Ekf(config, **options)
-    if name in ("smoother", "smoother-batch"):
-        from baselines.smoother import FixedLagSmoother
 
-        return FixedLagSmoother(config, batch=(name == "smoother-batch"), **options)
-    if name == "dead-reckoning":
-        from baselines.dead_reckoning import DeadReckoning
-
-        return DeadReckoning(config, **options)
-    if name == "generic-ekf":
-        from baselines.generic_ekf import GenericEkf
-
-        return GenericEkf(config, **options)
-    raise ConfigError(f"unknown estimator {name!r}; known: {', '.join(ESTIMATOR_NAMES)}")
+def check_estimator_names(names: Sequence[str], known: Sequence[str] = ESTIMATOR_NAMES) -> tuple[str, ...]:
+    """names as a tuple; ConfigError when it is empty or names an estimator not in ``known``."""
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise ConfigError(f"unknown estimator(s) {', '.join(unknown) or '(none)'}; known: {', '.join(known)}")
+    return tuple(names)

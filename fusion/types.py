@@ -5,6 +5,13 @@ implements ``Estimator``: ``reset()`` and ``step(t, measurements) -> Estimate``,
 called once per tick with exactly the measurements that arrived since the
 previous tick. The harness drives every estimator through the identical
 tick sequence.
+
+Optional abilities are small protocols an estimator satisfies with public
+members, so a harness can ask for them with ``isinstance`` (they are
+``runtime_checkable``) instead of reading private attributes:
+``HasInnovations`` (what each source's measurements did at the last tick),
+``Smooths`` (a smoothed trajectory, ``SmoothedTrajectory``) and
+``HasGraphStats`` (a factor-graph estimator's window and time split).
 """
 
 from __future__ import annotations
@@ -107,3 +114,54 @@ def tick_interval(estimator: str, t_previous: float | None, t: float) -> float:
     if Ts < 0:
         raise EstimatorError(f"{estimator}: tick time went backwards ({t:.6f} after {t_previous:.6f})")
     return Ts
+
+
+@dataclass(frozen=True)
+class SmoothedTrajectory:
+    """Smoothed states, in time order: t (N,) [s]; x (N, n) in a state layout's order (psi wrapped);
+    sigma (N, n) their marginal standard deviations, or None when the smoother does not keep them."""
+
+    t: np.ndarray
+    x: np.ndarray
+    sigma: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+
+@runtime_checkable
+class HasInnovations(Protocol):
+    """An estimator that reports the innovations of its last tick (for NIS statistics)."""
+
+    @property
+    def last_innovations(self) -> Sequence[Innovation]:
+        """The ``Innovation`` records of the last ``step`` (empty when it fused nothing)."""
+
+
+@runtime_checkable
+class Smooths(Protocol):
+    """An estimator that also keeps a smoothed estimate of past states (a fixed-lag smoother)."""
+
+    def smoothed_trajectory(self) -> SmoothedTrajectory:
+        """Every state's smoothed estimate so far (as it left the window, or now), in time order."""
+
+
+@runtime_checkable
+class GraphStatistics(Protocol):
+    """Where a graph estimator's time went, as named figures (seconds, counts)."""
+
+    def to_dict(self) -> dict[str, float]:
+        """e.g. callback_s, callbacks, update_s, updates, gtsam_in_update_s, query_s."""
+
+
+@runtime_checkable
+class HasGraphStats(Protocol):
+    """A factor-graph estimator: the live states of its window and its time split."""
+
+    @property
+    def window_states(self) -> int:
+        """States in the window now (0 before the first)."""
+
+    @property
+    def graph_stats(self) -> GraphStatistics | None:
+        """Statistics of the current run, or None before the graph exists."""

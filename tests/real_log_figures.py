@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import make_estimator
+from compare.harness.runner import RunResult, run_estimator
 from compare.io.bags import read_log
 from compare.io.config import builtin_config, load_robot_config
 from compare.io.textlog import read_mrclam
 from compare.log import Log
-from compare.metrics import score_run
-from compare.runner import RunResult, run_estimator
+from compare.metrics.score import score_run
 from compare.scenarios.scenario import builtin_scenario
 from fusion.config import RobotConfig
 from fusion.state import S
@@ -112,8 +112,8 @@ def husky_run(estimator: str, calibration: bool) -> ProtocolRun:
     config = husky_config().with_calibration(calibration)
     p = husky_protocol()
     run = run_estimator(make_estimator(estimator, config), p.inputs, rate_hz=config.estimator.rate_hz)
-    window = score_run(run, p.inputs, p.in_window, p.windows, config)
-    drift = score_run(run, p.inputs, p.gnss, p.windows, config)["outage"][0]
+    window = score_run(run, p.inputs, p.in_window, p.windows, config).to_dict()
+    drift = score_run(run, p.inputs, p.gnss, p.windows, config).to_dict()["outage"][0]
     return ProtocolRun(run, window, drift)
 
 
@@ -124,7 +124,7 @@ def mrclam_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
     inputs = scenario.apply(log)
     config = mrclam_config().with_calibration(calibration)
     run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
-    return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config)
+    return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
 
 
 def husky_odometry_yaw_rate(log: Log, config: RobotConfig) -> np.ndarray:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 
 import numpy as np
@@ -385,7 +384,8 @@ def _robot_with_lever(lever=LEVER):
 
 
 def test_align_log_uses_the_robot_lever_arm_and_reports_truth_error():
-    from compare.commands.align import align_log, format_alignment
+    from compare.cli.align import format_alignment
+    from compare.harness.alignment import align_log
 
     found = align_log(_log(gnss_sigma=0.02, rng=np.random.default_rng(1)), "gnss", "map_pose", _robot_with_lever())
     assert found.lever_arm == LEVER
@@ -417,21 +417,17 @@ def test_alignment_yaml_is_includable_by_the_robot_config(tmp_path):
 
 
 def test_cli_registers_align():
-    from compare.cli import build_parser
+    from compare.cli.main import build_parser
 
     args = build_parser().parse_args(["align", "sim:0:mapping", "-o", "x.yaml"])
     assert args.source == "gnss" and args.target == "map_pose" and args.output == "x.yaml"
     assert callable(args.func)
 
 
-HAVE_LOGIO = importlib.util.find_spec("compare.io.open_log") is not None
-
-
-@pytest.mark.skipif(not HAVE_LOGIO, reason="compare.io.open_log (open_log, the simulated mapping run) is not built yet")
 def test_end_to_end_on_simulated_mapping_run(tmp_path, capsys):
     """Acceptance: on the simulated mapping run, T_work_enu within 5 cm and 0.2 deg of the truth."""
-    from compare.cli import main
-    from compare.commands.align import as_transform2d, open_raw_enu_log
+    from compare.cli.main import main
+    from compare.harness.alignment import as_transform2d, open_raw_enu_log
     from compare.io.alignment_yaml import read_alignment_yaml
     from compare.io.config import load_robot_config
 
@@ -447,14 +443,10 @@ def test_end_to_end_on_simulated_mapping_run(tmp_path, capsys):
     assert math.degrees(yaw_error(T.yaw_rad, truth.yaw_rad)) < 0.2
 
 
-HAVE_SIM = importlib.util.find_spec("compare.sim.simulator") is not None
-
-
-@pytest.mark.skipif(not HAVE_SIM, reason="compare.sim.simulator (the simulated mapping run) is not built yet")
 @pytest.mark.parametrize("seed", [0, 1])
 def test_acceptance_on_simulated_mapping_run_in_memory(seed):
     """Acceptance without open_log: compare.sim.simulator.simulated_log with T_work_enu = identity (raw ENU GNSS)."""
-    from compare.commands.align import align_log
+    from compare.harness.alignment import align_log
     from compare.io.config import load_robot_config
     from compare.sim.simulator import simulated_log
 

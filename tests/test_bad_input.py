@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compare.cli import main as cli_main
+from compare.cli.main import main as cli_main
 from compare.io.bags import read_log, write_bag
 from compare.io.config import builtin_config, load_robot_config, load_yaml
 from compare.io.converters import STATUS_NO_FIX, TopicRows

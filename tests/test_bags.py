@@ -7,7 +7,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from compare.cli import main as cli_main
+from compare.cli.main import main as cli_main
 from compare.io.bags import FORMATS, bag_format, read_log, sidecar_paths, write_bag
 from compare.io.converters import TopicRows
 from compare.io.open_log import open_log

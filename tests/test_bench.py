@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from compare.cli import main  # noqa: E402
+from compare.cli.main import main  # noqa: E402
 
 
 @pytest.mark.slow

@@ -13,9 +13,9 @@ import sys
 
 import pytest
 
-import compare.cli as cli
-import compare.commands.inspect as inspect_command
-from compare.cli import COMMANDS, build_parser, main
+import compare.cli.inspect_log as inspect_command
+import compare.cli.main as cli
+from compare.cli.main import COMMANDS, build_parser, main
 from compare.io.config import builtin_config
 from fusion.errors import ConfigError, LogError
 
@@ -31,14 +31,14 @@ def test_registered_subcommands_are_the_commands():
 
 def test_a_missing_command_module_is_an_error(monkeypatch):
     monkeypatch.setattr(cli, "COMMANDS", (*COMMANDS, "teleport"))
-    with pytest.raises(ModuleNotFoundError, match="compare.commands.teleport"):
+    with pytest.raises(ModuleNotFoundError, match="compare.cli.teleport"):
         build_parser()
 
 
 def test_a_command_module_that_fails_to_import_is_an_error(monkeypatch):
-    monkeypatch.delitem(sys.modules, "compare.commands.inspect")
-    monkeypatch.setitem(sys.modules, "compare.commands.inspect", None)  # import of it raises
-    with pytest.raises(ImportError, match="compare.commands.inspect"):
+    monkeypatch.delitem(sys.modules, "compare.cli.inspect_log")
+    monkeypatch.setitem(sys.modules, "compare.cli.inspect_log", None)  # import of it raises
+    with pytest.raises(ImportError, match="compare.cli.inspect_log"):
         main(["inspect", "x"])
 
 
@@ -139,3 +139,81 @@ def test_process_exit_codes(tmp_path):
     assert error.returncode == 2 and error.stderr.startswith("locbench inspect: error: ")
     usage = run("nope")
     assert usage.returncode == 2 and "invalid choice" in usage.stderr
+
+
+# -- one vocabulary: -o/--output, -q/--quiet, --estimators a,b; the old spellings warn -----------------------
+
+WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert")
+SEVERAL_ESTIMATORS = ("compare", "paper", "bench", "soak")
+
+
+def help_of(command: str, capsys) -> str:
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    return capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_has_the_shared_vocabulary(command, capsys):
+    text = help_of(command, capsys)
+    assert "-q, --quiet" in text
+    assert ("-o " in text and "--output" in text) == (command in WRITING)
+    assert ("--estimators NAME[,NAME...]" in text) == (command in SEVERAL_ESTIMATORS)
+    assert "--out " not in text and "--out\n" not in text  # deprecated spellings are not advertised
+
+
+def test_estimators_is_a_comma_list_checked_against_the_registry():
+    args = build_parser().parse_args(["compare", "sim", "--estimators", "ekf,dead-reckoning", "-o", "x"])
+    assert args.estimators == ("ekf", "dead-reckoning") and args.deprecations == ()
+    # one value: a positional after it is not taken for an estimator
+    args = build_parser().parse_args(["compare", "--estimators", "ekf", "sim", "sim:1", "-o", "x"])
+    assert args.estimators == ("ekf",) and args.logs == ["sim", "sim:1"]
+
+
+def test_an_unknown_estimator_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["compare", "sim", "--estimators", "ekf,kalman", "-o", "x"])
+    assert info.value.code == 2
+    assert "invalid choice: 'kalman'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, dest, value, old", [
+    (["run", "sim", "--out", "d"], "output", "d", "--out is deprecated; use -o/--output"),
+    (["sweep", "f.yaml", "--out", "d"], "output", "d", "--out is deprecated; use -o/--output"),
+    (["soak", "--out", "s.json"], "output", "s.json", "--out is deprecated; use -o/--output"),
+    (["soak", "--estimator", "ekf", "--estimator", "smoother"], "estimators", ("ekf", "smoother"),
+     "--estimator NAME is deprecated; use --estimators a,b"),
+    (["bench", "--estimators", "ekf", "generic-ekf"], "estimators", ("ekf", "generic-ekf"),
+     "--estimators ekf generic-ekf is deprecated; use --estimators ekf,generic-ekf"),
+    (["convert", "in.bag", "out.bag"], "positional_output", "out.bag",
+     "OUT as a positional argument is deprecated; use -o/--output OUT"),
+])
+def test_old_spellings_still_work_and_are_noted(argv, dest, value, old):
+    args = build_parser().parse_args(argv)
+    assert getattr(args, dest) == value
+    (note,) = args.deprecations
+    assert note.startswith(old) and "removed in the next release" in note
+
+
+def test_new_spellings_are_not_noted():
+    for argv in (["run", "sim", "-o", "d"], ["soak", "--estimators", "ekf,smoother", "--output", "s.json"],
+                 ["bench", "--estimators", "ekf,generic-ekf"], ["convert", "in.bag", "-o", "out.bag"]):
+        assert build_parser().parse_args(argv).deprecations == ()
+
+
+def test_a_deprecated_spelling_warns_on_stderr_when_run(tmp_path, capsys, caplog):
+    """main logs the note (a WARNING of the ``locbench`` logger, on stderr) before the command runs."""
+    missing = tmp_path / "no_such.bag"
+    with caplog.at_level("WARNING", logger="locbench"):
+        assert main(["convert", str(missing), str(tmp_path / "out.bag")]) == 2  # the input is missing
+    (record,) = [r for r in caplog.records if r.name == "locbench"]
+    assert record.levelname == "WARNING" and "positional argument is deprecated" in record.getMessage()
+    assert str(missing) in capsys.readouterr().err
+
+
+def test_old_and_new_output_spellings_together_are_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["run", "sim", "-o", "a", "--out", "b"])
+    assert info.value.code == 2
+    assert "not allowed with argument" in capsys.readouterr().err

@@ -11,9 +11,9 @@ import pytest
 import real_log_figures as figures
 from data_paths import require
 
-from compare.cli import main
+from compare.cli.main import main
 from compare.io.config import builtin_config
-from compare.pipeline import check_results_entry
+from compare.report.results import check_results_entry
 
 # the same worker as tests/test_real_logs.py: the library runs compared with are computed once
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("real_logs")]

@@ -8,8 +8,8 @@ import pytest
 from oracles import assert_records_equal, ekf_tick, finite, predict, process_noise, wrap
 from synthetic import synthetic_log
 
+from compare.harness.runner import tick_schedule
 from compare.io.config import load_robot_config
-from compare.runner import tick_schedule
 from fusion import CALIBRATION, POSE, STATE_DIM, WHEEL_SPEEDS, EstimatorError, Measurement, S
 from fusion.config import SourceConfig
 from fusion.ekf import Ekf

@@ -14,9 +14,9 @@ import pytest
 from oracles import ekf_tick
 from states import random_states
 
+from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config
 from compare.io.open_log import open_log
-from compare.runner import run_estimator, tick_schedule
 from fusion import STATE_DIM, Measurement, S
 from fusion import _ekf_kernels as kernels
 from fusion.config import SourceConfig

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from data_paths import require
 
-from compare.cli import main as cli_main
+from compare.cli.main import main as cli_main
 from compare.io.bag_summary import format_inspection, inspect_log, topic_info
 from compare.io.bags import bag_format, read_log, write_bag
 from compare.io.config import builtin_config, load_robot_config

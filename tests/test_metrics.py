@@ -9,23 +9,15 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from compare.harness.runner import RunResult
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
-from compare.metrics import (
-    ErrorStats,
-    averaged_nees,
-    calibration_errors,
-    chi2_band,
-    coherency_check,
-    estimate_trajectory,
-    nis_by_source,
-    outage_drift,
-    pose_errors,
-    pose_nees,
-    rpe,
-    runtime_stats,
-    score_run,
-)
-from compare.runner import RunResult
+from compare.metrics.accuracy import estimate_trajectory, outage_drift, pose_errors, rpe
+from compare.metrics.calibration import calibration_errors
+from compare.metrics.consistency import averaged_nees, chi2_band, coherency_check, nis_by_source, pose_nees
+from compare.metrics.result import RunMetrics
+from compare.metrics.runtime import runtime_stats
+from compare.metrics.score import score_run
+from compare.metrics.stats import ErrorStats
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 from fusion.model import DiffDriveModel, RobotGeometry
@@ -369,8 +361,12 @@ def _scored_inputs():
 def test_score_run_keys_values_and_warmup():
     t, x, log, run = _scored_inputs()
     windows = [(T0 + 20.0, T0 + 30.0)]
-    result = score_run(run, log, None, windows, robot_config())
+    metrics = score_run(run, log, None, windows, robot_config())
+    assert metrics.position_rmse_m == pytest.approx(0.1) and metrics.last_outage_drift_m == pytest.approx(0.1)
+    assert metrics.last_outage is metrics.outage[-1] and metrics.step_time_us.mean == 50.0
+    result = metrics.to_dict()
     json.dumps(result, allow_nan=False)  # strictly JSON-serialisable
+    assert RunMetrics.from_dict(result).to_dict() == result  # what a sweep stores reads back the same
     for key in ("position_rmse_m", "position_final_m", "yaw_rmse_deg", "yaw_final_deg", "outage", "nees_mean",
                 "step_time_us", "realtime_factor", "cpu_time_s", "position", "yaw_deg"):
         assert key in result
@@ -392,7 +388,7 @@ def test_score_run_keys_values_and_warmup():
     assert result["rpe"]["translation_m"]["max"] < 1e-9
     assert result["distance_m"] == pytest.approx(55.0, rel=1e-3)
     with_warmup_0 = score_run(run, log, None, windows, robot_config(), warmup_s=0.0)
-    assert with_warmup_0["position_rmse_m"] > 1.0
+    assert with_warmup_0.position_rmse_m > 1.0
 
 
 def test_score_run_against_a_withheld_gnss_source_uses_the_lever_arm():
@@ -401,14 +397,16 @@ def test_score_run_against_a_withheld_gnss_source_uses_the_lever_arm():
     antenna = x[:, :2] + d * np.column_stack([np.cos(x[:, 2] + alpha), np.sin(x[:, 2] + alpha)])
     gnss_ref = SourceSeries("gnss", "gnss", t[::6], antenna[::6])
     no_truth = Log("no_truth", log.sources)
-    result = score_run(run, no_truth, gnss_ref, [], robot_config())
+    metrics = score_run(run, no_truth, gnss_ref, [], robot_config())
+    assert metrics.last_outage is None and metrics.last_outage_drift_m is None  # no outage window
+    result = metrics.to_dict()
     json.dumps(result, allow_nan=False)
     assert result["reference"] == "source:gnss"
     assert result["position_rmse_m"] == pytest.approx(0.1, rel=1e-6)
     assert result["yaw_rmse_deg"] is None and result["yaw_deg"] is None and result["rpe"] is None
     assert result["nees_mean"] is None and result["calibration"] is None
     without_config = score_run(run, no_truth, gnss_ref, [], None)
-    assert without_config["position_rmse_m"] > 0.15 and without_config["coherency"] is None
+    assert without_config.position_rmse_m > 0.15 and without_config.coherency is None
     with pytest.raises(LogError, match="reference"):
         score_run(run, no_truth, None, [], None)
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from compare.cli import main
-from compare.paper import integrate_odometry
-from compare.pipeline import check_results_entry
+from compare.cli.main import main
+from compare.harness.paper import integrate_odometry
+from compare.report.results import check_results_entry
 
 ROOT = Path(__file__).resolve().parents[1]
 

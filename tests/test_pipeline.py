@@ -1,4 +1,4 @@
-"""compare.pipeline: one case -> the results.json schema; identical ticks; resolved config."""
+"""compare.harness.comparison: one case -> the results.json schema; identical ticks; resolved config."""
 
 from __future__ import annotations
 
@@ -10,20 +10,14 @@ import numpy as np
 import pytest
 import yaml
 
+from compare.harness.comparison import GroupSpec, RunSpec, calibration_modes, run_groups
 from compare.io.config import builtin_config, load_robot_config
 from compare.io.converters import CONVERTERS
 from compare.io.open_log import open_log
 from compare.io.topicmap import TopicMap, load_topic_map
-from compare.pipeline import (
-    GroupSpec,
-    RunSpec,
-    calibration_modes,
-    check_results_entry,
-    crop_log,
-    results_document,
-    run_groups,
-    write_resolved_config,
-)
+from compare.log import crop_log
+from compare.report.resolved_config import write_resolved_config
+from compare.report.results import check_results_entry, results_document
 from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario, resolve_scenario
 from fusion.config import EstimatorSettings, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
@@ -88,8 +82,8 @@ def test_withheld_source_is_not_fused_and_is_a_reference(groups):
     assert "map_pose" not in g.cases[0].fused
     ekf = g.cases[0]
     # GNSS only: the estimator initializes from GNSS and tracks the truth closely
-    assert ekf.metrics["position_rmse_m"] < 0.5
-    assert ekf.metrics["vs_map_pose"]["yaw_deg"]["median"] < 5.0
+    assert ekf.metrics.position_rmse_m < 0.5
+    assert ekf.metrics.vs["map_pose"].yaw_deg.median < 5.0
 
 
 @pytest.mark.slow
@@ -101,7 +95,7 @@ def test_parallel_results_equal_sequential(short_log):
     par = run_groups(specs, workers=2)
     for a, b in zip(seq, par):
         assert a.scenario.name == b.scenario.name
-        assert a.cases[0].metrics["position_rmse_m"] == b.cases[0].metrics["position_rmse_m"]
+        assert a.cases[0].metrics.position_rmse_m == b.cases[0].metrics.position_rmse_m
 
 
 def assert_same(loaded, expected, where="config"):

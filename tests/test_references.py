@@ -11,8 +11,8 @@ from synthetic import TRUE_BIAS, synthetic_log
 from baselines.dead_reckoning import DeadReckoning
 from baselines.generic_ekf import GENERIC_DIM, GenericEkf, cv_transition
 from compare.estimators import make_estimator
+from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config
-from compare.runner import run_estimator, tick_schedule
 from fusion import STATE_DIM, S
 from fusion.angles import wrap_angle
 from fusion.types import Estimate

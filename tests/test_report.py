@@ -8,10 +8,13 @@ import shutil
 import pytest
 import yaml
 
-from compare.cli import main
+from compare.cli.main import main
+from compare.harness.comparison import run_comparison
 from compare.io.open_log import open_log
-from compare.pipeline import check_results_entry, crop_log, run_comparison
-from compare.report import markdown_table, write_comparison
+from compare.log import crop_log
+from compare.report.comparison import write_comparison
+from compare.report.markdown import markdown_table
+from compare.report.results import check_results_entry
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

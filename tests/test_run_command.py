@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from compare.cli import main
+from compare.cli.main import main
 from compare.io.tum import read_tum
 from compare.scenarios.scenario import OutageSpec
 from fusion import ConfigError

@@ -21,8 +21,8 @@ from baselines.smoother import (  # noqa: E402
     prior_error,
 )
 from compare.estimators import make_estimator  # noqa: E402
+from compare.harness.runner import run_estimator, tick_schedule  # noqa: E402
 from compare.io.config import load_robot_config  # noqa: E402
-from compare.runner import run_estimator, tick_schedule  # noqa: E402
 from fusion import STATE_DIM, S  # noqa: E402
 from fusion.angles import wrap_angle  # noqa: E402
 from fusion.errors import ConfigError  # noqa: E402

@@ -8,18 +8,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from compare.cli import main as cli_main
-from compare.sweep import (
-    TIMING_KEYS,
-    DaskExecutor,
-    LocalExecutor,
-    SweepSpec,
-    cell_id,
-    cells_dir,
-    expand,
-    load_sweep,
-    run_sweep,
-)
+from compare.cli.main import main as cli_main
+from compare.harness.executors import DaskExecutor, LocalExecutor
+from compare.harness.sweep import TIMING_KEYS, SweepSpec, cell_id, cells_dir, expand, load_sweep, run_sweep
 from fusion.errors import ConfigError
 
 # 2 seeds x (ekf, dead-reckoning) x calibration on/off x 2 outage lengths = 16 cells on 20 s crops

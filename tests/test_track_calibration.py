@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from synthetic import TRUE_BIAS, synthetic_log
 
+from compare.harness.runner import tick_schedule
 from compare.io.config import load_robot_config
-from compare.runner import tick_schedule
 from fusion import S
 from fusion.ekf import Ekf
 

@@ -61,7 +61,7 @@ NUMBA_DEPENDENTS = {
 # a script that compiles every kernel the tests use (run once per worker, into its seed cache)
 WARM_UP = """
 import numpy as np
-from compare.config import load_robot_config
+from compare.io.config import load_robot_config
 from fusion import Measurement
 from fusion.ekf import Ekf
 config = load_robot_config()
@@ -174,7 +174,8 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("absolute-fused-before-initialization", E, "        return [m for m in usable if not self._models[m.source].absolute]",
        "        return usable", EKF, "the initializing fix is fused again"),
     # -- configuration and initialization shared by every estimator ---------------------------------------
-    _m("calibration-off-keeps-Q", "fusion/config.py", "noise = replace(noise, **{_STATE_NAME[i]: 0.0 for g in frozen for i in CALIBRATION_GROUPS[g]})", "noise = noise",
+    _m("calibration-off-keeps-Q", "fusion/config.py",
+       "noise = replace(noise, **{_STATE_NAME[i]: 0.0 for g in frozen for i in CALIBRATION_GROUPS[g]})", "noise = noise",
        EKF, "calibration off: radii and bias still random walks"),
     _m("calibration-off-prior-not-tiny", "fusion/initialization.py", "    sigma[config.frozen_states] = FROZEN_CALIBRATION_SIGMA\n",
        "    pass\n", EKF, "calibration off: the configured calibration prior"),

@@ -1,0 +1,1 @@
+"""The ``locbench`` command line: parsing and printing only (``compare.cli.main``)."""

@@ -1,0 +1,62 @@
+"""``locbench compare``: run estimators over logs and scenarios, write results.json, report.md, figures."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.progress import progress_bar
+from compare.estimators import ESTIMATOR_NAMES
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = command_parser(
+        subparsers, "compare", "score estimators on logs and scenarios (results.json, report.md, figures)",
+        "Run every (log, scenario, estimator, calibration on/off) case with the identical tick list "
+        "per log and scenario, score it, and write DIR/results.json, DIR/report.md, DIR/figures/*.png "
+        "and the resolved configuration in DIR/config/. An estimator that cannot calibrate (dead-reckoning, "
+        "generic-ekf) runs once, with calibration off.")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="bag paths, or sim / sim:SEED / sim:SEED:mapping")
+    add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
+    p.add_argument("--scenario", action="append", metavar="FILE",
+                   help="scenario YAML or built-in name (e.g. e3_total_outage); repeatable (default nominal)")
+    p.add_argument("--calibration", choices=("on", "off", "both"), default="both",
+                   help="model-uncertainty estimation on, off or both (default both)")
+    p.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default configs/robots/yape.yaml)")
+    p.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bags (default configs/sources/yape.yaml)")
+    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
+    add_output(p, metavar="DIR", help="output folder", required=True)
+    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from compare.harness.comparison import run_comparison
+    from compare.harness.executors import default_workers
+    from compare.report.comparison import write_comparison
+
+    t0 = time.perf_counter()
+    with progress_bar("compare", quiet=args.quiet) as progress:
+        comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], args.calibration,
+                                    robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
+                                    workers=args.workers or default_workers(), progress=progress)
+    written = write_comparison(comparison, args.output, figures=not args.no_figures)
+    for c in comparison.cases:
+        if c.metrics is None:
+            print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}",
+                  file=sys.stderr)
+            continue
+        m = c.metrics
+        drift = m.last_outage_drift_m
+        drift_text = "" if drift is None else f", outage drift {drift:.3f} m"
+        rmse, step = m.position_rmse_m, m.step_time_us.mean
+        print(f"{c.log_name:<22} {c.scenario:<18} {c.estimator:<14} cal={'on ' if c.calibration else 'off'} "
+              f"pos RMSE {rmse if rmse is None else f'{rmse:.3f}'} m{drift_text}, "
+              f"step {'-' if step is None else f'{step:.0f}'} us")
+    print(f"wrote {written.results}, {written.report}, {len(written.figures)} figures, config in "
+          f"{written.results.parent / 'config'} ({time.perf_counter() - t0:.1f} s)")
+    return 1 if comparison.failures else 0

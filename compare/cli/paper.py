@@ -1,0 +1,57 @@
+"""``locbench paper``: reproduce the paper's Section V (E1-E3) and sensitivity analysis (E4) on the simulated Yape."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.progress import progress_bar
+from compare.estimators import ESTIMATOR_NAMES
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = command_parser(
+        subparsers, "paper", "reproduce the paper's experiments E1-E4 on the simulated robot",
+        "Run E1 (loss of one absolute source), E2 (coherency), E3 (loss of all absolute sources "
+        "for 130 s from 220 s) and E4 (odometry sensitivity) for every estimator with and without "
+        "model-uncertainty estimation; write DIR/results.json, DIR/report.md (our numbers next to the "
+        "paper's), DIR/figures/*.png and DIR/config/.")
+    add_output(p, metavar="DIR", help="output folder", required=True)
+    add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
+    p.add_argument("--seeds", default="0", help="comma list of simulator seeds (default 0)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
+    p.add_argument("--quick", action="store_true",
+                   help="shorter E1/E2 logs (for tests; E3 and E4 stay complete)")
+    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from compare.harness.paper import run_paper
+    from compare.report.paper import write_paper
+    from fusion.errors import ConfigError
+
+    try:
+        seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
+    except ValueError:
+        raise ConfigError(f"--seeds must be a comma list of integers, got {args.seeds!r}") from None
+    t0 = time.perf_counter()
+    with progress_bar("paper", quiet=args.quiet) as progress:
+        result = run_paper(seeds=seeds, estimators=args.estimators, progress=progress, quick=args.quick,
+                           workers=args.workers)
+    written = write_paper(result, args.output, figures=not args.no_figures)
+    print("E3, loss of all absolute sources for 130 s from t = 220 s (paper: 0.35 m with vs 5.3 m without):")
+    for v in result.summary["E3"].values():
+        red = v["reduction_pct"]
+        print(f"  {v['log']:<7} {v['estimator']:<10} drift {v['drift_with_m']:.3f} m with estimation, "
+              f"{v['drift_without_m']:.2f} m without ({'-' if red is None else f'{red:.1f}'} % less), "
+              f"yaw {v['yaw_drift_with_deg']:.2f} vs {v['yaw_drift_without_deg']:.2f} deg "
+              f"over {v['distance_m']:.1f} m")
+    failed = [c for c in result.cases if c.error]
+    for c in failed:
+        print(f"FAILED {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}")
+    print(f"wrote {written.results}, {written.report}, {len(written.figures)} figures "
+          f"(elapsed {time.perf_counter() - t0:.1f} s)")
+    return 1 if failed else 0

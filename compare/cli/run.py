@@ -1,0 +1,76 @@
+"""``locbench run LOG --estimator NAME [--no-calibration] [--outage SOURCE:T0:T1 ...] -o OUT``.
+
+Runs ``compare.harness.case.run_log`` (the one ``run_case``): the robot config
+restricted to the sources present in the scenario-applied log, scored against
+the primary reference (ground truth, else a withheld source, GNSS first).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from compare.cli.options import add_output, command_parser
+from compare.cli.progress import progress_bar
+from compare.estimators import ESTIMATOR_NAMES, estimator_entry
+
+
+def add_parser(subparsers) -> None:
+    p = command_parser(subparsers, "run", "run one estimator on a log and write its trajectory",
+                       __doc__.splitlines()[0])
+    p.add_argument("log", help="bag path, or sim / sim:SEED for the built-in simulated robot")
+    p.add_argument("--estimator", default="ekf", choices=ESTIMATOR_NAMES)
+    p.add_argument("--no-calibration", action="store_true",
+                   help="hold radii and bias at nominal (ablation; always so for an estimator that cannot calibrate)")
+    p.add_argument("--outage", action="append", default=[], metavar="SOURCE:T0:T1",
+                   help="drop SOURCE from T0 to T1 s after the log start (repeatable)")
+    p.add_argument("--scenario", help="scenario YAML file or built-in name, applied before --outage")
+    p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
+    p.add_argument("--topics", type=Path, help="topic map YAML for bags (default: built-in yape)")
+    p.add_argument("--rate", type=float, help="tick rate [Hz] (default: the robot config's)")
+    p.add_argument("--lag", type=float, help="smoother lag [s]")
+    p.add_argument("--every", type=int, help="smoother: one state every N ticks")
+    add_output(p, metavar="DIR", help="output folder", required=True, old=("--out",))
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from compare.harness.case import run_log
+    from compare.io.config import load_robot_config
+    from compare.io.open_log import open_log
+    from compare.report.run_outputs import write_run_outputs
+    from compare.scenarios.scenario import OutageSpec, outage_scenario, resolve_scenario
+    from fusion.errors import ConfigError
+
+    robot = load_robot_config(args.robot)
+    if args.rate is not None:
+        robot = robot.with_rate(args.rate)
+    base = resolve_scenario(args.scenario) if args.scenario else None
+    scenario = outage_scenario([OutageSpec.parse(o) for o in args.outage], base)
+    log = open_log(args.log, robot, args.topics)
+    options = {}
+    if args.lag is not None:
+        options["lag_s"] = args.lag
+    if args.every is not None:
+        options["every_n_ticks"] = args.every
+    if options and not args.estimator.startswith("smoother"):
+        raise ConfigError("--lag and --every apply to the smoother only")
+    calibration = not args.no_calibration and estimator_entry(args.estimator).can_calibrate
+    with progress_bar(args.estimator, args.quiet, unit="tick") as progress:
+        done = run_log(log, args.estimator, robot, scenario, calibration=calibration, options=options,
+                       progress=progress)
+    run, m = done.run, done.metrics
+    paths = write_run_outputs(Path(args.output), run)
+    print(f"{run.estimator} on {log.name}: {run.t.size} ticks, {run.duration_s:.1f} s of log "
+          f"in {run.wall_s:.2f} s ({run.duration_s / max(run.wall_s, 1e-9):.0f}x real time)")
+    for kind, path in paths.items():
+        print(f"  {kind}: {path}")
+    if m is not None and m.reference is not None:
+        yaw = "-" if m.yaw_rmse_deg is None else f"{m.yaw_rmse_deg:.2f}"
+        print(f"  against {m.reference}: position RMSE {m.position_rmse_m:.3f} m, final {m.position_final_m:.3f} m; "
+              f"yaw RMSE {yaw} deg")
+        for w in m.outage:
+            yaw_drift = "-" if w.yaw_drift_deg is None else f"{w.yaw_drift_deg:.2f}"
+            print(f"  outage {w.t0:.0f}-{w.t1:.0f} s: {w.distance_m:.1f} m travelled, "
+                  f"drift {w.drift_m:.3f} m, yaw drift {yaw_drift} deg")
+    return 0

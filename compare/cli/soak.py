@@ -1,0 +1,45 @@
+"""``locbench soak [--duration S] [--window S] [--estimators a,b] [-o FILE.json]``.
+
+Runs ``compare.harness.soak.soak``: the simulated "long" run (default one
+hour) through every estimator, each in its own process, and prints the table
+(non-finite ticks, SPD failures, peak RSS, RSS growth, first/last-window step
+times). Exit code 1 when a check fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from compare.cli.options import add_duration, add_estimators, add_output, command_parser
+from compare.harness.soak import BATCH_DURATION_S, SOAK_ESTIMATORS
+
+
+def add_parser(subparsers) -> None:
+    p = command_parser(subparsers, "soak", "soak every estimator on a long simulated log", __doc__.splitlines()[0])
+    add_duration(p, default=3600.0)
+    p.add_argument("--window", type=float, default=600.0, metavar="S",
+                   help="first/last window compared [s of log] (default 600)")
+    add_estimators(p, SOAK_ESTIMATORS, SOAK_ESTIMATORS, old_repeated="--estimator")
+    p.add_argument("--batch-duration", type=float, default=BATCH_DURATION_S, metavar="S",
+                   help=f"log length for smoother-batch [s] (default {BATCH_DURATION_S:g}; 0: the full duration)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1, help="estimators soaked at a time (default 1)")
+    add_output(p, metavar="FILE.json", help="write the results as JSON", old=("--out",))
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from compare.harness.soak import soak
+    from compare.io.files import write_json
+    from compare.report.runtime import soak_table
+
+    def status(done: int, total: int, label: str) -> None:
+        print(label, file=sys.stderr, flush=True)
+
+    results = soak(tuple(args.estimators), args.duration, args.window, seed=args.seed, workers=args.workers,
+                   batch_duration_s=args.batch_duration or None, progress=None if args.quiet else status)
+    print(soak_table(results))
+    if args.output:
+        print(f"wrote {write_json(args.output, results)}")
+    return 0 if all(r["ok"] for r in results) else 1

@@ -1,0 +1,52 @@
+"""``locbench sweep FILE -o DIR [--workers N] [--executor local|dask [--scheduler ADDRESS]]``.
+
+Runs the grid of a sweep YAML (``compare.harness.sweep``), resuming from DIR/cells,
+and writes DIR/results.json, DIR/results.deterministic.json, DIR/summary.md
+and DIR/figures/. Exit code 1 when any cell failed (the others still ran).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from compare.cli.options import add_output, command_parser
+from compare.cli.progress import progress_bar
+
+
+def add_parser(subparsers) -> None:
+    p = command_parser(subparsers, "sweep", "run a grid of runs from a sweep YAML and summarise it",
+                       __doc__.splitlines()[0])
+    p.add_argument("file", type=Path, help="sweep YAML (see compare/harness/sweep.py; examples in configs/sweeps/)")
+    add_output(p, metavar="DIR", help="output folder (default: sweeps/<name>)", old=("--out",))
+    p.add_argument("--workers", type=int, default=1, help="worker processes (local) or LocalCluster workers (dask)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local")
+    p.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--no-retry-failed", action="store_true", help="keep stored failed cells instead of rerunning")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--list", action="store_true", help="only list the cells (id and label)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from compare.harness.executors import make_executor
+    from compare.harness.sweep import expand, load_sweep, run_sweep
+    from compare.report.sweep import write_sweep_results
+
+    spec = load_sweep(args.file)
+    if args.list:
+        for cell in expand(spec):
+            print(f"{cell.index:4d} {cell.id} {cell.label}")
+        return 0
+    executor = make_executor(args.executor, args.workers, args.scheduler)
+    out = Path(args.output) if args.output else Path("sweeps") / spec.name
+    with progress_bar(f"sweep {spec.name}", args.quiet) as progress:
+        result = run_sweep(spec, out, executor, retry_failed=not args.no_retry_failed, progress=progress)
+    write_sweep_results(result, figures=not args.no_figures)
+    print(f"{len(result.cells)} cells ({len(result.computed)} computed, "
+          f"{len(result.cells) - len(result.computed)} resumed) in {result.metadata['elapsed_s']:.1f} s; "
+          f"results in {out}/results.json, summary in {out}/summary.md")
+    for r in result.failures:
+        print(f"FAILED {r['cell_id']} {r['log']} / {r['scenario']} / {r['estimator']}: "
+              f"{r['error']['type']}: {r['error']['message']}", file=sys.stderr)
+    return 1 if result.failures else 0

@@ -1,0 +1,289 @@
+"""Runtime benchmark of every estimator on one log, in one run on one machine (``locbench bench``).
+
+Every configuration is driven through the identical tick sequence
+(``compare.runner.tick_schedule``) at the robot's rate (60 Hz by default).
+What each timing means:
+
+- ``ekf``: the paper's EKF on its **offline whole-log path**
+  (``fusion.ekf.Ekf.run_ticks``: pack the ticks into flat arrays, then one
+  compiled loop). There is no per-tick clock inside the compiled loop, so
+  only the mean is measured: total wall time (packing included) / ticks;
+  p50/p99/max are ``null``. The median of ``repeats`` runs is reported.
+- ``ekf-online``: the same filter through its online ``step`` path, timed per
+  tick by the runner (``perf_counter_ns`` around ``step``), like every other
+  configuration below. ``step`` calls the same compiled per-tick kernel.
+- ``ekf-numpy``: the same filter on its reference numpy backend (the
+  implementation before the compiled kernels), per tick.
+- ``filterpy-ekf``: the same model (the shared f/F/Q/h/H/R, the same tick
+  sequence, stacking and initialization) written with
+  ``filterpy.kalman.ExtendedKalmanFilter``, per tick. filterpy cannot mask
+  gain rows, so on ticks without an absolute source it corrects every state
+  (the paper corrects only the wheel speeds): the cost is the same, the
+  estimate differs slightly.
+- ``smoother`` (iSAM2, a state every tick, 2 s lag), ``smoother-every6`` (a
+  state every 6th tick), ``smoother-batch`` (batch LM; by default on a
+  cropped log because it is slow, see ``cropped_s``), ``dead-reckoning``,
+  ``generic-ekf``: per tick. For the smoothers the time spent inside the
+  Python factor callbacks, inside gtsam's update and in estimate queries is
+  reported under ``callbacks``.
+
+JIT compilation (numba) is excluded: the EKF is run once on a few ticks
+before timing (``warmup`` says so). ``realtime_factor`` is log duration /
+total step time. Position RMSE against the reference (after a warm-up of
+``accuracy_t_min_s``) is reported when the log has one.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import platform
+import statistics
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from baselines.filterpy_ekf import load_filterpy
+from compare.estimators import make_estimator
+from compare.harness.case import case_config, prepare_case, run_case
+from compare.harness.runner import Progress, RunResult, Tick
+from compare.io.config import load_robot_config
+from compare.io.open_log import open_log
+from compare.log import Log, crop_log
+from compare.metrics.accuracy import RunArrays, ape, estimate_trajectory
+from compare.metrics.runtime import runtime_stats
+from compare.scenarios.scenario import NOMINAL
+from fusion.config import RobotConfig
+from fusion.errors import ConfigError, LocbenchError
+from fusion.types import HasGraphStats
+
+logger = logging.getLogger(__name__)
+
+
+
+@dataclass(frozen=True)
+class BenchConfiguration:
+    """What one timed configuration runs: a registered estimator with fixed options, and what it means."""
+
+    estimator: str
+    what: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    offline: bool = False
+
+
+#: The timed configurations, by name (``--estimators``), in the table's order.
+BENCH_CONFIGURATIONS: dict[str, BenchConfiguration] = {
+    "ekf": BenchConfiguration("ekf", "offline whole-log path", offline=True),
+    "ekf-online": BenchConfiguration("ekf", "online step path ({backend} backend), per tick via the runner"),
+    "ekf-numpy": BenchConfiguration("ekf", "online step path ({backend} backend), per tick via the runner",
+                                    {"backend": "numpy"}),
+    "filterpy-ekf": BenchConfiguration("filterpy-ekf", "the same model with filterpy.kalman.ExtendedKalmanFilter (no "
+                                       "gain masking), per tick via the runner"),
+    "smoother": BenchConfiguration("smoother", "iSAM2 fixed-lag smoother"),
+    "smoother-every6": BenchConfiguration("smoother", "iSAM2 fixed-lag smoother", {"every_n_ticks": 6}),
+    "smoother-batch": BenchConfiguration("smoother-batch", "batch fixed-lag smoother"),
+    "dead-reckoning": BenchConfiguration("dead-reckoning", "reference estimator, per tick via the runner"),
+    "generic-ekf": BenchConfiguration("generic-ekf", "reference estimator, per tick via the runner"),
+}
+DEFAULT_BATCH_DURATION_S = 10.0
+ACCURACY_WARMUP_S = 10.0
+
+
+# -- the filterpy peer -----------------------------------------------------------------------------------
+
+
+# -- the benchmark ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class BenchEntry:
+    """One configuration's timing: step_time_us {mean, p50, p99, max} (None where not measurable)."""
+
+    name: str
+    what: str
+    ticks: int
+    duration_s: float
+    step_time_us: dict[str, float | None]
+    realtime_factor: float
+    position_rmse_m: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"name": self.name, "what": self.what, "ticks": self.ticks, "duration_s": self.duration_s,
+               "step_time_us": self.step_time_us, "realtime_factor": self.realtime_factor,
+               "position_rmse_m": self.position_rmse_m}
+        out.update(self.extra)
+        return out
+
+
+@dataclass
+class BenchResult:
+    """All configurations of one benchmark run, and the ratios between them."""
+
+    log: str
+    rate_hz: float
+    duration_s: float
+    ticks: int
+    entries: dict[str, BenchEntry]
+    ratios: dict[str, float | None]
+    notes: list[str]
+    machine: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"log": self.log, "rate_hz": self.rate_hz, "duration_s": self.duration_s, "ticks": self.ticks,
+                "machine": self.machine, "notes": self.notes,
+                "estimators": {name: e.to_dict() for name, e in self.entries.items()}, "ratios": self.ratios}
+
+
+def _rmse(run: RunArrays, log: Log) -> float | None:
+    if log.reference is None or run.t.size == 0:
+        return None
+    try:
+        rmse = ape(estimate_trajectory(run), log.reference, t_min=log.t_start + ACCURACY_WARMUP_S).position.rmse
+    except LocbenchError:
+        return None
+    return float(rmse) if math.isfinite(rmse) else None
+
+
+def _entry(name: str, what: str, run: RunResult, log: Log, duration_s: float, **extra) -> BenchEntry:
+    st = runtime_stats(run.step_ns, duration_s)
+    return BenchEntry(name, what, int(run.step_ns.size), duration_s,
+                      {"mean": st.mean_us, "p50": st.p50_us, "p99": st.p99_us, "max": st.max_us},
+                      st.realtime_factor, _rmse(run, log), dict(extra))
+
+
+def _duration(ticks: Sequence[Tick], log: Log) -> float:
+    return float(ticks[-1].t - log.t_start) if ticks else 0.0
+
+
+def _smoother_what(smoother) -> str:
+    every = smoother.every_n_ticks
+    return (f"{'batch LM' if smoother.batch else 'iSAM2'} fixed-lag smoother, lag {smoother.lag_s:g} s, "
+            f"a state every {'tick' if every == 1 else f'{every}th tick'}, per tick via the runner")
+
+
+def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = None,
+              batch_duration_s: float | None = DEFAULT_BATCH_DURATION_S, repeats: int = 3,
+              log_name: str | None = None, progress: Progress | None = None) -> BenchResult:
+    """Time every configuration in ``estimators`` (default all of ``BENCH_CONFIGURATIONS``) on ``log``.
+
+    Every configuration but the offline ``ekf`` path runs through
+    ``compare.harness.case.run_case`` on one shared tick list.
+    batch_duration_s: run smoother-batch on the first this many seconds only
+    (None: the whole log). repeats: runs of the offline EKF path (median
+    reported). progress(done, total, label) as configurations finish.
+    """
+    from baselines.smoother import FixedLagSmoother
+    from fusion.ekf import Ekf
+
+    names = list(BENCH_CONFIGURATIONS if estimators is None else estimators)
+    unknown = [n for n in names if n not in BENCH_CONFIGURATIONS]
+    if unknown:
+        raise ConfigError(f"bench: unknown configuration(s) {', '.join(unknown)}; known: "
+                          f"{', '.join(BENCH_CONFIGURATIONS)}")
+    if "filterpy-ekf" in names:
+        load_filterpy()  # fail early with a clear message
+    rate = config.estimator.rate_hz
+    case = prepare_case(log, NOMINAL, rate)
+    ticks = case.ticks
+    duration = _duration(ticks, log)
+    entries: dict[str, BenchEntry] = {}
+    notes: list[str] = []
+
+    if any(BENCH_CONFIGURATIONS[n].estimator == "ekf" for n in names):
+        t0 = time.perf_counter()
+        warm_ticks = ticks[: min(len(ticks), 200)]
+        _config, ekf_config = case_config("ekf", config, case.inputs)
+        make_estimator("ekf", ekf_config).run_ticks(warm_ticks)
+        run_case("ekf", case, config, score=False, ticks=warm_ticks)
+        notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({time.perf_counter() - t0:.1f} s, "
+                     "numba JIT compile or cache load excluded from every timing)")
+    for i, name in enumerate(names):
+        logger.info("bench: %s", name)
+        bc = BENCH_CONFIGURATIONS[name]
+        if bc.offline:  # the EKF's whole-log path: one compiled loop, no per-tick clock
+            _config, ekf_config = case_config(bc.estimator, config, case.inputs)
+            ekf = make_estimator(bc.estimator, ekf_config, **bc.options)
+            totals = []
+            for _ in range(max(1, int(repeats))):
+                start = time.perf_counter_ns()
+                off = ekf.run_ticks(ticks)
+                totals.append(time.perf_counter_ns() - start)
+            total_ns = statistics.median(totals)
+            mean_us = total_ns / 1e3 / len(ticks)
+            entries[name] = BenchEntry(
+                name, f"offline whole-log path Ekf.run_ticks ({ekf.backend} backend): total wall time incl. packing "
+                      f"/ ticks, median of {len(totals)} runs; no per-tick clock, so no percentiles",
+                len(ticks), duration, {"mean": mean_us, "p50": None, "p99": None, "max": None},
+                duration / (total_ns / 1e9), _rmse(off, log),
+                {"runs_total_s": [t / 1e9 for t in totals], "backend": ekf.backend})
+        else:
+            use = ticks
+            extra: dict[str, Any] = {}
+            what = bc.what
+            if bc.estimator == "smoother-batch" and batch_duration_s is not None and duration > batch_duration_s:
+                use = [tk for tk in ticks if tk.t <= log.t_start + batch_duration_s]
+                what += f" (CROPPED to the first {batch_duration_s:g} s: slow)"
+                extra["cropped_s"] = batch_duration_s
+                notes.append(f"smoother-batch ran on the first {batch_duration_s:g} s of the log only (slow)")
+            done = run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use)
+            estimator = done.built
+            if isinstance(estimator, Ekf):
+                what = what.format(backend=estimator.backend)
+                extra["backend"] = estimator.backend
+            elif isinstance(estimator, FixedLagSmoother):
+                what = _smoother_what(estimator) + what[len(bc.what):]
+            if isinstance(estimator, HasGraphStats) and estimator.graph_stats is not None:
+                total_s = float(np.sum(done.run.step_ns)) / 1e9
+                d = estimator.graph_stats.to_dict()
+                d["step_total_s"] = total_s
+                d["callback_share"] = d["callback_s"] / total_s if total_s > 0 else None
+                d["gtsam_in_update_share"] = d["gtsam_in_update_s"] / total_s if total_s > 0 else None
+                d["python_other_share"] = (
+                    1.0 - (d["callback_s"] + d["gtsam_in_update_s"] + d["query_s"]) / total_s if total_s > 0 else None)
+                extra["callbacks"] = d
+            entries[name] = _entry(name, what, done.run, log, _duration(use, log), **extra)
+        if progress is not None:
+            progress(i + 1, len(names), name)
+
+    def ratio(a: str, b: str) -> float | None:
+        if a in entries and b in entries:
+            ma, mb = entries[a].step_time_us["mean"], entries[b].step_time_us["mean"]
+            if ma and mb and math.isfinite(ma) and math.isfinite(mb):
+                return float(ma / mb)
+        return None
+
+    ratios = {
+        "ekf_vs_filterpy": ratio("filterpy-ekf", "ekf"),
+        "ekf_online_vs_filterpy": ratio("filterpy-ekf", "ekf-online"),
+        "ekf_vs_ekf_numpy": ratio("ekf-numpy", "ekf"),
+    }
+    if "filterpy-ekf" in entries and "ekf" in entries:
+        # filterpy's mean is dominated by a long tail of slow ticks: also its median tick / our mean
+        p50 = entries["filterpy-ekf"].step_time_us["p50"]
+        ratios["ekf_vs_filterpy_median_tick"] = float(p50 / entries["ekf"].step_time_us["mean"])
+    notes.append("ratios: mean per-tick time of the first named configuration / the second "
+                 "(ekf_vs_filterpy = filterpy-ekf / ekf, > 1 means ours is faster)")
+    machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
+               "single_thread": True}
+    return BenchResult(log_name or log.name, rate, duration, len(ticks), entries, ratios, notes, machine)
+
+
+def bench(log_spec: str = "sim", duration_s: float | None = None, estimators: Sequence[str] | None = None,
+          robot_config: RobotConfig | None = None, batch_duration_s: float | None = DEFAULT_BATCH_DURATION_S,
+          repeats: int = 3, progress: Progress | None = None) -> BenchResult:
+    """Open the log (default the simulated one), use its first duration_s seconds of log, run the benchmark.
+
+    ``compare.report.runtime.write_bench`` writes bench.json and bench.txt of the result.
+    """
+    config = robot_config if robot_config is not None else load_robot_config()
+    log = open_log(log_spec, robot_config=config)
+    if duration_s is not None:
+        if not duration_s > 0:
+            raise ConfigError(f"bench: duration must be positive, got {duration_s!r}")
+        log = crop_log(log, float(duration_s))
+    return run_bench(log, config, estimators, batch_duration_s=batch_duration_s, repeats=repeats,
+                     log_name=str(log_spec) + (f" (first {duration_s:g} s)" if duration_s else ""), progress=progress)

@@ -1,0 +1,332 @@
+"""Comparisons: log x scenario x estimator x calibration, each case through ``run_case``.
+
+A *case* is one estimator, with model-uncertainty estimation on or off, on
+one log transformed by one scenario (``compare.harness.case``). Cases that
+share a (log, scenario) form a *group*: the scenario is applied once and the
+tick list is built once and handed to every estimator of the group, so all
+of them see the identical tick sequence (its fingerprint, ``ticks_sha1``, is
+recorded with every case to prove it).
+
+``run_comparison`` runs every (log, scenario, estimator, calibration) case;
+an estimator that cannot calibrate (dead reckoning, the generic EKF) runs
+once, with calibration off, whatever the calibration mode (its two runs
+would be identical). ``run_groups`` runs a list of groups, optionally over
+worker processes (results do not depend on the worker count: every group is
+deterministic and runs whole in one process).
+
+Library code: nothing here prints or writes; progress goes through an
+optional callback ``progress(done_runs, total_runs, label)``, and
+``compare.report`` writes the results.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from compare.estimators import check_estimator_names, estimator_entry
+from compare.harness.case import CaseInputs, ErrorSeries, prepare_case, run_case
+from compare.harness.executors import run_in_processes
+from compare.harness.runner import Progress
+from compare.io.topicmap import TopicMap, resolve_topic_map
+from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
+from compare.metrics.accuracy import DEFAULT_WARMUP_S
+from compare.metrics.result import RunMetrics
+from compare.scenarios.scenario import Scenario, resolve_scenario
+from fusion.config import RobotConfig
+from fusion.errors import ConfigError, LocbenchError
+
+logger = logging.getLogger(__name__)
+
+
+# --------------------------------------------------------------------------- specs
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One estimator run inside a group: estimator name, calibration on/off, constructor options."""
+
+    estimator: str
+    calibration: bool
+    options: tuple[tuple[str, Any], ...] = ()
+
+
+@dataclass(frozen=True)
+class GroupSpec:
+    """One (log, scenario) and the runs to do on it.
+
+    log: a log spec for ``compare.io.open_log.open_log`` ("sim", "sim:3", a
+    bag path) or an in-memory Log; experiment: the paper's experiment
+    (E1..E4) or None.
+    """
+
+    log: str | Log
+    scenario: Scenario
+    runs: tuple[RunSpec, ...]
+    experiment: str | None = None
+
+    @property
+    def log_label(self) -> str:
+        return self.log.name if isinstance(self.log, Log) else str(self.log)
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass
+class CaseResult:
+    """One run: what it was, its metrics, and slim per-tick data for figures.
+
+    t (K,) tick times [s, absolute]; x (K, n) the causal estimate (n the
+    state layout's dimension); sigma (K, n) its standard deviations;
+    step_ns (K,) the wall time of every step [ns]. errors: per reference
+    label ("primary", "vs_gnss", ...) the error series. error: the message
+    when the run failed (metrics is then None).
+    """
+
+    log: str
+    log_name: str
+    scenario: str
+    estimator: str
+    calibration: bool
+    experiment: str | None
+    fused: tuple[str, ...]
+    ticks_sha1: str
+    metrics: RunMetrics | None
+    t: np.ndarray
+    x: np.ndarray
+    sigma: np.ndarray
+    step_ns: np.ndarray
+    errors: dict[str, ErrorSeries] = field(default_factory=dict)
+    error: str | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'})"
+
+    def entry(self) -> dict[str, Any]:
+        """The results.json entry of this run."""
+        return {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
+                "estimator": self.estimator, "calibration": bool(self.calibration),
+                "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
+                "error": self.error, "metrics": None if self.metrics is None else self.metrics.to_dict()}
+
+
+@dataclass
+class GroupResult:
+    """The cases of one (log, scenario) and the shared data figures need.
+
+    reference: ground truth (or None); sources: the ORIGINAL log's absolute
+    sources; outage_windows: absolute (t0, t1) where all absolute inputs are
+    out; t_origin: the original log's start (origin of relative times).
+    """
+
+    spec: GroupSpec
+    log_name: str
+    scenario: Scenario
+    reference: Trajectory | None
+    calibration_truth: CalibrationTruth | None
+    sources: dict[str, SourceSeries]
+    outage_windows: list[tuple[float, float]]
+    t_origin: float
+    duration_s: float
+    ticks: int
+    ticks_sha1: str
+    cases: list[CaseResult]
+
+    @property
+    def experiment(self) -> str | None:
+        return self.spec.experiment
+
+
+@dataclass
+class Comparison:
+    """Everything a comparison produced: groups of cases, the resolved inputs, and metadata."""
+
+    groups: list[GroupResult]
+    robot_config: RobotConfig
+    topic_map: TopicMap | None
+    metadata: dict[str, Any]
+
+    @property
+    def cases(self) -> list[CaseResult]:
+        return [c for g in self.groups for c in g.cases]
+
+    @property
+    def failures(self) -> list[CaseResult]:
+        return [c for c in self.cases if c.error is not None]
+
+
+# --------------------------------------------------------------------------- running
+
+
+@dataclass(frozen=True)
+class _Job:
+    index: int
+    spec: GroupSpec
+    robot_config: RobotConfig
+    topic_map: Any
+    rate_hz: float | None
+    warmup_s: float
+
+
+def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: TopicMap | str | Path | None) -> Log:
+    if isinstance(log, Log):
+        return log
+    from compare.io.open_log import open_log
+
+    return open_log(log, robot_config=robot_config, topic_map=topic_map)
+
+
+def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConfig, warmup_s: float) -> CaseResult:
+    """One run of the group (a failing estimator becomes a failed case, not a stopped comparison)."""
+    label = f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={'on' if r.calibration else 'off'}"
+    try:
+        done = run_case(r.estimator, case, robot, calibration=r.calibration, options=dict(r.options),
+                        warmup_s=warmup_s)
+        run = done.run
+        sigma = np.sqrt(np.clip(np.einsum("kii->ki", run.P), 0.0, None))
+        return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
+                          spec.experiment, case.fused, case.ticks_sha1, done.metrics, run.t, run.x, sigma,
+                          run.step_ns, done.errors)
+    except Exception as exc:  # one failing estimator must not stop the comparison
+        if not isinstance(exc, LocbenchError):
+            logger.exception("%s failed", label)
+        else:
+            logger.error("%s failed: %s", label, exc)
+        n = robot.layout.dim
+        return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
+                          spec.experiment, case.fused, case.ticks_sha1, None, np.zeros(0), np.zeros((0, n)),
+                          np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}")
+
+
+def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupResult:
+    """Apply the scenario once, build the tick list once, run every estimator of the group on it."""
+    spec = job.spec
+    original = open_group_log(spec.log, job.robot_config, job.topic_map)
+    case = prepare_case(original, spec.scenario, float(job.rate_hz or job.robot_config.estimator.rate_hz))
+    cases: list[CaseResult] = []
+    for r in spec.runs:
+        cases.append(_case_result(spec, case, r, job.robot_config, job.warmup_s))
+        if on_run is not None:
+            on_run(f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={'on' if r.calibration else 'off'}")
+    return GroupResult(spec, original.name, spec.scenario, original.reference, original.calibration_truth,
+                       case.absolute_sources, case.outage_windows, original.t_start, original.duration_s,
+                       len(case.ticks), case.ticks_sha1, cases)
+
+
+def _run_job(job: _Job) -> GroupResult:
+    return run_group(job)
+
+
+def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = None,
+               topic_map: TopicMap | str | Path | None = None, *, rate_hz: float | None = None,
+               warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1,
+               progress: Progress | None = None) -> list[GroupResult]:
+    """Run every group (in the given order in the output, whatever the worker count)."""
+    if robot_config is None:
+        from compare.io.config import load_robot_config
+
+        robot_config = load_robot_config()
+    jobs = [_Job(i, g, robot_config, topic_map, rate_hz, warmup_s) for i, g in enumerate(groups)]
+    total = sum(len(g.runs) for g in groups)
+    done = 0
+    results: list[GroupResult | None] = [None] * len(jobs)
+    parallel = workers > 1 and len(jobs) > 1 and not any(isinstance(g.log, Log) for g in groups)
+    if not parallel:
+        for job in jobs:
+            def on_run(label: str) -> None:
+                nonlocal done
+                done += 1
+                if progress is not None:
+                    progress(done, total, label)
+            results[job.index] = run_group(job, on_run)
+    else:
+        # heavy groups first so the workers finish together; forked workers share this process's caches
+        order = sorted(jobs, key=lambda j: -sum(2 if r.estimator.startswith("smoother") else 1 for r in j.spec.runs))
+        for i, res in run_in_processes(_run_job, order, workers, start="fork", single_threaded=False):
+            results[order[i].index] = res
+            done += len(res.cases)
+            if progress is not None:
+                progress(done, total, f"{res.spec.log_label} / {res.scenario.name}")
+    return [r for r in results if r is not None]
+
+
+def calibration_modes(mode: str | bool | Sequence[bool]) -> tuple[bool, ...]:
+    """'on' -> (True,), 'off' -> (False,), 'both' -> (True, False)."""
+    if isinstance(mode, bool):
+        return (mode,)
+    if isinstance(mode, str):
+        try:
+            return {"on": (True,), "off": (False,), "both": (True, False)}[mode]
+        except KeyError:
+            raise ConfigError(f"calibration must be on, off or both, got {mode!r}") from None
+    return tuple(bool(m) for m in mode)
+
+
+def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence[bool] = "both"
+                    ) -> tuple[RunSpec, ...]:
+    """The runs of a group: each estimator with each calibration mode it can honour (see the module docstring)."""
+    modes = calibration_modes(calibration)
+    return tuple(RunSpec(e, c) for e in estimators for c in estimator_entry(e).calibration_modes(modes))
+
+
+def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf", "smoother"),
+                   scenarios: Sequence[str | Path | Scenario] = ("nominal",), calibration: str = "both", *,
+                   robot_config: RobotConfig | str | Path | None = None,
+                   topic_map: TopicMap | str | Path | None = None, rate_hz: float | None = None,
+                   warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
+                   progress: Progress | None = None) -> Comparison:
+    """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``."""
+    from compare.io.config import load_robot_config
+
+    if not logs:
+        raise ConfigError("give at least one log")
+    estimators = check_estimator_names(estimators)
+    if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ConfigError(f"rate must be a positive number of Hz, got {rate_hz!r}")
+    robot = robot_config if isinstance(robot_config, RobotConfig) else load_robot_config(robot_config)
+    if rate_hz is not None:
+        robot = robot.with_rate(rate_hz)
+    tmap = resolve_topic_map(topic_map)
+    scen = [resolve_scenario(s) for s in scenarios]
+    runs = comparison_runs(estimators, calibration)
+    groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
+    t0 = time.perf_counter()
+    results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
+                         warmup_s=warmup_s, workers=workers, progress=progress)
+    meta = run_metadata()
+    meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, warmup_s=warmup_s,
+                rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
+                scenarios=[s.name for s in scen], estimators=list(estimators),
+                calibration=[bool(c) for c in calibration_modes(calibration)])
+    return Comparison(results, robot, tmap, meta)
+
+
+# --------------------------------------------------------------------------- metadata
+
+
+def package_versions() -> dict[str, str | None]:
+    """Versions of locbench, numpy, scipy, gtsam, matplotlib, rosbags (None when missing)."""
+    from importlib import metadata
+
+    out: dict[str, str | None] = {}
+    for name in ("locbench", "numpy", "scipy", "gtsam", "matplotlib", "rosbags"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def run_metadata() -> dict[str, Any]:
+    return {"versions": package_versions(), "python": platform.python_version(),
+            "platform": platform.platform(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}

@@ -1,0 +1,161 @@
+"""Drive any estimator over a log at its tick rate, identically for all.
+
+Ticks are t_k = t_start + k * Ts for k = 1..K (t_start the log's first stamp);
+tick k receives exactly the measurements with t_{k-1} < t <= t_k, sorted by
+stamp. Every estimator sees this same sequence (``tick_schedule``), and the
+wall time of every ``step`` is recorded with ``time.perf_counter_ns``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from compare.log import Log
+from fusion.errors import LogError
+from fusion.state import StateLayout
+from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One tick: its time [s] and the measurements that arrived since the previous tick."""
+
+    t: float
+    measurements: tuple[Measurement, ...]
+
+
+def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None) -> list[Tick]:
+    """The tick sequence for a log at rate_hz (see the module docstring)."""
+    if not rate_hz > 0:
+        raise LogError(f"tick rate must be positive, got {rate_hz!r}")
+    measurements = log.measurements()
+    if not measurements:
+        raise LogError(f"log {log.name!r}: no measurements to run on")
+    Ts = 1.0 / rate_hz
+    t0 = log.t_start
+    t_last = log.t_end if t_end is None else t_end
+    n_ticks = int(np.ceil((t_last - t0) / Ts - 1e-9))
+    stamps = np.array([m.t for m in measurements])
+    tick_times = t0 + Ts * np.arange(1, n_ticks + 1)
+    # measurement i belongs to the first tick with t_tick >= t_i; samples at t0 go to tick 1
+    idx = np.searchsorted(tick_times, stamps, side="left")
+    ticks: list[Tick] = []
+    bounds = np.searchsorted(idx, np.arange(n_ticks + 1), side="left")
+    for k in range(n_ticks):
+        ticks.append(Tick(float(tick_times[k]), tuple(measurements[bounds[k] : bounds[k + 1]])))
+    return ticks
+
+
+#: The one progress-callback signature of the harness: progress(done, total, label).
+Progress = Callable[[int, int, str], None]
+
+
+class TickObserver(Protocol):
+    """Watches a run tick by tick (e.g. the soak's health checks), outside the timed ``step``."""
+
+    def start(self, estimator: Estimator, ticks: int) -> None:
+        """Called once after ``reset``, before the first tick."""
+
+    def tick(self, k: int, tick: Tick, estimate: Estimate, step_ns: int) -> None:
+        """Called after tick k's ``step`` (which took step_ns [ns]) with its estimate."""
+
+
+@dataclass
+class RunResult:
+    """What one estimator did on one log.
+
+    t (K,) tick times [s]; x (K, n), P (K, n, n) the estimate per tick (n
+    the state layout's dimension, ``layout``; K = 0 rows when the run was
+    not recorded); step_ns (K,) wall time of each step [ns]; cpu_s total
+    process CPU time of the run [s]; innovations: every tick's records when
+    the estimator reports them (``fusion.types.HasInnovations``); smoothed:
+    its smoothed trajectory when it keeps one (``fusion.types.Smooths``).
+    """
+
+    estimator: str
+    log: str
+    t: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    step_ns: np.ndarray
+    cpu_s: float
+    wall_s: float
+    innovations: list[Innovation] = field(default_factory=list)
+    smoothed: SmoothedTrajectory | None = None
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0
+
+    @property
+    def layout(self) -> StateLayout:
+        """The state layout of x (8 or 9 states)."""
+        return StateLayout.of_dim(self.x.shape[1])
+
+
+def run_estimator(
+    estimator: Estimator,
+    log: Log,
+    ticks: Sequence[Tick] | None = None,
+    rate_hz: float = 60.0,
+    progress: Progress | None = None,
+    *,
+    observer: TickObserver | None = None,
+    record: bool = True,
+) -> RunResult:
+    """Reset the estimator and step it over every tick of the log: the one tick loop.
+
+    ticks: the shared tick list (default ``tick_schedule(log, rate_hz)``);
+    progress(done, total, label) every 1000 ticks and at the end; observer:
+    sees every tick outside the timed call; record: keep every estimate
+    (x, P); off, only times are kept (a long soak must not hold an hour of
+    covariances).
+    """
+    if ticks is None:
+        ticks = tick_schedule(log, rate_hz)
+    if not ticks:
+        raise LogError(f"log {log.name!r}: too short for one tick at {rate_hz} Hz")
+    name = estimator.name
+    estimator.reset()
+    K = len(ticks)
+    t = np.empty(K)
+    x = P = None
+    step_ns = np.empty(K, dtype=np.int64)
+    innovations: list[Innovation] = []
+    reports_innovations = isinstance(estimator, HasInnovations)
+    if observer is not None:
+        observer.start(estimator, K)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for k, tick in enumerate(ticks):
+        start = time.perf_counter_ns()
+        est: Estimate = estimator.step(tick.t, tick.measurements)
+        elapsed = time.perf_counter_ns() - start
+        step_ns[k] = elapsed
+        t[k] = est.t
+        if x is None:  # the layout's dimension is the first estimate's
+            n = est.x.shape[0]
+            x, P = np.empty((K if record else 0, n)), np.empty((K if record else 0, n, n))
+        if record:
+            x[k], P[k] = est.x, est.P
+        if reports_innovations:
+            last = estimator.last_innovations
+            if last:
+                innovations.extend(last)
+        if observer is not None:
+            observer.tick(k, tick, est, elapsed)
+        if progress is not None and k % 1000 == 0:
+            progress(k, K, name)
+    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
+    if progress is not None:
+        progress(K, K, name)
+    smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
+    logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
+    return RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed)

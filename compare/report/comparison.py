@@ -1,0 +1,92 @@
+"""The outputs of a comparison: ``write_comparison(comparison, out_dir)`` writes
+
+- ``out_dir/results.json``: ``{"metadata": {...}, "runs": [...]}``, one entry
+  per (log, scenario, estimator, calibration) run (``CaseResult.entry``);
+- ``out_dir/report.md``: markdown tables (accuracy, outage drift, runtime);
+- ``out_dir/figures/*.png`` (unless ``figures=False``);
+- ``out_dir/config/``: the resolved robot config, topic map and scenarios.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from compare.harness.comparison import Comparison
+from compare.io.files import make_dir, write_json, write_text
+from compare.report.markdown import accuracy_table, fmt, runtime_summary_table, runtime_table, source_table
+from compare.report.resolved_config import write_resolved_config
+from compare.report.results import results_document
+
+
+def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), root: Path | None = None) -> str:
+    """report.md of a comparison."""
+    meta = comparison.metadata
+    v = meta.get("versions", {})
+    lines = ["# locbench comparison", "",
+             f"Logs: {', '.join(map(str, meta.get('logs', [])))}; scenarios: {', '.join(meta.get('scenarios', []))}; "
+             f"estimators: {', '.join(meta.get('estimators', []))}; tick rate {fmt(meta.get('rate_hz'), 1)} Hz; "
+             f"warm-up excluded from statistics: {fmt(meta.get('warmup_s'), 1)} s.", "",
+             f"locbench {v.get('locbench')}, numpy {v.get('numpy')}, gtsam {v.get('gtsam')}; "
+             f"elapsed {fmt(meta.get('elapsed_s'), 1)} s.", "",
+             "Errors are causal (the estimate a robot would use at each tick). `calibration` says whether the "
+             "wheel radii and gyro bias were estimated online (yes) or held at their nominal values (no). "
+             "Outage drift is read at the end of the last window in which all absolute sources are out.", ""]
+    for g in comparison.groups:
+        lines += [f"## {g.log_name} / scenario `{g.scenario.name}`", ""]
+        if g.scenario.description:
+            lines += [g.scenario.description, ""]
+        fused = g.cases[0].fused if g.cases else ()
+        lines += [f"Fused sources: {', '.join(fused)}; {g.ticks} ticks (tick list sha1 {g.ticks_sha1[:12]}, "
+                  "identical for every estimator below).", ""]
+        if g.outage_windows:
+            lines += ["All absolute sources out: " + ", ".join(
+                f"{a - g.t_origin:.1f}-{b - g.t_origin:.1f} s" for a, b in g.outage_windows) + ".", ""]
+        lines += [accuracy_table(g.cases), ""]
+        st = source_table(g.cases)
+        if st:
+            lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",
+                      st, ""]
+    lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
+              runtime_summary_table(comparison.cases), ""]
+    if comparison.failures:
+        lines += ["## Failed runs", ""]
+        lines += [f"- {c.log} / {c.scenario} / {c.estimator} calibration={c.calibration}: {c.error}"
+                  for c in comparison.failures]
+        lines.append("")
+    if figures:
+        lines += ["## Figures", ""]
+        for p in figures:
+            rel = p.relative_to(root) if root is not None else p
+            lines.append(f"- [{p.name}]({rel.as_posix()})")
+        lines.append("")
+    return "\n".join(lines)
+
+
+@dataclass
+class WrittenReport:
+    """Paths written by ``write_comparison``."""
+
+    results: Path
+    report: Path
+    figures: list[Path] = field(default_factory=list)
+    config: list[Path] = field(default_factory=list)
+
+
+def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool = True) -> WrittenReport:
+    """Write results.json, report.md, figures/*.png and config/ of a comparison into out_dir."""
+    out = Path(out_dir)
+    make_dir(out)
+    config = write_resolved_config(out / "config", comparison.robot_config, comparison.topic_map,
+                                   [g.scenario for g in comparison.groups],
+                                   {k: comparison.metadata.get(k) for k in
+                                    ("logs", "scenarios", "estimators", "calibration", "rate_hz", "warmup_s")})
+    figs: list[Path] = []
+    if figures:
+        from compare.report.figures import comparison_figures
+
+        figs = comparison_figures(comparison.groups, out / "figures")
+    results = write_json(out / "results.json", results_document(comparison.groups, comparison.metadata))
+    report = write_text(out / "report.md", comparison_markdown(comparison, figs, out))
+    return WrittenReport(results, report, figs, config)

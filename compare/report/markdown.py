@@ -1,0 +1,111 @@
+"""Markdown tables of runs: accuracy, accuracy against each absolute source, runtime (shared by every report)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+from compare.harness.comparison import CaseResult
+from compare.metrics.result import RunMetrics
+
+
+def fmt(value: Any, digits: int = 3) -> str:
+    """A number for a table: fixed digits, '-' for None/NaN."""
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, float)):
+        if not math.isfinite(float(value)):
+            return "-"
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def markdown_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A GitHub-flavoured markdown table (cells converted with ``str``; a '|' in a header is escaped,
+    one in a cell becomes '/')."""
+    lines = ["| " + " | ".join(h.replace("|", "\\|") for h in headers) + " |",
+             "| " + " | ".join("---" for _ in headers) + " |"]
+    for row in rows:
+        lines.append("| " + " | ".join(str(c).replace("|", "/").replace("\n", " ") for c in row) + " |")
+    return "\n".join(lines)
+
+
+def _outage_cells(m: RunMetrics) -> tuple[str, str, str]:
+    w = m.last_outage
+    if w is None:
+        return "-", "-", "-"
+    return fmt(w.distance_m, 1), fmt(m.last_outage_drift_m), fmt(w.yaw_drift_deg, 2)
+
+
+def accuracy_table(cases: Sequence[CaseResult]) -> str:
+    """Accuracy against the primary reference, one row per run."""
+    rows = []
+    for c in cases:
+        m = c.metrics
+        if m is None:
+            rows.append([c.estimator, fmt(c.calibration), "FAILED: " + (c.error or "")] + ["-"] * 8)
+            continue
+        d, drift, yaw_drift = _outage_cells(m)
+        rows.append([c.estimator, fmt(c.calibration), m.reference or "-", fmt(m.position_rmse_m),
+                     fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2), fmt(m.yaw_final_deg, 2),
+                     fmt(m.nees_mean, 2), d, drift, yaw_drift])
+    return markdown_table(["estimator", "calibration", "reference", "pos RMSE [m]", "pos final [m]",
+                           "yaw RMSE [deg]", "yaw final [deg]", "NEES mean (dof 3)", "outage dist [m]",
+                           "outage drift [m]", "outage yaw drift [deg]"], rows)
+
+
+def source_table(cases: Sequence[CaseResult]) -> str | None:
+    """Accuracy against every absolute source (``vs_<source>``), one row per run and source."""
+    rows = []
+    for c in cases:
+        if c.metrics is None:
+            continue
+        for name, v in c.metrics.vs.items():
+            pos, yaw = v.position, v.yaw_deg
+            rows.append([c.estimator, fmt(c.calibration), name, fmt(None if pos is None else pos.median),
+                         fmt(None if pos is None else pos.p95), fmt(v.position_rmse_m),
+                         fmt(None if yaw is None else yaw.median, 2), fmt(v.yaw_rmse_deg, 2)])
+    if not rows:
+        return None
+    return markdown_table(["estimator", "calibration", "against", "pos median [m]", "pos p95 [m]",
+                           "pos RMSE [m]", "yaw median [deg]", "yaw RMSE [deg]"], rows)
+
+
+def runtime_table(cases: Sequence[CaseResult]) -> str:
+    """Step time (mean, p50, p99, max) and real-time factor per run."""
+    rows = []
+    for c in cases:
+        m = c.metrics
+        if m is None:
+            continue
+        st = m.step_time_us
+        rows.append([c.log_name, c.scenario, c.estimator, fmt(c.calibration), fmt(st.mean, 1), fmt(st.p50, 1),
+                     fmt(st.p99, 1), fmt(st.max, 0), fmt(m.realtime_factor, 0), m.ticks])
+    return markdown_table(["log", "scenario", "estimator", "calibration", "step mean [us]", "p50 [us]",
+                           "p99 [us]", "max [us]", "real-time factor", "ticks"], rows)
+
+
+def runtime_summary_table(cases: Sequence[CaseResult]) -> str:
+    """Step times pooled per estimator (over all its runs)."""
+    import numpy as np
+
+    by: dict[str, list] = {}
+    dur: dict[str, float] = {}
+    for c in cases:
+        if c.metrics is None or not c.step_ns.size:
+            continue
+        by.setdefault(c.estimator, []).append(c.step_ns)
+        dur[c.estimator] = dur.get(c.estimator, 0.0) + float(c.t[-1] - c.t[0])
+    rows = []
+    for name, arrays in by.items():
+        us = np.concatenate(arrays) / 1e3
+        rows.append([name, len(arrays), fmt(float(np.mean(us)), 1), fmt(float(np.percentile(us, 50)), 1),
+                     fmt(float(np.percentile(us, 99)), 1), fmt(float(np.max(us)), 0),
+                     fmt(dur[name] / (float(np.sum(us)) / 1e6), 0)])
+    return markdown_table(["estimator", "runs", "step mean [us]", "p50 [us]", "p99 [us]", "max [us]",
+                           "real-time factor"], rows)
+
+

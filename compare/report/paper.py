@@ -1,0 +1,272 @@
+"""The outputs of ``locbench paper``: ``write_paper(result, out_dir)`` writes
+
+- ``results.json``: ``{"metadata", "runs": [...], "sensitivity": [E4 rows], "summary": {"E2": [...], "E3": {...}}}``;
+- ``report.md``: our numbers next to the paper's, with the differences explained;
+- ``figures/*.png`` (E1 box plots vs map pose and vs GNSS, E2 coherency, E3
+  calibration states / trajectories after the loss / errors / drift bars, E4
+  sensitivity trajectories, runtime);
+- ``config/``: the resolved robot config, topic map and scenarios.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from compare.harness.comparison import GroupResult
+from compare.harness.paper import (
+    BIAS_OFFSETS,
+    E1_SCENARIOS,
+    PAPER,
+    RADIUS_ERRORS,
+    PaperResult,
+    e2_checks,
+    e2_summary,
+    group_log_label,
+    groups_of,
+)
+from compare.io.files import make_dir, write_json, write_text
+from compare.io.topicmap import load_topic_map
+from compare.log import Log
+from compare.metrics.result import SourceScores
+from compare.report import figures as F
+from compare.report.markdown import fmt, markdown_table, runtime_summary_table
+from compare.report.resolved_config import write_resolved_config
+from compare.report.results import results_document
+
+
+@dataclass
+class WrittenPaper:
+    """Paths ``write_paper`` wrote."""
+
+    results: Path
+    report: Path
+    figures: list[Path] = field(default_factory=list)
+    config: list[Path] = field(default_factory=list)
+
+
+def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True) -> WrittenPaper:
+    """Write results.json, report.md, figures/ and config/ of a ``run_paper`` result into out_dir."""
+    t0 = time.perf_counter()
+    out = make_dir(out_dir)
+    figs = paper_figures(result, out / "figures") if figures else []
+    meta = dict(result.metadata)
+    meta["elapsed_s"] = result.elapsed_s + (time.perf_counter() - t0)
+    doc = results_document(result.groups, meta)
+    doc["sensitivity"] = result.summary["E4"]
+    doc["summary"] = {"E2": result.summary["E2"], "E3": result.summary["E3"]}
+    results = write_json(out / "results.json", doc)
+    config = write_resolved_config(out / "config", result.robot_config, load_topic_map(),
+                                   [g.scenario for g in result.groups],
+                                   {"seeds": list(result.seeds), "estimators": list(result.estimators),
+                                    "quick": result.quick, "radius_errors": list(RADIUS_ERRORS),
+                                    "bias_offsets_rad_s": list(BIAS_OFFSETS)})
+    report = write_text(out / "report.md", paper_markdown(result, figs))
+    return WrittenPaper(results, report, figs, config)
+
+
+def paper_figures(result: PaperResult, out: Path) -> list[Path]:
+    """The paper's figures (E1 box plots, E2 coherency, E3 calibration, trajectories, errors, drift; E4; runtime)."""
+    robot = result.robot_config
+    written: list[Path] = []
+    groups = result.groups
+    label_of = dict(E1_SCENARIOS)
+    e1 = groups_of(groups, "E1")
+    for seed in dict.fromkeys(group_log_label(g) for g in e1):
+        gs = [g for g in e1 if group_log_label(g) == seed]
+        columns = {label_of[g.scenario.name]: g.cases for g in gs}
+        suffix = "" if len(result.summary["E3"]) <= len(set(c.estimator for c in result.cases)) else \
+            "_" + seed.replace(":", "")
+        written.append(F.plot_error_boxes(columns, out / f"e1_errors_vs_map_pose{suffix}.png", key="vs_map_pose",
+                                          title="E1 (Fig. 4): error against the map pose, by fused inputs"))
+        written.append(F.plot_error_boxes(columns, out / f"e1_errors_vs_gnss{suffix}.png", key="vs_gnss", yaw=False,
+                                          title="E1 (Fig. 5): position error against GNSS, by fused inputs"))
+        written.append(F.plot_error_boxes(columns, out / f"e1_errors_vs_truth{suffix}.png", key="primary",
+                                          title="E1: error against the simulator's ground truth, by fused inputs"))
+    checks = e2_checks(groups, robot)
+    if checks:
+        t0 = checks[0][0].t_origin
+        written.append(F.plot_coherency([(c.label, F.case_color(c), coh) for _, c, coh in checks],
+                                        out / "e2_coherency.png", t0,
+                                        "E2 (Fig. 6): position/velocity coherency with and without estimation"))
+    for g in groups_of(groups, "E3")[:1]:
+        written.append(F.plot_calibration(g, out / "e3_calibration.png",
+                                          title="E3 (Fig. 7): radii and gyro bias; absolute sources lost at 220 s"))
+        t_loss = g.outage_windows[0][0] - g.t_origin if g.outage_windows else None
+        t_back = g.outage_windows[0][1] - g.t_origin if g.outage_windows else None
+        written.append(F.plot_trajectories(g, out / "e3_trajectories_after_loss.png", t_from=t_loss, t_to=t_back,
+                                           title="E3 (Fig. 8a): trajectories after the loss of all absolute sources"))
+        written.append(F.plot_errors_vs_time(g, out / "e3_errors.png",
+                                             title="E3 (Fig. 8b): position and yaw error against ground truth"))
+        rows = [(v["estimator"], v["drift_with_m"], v["drift_without_m"]) for v in result.summary["E3"].values()
+                if v["log"] == g.spec.log_label]
+        if rows:
+            written.append(F.plot_drift_bars(rows, out / "e3_drift.png"))
+    sens = [r for r in result.sensitivity]
+    if sens:
+        from compare.io.open_log import open_log
+
+        log0 = open_log(f"sim:{0 if not groups else _first_seed(groups)}", robot_config=robot)
+        rad = [(r.label, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
+        bias = [(r.label, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
+        written.append(F.plot_sensitivity(log0.reference, rad, out / "e4_left_radius.png",
+                                          "E4 (Fig. 3a): wheel odometry with a left-radius error"))
+        written.append(F.plot_sensitivity(log0.reference, bias, out / "e4_gyro_bias.png",
+                                          "E4 (Fig. 3b): wheel + gyro odometry with a gyro-bias error"))
+    written.append(F.plot_runtime(result.cases, out / "runtime.png", "Step time per tick, all paper runs"))
+    return written
+
+
+def _first_seed(groups: Sequence[GroupResult]) -> int:
+    label = groups[0].spec.log_label
+    try:
+        return int(label.split(":")[1])
+    except (IndexError, ValueError):
+        return 0
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _stat(vs: Mapping[str, SourceScores], source: str, which: str, stat: str) -> float | None:
+    """One statistic (median, p95) of the position or yaw_deg errors against an absolute source, or None."""
+    scores = vs.get(source)
+    stats = None if scores is None else getattr(scores, which)
+    return None if stats is None else getattr(stats, stat)
+
+
+def _case(cases, est, cal):
+    return next((c for c in cases if c.estimator == est and c.calibration == cal and c.metrics), None)
+
+
+def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
+    """report.md of the paper: our numbers next to the paper's, with the differences explained."""
+    robot = result.robot_config
+    groups = result.groups
+    estimators = list(dict.fromkeys(c.estimator for c in result.cases))
+    label_of = dict(E1_SCENARIOS)
+    meta_seeds = sorted({g.spec.log_label for g in groups if not isinstance(g.spec.log, Log)})
+    e3_len = None
+    for g in groups_of(groups, "E3")[:1]:
+        if g.reference is not None:
+            e3_len = (g.duration_s, float(g.reference.path_length()[-1]))
+    lines = ["# locbench paper: Section V (E1-E3) and the sensitivity analysis (E4) on the simulated Yape", "",
+             f"Estimators: {', '.join(estimators)}, each with model-uncertainty estimation (radii and gyro bias "
+             "estimated online, 'cal on') and without (held at the nominal 0.125 m / 0 rad/s, 'cal off'). "
+             f"Logs: {', '.join(meta_seeds) or 'sim'} (the built-in simulated Yape main run"
+             + (f", {e3_len[0]:.0f} s, {e3_len[1]:.0f} m" if e3_len else "") + "). "
+             f"Total time {result.elapsed_s:.0f} s.", ""]
+    e3g = groups_of(groups, "E3")
+    if e3g and e3g[0].calibration_truth is not None:
+        ct = e3g[0].calibration_truth
+        lines += [f"Simulator truth: R_R = {1e3 * ct.RR[0]:.2f} mm, R_L = {1e3 * ct.RL[0]:.2f} mm "
+                  f"(nominal {1e3 * robot.geometry.wheel_radius_right_m:.1f} mm: "
+                  f"{100 * (ct.RR[0] / robot.geometry.wheel_radius_right_m - 1):+.2f} % and "
+                  f"{100 * (ct.RL[0] / robot.geometry.wheel_radius_left_m - 1):+.2f} %), gyro bias "
+                  f"{1e3 * ct.b[0]:+.2f} mrad/s (slowly walking). Errors are causal (what the robot would use), "
+                  "with the first 5 s (convergence from a vague prior) excluded.", ""]
+    if figures:
+        lines += ["Figures: " + ", ".join(f"[{p.name}](figures/{p.name})" for p in figures), ""]
+
+    # ---- E3 first: the headline
+    lines += ["## E3: loss of all absolute sources for 130 s from t = 220 s (Figs. 7, 8)", ""]
+    rows = [["paper (Yape, Niguarda)", "EKF", fmt(PAPER["E3_distance_m"], 0) + " (approx.)",
+             fmt(PAPER["E3_drift_with_m"], 2), fmt(PAPER["E3_drift_without_m"], 1),
+             fmt(100 * (1 - PAPER["E3_drift_with_m"] / PAPER["E3_drift_without_m"]), 1), "< 2", "7"]]
+    for v in result.summary["E3"].values():
+        rows.append([f"ours ({v['log']})", v["estimator"], fmt(v["distance_m"], 1), fmt(v["drift_with_m"], 3),
+                     fmt(v["drift_without_m"], 2), fmt(v["reduction_pct"], 1), fmt(v["yaw_drift_with_deg"], 2),
+                     fmt(v["yaw_drift_without_deg"], 2)])
+    lines += [markdown_table(["source", "estimator", "distance in the loss [m]", "drift with estimation [m]",
+                              "drift without [m]", "reduction [%]", "yaw drift with [deg]", "yaw drift without [deg]"],
+                             rows), ""]
+    lines += ["Drift is the position (yaw) error against ground truth at the end of the 130 s loss. The paper scores "
+              "against the trajectory of the filter fed with both absolute inputs; we have the simulator's truth, "
+              "which is stricter (it also contains the filter's own error before the loss, a few mm here).", ""]
+
+    # ---- E1
+    lines += ["## E1: loss of one absolute source (Figs. 4, 5)", ""]
+    rows = []
+    for g in groups_of(groups, "E1"):
+        for c in g.cases:
+            if c.metrics is None:
+                rows.append([label_of.get(g.scenario.name, g.scenario.name), c.estimator, fmt(c.calibration),
+                             "FAILED"] + ["-"] * 6)
+                continue
+            vs = c.metrics.vs
+            rows.append([f"{label_of.get(g.scenario.name, g.scenario.name)} ({group_log_label(g)})", c.estimator,
+                         fmt(c.calibration), fmt(_stat(vs, "map_pose", "position", "median")),
+                         fmt(_stat(vs, "map_pose", "position", "p95")),
+                         fmt(_stat(vs, "map_pose", "yaw_deg", "median"), 2),
+                         fmt(_stat(vs, "gnss", "position", "median")), fmt(_stat(vs, "gnss", "position", "p95")),
+                         fmt(c.metrics.position_rmse_m), fmt(c.metrics.yaw_rmse_deg, 2)])
+    lines += [markdown_table(["fused inputs", "estimator", "calibration", "vs map pose: pos median [m]",
+                              "pos p95 [m]", "yaw median [deg]", "vs GNSS: pos median [m]", "pos p95 [m]",
+                              "vs truth: pos RMSE [m]", "yaw RMSE [deg]"], rows), ""]
+    gnss_only = [g for g in groups_of(groups, "E1") if g.scenario.name == "e1_gnss_only"]
+    ekf_gnss = _case(gnss_only[0].cases, estimators[0], True) if gnss_only else None
+    if ekf_gnss is not None:
+        ym = _stat(ekf_gnss.metrics.vs, "map_pose", "yaw_deg", "median")
+        lines += [f"Paper: with GNSS only (no yaw measurement at all) the yaw error against Cartographer keeps a "
+                  f"median of {PAPER['E1_gnss_only_yaw_median_deg']:.0f} deg. Ours ({estimators[0]}, cal on): "
+                  f"{fmt(ym, 2)} deg against the simulated map pose. Against a source that is fused the error is "
+                  "close to that source's own noise (the paper's 'close to the raw sensor data'); against the "
+                  "withheld source it also contains the two sources' mutual disagreement (simulated noise and, "
+                  "for GNSS, the covered area with multipath at the end of the run).", ""]
+
+    # ---- E2
+    lines += ["## E2: model-uncertainty estimation and the coherency of position and velocity states (Fig. 6)", ""]
+    e2 = result.summary["E2"] if "E2" in result.summary else e2_summary(groups, robot)
+    rows = [[v["estimator"], fmt(v["calibration"]), fmt(v["final_distance_error_m"], 3),
+             fmt(v["max_abs_distance_error_m"], 3), fmt(v["final_yaw_error_deg"], 2),
+             fmt(v["max_abs_yaw_error_deg"], 2), fmt(v["distance_m"], 1)] for v in e2]
+    lines += [markdown_table(["estimator", "calibration", "distance error at the end [m]", "max |distance error| [m]",
+                              "yaw error at the end [deg]", "max |yaw error| [deg]", "distance [m]"], rows), ""]
+    lines += ["Distance error = path length of the estimated positions minus the integral of the estimated speed; "
+              "yaw error = estimated yaw minus the integral of the estimated yaw rate "
+              "(`compare.metrics.consistency.coherency_check`). Paper: without estimation both diverge; with it the distance "
+              "drift is much smaller and the yaw drift disappears after convergence.", ""]
+
+    # ---- E4
+    lines += ["## E4: sensitivity of odometry to a left-radius error and a gyro bias (Fig. 3)", ""]
+    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_deg, 1)]
+            for r in result.sensitivity]
+    lines += [markdown_table(["parameter", "perturbation", "final position error [m]", "max position error [m]",
+                              "final yaw error [deg]"], rows), ""]
+    lines += ["Odometry from the true start pose over the whole main run, integrating the measured wheel speeds "
+              "with the shared model (paper eq. 2) and the simulator's TRUE parameters, one perturbed. Left-radius "
+              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The "
+              "paper shows the trajectories only (no numbers); its point, that fractions of a percent and fractions "
+              "of a mrad/s already move the end point by metres, is what the table shows.", ""]
+
+    # ---- runtime
+    lines += ["## Runtime", "", runtime_summary_table(result.cases), "",
+              "Step time = wall time of one `step` (one 60 Hz tick), `time.perf_counter_ns`; real-time factor = "
+              "log duration / total step time. Runs were executed in parallel worker processes, so the times "
+              "include contention for the two cores. The paper runs its EKF online on a Jetson Xavier at 60 Hz "
+              "and gives no timing.", ""]
+
+    # ---- differences
+    lines += ["## Where we differ from the paper, and why", "",
+              "- **The robot and the data are simulated.** The paper's numbers come from one field run of Yape in "
+              "the Niguarda courtyard; ours from the built-in simulator (`sim:SEED`), whose route, noise levels "
+              "and true parameters are ours (the simulator truth above); the real robot's were not reported, "
+              "so the size of the "
+              "drift without estimation (ours vs the paper's 5.3 m) depends on that choice, and the reduction "
+              "percentage is the comparable number.",
+              "- **Yaw drift without estimation** is larger here than the paper's 7 deg because our simulated "
+              "radii differ by more from each other; the wheel-radius asymmetry is what turns into heading error.",
+              "- **Reference.** E3 is scored against the simulator's truth, not against the both-inputs filter; "
+              "E1 against the simulated map pose and GNSS as the paper does, and additionally against truth.",
+              "- **Map pose = Cartographer.** Our map pose is a simulated pose source with white noise "
+              "(5 cm, 0.01 rad), not a LiDAR localizer with its correlated errors; E1 differences between "
+              "GNSS-only and map-pose-only are therefore smaller and cleaner than on the real robot.",
+              "- **The smoother** is a GTSAM fixed-lag smoother on the same factors; its causal output (what is "
+              "scored) is nearly the EKF's, as expected with the same model and noise.",
+              ""]
+    if any(c.error for c in result.cases):
+        lines += ["## Failed runs", ""] + [f"- {c.scenario} / {c.estimator} cal={c.calibration}: {c.error}"
+                                           for c in result.cases if c.error] + [""]
+    return "\n".join(lines)

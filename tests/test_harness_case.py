@@ -1,0 +1,142 @@
+"""The harness's one way to run a case (run_case / run_log), the estimator registry and the capability protocols."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from compare.estimators import ENTRIES, ESTIMATOR_NAMES, REGISTRY, estimator_entry, make_estimator
+from compare.harness.case import case_config, prepare_case, primary_reference, run_case, run_log
+from compare.harness.comparison import comparison_runs
+from compare.io.config import load_robot_config
+from compare.io.open_log import open_log
+from compare.log import crop_log
+from compare.scenarios.scenario import NOMINAL, builtin_scenario
+from fusion.errors import ConfigError
+from fusion.types import HasGraphStats, HasInnovations, SmoothedTrajectory, Smooths
+
+SHORT_S = 20.0
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot_config()
+
+
+@pytest.fixture(scope="module")
+def short_log(robot):
+    return crop_log(open_log("sim:0", robot_config=robot), SHORT_S)
+
+
+# -- the registry ------------------------------------------------------------------------------------------
+
+
+def test_the_registry_names_every_compared_estimator_once():
+    assert ESTIMATOR_NAMES == ("ekf", "smoother", "smoother-batch", "dead-reckoning", "generic-ekf")
+    assert set(REGISTRY) == {*ESTIMATOR_NAMES, "filterpy-ekf"} and REGISTRY["filterpy-ekf"].peer
+    assert len({e.label for e in ENTRIES}) == len(ENTRIES)
+    colours = [c for e in ENTRIES for c in (e.colour, e.colour_off)]
+    assert len(set(colours)) == len(colours), "every estimator and calibration setting has its own colour"
+
+
+def test_the_filterpy_peer_lives_in_baselines():
+    entry = estimator_entry("filterpy-ekf")
+    assert entry.module == "baselines.filterpy_ekf" and entry.class_name == "FilterpyEkf"
+
+
+def test_importing_the_registry_needs_neither_gtsam_nor_filterpy():
+    code = ("import sys, compare.estimators, compare.harness.case, compare.harness.comparison; "
+            "print(sorted(m for m in ('gtsam', 'filterpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_an_unknown_estimator_names_the_known_ones(robot):
+    with pytest.raises(ConfigError, match="unknown estimator 'kalman'; known: ekf, smoother"):
+        make_estimator("kalman", robot)
+
+
+@pytest.mark.parametrize("name, can", [("ekf", True), ("smoother", True), ("smoother-batch", True),
+                                       ("dead-reckoning", False), ("generic-ekf", False)])
+def test_whether_an_estimator_can_calibrate(name, can):
+    assert estimator_entry(name).can_calibrate is can
+
+
+def test_an_estimator_that_cannot_calibrate_runs_once_with_calibration_off():
+    runs = comparison_runs(["ekf", "dead-reckoning", "generic-ekf"], "both")
+    assert [(r.estimator, r.calibration) for r in runs] == [
+        ("ekf", True), ("ekf", False), ("dead-reckoning", False), ("generic-ekf", False)]
+    assert [(r.estimator, r.calibration) for r in comparison_runs(["dead-reckoning"], "on")] == [
+        ("dead-reckoning", False)]
+
+
+# -- the capability protocols ------------------------------------------------------------------------------
+
+
+def test_estimators_declare_their_abilities_through_the_protocols(robot):
+    ekf, dr = make_estimator("ekf", robot), make_estimator("dead-reckoning", robot)
+    assert isinstance(ekf, HasInnovations) and not isinstance(ekf, Smooths) and not isinstance(ekf, HasGraphStats)
+    assert not isinstance(dr, HasInnovations) and not isinstance(dr, Smooths)
+    smoother = make_estimator("smoother", robot)
+    assert isinstance(smoother, Smooths) and isinstance(smoother, HasGraphStats)
+    assert smoother.window_states == 0 and smoother.graph_stats is None  # before the first tick
+
+
+# -- run_case ----------------------------------------------------------------------------------------------
+
+
+def test_the_config_is_restricted_to_the_sources_present(robot, short_log):
+    scenario = builtin_scenario("e1_gnss_only")  # map_pose withheld
+    inputs = scenario.apply(short_log)
+    config, estimator_config = case_config("ekf", robot, inputs)
+    assert "map_pose" in config.sources and "map_pose" not in estimator_config.sources
+    assert set(estimator_config.sources) == {n for n, s in inputs.sources.items() if len(s)} & set(config.sources)
+    off, _ = case_config("dead-reckoning", robot, inputs)
+    assert off.estimator.calibrate == ()
+    with pytest.raises(ConfigError, match="dead-reckoning cannot calibrate"):
+        case_config("dead-reckoning", robot, inputs, calibration=True)
+
+
+def test_the_primary_reference_is_ground_truth_else_a_withheld_source_gnss_first(short_log, caplog):
+    assert primary_reference(short_log, NOMINAL) == (short_log.reference, True)
+    no_truth = dataclasses.replace(short_log, reference=None)
+    both = dataclasses.replace(NOMINAL, name="both_withheld", withheld=("map_pose", "gnss"))
+    ref, independent = primary_reference(no_truth, both)
+    assert ref.name == "gnss" and independent
+    ref, independent = primary_reference(no_truth, builtin_scenario("e1_gnss_only"))
+    assert ref.name == "map_pose" and independent
+    with caplog.at_level("WARNING"):
+        ref, independent = primary_reference(no_truth, NOMINAL)
+    assert ref.name == "gnss" and not independent and "FUSED" in caplog.text
+
+
+def test_run_log_scores_against_the_primary_reference(robot, short_log):
+    no_truth = dataclasses.replace(short_log, reference=None)
+    both = dataclasses.replace(NOMINAL, name="both_withheld", withheld=("map_pose", "gnss"))
+    done = run_log(no_truth, "dead-reckoning", robot, both)
+    assert done.calibration == () and set(done.estimator_config.sources) == {"encoders", "gyro"}
+    m = done.metrics
+    assert m.reference == "source:gnss" and m.reference_independent
+    assert m.position_rmse_m > 0 and set(m.vs) == {"gnss", "map_pose"}
+    assert done.run.x.shape == (done.run.t.size, done.estimator_config.layout.dim)
+
+
+def test_every_estimator_of_a_case_sees_the_same_ticks(robot, short_log):
+    case = prepare_case(short_log, builtin_scenario("e3_total_outage"), robot.estimator.rate_hz)
+    a = run_case("ekf", case, robot, calibration=True)
+    b = run_case("generic-ekf", case, robot)
+    assert np.array_equal(a.run.t, b.run.t) and a.run.t.size == len(case.ticks)
+    assert a.metrics.ticks == b.metrics.ticks == len(case.ticks)
+    assert a.calibrated and not b.calibrated
+
+
+def test_a_smoother_case_carries_its_smoothed_trajectory(robot, short_log):
+    done = run_case("smoother", prepare_case(crop_log(short_log, 8.0), NOMINAL, robot.estimator.rate_hz), robot)
+    smoothed = done.run.smoothed
+    assert isinstance(smoothed, SmoothedTrajectory) and len(smoothed) > 0
+    assert smoothed.x.shape == (len(smoothed), done.run.x.shape[1])
+    assert np.all(np.diff(smoothed.t) > 0)
