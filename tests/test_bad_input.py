@@ -196,7 +196,7 @@ def test_joint_order_and_extra_joints_do_not_matter(tmp_path, rows):
 def test_cli_reports_bad_bags_without_traceback(tmp_path, capsys, command):
     bag = tmp_path / "corrupt.bag"
     bag.write_bytes(b"not a bag at all")
-    argv = [command, str(bag)] + ([str(tmp_path / "out")] if command == "convert" else [])
+    argv = [command, str(bag)] + (["-o", str(tmp_path / "out")] if command == "convert" else [])
     assert cli_main(argv) == 2
     err = capsys.readouterr().err
     assert "corrupt.bag" in err and "Traceback" not in err

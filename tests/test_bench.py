@@ -13,8 +13,7 @@ from compare.cli.main import main  # noqa: E402
 def test_bench_command_writes_schema(tmp_path, capsys):
     out = tmp_path / "bench"
     rc = main(["bench", "-o", str(out), "--duration", "10", "--repeats", "1", "--batch-duration", "1",
-               "--estimators", "ekf", "ekf-online", "filterpy-ekf", "smoother", "smoother-every6",
-               "smoother-batch", "dead-reckoning"])
+               "--estimators", "ekf,ekf-online,filterpy-ekf,smoother,smoother-every6,smoother-batch,dead-reckoning"])
     assert rc == 0
     data = json.loads((out / "bench.json").read_text())
     assert (out / "bench.txt").read_text().strip()

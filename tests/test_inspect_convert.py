@@ -83,7 +83,7 @@ def test_convert_husky_to_mcap_reads_the_same(tmp_path):
     bag = require("husky_test1.bag")
     config = load_robot_config(builtin_config("robots", "husky.yaml"))
     tmap = builtin_config("sources", "husky.yaml")
-    assert cli_main(["convert", str(bag), str(tmp_path / "husky.mcap")]) == 0
+    assert cli_main(["convert", str(bag), "-o", str(tmp_path / "husky.mcap")]) == 0
     a, b = read_log(bag, tmap, config), read_log(tmp_path / "husky.mcap", tmap, config)
     for name in a.sources:
         np.testing.assert_array_equal(a.source(name).z, b.source(name).z)

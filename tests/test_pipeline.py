@@ -39,7 +39,7 @@ def groups(short_log):
     outage = Scenario.from_mapping({"name": "short_outage", "experiment": "E3", "operations": [
         {"outage": {"sources": ["gnss", "map_pose"], "start_s": 30.0, "duration_s": 20.0}}]})
     e1 = resolve_scenario("e1_gnss_only")
-    runs = (RunSpec("ekf", True), RunSpec("ekf", False), RunSpec("dead-reckoning", True))
+    runs = (RunSpec("ekf", True), RunSpec("ekf", False), RunSpec("dead-reckoning", False))
     return run_groups([GroupSpec(short_log, outage, runs, "E3"), GroupSpec(short_log, e1, runs[:2], "E1")])
 
 
@@ -89,8 +89,8 @@ def test_withheld_source_is_not_fused_and_is_a_reference(groups):
 @pytest.mark.slow
 def test_parallel_results_equal_sequential(short_log):
     scen = resolve_scenario("nominal")
-    specs = [GroupSpec("sim:0", scen, (RunSpec("dead-reckoning", True),)),
-             GroupSpec("sim:0", resolve_scenario("e1_map_only"), (RunSpec("dead-reckoning", True),))]
+    specs = [GroupSpec("sim:0", scen, (RunSpec("dead-reckoning", False),)),
+             GroupSpec("sim:0", resolve_scenario("e1_map_only"), (RunSpec("dead-reckoning", False),))]
     seq = run_groups(specs, workers=1)
     par = run_groups(specs, workers=2)
     for a, b in zip(seq, par):

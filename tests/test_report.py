@@ -34,7 +34,10 @@ def comparison():
 def test_write_comparison(comparison, tmp_path):
     written = write_comparison(comparison, tmp_path)
     doc = json.loads((tmp_path / "results.json").read_text())
-    assert len(doc["runs"]) == 2 * 2 * 2
+    # 2 scenarios x (ekf with calibration on and off, dead reckoning once: it cannot calibrate)
+    assert len(doc["runs"]) == 2 * (2 + 1)
+    assert [(e["estimator"], e["calibration"]) for e in doc["runs"][:3]] == [
+        ("ekf", True), ("ekf", False), ("dead-reckoning", False)]
     for e in doc["runs"]:
         check_results_entry(e)
     assert doc["metadata"]["versions"]["numpy"]

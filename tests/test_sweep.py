@@ -11,9 +11,11 @@ import yaml
 from compare.cli.main import main as cli_main
 from compare.harness.executors import DaskExecutor, LocalExecutor
 from compare.harness.sweep import TIMING_KEYS, SweepSpec, cell_id, cells_dir, expand, load_sweep, run_sweep
+from compare.report.sweep import write_sweep_results
 from fusion.errors import ConfigError
 
-# 2 seeds x (ekf, dead-reckoning) x calibration on/off x 2 outage lengths = 16 cells on 20 s crops
+# 2 seeds x (ekf with calibration on and off, dead-reckoning, which cannot calibrate, off only) x 2 outage lengths
+# = 12 cells on 20 s crops
 SMALL = {
     "name": "small",
     "duration_s": 20,
@@ -41,9 +43,10 @@ def spec_of(data: dict) -> SweepSpec:
 
 def test_grid_expansion_order_and_ids():
     cells = expand(spec_of(SMALL))
-    assert len(cells) == 2 * 2 * 2 * 2
-    assert [c.index for c in cells] == list(range(16))
-    assert len({c.id for c in cells}) == 16
+    assert len(cells) == 2 * (2 + 1) * 2
+    assert [c.index for c in cells] == list(range(12))
+    assert len({c.id for c in cells}) == 12
+    assert {c.description["calibration"] for c in cells if c.description["estimator"] == "dead-reckoning"} == {False}
     first = cells[0].description
     assert first["log"] == "sim:0" and first["seed"] == 0 and first["estimator"] == "ekf"
     assert first["calibration"] is True and first["parameters"] == {"outage_duration_s": 4, "outage_start_s": 8}
@@ -117,6 +120,13 @@ def deterministic(out: Path) -> bytes:
     return (out / "results.deterministic.json").read_bytes()
 
 
+def sweep_and_write(spec, out: Path, executor, figures: bool = True):
+    """What ``locbench sweep`` does: run the cells, then write the documents."""
+    result = run_sweep(spec, out, executor)
+    write_sweep_results(result, figures=figures)
+    return result
+
+
 #: the tests that run sweeps; those of the module fixture `local1` on one worker, which runs it once
 LOCAL1 = pytest.mark.xdist_group("sweep_local1")
 
@@ -124,7 +134,7 @@ LOCAL1 = pytest.mark.xdist_group("sweep_local1")
 @pytest.fixture(scope="module")
 def local1(tmp_path_factory):
     out = tmp_path_factory.mktemp("local1")
-    result = run_sweep(spec_of(SMALL), out, LocalExecutor(1))
+    result = sweep_and_write(spec_of(SMALL), out, LocalExecutor(1))
     return out, result
 
 
@@ -132,7 +142,7 @@ def local1(tmp_path_factory):
 @LOCAL1
 def test_sweep_writes_results_summary_and_figures(local1):
     out, result = local1
-    assert result.ok and len(result.computed) == 16
+    assert result.ok and len(result.computed) == 12
     doc = json.loads((out / "results.json").read_text())
     assert [r["cell_id"] for r in doc["runs"]] == [c.id for c in result.cells]
     for run in doc["runs"]:
@@ -148,7 +158,7 @@ def test_sweep_writes_results_summary_and_figures(local1):
     summary = (out / "summary.md").read_text()
     assert "outage_duration_s=4" in summary and "Failures" in summary
     assert (out / "figures" / "drift_vs_outage_duration_s.png").stat().st_size > 1000
-    assert len(list(cells_dir(out).glob("*.json"))) == 16
+    assert len(list(cells_dir(out).glob("*.json"))) == 12
     # the outage parameter shapes the scored window, and a longer outage means more drift: for every
     # (estimator, calibration, seed), the drift at the end of the outage grows with its length
     drift: dict[tuple, dict[float, float]] = {}
@@ -159,7 +169,7 @@ def test_sweep_writes_results_summary_and_figures(local1):
         assert window["t1"] - window["t0"] == pytest.approx(length, abs=0.02)
         assert 0 < window["drift_m"] < 0.2 * window["distance_m"]
         drift.setdefault((r["estimator"], r["calibration"], r["seed"]), {})[length] = window["drift_m"]
-    assert len(drift) == 2 * 2 * 2
+    assert len(drift) == 2 * (2 + 1)
     for key, by_length in drift.items():
         lengths = sorted(by_length)
         assert lengths == [4, 8]
@@ -171,10 +181,10 @@ def test_sweep_writes_results_summary_and_figures(local1):
 def test_identical_results_local_2_workers_and_dask(local1, tmp_path):
     out1, _ = local1
     out2 = tmp_path / "local2"
-    run_sweep(spec_of(SMALL), out2, LocalExecutor(2))
+    sweep_and_write(spec_of(SMALL), out2, LocalExecutor(2))
     assert deterministic(out2) == deterministic(out1)
     out3 = tmp_path / "dask"
-    result = run_sweep(spec_of(SMALL), out3, DaskExecutor(None, workers=2))
+    result = sweep_and_write(spec_of(SMALL), out3, DaskExecutor(None, workers=2))
     assert result.ok and result.metadata["executor"] == "dask"
     assert deterministic(out3) == deterministic(out1)
 
@@ -190,10 +200,10 @@ def test_resume_recomputes_only_missing_cells(local1, tmp_path):
     victim = first.cells[5]
     (cells_dir(out) / f"{victim.id}.json").unlink()
     (cells_dir(out) / f"{first.cells[6].id}.json").write_text("{truncated")  # an interrupted write is redone
-    result = run_sweep(spec_of(SMALL), out, LocalExecutor(1))
+    result = sweep_and_write(spec_of(SMALL), out, LocalExecutor(1))
     assert sorted(result.computed) == sorted([victim.id, first.cells[6].id])
     assert deterministic(out) == deterministic(out1)
-    again = run_sweep(spec_of(SMALL), out, LocalExecutor(1))
+    again = sweep_and_write(spec_of(SMALL), out, LocalExecutor(1))
     assert again.computed == []
 
 
@@ -211,7 +221,7 @@ def test_failing_cell_is_reported_and_others_complete(tmp_path):
     assert bad["metrics"] is None and bad["error"]["type"] == "LogError" and "missing.bag" in bad["error"]["message"]
     assert "missing.bag" in (out / "summary.md").read_text()
     # the failure is stored, and retried on the next run; the good cell is not redone
-    result = run_sweep(load_sweep(path), out, LocalExecutor(1), figures=False)
+    result = run_sweep(load_sweep(path), out, LocalExecutor(1))
     assert result.computed == [bad["cell_id"]]
 
 
