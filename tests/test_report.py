@@ -8,10 +8,13 @@ import shutil
 import pytest
 import yaml
 
-from compare.cli import main
-from compare.logio import open_log
-from compare.pipeline import check_results_entry, crop_log, run_comparison
-from compare.report import markdown_table, write_comparison
+from compare.cli.main import main
+from compare.harness.comparison import run_comparison
+from compare.io.open_log import open_log
+from compare.log import crop_log
+from compare.report.comparison import write_comparison
+from compare.report.markdown import markdown_table
+from compare.report.results import check_results_entry
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -31,7 +34,10 @@ def comparison():
 def test_write_comparison(comparison, tmp_path):
     written = write_comparison(comparison, tmp_path)
     doc = json.loads((tmp_path / "results.json").read_text())
-    assert len(doc["runs"]) == 2 * 2 * 2
+    # 2 scenarios x (ekf with calibration on and off, dead reckoning once: it cannot calibrate)
+    assert len(doc["runs"]) == 2 * (2 + 1)
+    assert [(e["estimator"], e["calibration"]) for e in doc["runs"][:3]] == [
+        ("ekf", True), ("ekf", False), ("dead-reckoning", False)]
     for e in doc["runs"]:
         check_results_entry(e)
     assert doc["metadata"]["versions"]["numpy"]
@@ -60,11 +66,11 @@ def test_markdown_table():
 
 @pytest.mark.slow
 def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
-    from compare.bags import write_simulated_bags
+    from compare.sim.bags import write_simulated_bags
 
     (w,) = write_simulated_bags(tmp_path / "bags", seed=5, runs=("mapping",))
     # a topic map of its own (receive stamps instead of header stamps), written next to the bag
-    from compare.config import builtin_config
+    from compare.io.config import builtin_config
 
     tmap = yaml.safe_load(builtin_config("sources", "yape.yaml").read_text())
     tmap["stamp"] = "receive"
