@@ -13,8 +13,8 @@ from synthetic import synthetic_log
 from baselines.dead_reckoning import DeadReckoning
 from baselines.generic_ekf import GenericEkf
 from baselines.smoother import FixedLagSmoother, OfflineSmoother
-from compare.config import load_robot_config
-from compare.runner import tick_schedule
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
 from fusion.config import RobustLoss
 from fusion.errors import ConfigError, EstimatorError
 from fusion.types import Measurement

@@ -1,4 +1,4 @@
-"""compare.pipeline: one case -> the results.json schema; identical ticks; resolved config."""
+"""compare.harness.comparison: one case -> the results.json schema; identical ticks; resolved config."""
 
 from __future__ import annotations
 
@@ -10,21 +10,15 @@ import numpy as np
 import pytest
 import yaml
 
-from compare.config import builtin_config, load_robot_config
-from compare.logio import open_log
-from compare.pipeline import (
-    GroupSpec,
-    RunSpec,
-    calibration_modes,
-    check_results_entry,
-    crop_log,
-    resolve_scenario,
-    results_document,
-    run_groups,
-    write_resolved_config,
-)
-from compare.scenarios import Scenario, builtin_scenario, builtin_scenario_names, load_scenario
-from compare.topicmap import CONVERTERS, TopicMap, load_topic_map
+from compare.harness.comparison import GroupSpec, RunSpec, calibration_modes, run_groups
+from compare.io.config import builtin_config, load_robot_config
+from compare.io.converters import CONVERTERS
+from compare.io.open_log import open_log
+from compare.io.topicmap import TopicMap, load_topic_map
+from compare.log import crop_log
+from compare.report.resolved_config import write_resolved_config
+from compare.report.results import check_results_entry, results_document
+from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario, resolve_scenario
 from fusion.config import EstimatorSettings, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 
@@ -45,7 +39,7 @@ def groups(short_log):
     outage = Scenario.from_mapping({"name": "short_outage", "experiment": "E3", "operations": [
         {"outage": {"sources": ["gnss", "map_pose"], "start_s": 30.0, "duration_s": 20.0}}]})
     e1 = resolve_scenario("e1_gnss_only")
-    runs = (RunSpec("ekf", True), RunSpec("ekf", False), RunSpec("dead-reckoning", True))
+    runs = (RunSpec("ekf", True), RunSpec("ekf", False), RunSpec("dead-reckoning", False))
     return run_groups([GroupSpec(short_log, outage, runs, "E3"), GroupSpec(short_log, e1, runs[:2], "E1")])
 
 
@@ -88,20 +82,20 @@ def test_withheld_source_is_not_fused_and_is_a_reference(groups):
     assert "map_pose" not in g.cases[0].fused
     ekf = g.cases[0]
     # GNSS only: the estimator initializes from GNSS and tracks the truth closely
-    assert ekf.metrics["position_rmse_m"] < 0.5
-    assert ekf.metrics["vs_map_pose"]["yaw_deg"]["median"] < 5.0
+    assert ekf.metrics.position_rmse_m < 0.5
+    assert ekf.metrics.vs["map_pose"].yaw_deg.median < 5.0
 
 
 @pytest.mark.slow
 def test_parallel_results_equal_sequential(short_log):
     scen = resolve_scenario("nominal")
-    specs = [GroupSpec("sim:0", scen, (RunSpec("dead-reckoning", True),)),
-             GroupSpec("sim:0", resolve_scenario("e1_map_only"), (RunSpec("dead-reckoning", True),))]
+    specs = [GroupSpec("sim:0", scen, (RunSpec("dead-reckoning", False),)),
+             GroupSpec("sim:0", resolve_scenario("e1_map_only"), (RunSpec("dead-reckoning", False),))]
     seq = run_groups(specs, workers=1)
     par = run_groups(specs, workers=2)
     for a, b in zip(seq, par):
         assert a.scenario.name == b.scenario.name
-        assert a.cases[0].metrics["position_rmse_m"] == b.cases[0].metrics["position_rmse_m"]
+        assert a.cases[0].metrics.position_rmse_m == b.cases[0].metrics.position_rmse_m
 
 
 def assert_same(loaded, expected, where="config"):

@@ -11,11 +11,11 @@ import pytest
 from oracles import smoother_factors, solve_factors
 from synthetic import synthetic_log
 
-from baselines.smoother import FixedLagSmoother, OfflineSmoother, SmoothedTrajectory
-from compare.config import load_robot_config
+from baselines.smoother import FixedLagSmoother, FixedLagTrajectory, OfflineSmoother
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
 from compare.log import crop_log
-from compare.runner import tick_schedule
-from compare.sim import simulated_log
+from compare.sim.simulator import simulated_log
 from fusion import STATE_DIM, S
 from fusion.angles import wrap_angle
 from fusion.errors import ConfigError
@@ -55,7 +55,7 @@ def test_offline_smoother_is_the_whole_problems_optimum(oracle, batch):
     # a window of 0.2 s: the online smoother marginalizes most states, the offline solve keeps them all
     est = OfflineSmoother(CONFIG, batch=batch, lag_s=0.2, every_n_ticks=EVERY_N)
     offline = _run(est, ticks)
-    assert isinstance(offline, SmoothedTrajectory) and offline.lag_s == math.inf and offline.P is None
+    assert isinstance(offline, FixedLagTrajectory) and offline.lag_s == math.inf and offline.P is None
     np.testing.assert_array_equal(offline.t, t_states)
     assert _max_difference(offline.x, X) < 1e-6
     assert np.all(offline.x[:, S.PSI] >= -math.pi) and np.all(offline.x[:, S.PSI] < math.pi)

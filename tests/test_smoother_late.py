@@ -11,10 +11,10 @@ import pytest
 from synthetic import synthetic_log
 
 from baselines.smoother import FixedLagSmoother, OfflineSmoother
-from compare.config import load_robot_config
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
 from compare.log import crop_log
-from compare.runner import tick_schedule
-from compare.sim import simulated_log
+from compare.sim.simulator import simulated_log
 from fusion import S
 from fusion.angles import wrap_angle
 
