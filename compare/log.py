@@ -25,7 +25,12 @@ class SourceSeries:
 
     t: (N,) stamps [s], strictly increasing; z: (N, m) values in SI units and
     the working frame; cov: (N, m, m) per-sample covariance, or None to use
-    the configured noise; kind: the measurement-model kind.
+    the configured noise; kind: the measurement-model kind; t_arrival: (N,)
+    when each sample reached the estimator [s] on the same clock (a bag's
+    record time, a modelled transport delay), in stamp order and not
+    necessarily increasing, or None meaning arrival == stamp. Every operation
+    on a series (``select``, scenarios, crops) keeps the arrival of each
+    sample with it.
     """
 
     name: str
@@ -33,6 +38,7 @@ class SourceSeries:
     t: np.ndarray
     z: np.ndarray
     cov: np.ndarray | None = None
+    t_arrival: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=float)
@@ -65,6 +71,13 @@ class SourceSeries:
             if not np.all(np.isfinite(cov)):
                 raise LogError(f"{where}: non-finite covariance")
             object.__setattr__(self, "cov", cov)
+        if self.t_arrival is not None:
+            arrival = np.asarray(self.t_arrival, dtype=float)
+            if arrival.shape != t.shape:
+                raise LogError(f"{where}: arrival times of shape {arrival.shape}, expected {t.shape}")
+            if not np.all(np.isfinite(arrival)):
+                raise LogError(f"{where}: non-finite arrival times")
+            object.__setattr__(self, "t_arrival", arrival)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -76,7 +89,17 @@ class SourceSeries:
     def select(self, keep: np.ndarray) -> SourceSeries:
         """A new series with only the samples where ``keep`` is True."""
         keep = np.asarray(keep, dtype=bool)
-        return replace(self, t=self.t[keep], z=self.z[keep], cov=None if self.cov is None else self.cov[keep])
+        return replace(self, t=self.t[keep], z=self.z[keep], cov=None if self.cov is None else self.cov[keep],
+                       t_arrival=None if self.t_arrival is None else self.t_arrival[keep])
+
+    @property
+    def arrival(self) -> np.ndarray:
+        """(N,) arrival times [s]: t_arrival, or the stamps when every sample arrived on time."""
+        return self.t if self.t_arrival is None else self.t_arrival
+
+    def with_arrival(self, t_arrival: np.ndarray | None) -> SourceSeries:
+        """The same samples with new arrival times (N,) [s], stamps unchanged (None: arrival == stamp)."""
+        return replace(self, t_arrival=t_arrival)
 
     def measurement(self, i: int) -> Measurement:
         return Measurement(
@@ -84,6 +107,7 @@ class SourceSeries:
             source=self.name,
             value=self.z[i].copy(),
             covariance=None if self.cov is None else self.cov[i].copy(),
+            t_arrival=None if self.t_arrival is None else float(self.t_arrival[i]),
         )
 
     def measurements(self) -> Iterator[Measurement]:

@@ -18,7 +18,8 @@ Operations (each takes ``source: name`` or ``sources: [names]``):
                       in the windows; random jumps get uniform start times within
                       the source's span and a uniform direction.
 ``latency``           {delay_s, jitter_s (default 0)}: stamps += delay + U[0, jitter);
-                      samples are re-sorted by their new stamps (jitter can reorder).
+                      samples are re-sorted by their new stamps (jitter can reorder);
+                      arrival times already set move with their stamps.
 ``drop``              {fraction}: drop each sample with that probability.
 
 Randomness: operation number i draws from ``numpy.random.default_rng([seed, i])``,
@@ -243,14 +244,16 @@ class Latency(Operation):
         for name in self.sources:
             series = log.sources[name]
             t = series.t + self.delay_s
-            if self.jitter_s > 0:
-                t = t + ctx.rng.uniform(0.0, self.jitter_s, t.shape)
+            jitter = ctx.rng.uniform(0.0, self.jitter_s, t.shape) if self.jitter_s > 0 else 0.0
+            t = t + jitter
             order = np.argsort(t, kind="stable")
             t = t[order]
             keep = np.concatenate([[True], np.diff(t) > 0]) if t.size else np.zeros(0, dtype=bool)
             order = order[keep]
+            # a sample stamped late was produced late: a set arrival moves with its stamp
+            arrival = None if series.t_arrival is None else (series.t_arrival + self.delay_s + jitter)[order]
             changed[name] = replace(series, t=t[keep], z=series.z[order],
-                                    cov=None if series.cov is None else series.cov[order])
+                                    cov=None if series.cov is None else series.cov[order], t_arrival=arrival)
         return _replace_series(log, changed)
 
 
