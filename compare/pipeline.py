@@ -294,11 +294,12 @@ def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupRe
     ticks = tick_schedule(inputs, rate)
     sha = tick_fingerprint(ticks)
     fused = tuple(n for n, s in inputs.sources.items() if len(s))
+    robot = spec.scenario.configure(job.robot_config)
     cases: list[CaseResult] = []
     for r in spec.runs:
         label = f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={'on' if r.calibration else 'off'}"
         try:
-            config, run = _run_one(r.estimator, r.calibration, job.robot_config,
+            config, run = _run_one(r.estimator, r.calibration, robot,
                                    job.estimator_options.get(r.estimator, {}), inputs, ticks, rate)
             metrics, series = score_case(run, original, inputs, spec.scenario, config, job.warmup_s)
             sigma = np.sqrt(np.clip(np.einsum("kii->ki", run.P), 0.0, None))

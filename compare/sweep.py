@@ -512,7 +512,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     inputs = scenario.apply(original)
     rate = float(d["rate_hz"])
     ticks = tick_schedule(inputs, rate)
-    config = robot.with_calibration(bool(d["calibration"]))
+    config = scenario.configure(robot).with_calibration(bool(d["calibration"]))
     estimator = make_estimator(d["estimator"], config, **dict(d["options"]))
     run = run_estimator(estimator, inputs, ticks=ticks, rate_hz=rate)
     metrics, _ = score_case(run, original, inputs, scenario, config, float(d["warmup_s"]))

@@ -184,6 +184,10 @@ LATE_POLICIES = ("apply", "drop", "replay")
 # how far back a replay may reach [s]: covers the transport delays of GNSS receivers and map-based
 # localizers (0.1 to 1 s) with a margin
 DEFAULT_HISTORY_S = 2.0
+#: Where the initial heading comes from when GNSS initializes the pose (``fusion.initialization``):
+#: "fixes", the direction between the first fixes (the default), or "prior", the configured prior
+#: (heading 0 rad, sigma ``initial_sigma.psi``; sigma pi = no heading prior at all).
+INITIAL_HEADINGS = ("fixes", "prior")
 
 # default prior sigma of the effective track, as a fraction of the nominal track width (see EstimatorSettings)
 TRACK_SIGMA_FRACTION = 0.1
@@ -201,7 +205,8 @@ class EstimatorSettings:
     "track"); the paper's choice is ("radii", "bias"), and () is its ablation
     (everything held at nominal). A group not listed is frozen at its nominal
     value; the effective track T is a state only when "track" is listed.
-    initial_sigma: (8,) standard deviations of the initial belief of the
+    initial_heading: one of INITIAL_HEADINGS, how the shared initializer sets
+    the heading when GNSS gives the first pose. initial_sigma: (8,) standard deviations of the initial belief of the
     paper's states, in state units. initial_sigma_track_m: that of T [m];
     None means TRACK_SIGMA_FRACTION (10 %) of the nominal track width, which
     covers the few per cent by which a wheeled robot's effective track
@@ -220,8 +225,12 @@ class EstimatorSettings:
     initial_sigma_track_m: float | None = None
     late_measurements: str | None = None
     history_s: float = DEFAULT_HISTORY_S
+    initial_heading: str = "fixes"
 
     def __post_init__(self) -> None:
+        if self.initial_heading not in INITIAL_HEADINGS:
+            raise ConfigError(f"estimator.initial_heading must be one of {', '.join(INITIAL_HEADINGS)}, "
+                              f"got {self.initial_heading!r}")
         if self.late_measurements is not None and self.late_measurements not in LATE_POLICIES:
             raise ConfigError(f"estimator.late_measurements must be one of {', '.join(LATE_POLICIES)}, "
                               f"got {self.late_measurements!r}")
@@ -266,6 +275,8 @@ class EstimatorSettings:
                                "initial_sigma": sigma, "history_s": float(self.history_s)}
         if self.late_measurements is not None:
             out["late_measurements"] = self.late_measurements
+        if self.initial_heading != "fixes":
+            out["initial_heading"] = self.initial_heading
         return out
 
 
@@ -407,9 +418,14 @@ _STATE_NAME = {i: name for i, name in enumerate((*STATE_NAMES, TRACK_NAME))}
 
 def _estimator_from_mapping(data: Any, where: str) -> EstimatorSettings:
     data = as_mapping(data, where)
-    check_keys(data, {"rate_hz", "calibration", "calibrate", "initial_sigma", "late_measurements", "history_s"},
-               set(), where)
+    check_keys(data, {"rate_hz", "calibration", "calibrate", "initial_sigma", "late_measurements", "history_s",
+                      "initial_heading"}, set(), where)
     kwargs: dict[str, Any] = {}
+    if "initial_heading" in data:
+        heading = data["initial_heading"]
+        if heading not in INITIAL_HEADINGS:
+            raise ConfigError(f"{where}.initial_heading must be one of {', '.join(INITIAL_HEADINGS)}, got {heading!r}")
+        kwargs["initial_heading"] = heading
     if "late_measurements" in data:
         policy = data["late_measurements"]
         if policy not in LATE_POLICIES:

@@ -12,7 +12,11 @@ whichever of these comes first:
   away gives the heading (atan2 of the displacement, reversed when the wheels
   say the robot drove backwards), and the robot's reference point is the
   antenna position minus the rotated lever arm (a configured pose source that
-  never delivers, e.g. a lost localizer, does not block this);
+  never delivers, e.g. a lost localizer, does not block this). With
+  ``estimator.initial_heading: prior`` the fixes give the position only: the
+  first fix sets it at once and the heading stays the prior's (0 rad, sigma
+  ``initial_sigma.psi``; sigma pi means no heading prior), for starts where
+  the heading must be found by the filter itself (scenario ``unknown_heading``);
 - no absolute source at all (pure odometry): the origin of an odometry frame,
   with a tiny covariance, at once.
 
@@ -123,6 +127,8 @@ class PoseInitializer:
         return None
 
     def _offer_fix(self, t: float, m: Measurement, model: GnssModel) -> InitialPose | None:
+        if self._config.estimator.initial_heading == "prior":
+            return self._position_from_fix(t, m, model)
         p = np.asarray(m.value, dtype=float)
         first = self._first_fix.setdefault(m.source, p)
         baseline = p - first
@@ -141,6 +147,18 @@ class PoseInitializer:
         P = np.zeros((3, 3))
         P[:2, :2] = R + np.eye(2) * (model.lever_arm_d_m * sigma_yaw) ** 2
         P[2, 2] = sigma_yaw**2
+        return InitialPose(t, np.array([xy[0], xy[1], heading]), P)
+
+    def _position_from_fix(self, t: float, m: Measurement, model: GnssModel) -> InitialPose:
+        """Position from one fix, heading from the prior (its mean and sigma)."""
+        x0, P0 = prior_state(self._config)
+        heading = float(x0[POSE][2])
+        R = model.R if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        xy = np.asarray(m.value, dtype=float) - model.antenna_offset(heading)
+        P = np.zeros((3, 3))
+        # the antenna can sit anywhere on its lever-arm circle around the reference point
+        P[:2, :2] = R + np.eye(2) * model.lever_arm_d_m**2
+        P[2, 2] = P0[POSE, POSE][2]
         return InitialPose(t, np.array([xy[0], xy[1], heading]), P)
 
 

@@ -22,6 +22,7 @@ def run_log(log: Log, estimator: str, robot: RobotConfig, scenario: Scenario, pr
             **estimator_options) -> tuple[RunResult, dict]:
     """Apply the scenario, run one estimator at the robot's rate, and score it when a reference exists."""
     inputs = scenario.apply(log)
+    robot = scenario.configure(robot)
     ticks = tick_schedule(inputs, robot.estimator.rate_hz)
     run = run_estimator(make_estimator(estimator, robot, **estimator_options), inputs, ticks, progress=progress)
     reference = log.reference

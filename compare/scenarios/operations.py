@@ -4,14 +4,17 @@ Operations (each takes ``source: name`` or ``sources: [names]``):
 
 ``outage``            {start_s, duration_s}: remove the samples in the closed window.
 ``disable``           {}: remove every sample of the source (the series stays, empty).
-``add_noise``         {sigma: s or [s1, ..., sm]}: add zero-mean Gaussian noise of
-                      standard deviation sigma per component, in the source's units.
+``add_noise``         {sigma: s or [s1, ..., sm], start_s, duration_s (optional)}: add
+                      zero-mean Gaussian noise of standard deviation sigma per
+                      component, in the source's units (only in the half-open window
+                      [start_s, start_s + duration_s) when either is given).
                       The per-sample covariance is NOT changed (the estimator is not
                       told); to make the total sigma k times a configured sigma0, give
                       ``sigma = sigma0 * sqrt(k**2 - 1)`` (see ``added_sigma_for_scale``).
-``scale_covariance``  {factor, sigma (optional)}: multiply the per-sample covariance
-                      by factor; a source without per-sample covariance needs
-                      ``sigma`` (its base standard deviations) to build one.
+``scale_covariance``  {factor, sigma, start_s, duration_s (optional)}: multiply the
+                      per-sample covariance by factor (in the window only, when given);
+                      a source without per-sample covariance needs ``sigma`` (its base
+                      standard deviations) to build one.
 ``multipath``         {jumps: [{start_s, duration_s, offset_m: [dx, dy]}],
                       random: {count, duration_s, magnitude_m: m or [min, max]}}:
                       add position offsets (components 0, 1) of gnss/pose sources
@@ -20,6 +23,11 @@ Operations (each takes ``source: name`` or ``sources: [names]``):
 ``latency``           {delay_s, jitter_s (default 0)}: stamps += delay + U[0, jitter);
                       samples are re-sorted by their new stamps (jitter can reorder);
                       arrival times already set move with their stamps.
+``delay``             {delay_s, jitter_s (default 0)}: ARRIVAL times += delay + U[0, jitter);
+                      stamps stay true (a transport delay: the sample reaches the
+                      estimator late). Unlike ``latency``, which moves the stamps.
+                      Jitter can reorder arrivals; ticks deliver by arrival and
+                      estimators place samples by stamp.
 ``drop``              {fraction}: drop each sample with that probability.
 
 Randomness: operation number i draws from ``numpy.random.default_rng([seed, i])``,
@@ -82,6 +90,14 @@ def _half_open(t: np.ndarray, t0: float, t1: float) -> np.ndarray:
     return (t >= t0) & (t < t1)
 
 
+def _in_window(t: np.ndarray, start_s: float | None, duration_s: float | None, t_origin: float) -> np.ndarray | None:
+    """Samples in the optional half-open window [t_origin + start_s, + duration_s), or None (no window: all)."""
+    if start_s is None and duration_s is None:
+        return None
+    t0 = t_origin + (start_s or 0.0)
+    return _half_open(t, t0, math.inf if duration_s is None else t0 + duration_s)
+
+
 @dataclass(frozen=True)
 class Operation:
     """Base class: one change to a log. Subclasses set ``op`` and implement ``_apply``."""
@@ -141,6 +157,8 @@ class AddNoise(Operation):
     """Add zero-mean Gaussian noise, sigma (m,) or scalar per component; covariance unchanged."""
 
     sigma: tuple[float, ...] = ()
+    start_s: float | None = None
+    duration_s: float | None = None
     op: ClassVar[str] = "add_noise"
 
     def _apply(self, log: Log, ctx: OperationContext) -> Log:
@@ -149,6 +167,9 @@ class AddNoise(Operation):
             series = log.sources[name]
             sigma = _broadcast_sigma(self.sigma, series, self.op)
             noise = ctx.rng.standard_normal(series.z.shape) * sigma
+            inside = _in_window(series.t, self.start_s, self.duration_s, ctx.t_origin)
+            if inside is not None:
+                noise[~inside] = 0.0
             changed[name] = replace(series, z=series.z + noise)
         return _replace_series(log, changed)
 
@@ -159,20 +180,28 @@ class ScaleCovariance(Operation):
 
     factor: float = 1.0
     sigma: tuple[float, ...] | None = None
+    start_s: float | None = None
+    duration_s: float | None = None
     op: ClassVar[str] = "scale_covariance"
 
     def _apply(self, log: Log, ctx: OperationContext) -> Log:
         changed = {}
         for name in self.sources:
             series = log.sources[name]
+            shape = (len(series), series.dim, series.dim)
             if series.cov is not None:
+                base = series.cov
                 cov = series.cov * self.factor
             elif self.sigma is not None:
                 sigma = _broadcast_sigma(self.sigma, series, self.op)
-                cov = np.broadcast_to(np.diag(sigma**2) * self.factor, (len(series), series.dim, series.dim)).copy()
+                base = np.broadcast_to(np.diag(sigma**2), shape)
+                cov = np.broadcast_to(np.diag(sigma**2) * self.factor, shape).copy()
             else:
                 raise LogError(f"scenario operation 'scale_covariance': source {name!r} has no per-sample "
                                "covariance; give sigma (its configured standard deviations)")
+            inside = _in_window(series.t, self.start_s, self.duration_s, ctx.t_origin)
+            if inside is not None:
+                cov[~inside] = base[~inside]
             changed[name] = replace(series, cov=cov)
         return _replace_series(log, changed)
 
@@ -258,6 +287,25 @@ class Latency(Operation):
 
 
 @dataclass(frozen=True)
+class Delay(Operation):
+    """Shift arrival times (not stamps) by delay_s plus uniform jitter in [0, jitter_s)."""
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    op: ClassVar[str] = "delay"
+
+    def _apply(self, log: Log, ctx: OperationContext) -> Log:
+        changed = {}
+        for name in self.sources:
+            series = log.sources[name]
+            arrival = series.arrival + self.delay_s
+            if self.jitter_s > 0:
+                arrival = arrival + ctx.rng.uniform(0.0, self.jitter_s, arrival.shape)
+            changed[name] = series.with_arrival(arrival)
+        return _replace_series(log, changed)
+
+
+@dataclass(frozen=True)
 class DropMessages(Operation):
     """Drop each sample independently with probability fraction."""
 
@@ -315,14 +363,19 @@ def _parse_disable(sources, p, where) -> Operation:
     return Disable(sources)
 
 
+def _parse_window(p, where) -> dict[str, float]:
+    """The optional start_s / duration_s of an operation that may apply to a window only."""
+    return {k: expect_number(p[k], f"{where}.{k}", minimum=0.0) for k in ("start_s", "duration_s") if k in p}
+
+
 def _parse_add_noise(sources, p, where) -> Operation:
-    return AddNoise(sources, sigma=expect_numbers(p["sigma"], f"{where}.sigma", minimum=0.0))
+    return AddNoise(sources, sigma=expect_numbers(p["sigma"], f"{where}.sigma", minimum=0.0), **_parse_window(p, where))
 
 
 def _parse_scale_covariance(sources, p, where) -> Operation:
     factor = expect_number(p["factor"], f"{where}.factor", minimum=0.0, strict=True)
     sigma = expect_numbers(p["sigma"], f"{where}.sigma", minimum=0.0) if "sigma" in p else None
-    return ScaleCovariance(sources, factor=factor, sigma=sigma)
+    return ScaleCovariance(sources, factor=factor, sigma=sigma, **_parse_window(p, where))
 
 
 def _parse_multipath(sources, p, where) -> Operation:
@@ -362,6 +415,11 @@ def _parse_latency(sources, p, where) -> Operation:
                    jitter_s=expect_number(p.get("jitter_s", 0.0), f"{where}.jitter_s", minimum=0.0))
 
 
+def _parse_delay(sources, p, where) -> Operation:
+    return Delay(sources, delay_s=expect_number(p["delay_s"], f"{where}.delay_s", minimum=0.0),
+                 jitter_s=expect_number(p.get("jitter_s", 0.0), f"{where}.jitter_s", minimum=0.0))
+
+
 def _parse_drop(sources, p, where) -> Operation:
     return DropMessages(sources, fraction=expect_number(p["fraction"], f"{where}.fraction", minimum=0.0, maximum=1.0))
 
@@ -369,9 +427,10 @@ def _parse_drop(sources, p, where) -> Operation:
 _PARSERS = {
     "outage": ({"start_s", "duration_s"}, {"start_s", "duration_s"}, _parse_outage),
     "disable": (set(), set(), _parse_disable),
-    "add_noise": ({"sigma"}, {"sigma"}, _parse_add_noise),
-    "scale_covariance": ({"factor", "sigma"}, {"factor"}, _parse_scale_covariance),
+    "add_noise": ({"sigma", "start_s", "duration_s"}, {"sigma"}, _parse_add_noise),
+    "scale_covariance": ({"factor", "sigma", "start_s", "duration_s"}, {"factor"}, _parse_scale_covariance),
     "multipath": ({"jumps", "random"}, set(), _parse_multipath),
     "latency": ({"delay_s", "jitter_s"}, {"delay_s"}, _parse_latency),
+    "delay": ({"delay_s", "jitter_s"}, {"delay_s"}, _parse_delay),
     "drop": ({"fraction"}, {"fraction"}, _parse_drop),
 }

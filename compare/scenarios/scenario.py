@@ -10,8 +10,19 @@ are listed. Example::
     description: free text      # optional
     seed: 0                     # optional, default 0: every random op is seeded
     withheld: []                # optional: sources removed from the input, kept as reference
+    robot:                      # optional: robot-config settings the scenario needs
+      estimator: {initial_heading: prior}
+      sources: {gnss: {gate_probability: 0.999}}
     operations:
       - outage: {sources: [gnss, map_pose], start_s: 220.0, duration_s: 130.0}
+
+``robot`` holds the settings a scenario cannot express as a change to the log
+(a start with no heading prior, gates on): keys of the robot config's
+``estimator`` section and of its sources (by their configured names), in the
+configs/robots/*.yaml layout, laid over the robot config of each run by
+``configure(robot_config)`` (which every runner calls: run, compare, paper,
+sweep), so every estimator sees them. Without ``robot`` the config is used as
+it is.
 
 Times (``start_s``) are seconds from the ORIGINAL log's ``t_start`` (the log
 given to ``apply``). Outage windows are closed: an outage ``[t0, t1]`` with
@@ -20,7 +31,7 @@ runner's tick at (or just before) t1 has received no absolute fix yet and the
 drift measured there is the open-loop drift. Multipath windows are half-open.
 
 The operations (outage, disable, add_noise, scale_covariance, multipath,
-latency, drop) are described in ``compare.scenarios.operations``.
+latency, delay, drop) are described in ``compare.scenarios.operations``.
 
 ``withheld`` sources are removed from the estimator's input before the
 operations run (an operation may not name them); ``reference_sources(log)``
@@ -32,6 +43,7 @@ which every absolute source (kinds gnss and pose) still in the input is out;
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -40,10 +52,11 @@ from typing import Any
 
 import numpy as np
 
-from compare.io.config import builtin_config, configs_dir, load_yaml, plain
+from compare.io.config import builtin_config, configs_dir, load_yaml, plain, robot_config_mapping
 from compare.log import Log, SourceSeries
 from compare.scenarios.operations import ABSOLUTE_KINDS, Operation, OperationContext, Outage, Window, check_sources, parse_operation
 from compare.scenarios.validation import expect_keys, expect_mapping, expect_names
+from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 
 #: Experiment tags of the paper's validation (Section VI) and the ablation.
@@ -86,6 +99,28 @@ class Scenario:
     description: str = ""
     seed: int = 0
     source_file: str | None = field(default=None, compare=False)
+    robot: dict[str, Any] = field(default_factory=dict, hash=False)
+
+    def configure(self, robot_config: RobotConfig) -> RobotConfig:
+        """The robot config with this scenario's ``robot`` settings laid over it (the same object without any).
+
+        ConfigError naming the scenario and the key when a setting does not fit
+        the robot (an unknown source, a wrong value).
+        """
+        if not self.robot:
+            return robot_config
+        where = f"scenario {self.source_file or self.name}: robot"
+        data = robot_config_mapping(robot_config)
+        for section, values in self.robot.items():
+            if section == "sources":
+                for source, settings in values.items():
+                    if source not in data["sources"]:
+                        raise ConfigError(f"{where}.sources.{source}: robot config {robot_config.name} has no source "
+                                          f"{source!r} (it has {', '.join(data['sources'])})")
+                    data["sources"][source].update(settings)
+            else:
+                data[section].update(values)
+        return RobotConfig.from_mapping(data, where=f"{where} (over robot config {robot_config.name})")
 
     def apply(self, log: Log) -> Log:
         """The estimator's input: withheld sources removed, then every operation in order.
@@ -113,7 +148,7 @@ class Scenario:
 
         ``log`` is the ORIGINAL log (as given to ``apply``); withheld sources are
         not listed (they are not input at all); a disabled source is out over
-        the whole log. Dropped messages and latency are not outages.
+        the whole log. Dropped messages, latency and delay are not outages.
         """
         check_sources(log, self.withheld, "withheld")
         t_origin, t_end = log.t_start, log.t_end
@@ -156,13 +191,16 @@ class Scenario:
                "withheld": list(self.withheld), "operations": ops}
         if self.experiment is not None:
             out["experiment"] = self.experiment
+        if self.robot:
+            out["robot"] = copy.deepcopy(self.robot)
         return plain(out)
 
     @classmethod
     def from_mapping(cls, data: Any, where: str = "scenario") -> Scenario:
         """Validate and build from a mapping as read from YAML (see the module docstring)."""
         data = expect_mapping(data, where)
-        expect_keys(data, {"name", "experiment", "description", "seed", "withheld", "operations"}, {"name"}, where)
+        expect_keys(data, {"name", "experiment", "description", "seed", "withheld", "operations", "robot"}, {"name"},
+                    where)
         name = data["name"]
         if not isinstance(name, str) or not name:
             raise ConfigError(f"{where}: name must be a non-empty string, got {name!r}")
@@ -187,8 +225,32 @@ class Scenario:
             if clash:
                 raise ConfigError(f"{where}: operations[{i}].{op.op}.sources names withheld source(s) "
                                   f"{', '.join(clash)}; withheld sources are not input")
+        robot = _robot_settings(data.get("robot", {}), where)
         return cls(name=name, operations=operations, withheld=withheld, experiment=experiment,
-                   description=description, seed=seed)
+                   description=description, seed=seed, robot=robot)
+
+
+def _robot_settings(value: Any, scenario_where: str) -> dict[str, Any]:
+    """A scenario's ``robot`` settings: {estimator: {...}, sources: {name: {...}}}, shape-checked here and
+    value-checked against each robot config by ``Scenario.configure``."""
+    where = f"{scenario_where}: robot"
+    value = expect_mapping({} if value is None else value, where)
+    expect_keys(value, {"estimator", "sources"}, set(), where)
+    out: dict[str, Any] = {}
+    if "estimator" in value:
+        out["estimator"] = dict(expect_mapping(value["estimator"], f"{where}.estimator"))
+    if "sources" in value:
+        sources = expect_mapping(value["sources"], f"{where}.sources")
+        out["sources"] = {str(n): dict(expect_mapping(v, f"{where}.sources.{n}")) for n, v in sources.items()}
+        for name, settings in out["sources"].items():
+            if "kind" in settings:
+                raise ConfigError(f"{where}.sources.{name}.kind: a scenario may tune a source, not change its kind")
+    if "estimator" in out:  # estimator settings do not depend on the robot: check them now, not mid-comparison
+        from compare.io.config import load_robot_config
+
+        Scenario("check", robot={"estimator": out["estimator"]}, source_file=scenario_where).configure(
+            load_robot_config())
+    return out
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -254,4 +316,5 @@ def outage_scenario(outages: Sequence[OutageSpec], base: Scenario | None = None)
     name = base.name if base else ("outage" if outages else "nominal")
     return Scenario(name=name, operations=tuple(operations), withheld=base.withheld if base else (),
                     experiment=base.experiment if base else None, description=base.description if base else "",
-                    seed=base.seed if base else 0)
+                    seed=base.seed if base else 0, robot=base.robot if base else {},
+                    source_file=base.source_file if base else None)
