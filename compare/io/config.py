@@ -58,10 +58,16 @@ def load_yaml(path: str | Path) -> Any:
 def load_robot_config(path: str | Path | None = None) -> RobotConfig:
     """Load a robot config (default: the built-in Yape). Errors name the file and key."""
     path = Path(path) if path is not None else builtin_config("robots", "yape.yaml")
+    return RobotConfig.from_mapping(load_yaml_with_includes(path), where=str(path))
+
+
+def load_yaml_with_includes(path: str | Path) -> Any:
+    """A YAML file with its ``include: [other.yaml, ...]`` resolved (see ``_merge_includes``)."""
+    path = Path(path)
     data = load_yaml(path)
     if isinstance(data, dict) and "include" in data:
         data = _merge_includes(dict(data), path)
-    return RobotConfig.from_mapping(data, where=str(path))
+    return data
 
 
 def _merge_includes(data: dict, path: Path) -> dict:

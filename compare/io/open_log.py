@@ -3,6 +3,7 @@
     open_log("sim")               # the simulated Yape, main run, seed 0, in memory
     open_log("sim:3")             # seed 3
     open_log("sim:3:mapping")     # the shorter mapping run of seed 3
+    open_log("sim:3:main:realistic")   # seed 3 in the realistic world (configs/sim/realistic.yaml)
     open_log("runs/yape_main_seed3")       # a ROS 2 bag folder (sqlite3 or mcap)
     open_log("data/husky.bag", robot_config=cfg, topic_map="configs/sources/husky.yaml")
     open_log("data/mrclam/D6_R1")          # an MRCLAM text dataset (stem or either file; no topic map)
@@ -21,14 +22,16 @@ SIM_PREFIX = "sim"
 
 
 def parse_sim_spec(spec: str) -> tuple[int, str] | None:
-    """(seed, run) for "sim", "sim:SEED", "sim:SEED:RUN"; None if spec is not a sim spec."""
+    """(seed, run) for "sim", "sim:SEED", "sim:SEED:RUN", "sim:SEED:RUN:PRESET"; None if spec is not a sim spec."""
     from compare.sim.route import RUNS
 
     parts = spec.split(":")
     if parts[0] != SIM_PREFIX:
         return None
-    if len(parts) > 3:
-        raise LogError(f"bad log spec {spec!r}; use sim, sim:SEED or sim:SEED:RUN")
+    if len(parts) > 4:
+        raise LogError(f"bad log spec {spec!r}; use sim, sim:SEED, sim:SEED:RUN or sim:SEED:RUN:PRESET")
+    if len(parts) == 4:
+        sim_preset(spec)
     seed = 0
     if len(parts) >= 2 and parts[1] != "":
         try:
@@ -37,10 +40,21 @@ def parse_sim_spec(spec: str) -> tuple[int, str] | None:
             raise LogError(f"bad log spec {spec!r}: seed {parts[1]!r} is not an integer") from None
         if seed < 0:
             raise LogError(f"bad log spec {spec!r}: seed must be >= 0")
-    run = parts[2] if len(parts) == 3 else "main"
+    run = parts[2] if len(parts) >= 3 and parts[2] != "" else "main"
     if run not in RUNS:
         raise LogError(f"bad log spec {spec!r}: unknown run {run!r}; runs: {', '.join(RUNS)}")
     return seed, run
+
+
+def sim_preset(spec: str) -> str:
+    """The simulator preset of a sim spec: its fourth part ("sim:3:main:realistic"), else "ideal"."""
+    from compare.sim.config import PRESETS
+
+    parts = spec.split(":")
+    preset = parts[3] if len(parts) == 4 else "ideal"
+    if preset not in PRESETS:
+        raise LogError(f"bad log spec {spec!r}: unknown simulator preset {preset!r}; presets: {', '.join(PRESETS)}")
+    return preset
 
 
 def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
@@ -56,7 +70,9 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
             from compare.sim.simulator import simulated_log
 
             seed, run = parsed
-            return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)
+            preset = sim_preset(spec)
+            return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map,
+                                 preset=None if preset == "ideal" else preset)
     from compare.io.bags import read_log
     from compare.io.textlog import is_mrclam, read_mrclam
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from compare.io.bags import bag_path, check_format, sidecar_paths, write_bag
@@ -41,6 +41,8 @@ class WrittenRun:
     true_radius_right_m: float
     true_radius_left_m: float
     true_gyro_bias_rad_s: float
+    realism: tuple[str, ...] = ()
+    transport: dict = field(default_factory=dict)
 
 
 def summarize_rows(rows: TopicRows) -> TopicSummary:
@@ -83,7 +85,9 @@ def write_simulated_bags(
             run=run, name=sim.name, bag=bag, tum=tum, calibration=calib, fmt=fmt,
             topics=tuple(summarize_rows(r) for r in sim.topics.values()), duration_s=sim.duration_s,
             distance_m=sim.distance_m, true_radius_right_m=sim.true_radius_right_m,
-            true_radius_left_m=sim.true_radius_left_m, true_gyro_bias_rad_s=float(sim.truth[0, S.B])))
+            true_radius_left_m=sim.true_radius_left_m, true_gyro_bias_rad_s=float(sim.truth[0, S.B]),
+            realism=sim.config.realism.active,
+            transport={k: (v.delay_s, v.jitter_s) for k, v in sim.config.transport.items() if not v.on_time}))
     return written
 
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from compare.io.config import builtin_config, load_yaml
+from compare.io.config import builtin_config, load_yaml_with_includes
 from compare.io.converters import Datum
 from fusion.config import Transform2D, as_mapping, build_flat_dataclass, check_keys
 from fusion.errors import ConfigError
@@ -78,8 +78,91 @@ class MapPoseSimConfig:
 
 
 @dataclass(frozen=True)
+class TransportConfig:
+    """A source's transport delay (issue 12): arrival = header stamp + delay_s + U[0, jitter_s) [s].
+
+    The stamps stay true; the bag's record time is the arrival plus the clock's
+    recorder latency. Default 0: on time.
+    """
+
+    delay_s: float = field(default=0.0, metadata=NONNEG)
+    jitter_s: float = field(default=0.0, metadata=NONNEG)
+
+    @property
+    def on_time(self) -> bool:
+        return self.delay_s == 0.0 and self.jitter_s == 0.0
+
+
+#: The sensors a transport delay may be set for (the ``transport`` section's keys).
+SENSORS = ("encoders", "gyro", "gnss", "map_pose")
+
+
+@dataclass(frozen=True)
+class RealismConfig:
+    """Where the simulated world departs from the estimators' model (issue 13); every effect is off at 0.
+
+    The truth stays the simulator's own: the body twist is integrated exactly
+    (arcs, with a lateral velocity when icr_offset_m is set) and the sensors
+    sample that truth; none of this goes through ``fusion``'s model.
+
+    longitudinal_slip_per_accel_s2_m: slip ratio of both wheels per m/s^2 of
+      body acceleration (rim speed = ground speed * (1 + k a): the wheels spin
+      ahead when accelerating, lag when braking) [s^2/m];
+    track_excess, track_excess_per_rad_s: skid-steer lateral slip in turns: the
+      wheels turn the body as if the track were T_eff = T (1 + track_excess +
+      track_excess_per_rad_s * |yaw rate|) (effective track varying with turn rate) [-], [s/rad];
+    icr_offset_m: the instantaneous centre of rotation lies this far ahead of
+      the axle (skid-steer kinematics): lateral body velocity = -icr_offset_m * yaw rate [m];
+    radius_variation_sigma, radius_variation_tau_s: each tyre's radius varies
+      slowly (load, pressure) as R(t) = R_true (1 + e(t)), e a first-order
+      Gauss-Markov process (stationary std sigma [-], correlation time tau [s]),
+      independent per wheel; the calibration truth holds R(t);
+    gyro_scale_factor_error: gyro z = (1 + error) * true yaw rate + bias + noise [-];
+    gnss_correlated_sigma_m, gnss_correlated_tau_s: an SBAS-like GNSS position
+      error correlated in time: a first-order Gauss-Markov process per horizontal
+      axis (stationary std [m], correlation time [s]) added to every fix, and
+      included in the covariance the receiver reports (as receivers do: the
+      estimator is told its size, not its correlation);
+    gnss_solution_latency_s: each fix describes the antenna this long BEFORE its
+      stamp (a receiver that stamps its solution at output), rounded to the
+      integration grid [s].
+    """
+
+    longitudinal_slip_per_accel_s2_m: float = field(default=0.0, metadata=NONNEG)
+    track_excess: float = field(default=0.0, metadata=NONNEG)
+    track_excess_per_rad_s: float = field(default=0.0, metadata=NONNEG)
+    icr_offset_m: float = field(default=0.0)
+    radius_variation_sigma: float = field(default=0.0, metadata=NONNEG)
+    radius_variation_tau_s: float = field(default=300.0, metadata=POSITIVE)
+    gyro_scale_factor_error: float = field(default=0.0, metadata=RADIUS_ERROR)
+    gnss_correlated_sigma_m: float = field(default=0.0, metadata=NONNEG)
+    gnss_correlated_tau_s: float = field(default=60.0, metadata=POSITIVE)
+    gnss_solution_latency_s: float = field(default=0.0, metadata=NONNEG)
+
+    @property
+    def moves_differently(self) -> bool:
+        """True when the wheels or the body do not follow the ideal no-slip kinematics with constant radii."""
+        return any(v != 0.0 for v in (self.longitudinal_slip_per_accel_s2_m, self.track_excess,
+                                      self.track_excess_per_rad_s, self.icr_offset_m, self.radius_variation_sigma))
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """The names of the effects switched on (the keys set away from their off value)."""
+        off = {"radius_variation_tau_s", "gnss_correlated_tau_s"}  # correlation times switch nothing on
+        return tuple(f.name for f in fields(self) if f.name not in off and getattr(self, f.name) != 0.0)
+
+
+IDEAL = RealismConfig()
+
+
+@dataclass(frozen=True)
 class SimConfig:
-    """The simulator's parameters (configs/sim/yape.yaml)."""
+    """The simulator's parameters (configs/sim/yape.yaml; presets in ``PRESETS``).
+
+    realism: the effects where the world departs from the estimators' model
+    (absent: none, the ideal world); transport: the transport delay per
+    sensor (absent: every sensor on time).
+    """
 
     clock: ClockConfig
     truth: TruthConfig
@@ -90,20 +173,37 @@ class SimConfig:
     T_map_enu: Transform2D
     datum: Datum
     path: str = ""
+    realism: RealismConfig = IDEAL
+    transport: dict[str, TransportConfig] = field(default_factory=dict, hash=False)
 
     _SECTIONS = {"clock": ClockConfig, "truth": TruthConfig, "encoders": EncodersSimConfig,
                  "gyro": GyroSimConfig, "gnss": GnssSimConfig, "map_pose": MapPoseSimConfig}
 
+    def transport_of(self, sensor: str) -> TransportConfig:
+        return self.transport.get(sensor, TransportConfig())
+
     @classmethod
     def from_mapping(cls, data: Any, where: str = "sim config") -> SimConfig:
         data = as_mapping(data, where)
-        allowed = set(cls._SECTIONS) | {"frames"}
-        check_keys(data, allowed, allowed, where)
-        sections = {}
+        required = set(cls._SECTIONS) | {"frames"}
+        check_keys(data, required | {"realism", "transport"}, required, where)
+        sections: dict[str, Any] = {}
         for key, section_cls in cls._SECTIONS.items():
             obj = build_flat_dataclass(section_cls, data[key], f"{where}: {key}")
             _check_ranges(obj, f"{where}: {key}")
             sections[key] = obj
+        if data.get("realism") is not None:
+            realism = build_flat_dataclass(RealismConfig, data["realism"], f"{where}: realism")
+            _check_ranges(realism, f"{where}: realism")
+            sections["realism"] = realism
+        if data.get("transport") is not None:
+            transport = as_mapping(data["transport"], f"{where}: transport")
+            check_keys(transport, set(SENSORS), set(), f"{where}: transport")
+            sections["transport"] = {}
+            for sensor, spec in transport.items():
+                obj = build_flat_dataclass(TransportConfig, spec, f"{where}: transport.{sensor}")
+                _check_ranges(obj, f"{where}: transport.{sensor}")
+                sections["transport"][sensor] = obj
         frames = as_mapping(data["frames"], f"{where}: frames")
         check_keys(frames, {"T_map_enu", "datum"}, {"T_map_enu", "datum"}, f"{where}: frames")
         T = build_flat_dataclass(Transform2D, frames["T_map_enu"], f"{where}: frames.T_map_enu")
@@ -141,7 +241,22 @@ def _check_ranges(obj: Any, where: str) -> None:
             raise ConfigError(f"{key} must be a whole number, got {value!r}")
 
 
+#: The built-in simulator presets (``locbench simulate --preset``, ``simulated_log(preset=...)``), by file.
+PRESETS = {"ideal": "yape.yaml", "realistic": "realistic.yaml"}
+
+
 def load_sim_config(path: str | Path | None = None) -> SimConfig:
-    """Load the simulator config (default: the built-in configs/sim/yape.yaml)."""
+    """Load a simulator config file (default: the built-in configs/sim/yape.yaml, the ideal preset).
+
+    A file may ``include`` others (their top-level keys; a key set twice is an
+    error), as configs/sim/realistic.yaml includes yape.yaml.
+    """
     path = Path(path) if path is not None else builtin_config("sim", "yape.yaml")
-    return SimConfig.from_mapping(load_yaml(path), where=str(path))
+    return SimConfig.from_mapping(load_yaml_with_includes(path), where=str(path))
+
+
+def preset_config(preset: str) -> SimConfig:
+    """The built-in preset "ideal" (configs/sim/yape.yaml) or "realistic" (configs/sim/realistic.yaml)."""
+    if preset not in PRESETS:
+        raise ConfigError(f"simulator preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    return load_sim_config(builtin_config("sim", PRESETS[preset]))

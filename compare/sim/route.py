@@ -139,12 +139,23 @@ def commanded_twist(route: Route, rate_hz: float, max_accel: float, max_yaw_acce
     return np.concatenate(v_parts), np.concatenate(r_parts)
 
 
-def integrate_arcs(start: tuple[float, float, float], v: np.ndarray, r: np.ndarray, dt: float) -> np.ndarray:
-    """Exact integration of piecewise-constant twists: (N+1, 3) poses [X, Y, psi (unwrapped)]."""
+def integrate_arcs(start: tuple[float, float, float], v: np.ndarray, r: np.ndarray, dt: float,
+                   v_lat: np.ndarray | None = None) -> np.ndarray:
+    """Exact integration of piecewise-constant twists: (N+1, 3) poses [X, Y, psi (unwrapped)].
+
+    v, r: (N,) forward speed [m/s] and yaw rate [rad/s] held over each step;
+    v_lat: (N,) optional lateral (leftward) body velocity [m/s] (a sliding robot).
+    """
     psi = start[2] + np.concatenate([[0.0], np.cumsum(r * dt)])
     half = 0.5 * r * dt
     chord = v * dt * np.sinc(half / np.pi)  # 2 v/r sin(r dt / 2), exact also for r = 0
     heading = psi[:-1] + half
-    x = start[0] + np.concatenate([[0.0], np.cumsum(chord * np.cos(heading))])
-    y = start[1] + np.concatenate([[0.0], np.cumsum(chord * np.sin(heading))])
+    c, s = np.cos(heading), np.sin(heading)
+    if v_lat is None:
+        dx, dy = chord * c, chord * s
+    else:  # the body velocity (v, v_lat) rotates with the heading exactly as the forward one does
+        side = v_lat * dt * np.sinc(half / np.pi)
+        dx, dy = chord * c - side * s, chord * s + side * c
+    x = start[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = start[1] + np.concatenate([[0.0], np.cumsum(dy)])
     return np.column_stack([x, y, psi])

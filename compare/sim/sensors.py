@@ -40,6 +40,7 @@ from compare.io.converters import (
     quaternion_from_yaw,
 )
 from compare.sim.config import ClockConfig, EncodersSimConfig, GnssSimConfig, GyroSimConfig, MapPoseSimConfig
+from compare.sim.noise import gauss_markov
 from fusion.angles import wrap_angle
 from fusion.config import Transform2D
 from fusion.errors import LogError
@@ -138,12 +139,13 @@ def simulate_encoders(truth: TruthSamples, config: EncodersSimConfig, clock: Sen
 
 
 def simulate_gyro(truth: TruthSamples, config: GyroSimConfig, clock: SensorClock,
-                  rng: np.random.Generator) -> TopicRows:
-    """IMU angular velocity: z = true yaw rate + gyro bias + white noise (x, y: noise only)."""
+                  rng: np.random.Generator, scale_factor_error: float = 0.0) -> TopicRows:
+    """IMU angular velocity: z = (1 + scale_factor_error) true yaw rate + gyro bias + white noise (x, y: noise only)."""
     idx = clock.sample_indices("gyro", config.rate_hz)
     noise = rng.normal(0.0, config.sigma_rad_s, (idx.size, 3))
     omega = noise.copy()
-    omega[:, 2] += truth.yaw_rate[idx] + truth.bias[idx]
+    rate = truth.yaw_rate[idx] if scale_factor_error == 0.0 else (1.0 + scale_factor_error) * truth.yaw_rate[idx]
+    omega[:, 2] += rate + truth.bias[idx]
     cov = np.zeros((idx.size, 9))
     cov[:, [0, 4, 8]] = config.sigma_rad_s**2  # the diagonal of the row-major 3x3 covariance
     header, receive = clock.stamps(idx, config.rate_hz)
@@ -151,16 +153,31 @@ def simulate_gyro(truth: TruthSamples, config: GyroSimConfig, clock: SensorClock
                      {"angular_velocity": omega, "angular_velocity_covariance": cov}, frame_id="imu_link")
 
 
+@dataclass(frozen=True)
+class CorrelatedGnssError:
+    """An SBAS-like horizontal error (``RealismConfig``): Gauss-Markov per axis, std sigma_m [m],
+    correlation time tau_s [s], drawn from rng at the fix rate; latency_steps: the fix describes the
+    antenna this many integration steps before its stamp."""
+
+    sigma_m: float
+    tau_s: float
+    rng: np.random.Generator | None
+    latency_steps: int = 0
+
+
 def simulate_gnss(truth: TruthSamples, config: GnssSimConfig, gnss_model: GnssModel, T_map_enu: Transform2D,
-                  datum: Datum, degraded_s: float, clock: SensorClock, rng: np.random.Generator) -> TopicRows:
+                  datum: Datum, degraded_s: float, clock: SensorClock, rng: np.random.Generator,
+                  correlated: CorrelatedGnssError | None = None) -> TopicRows:
     """NavSatFix of the antenna: ENU through T_map_enu^-1, then geodetic at the datum.
 
     degraded_s: length [s] of the covered area at the end of the run (0: none),
-    entered over ``config.degraded_ramp_s``.
+    entered over ``config.degraded_ramp_s``; correlated: the realistic world's
+    correlated error and solution latency (None: neither).
     """
     dt = truth.dt
     idx = clock.sample_indices("gnss", config.rate_hz)
-    antenna_map = np.array([gnss_model.h(truth.state[i]) for i in idx])
+    where = idx if correlated is None or not correlated.latency_steps else np.maximum(idx - correlated.latency_steps, 0)
+    antenna_map = np.array([gnss_model.h(truth.state[i]) for i in where])
     p_enu = T_map_enu.inverse().apply(antenna_map)
     t_rel = idx * dt
     t_deg = truth.n_steps * dt - degraded_s
@@ -183,6 +200,11 @@ def simulate_gnss(truth: TruthSamples, config: GnssSimConfig, gnss_model: GnssMo
     e = p_enu[:, 0] + white_sigma * rng.standard_normal(idx.size) + bias_sigma * gm[:, 0]
     n = p_enu[:, 1] + white_sigma * rng.standard_normal(idx.size) + bias_sigma * gm[:, 1]
     u = config.antenna_height_m + sigma_up * rng.standard_normal(idx.size)
+    if correlated is not None and correlated.sigma_m > 0:
+        # its own generator: switching it on leaves every other draw of the log as it was
+        drift = gauss_markov(idx.size, correlated.sigma_m, correlated.tau_s, 1.0 / config.rate_hz, correlated.rng, 2)
+        e, n = e + drift[:, 0], n + drift[:, 1]
+        sigma_h = np.sqrt(sigma_h**2 + correlated.sigma_m**2)  # what the receiver reports: size, not correlation
     status = np.where(sigma_h < 0.1, STATUS_GBAS_FIX, np.where(sigma_h < 0.5, STATUS_SBAS_FIX, STATUS_FIX))
     lat, lon, alt = (np.asarray(a, dtype=float) for a in
                      pymap3d.enu2geodetic(e, n, u, datum.lat_deg, datum.lon_deg, datum.alt_m))
