@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from compare.estimators import ESTIMATOR_NAMES, make_estimator
+from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config, robot_config_mapping
 from compare.io.open_log import open_log
 from compare.log import crop_log
-from compare.runner import run_estimator, tick_schedule
 from compare.scenarios.operations import AddNoise, Delay, OperationContext, ScaleCovariance
 from compare.scenarios.scenario import Scenario, builtin_scenario, load_scenario
 from fusion import Measurement
@@ -222,8 +222,8 @@ def test_unknown_heading_is_honoured_by_every_estimator(unknown_heading_case, na
 
 def test_compare_and_run_lay_the_scenario_settings_over_the_robot(unknown_heading_case):
     """The harness paths (compare's run groups, locbench run) configure each run with the scenario."""
-    from compare.commands.run import run_log
-    from compare.pipeline import GroupSpec, RunSpec, run_groups
+    from compare.harness.case import run_log
+    from compare.harness.comparison import GroupSpec, RunSpec, run_groups
 
     log, _, _, _ = unknown_heading_case
     sc = builtin_scenario("unknown_heading")
@@ -231,6 +231,6 @@ def test_compare_and_run_lay_the_scenario_settings_over_the_robot(unknown_headin
     case = group.cases[0]
     first = int(np.argmax(case.sigma[:, 0] < 1.0))
     assert case.t[first] - log.t_start < 0.2 and abs(case.x[first, 2]) < 0.05
-    run, _ = run_log(log, "ekf", load_robot_config(), sc)
+    run = run_log(log, "ekf", load_robot_config(), sc).run
     first = int(np.argmax(run.P[:, 0, 0] < 1.0))
     assert run.t[first] - log.t_start < 0.2 and abs(run.x[first, 2]) < 0.05

@@ -397,7 +397,7 @@ def test_transport_delay_moves_arrival_only():
 
 
 def test_simulate_cli_preset(tmp_path, capsys):
-    from compare.cli import main
+    from compare.cli.main import main
 
     assert main(["simulate", "--preset", "realistic", "--run", "mapping", "--format", "ros1", "--seed", "4",
                  "-o", str(tmp_path)]) == 0

@@ -20,8 +20,8 @@ are listed. Example::
 (a start with no heading prior, gates on): keys of the robot config's
 ``estimator`` section and of its sources (by their configured names), in the
 configs/robots/*.yaml layout, laid over the robot config of each run by
-``configure(robot_config)`` (which every runner calls: run, compare, paper,
-sweep), so every estimator sees them. Without ``robot`` the config is used as
+``configure(robot_config)``, which ``compare.harness.case.run_case`` (the
+one path of run, compare, paper, sweep) calls, so every estimator sees them. Without ``robot`` the config is used as
 it is.
 
 Times (``start_s``) are seconds from the ORIGINAL log's ``t_start`` (the log
