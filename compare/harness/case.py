@@ -214,7 +214,8 @@ def run_case(estimator: str, case: CaseInputs, robot: RobotConfig, *, calibratio
     smoother); score: False for runs that only time or watch (soak);
     observer, record, progress: passed to ``run_estimator``.
     """
-    config, estimator_config = case_config(estimator, robot, case.inputs, calibration)
+    # the settings the scenario needs (a start with no heading prior, gates on) reach every estimator
+    config, estimator_config = case_config(estimator, case.scenario.configure(robot), case.inputs, calibration)
     built = estimator_entry(estimator).make(estimator_config, **dict(options or {}))
     run = run_estimator(built, case.inputs, case.ticks if ticks is None else ticks, case.rate_hz, progress,
                         observer=observer, record=record)
