@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from compare.io.files import make_dir, write_text
+from compare.io.files import output_set, write_text
 from compare.io.tum import write_tum
 from compare.log import Trajectory
 from compare.runner import RunResult
@@ -31,12 +31,17 @@ def write_estimate_csv(path: str | Path, run: RunResult) -> Path:
 
 
 def write_run_outputs(out_dir: str | Path, run: RunResult, stem: str | None = None) -> dict[str, Path]:
-    """Write ``<stem>.tum`` and ``<stem>.csv`` into out_dir (created); returns the paths."""
-    out_dir = make_dir(out_dir)
+    """Write ``<stem>.tum``, ``<stem>.csv`` (and ``<stem>.smoothed.tum``) into out_dir, all or none.
+
+    The files are one output set named ``stem`` (``compare.io.files.output_set``): a rerun with the
+    same stem replaces the earlier run's files together, an interrupted one leaves them intact.
+    Returns the final paths.
+    """
     stem = stem or run.estimator
-    paths = {"tum": write_tum(out_dir / f"{stem}.tum", estimate_trajectory(run)),
-             "csv": write_estimate_csv(out_dir / f"{stem}.csv", run)}
-    if run.smoothed is not None:
-        smoothed = Trajectory(run.smoothed.t, run.smoothed.x[:, :2], run.smoothed.x[:, 2])
-        paths["smoothed_tum"] = write_tum(out_dir / f"{stem}.smoothed.tum", smoothed)
-    return paths
+    with output_set(out_dir, stem) as out:
+        staged = {"tum": write_tum(out.path(f"{stem}.tum"), estimate_trajectory(run)),
+                  "csv": write_estimate_csv(out.path(f"{stem}.csv"), run)}
+        if run.smoothed is not None:
+            smoothed = Trajectory(run.smoothed.t, run.smoothed.x[:, :2], run.smoothed.x[:, 2])
+            staged["smoothed_tum"] = write_tum(out.path(f"{stem}.smoothed.tum"), smoothed)
+    return {kind: out.final(path) for kind, path in staged.items()}

@@ -62,10 +62,13 @@ def check_keys(data: Mapping[str, Any], allowed: set[str], required: set[str], w
         raise ConfigError(f"{where}: missing required key(s) {', '.join(missing)}")
 
 
-def build_flat_dataclass(cls: type, data: Any, where: str, extra: Mapping[str, Any] | None = None):
+def build_flat_dataclass(cls: type, data: Any, where: str, extra: Mapping[str, Any] | None = None,
+                         optional: Iterable[str] | None = None):
     """Build a frozen dataclass whose fields are floats/bools from a mapping.
 
-    Fields without defaults are required. Values are type-checked; the
+    Fields without defaults are required; ``optional`` (when given) names the
+    only fields that may be left out (taking their defaults), so a config can
+    require a field the class itself defaults. Values are type-checked; the
     dataclass's own ``__post_init__`` checks ranges, and its ConfigError is
     re-raised with ``where`` in front.
     """
@@ -76,6 +79,8 @@ def build_flat_dataclass(cls: type, data: Any, where: str, extra: Mapping[str, A
     required = {
         n for n, f in names.items() if n not in extra and f.default is MISSING and f.default_factory is MISSING
     }
+    if optional is not None:
+        required = allowed - set(optional)
     check_keys(data, allowed, required, where)
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
@@ -269,6 +274,91 @@ class EstimatorSettings:
         return out
 
 
+# A ground robot faster than this is outside what locbench models; the default wheel-speed limit
+# (when the robot config states none) is this speed over the smaller nominal wheel radius.
+DEFAULT_MAX_SPEED_M_S = 10.0
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """Physical plausibility limits of a robot's inputs (the robot config's optional ``limits`` section).
+
+    Log readers drop a sample beyond them, with a count in the warning and in
+    ``Log.metadata["dropped"]`` (as they drop NaN), and reject a whole topic
+    when more than ``max_dropped_fraction`` of its messages are out of range;
+    the harness refuses a tick rate or a log span beyond them. Every key has
+    a default (below), because each is a bound on what is physically
+    possible, not a property the estimators use:
+
+    - max_wheel_speed_rad_s: the fastest the robot's wheels turn [rad/s];
+      None: ``DEFAULT_MAX_SPEED_M_S`` over the smaller nominal radius.
+    - wheel_speed_factor: a wheel speed beyond this multiple of the maximum
+      is dropped (the margin covers spinning wheels and encoder noise).
+    - gyro_range_rad_s: the gyro's full scale [rad/s]: a larger yaw rate is
+      not a reading (default 2000 deg/s, the widest range of common MEMS gyros).
+    - quaternion_norm_tolerance: an orientation whose quaternion norm differs
+      from 1 by more is not a rotation (an all-zero quaternion, a garbled message).
+    - max_position_m: |x| or |y| of a position beyond this [m], in the working
+      frame, is dropped (a local planar frame spans kilometres, not thousands of them).
+    - max_stamp_offset_s: a message whose header stamp differs from its bag
+      record time by more than this [s], beyond the topic's typical offset, is
+      an isolated far-off stamp (a zero stamp, a clock glitch): dropped and counted.
+    - max_dropped_fraction: more than this fraction of a topic out of range
+      -> the topic is implausible (wrong units, wrong field): LogError.
+    - min_rate_hz, max_rate_hz: the band of tick rates [Hz] an estimator may run at.
+    - max_span_s: the longest log span [s] a run may cover (a day; split longer logs).
+    - max_ticks: the most ticks a run may have (each stores an estimate and its
+      covariance, about 0.6 kB: 1e7 ticks hold about 6 GB).
+    """
+
+    max_wheel_speed_rad_s: float | None = None
+    wheel_speed_factor: float = 3.0
+    gyro_range_rad_s: float = 34.9
+    quaternion_norm_tolerance: float = 0.01
+    max_position_m: float = 1.0e5
+    max_stamp_offset_s: float = 60.0
+    max_dropped_fraction: float = 0.5
+    min_rate_hz: float = 1.0
+    max_rate_hz: float = 1000.0
+    max_span_s: float = 86400.0
+    max_ticks: float = 1.0e7
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None and f.name == "max_wheel_speed_rad_s":
+                continue
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"limits.{f.name} must be a positive number, got {value!r}")
+        if not self.max_dropped_fraction <= 1.0:
+            raise ConfigError(f"limits.max_dropped_fraction must lie in (0, 1], got {self.max_dropped_fraction!r}")
+        if not self.wheel_speed_factor >= 1.0:
+            raise ConfigError(f"limits.wheel_speed_factor must be at least 1, got {self.wheel_speed_factor!r}")
+        if not self.min_rate_hz < self.max_rate_hz:
+            raise ConfigError(f"limits.min_rate_hz ({self.min_rate_hz!r}) must be below max_rate_hz "
+                              f"({self.max_rate_hz!r})")
+
+    def wheel_speed_limit_rad_s(self, geometry: RobotGeometry) -> float:
+        """The largest plausible wheel speed [rad/s]: the factor times the stated (or default) maximum."""
+        top = self.max_wheel_speed_rad_s
+        if top is None:
+            top = DEFAULT_MAX_SPEED_M_S / min(geometry.wheel_radius_right_m, geometry.wheel_radius_left_m)
+        return self.wheel_speed_factor * top
+
+    def check_rate(self, rate_hz: float, where: str = "estimator.rate_hz") -> float:
+        """rate_hz if it lies in [min_rate_hz, max_rate_hz], else ConfigError."""
+        if not (math.isfinite(rate_hz) and self.min_rate_hz <= rate_hz <= self.max_rate_hz):
+            raise ConfigError(f"{where} {rate_hz:g} Hz is outside the sane band {self.min_rate_hz:g} to "
+                              f"{self.max_rate_hz:g} Hz (limits.min_rate_hz / limits.max_rate_hz)")
+        return rate_hz
+
+    def to_mapping(self) -> dict[str, Any]:
+        return {f.name: float(getattr(self, f.name)) for f in fields(self) if getattr(self, f.name) is not None}
+
+
+DEFAULT_LIMITS = InputLimits()
+
+
 @dataclass(frozen=True)
 class Transform2D:
     """A planar rigid transform target <- source: p_target = R(yaw) p_source + [x, y]."""
@@ -310,6 +400,10 @@ class RobotConfig:
     estimator: EstimatorSettings
     sources: dict[str, SourceConfig]
     T_work_enu: Transform2D = field(default_factory=Transform2D)
+    limits: InputLimits = DEFAULT_LIMITS
+
+    def __post_init__(self) -> None:
+        self.limits.check_rate(self.estimator.rate_hz)
 
     @property
     def calibrate(self) -> tuple[str, ...]:
@@ -372,16 +466,23 @@ class RobotConfig:
         data = as_mapping(data, where or "robot config")
         check_keys(
             data,
-            {"name", "geometry", "process_noise", "estimator", "sources", "frames"},
-            {"name", "geometry", "sources"},
+            {"name", "geometry", "process_noise", "estimator", "sources", "frames", "limits"},
+            {"name", "geometry", "process_noise", "sources"},
             where or "robot config",
         )
         name = data["name"]
         if not isinstance(name, str) or not name:
             raise ConfigError(f"{_where(where, 'name')} must be a non-empty string")
-        geometry = build_flat_dataclass(RobotGeometry, data["geometry"], _where(where, "geometry"))
-        process_noise = build_flat_dataclass(ProcessNoise, data.get("process_noise", {}), _where(where, "process_noise"))
+        geometry = build_flat_dataclass(RobotGeometry, data["geometry"], _where(where, "geometry"),
+                                        optional=OPTIONAL_KEYS["geometry"])
         estimator = _estimator_from_mapping(data.get("estimator", {}), _where(where, "estimator"))
+        # T's density is used only when the track is a state (then it is required like the others)
+        noise_optional = () if "track" in estimator.calibrate else OPTIONAL_KEYS["process_noise"]
+        process_noise = build_flat_dataclass(ProcessNoise, data["process_noise"], _where(where, "process_noise"),
+                                             optional=noise_optional)
+        limits = DEFAULT_LIMITS
+        if "limits" in data:
+            limits = _limits_from_mapping(data["limits"], _where(where, "limits"))
         sources_map = as_mapping(data["sources"], _where(where, "sources"))
         if not sources_map:
             raise ConfigError(f"{_where(where, 'sources')} must name at least one source")
@@ -395,11 +496,37 @@ class RobotConfig:
             check_keys(frames, {"T_work_enu"}, set(), _where(where, "frames"))
             if "T_work_enu" in frames:
                 T_work_enu = build_flat_dataclass(Transform2D, frames["T_work_enu"], _where(where, "frames.T_work_enu"))
-        return cls(name, geometry, process_noise, estimator, sources, T_work_enu)
+        try:
+            return cls(name, geometry, process_noise, estimator, sources, T_work_enu, limits)
+        except ConfigError as exc:
+            raise ConfigError(f"{where or 'robot config'}: {exc}") from None
 
 
 def _replace(obj, **changes):
     return replace(obj, **changes)
+
+
+#: The only keys of a robot config's numeric sections that may be left out, each with a default
+#: documented where it is defined: the nominal gyro bias (0, the neutral start of its online
+#: estimate), the track's process noise (used only when the track is calibrated), and every limit
+#: (bounds of the physically possible, ``InputLimits``). Everything else that describes the robot
+#: or its sensors' noise must be given: a silent default there is a silently wrong estimator.
+OPTIONAL_KEYS: dict[str, tuple[str, ...]] = {
+    "geometry": ("gyro_bias_rad_s",),
+    "process_noise": (TRACK_NAME,),
+    "source": (),
+}
+
+
+def _limits_from_mapping(data: Any, where: str) -> InputLimits:
+    data = as_mapping(data, where)
+    names = [f.name for f in fields(InputLimits)]
+    check_keys(data, set(names), set(), where)
+    kwargs = {k: as_float(v, f"{where}.{k}") for k, v in data.items() if v is not None}
+    try:
+        return InputLimits(**kwargs)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
 
 
 _STATE_NAME = {i: name for i, name in enumerate((*STATE_NAMES, TRACK_NAME))}
@@ -472,7 +599,7 @@ def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: s
         robust = _robust_from_mapping(spec.pop("robust"), f"{where}.robust")
     cls = MEASUREMENT_KINDS[kind]
     extra = {"track_width_m": geometry.track_width_m} if cls is GyroModel else None
-    model = build_flat_dataclass(cls, spec, where, extra=extra)
+    model = build_flat_dataclass(cls, spec, where, extra=extra, optional=OPTIONAL_KEYS["source"])
     return SourceConfig(name=name, model=model, rate_hz=rate_hz, gate_probability=gate, robust=robust)
 
 

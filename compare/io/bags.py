@@ -204,6 +204,9 @@ def bag_format(path: str | Path) -> tuple[str, str]:
     if root.is_file() and root.suffix == ".bag":
         return "ros1", "bag"
     if root.is_dir():
+        if not (root / "metadata.yaml").is_file():
+            raise LogError(f"{root / 'metadata.yaml'}: no such file; a ROS 2 bag folder holds its metadata.yaml "
+                           f"beside its .db3/.mcap files (is {root} a bag folder?)")
         if any(root.glob("*.mcap")):
             return "ros2", "mcap"
         return "ros2", "sqlite3"
@@ -236,7 +239,9 @@ def read_topic_rows(path: str | Path, wanted: Mapping[str, str] | None = None,
             for topic, expected in wanted.items():
                 src = f" (source {names[topic]})" if topic in names else ""
                 if topic not in available:
-                    raise LogError(f"{root}: no topic {topic}{src}; the bag has {', '.join(sorted(available))}")
+                    has = (f"the bag has {', '.join(sorted(available))}" if available
+                           else "the bag is empty: it has no topics at all")
+                    raise LogError(f"{root}: no topic {topic}{src}; {has}")
                 found = available[topic]
                 if normalize_msgtype(found or "") != normalize_msgtype(expected):
                     raise LogError(f"{root}: topic {topic}{src}: expected {normalize_msgtype(expected)}, "

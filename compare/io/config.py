@@ -40,12 +40,46 @@ def builtin_config(*parts: str) -> Path:
     return path
 
 
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, key: Any, first_line: int, line: int) -> None:
+        super().__init__(f"duplicate key {key!r}")
+        self.key, self.first_line, self.line = key, first_line, line
+
+
+class StrictLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)  # resolve "<<" merges first: a merged key may be overridden
+            seen: dict[Any, int] = {}
+            for key_node, _value in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:  # an unhashable key: SafeLoader reports it below
+                    continue
+                line = key_node.start_mark.line + 1
+                if first is not None:
+                    raise _DuplicateKey(key, first, line)
+                seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_yaml(path: str | Path) -> Any:
-    """Parse a YAML file; errors name the file (and line when YAML knows it)."""
+    """Parse a YAML file; errors name the file (and line when YAML knows it).
+
+    A key given twice in one mapping is an error naming both lines.
+    """
     path = Path(path)
     text = read_text(path, ConfigError)
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=StrictLoader)  # noqa: S506 (a SafeLoader subclass)
+    except _DuplicateKey as exc:
+        raise ConfigError(f"{path}: line {exc.line}: duplicate key {exc.key!r} (first given at line "
+                          f"{exc.first_line}); keep one") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f" line {mark.line + 1}" if mark is not None else ""
@@ -130,4 +164,5 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
         "estimator": config.estimator.to_mapping(),
         "sources": sources,
         "frames": {"T_work_enu": dataclasses.asdict(config.T_work_enu)},
+        "limits": config.limits.to_mapping(),
     })

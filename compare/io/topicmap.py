@@ -41,6 +41,7 @@ from compare.io.converters import (
     normalize_msgtype,
     ns_to_s,
 )
+from compare.io.ranges import check_messages, check_values
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from fusion.config import RobotConfig, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
@@ -189,6 +190,9 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
 
     Rules (bag order is arrival order, so out-of-order stamps are normal):
 
+    - values out of physical range (``compare.io.ranges``: stamps far off, latitude,
+      longitude, quaternion norm, wheel speed, yaw rate, position) are dropped and
+      counted, and a topic mostly out of range is a LogError;
     - stamps (header or receive, per the topic map) are sorted; a stamp more than
       ``MAX_BACKWARD_JUMP_S`` before an earlier one is a time jump -> LogError;
     - messages the converter cannot use (NavSatFix below min_status, ...) are
@@ -207,6 +211,7 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
     n_msgs = len(rows)
     if n_msgs == 0:
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}) has no messages")
+    rows, ranges = check_messages(rows, spec, robot, where)
     stamps = np.asarray(rows.header_ns if spec.stamp == "header" else rows.receive_ns, dtype=np.int64)
     running_max = np.maximum.accumulate(stamps)
     back = (running_max - stamps) * 1e-9
@@ -223,11 +228,15 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
         rows = rows.take(order)
         stamps = stamps[order]
     out = spec.converter.convert(rows, spec.options, spec, robot, where)
-    dropped: dict[str, int] = dict(out.notes)
     keep_idx = np.flatnonzero(out.keep)
     t_ns = stamps[keep_idx]
     z = np.asarray(out.z, dtype=float).reshape(keep_idx.size, -1)
     cov = None if out.cov is None else np.asarray(out.cov, dtype=float)
+    in_range = check_values(z, ns_to_s(t_ns), rows, spec, robot, where, ranges)
+    if not np.all(in_range):
+        keep_idx, t_ns, z = keep_idx[in_range], t_ns[in_range], z[in_range]
+        cov = None if cov is None else cov[in_range]
+    dropped: dict[str, int] = {**ranges.dropped, **out.notes}
     finite = np.all(np.isfinite(z), axis=1)
     if cov is not None:
         finite &= np.all(np.isfinite(cov.reshape(cov.shape[0], -1)), axis=1)
@@ -282,7 +291,8 @@ def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") ->
     used = []
     for name, spec in topic_map.sources.items():
         if name not in robot.sources:
-            logger.info("%s: topic-map source %s is not configured for robot %s; skipped", where, name, robot.name)
+            logger.warning("%s: topic-map source %s (topic %s) is not configured for robot %s (its sources: %s); "
+                           "skipped", where or topic_map.path, name, spec.topic, robot.name, ", ".join(robot.sources))
             continue
         kind = robot.sources[name].kind
         if kind not in spec.converter.kinds:

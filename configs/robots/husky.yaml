@@ -39,3 +39,7 @@ sources:
 # Working frame = local ENU at the first fix (the topic map's datum); no map.
 frames:
   T_work_enu: {x_m: 0.0, y_m: 0.0, yaw_rad: 0.0}
+# Plausibility limits of the inputs (fusion.config.InputLimits; every key optional, defaults
+# documented there): the log readers drop samples beyond them and count them.
+limits:
+  max_wheel_speed_rad_s: 12.0   # 2 m/s at the nominal radius (Husky's top speed is 1 m/s), turns in place included

@@ -28,3 +28,7 @@ estimator:
 sources:
   encoders: {kind: encoders, rate_hz: 67.0, sigma_rad_s: 0.1}
   map_pose: {kind: pose, rate_hz: 5.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.02}
+# Plausibility limits of the inputs (fusion.config.InputLimits; every key optional, defaults
+# documented there): the log readers drop samples beyond them and count them.
+limits:
+  max_wheel_speed_rad_s: 14.0   # 0.5 m/s at the nominal radius (the iRobot Create's top speed)
