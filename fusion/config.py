@@ -476,10 +476,8 @@ class RobotConfig:
         geometry = build_flat_dataclass(RobotGeometry, data["geometry"], _where(where, "geometry"),
                                         optional=OPTIONAL_KEYS["geometry"])
         estimator = _estimator_from_mapping(data.get("estimator", {}), _where(where, "estimator"))
-        # T's density is used only when the track is a state (then it is required like the others)
-        noise_optional = () if "track" in estimator.calibrate else OPTIONAL_KEYS["process_noise"]
         process_noise = build_flat_dataclass(ProcessNoise, data["process_noise"], _where(where, "process_noise"),
-                                             optional=noise_optional)
+                                             optional=OPTIONAL_KEYS["process_noise"])
         limits = DEFAULT_LIMITS
         if "limits" in data:
             limits = _limits_from_mapping(data["limits"], _where(where, "limits"))
@@ -508,7 +506,8 @@ def _replace(obj, **changes):
 
 #: The only keys of a robot config's numeric sections that may be left out, each with a default
 #: documented where it is defined: the nominal gyro bias (0, the neutral start of its online
-#: estimate), the track's process noise (used only when the track is calibrated), and every limit
+#: estimate), the track's process noise (used only when the track is calibrated; its default is
+#: derived in ``fusion.model.ProcessNoise``), and every limit
 #: (bounds of the physically possible, ``InputLimits``). Everything else that describes the robot
 #: or its sensors' noise must be given: a silent default there is a silently wrong estimator.
 OPTIONAL_KEYS: dict[str, tuple[str, ...]] = {

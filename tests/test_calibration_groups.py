@@ -57,9 +57,11 @@ def test_short_form_and_default():
     assert CONFIG.with_calibration(True).calibrate == ("radii", "bias")
     assert CONFIG.with_calibration(["bias", "track"]).calibrate == ("bias", "track")
     assert CONFIG.with_calibration(iter(["radii"])).calibrate == ("radii",)
+    noise = {"X": 1e-4, "Y": 1e-4, "psi": 1e-5, "wR": 4.0, "wL": 4.0, "RR": 1e-9, "RL": 1e-9, "b": 1e-9}
     assert RobotConfig.from_mapping({"name": "r", "geometry": {"track_width_m": 0.5, "wheel_radius_right_m": 0.1,
-                                                             "wheel_radius_left_m": 0.1},
-                                     "sources": {"encoders": {"kind": "encoders"}}}).calibrate == ("radii", "bias")
+                                                             "wheel_radius_left_m": 0.1}, "process_noise": noise,
+                                     "sources": {"encoders": {"kind": "encoders", "sigma_rad_s": 0.05}}}
+                                    ).calibrate == ("radii", "bias")
 
 
 @pytest.mark.parametrize("name", ["husky.yaml", "mrclam.yaml", "yape.yaml"])

@@ -40,11 +40,12 @@ def robot_config() -> RobotConfig:
     return RobotConfig.from_mapping({
         "name": "test",
         "geometry": {"track_width_m": 0.5, "wheel_radius_right_m": 0.125, "wheel_radius_left_m": 0.125},
+        "process_noise": {"X": 1e-4, "Y": 1e-4, "psi": 1e-5, "wR": 4.0, "wL": 4.0, "RR": 1e-9, "RL": 1e-9, "b": 1e-9},
         "sources": {
-            "encoders": {"kind": "encoders"},
-            "gyro": {"kind": "gyro"},
-            "gnss": {"kind": "gnss", "lever_arm_d_m": 0.3, "lever_arm_alpha_rad": 0.5},
-            "map_pose": {"kind": "pose"},
+            "encoders": {"kind": "encoders", "sigma_rad_s": 0.05},
+            "gyro": {"kind": "gyro", "sigma_rad_s": 0.005},
+            "gnss": {"kind": "gnss", "lever_arm_d_m": 0.3, "lever_arm_alpha_rad": 0.5, "sigma_m": 0.02},
+            "map_pose": {"kind": "pose", "sigma_xy_m": 0.05, "sigma_yaw_rad": 0.01},
         },
     })
 

@@ -25,7 +25,7 @@ from compare.pipeline import (
     write_resolved_config,
 )
 from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario, resolve_scenario
-from fusion.config import EstimatorSettings, RobotConfig, RobustLoss, SourceConfig, Transform2D
+from fusion.config import EstimatorSettings, InputLimits, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 
 SHORT_S = 60.0
@@ -165,7 +165,8 @@ def changed_robot(robot: RobotConfig) -> RobotConfig:
                                   initial_sigma=robot.estimator.initial_sigma * 0.5, initial_sigma_track_m=0.0625,
                                   late_measurements="drop", history_s=robot.estimator.history_s + 0.5)
     return RobotConfig(robot.name + "_changed", geometry, changed_dataclass(robot.process_noise, "process_noise"),
-                       estimator, sources, Transform2D(12.5, -3.25, 0.75))
+                       estimator, sources, Transform2D(12.5, -3.25, 0.75),
+                       changed_dataclass(InputLimits(max_wheel_speed_rad_s=20.0), "limits"))
 
 
 #: one source per converter, each option away from its default
