@@ -42,7 +42,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
-from compare.runner import RunResult
+from compare.runner import RunResult, check_finite_run
 from fusion.alignment import apply_lever_arm, horn_align_2d
 from fusion.angles import unwrap_angle, wrap_angle
 from fusion.config import RobotConfig, Transform2D
@@ -777,6 +777,7 @@ def score_run(run: RunResult, log: Log, reference: ReferenceLike | None = None,
         reference = log.reference
     if reference is None:
         raise LogError(f"log {log.name!r} has no ground truth; give a reference (e.g. a withheld source)")
+    check_finite_run(run)  # non-finite estimates fail the case; they are never skipped in the statistics
     if t_origin is None:
         t_origin = float(log.metadata.get("t_origin", log.t_start)) if log.metadata else log.t_start
     t_min = t_origin + warmup_s

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from compare.log import Log
-from fusion.errors import LogError
+from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.types import Estimate, Estimator, Measurement
 
 logger = logging.getLogger(__name__)
@@ -97,9 +97,17 @@ def run_estimator(
     step_ns = np.empty(K, dtype=np.int64)
     innovations: list = []
     cpu0, wall0 = time.process_time(), time.perf_counter()
+    name = getattr(estimator, "name", type(estimator).__name__)
     for k, tick in enumerate(ticks):
         start = time.perf_counter_ns()
-        est: Estimate = estimator.step(tick.t, tick.measurements)
+        try:
+            est: Estimate = estimator.step(tick.t, tick.measurements)
+        except LocbenchError:
+            raise
+        except Exception as exc:  # a numerical failure inside an estimator: fail this case with a clear error
+            logger.debug("%s failed at t=%.6f", name, tick.t, exc_info=True)
+            raise EstimatorError(f"estimator {name} failed on log {log.name!r} at tick t={tick.t:.6f} s "
+                                 f"({k + 1} of {K}): {type(exc).__name__}: {exc}") from exc
         step_ns[k] = time.perf_counter_ns() - start
         t[k], x[k], P[k] = est.t, est.x, est.P
         last = getattr(estimator, "last_innovations", None)
@@ -109,6 +117,27 @@ def run_estimator(
             progress(k)
     cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
     smoothed = estimator.smoothed_trajectory() if hasattr(estimator, "smoothed_trajectory") else None
-    logger.debug("%s on %s: %d ticks in %.2f s", getattr(estimator, "name", "?"), log.name, K, wall_s)
-    return RunResult(getattr(estimator, "name", type(estimator).__name__), log.name, t, x, P, step_ns, cpu_s, wall_s,
-                     innovations, smoothed)
+    logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
+    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed)
+    check_finite_run(run)
+    return run
+
+
+def check_finite_run(run: RunResult) -> None:
+    """EstimatorError naming the first tick whose estimate (state or covariance) is NaN or infinite.
+
+    An estimator must never return a non-finite estimate silently; the runner and the metrics call
+    this so such a run fails its case instead of being written or scored.
+    """
+    x = np.asarray(run.x, dtype=float).reshape(len(run.t), -1)
+    P = np.asarray(run.P, dtype=float).reshape(len(run.t), -1)
+    bad = ~(np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(P), axis=1) & np.isfinite(run.t))
+    if np.any(bad):
+        k = int(np.argmax(bad))
+        from fusion.state import STATE_NAMES
+
+        states = [n for n, v in zip(STATE_NAMES, x[k]) if not np.isfinite(v)]
+        what = f"state {', '.join(states)}" if states else "covariance"
+        raise EstimatorError(f"estimator {run.estimator} returned a non-finite estimate on log {run.log!r}: "
+                             f"{what} at tick t={run.t[k]:.6f} s ({k + 1} of {len(run.t)}; "
+                             f"{int(np.count_nonzero(bad))} such ticks)")

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.ndimage import median_filter
 
-from compare.io.converters import TopicRows, ns_to_s, normalize_msgtype
+from compare.io.converters import TopicRows, normalize_msgtype, ns_to_s
 from fusion.config import InputLimits, RobotConfig
 from fusion.errors import LogError
 
