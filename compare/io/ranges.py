@@ -83,11 +83,11 @@ def _stamp_outliers(rows: TopicRows, limits: InputLimits) -> np.ndarray:
     header = np.asarray(rows.header_ns, dtype=np.int64)
     receive = np.asarray(rows.receive_ns, dtype=np.int64)
     n = header.size
-    if n < 3:
+    if n < 5:  # too few neighbours to tell an outlier from the rest
         return np.zeros(n, dtype=bool)
     reference = receive if np.ptp(receive) > 0 else np.zeros_like(receive)
     offset_s = (header - reference).astype(float) * 1e-9
-    local = median_filter(offset_s, size=min(2 * STAMP_WINDOW_HALF + 1, n | 1), mode="nearest")
+    local = median_filter(offset_s, size=min(2 * STAMP_WINDOW_HALF + 1, n | 1), mode="mirror")
     return np.abs(offset_s - local) > limits.max_stamp_offset_s
 
 
