@@ -223,6 +223,22 @@ def case_bags(seed1, tmp_path_factory):
     return make
 
 
+@pytest.fixture(autouse=True)
+def fresh_warning_filters():
+    """The CLI shows each warning once per process (a filter on the root handlers); each case here is a
+    fresh command, so that filter must not hide a case's warning because an earlier case gave it."""
+    from compare.cli import _OncePerMessage
+
+    def strip():
+        for handler in logging.getLogger().handlers:
+            for f in [f for f in handler.filters if isinstance(f, _OncePerMessage)]:
+                handler.removeFilter(f)
+
+    strip()
+    yield
+    strip()
+
+
 def check_outcome(code: int, out: Path, err: str) -> None:
     """The issue's acceptance rule: exit 0 with finite, physical outputs, or exit 2 with one line."""
     assert "Traceback" not in err
@@ -247,6 +263,7 @@ def test_bad_input_case(case, estimator, case_bags, tmp_path, capsys, caplog):
     out = tmp_path / "out"
     with caplog.at_level(logging.WARNING):
         code = main(["run", str(bag), "--estimator", estimator, "--quiet", "-o", str(out), *options])
+        warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     captured = capsys.readouterr()
     check_outcome(code, out, captured.err)
     assert code == case.exit_code, captured.err
@@ -254,7 +271,6 @@ def test_bad_input_case(case, estimator, case_bags, tmp_path, capsys, caplog):
         assert case.says in captured.err
         assert not out.exists() or not any(out.iterdir())  # nothing written
     else:
-        warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
         if case.says:
             assert any(case.says in w for w in warnings), warnings
         assert "position RMSE" in captured.out  # scored against the truth beside the bag
