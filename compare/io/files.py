@@ -10,7 +10,7 @@ Outputs are written safely:
   none. Everything is written into a staging folder inside ``folder``
   (``.locbench-staging-<name>-*``, the same file system, so renames are
   atomic); only when every file is complete are they renamed into place, with
-  SIGINT/SIGTERM held back for those few renames. A manifest
+  SIGINT/SIGTERM deferred for those few renames. A manifest
   (``.locbench-<name>.json``) lists the set's files: a rerun under the same
   name replaces the previous set as a whole (its files that the new run does
   not write are removed) and says so in a warning. Files of other sets and
@@ -107,16 +107,31 @@ def make_dir(path: str | Path) -> Path:
 
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
-    """Hold SIGINT/SIGTERM back (delivered on exit) so a commit's renames are not cut in two."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    """Hold SIGINT/SIGTERM back until the block ends, then deliver them, so a commit is not cut in two.
+
+    The Python-level handlers are swapped for one that only records the signal (a thread mask
+    would not do: a process-directed signal goes to any thread that does not block it, such as
+    a BLAS worker); on exit the original handlers are restored and a recorded signal re-raised.
+    """
+    held = (signal.SIGINT, signal.SIGTERM)
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    received: list[int] = []
+    original = {s: signal.getsignal(s) for s in held}
+    for s in held:
+        signal.signal(s, lambda signum, frame: received.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s in held:
+            signal.signal(s, original[s])
+        for signum in dict.fromkeys(received):
+            handler = original[signum]
+            if callable(handler):
+                handler(signum, None)  # e.g. signal.default_int_handler: KeyboardInterrupt
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)
 
 
 def _check_name(name: str) -> str:
