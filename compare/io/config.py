@@ -51,7 +51,7 @@ class StrictLoader(yaml.SafeLoader):
 
     def construct_mapping(self, node, deep=False):
         if isinstance(node, yaml.MappingNode):
-            self.flatten_mapping(node)  # resolve "<<" merges first: a merged key may be overridden
+            # only the keys written in this mapping: a key merged in with "<<" may be overridden here
             seen: dict[Any, int] = {}
             for key_node, _value in node.value:
                 if key_node.tag == "tag:yaml.org,2002:merge":
