@@ -1,5 +1,9 @@
 """Property-based tests: estimators fed random measurement streams stay finite and consistent.
 
+Finite but absurd values (1e308, 1e30, a millionfold reading) are checked through the harness: a
+run either fails its case with an EstimatorError or every estimate is finite and consistent; an
+estimator never hands the harness a NaN estimate that reaches the outputs.
+
 A short synthetic log's measurements are damaged by hypothesis-chosen drops, duplicates,
 reorders (within a tick and across ticks: late arrivals), bursts (a window held back and
 delivered at once) and non-finite values; every tick's estimate must be finite, at the tick
@@ -57,6 +61,10 @@ def damaged_ticks(measurements: list[Measurement], p: dict, tail_s: float = 2.5,
             if rng.random() < p["nonfinite"]:
                 value = value.copy()
                 value[rng.integers(value.size)] = rng.choice([np.nan, np.inf, -np.inf])
+            if rng.random() < p.get("absurd", 0.0):  # finite but physically impossible
+                value = value.copy()
+                i = rng.integers(value.size)
+                value[i] = rng.choice([1e308, -1e308, 1e30, -1e30, value[i] * 1e6 + 1e6])
             arrival = m.t
             if rng.random() < p["late"]:
                 arrival += rng.integers(1, 4) / RATE_HZ  # delivered one to three ticks late
@@ -114,3 +122,49 @@ def test_smoother_survives_a_silence_longer_than_its_lag(config, base):
     short = [m for m in base if m.t < base[0].t + 1.0]
     p = dict(seed=0, drop=0.0, duplicate=0.0, reorder=0.0, late=0.0, nonfinite=0.0, bursts=[])
     check_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=2.5))
+
+
+absurd_streams = st.fixed_dictionaries({
+    "seed": st.integers(0, 2**31 - 1),
+    "drop": st.floats(0.0, 0.5),
+    "duplicate": st.floats(0.0, 0.1),
+    "reorder": st.floats(0.0, 0.1),
+    "late": st.floats(0.0, 0.1),
+    "nonfinite": st.just(0.0),
+    "absurd": st.floats(0.001, 0.05),
+    "bursts": st.just([]),
+})
+
+
+def check_harness_run(estimator, ticks):
+    """Through the runner: an EstimatorError (the case fails, clearly), or a run whose every tick passes check_run."""
+    from types import SimpleNamespace
+
+    from compare.runner import Tick, run_estimator
+    from fusion.errors import EstimatorError
+
+    schedule = [Tick(t, tuple(batch)) for t, batch in ticks]
+    try:
+        run = run_estimator(estimator, SimpleNamespace(name="absurd stream"), schedule)
+    except EstimatorError as exc:  # the message says when (and, from the estimators' own guards, which source)
+        assert "t=" in str(exc) or "source" in str(exc), str(exc)
+        return
+    assert np.all(np.isfinite(run.x)) and np.all(np.isfinite(run.P))
+    assert np.all((-np.pi <= run.x[:, 2]) & (run.x[:, 2] < np.pi))
+    for P in run.P[:: max(1, len(run.P) // 50)]:
+        np.testing.assert_allclose(P, P.T, rtol=1e-6, atol=1e-9)
+        assert np.min(np.linalg.eigvalsh(0.5 * (P + P.T))) > -1e-9 * max(1.0, np.max(np.abs(P)))
+
+
+@pytest.mark.parametrize("name", ["ekf", "dead-reckoning", "generic-ekf"])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(p=absurd_streams)
+def test_harness_fails_cleanly_on_finite_but_absurd_streams(config, base, name, p):
+    check_harness_run(make_estimator(name, config), damaged_ticks(base, p))
+
+
+@settings(max_examples=2, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(p=absurd_streams)
+def test_smoother_fails_cleanly_on_finite_but_absurd_streams(config, base, p):
+    short = [m for m in base if m.t < base[0].t + 1.5]
+    check_harness_run(make_estimator("smoother", config), damaged_ticks(short, p, tail_s=0.5))
