@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from compare.io.files import make_dir
+from compare.io.files import make_dir, write_text
 from compare.pipeline import CaseResult, Comparison, results_document, write_resolved_config
 from fusion.errors import LogError
 
@@ -50,13 +50,13 @@ def markdown_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str
 
 
 def write_json(path: str | Path, document: Any) -> Path:
+    """Write a JSON document atomically (compare.io.files.write_text); NaN is refused."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        path.write_text(json.dumps(document, indent=1, allow_nan=False))
+        text = json.dumps(document, indent=1, allow_nan=False)
     except ValueError as exc:
         raise LogError(f"{path}: results are not JSON-serialisable ({exc})") from None
-    return path
+    return write_text(path, text)
 
 
 def _outage_cells(m: dict[str, Any]) -> tuple[str, str, str]:
@@ -204,5 +204,5 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
         figs = comparison_figures(comparison.groups, out / "figures")
     results = write_json(out / "results.json", results_document(comparison.groups, comparison.metadata))
     report = out / "report.md"
-    report.write_text(comparison_markdown(comparison, figs, out))
+    write_text(report, comparison_markdown(comparison, figs, out))
     return WrittenReport(results, report, figs, config)

@@ -35,6 +35,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from compare.io.files import output_set
     from compare.pipeline import default_workers, run_comparison
     from compare.report import write_comparison
 
@@ -44,7 +47,11 @@ def run(args: argparse.Namespace) -> int:
         comparison = run_comparison(args.logs, estimators, args.scenario or ["nominal"], args.calibration,
                                     robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
                                     workers=args.workers or default_workers(), progress=progress)
-    written = write_comparison(comparison, args.output, figures=not args.no_figures)
+    # results.json, report.md, figures/ and config/ are one output set: all in place together, or none
+    with output_set(args.output, "compare") as out:
+        staged = write_comparison(comparison, out.staging, figures=not args.no_figures)
+    written = replace(staged, results=out.final(staged.results), report=out.final(staged.report),
+                      figures=[out.final(f) for f in staged.figures], config=[out.final(c) for c in staged.config])
     for c in comparison.cases:
         if c.metrics is None:
             print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}",

@@ -76,9 +76,12 @@ def main(args: argparse.Namespace) -> int:
     for kind, path in paths.items():
         print(f"  {kind}: {path}")
     if metrics:
-        print(f"  position RMSE {metrics['position_rmse_m']:.3f} m, final {metrics['position_final_m']:.3f} m; "
-              f"yaw RMSE {metrics['yaw_rmse_deg']:.2f} deg")
+        def num(value, digits):  # a metric may be None (no yaw reference, no overlap with the reference)
+            return "-" if value is None else f"{value:.{digits}f}"
+
+        print(f"  position RMSE {num(metrics['position_rmse_m'], 3)} m, final {num(metrics['position_final_m'], 3)} m; "
+              f"yaw RMSE {num(metrics['yaw_rmse_deg'], 2)} deg")
         for w in metrics.get("outage", []):
-            print(f"  outage {w['t0']:.0f}-{w['t1']:.0f} s: {w['distance_m']:.1f} m travelled, "
-                  f"drift {w['drift_m']:.3f} m, yaw drift {w['yaw_drift_deg']:.2f} deg")
+            print(f"  outage {w['t0']:.0f}-{w['t1']:.0f} s: {num(w['distance_m'], 1)} m travelled, "
+                  f"drift {num(w['drift_m'], 3)} m, yaw drift {num(w['yaw_drift_deg'], 2)} deg")
     return 0
