@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
-from compare.cli import main
+from compare.cli.main import main
 from compare.io.bags import read_topic_rows, write_bag
 from compare.io.config import builtin_config
 from compare.io.converters import TopicRows
@@ -227,7 +227,7 @@ def case_bags(seed1, tmp_path_factory):
 def fresh_warning_filters():
     """The CLI shows each warning once per process (a filter on the root handlers); each case here is a
     fresh command, so that filter must not hide a case's warning because an earlier case gave it."""
-    from compare.cli import _OncePerMessage
+    from compare.cli.main import _OncePerMessage
 
     def strip():
         for handler in logging.getLogger().handlers:

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
+from compare.harness.runner import RunResult, check_finite_run, run_estimator, tick_schedule
 from compare.io.config import builtin_config, load_robot_config, load_yaml, robot_config_mapping
 from compare.io.topicmap import load_topic_map, series_from_rows_with_report
 from compare.log import Log, SourceSeries
-from compare.metrics import score_run
-from compare.runner import RunResult, check_finite_run, run_estimator, tick_schedule
+from compare.metrics.score import score_run
 from compare.sim.simulator import simulate
 from fusion.config import InputLimits, RobotConfig
 from fusion.errors import ConfigError, EstimatorError, LogError

@@ -14,12 +14,12 @@ import signal
 import numpy as np
 import pytest
 
-from compare.cli import main
-from compare.estimate_io import write_run_outputs
+from compare.cli.main import main
+from compare.harness.runner import RunResult
 from compare.io import files
 from compare.io.files import output_set, write_text
 from compare.io.tum import read_tum
-from compare.runner import RunResult
+from compare.report.run_outputs import write_run_outputs
 from fusion.errors import LogError
 
 
@@ -68,7 +68,7 @@ def test_run_outputs_are_all_or_none_on_an_interrupt_between_files(tmp_path, mon
     out = tmp_path / "out"
     write_run_outputs(out, _run(offset=0.0))
     before = _contents(out)
-    import compare.estimate_io as estimate_io
+    import compare.report.run_outputs as estimate_io
 
     def interrupted(path, run):
         raise KeyboardInterrupt  # Ctrl-C after the .tum, before the .csv
@@ -155,7 +155,7 @@ def test_cli_run_interrupted_keeps_the_previous_results(tmp_path, monkeypatch, c
     out = tmp_path / "out"
     assert main(["run", "sim:0:mapping", "--quiet", "-o", str(out)]) == 0
     before = _contents(out)
-    import compare.estimate_io as estimate_io
+    import compare.report.run_outputs as estimate_io
 
     monkeypatch.setattr(estimate_io, "write_estimate_csv", lambda path, run: (_ for _ in ()).throw(KeyboardInterrupt))
     assert main(["run", "sim:0:mapping", "--quiet", "-o", str(out)]) == 130

@@ -140,7 +140,7 @@ def check_harness_run(estimator, ticks):
     """Through the runner: an EstimatorError (the case fails, clearly), or a run whose every tick passes check_run."""
     from types import SimpleNamespace
 
-    from compare.runner import Tick, run_estimator
+    from compare.harness.runner import Tick, run_estimator
     from fusion.errors import EstimatorError
 
     schedule = [Tick(t, tuple(batch)) for t, batch in ticks]

@@ -15,6 +15,10 @@ Outputs are written safely:
   name replaces the previous set as a whole (its files that the new run does
   not write are removed) and says so in a warning. Files of other sets and
   the user's own files in the folder are left alone.
+
+Every file the harness reads or writes as text or JSON goes through here:
+``read_text``, ``write_text``, ``make_dir``, ``write_json`` (the one JSON
+writer: strict JSON) and ``read_json``.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import shutil
 import signal
@@ -30,6 +35,9 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from fusion.errors import LocbenchError, LogError
 
@@ -100,6 +108,44 @@ def make_dir(path: str | Path) -> Path:
     except OSError as exc:
         raise LogError(f"{path}: cannot create output folder ({exc.strerror or exc})") from None
     return path
+
+
+def _plain_json(value: Any) -> Any:
+    """Numpy numbers and arrays to Python ones, tuples to lists, non-finite floats to None (strict JSON)."""
+    if isinstance(value, dict):
+        return {k: _plain_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain_json(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(path: str | Path, document: Any, *, atomic: bool = True, error: type[LocbenchError] = LogError) -> Path:
+    """Write a document as strict JSON (indent 1; NaN and infinities as null; numpy values as plain ones).
+
+    The one JSON writer of the harness. Always atomic (``write_text``); ``atomic`` is kept for callers
+    that asked for it explicitly.
+    """
+    path = Path(path)
+    try:
+        text = json.dumps(_plain_json(document), indent=1, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{path}: not JSON-serialisable ({exc})") from None
+    return write_text(path, text + "\n", error)
+
+
+def read_json(path: str | Path, error: type[LocbenchError] = LogError) -> Any:
+    """The parsed JSON of a file; ``error`` naming the file when it cannot be read or parsed."""
+    text = read_text(path, error)
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise error(f"{path}: not valid JSON ({exc})") from None
 
 
 # --------------------------------------------------------------------------- output sets

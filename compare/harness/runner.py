@@ -1,0 +1,220 @@
+"""Drive any estimator over a log at its tick rate, identically for all.
+
+Ticks are t_k = t_start + k * Ts for k = 1..K (t_start the log's first stamp);
+tick k receives exactly the measurements with t_{k-1} < t <= t_k, sorted by
+stamp. Every estimator sees this same sequence (``tick_schedule``), and the
+wall time of every ``step`` is recorded with ``time.perf_counter_ns``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from compare.log import Log
+from fusion.config import DEFAULT_LIMITS, InputLimits
+from fusion.errors import EstimatorError, LocbenchError, LogError
+from fusion.state import StateLayout
+from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One tick: its time [s] and the measurements that arrived since the previous tick."""
+
+    t: float
+    measurements: tuple[Measurement, ...]
+
+
+def schedule_size(log: Log, rate_hz: float, t_end: float | None = None,
+                  limits: InputLimits = DEFAULT_LIMITS) -> int:
+    """The number of ticks of a log at rate_hz, after checking that the work is sane.
+
+    The rate must lie in [limits.min_rate_hz, limits.max_rate_hz] (ConfigError), the
+    span from the first stamp to t_end (default the last) within limits.max_span_s
+    and the tick count within limits.max_ticks (LogError): memory grows with the
+    ticks (an estimate and its covariance each), so a far-off stamp or an absurd
+    rate must be a clear error, never an allocation of the whole machine.
+    """
+    limits.check_rate(float(rate_hz), "tick rate")
+    t0 = log.t_start
+    t_last = log.t_end if t_end is None else t_end
+    span_s = t_last - t0
+    if not (np.isfinite(span_s) and span_s <= limits.max_span_s):
+        raise LogError(f"log {log.name!r}: its stamps span {span_s:.6g} s ({t0:.6f} to {t_last:.6f}), more than "
+                       f"limits.max_span_s = {limits.max_span_s:g} s; a far-off stamp, or several logs in one? "
+                       f"(`locbench inspect` shows each topic's first and last stamp)")
+    n_ticks = int(np.ceil(span_s * rate_hz - 1e-9))
+    if n_ticks > limits.max_ticks:
+        raise LogError(f"log {log.name!r}: {span_s:.6g} s at {rate_hz:g} Hz is {n_ticks} ticks, more than "
+                       f"limits.max_ticks = {limits.max_ticks:g} (each holds an estimate and its covariance); "
+                       f"lower the rate or split the log")
+    return max(n_ticks, 0)
+
+
+def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None,
+                  limits: InputLimits = DEFAULT_LIMITS) -> list[Tick]:
+    """The tick sequence for a log at rate_hz (see the module docstring; bounds: ``schedule_size``)."""
+    if not rate_hz > 0:
+        raise LogError(f"tick rate must be positive, got {rate_hz!r}")
+    measurements = log.measurements()
+    if not measurements:
+        raise LogError(f"log {log.name!r}: no measurements to run on")
+    Ts = 1.0 / rate_hz
+    t0 = log.t_start
+    n_ticks = schedule_size(log, rate_hz, t_end, limits)
+    stamps = np.array([m.t for m in measurements])
+    tick_times = t0 + Ts * np.arange(1, n_ticks + 1)
+    # measurement i belongs to the first tick with t_tick >= t_i; samples at t0 go to tick 1
+    idx = np.searchsorted(tick_times, stamps, side="left")
+    ticks: list[Tick] = []
+    bounds = np.searchsorted(idx, np.arange(n_ticks + 1), side="left")
+    for k in range(n_ticks):
+        ticks.append(Tick(float(tick_times[k]), tuple(measurements[bounds[k] : bounds[k + 1]])))
+    return ticks
+
+
+#: The one progress-callback signature of the harness: progress(done, total, label).
+Progress = Callable[[int, int, str], None]
+
+
+class TickObserver(Protocol):
+    """Watches a run tick by tick (e.g. the soak's health checks), outside the timed ``step``."""
+
+    def start(self, estimator: Estimator, ticks: int) -> None:
+        """Called once after ``reset``, before the first tick."""
+
+    def tick(self, k: int, tick: Tick, estimate: Estimate, step_ns: int) -> None:
+        """Called after tick k's ``step`` (which took step_ns [ns]) with its estimate."""
+
+
+@dataclass
+class RunResult:
+    """What one estimator did on one log.
+
+    t (K,) tick times [s]; x (K, n), P (K, n, n) the estimate per tick (n
+    the state layout's dimension, ``layout``; K = 0 rows when the run was
+    not recorded); step_ns (K,) wall time of each step [ns]; cpu_s total
+    process CPU time of the run [s]; innovations: every tick's records when
+    the estimator reports them (``fusion.types.HasInnovations``); smoothed:
+    its smoothed trajectory when it keeps one (``fusion.types.Smooths``).
+    """
+
+    estimator: str
+    log: str
+    t: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+    step_ns: np.ndarray
+    cpu_s: float
+    wall_s: float
+    innovations: list[Innovation] = field(default_factory=list)
+    smoothed: SmoothedTrajectory | None = None
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0
+
+    @property
+    def layout(self) -> StateLayout:
+        """The state layout of x (8 or 9 states)."""
+        return StateLayout.of_dim(self.x.shape[1])
+
+
+def run_estimator(
+    estimator: Estimator,
+    log: Log,
+    ticks: Sequence[Tick] | None = None,
+    rate_hz: float = 60.0,
+    progress: Progress | None = None,
+    *,
+    observer: TickObserver | None = None,
+    record: bool = True,
+) -> RunResult:
+    """Reset the estimator and step it over every tick of the log: the one tick loop.
+
+    ticks: the shared tick list (default ``tick_schedule(log, rate_hz)``);
+    progress(done, total, label) every 1000 ticks and at the end; observer:
+    sees every tick outside the timed call; record: keep every estimate
+    (x, P); off, only times are kept (a long soak must not hold an hour of
+    covariances).
+    """
+    if ticks is None:
+        ticks = tick_schedule(log, rate_hz)
+    if not ticks:
+        raise LogError(f"log {log.name!r}: too short for one tick at {rate_hz} Hz")
+    name = estimator.name
+    estimator.reset()
+    K = len(ticks)
+    t = np.empty(K)
+    x = P = None
+    step_ns = np.empty(K, dtype=np.int64)
+    innovations: list[Innovation] = []
+    reports_innovations = isinstance(estimator, HasInnovations)
+    if observer is not None:
+        observer.start(estimator, K)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for k, tick in enumerate(ticks):
+        start = time.perf_counter_ns()
+        try:
+            est: Estimate = estimator.step(tick.t, tick.measurements)
+        except LocbenchError:
+            raise
+        except Exception as exc:  # a numerical failure inside an estimator: fail this case with a clear error
+            logger.debug("%s failed at t=%.6f", name, tick.t, exc_info=True)
+            raise EstimatorError(f"estimator {name} failed on log {log.name!r} at tick t={tick.t:.6f} s "
+                                 f"({k + 1} of {K}): {type(exc).__name__}: {exc}") from exc
+        elapsed = time.perf_counter_ns() - start
+        step_ns[k] = elapsed
+        t[k] = est.t
+        if x is None:  # the layout's dimension is the first estimate's
+            n = est.x.shape[0]
+            x, P = np.empty((K if record else 0, n)), np.empty((K if record else 0, n, n))
+        if record:
+            x[k], P[k] = est.x, est.P
+        if reports_innovations:
+            last = estimator.last_innovations
+            if last:
+                innovations.extend(last)
+        if observer is not None:
+            observer.tick(k, tick, est, elapsed)
+        if progress is not None and k % 1000 == 0:
+            progress(k, K, name)
+    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
+    if progress is not None:
+        progress(K, K, name)
+    smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
+    logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
+    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed)
+    check_finite_run(run)
+    return run
+
+
+def check_finite_run(run: RunResult) -> None:
+    """EstimatorError naming the first tick whose estimate (state or covariance) is NaN or infinite.
+
+    An estimator must never return a non-finite estimate silently; the runner and the metrics call
+    this so such a run fails its case instead of being written or scored. (A run that did not
+    record its estimates, ``record=False``, is checked on its times only; its observer checks the rest.)
+    """
+    K = len(run.t)
+    ok = np.isfinite(np.asarray(run.t, dtype=float))
+    x = np.asarray(run.x, dtype=float)
+    if x.shape[0] == K:
+        P = np.asarray(run.P, dtype=float)
+        ok &= np.all(np.isfinite(x.reshape(K, -1)), axis=1) & np.all(np.isfinite(P.reshape(K, -1)), axis=1)
+    if not np.all(ok):
+        k = int(np.argmax(~ok))
+        names = run.layout.names if x.shape[0] == K else ()
+        states = [n for n, v in zip(names, x[k]) if not np.isfinite(v)] if x.shape[0] == K else []
+        what = f"state {', '.join(states)}" if states else "covariance" if x.shape[0] == K else "time"
+        raise EstimatorError(f"estimator {run.estimator} returned a non-finite estimate on log {run.log!r}: "
+                             f"{what} at tick t={run.t[k]:.6f} s ({k + 1} of {K}; "
+                             f"{int(np.count_nonzero(~ok))} such ticks)")
