@@ -255,3 +255,33 @@ def test_metrics_refuse_a_run_with_non_finite_rows():
     truth = Trajectory(t, np.zeros((t.size, 2)), np.zeros(t.size))
     with pytest.raises(EstimatorError, match="non-finite estimate"):
         score_run(run, log, truth)
+
+
+# ------------------------------------------------------------------ memory bounded by the work
+
+
+def _log_spanning(span_s: float):
+    t = np.array([0.0, 0.5, span_s])
+    return Log("spanning", {"gyro": SourceSeries("gyro", "gyro", t, np.zeros((3, 1)))})
+
+
+def test_a_span_beyond_the_limit_is_a_clear_error_not_an_allocation():
+    with pytest.raises(LogError, match=r"log 'spanning': its stamps span 1\.7e\+09 s .* more than "
+                                       r"limits.max_span_s = 86400 s; a far-off stamp"):
+        tick_schedule(_log_spanning(1.7e9), 60.0)
+
+
+def test_too_many_ticks_is_a_clear_error():
+    with pytest.raises(LogError, match=r"3600 s at 1000 Hz is 3600000 ticks, more than limits.max_ticks = 1e\+06"):
+        tick_schedule(_log_spanning(3600.0), 1000.0, limits=InputLimits(max_ticks=1e6))
+
+
+@pytest.mark.parametrize("rate", [0.1, 1e7])
+def test_tick_schedule_refuses_a_rate_outside_the_band(rate):
+    with pytest.raises(ConfigError, match="tick rate .* outside the sane band 1 to 1000 Hz"):
+        tick_schedule(_log_spanning(10.0), rate)
+
+
+def test_schedule_at_the_edges_of_the_band_is_the_work_itself():
+    assert len(tick_schedule(_log_spanning(10.0), 1.0)) == 10
+    assert len(tick_schedule(_log_spanning(10.0), 1000.0)) == 10000
