@@ -48,10 +48,14 @@ def test_exit_code_0_on_success(capsys):
 
 
 def test_exit_code_1_when_a_case_fails(tmp_path, capsys):
-    """At 0.4 Hz the smoother's 2 s lag is shorter than its state period: its case fails, dead reckoning runs."""
+    """At 0.4 Hz the smoother's 2 s lag is shorter than its state period: its case fails, dead reckoning runs.
+    (0.4 Hz is below the default sane band of tick rates, so the robot config widens it: limits.min_rate_hz.)"""
     out = tmp_path / "out"
+    robot = tmp_path / "robot.yaml"
+    robot.write_text(builtin_config("robots", "yape.yaml").read_text().replace(
+        "limits:\n", "limits:\n  min_rate_hz: 0.1\n"))
     code = main(["compare", "sim:0:mapping", "--estimators", "dead-reckoning,smoother", "--calibration", "on",
-                 "--rate", "0.4", "--no-figures", "-q", "--workers", "1", "-o", str(out)])
+                 "--rate", "0.4", "--robot", str(robot), "--no-figures", "-q", "--workers", "1", "-o", str(out)])
     assert code == 1
     err = capsys.readouterr().err
     assert "FAILED sim:0:mapping / nominal / smoother cal=on: ConfigError: smoother: lag_s" in err
