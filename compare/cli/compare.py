@@ -35,8 +35,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from compare.harness.comparison import run_comparison
     from compare.harness.executors import default_workers
+    from compare.io.files import output_set
     from compare.report.comparison import write_comparison
 
     t0 = time.perf_counter()
@@ -44,7 +47,11 @@ def run(args: argparse.Namespace) -> int:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], args.calibration,
                                     robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
                                     workers=args.workers or default_workers(), progress=progress)
-    written = write_comparison(comparison, args.output, figures=not args.no_figures)
+    # results.json, report.md, figures/ and config/ are one output set: all in place together, or none
+    with output_set(args.output, "compare") as out:
+        staged = write_comparison(comparison, out.staging, figures=not args.no_figures)
+    written = replace(staged, results=out.final(staged.results), report=out.final(staged.report),
+                      figures=[out.final(f) for f in staged.figures], config=[out.final(c) for c in staged.config])
     for c in comparison.cases:
         if c.metrics is None:
             print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}",

@@ -66,11 +66,12 @@ def main(args: argparse.Namespace) -> int:
     for kind, path in paths.items():
         print(f"  {kind}: {path}")
     if m is not None and m.reference is not None:
-        yaw = "-" if m.yaw_rmse_deg is None else f"{m.yaw_rmse_deg:.2f}"
-        print(f"  against {m.reference}: position RMSE {m.position_rmse_m:.3f} m, final {m.position_final_m:.3f} m; "
-              f"yaw RMSE {yaw} deg")
+        def num(value, digits):  # a metric may be None (no yaw reference, no overlap with the reference)
+            return "-" if value is None else f"{value:.{digits}f}"
+
+        print(f"  against {m.reference}: position RMSE {num(m.position_rmse_m, 3)} m, "
+              f"final {num(m.position_final_m, 3)} m; yaw RMSE {num(m.yaw_rmse_deg, 2)} deg")
         for w in m.outage:
-            yaw_drift = "-" if w.yaw_drift_deg is None else f"{w.yaw_drift_deg:.2f}"
-            print(f"  outage {w.t0:.0f}-{w.t1:.0f} s: {w.distance_m:.1f} m travelled, "
-                  f"drift {w.drift_m:.3f} m, yaw drift {yaw_drift} deg")
+            print(f"  outage {w.t0:.0f}-{w.t1:.0f} s: {num(w.distance_m, 1)} m travelled, "
+                  f"drift {num(w.drift_m, 3)} m, yaw drift {num(w.yaw_drift_deg, 2)} deg")
     return 0

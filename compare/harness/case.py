@@ -42,7 +42,7 @@ from compare.metrics.result import RunMetrics
 from compare.metrics.score import runtime_only, score_against_source, score_run
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
-from fusion.config import RobotConfig
+from fusion.config import DEFAULT_LIMITS, InputLimits, RobotConfig
 from fusion.errors import ConfigError
 from fusion.types import Estimator
 
@@ -92,10 +92,14 @@ class CaseInputs:
         return {n: s for n, s in self.original.sources.items() if s.kind in ABSOLUTE_KINDS and len(s)}
 
 
-def prepare_case(original: Log, scenario: Scenario = NOMINAL, rate_hz: float = 60.0) -> CaseInputs:
-    """Apply the scenario once and build the tick list once (see the module docstring)."""
+def prepare_case(original: Log, scenario: Scenario = NOMINAL, rate_hz: float = 60.0,
+                 limits: InputLimits = DEFAULT_LIMITS) -> CaseInputs:
+    """Apply the scenario once and build the tick list once (see the module docstring).
+
+    limits: the robot's bounds on the rate, span and tick count (``tick_schedule``).
+    """
     inputs = scenario.apply(original)
-    ticks = tick_schedule(inputs, rate_hz)
+    ticks = tick_schedule(inputs, rate_hz, limits=limits)
     return CaseInputs(original, scenario, inputs, ticks, tick_fingerprint(ticks), float(rate_hz))
 
 
@@ -228,5 +232,5 @@ def run_log(log: Log, estimator: str, robot: RobotConfig, scenario: Scenario = N
             calibration: Calibration = None, options: Mapping[str, Any] | None = None,
             warmup_s: float = DEFAULT_WARMUP_S, progress: Progress | None = None) -> CaseRun:
     """One estimator on one log and scenario at the robot's tick rate, scored: the library side of ``locbench run``."""
-    return run_case(estimator, prepare_case(log, scenario, robot.estimator.rate_hz), robot, calibration=calibration,
+    return run_case(estimator, prepare_case(log, scenario, robot.estimator.rate_hz, robot.limits), robot, calibration=calibration,
                     options=options, warmup_s=warmup_s, progress=progress)

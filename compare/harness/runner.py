@@ -17,7 +17,8 @@ from typing import Protocol
 import numpy as np
 
 from compare.log import Log
-from fusion.errors import LogError
+from fusion.config import DEFAULT_LIMITS, InputLimits
+from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.state import StateLayout
 from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
 
@@ -32,8 +33,35 @@ class Tick:
     measurements: tuple[Measurement, ...]
 
 
-def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None) -> list[Tick]:
-    """The tick sequence for a log at rate_hz (see the module docstring)."""
+def schedule_size(log: Log, rate_hz: float, t_end: float | None = None,
+                  limits: InputLimits = DEFAULT_LIMITS) -> int:
+    """The number of ticks of a log at rate_hz, after checking that the work is sane.
+
+    The rate must lie in [limits.min_rate_hz, limits.max_rate_hz] (ConfigError), the
+    span from the first stamp to t_end (default the last) within limits.max_span_s
+    and the tick count within limits.max_ticks (LogError): memory grows with the
+    ticks (an estimate and its covariance each), so a far-off stamp or an absurd
+    rate must be a clear error, never an allocation of the whole machine.
+    """
+    limits.check_rate(float(rate_hz), "tick rate")
+    t0 = log.t_start
+    t_last = log.t_end if t_end is None else t_end
+    span_s = t_last - t0
+    if not (np.isfinite(span_s) and span_s <= limits.max_span_s):
+        raise LogError(f"log {log.name!r}: its stamps span {span_s:.6g} s ({t0:.6f} to {t_last:.6f}), more than "
+                       f"limits.max_span_s = {limits.max_span_s:g} s; a far-off stamp, or several logs in one? "
+                       f"(`locbench inspect` shows each topic's first and last stamp)")
+    n_ticks = int(np.ceil(span_s * rate_hz - 1e-9))
+    if n_ticks > limits.max_ticks:
+        raise LogError(f"log {log.name!r}: {span_s:.6g} s at {rate_hz:g} Hz is {n_ticks} ticks, more than "
+                       f"limits.max_ticks = {limits.max_ticks:g} (each holds an estimate and its covariance); "
+                       f"lower the rate or split the log")
+    return max(n_ticks, 0)
+
+
+def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None,
+                  limits: InputLimits = DEFAULT_LIMITS) -> list[Tick]:
+    """The tick sequence for a log at rate_hz (see the module docstring; bounds: ``schedule_size``)."""
     if not rate_hz > 0:
         raise LogError(f"tick rate must be positive, got {rate_hz!r}")
     measurements = log.measurements()
@@ -41,8 +69,7 @@ def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None) -> list[
         raise LogError(f"log {log.name!r}: no measurements to run on")
     Ts = 1.0 / rate_hz
     t0 = log.t_start
-    t_last = log.t_end if t_end is None else t_end
-    n_ticks = int(np.ceil((t_last - t0) / Ts - 1e-9))
+    n_ticks = schedule_size(log, rate_hz, t_end, limits)
     stamps = np.array([m.t for m in measurements])
     tick_times = t0 + Ts * np.arange(1, n_ticks + 1)
     # measurement i belongs to the first tick with t_tick >= t_i; samples at t0 go to tick 1
@@ -136,7 +163,14 @@ def run_estimator(
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for k, tick in enumerate(ticks):
         start = time.perf_counter_ns()
-        est: Estimate = estimator.step(tick.t, tick.measurements)
+        try:
+            est: Estimate = estimator.step(tick.t, tick.measurements)
+        except LocbenchError:
+            raise
+        except Exception as exc:  # a numerical failure inside an estimator: fail this case with a clear error
+            logger.debug("%s failed at t=%.6f", name, tick.t, exc_info=True)
+            raise EstimatorError(f"estimator {name} failed on log {log.name!r} at tick t={tick.t:.6f} s "
+                                 f"({k + 1} of {K}): {type(exc).__name__}: {exc}") from exc
         elapsed = time.perf_counter_ns() - start
         step_ns[k] = elapsed
         t[k] = est.t
@@ -158,4 +192,29 @@ def run_estimator(
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
-    return RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed)
+    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed)
+    check_finite_run(run)
+    return run
+
+
+def check_finite_run(run: RunResult) -> None:
+    """EstimatorError naming the first tick whose estimate (state or covariance) is NaN or infinite.
+
+    An estimator must never return a non-finite estimate silently; the runner and the metrics call
+    this so such a run fails its case instead of being written or scored. (A run that did not
+    record its estimates, ``record=False``, is checked on its times only; its observer checks the rest.)
+    """
+    K = len(run.t)
+    ok = np.isfinite(np.asarray(run.t, dtype=float))
+    x = np.asarray(run.x, dtype=float)
+    if x.shape[0] == K:
+        P = np.asarray(run.P, dtype=float)
+        ok &= np.all(np.isfinite(x.reshape(K, -1)), axis=1) & np.all(np.isfinite(P.reshape(K, -1)), axis=1)
+    if not np.all(ok):
+        k = int(np.argmax(~ok))
+        names = run.layout.names if x.shape[0] == K else ()
+        states = [n for n, v in zip(names, x[k]) if not np.isfinite(v)] if x.shape[0] == K else []
+        what = f"state {', '.join(states)}" if states else "covariance" if x.shape[0] == K else "time"
+        raise EstimatorError(f"estimator {run.estimator} returned a non-finite estimate on log {run.log!r}: "
+                             f"{what} at tick t={run.t[k]:.6f} s ({k + 1} of {K}; "
+                             f"{int(np.count_nonzero(~ok))} such ticks)")

@@ -38,7 +38,7 @@ from compare.metrics.result import RunMetrics, SourceScores, StepTimes, relative
 from compare.metrics.runtime import runtime_stats
 from compare.metrics.stats import json_float
 from fusion.config import RobotConfig
-from fusion.errors import LogError
+from fusion.errors import EstimatorError, LogError
 
 
 def runtime_only(run: RunArrays, log: Log) -> RunMetrics:
@@ -46,6 +46,22 @@ def runtime_only(run: RunArrays, log: Log) -> RunMetrics:
     rt = runtime_stats(run.step_ns, log.duration_s, run.cpu_s)
     return RunMetrics(run.estimator, run.log, None, StepTimes.from_runtime(rt), json_float(rt.realtime_factor),
                       json_float(rt.cpu_time_s), rt.ticks)
+
+
+def require_finite(run: RunArrays) -> None:
+    """EstimatorError naming the first tick with a non-finite estimate: the metrics never skip such rows.
+
+    (The harness's runner refuses such runs already; this guards runs built elsewhere.)
+    """
+    t = np.asarray(run.t, dtype=float)
+    K = t.size
+    ok = np.isfinite(t) & np.all(np.isfinite(np.asarray(run.x, dtype=float).reshape(K, -1)), axis=1) \
+        & np.all(np.isfinite(np.asarray(run.P, dtype=float).reshape(K, -1)), axis=1)
+    if not np.all(ok):
+        k = int(np.argmax(~ok))
+        raise EstimatorError(f"estimator {getattr(run, 'estimator', '?')} returned a non-finite estimate on log "
+                             f"{getattr(run, 'log', '?')!r} at tick t={t[k]:.6f} s ({k + 1} of {K}; "
+                             f"{int(np.count_nonzero(~ok))} such ticks); it cannot be scored")
 
 
 def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
@@ -71,6 +87,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
         reference = log.reference
     if reference is None:
         raise LogError(f"log {log.name!r} has no ground truth; give a reference (e.g. a withheld source)")
+    require_finite(run)  # non-finite estimates fail the case; they are never skipped in the statistics
     if t_origin is None:
         t_origin = float(log.metadata.get("t_origin", log.t_start)) if log.metadata else log.t_start
     t_min = t_origin + warmup_s
