@@ -4,6 +4,17 @@ A ``Log`` holds one ``SourceSeries`` per configured source (stamps sorted,
 SI units, positions already in the estimators' working frame), an optional
 reference trajectory (ground truth), and for simulated logs the true
 calibration states. Logs are immutable: scenarios return new ones.
+
+Stamp and arrival. Each sample has its stamp ``t`` (when it was measured)
+and, optionally, its arrival ``t_arrival`` (when it reached the estimator:
+a bag's record time, a modelled transport delay). ``t_arrival is None``
+means every sample arrived at its stamp. The harness delivers samples by
+arrival (``compare.runner.tick_schedule``); estimators place them by stamp.
+Every operation on a series keeps the arrival of the samples it keeps:
+``select``, ``take``, ``crop_log``. To change arrival only, stamps and values
+untouched: ``with_arrival`` (set, or None for on time) and ``shift_arrival``
+(add a delay, scalar or per sample). To change stamps only (e.g. a stamp
+latency), ``take(order, t=new_stamps)``: each sample keeps its arrival.
 """
 
 from __future__ import annotations
@@ -25,7 +36,9 @@ class SourceSeries:
 
     t: (N,) stamps [s], strictly increasing; z: (N, m) values in SI units and
     the working frame; cov: (N, m, m) per-sample covariance, or None to use
-    the configured noise; kind: the measurement-model kind.
+    the configured noise; kind: the measurement-model kind; t_arrival: (N,)
+    arrival time of each sample [s] on the same clock (any order: late
+    samples may overtake), or None when every sample arrived at its stamp.
     """
 
     name: str
@@ -33,6 +46,7 @@ class SourceSeries:
     t: np.ndarray
     z: np.ndarray
     cov: np.ndarray | None = None
+    t_arrival: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=float)
@@ -65,6 +79,14 @@ class SourceSeries:
             if not np.all(np.isfinite(cov)):
                 raise LogError(f"{where}: non-finite covariance")
             object.__setattr__(self, "cov", cov)
+        if self.t_arrival is not None:
+            arrival = np.asarray(self.t_arrival, dtype=float)
+            if arrival.shape != t.shape:
+                raise LogError(f"{where}: arrival times of shape {arrival.shape}, expected {t.shape} (one per stamp)")
+            if not np.all(np.isfinite(arrival)):
+                i = int(np.argmax(~np.isfinite(arrival)))
+                raise LogError(f"{where}: non-finite arrival time at sample {i} (t={t[i]:.6f})")
+            object.__setattr__(self, "t_arrival", arrival)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -73,10 +95,39 @@ class SourceSeries:
     def dim(self) -> int:
         return int(self.z.shape[1])
 
+    @property
+    def arrival(self) -> np.ndarray:
+        """(N,) arrival time of each sample [s]: t_arrival, or the stamps when on time."""
+        return self.t if self.t_arrival is None else self.t_arrival
+
+    @property
+    def delay(self) -> np.ndarray:
+        """(N,) arrival minus stamp [s] (zeros when on time)."""
+        return np.zeros_like(self.t) if self.t_arrival is None else self.t_arrival - self.t
+
     def select(self, keep: np.ndarray) -> SourceSeries:
-        """A new series with only the samples where ``keep`` is True."""
+        """A new series with only the samples where ``keep`` is True (their arrival kept)."""
         keep = np.asarray(keep, dtype=bool)
-        return replace(self, t=self.t[keep], z=self.z[keep], cov=None if self.cov is None else self.cov[keep])
+        return replace(self, t=self.t[keep], z=self.z[keep], cov=None if self.cov is None else self.cov[keep],
+                       t_arrival=None if self.t_arrival is None else self.t_arrival[keep])
+
+    def take(self, index: np.ndarray, t: np.ndarray | None = None) -> SourceSeries:
+        """A new series of the samples at ``index`` (int array, in that order): values, covariances
+        and arrivals move together. t: new stamps (len(index),) [s] for them (a stamp shift),
+        default their own; the stamps must come out strictly increasing."""
+        index = np.asarray(index, dtype=np.int64)
+        return replace(self, t=self.t[index] if t is None else np.asarray(t, dtype=float), z=self.z[index],
+                       cov=None if self.cov is None else self.cov[index],
+                       t_arrival=None if self.t_arrival is None else self.t_arrival[index])
+
+    def with_arrival(self, t_arrival: np.ndarray | None) -> SourceSeries:
+        """The same samples (stamps, values, covariances) arriving at t_arrival (N,) [s]; None: on time."""
+        return replace(self, t_arrival=None if t_arrival is None else np.asarray(t_arrival, dtype=float))
+
+    def shift_arrival(self, delay_s) -> SourceSeries:
+        """The same samples arriving delay_s later [s] (scalar or (N,)), from their current arrival."""
+        delay = np.broadcast_to(np.asarray(delay_s, dtype=float), self.t.shape)
+        return self.with_arrival(self.arrival + delay)
 
     def measurement(self, i: int) -> Measurement:
         return Measurement(
@@ -84,6 +135,7 @@ class SourceSeries:
             source=self.name,
             value=self.z[i].copy(),
             covariance=None if self.cov is None else self.cov[i].copy(),
+            t_arrival=None if self.t_arrival is None else float(self.t_arrival[i]),
         )
 
     def measurements(self) -> Iterator[Measurement]:
@@ -181,15 +233,22 @@ class Log:
     def with_sources(self, sources: Mapping[str, SourceSeries]) -> Log:
         return replace(self, sources=dict(sources))
 
+    @property
+    def has_arrival(self) -> bool:
+        """True when some source carries arrival times (``SourceSeries.t_arrival``)."""
+        return any(s.t_arrival is not None for s in self.sources.values())
+
     def measurements(self) -> list[Measurement]:
-        """All measurements of all sources, sorted by stamp (ties by source name)."""
+        """All measurements of all sources, sorted by stamp (ties by source name), arrival kept."""
         items = [m for s in self.sources.values() for m in s.measurements()]
         items.sort(key=lambda m: (m.t, m.source))
         return items
 
 
 def crop_log(log: Log, duration_s: float) -> Log:
-    """The first duration_s seconds of a log (sources, reference, calibration truth), for quick runs."""
+    """The first duration_s seconds of a log (sources, reference, calibration truth), for quick runs.
+
+    Samples are kept by stamp (their arrival kept with them)."""
     if not duration_s > 0:
         raise LogError(f"crop duration must be positive, got {duration_s!r}")
     t_end = log.t_start + float(duration_s)

@@ -249,8 +249,7 @@ class Latency(Operation):
             t = t[order]
             keep = np.concatenate([[True], np.diff(t) > 0]) if t.size else np.zeros(0, dtype=bool)
             order = order[keep]
-            changed[name] = replace(series, t=t[keep], z=series.z[order],
-                                    cov=None if series.cov is None else series.cov[order])
+            changed[name] = series.take(order, t=t[keep])  # stamps only: each sample keeps its arrival
         return _replace_series(log, changed)
 
 
