@@ -172,11 +172,15 @@ class GroupResult:
 
 
 def tick_fingerprint(ticks: Sequence[Tick]) -> str:
-    """SHA-1 of the tick times and the (stamp, source) of every measurement: equal lists, equal hashes."""
+    """SHA-1 of the tick times and the (stamp, source[, arrival]) of every measurement: equal lists, equal hashes.
+
+    The arrival enters only for a measurement that arrived after its stamp, so on-time logs keep
+    the hashes they had before arrival times existed."""
     h = hashlib.sha1()
     h.update(np.array([tk.t for tk in ticks]).tobytes())
     for tk in ticks:
-        h.update(repr([(round(m.t, 9), m.source) for m in tk.measurements]).encode())
+        h.update(repr([(round(m.t, 9), m.source) if m.arrival == m.t else
+                       (round(m.t, 9), m.source, round(m.arrival, 9)) for m in tk.measurements]).encode())
     return h.hexdigest()
 
 

@@ -1,9 +1,16 @@
 """Drive any estimator over a log at its tick rate, identically for all.
 
 Ticks are t_k = t_start + k * Ts for k = 1..K (t_start the log's first stamp);
-tick k receives exactly the measurements with t_{k-1} < t <= t_k, sorted by
-stamp. Every estimator sees this same sequence (``tick_schedule``), and the
-wall time of every ``step`` is recorded with ``time.perf_counter_ns``.
+tick k receives exactly the measurements that *arrived* in (t_{k-1}, t_k],
+sorted by stamp (ties by source). A measurement's arrival is its
+``t_arrival`` (a bag's record time, a modelled transport delay), or its stamp
+when it has none; one that "arrives" before its stamp (a sensor clock ahead
+of the recorder's) is delivered at its stamp, since no estimator can use it
+earlier. Measurements arriving at or before t_start go to tick 1; the last
+tick is the first at or after the last arrival. With every arrival equal to
+its stamp this is exactly the stamp schedule. Every estimator sees this same
+sequence (``tick_schedule``), and the wall time of every ``step`` is recorded
+with ``time.perf_counter_ns``.
 """
 
 from __future__ import annotations
@@ -39,17 +46,28 @@ def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None) -> list[
         raise LogError(f"log {log.name!r}: no measurements to run on")
     Ts = 1.0 / rate_hz
     t0 = log.t_start
-    t_last = log.t_end if t_end is None else t_end
+    delivered = delivery_times(measurements)
+    t_last = float(delivered.max()) if t_end is None else t_end
     n_ticks = int(np.ceil((t_last - t0) / Ts - 1e-9))
-    stamps = np.array([m.t for m in measurements])
     tick_times = t0 + Ts * np.arange(1, n_ticks + 1)
-    # measurement i belongs to the first tick with t_tick >= t_i; samples at t0 go to tick 1
-    idx = np.searchsorted(tick_times, stamps, side="left")
+    # measurement i belongs to the first tick with t_tick >= its delivery; samples at t0 go to tick 1
+    idx = np.searchsorted(tick_times, delivered, side="left")
+    if log.has_arrival:  # regroup by tick; the stable sort keeps stamp order within a tick
+        order = np.argsort(idx, kind="stable")
+        measurements = [measurements[i] for i in order]
+        idx = idx[order]
     ticks: list[Tick] = []
     bounds = np.searchsorted(idx, np.arange(n_ticks + 1), side="left")
     for k in range(n_ticks):
         ticks.append(Tick(float(tick_times[k]), tuple(measurements[bounds[k] : bounds[k + 1]])))
     return ticks
+
+
+def delivery_times(measurements: Sequence[Measurement]) -> np.ndarray:
+    """(N,) when each measurement can be delivered [s]: its arrival, but never before its stamp."""
+    stamps = np.array([m.t for m in measurements])
+    arrival = np.array([m.arrival for m in measurements])
+    return np.maximum(arrival, stamps)
 
 
 @dataclass
