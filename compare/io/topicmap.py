@@ -183,9 +183,15 @@ def _bad_fields(rows: TopicRows, i: int) -> list[str]:
     return out
 
 
-def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: RobotConfig,
-                                 where: str) -> tuple[SourceSeries, SeriesReport]:
+def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str,
+                                 record_time_is_arrival: bool = True) -> tuple[SourceSeries, SeriesReport]:
     """Convert one topic's rows into the named source's series, and report what was dropped.
+
+    Stamp and arrival: with ``stamp: header`` the stamp is the header stamp and
+    the arrival (``SourceSeries.t_arrival``) the bag's record time; with
+    ``stamp: receive`` both are the record time (t_arrival None).
+    ``record_time_is_arrival=False`` ignores record times for arrival (rows
+    whose record times are not arrivals: the in-memory simulator log).
 
     Rules (bag order is arrival order, so out-of-order stamps are normal):
 
@@ -222,10 +228,13 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
         logger.info("%s: topic %s: %d messages out of stamp order; sorted", where, rows.topic, reordered)
         rows = rows.take(order)
         stamps = stamps[order]
+    arrival_ns = (np.asarray(rows.receive_ns, dtype=np.int64)
+                  if record_time_is_arrival and spec.stamp == "header" else None)
     out = spec.converter.convert(rows, spec.options, spec, robot, where)
     dropped: dict[str, int] = dict(out.notes)
     keep_idx = np.flatnonzero(out.keep)
     t_ns = stamps[keep_idx]
+    arrival_ns = None if arrival_ns is None else arrival_ns[keep_idx]
     z = np.asarray(out.z, dtype=float).reshape(keep_idx.size, -1)
     cov = None if out.cov is None else np.asarray(out.cov, dtype=float)
     finite = np.all(np.isfinite(z), axis=1)
@@ -240,6 +249,7 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
         dropped["non-finite " + "/".join(fields_seen)] = int(bad.size)
         t_ns, z = t_ns[finite], z[finite]
         cov = None if cov is None else cov[finite]
+        arrival_ns = None if arrival_ns is None else arrival_ns[finite]
     if t_ns.size > 1:
         same = np.concatenate([[False], np.diff(t_ns) == 0])
         if np.any(same):
@@ -264,17 +274,20 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
                                ns_to_s(t_ns[i]))
             t_ns, z = t_ns[~same], z[~same]
             cov = None if cov is None else cov[~same]
+            arrival_ns = None if arrival_ns is None else arrival_ns[~same]
     if t_ns.size == 0:
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): none of its {n_msgs} messages is usable "
                        f"({', '.join(f'{k}: {v}' for k, v in dropped.items()) or 'nothing converted'})")
     kind = robot.sources[spec.name].kind
-    series = SourceSeries(spec.name, kind, ns_to_s(t_ns), z, cov)
+    series = SourceSeries(spec.name, kind, ns_to_s(t_ns), z, cov,
+                          None if arrival_ns is None else ns_to_s(arrival_ns))
     return series, SeriesReport(spec.name, rows.topic, n_msgs, len(series), reordered, dropped)
 
 
-def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str) -> SourceSeries:
+def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str,
+                     record_time_is_arrival: bool = True) -> SourceSeries:
     """Convert one topic's rows into the named source's series (see ``series_from_rows_with_report``)."""
-    return series_from_rows_with_report(rows, spec, robot, where)[0]
+    return series_from_rows_with_report(rows, spec, robot, where, record_time_is_arrival)[0]
 
 
 def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") -> list[SourceSpec]:
@@ -304,11 +317,13 @@ def log_from_rows(
     reference: Trajectory | None = None,
     calibration_truth: CalibrationTruth | None = None,
     metadata: Mapping[str, Any] | None = None,
+    record_time_is_arrival: bool = True,
 ) -> Log:
     """Assemble a Log from per-topic rows (from a bag or from the simulator).
 
     Sources whose reading dropped samples list the counts, by reason, in
     ``metadata["dropped"]`` ({source: {reason: count}}; absent when nothing was dropped).
+    record_time_is_arrival: see ``series_from_rows_with_report``.
     """
     sources: dict[str, SourceSeries] = {}
     dropped: dict[str, dict[str, int]] = {}
@@ -317,7 +332,7 @@ def log_from_rows(
         if rows is None:
             raise LogError(f"{where}: no topic {spec.topic} (source {spec.name}); it has "
                            f"{', '.join(sorted(rows_by_topic)) or 'no topics'}")
-        series, report = series_from_rows_with_report(rows, spec, robot, where)
+        series, report = series_from_rows_with_report(rows, spec, robot, where, record_time_is_arrival)
         sources[spec.name] = series
         if report.dropped:
             dropped[spec.name] = dict(report.dropped)

@@ -254,10 +254,13 @@ def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None
     default one hour of 10-minute laps).
 
     Equal (to float precision) to ``compare.io.bags.read_log`` on the bags
-    ``compare.io.bags.write_simulated_bags`` writes for the same seed and run.
+    ``compare.io.bags.write_simulated_bags`` writes for the same seed and run, but for
+    arrival: read from a bag, the record time (stamp + the clock's latency) is each
+    sample's arrival; in memory every sample arrives at its stamp (t_arrival None).
     """
     sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s)
     robot = robot_config or _default_robot()
     tmap = resolve_topic_map(topic_map)
     return log_from_rows(sim.name, sim.topics, tmap, robot, where=f"sim:{seed}:{run}",
-                         reference=sim.reference, calibration_truth=sim.calibration_truth, metadata=sim.metadata())
+                         reference=sim.reference, calibration_truth=sim.calibration_truth, metadata=sim.metadata(),
+                         record_time_is_arrival=False)
