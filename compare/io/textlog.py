@@ -25,6 +25,9 @@ duplicate rows are dropped, a repeated stamp with another value keeps the
 first row, non-finite rows are dropped -- each with a warning and a count in
 ``Log.metadata["dropped"]``; a malformed line is an error naming the file
 and line.
+
+The reader is one column map of ``compare.io.csvlog`` (``mrclam_column_map``),
+so parsing, cleaning, cropping and the pose sub-sampling are that module's.
 """
 
 from __future__ import annotations
@@ -34,10 +37,17 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from compare.io.files import read_text
-from compare.log import Log, SourceSeries, Trajectory
+from compare.io.csvlog import (  # noqa: F401 - clean_rows, read_table, subsample_times: re-exported
+    CsvLogMap,
+    CsvSource,
+    FromReference,
+    TablePart,
+    clean_rows,
+    read_csv_log,
+    read_table,
+    subsample_times,
+)
+from compare.log import Log
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
@@ -63,82 +73,6 @@ def is_mrclam(path: str | Path) -> bool:
     """True when path names an MRCLAM robot (stem or one of its files) whose two files exist."""
     odo, gt = mrclam_paths(path)
     return odo.is_file() and gt.is_file()
-
-
-def read_table(path: str | Path, columns: int, names: tuple[str, ...]) -> np.ndarray:
-    """Numeric rows of a whitespace-separated text file, ``#`` lines skipped: (N, columns).
-
-    A line with another number of fields, or a field that is not a number, is
-    a LogError naming the file, the line and the field.
-    """
-    path = Path(path)
-    text = read_text(path)
-    rows = []
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            continue
-        fields = stripped.split()
-        if len(fields) != columns:
-            raise LogError(f"{path}:{lineno}: expected {columns} fields ({', '.join(names)}), got {len(fields)}")
-        try:
-            rows.append([float(f) for f in fields])
-        except ValueError:
-            bad = next(i for i, f in enumerate(fields) if not _is_float(f))
-            raise LogError(f"{path}:{lineno}: field {names[bad]} is not a number: {fields[bad]!r}") from None
-    if not rows:
-        raise LogError(f"{path}: no data rows")
-    return np.asarray(rows, dtype=float)
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-def clean_rows(data: np.ndarray, where: str, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
-    """Sort by column 0, drop non-finite rows, exact duplicates and repeated stamps (keep first)."""
-    dropped: dict[str, int] = {}
-    finite = np.all(np.isfinite(data), axis=1)
-    if not np.all(finite):
-        bad_cols = [names[j] for j in range(data.shape[1]) if not np.all(np.isfinite(data[:, j]))]
-        dropped["non-finite " + "/".join(bad_cols)] = int(np.count_nonzero(~finite))
-        logger.warning("%s: field(s) %s: dropped %d rows with NaN or infinite values", where, ", ".join(bad_cols),
-                       int(np.count_nonzero(~finite)))
-        data = data[finite]
-    order = np.argsort(data[:, 0], kind="stable")
-    if np.any(order != np.arange(order.size)):
-        logger.warning("%s: %d rows out of time order; sorted", where, int(np.count_nonzero(order != np.arange(order.size))))
-        data = data[order]
-    if data.shape[0] > 1:
-        same = np.concatenate([[False], np.diff(data[:, 0]) == 0])
-        if np.any(same):
-            prev_equal = np.concatenate([[False], np.all(data[1:] == data[:-1], axis=1)])
-            exact = int(np.count_nonzero(same & prev_equal))
-            conflict = int(np.count_nonzero(same & ~prev_equal))
-            if exact:
-                dropped["duplicate row"] = exact
-            if conflict:
-                dropped["conflicting duplicate stamp"] = conflict
-            logger.warning("%s: field %s: dropped %d rows repeating an earlier time (%d exact duplicates, %d with "
-                           "other values; the first row of each time is kept)", where, names[0], exact + conflict,
-                           exact, conflict)
-            data = data[~same]
-    if data.shape[0] == 0:
-        raise LogError(f"{where}: no usable rows")
-    return data, dropped
-
-
-def subsample_times(t: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Indices of the first sample at or after each time of a rate_hz grid starting at t[0]."""
-    if not rate_hz > 0:
-        raise LogError(f"pose rate must be positive, got {rate_hz!r}")
-    grid = t[0] + np.arange(0.0, t[-1] - t[0] + 1e-9, 1.0 / rate_hz)
-    idx = np.unique(np.searchsorted(t, grid - 1e-9, side="left"))
-    return idx[idx < t.size]
 
 
 def read_mrclam(
@@ -172,40 +106,28 @@ def read_mrclam(
     for a, b in (("pose_sigma_xy_m", pose_sigma_xy_m), ("pose_sigma_yaw_rad", pose_sigma_yaw_rad)):
         if not (math.isfinite(b) and b >= 0):
             raise LogError(f"{a} must be a non-negative number, got {b!r}")
-    odo_names = ("time", "v", "w")
-    gt_names = ("time", "x", "y", "yaw")
-    odo, odo_dropped = clean_rows(read_table(odo_path, 3, odo_names), str(odo_path), odo_names)
-    gt, gt_dropped = clean_rows(read_table(gt_path, 4, gt_names), str(gt_path), gt_names)
-    if crop:
-        t0, t1 = max(odo[0, 0], gt[0, 0]), min(odo[-1, 0], gt[-1, 0])
-        if not t1 > t0:
-            raise LogError(f"{odo_path} and {gt_path}: their time spans do not overlap")
-        odo = odo[(odo[:, 0] >= t0) & (odo[:, 0] <= t1)]
-        gt = gt[(gt[:, 0] >= t0) & (gt[:, 0] <= t1)]
-    wR, wL = robot.model.wheel_speeds_from_body(odo[:, 1], odo[:, 2])
-    sources: dict[str, SourceSeries] = {
-        encoders_source: SourceSeries(encoders_source, "encoders", odo[:, 0], np.column_stack([wR, wL])),
-    }
-    reference = Trajectory(gt[:, 0], gt[:, 1:3], gt[:, 3])
-    if pose_source in robot.sources:
-        if robot.sources[pose_source].kind != "pose":
-            raise LogError(f"robot {robot.name}: source {pose_source!r} must be of kind pose for {gt_path}")
-        idx = subsample_times(gt[:, 0], pose_rate_hz)
-        rng = np.random.default_rng(seed)
-        sigma = np.array([pose_sigma_xy_m, pose_sigma_xy_m, pose_sigma_yaw_rad])
-        z = gt[idx, 1:4] + rng.standard_normal((idx.size, 3)) * sigma
-        z[:, 2] = (z[:, 2] + math.pi) % (2 * math.pi) - math.pi
-        cov = None
-        if np.all(sigma > 0):
-            cov = np.broadcast_to(np.diag(sigma**2), (idx.size, 3, 3)).copy()
-        sources[pose_source] = SourceSeries(pose_source, "pose", gt[idx, 0], z, cov)
-    dropped = {k: v for k, v in ((encoders_source, odo_dropped), ("reference", gt_dropped)) if v}
     stem = odo_path.name[: -len(ODOMETRY_SUFFIX)]
+    cmap = mrclam_column_map(odo_path.parent / stem, encoders_source, pose_source, pose_rate_hz, pose_sigma_xy_m,
+                             pose_sigma_yaw_rad, seed, crop)
+    log = read_csv_log(odo_path.parent / stem, cmap, robot, name=f"mrclam_{stem}")
     metadata: dict[str, Any] = {
         "source": "mrclam", "path": str(odo_path.parent / stem), "odometry": str(odo_path),
         "groundtruth": str(gt_path), "pose_rate_hz": pose_rate_hz, "pose_sigma_xy_m": pose_sigma_xy_m,
         "pose_sigma_yaw_rad": pose_sigma_yaw_rad, "seed": seed,
     }
-    if dropped:
-        metadata["dropped"] = dropped
-    return Log(f"mrclam_{stem}", sources, reference, None, metadata)
+    if "dropped" in log.metadata:
+        metadata["dropped"] = log.metadata["dropped"]
+    return Log(log.name, log.sources, log.reference, None, metadata)
+
+
+def mrclam_column_map(stem: Path, encoders_source: str = "encoders",
+                      pose_source: str = "map_pose", pose_rate_hz: float = 5.0, pose_sigma_xy_m: float = 0.05,
+                      pose_sigma_yaw_rad: float = 0.02, seed: int = 0, crop: bool = True) -> CsvLogMap:
+    """The column map of one MRCLAM robot (``{log}`` = its stem): (v, w) commands as encoders, the
+    ground truth as reference and, sub-sampled with noise, as the pose source."""
+    odo = TablePart("{log}" + ODOMETRY_SUFFIX, 1, {"v": 2, "w": 3}, fields=3)
+    gt = TablePart("{log}" + GROUNDTRUTH_SUFFIX, 1, {"x": 2, "y": 3, "yaw": 4}, fields=4)
+    sources = {encoders_source: CsvSource(encoders_source, (odo,)),
+               pose_source: CsvSource(pose_source, from_reference=FromReference(pose_rate_hz, pose_sigma_xy_m,
+                                                                                pose_sigma_yaw_rad, seed))}
+    return CsvLogMap(sources, CsvSource("reference", (gt,)), crop, f"MRCLAM column map of {stem}")

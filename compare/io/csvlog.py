@@ -1,0 +1,757 @@
+"""Generic text/CSV logs: a column map (a topic map with ``format: csv``) and its reader.
+
+A column map says, per source of the robot config, which file, which lines,
+which columns and which units hold its samples::
+
+    format: csv
+    crop: true                         # keep the time span every file covers (default false)
+    sources:
+      encoders:
+        file: "{log}_Input.txt"        # {log}: the log path as given; a relative path without it
+                                       # is relative to the log's folder
+        line_type: odom2               # optional: only the lines whose first field is this tag
+        time: 2                        # column of the stamp: from 1 (the tag is column 1), or a
+                                       # header name when header: true
+        columns: {v: 3, w: 5}          # the kind's value roles (below)
+        units: {time: s, v: m/s, w: rad/s}   # optional; SI by default
+        covariance: {v: 6, w: 8}       # optional: columns of the roles' variances (covariance_is: sigma
+                                       # for standard deviations), in the roles' units squared
+      map_pose:
+        from_reference: {rate_hz: 5.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.02, seed: 0}
+    reference:                         # optional ground truth: roles x, y, yaw
+      file: "{log}_GT.txt"
+      parts:                           # lines of several types joined on their (equal) stamps
+        - {line_type: point2, time: 2, columns: {x: 3, y: 4}}
+        - {line_type: angle, time: 2, columns: {yaw: 3}}
+
+Per source or part, besides: ``delimiter`` (``whitespace``, the default, or
+one character such as ``","``; the top level may set it, and ``comment`` (default
+``#``) and ``header`` (default false), for every file), ``fields`` (the exact
+number of fields a line must have), and ``arrival`` (a column of arrival
+times, in the time unit: the samples' ``t_arrival``). ``parts`` lists parts
+whose keys default to the source's own.
+
+Roles by kind (one set per source):
+
+- ``encoders``: ``right, left`` wheel speeds [rad/s, deg/s, rpm]; or ``v, w``,
+  a body twist [m/s, cm/s, mm/s, km/h; rad/s, deg/s], turned into nominal wheel
+  speeds with ``DiffDriveModel.wheel_speeds_from_body`` (the nav_msgs/Odometry
+  converter's own arithmetic; option ``track_width_m``, default the robot's),
+  covariance propagated;
+- ``gyro``: ``w``, the yaw rate [rad/s, deg/s];
+- ``gnss``: ``x, y`` already local [m, cm, mm], in the ENU frame (``frame: enu``,
+  the default: the robot config's ``T_work_enu`` applies, as for NavSatFix) or in
+  the working frame (``frame: work``); or ``lat, lon`` [deg] with optional ``alt``
+  [m], through the NavSatFix converter's geodesy (option ``datum:
+  {lat_deg, lon_deg, alt_m}``, default the first fix); the covariance roles of
+  lat/lon are their variances in m^2 (north, east);
+- ``pose``: ``x, y`` [m, cm, mm], ``yaw`` [rad, deg] (wrapped to [-pi, pi));
+- a ``pose`` or ``gnss`` source can instead be made from the reference with
+  ``from_reference: {rate_hz, sigma_xy_m, sigma_yaw_rad, seed}``: the first
+  reference sample at or after each time of a rate_hz grid, plus seeded
+  Gaussian noise (``numpy.random.default_rng(seed)``), its covariance that noise.
+
+Reading rules, as for bags: rows are sorted by stamp; a non-finite row, an
+exact duplicate and a repeated stamp with another value (the first row is
+kept) are dropped with a warning and counted in ``Log.metadata["dropped"]``;
+a missing file, a short line, a field that is not a number or an unknown
+unit is an error naming the file, the line and the column. Robot-config
+sources the map does not name are absent; map sources the robot config lacks
+are skipped. The MRCLAM reader (``compare.io.textlog``) is a column map of
+this module built in code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from compare.io.files import read_text
+from compare.log import Log, SourceSeries, Trajectory
+from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
+from fusion.errors import ConfigError, LogError
+
+logger = logging.getLogger(__name__)
+
+FORMAT = "csv"
+
+# --------------------------------------------------------------------------- units and roles
+
+_UNITS: dict[str, dict[str, float]] = {
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},
+    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
+    "speed": {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3, "km/h": 1.0 / 3.6},
+    "angle": {"rad": 1.0, "deg": math.pi / 180.0},
+    "rate": {"rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2.0 * math.pi / 60.0},
+    "degrees": {"deg": 1.0},
+}
+_ROLE_QUANTITY = {"time": "time", "arrival": "time", "right": "rate", "left": "rate", "v": "speed", "w": "rate",
+                  "x": "length", "y": "length", "alt": "length", "yaw": "angle", "lat": "degrees", "lon": "degrees"}
+#: value roles per kind: the sets a source may give (in this order in z)
+KIND_ROLES: dict[str, tuple[tuple[str, ...], ...]] = {
+    "encoders": (("right", "left"), ("v", "w")),
+    "gyro": (("w",),),
+    "gnss": (("x", "y"), ("lat", "lon"), ("lat", "lon", "alt")),
+    "pose": (("x", "y", "yaw"),),
+}
+REFERENCE_ROLES = ("x", "y", "yaw")
+_FROM_REFERENCE_KINDS = ("pose", "gnss")
+#: the covariance of lat/lon is given in metres (m^2), not in the roles' unit
+_COVARIANCE_IN_METRES = ("lat", "lon")
+WHITESPACE = "whitespace"
+
+Column = int | str  # from 1, or a header name
+
+
+# --------------------------------------------------------------------------- the map
+
+
+@dataclass(frozen=True)
+class TablePart:
+    """Where one table of samples is: file template, line filter, stamp/value/covariance/arrival columns."""
+
+    file: str
+    time: Column
+    columns: Mapping[str, Column]
+    covariance: Mapping[str, Column] = field(default_factory=dict)
+    arrival: Column | None = None
+    line_type: str | None = None
+    fields: int | None = None
+    delimiter: str = WHITESPACE
+    comment: str = "#"
+    header: bool = False
+
+    def to_mapping(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"file": self.file, "time": self.time, "columns": dict(self.columns)}
+        for key in ("line_type", "fields", "arrival"):
+            if getattr(self, key) is not None:
+                d[key] = getattr(self, key)
+        if self.covariance:
+            d["covariance"] = dict(self.covariance)
+        d.update(delimiter=self.delimiter, comment=self.comment, header=self.header)
+        return d
+
+
+@dataclass(frozen=True)
+class FromReference:
+    """A source made by sub-sampling the reference at rate_hz [Hz] plus seeded noise [m, rad]."""
+
+    rate_hz: float = 5.0
+    sigma_xy_m: float = 0.05
+    sigma_yaw_rad: float = 0.02
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class CsvSource:
+    """One source (or the reference) of a column map: its parts (joined on stamps), units, options."""
+
+    name: str
+    parts: tuple[TablePart, ...] = ()
+    units: Mapping[str, str] = field(default_factory=dict)
+    covariance_is: str = "variance"
+    track_width_m: float | None = None
+    frame: str = "enu"
+    datum: Any = None  # compare.io.converters.Datum
+    from_reference: FromReference | None = None
+
+    @property
+    def roles(self) -> tuple[str, ...]:
+        return tuple(r for p in self.parts for r in p.columns)
+
+    def to_mapping(self) -> dict[str, Any]:
+        if self.from_reference is not None:
+            return {"from_reference": dataclasses.asdict(self.from_reference)}
+        d: dict[str, Any] = {"parts": [p.to_mapping() for p in self.parts]}
+        if self.units:
+            d["units"] = dict(self.units)
+        d["covariance_is"] = self.covariance_is
+        if self.track_width_m is not None:
+            d["track_width_m"] = self.track_width_m
+        if "x" in self.roles:
+            d["frame"] = self.frame
+        if self.datum is not None:
+            d["datum"] = dataclasses.asdict(self.datum)
+        return d
+
+
+@dataclass(frozen=True)
+class CsvLogMap:
+    """A column map: the sources (by robot-config name), the optional reference, cropping."""
+
+    sources: Mapping[str, CsvSource]
+    reference: CsvSource | None = None
+    crop: bool = False
+    path: str = ""
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The map in the YAML layout (loadable again with ``from_mapping``; parts spelled out)."""
+        from compare.io.config import plain
+
+        d: dict[str, Any] = {"format": FORMAT, "crop": self.crop,
+                             "sources": {n: s.to_mapping() for n, s in self.sources.items()}}
+        if self.reference is not None:
+            d["reference"] = self.reference.to_mapping()
+        return plain(d)
+
+    @classmethod
+    def from_mapping(cls, data: Any, where: str = "column map") -> CsvLogMap:
+        data = as_mapping(data, where)
+        check_keys(data, {"format", "sources", "reference", "crop", "delimiter", "comment", "header"},
+                   {"format", "sources"}, where)
+        if data["format"] != FORMAT:
+            raise ConfigError(f"{where}: format must be {FORMAT!r} for a column map, got {data['format']!r}")
+        defaults = {k: data[k] for k in ("delimiter", "comment", "header") if k in data}
+        sources_map = as_mapping(data["sources"], f"{where}: sources")
+        if not sources_map:
+            raise ConfigError(f"{where}: sources must name at least one source")
+        sources = {str(n): _parse_source(str(n), s, defaults, f"{where}: sources.{n}") for n, s in sources_map.items()}
+        reference = None
+        if data.get("reference") is not None:
+            reference = _parse_source("reference", data["reference"], defaults, f"{where}: reference")
+            if reference.from_reference is not None:
+                raise ConfigError(f"{where}: reference.from_reference: the reference cannot be made from itself")
+            _check_roles(reference, (REFERENCE_ROLES,), f"{where}: reference")
+        for name, s in sources.items():
+            if s.from_reference is not None and reference is None:
+                raise ConfigError(f"{where}: sources.{name}.from_reference needs a reference")
+        crop = as_bool(data["crop"], f"{where}: crop") if "crop" in data else False
+        return cls(sources, reference, crop, where)
+
+
+_PART_KEYS = {"file", "time", "columns", "covariance", "arrival", "line_type", "fields", "delimiter", "comment",
+              "header"}
+_SOURCE_KEYS = _PART_KEYS | {"parts", "units", "covariance_is", "track_width_m", "frame", "datum", "from_reference"}
+
+
+def _parse_column(value: Any, where: str, header: bool) -> Column:
+    if isinstance(value, bool) or not isinstance(value, int | str):
+        raise ConfigError(f"{where} must be a column number (from 1) or a header name, got {value!r}")
+    if isinstance(value, int):
+        if value < 1:
+            raise ConfigError(f"{where}: columns count from 1, got {value}")
+        return value
+    if not header:
+        raise ConfigError(f"{where}: column {value!r} by name needs header: true (else give its number, from 1)")
+    return value
+
+
+def _parse_part(data: Mapping[str, Any], where: str) -> TablePart:
+    check_keys(data, _PART_KEYS, {"file", "time", "columns"}, where)
+    header = as_bool(data.get("header", False), f"{where}.header")
+    file = data["file"]
+    if not isinstance(file, str) or not file:
+        raise ConfigError(f"{where}.file must be a non-empty path template, got {file!r}")
+    delimiter = data.get("delimiter", WHITESPACE)
+    if not (delimiter == WHITESPACE or (isinstance(delimiter, str) and len(delimiter) == 1)):
+        raise ConfigError(f"{where}.delimiter must be {WHITESPACE!r} or one character, got {delimiter!r}")
+    comment = data.get("comment", "#")
+    if not isinstance(comment, str):
+        raise ConfigError(f"{where}.comment must be a string (the prefix of comment lines), got {comment!r}")
+    columns_map = as_mapping(data["columns"], f"{where}.columns")
+    if not columns_map:
+        raise ConfigError(f"{where}.columns must name at least one value column")
+    columns = {str(r): _parse_column(c, f"{where}.columns.{r}", header) for r, c in columns_map.items()}
+    cov_map = as_mapping(data.get("covariance") or {}, f"{where}.covariance")
+    covariance = {}
+    for role, col in cov_map.items():
+        if role not in columns:
+            raise ConfigError(f"{where}.covariance.{role}: not a value role of this part ({', '.join(columns)})")
+        covariance[str(role)] = _parse_column(col, f"{where}.covariance.{role}", header)
+    arrival = None if data.get("arrival") is None else _parse_column(data["arrival"], f"{where}.arrival", header)
+    line_type = data.get("line_type")
+    if line_type is not None and (not isinstance(line_type, str) or not line_type):
+        raise ConfigError(f"{where}.line_type must be a non-empty string (a line's first field), got {line_type!r}")
+    fields = data.get("fields")
+    if fields is not None and (isinstance(fields, bool) or not isinstance(fields, int) or fields < 1):
+        raise ConfigError(f"{where}.fields must be a positive integer, got {fields!r}")
+    return TablePart(file, _parse_column(data["time"], f"{where}.time", header), columns, covariance, arrival,
+                     line_type, fields, delimiter, comment, header)
+
+
+def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str) -> CsvSource:
+    from compare.io.converters import _parse_navsatfix
+
+    data = as_mapping(data, where)
+    check_keys(data, _SOURCE_KEYS, set(), where)
+    if "from_reference" in data:
+        others = sorted(set(data) - {"from_reference"})
+        if others:
+            raise ConfigError(f"{where}: from_reference takes no other keys (got {', '.join(others)})")
+        fr = as_mapping(data["from_reference"], f"{where}.from_reference")
+        check_keys(fr, {"rate_hz", "sigma_xy_m", "sigma_yaw_rad", "seed"}, set(), f"{where}.from_reference")
+        values = {}
+        for key in ("rate_hz", "sigma_xy_m", "sigma_yaw_rad"):
+            if key in fr:
+                v = as_float(fr[key], f"{where}.from_reference.{key}")
+                if not (math.isfinite(v) and (v > 0 if key == "rate_hz" else v >= 0)):
+                    raise ConfigError(f"{where}.from_reference.{key} must be a {'positive' if key == 'rate_hz' else 'non-negative'} "
+                                      f"number, got {v!r}")
+                values[key] = v
+        if "seed" in fr:
+            if isinstance(fr["seed"], bool) or not isinstance(fr["seed"], int) or fr["seed"] < 0:
+                raise ConfigError(f"{where}.from_reference.seed must be a non-negative integer, got {fr['seed']!r}")
+            values["seed"] = fr["seed"]
+        return CsvSource(name, from_reference=FromReference(**values))
+    own = {k: v for k, v in data.items() if k in _PART_KEYS}
+    base = dict(defaults) | own
+    if "parts" in data:
+        items = data["parts"]
+        if not isinstance(items, list) or not items:
+            raise ConfigError(f"{where}.parts must be a non-empty list of parts")
+        parts = tuple(_parse_part(base | dict(as_mapping(p, f"{where}.parts[{i}]")), f"{where}.parts[{i}]")
+                      for i, p in enumerate(items))
+    else:
+        parts = (_parse_part(base, where),)
+    seen: dict[str, int] = {}
+    for i, p in enumerate(parts):
+        for role in p.columns:
+            if role in seen:
+                raise ConfigError(f"{where}: role {role!r} is given by two parts ({seen[role]} and {i})")
+            seen[role] = i
+    units = {str(k): v for k, v in as_mapping(data.get("units") or {}, f"{where}.units").items()}
+    for role, unit in units.items():
+        quantity = _ROLE_QUANTITY.get(role)
+        if quantity is None or (role not in seen and role not in ("time", "arrival")):
+            raise ConfigError(f"{where}.units.{role}: not a role of this source ({', '.join(['time', *seen])})")
+        if unit not in _UNITS[quantity]:
+            raise ConfigError(f"{where}.units.{role}: unknown unit {unit!r}; {quantity} units: "
+                              f"{', '.join(_UNITS[quantity])}")
+    covariance_is = data.get("covariance_is", "variance")
+    if covariance_is not in ("variance", "sigma"):
+        raise ConfigError(f"{where}.covariance_is must be variance or sigma, got {covariance_is!r}")
+    track = None
+    if data.get("track_width_m") is not None:
+        track = as_float(data["track_width_m"], f"{where}.track_width_m")
+        if not (math.isfinite(track) and track > 0):
+            raise ConfigError(f"{where}.track_width_m must be a positive number of metres, got {track!r}")
+    frame = data.get("frame", "enu")
+    if frame not in ("enu", "work"):
+        raise ConfigError(f"{where}.frame must be enu or work, got {frame!r}")
+    datum = _parse_navsatfix({"datum": data["datum"]}, where).datum if data.get("datum") is not None else None
+    return CsvSource(name, parts, units, covariance_is, track, frame, datum)
+
+
+def _check_roles(source: CsvSource, allowed: Sequence[tuple[str, ...]], where: str) -> tuple[str, ...]:
+    roles = set(source.roles)
+    for option in allowed:
+        if roles == set(option):
+            return option
+    raise ConfigError(f"{where}.columns: roles {', '.join(sorted(roles))} do not make a source of this kind; "
+                      f"give one of: {'; '.join(', '.join(o) for o in allowed)}")
+
+
+def load_csv_map(path: str | Path) -> CsvLogMap:
+    from compare.io.config import load_yaml
+
+    return CsvLogMap.from_mapping(load_yaml(path), where=str(path))
+
+
+# --------------------------------------------------------------------------- text tables
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+@dataclass(frozen=True)
+class _Lines:
+    """The data lines of one file: (line number, fields) after comments and blanks; header names if any."""
+
+    path: Path
+    lines: list[tuple[int, list[str]]]
+    names: tuple[str, ...] | None
+
+
+def _split_lines(path: Path, delimiter: str, comment: str, header: bool) -> _Lines:
+    text = read_text(path)
+    out: list[tuple[int, list[str]]] = []
+    names = None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped or (comment and stripped.startswith(comment)):
+            continue
+        fields = stripped.split() if delimiter == WHITESPACE else [f.strip() for f in stripped.split(delimiter)]
+        if header and names is None:
+            names = tuple(fields)
+            continue
+        out.append((lineno, fields))
+    return _Lines(path, out, names)
+
+
+def read_columns(lines: _Lines, wanted: Sequence[tuple[str, Column]], line_type: str | None = None,
+                 fields: int | None = None) -> np.ndarray:
+    """The wanted columns (name, column from 1 or header name) of the matching lines as floats, (N, len(wanted)).
+
+    A line with another number of fields than ``fields``, one too short for a
+    wanted column, or a wanted field that is not a number is a LogError naming
+    the file, the line and the column.
+    """
+    path = lines.path
+    index = []
+    for name, col in wanted:
+        if isinstance(col, str):
+            if lines.names is None or col not in lines.names:
+                raise LogError(f"{path}: no column named {col!r} ({name}); the header has "
+                               f"{', '.join(lines.names or ()) or 'no names'}")
+            index.append(lines.names.index(col))
+        else:
+            index.append(col - 1)
+    need = max(index) + 1
+    rows = []
+    for lineno, f in lines.lines:
+        if line_type is not None and f[0] != line_type:
+            continue
+        if fields is not None and len(f) != fields:
+            what = f"{line_type} lines" if line_type else "lines"
+            raise LogError(f"{path}:{lineno}: expected {fields} fields ({what}), got {len(f)}")
+        if len(f) < need:
+            j = next(j for j, i in enumerate(index) if i >= len(f))
+            raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): missing; the line has "
+                           f"{len(f)} fields")
+        try:
+            rows.append([float(f[i]) for i in index])
+        except ValueError:
+            j = next(j for j, i in enumerate(index) if not _is_float(f[i]))
+            raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): not a number: "
+                           f"{f[index[j]]!r}") from None
+    if not rows:
+        which = f" of type {line_type!r}" if line_type else ""
+        raise LogError(f"{path}: no data lines{which}")
+    return np.asarray(rows, dtype=float)
+
+
+def read_table(path: str | Path, columns: int, names: tuple[str, ...]) -> np.ndarray:
+    """Numeric rows of a whitespace-separated text file with exactly ``columns`` fields, ``#`` lines skipped."""
+    lines = _split_lines(Path(path), WHITESPACE, "#", False)
+    return read_columns(lines, [(n, i + 1) for i, n in enumerate(names)], fields=columns)
+
+
+def clean_rows(data: np.ndarray, where: str, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
+    """Sort by column 0, drop non-finite rows, exact duplicates and repeated stamps (keep first)."""
+    dropped: dict[str, int] = {}
+    finite = np.all(np.isfinite(data), axis=1)
+    if not np.all(finite):
+        bad_cols = [names[j] for j in range(data.shape[1]) if not np.all(np.isfinite(data[:, j]))]
+        dropped["non-finite " + "/".join(bad_cols)] = int(np.count_nonzero(~finite))
+        logger.warning("%s: field(s) %s: dropped %d rows with NaN or infinite values", where, ", ".join(bad_cols),
+                       int(np.count_nonzero(~finite)))
+        data = data[finite]
+    order = np.argsort(data[:, 0], kind="stable")
+    if np.any(order != np.arange(order.size)):
+        logger.warning("%s: %d rows out of time order; sorted", where, int(np.count_nonzero(order != np.arange(order.size))))
+        data = data[order]
+    if data.shape[0] > 1:
+        same = np.concatenate([[False], np.diff(data[:, 0]) == 0])
+        if np.any(same):
+            prev_equal = np.concatenate([[False], np.all(data[1:] == data[:-1], axis=1)])
+            exact = int(np.count_nonzero(same & prev_equal))
+            conflict = int(np.count_nonzero(same & ~prev_equal))
+            if exact:
+                dropped["duplicate row"] = exact
+            if conflict:
+                dropped["conflicting duplicate stamp"] = conflict
+            logger.warning("%s: field %s: dropped %d rows repeating an earlier time (%d exact duplicates, %d with "
+                           "other values; the first row of each time is kept)", where, names[0], exact + conflict,
+                           exact, conflict)
+            data = data[~same]
+    if data.shape[0] == 0:
+        raise LogError(f"{where}: no usable rows")
+    return data, dropped
+
+
+def subsample_times(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices of the first sample at or after each time of a rate_hz grid starting at t[0]."""
+    if not rate_hz > 0:
+        raise LogError(f"pose rate must be positive, got {rate_hz!r}")
+    grid = t[0] + np.arange(0.0, t[-1] - t[0] + 1e-9, 1.0 / rate_hz)
+    idx = np.unique(np.searchsorted(t, grid - 1e-9, side="left"))
+    return idx[idx < t.size]
+
+
+# --------------------------------------------------------------------------- reading a source's table
+
+
+def resolve_file(template: str, log_path: Path) -> Path:
+    """A part's file: {log} replaced by the log path; a relative result without {log} is relative to the
+    log's folder (the log path itself when it is a folder, else its parent)."""
+    if "{log}" in template:
+        return Path(template.replace("{log}", str(log_path)))
+    p = Path(template)
+    if p.is_absolute():
+        return p
+    return (log_path if log_path.is_dir() else log_path.parent) / p
+
+
+@dataclass
+class _Table:
+    """A source's samples after parsing, cleaning and joining: t (N,), values by role, variances, arrival."""
+
+    t: np.ndarray
+    values: dict[str, np.ndarray]
+    variance: dict[str, np.ndarray]
+    arrival: np.ndarray | None
+    files: list[str]
+    dropped: dict[str, int]
+
+
+def _unit(source: CsvSource, role: str) -> float:
+    quantity = _ROLE_QUANTITY[role]
+    unit = source.units.get(role)
+    if unit is None:
+        return 1.0  # SI (degrees for lat/lon)
+    return _UNITS[quantity][unit]
+
+
+def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: str) -> _Table:
+    joined: _Table | None = None
+    for k, part in enumerate(source.parts):
+        path = resolve_file(part.file, log_path)
+        if not path.is_file():
+            raise LogError(f"{path}: no such file ({where}{f' part {k}' if len(source.parts) > 1 else ''}; "
+                           f"file: {part.file!r})")
+        key = (str(path), part.delimiter, part.comment, part.header)
+        if key not in cache:
+            cache[key] = _split_lines(path, part.delimiter, part.comment, part.header)
+        wanted: list[tuple[str, Column]] = [("time", part.time)]
+        wanted += [(r, c) for r, c in part.columns.items()]
+        wanted += [(f"{r} covariance", c) for r, c in part.covariance.items()]
+        if part.arrival is not None:
+            wanted.append(("arrival", part.arrival))
+        label = f"{path}" + (f" ({part.line_type} lines)" if part.line_type else "")
+        data = read_columns(cache[key], wanted, part.line_type, part.fields)
+        names = tuple(n for n, _ in wanted)
+        data, dropped = clean_rows(data, label, names)
+        t = data[:, 0] if _unit(source, "time") == 1.0 else data[:, 0] * _unit(source, "time")
+        cols = {n: data[:, j] for j, n in enumerate(names)}
+        values = {r: _scaled(cols[r], _unit(source, r)) for r in part.columns}
+        variance = {}
+        for r in part.covariance:
+            c = cols[f"{r} covariance"]
+            scale = 1.0 if r in _COVARIANCE_IN_METRES else _unit(source, r)
+            c = c * c if source.covariance_is == "sigma" else c
+            variance[r] = _scaled(c, scale * scale)
+        arrival = None if part.arrival is None else _scaled(cols["arrival"], _unit(source, "time"))
+        table = _Table(t, values, variance, arrival, [str(path)], dropped)
+        joined = table if joined is None else _join(joined, table, where)
+    assert joined is not None
+    return joined
+
+
+def _scaled(x: np.ndarray, factor: float) -> np.ndarray:
+    return x if factor == 1.0 else x * factor
+
+
+def _join(a: _Table, b: _Table, where: str) -> _Table:
+    """Rows of a and b with equal stamps; the unmatched rows of either are dropped and counted."""
+    common, ia, ib = np.intersect1d(a.t, b.t, assume_unique=True, return_indices=True)
+    dropped = dict(a.dropped)
+    for k, v in b.dropped.items():
+        dropped[k] = dropped.get(k, 0) + v
+    unmatched = (a.t.size - common.size) + (b.t.size - common.size)
+    if unmatched:
+        logger.warning("%s: %d rows without a row of equal stamp in the other part(s) (%s); dropped", where,
+                       unmatched, ", ".join(b.files))
+        dropped["no matching stamp in another part"] = unmatched
+    if common.size == 0:
+        raise LogError(f"{where}: its parts ({', '.join(a.files + b.files)}) share no stamp")
+    arrival = a.arrival[ia] if a.arrival is not None else (None if b.arrival is None else b.arrival[ib])
+    return _Table(common, {r: v[ia] for r, v in a.values.items()} | {r: v[ib] for r, v in b.values.items()},
+                  {r: v[ia] for r, v in a.variance.items()} | {r: v[ib] for r, v in b.variance.items()},
+                  arrival, a.files + b.files, dropped)
+
+
+def _crop_table(table: _Table, t0: float, t1: float) -> _Table:
+    keep = (table.t >= t0) & (table.t <= t1)
+    return _Table(table.t[keep], {r: v[keep] for r, v in table.values.items()},
+                  {r: v[keep] for r, v in table.variance.items()},
+                  None if table.arrival is None else table.arrival[keep], table.files, table.dropped)
+
+
+# --------------------------------------------------------------------------- conversion by kind
+
+
+def _converter_rows(table: _Table, msgtype: str, columns: dict[str, Any], topic: str):
+    from compare.io.converters import TopicRows
+
+    zeros = np.zeros(table.t.size, dtype=np.int64)
+    return TopicRows(topic, msgtype, zeros, zeros, columns)
+
+
+def _convert(name: str, kind: str, roles: tuple[str, ...], source: CsvSource, table: _Table, robot: RobotConfig,
+             where: str) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
+    """(z, cov or None, notes) of one source from its table, in SI units and the working frame."""
+    from compare.io.converters import (
+        COVARIANCE_TYPE_DIAGONAL_KNOWN,
+        COVARIANCE_TYPE_UNKNOWN,
+        STATUS_FIX,
+        NavSatFixOptions,
+        OdometryOptions,
+        converter_for,
+    )
+    from compare.io.topicmap import SourceSpec
+
+    n = table.t.size
+    v, var = table.values, table.variance
+    has_cov = bool(var)
+    topic = ", ".join(table.files)
+    if has_cov and set(var) != set(roles):
+        raise ConfigError(f"{where}.covariance: give the variance of every role ({', '.join(roles)}) or none")
+
+    def diag_cov(order: Sequence[str]) -> np.ndarray | None:
+        if not has_cov:
+            return None
+        cov = np.zeros((n, len(order), len(order)))
+        for j, r in enumerate(order):
+            cov[:, j, j] = var[r]
+        return cov
+
+    if roles == ("v", "w"):  # a body twist: the nav_msgs/Odometry converter's arithmetic
+        zero = np.zeros(n)
+        tc = np.zeros((n, 36))
+        if has_cov:
+            tc[:, 0], tc[:, 35] = var["v"], var["w"]
+        rows = _converter_rows(table, "nav_msgs/msg/Odometry", {
+            "linear": np.column_stack([v["v"], zero, zero]), "angular": np.column_stack([zero, zero, v["w"]]),
+            "twist_covariance": tc}, topic)
+        spec = SourceSpec(name, topic, "nav_msgs/msg/Odometry", "header", OdometryOptions(source.track_width_m, has_cov))
+        out = spec.converter.convert(rows, spec.options, spec, robot, where)
+        return np.asarray(out.z), out.cov, dict(out.notes)
+    if roles[:2] == ("lat", "lon"):  # geodetic: the NavSatFix converter's geodesy and frames
+        pc = np.zeros((n, 9))
+        if has_cov:
+            pc[:, 0], pc[:, 4] = var["lon"], var["lat"]  # ENU: east, north
+        ctype = COVARIANCE_TYPE_DIAGONAL_KNOWN if has_cov else COVARIANCE_TYPE_UNKNOWN
+        rows = _converter_rows(table, "sensor_msgs/msg/NavSatFix", {
+            "status": np.full(n, STATUS_FIX, dtype=np.int64), "latitude": v["lat"], "longitude": v["lon"],
+            "altitude": v.get("alt", np.zeros(n)), "position_covariance": pc,
+            "position_covariance_type": np.full(n, ctype, dtype=np.int64)}, topic)
+        opts = NavSatFixOptions(source.datum, has_cov, STATUS_FIX)
+        spec = SourceSpec(name, topic, "sensor_msgs/msg/NavSatFix", "header", opts)
+        out = converter_for(spec.msgtype).convert(rows, opts, spec, robot, where)
+        return np.asarray(out.z), out.cov, dict(out.notes)
+    if kind == "gnss":  # already local x, y
+        z = np.column_stack([v["x"], v["y"]])
+        cov = diag_cov(("x", "y"))
+        if source.frame == "enu":
+            T = robot.T_work_enu
+            z = T.apply(z)
+            if cov is not None:
+                cov = np.einsum("ij,njk,lk->nil", T.rotation, cov, T.rotation)
+        return z, cov, {}
+    if kind == "pose":
+        yaw = (v["yaw"] + math.pi) % (2 * math.pi) - math.pi
+        return np.column_stack([v["x"], v["y"], yaw]), diag_cov(("x", "y", "yaw")), {}
+    # right/left wheel speeds or a gyro's yaw rate: the values as they are
+    return np.column_stack([v[r] for r in roles]), diag_cov(roles), {}
+
+
+def _from_reference(name: str, kind: str, spec: FromReference, ref: _Table) -> SourceSeries:
+    idx = subsample_times(ref.t, spec.rate_hz)
+    rng = np.random.default_rng(spec.seed)
+    truth = np.column_stack([ref.values["x"], ref.values["y"], ref.values["yaw"]])
+    sigma = np.array([spec.sigma_xy_m, spec.sigma_xy_m, spec.sigma_yaw_rad])
+    if kind == "gnss":
+        truth, sigma = truth[:, :2], sigma[:2]
+    z = truth[idx] + rng.standard_normal((idx.size, sigma.size)) * sigma
+    if kind == "pose":
+        z[:, 2] = (z[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    cov = None
+    if np.all(sigma > 0):
+        cov = np.broadcast_to(np.diag(sigma**2), (idx.size, sigma.size, sigma.size)).copy()
+    return SourceSeries(name, kind, ref.t[idx], z, cov)
+
+
+# --------------------------------------------------------------------------- the reader
+
+
+def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot_config: RobotConfig | None = None,
+                 name: str | None = None) -> Log:
+    """A Log from text/CSV files through a column map (see the module docstring).
+
+    log_path: what ``{log}`` in the map's file templates stands for (a stem
+    such as ".../Lecture_Hall", a folder, or a file); name: the log's name
+    (default the last component of log_path). robot_config: default the
+    built-in yape. The map's sources the robot config lacks are skipped; a
+    source whose kind the map's roles cannot feed is a ConfigError.
+    """
+    from compare.io.config import load_robot_config
+
+    cmap = column_map if isinstance(column_map, CsvLogMap) else load_csv_map(column_map)
+    robot = robot_config if robot_config is not None else load_robot_config()
+    log_path = Path(log_path)
+    where_map = cmap.path or "column map"
+    used: dict[str, tuple[str, tuple[str, ...]]] = {}
+    for src_name, src in cmap.sources.items():
+        if src_name not in robot.sources:
+            logger.info("%s: source %s is not configured for robot %s; skipped", where_map, src_name, robot.name)
+            continue
+        kind = robot.sources[src_name].kind
+        w = f"{where_map}: sources.{src_name}"
+        if src.from_reference is not None:
+            if kind not in _FROM_REFERENCE_KINDS:
+                raise ConfigError(f"{w}.from_reference makes a pose or gnss source; {src_name} is of kind {kind!r}")
+            used[src_name] = (kind, ())
+        elif kind not in KIND_ROLES:
+            raise ConfigError(f"{w}: a column map cannot feed a {kind!r} source (kinds: {', '.join(KIND_ROLES)})")
+        else:
+            used[src_name] = (kind, _check_roles(src, KIND_ROLES[kind], w))
+    if not used:
+        raise ConfigError(f"{where_map}: none of its sources ({', '.join(cmap.sources)}) is configured for robot "
+                          f"{robot.name} ({', '.join(robot.sources)})")
+    cache: dict = {}
+    tables = {n: _read_source_table(cmap.sources[n], log_path, cache, f"{where_map}: sources.{n}")
+              for n, (kind, roles) in used.items() if roles}
+    ref = None if cmap.reference is None else _read_source_table(cmap.reference, log_path, cache,
+                                                                  f"{where_map}: reference")
+    if cmap.crop:
+        spans = [(t.t[0], t.t[-1]) for t in [*tables.values(), *([ref] if ref is not None else [])]]
+        t0, t1 = max(s[0] for s in spans), min(s[1] for s in spans)
+        if not t1 > t0:
+            files = sorted({f for t in [*tables.values(), *([ref] if ref else [])] for f in t.files})
+            raise LogError(f"{', '.join(files)}: their time spans do not overlap (crop: true)")
+        tables = {n: _crop_table(t, t0, t1) for n, t in tables.items()}
+        ref = None if ref is None else _crop_table(ref, t0, t1)
+    sources: dict[str, SourceSeries] = {}
+    dropped: dict[str, dict[str, int]] = {}
+    for src_name, (kind, roles) in used.items():
+        src = cmap.sources[src_name]
+        w = f"{where_map}: sources.{src_name}"
+        if src.from_reference is not None:
+            assert ref is not None
+            sources[src_name] = _from_reference(src_name, kind, src.from_reference, ref)
+            continue
+        table = tables[src_name]
+        if table.t.size == 0:
+            raise LogError(f"{', '.join(table.files)} ({w}): no samples inside the span every file covers")
+        z, cov, notes = _convert(src_name, kind, roles, src, table, robot, w)
+        sources[src_name] = SourceSeries(src_name, kind, table.t, z, cov, table.arrival)
+        if table.dropped or notes:
+            dropped[src_name] = dict(table.dropped) | dict(notes)
+    reference = None
+    if ref is not None:
+        reference = Trajectory(ref.t, np.column_stack([ref.values["x"], ref.values["y"]]), ref.values["yaw"])
+        if ref.dropped:
+            dropped["reference"] = dict(ref.dropped)
+    metadata: dict[str, Any] = {
+        "source": FORMAT, "path": str(log_path), "column_map": cmap.path,
+        "files": {n: t.files for n, t in tables.items()} | ({"reference": ref.files} if ref is not None else {}),
+    }
+    for src_name in used:
+        fr = cmap.sources[src_name].from_reference
+        if fr is not None:
+            metadata.setdefault("from_reference", {})[src_name] = dataclasses.asdict(fr)
+    if dropped:
+        metadata["dropped"] = dropped
+    return Log(name or log_path.name, sources, reference, None, metadata)
