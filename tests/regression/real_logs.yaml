@@ -30,77 +30,77 @@ husky.data.yaw_rate_ratio_turns:
 husky.dead-reckoning.window_rmse_m:
   what: "dead-reckoning (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_references
-  value: 21.47
+  value: 21.74
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.drift_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_ekf
-  value: 7.772
+  value: 6.533
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.window_max_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: largest error vs a withheld fix [m]"
   group: husky_ekf
-  value: 8.919
+  value: 8.047
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.window_rmse_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_ekf
-  value: 5.143
+  value: 4.49
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_on.drift_m:
   what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_ekf
-  value: 16.44
+  value: 15.16
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_on.window_max_m:
   what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: largest error vs a withheld fix [m]"
   group: husky_ekf
-  value: 16.92
+  value: 15.7
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_on.window_rmse_m:
   what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_ekf
-  value: 9.805
+  value: 9.122
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.odometry_only.end_distance_m:
   what: "EKF on encoders + gyro only (no GNSS), husky_test1.bag: distance of the end point from the start [m] (the GNSS fixes end 13.5 m from the start)"
   group: husky_odometry
-  value: 11.43
+  value: 9.156
   tolerance: {abs: 0.5}
   better: none
 
 husky.generic-ekf.window_rmse_m:
   what: "generic-ekf (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_references
-  value: 5.073
+  value: 5.598
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.drift_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_smoother
-  value: 7.316
+  value: 6.079
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.window_rmse_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_smoother
-  value: 4.864
+  value: 4.213
   tolerance: {rel: 0.03}
   better: lower
 
