@@ -6,12 +6,15 @@
     open_log("runs/yape_main_seed3")       # a ROS 2 bag folder (sqlite3 or mcap)
     open_log("data/husky.bag", robot_config=cfg, topic_map="configs/sources/husky.yaml")
     open_log("data/mrclam/D6_R1")          # an MRCLAM text dataset (stem or either file; no topic map)
+    open_log("data/tuc_slam/Lecture_Hall", robot_config=cfg,
+             topic_map="configs/sources/tuc_lecture_hall.yaml")   # text/CSV files through a column map
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+from compare.io.csvlog import CsvLogMap
 from compare.io.topicmap import TopicMap
 from compare.log import Log
 from fusion.config import RobotConfig
@@ -44,11 +47,13 @@ def parse_sim_spec(spec: str) -> tuple[int, str] | None:
 
 
 def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
-             topic_map: TopicMap | str | Path | None = None) -> Log:
-    """A Log from "sim[:SEED[:RUN]]" (in memory, no bag written), an MRCLAM text dataset or a bag path.
+             topic_map: TopicMap | CsvLogMap | str | Path | None = None) -> Log:
+    """A Log from "sim[:SEED[:RUN]]" (in memory, no bag written), an MRCLAM text dataset, text/CSV
+    files through a column map (a topic map with ``format: csv``; spec is what its ``{log}`` stands
+    for) or a bag path.
 
     robot_config: default the built-in yape (compare.io.config.load_robot_config()).
-    topic_map: a TopicMap or a YAML path; default configs/sources/yape.yaml.
+    topic_map: a TopicMap, a CsvLogMap or a YAML path; default configs/sources/yape.yaml.
     """
     if isinstance(spec, str):
         parsed = parse_sim_spec(spec)
@@ -58,8 +63,14 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
             seed, run = parsed
             return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map)
     from compare.io.bags import read_log
+    from compare.io.csvlog import read_csv_log
     from compare.io.textlog import is_mrclam, read_mrclam
+    from compare.io.topicmap import resolve_topic_map
 
+    if topic_map is not None:
+        topic_map = resolve_topic_map(topic_map)
+        if isinstance(topic_map, CsvLogMap):
+            return read_csv_log(spec, topic_map, robot_config)
     path = Path(spec)
     if is_mrclam(path):
         return read_mrclam(path, robot_config)

@@ -41,6 +41,8 @@ from compare.io.converters import (
     normalize_msgtype,
     ns_to_s,
 )
+from compare.io.csvlog import FORMAT as CSV_FORMAT
+from compare.io.csvlog import CsvLogMap
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from fusion.config import RobotConfig, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
@@ -132,16 +134,23 @@ class TopicMap:
         return cls(sources, stamp, where)
 
 
-def load_topic_map(path: str | Path | None = None) -> TopicMap:
-    """Load a topic map (default: the built-in configs/sources/yape.yaml)."""
+def load_topic_map(path: str | Path | None = None) -> TopicMap | CsvLogMap:
+    """Load a topic map (default: the built-in configs/sources/yape.yaml); one with ``format: csv``
+    is a column map of text/CSV files (``compare.io.csvlog.CsvLogMap``)."""
     from compare.io.config import builtin_config, load_yaml
 
     path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
-    return TopicMap.from_mapping(load_yaml(path), where=str(path))
+    data = load_yaml(path)
+    if isinstance(data, Mapping) and "format" in data:
+        if data["format"] == CSV_FORMAT:
+            return CsvLogMap.from_mapping(data, where=str(path))
+        raise ConfigError(f"{path}: format must be {CSV_FORMAT!r} (a column map of text files), or absent for a "
+                          f"bag's topic map; got {data['format']!r}")
+    return TopicMap.from_mapping(data, where=str(path))
 
 
-def resolve_topic_map(topic_map: TopicMap | str | Path | None) -> TopicMap:
-    if isinstance(topic_map, TopicMap):
+def resolve_topic_map(topic_map: TopicMap | CsvLogMap | str | Path | None) -> TopicMap | CsvLogMap:
+    if isinstance(topic_map, TopicMap | CsvLogMap):
         return topic_map
     return load_topic_map(topic_map)
 
