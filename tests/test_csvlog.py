@@ -271,3 +271,19 @@ def test_locbench_compare_runs_on_tuc(tmp_path):
     # the map pose at 1 Hz holds the EKF near the truth; dead reckoning drifts (data README: 21 m at the end)
     assert runs["ekf"]["metrics"]["position_rmse_m"] < 1.0 < 10.0 < runs["dead-reckoning"]["metrics"]["position_rmse_m"]
     assert isinstance(load_topic_map(out / "config" / "topic_map.yaml"), CsvLogMap)
+
+
+def test_inspect_lists_each_part_and_the_sources(tmp_path):
+    from compare.io.bag_summary import format_inspection, inspect_log
+
+    _log_files(tmp_path)
+    map_file = tmp_path / "map.yaml"
+    map_file.write_text(yaml.safe_dump(_full_map(), sort_keys=False))
+    ins = inspect_log(tmp_path / "run", map_file, YAPE)
+    assert [t.topic for t in ins.topics] == ["run_wheels.csv", "run_gyro.csv", "run_fix.csv", "run_gt.txt [xy]",
+                                             "run_gt.txt [heading]"]
+    assert [t.count for t in ins.topics] == [20, 20, 4, 20, 20]
+    assert ins.topics[0].rate_hz == pytest.approx(10.0)  # stamps in ms, read in s
+    plans = {p.name: (p.status, p.samples) for p in ins.sources}
+    assert plans == {"encoders": ("ok", 20), "gyro": ("ok", 20), "gnss": ("ok", 4), "map_pose": ("ok", 4)}
+    assert "run_gt.txt [heading]" in format_inspection(ins)

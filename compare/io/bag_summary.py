@@ -2,8 +2,10 @@
 which sources a topic map would produce from it (``locbench inspect``).
 
 ``inspect_log(path, topic_map=None, robot_config=None)`` returns an ``Inspection``;
-``format_inspection`` renders it as text. Bags (ROS 1, ROS 2 sqlite3/mcap) and
-MRCLAM text robots (``compare.io.textlog``) are understood.
+``format_inspection`` renders it as text. Bags (ROS 1, ROS 2 sqlite3/mcap),
+MRCLAM text robots (``compare.io.textlog``) and text/CSV files through a column
+map (``compare.io.csvlog``: each part, a file's lines of one type, is a "topic")
+are understood.
 
 Per topic: message count, header-stamp span and mean rate (receive time for
 messages without a header), gaps longer than ``GAP_FACTOR`` median sample
@@ -23,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from compare.io.converters import normalize_msgtype, ns_to_s, rows_from_messages
+from compare.io.csvlog import CsvLogMap
 from compare.io.topicmap import TopicMap, resolve_topic_map
 from fusion.config import RobotConfig
 from fusion.errors import LocbenchError, LogError
@@ -161,6 +164,12 @@ def inspect_log(path: str | Path, topic_map: TopicMap | str | Path | None = None
     from compare.io.textlog import is_mrclam
 
     path = Path(path)
+    if topic_map is not None and not isinstance(topic_map, TopicMap):
+        tmap = resolve_topic_map(topic_map)
+        if isinstance(tmap, CsvLogMap):
+            robot = robot_config if robot_config is not None else _default_robot(
+                topic_map if not isinstance(topic_map, CsvLogMap) else None)
+            return _inspect_csv(path, tmap, robot)
     if is_mrclam(path):
         return _inspect_mrclam(path)
     from compare.io.bags import bag_root
@@ -228,6 +237,44 @@ def _inspect_mrclam(path: Path) -> Inspection:
         topics.append(topic_info(p.name, "text: " + " ".join(names), ns, "time column"))
     return Inspection(str(path), "MRCLAM text", min(t.t_first for t in topics), max(t.t_last for t in topics),
                       tuple(topics))
+
+
+def _inspect_csv(path: Path, cmap: CsvLogMap, robot: RobotConfig | None) -> Inspection:
+    from compare.io.csvlog import part_stamps, read_csv_log
+
+    topics = []
+    labels: dict[str, str] = {}
+    entries = [*cmap.sources.items()] + ([("reference", cmap.reference)] if cmap.reference is not None else [])
+    for name, src in entries:
+        if src.from_reference is not None:
+            labels[name] = "from reference"
+            continue
+        for part in src.parts:
+            file, t = part_stamps(src, part, path)
+            label = file.name + (f" [{part.line_type}]" if part.line_type else "")
+            labels.setdefault(name, label)
+            topics.append(topic_info(label, f"text: {name} ({', '.join(part.columns)})",
+                                     np.round(t * 1e9).astype(np.int64), "time column"))
+    plans: tuple[SourcePlan, ...] = ()
+    if robot is None:
+        plans = tuple(SourcePlan(n, labels[n], "text", "not checked", detail="no robot config (give --robot)")
+                      for n in cmap.sources)
+    else:
+        try:
+            log = read_csv_log(path, cmap, robot)
+        except LocbenchError as exc:
+            plans = tuple(SourcePlan(n, labels[n], "text", "error", detail=str(exc)) for n in cmap.sources)
+        else:
+            dropped = log.metadata.get("dropped", {})
+            plans = tuple(SourcePlan(n, labels[n], "text", "ok", log.sources[n].kind, len(log.sources[n]),
+                                     dict(dropped.get(n, {}))) if n in log.sources else
+                          SourcePlan(n, labels[n], "text", "not in robot config",
+                                     detail=f"robot {robot.name} configures {', '.join(robot.sources)}")
+                          for n in cmap.sources)
+    firsts = [ti.t_first for ti in topics]
+    lasts = [ti.t_last for ti in topics]
+    return Inspection(str(path), "text (column map)", min(firsts) if firsts else float("nan"),
+                      max(lasts) if lasts else float("nan"), tuple(topics), plans, cmap.path)
 
 
 def format_inspection(ins: Inspection) -> str:

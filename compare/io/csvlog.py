@@ -549,6 +549,17 @@ def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: st
     return joined
 
 
+def part_stamps(source: CsvSource, part: TablePart, log_path: str | Path) -> tuple[Path, np.ndarray]:
+    """(file, stamps [s] of the part's lines in file order, before any cleaning): what ``locbench inspect``
+    reports per part."""
+    path = resolve_file(part.file, Path(log_path))
+    if not path.is_file():
+        raise LogError(f"{path}: no such file (file: {part.file!r})")
+    lines = _split_lines(path, part.delimiter, part.comment, part.header)
+    t = read_columns(lines, [("time", part.time)], part.line_type)[:, 0]
+    return path, _scaled(t, _unit(source, "time"))
+
+
 def _scaled(x: np.ndarray, factor: float) -> np.ndarray:
     return x if factor == 1.0 else x * factor
 
