@@ -495,7 +495,7 @@ def run_cell(description: Mapping[str, Any]) -> dict[str, Any]:
 def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     from compare.estimators import make_estimator
     from compare.io.open_log import open_log
-    from compare.io.topicmap import TopicMap
+    from compare.io.topicmap import topic_map_from_mapping
     from compare.pipeline import crop_log, score_case, tick_fingerprint
     from compare.runner import run_estimator, tick_schedule
     from compare.scenarios.scenario import Scenario
@@ -505,7 +505,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     scenario = Scenario.from_mapping(copy.deepcopy(d["scenario"]), where=f"cell scenario {d['scenario']['name']}")
     topic_map = None
     if d.get("topic_map") is not None:
-        topic_map = TopicMap.from_mapping(copy.deepcopy(d["topic_map"]), where="cell topic map")
+        topic_map = topic_map_from_mapping(copy.deepcopy(d["topic_map"]), where="cell topic map")
     original = open_log(d["log"], robot_config=robot, topic_map=topic_map)
     if d.get("duration_s") is not None:
         original = crop_log(original, float(d["duration_s"]))

@@ -16,7 +16,7 @@ from compare.io.config import builtin_config, load_robot_config
 from compare.io.csvlog import CsvLogMap, read_csv_log, read_table
 from compare.io.open_log import open_log
 from compare.io.textlog import mrclam_column_map, read_mrclam
-from compare.io.topicmap import load_topic_map
+from compare.io.topicmap import load_topic_map, topic_map_from_mapping
 from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel
 
@@ -197,6 +197,10 @@ def test_the_map_round_trips_through_its_mapping():
     cmap = _cmap(_full_map())
     again = CsvLogMap.from_mapping(yaml.safe_load(yaml.safe_dump(cmap.to_mapping())), where="test map")
     assert again.sources == cmap.sources and again.reference == cmap.reference and again.crop == cmap.crop
+    via_topic_maps = topic_map_from_mapping(cmap.to_mapping(), where="sweep cell")  # how a sweep cell reloads it
+    assert isinstance(via_topic_maps, CsvLogMap) and via_topic_maps.sources == cmap.sources
+    with pytest.raises(ConfigError, match=r"sweep cell: format must be 'csv'"):
+        topic_map_from_mapping({"format": "parquet", "sources": {}}, where="sweep cell")
 
 
 # --------------------------------------------------------------------------- MRCLAM is one column map

@@ -140,13 +140,17 @@ def load_topic_map(path: str | Path | None = None) -> TopicMap | CsvLogMap:
     from compare.io.config import builtin_config, load_yaml
 
     path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
-    data = load_yaml(path)
+    return topic_map_from_mapping(load_yaml(path), where=str(path))
+
+
+def topic_map_from_mapping(data: Any, where: str = "topic map") -> TopicMap | CsvLogMap:
+    """A bag's topic map, or with ``format: csv`` a column map (``compare.io.csvlog``)."""
     if isinstance(data, Mapping) and "format" in data:
         if data["format"] == CSV_FORMAT:
-            return CsvLogMap.from_mapping(data, where=str(path))
-        raise ConfigError(f"{path}: format must be {CSV_FORMAT!r} (a column map of text files), or absent for a "
+            return CsvLogMap.from_mapping(data, where=where)
+        raise ConfigError(f"{where}: format must be {CSV_FORMAT!r} (a column map of text files), or absent for a "
                           f"bag's topic map; got {data['format']!r}")
-    return TopicMap.from_mapping(data, where=str(path))
+    return TopicMap.from_mapping(data, where=where)
 
 
 def resolve_topic_map(topic_map: TopicMap | CsvLogMap | str | Path | None) -> TopicMap | CsvLogMap:
