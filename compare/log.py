@@ -9,7 +9,7 @@ Stamp and arrival. Each sample has its stamp ``t`` (when it was measured)
 and, optionally, its arrival ``t_arrival`` (when it reached the estimator:
 a bag's record time, a modelled transport delay). ``t_arrival is None``
 means every sample arrived at its stamp. The harness delivers samples by
-arrival (``compare.runner.tick_schedule``); estimators place them by stamp.
+arrival (``compare.harness.runner.tick_schedule``); estimators place them by stamp.
 Every operation on a series keeps the arrival of the samples it keeps:
 ``select``, ``take``, ``crop_log``. To change arrival only, stamps and values
 untouched: ``with_arrival`` (set, or None for on time) and ``shift_arrival``
