@@ -11,7 +11,7 @@ import pytest
 import yaml
 from data_paths import data_dir, require
 
-from compare.cli import main as cli_main
+from compare.cli.main import main as cli_main
 from compare.io.config import builtin_config, load_robot_config
 from compare.io.csvlog import CsvLogMap, read_csv_log, read_table
 from compare.io.open_log import open_log
