@@ -6,8 +6,8 @@ reference trajectory (ground truth), and for simulated logs the true
 calibration states. Logs are immutable: scenarios return new ones.
 
 Stamp and arrival. Each sample has its stamp ``t`` (when it was measured)
-and, optionally, its arrival ``t_arrival`` (when it reached the estimator:
-a bag's record time, a modelled transport delay). ``t_arrival is None``
+and, optionally, its arrival ``t_arrival_s`` (when it reached the estimator:
+a bag's record time, a modelled transport delay). ``t_arrival_s is None``
 means every sample arrived at its stamp. The harness delivers samples by
 arrival (``compare.harness.runner.tick_schedule``); estimators place them by stamp.
 Every operation on a series keeps the arrival of the samples it keeps:
@@ -36,7 +36,7 @@ class SourceSeries:
 
     t: (N,) stamps [s], strictly increasing; z: (N, m) values in SI units and
     the working frame; cov: (N, m, m) per-sample covariance, or None to use
-    the configured noise; kind: the measurement-model kind; t_arrival: (N,)
+    the configured noise; kind: the measurement-model kind; t_arrival_s: (N,)
     arrival time of each sample [s] on the same clock (any order: late
     samples may overtake), or None when every sample arrived at its stamp.
     """
@@ -46,7 +46,7 @@ class SourceSeries:
     t: np.ndarray
     z: np.ndarray
     cov: np.ndarray | None = None
-    t_arrival: np.ndarray | None = None
+    t_arrival_s: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=float)
@@ -79,14 +79,14 @@ class SourceSeries:
             if not np.all(np.isfinite(cov)):
                 raise LogError(f"{where}: non-finite covariance")
             object.__setattr__(self, "cov", cov)
-        if self.t_arrival is not None:
-            arrival = np.asarray(self.t_arrival, dtype=float)
+        if self.t_arrival_s is not None:
+            arrival = np.asarray(self.t_arrival_s, dtype=float)
             if arrival.shape != t.shape:
                 raise LogError(f"{where}: arrival times of shape {arrival.shape}, expected {t.shape} (one per stamp)")
             if not np.all(np.isfinite(arrival)):
                 i = int(np.argmax(~np.isfinite(arrival)))
                 raise LogError(f"{where}: non-finite arrival time at sample {i} (t={t[i]:.6f})")
-            object.__setattr__(self, "t_arrival", arrival)
+            object.__setattr__(self, "t_arrival_s", arrival)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -97,19 +97,19 @@ class SourceSeries:
 
     @property
     def arrival(self) -> np.ndarray:
-        """(N,) arrival time of each sample [s]: t_arrival, or the stamps when on time."""
-        return self.t if self.t_arrival is None else self.t_arrival
+        """(N,) arrival time of each sample [s]: t_arrival_s, or the stamps when on time."""
+        return self.t if self.t_arrival_s is None else self.t_arrival_s
 
     @property
     def delay(self) -> np.ndarray:
         """(N,) arrival minus stamp [s] (zeros when on time)."""
-        return np.zeros_like(self.t) if self.t_arrival is None else self.t_arrival - self.t
+        return np.zeros_like(self.t) if self.t_arrival_s is None else self.t_arrival_s - self.t
 
     def select(self, keep: np.ndarray) -> SourceSeries:
         """A new series with only the samples where ``keep`` is True (their arrival kept)."""
         keep = np.asarray(keep, dtype=bool)
         return replace(self, t=self.t[keep], z=self.z[keep], cov=None if self.cov is None else self.cov[keep],
-                       t_arrival=None if self.t_arrival is None else self.t_arrival[keep])
+                       t_arrival_s=None if self.t_arrival_s is None else self.t_arrival_s[keep])
 
     def take(self, index: np.ndarray, t: np.ndarray | None = None) -> SourceSeries:
         """A new series of the samples at ``index`` (int array, in that order): values, covariances
@@ -118,11 +118,11 @@ class SourceSeries:
         index = np.asarray(index, dtype=np.int64)
         return replace(self, t=self.t[index] if t is None else np.asarray(t, dtype=float), z=self.z[index],
                        cov=None if self.cov is None else self.cov[index],
-                       t_arrival=None if self.t_arrival is None else self.t_arrival[index])
+                       t_arrival_s=None if self.t_arrival_s is None else self.t_arrival_s[index])
 
-    def with_arrival(self, t_arrival: np.ndarray | None) -> SourceSeries:
-        """The same samples (stamps, values, covariances) arriving at t_arrival (N,) [s]; None: on time."""
-        return replace(self, t_arrival=None if t_arrival is None else np.asarray(t_arrival, dtype=float))
+    def with_arrival(self, t_arrival_s: np.ndarray | None) -> SourceSeries:
+        """The same samples (stamps, values, covariances) arriving at t_arrival_s (N,) [s]; None: on time."""
+        return replace(self, t_arrival_s=None if t_arrival_s is None else np.asarray(t_arrival_s, dtype=float))
 
     def shift_arrival(self, delay_s) -> SourceSeries:
         """The same samples arriving delay_s later [s] (scalar or (N,)), from their current arrival."""
@@ -135,7 +135,7 @@ class SourceSeries:
             source=self.name,
             value=self.z[i].copy(),
             covariance=None if self.cov is None else self.cov[i].copy(),
-            t_arrival=None if self.t_arrival is None else float(self.t_arrival[i]),
+            t_arrival=None if self.t_arrival_s is None else float(self.t_arrival_s[i]),
         )
 
     def measurements(self) -> Iterator[Measurement]:
@@ -235,8 +235,8 @@ class Log:
 
     @property
     def has_arrival(self) -> bool:
-        """True when some source carries arrival times (``SourceSeries.t_arrival``)."""
-        return any(s.t_arrival is not None for s in self.sources.values())
+        """True when some source carries arrival times (``SourceSeries.t_arrival_s``)."""
+        return any(s.t_arrival_s is not None for s in self.sources.values())
 
     def measurements(self) -> list[Measurement]:
         """All measurements of all sources, sorted by stamp (ties by source name), arrival kept."""

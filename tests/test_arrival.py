@@ -1,4 +1,4 @@
-"""Arrival times (issue 12 item 2, data side): SourceSeries.t_arrival, bags, and ticks by arrival."""
+"""Arrival times (issue 12 item 2, data side): SourceSeries.t_arrival_s, bags, and ticks by arrival."""
 
 from __future__ import annotations
 
@@ -36,31 +36,31 @@ def _on_time_everywhere(log: Log) -> Log:
 
 def test_arrival_defaults_to_the_stamp_and_is_validated():
     s = _series()
-    assert s.t_arrival is None
+    assert s.t_arrival_s is None
     np.testing.assert_array_equal(s.arrival, s.t)
     np.testing.assert_array_equal(s.delay, 0.0)
     assert s.measurement(2).t_arrival is None
     with pytest.raises(LogError, match="source 'gnss': arrival times of shape"):
-        _series(t_arrival=np.zeros(4))
+        _series(t_arrival_s=np.zeros(4))
     with pytest.raises(LogError, match="non-finite arrival time at sample 1"):
-        _series(t_arrival=np.array([0.0, np.nan, 0.3, 0.4, 0.5]))
+        _series(t_arrival_s=np.array([0.0, np.nan, 0.3, 0.4, 0.5]))
 
 
 def test_select_take_crop_and_measurements_keep_each_samples_arrival():
     late = np.array([0.5, 0.15, 0.9, 0.35, 0.41])  # out of order: the second overtakes the first
-    s = _series(t_arrival=late)
+    s = _series(t_arrival_s=late)
     np.testing.assert_allclose(s.delay, late - s.t)
     kept = s.select(np.array([True, False, True, True, False]))
-    np.testing.assert_array_equal(kept.t_arrival, late[[0, 2, 3]])
+    np.testing.assert_array_equal(kept.t_arrival_s, late[[0, 2, 3]])
     np.testing.assert_array_equal(kept.z[:, 0], s.t[[0, 2, 3]])
     taken = s.take(np.array([1, 3]))
-    np.testing.assert_array_equal(taken.t_arrival, late[[1, 3]])
+    np.testing.assert_array_equal(taken.t_arrival_s, late[[1, 3]])
     m = s.measurement(1)
     assert (m.t, m.t_arrival, m.arrival) == (0.1, 0.15, 0.15)
     log = Log("l", {"gnss": s, "gyro": SourceSeries("gyro", "gyro", [0.0, 0.3], [[0.0], [0.1]])})
     assert log.has_arrival and not log.with_sources({"gyro": log.sources["gyro"]}).has_arrival
     cropped = crop_log(log, 0.25)  # by stamp: the sample stamped 0.2 stays though it arrives at 0.9
-    np.testing.assert_array_equal(cropped.source("gnss").t_arrival, late[:3])
+    np.testing.assert_array_equal(cropped.source("gnss").t_arrival_s, late[:3])
     assert [(m.source, m.t_arrival) for m in log.measurements()][:3] == [("gnss", 0.5), ("gyro", None),
                                                                           ("gnss", 0.15)]
 
@@ -68,26 +68,26 @@ def test_select_take_crop_and_measurements_keep_each_samples_arrival():
 def test_with_arrival_and_shift_arrival_change_arrival_only():
     s = _series(cov=np.broadcast_to(np.eye(2), (5, 2, 2)).copy())
     shifted = s.shift_arrival(0.25)
-    np.testing.assert_allclose(shifted.t_arrival, s.t + 0.25)
+    np.testing.assert_allclose(shifted.t_arrival_s, s.t + 0.25)
     np.testing.assert_array_equal(shifted.t, s.t)
     np.testing.assert_array_equal(shifted.z, s.z)
     np.testing.assert_array_equal(shifted.cov, s.cov)
     per_sample = shifted.shift_arrival(np.array([0.0, 0.1, 0.0, 0.2, 0.0]))  # adds to the current arrival
     np.testing.assert_allclose(per_sample.delay, [0.25, 0.35, 0.25, 0.45, 0.25])
-    assert per_sample.with_arrival(None).t_arrival is None
+    assert per_sample.with_arrival(None).t_arrival_s is None
     with pytest.raises(ValueError):
         s.shift_arrival(np.zeros(3))
 
 
 def test_latency_shifts_stamps_and_each_sample_keeps_its_arrival():
     arrival = np.arange(5) * 0.1 + np.array([0.05, 0.01, 0.07, 0.02, 0.03])
-    log = Log("l", {"gnss": _series(t_arrival=arrival)})
+    log = Log("l", {"gnss": _series(t_arrival_s=arrival)})
     op = Latency(sources=("gnss",), delay_s=0.0, jitter_s=0.5)  # jitter this large reorders the samples
     out = op.apply(log, OperationContext(0.0, 1.0, np.random.default_rng(4))).source("gnss")
     assert np.all(np.diff(out.t) > 0)
     original = np.rint(out.z[:, 0] * 10).astype(int)  # z[:, 0] is the original stamp
     assert list(original) != sorted(original), "the draw must reorder for this test to mean anything"
-    np.testing.assert_array_equal(out.t_arrival, arrival[original])
+    np.testing.assert_array_equal(out.t_arrival_s, arrival[original])
 
 
 # --------------------------------------------------------------------------- ticks by arrival
@@ -95,7 +95,7 @@ def test_latency_shifts_stamps_and_each_sample_keeps_its_arrival():
 
 def test_ticks_deliver_by_arrival_sorted_by_stamp_within_a_tick():
     t_gnss = np.array([0.0, 0.1, 0.2, 0.3])
-    gnss = SourceSeries("gnss", "gnss", t_gnss, np.zeros((4, 2)), t_arrival=np.array([0.0, 0.34, 0.25, 0.3]))
+    gnss = SourceSeries("gnss", "gnss", t_gnss, np.zeros((4, 2)), t_arrival_s=np.array([0.0, 0.34, 0.25, 0.3]))
     gyro = SourceSeries("gyro", "gyro", [0.05, 0.26, 0.29], np.zeros((3, 1)))
     ticks = tick_schedule(Log("l", {"gnss": gnss, "gyro": gyro}), 10.0)
     got = [[(m.source, m.t) for m in tk.measurements] for tk in ticks]
@@ -105,7 +105,7 @@ def test_ticks_deliver_by_arrival_sorted_by_stamp_within_a_tick():
 
 
 def test_a_sample_arriving_before_its_stamp_is_delivered_at_its_stamp():
-    gnss = SourceSeries("gnss", "gnss", [0.0, 0.25], np.zeros((2, 2)), t_arrival=np.array([0.0, 0.05]))
+    gnss = SourceSeries("gnss", "gnss", [0.0, 0.25], np.zeros((2, 2)), t_arrival_s=np.array([0.0, 0.05]))
     ticks = tick_schedule(Log("l", {"gnss": gnss}), 10.0)
     assert [len(tk.measurements) for tk in ticks] == [1, 0, 1]
 

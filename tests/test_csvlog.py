@@ -123,8 +123,8 @@ def test_local_gnss_and_pose_columns_and_arrival(tmp_path):
     log = read_csv_log(tmp_path / "abs.csv", _cmap(data), YAPE)  # a file as the log: its folder
     gnss, pose = log.source("gnss"), log.source("map_pose")
     np.testing.assert_allclose(gnss.z, YAPE.T_work_enu.apply(np.array([[1.0, 2.0], [1.5, 2.5], [2.0, 3.0]])))
-    np.testing.assert_allclose(gnss.t_arrival, [0.3, 0.9, 1.05])
-    assert pose.t_arrival is None
+    np.testing.assert_allclose(gnss.t_arrival_s, [0.3, 0.9, 1.05])
+    assert pose.t_arrival_s is None
     np.testing.assert_allclose(pose.z[:, :2], [[1.0, 2.0], [1.5, 2.5], [2.0, 3.0]])  # a pose is not re-framed
     np.testing.assert_allclose(pose.z[:, 2], [math.pi / 2, math.pi / 2, math.radians(-170)], atol=1e-12)
 

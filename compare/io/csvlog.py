@@ -28,7 +28,7 @@ Per source or part, besides: ``delimiter`` (``whitespace``, the default, or
 one character such as ``","``; the top level may set it, and ``comment`` (default
 ``#``) and ``header`` (default false), for every file), ``fields`` (the exact
 number of fields a line must have), and ``arrival`` (a column of arrival
-times, in the time unit: the samples' ``t_arrival``). ``parts`` lists parts
+times, in the time unit: the samples' ``t_arrival_s``). ``parts`` lists parts
 whose keys default to the source's own.
 
 Roles by kind (one set per source):

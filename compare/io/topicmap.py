@@ -201,8 +201,8 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
     """Convert one topic's rows into the named source's series, and report what was dropped.
 
     Stamp and arrival: with ``stamp: header`` the stamp is the header stamp and
-    the arrival (``SourceSeries.t_arrival``) the bag's record time; with
-    ``stamp: receive`` both are the record time (t_arrival None).
+    the arrival (``SourceSeries.t_arrival_s``) the bag's record time; with
+    ``stamp: receive`` both are the record time (t_arrival_s None).
     ``record_time_is_arrival=False`` ignores record times for arrival (rows
     whose record times are not arrivals: the in-memory simulator log).
 

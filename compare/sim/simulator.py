@@ -256,7 +256,7 @@ def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None
     Equal (to float precision) to ``compare.io.bags.read_log`` on the bags
     ``compare.io.bags.write_simulated_bags`` writes for the same seed and run, but for
     arrival: read from a bag, the record time (stamp + the clock's latency) is each
-    sample's arrival; in memory every sample arrives at its stamp (t_arrival None).
+    sample's arrival; in memory every sample arrives at its stamp (t_arrival_s None).
     """
     sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s)
     robot = robot_config or _default_robot()
