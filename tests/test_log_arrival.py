@@ -12,12 +12,12 @@ from fusion.errors import LogError
 
 def series(arrival=None) -> SourceSeries:
     t = 10.0 + 0.1 * np.arange(50)
-    return SourceSeries("gnss", "gnss", t, np.column_stack([t, -t]), t_arrival=arrival)
+    return SourceSeries("gnss", "gnss", t, np.column_stack([t, -t]), t_arrival_s=arrival)
 
 
 def test_arrival_defaults_to_the_stamps():
     s = series()
-    assert s.t_arrival is None
+    assert s.t_arrival_s is None
     np.testing.assert_array_equal(s.arrival, s.t)
     assert s.measurement(3).t_arrival is None and s.measurement(3).arrival == s.t[3]
 
@@ -41,7 +41,7 @@ def test_select_crop_and_measurements_keep_each_samples_arrival():
     np.testing.assert_allclose(cropped.arrival - cropped.t, 0.5)
     assert len(cropped) == 21
     moved = s.with_arrival(None)
-    assert moved.t_arrival is None and np.array_equal(moved.t, s.t)
+    assert moved.t_arrival_s is None and np.array_equal(moved.t, s.t)
 
 
 def test_scenario_operations_keep_arrival():
@@ -49,7 +49,7 @@ def test_scenario_operations_keep_arrival():
     log = Log("x", {"gnss": s})
     ctx = OperationContext(10.0, 15.0, np.random.default_rng(0))
     noisy = AddNoise(("gnss",), sigma=(0.1,)).apply(log, ctx).source("gnss")
-    np.testing.assert_array_equal(noisy.t_arrival, s.t_arrival)
+    np.testing.assert_array_equal(noisy.t_arrival_s, s.t_arrival_s)
     # latency: stamps late because the sample was produced late, so the arrival moves along
     late = Latency(("gnss",), delay_s=0.2, jitter_s=0.05).apply(log, OperationContext(10.0, 15.0,
                                                                                     np.random.default_rng(1)))

@@ -40,7 +40,7 @@ def test_delay_moves_arrival_not_stamps():
         late = out.sources[name].arrival - out.sources[name].t
         assert late.min() >= 0.5 and late.max() < 0.6
         assert np.std(late) == pytest.approx(0.1 / math.sqrt(12), rel=0.15)
-    assert out.sources["encoders"].t_arrival is None
+    assert out.sources["encoders"].t_arrival_s is None
     # delays add up: a second delay moves the arrival on from where the first left it
     twice = Delay(("gnss",), delay_s=0.25).apply(out, ctx())
     np.testing.assert_allclose(twice.sources["gnss"].arrival - out.sources["gnss"].arrival, 0.25, atol=1e-9)

@@ -94,7 +94,7 @@ def test_ideal_preset_log_is_bit_identical_to_before(seed, run):
     log = simulated_log(seed, run, preset="ideal")
     assert log_fingerprint(log) == log_fp
     assert log.name == f"yape_{run}_seed{seed}" and "realism" not in log.metadata
-    assert all(s.t_arrival is None for s in log.sources.values())
+    assert all(s.t_arrival_s is None for s in log.sources.values())
 
 
 def test_ideal_preset_bags_are_bit_identical_to_before(tmp_path):
@@ -388,7 +388,7 @@ def test_transport_delay_moves_arrival_only():
     assert late.min() >= 0.5 - ulp and late.max() < 0.6 + ulp
     assert np.mean(late) == pytest.approx(0.55, abs=0.01) and np.std(late) == pytest.approx(0.1 / math.sqrt(12), rel=0.1)
     np.testing.assert_allclose(log.source("map_pose").arrival - log.source("map_pose").t, 0.2, atol=ulp)
-    assert log.source("encoders").t_arrival is None and log.source("gyro").t_arrival is None
+    assert log.source("encoders").t_arrival_s is None and log.source("gyro").t_arrival_s is None
     # the bag's record times move by the same delay: the recorder sees the message when it arrives
     sim, sim_ideal = simulate(3, "mapping", sim_config=cfg), simulate(3, "mapping")
     moved = (sim.topics["/gnss/fix"].receive_ns - sim_ideal.topics["/gnss/fix"].receive_ns) * 1e-9

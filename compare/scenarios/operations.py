@@ -280,9 +280,9 @@ class Latency(Operation):
             keep = np.concatenate([[True], np.diff(t) > 0]) if t.size else np.zeros(0, dtype=bool)
             order = order[keep]
             # a sample stamped late was produced late: a set arrival moves with its stamp
-            arrival = None if series.t_arrival is None else (series.t_arrival + self.delay_s + jitter)[order]
+            arrival = None if series.t_arrival_s is None else (series.t_arrival_s + self.delay_s + jitter)[order]
             changed[name] = replace(series, t=t[keep], z=series.z[order],
-                                    cov=None if series.cov is None else series.cov[order], t_arrival=arrival)
+                                    cov=None if series.cov is None else series.cov[order], t_arrival_s=arrival)
         return _replace_series(log, changed)
 
 

@@ -351,19 +351,21 @@ def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None
 
     Arrival: a source with a transport delay (the sim config's ``transport``)
     gets its per-sample arrival times (stamp + delay + jitter; the stamps stay
-    true); the others arrive at their stamps (t_arrival None: the recorder's
+    true); the others arrive at their stamps (t_arrival_s None: the recorder's
     own few-ms latency is not a transport delay).
 
-    Stamps and values equal (to float precision) ``compare.io.bags.read_log``
-    on the bags ``compare.io.bags.write_simulated_bags`` writes for the same
-    seed and run.
+    Equal (to float precision) to ``compare.io.bags.read_log`` on the bags
+    ``compare.io.bags.write_simulated_bags`` writes for the same seed and run, but for
+    arrival: read from a bag, the record time (stamp + the clock's latency) is each
+    sample's arrival.
     """
     sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s, preset=preset)
     robot = robot_config or _default_robot()
     tmap = resolve_topic_map(topic_map)
     where = f"sim:{seed}:{run}"
     log = log_from_rows(sim.name, sim.topics, tmap, robot, where=where,
-                        reference=sim.reference, calibration_truth=sim.calibration_truth, metadata=sim.metadata())
+                        reference=sim.reference, calibration_truth=sim.calibration_truth, metadata=sim.metadata(),
+                        record_time_is_arrival=False)
     if not sim.arrival_ns:
         return log
     sources = dict(log.sources)
