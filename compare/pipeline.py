@@ -46,6 +46,7 @@ import numpy as np
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError, LogError
 
+from .harness.time_offsets import apply_time_offsets
 from .log import CalibrationTruth, Log, SourceSeries, Trajectory, crop_log  # noqa: F401 (re-exported)
 from .metrics import (
     DEFAULT_WARMUP_S,
@@ -302,7 +303,7 @@ def _run_one(name: str, calibration: bool, robot: RobotConfig, options: dict[str
 def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupResult:
     """Apply the scenario once, build the tick list once, run every estimator of the group on it."""
     spec = job.spec
-    original = open_group_log(spec.log, job.robot_config, job.topic_map)
+    original = apply_time_offsets(open_group_log(spec.log, job.robot_config, job.topic_map), job.robot_config)
     inputs = spec.scenario.apply(original)
     rate = float(job.rate_hz or job.robot_config.estimator.rate_hz)
     ticks = tick_schedule(inputs, rate)
@@ -503,6 +504,8 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
             d["gate_probability"] = src.gate_probability
         if src.robust.kernel != "none":
             d["robust"] = src.robust.to_mapping()
+        if src.time_offset_s != 0.0:
+            d["time_offset_s"] = src.time_offset_s
         for f in dataclasses.fields(src.model):
             if f.init and f.name != "track_width_m":
                 d[f.name] = getattr(src.model, f.name)

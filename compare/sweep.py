@@ -497,6 +497,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     from fusion.config import RobotConfig
 
     from .estimators import make_estimator
+    from .harness.time_offsets import apply_time_offsets
     from .logio import open_log
     from .pipeline import crop_log, score_case, tick_fingerprint
     from .runner import run_estimator, tick_schedule
@@ -508,7 +509,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     topic_map = None
     if d.get("topic_map") is not None:
         topic_map = TopicMap.from_mapping(copy.deepcopy(d["topic_map"]), where="cell topic map")
-    original = open_log(d["log"], robot_config=robot, topic_map=topic_map)
+    original = apply_time_offsets(open_log(d["log"], robot_config=robot, topic_map=topic_map), robot)
     if d.get("duration_s") is not None:
         original = crop_log(original, float(d["duration_s"]))
     inputs = scenario.apply(original)

@@ -138,16 +138,23 @@ class RobustLoss:
 
 
 NO_ROBUST_LOSS = RobustLoss()
+# a source clock offset beyond this is a wrong key or unit (ms for s), not a latency
+MAX_TIME_OFFSET_S = 10.0
 
 
 @dataclass(frozen=True)
 class SourceConfig:
-    """One configured source: its name, measurement model, nominal rate and robust loss.
+    """One configured source: its name, measurement model, nominal rate, robust loss and time offset.
 
     robust: the residual weighting (``RobustLoss``; none by default, the
     paper's choice). gate_probability: the short form of
     ``RobustLoss("gate", probability)`` (e.g. 0.997); give one or the other.
-    Estimators read ``loss``, which resolves the two.
+    Estimators read ``loss``, which resolves the two. time_offset_s: seconds
+    ADDED to this source's stamps (and its arrival times, shifted equally)
+    before any estimator sees them; negative for a source whose stamps are
+    late (e.g. an odometry twist averaged over a trailing window).
+    ``locbench tune`` estimates it; the harness applies it once, when it
+    prepares a log (``compare.harness.time_offsets``).
     """
 
     name: str
@@ -155,8 +162,12 @@ class SourceConfig:
     rate_hz: float | None = None
     gate_probability: float | None = None
     robust: RobustLoss = NO_ROBUST_LOSS
+    time_offset_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.time_offset_s) and abs(self.time_offset_s) <= MAX_TIME_OFFSET_S):
+            raise ConfigError(f"sources.{self.name}.time_offset_s must be a finite number of seconds within "
+                              f"+-{MAX_TIME_OFFSET_S:g}, got {self.time_offset_s!r}")
         if self.gate_probability is not None:
             p = self.gate_probability
             if not (math.isfinite(p) and 0.0 < p < 1.0):
@@ -465,6 +476,10 @@ def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: s
         gate = as_float(gate, f"{where}.gate_probability")
         if not 0.0 < gate < 1.0:
             raise ConfigError(f"{where}.gate_probability must lie in (0, 1), got {gate!r}")
+    time_offset_s = as_float(spec.pop("time_offset_s", 0.0), f"{where}.time_offset_s")
+    if not (math.isfinite(time_offset_s) and abs(time_offset_s) <= MAX_TIME_OFFSET_S):
+        raise ConfigError(f"{where}.time_offset_s must be a finite number of seconds within "
+                          f"+-{MAX_TIME_OFFSET_S:g}, got {time_offset_s!r}")
     robust = NO_ROBUST_LOSS
     if "robust" in spec:
         if gate is not None:
@@ -473,7 +488,8 @@ def _source_from_mapping(name: str, spec: Any, geometry: RobotGeometry, where: s
     cls = MEASUREMENT_KINDS[kind]
     extra = {"track_width_m": geometry.track_width_m} if cls is GyroModel else None
     model = build_flat_dataclass(cls, spec, where, extra=extra)
-    return SourceConfig(name=name, model=model, rate_hz=rate_hz, gate_probability=gate, robust=robust)
+    return SourceConfig(name=name, model=model, rate_hz=rate_hz, gate_probability=gate, robust=robust,
+                        time_offset_s=time_offset_s)
 
 
 def _robust_from_mapping(data: Any, where: str) -> RobustLoss:

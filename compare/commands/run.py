@@ -12,6 +12,7 @@ from fusion.errors import ConfigError
 from ..config import load_robot_config
 from ..estimate_io import write_run_outputs
 from ..estimators import ESTIMATOR_NAMES, make_estimator
+from ..harness.time_offsets import apply_time_offsets
 from ..log import Log
 from ..logio import open_log
 from ..metrics import score_run
@@ -53,7 +54,9 @@ def outage_scenario(outages: list[OutageSpec], base: Scenario | None = None) -> 
 
 def run_log(log: Log, estimator: str, robot: RobotConfig, scenario: Scenario, progress=None,
             **estimator_options) -> tuple[RunResult, dict]:
-    """Apply the scenario, run one estimator at the robot's rate, and score it when a reference exists."""
+    """Apply the source time offsets and the scenario, run one estimator at the robot's rate, and score it
+    when a reference exists."""
+    log = apply_time_offsets(log, robot)
     inputs = scenario.apply(log)
     ticks = tick_schedule(inputs, robot.estimator.rate_hz)
     run = run_estimator(make_estimator(estimator, robot, **estimator_options), inputs, ticks, progress=progress)

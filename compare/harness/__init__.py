@@ -1,0 +1,1 @@
+"""The harness: preparing logs for cases, running estimators, tuning, sweeps."""

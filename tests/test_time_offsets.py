@@ -1,0 +1,77 @@
+"""Source time offsets: the config key, its one application to a log, and what the harness does with it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compare.config import load_robot_config
+from compare.harness.time_offsets import APPLIED_KEY, apply_time_offsets
+from compare.log import Log, SourceSeries
+from compare.pipeline import robot_config_mapping
+from fusion.config import RobotConfig
+from fusion.errors import ConfigError, LogError
+
+
+def _with_offsets(robot: RobotConfig, **offsets: float) -> RobotConfig:
+    data = robot_config_mapping(robot)
+    for name, dt in offsets.items():
+        data["sources"][name]["time_offset_s"] = dt
+    return RobotConfig.from_mapping(data, where="test")
+
+
+def _log() -> Log:
+    t = np.arange(1.0, 3.0, 0.5)
+    return Log("l", {"encoders": SourceSeries("encoders", "encoders", t, np.ones((t.size, 2))),
+                     "gyro": SourceSeries("gyro", "gyro", t + 0.01, np.zeros((t.size, 1)))})
+
+
+def test_default_offset_is_zero_and_round_trips():
+    robot = load_robot_config()
+    assert all(s.time_offset_s == 0.0 for s in robot.sources.values())
+    shifted = _with_offsets(robot, encoders=-0.4)
+    assert shifted.sources["encoders"].time_offset_s == -0.4
+    again = RobotConfig.from_mapping(robot_config_mapping(shifted), where="again")
+    assert again.sources["encoders"].time_offset_s == -0.4
+    assert "time_offset_s" not in robot_config_mapping(robot)["sources"]["gyro"]
+
+
+@pytest.mark.parametrize("bad", ["0.4", float("nan"), 11.0])
+def test_bad_offset_names_the_key(bad):
+    data = robot_config_mapping(load_robot_config())
+    data["sources"]["gyro"]["time_offset_s"] = bad
+    with pytest.raises(ConfigError, match=r"f\.yaml: sources\.gyro.*time_offset_s"):
+        RobotConfig.from_mapping(data, where="f.yaml")
+
+
+def test_apply_adds_the_offset_to_that_source_only_and_once():
+    log = _log()
+    robot = _with_offsets(load_robot_config(), encoders=-0.4)
+    out = apply_time_offsets(log, robot)
+    np.testing.assert_allclose(out.source("encoders").t, log.source("encoders").t - 0.4)
+    np.testing.assert_array_equal(out.source("gyro").t, log.source("gyro").t)
+    assert out.metadata[APPLIED_KEY] == {"encoders": -0.4}
+    assert apply_time_offsets(out, robot) is out  # idempotent for the same config
+    with pytest.raises(LogError, match="already shifted"):
+        apply_time_offsets(out, _with_offsets(load_robot_config(), encoders=0.2))
+    assert apply_time_offsets(log, load_robot_config()) is log  # no offsets: the same log
+
+
+@pytest.mark.slow
+def test_run_log_scores_the_shifted_stamps():
+    """A sim log whose odometry stamps are made 0.3 s late is better with the offset that undoes it."""
+    from compare.commands.run import run_log
+    from compare.log import crop_log
+    from compare.logio import open_log
+    from compare.scenarios import builtin_scenario
+
+    robot = load_robot_config()
+    log = crop_log(open_log("sim:1", robot_config=robot), 120.0)
+    enc = log.source("encoders")
+    late = log.with_sources({**log.sources, "encoders": SourceSeries(enc.name, enc.kind, enc.t + 0.3, enc.z)})
+    scenario = builtin_scenario("nominal")
+    _, plain = run_log(late, "ekf", robot.with_calibration(False), scenario)
+    _, fixed = run_log(late, "ekf", _with_offsets(robot, encoders=-0.3).with_calibration(False), scenario)
+    _, truth = run_log(log, "ekf", robot.with_calibration(False), scenario)
+    assert fixed["position_rmse_m"] == pytest.approx(truth["position_rmse_m"], rel=1e-6)
+    assert plain["position_rmse_m"] > fixed["position_rmse_m"]
