@@ -25,7 +25,7 @@ import sys
 
 from fusion.errors import LocbenchError
 
-COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak")
+COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:

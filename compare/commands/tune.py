@@ -1,0 +1,111 @@
+"""``locbench tune LOG --robot R [--topics T] --window T0:T1 [-o tuned.yaml]``: time offsets and noise by ML."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import yaml
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "tune", help="identify source time offsets and noise on a log window; write an includable YAML",
+        description="Estimate each source's time offset (yaw-rate cross-correlation against a pose source or the "
+                    "gyro), then the measurement sigmas, the wheel-speed noise and the random walks of the "
+                    "calibrated groups by maximum likelihood of the EKF's innovations on the window "
+                    "(compare.harness.tune). Tune on data BEFORE any window you score.")
+    p.add_argument("log", help="bag path, MRCLAM or text log, or sim / sim:SEED")
+    p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
+    p.add_argument("--topics", type=Path, help="topic map YAML for bags")
+    p.add_argument("--window", required=True, metavar="T0:T1", help="seconds from the log start, e.g. 0:220")
+    p.add_argument("--params", help="comma list of parameters (SOURCE.FIELD, q_wheel, q_radii, q_bias, q_track); "
+                                    "default: every source sigma, q_wheel and the calibrated groups' random walks")
+    p.add_argument("--calibrate", help="calibration groups during tuning (radii,bias | all | none; default: the "
+                                       "robot config's)")
+    p.add_argument("--no-offsets", action="store_true", help="keep the configured time offsets")
+    p.add_argument("--max-lag", type=float, default=1.0, help="time-offset search range [s] (default 1)")
+    p.add_argument("--evaluations", type=int, default=300, help="likelihood evaluations at most (default 300)")
+    p.add_argument("-o", "--output", type=Path, help="write the includable YAML here (default: print it)")
+    p.add_argument("--report", type=Path, help="also write the tuning report (JSON) here")
+    p.set_defaults(func=main)
+
+
+def parse_calibrate(text: str | None):
+    """``radii,bias`` | ``all`` | ``none`` -> groups (None: keep the config's)."""
+    from fusion.state import GROUP_NAMES
+
+    if text is None:
+        return None
+    text = text.strip()
+    if text == "all":
+        return GROUP_NAMES
+    if text == "none":
+        return ()
+    return tuple(g.strip() for g in text.split(",") if g.strip())
+
+
+def tune_command(args: argparse.Namespace) -> str:
+    """The command line that reproduces this tuning (for the YAML's header)."""
+    parts = ["locbench tune", str(args.log)]
+    for flag, value in (("--robot", args.robot), ("--topics", args.topics), ("--window", args.window),
+                        ("--params", args.params), ("--calibrate", args.calibrate)):
+        if value is not None:
+            parts += [flag, str(value)]
+    if args.no_offsets:
+        parts.append("--no-offsets")
+    if args.max_lag != 1.0:
+        parts += ["--max-lag", f"{args.max_lag:g}"]
+    parts += ["--evaluations", str(args.evaluations)]
+    if args.output:
+        parts += ["-o", str(args.output)]
+    return " ".join(shlex.quote(p) if p != "locbench tune" else p for p in parts)
+
+
+def main(args: argparse.Namespace) -> int:
+    from ..config import load_robot_config
+    from ..harness.tune import parse_window, tune
+    from ..logio import open_log
+
+    robot = load_robot_config(args.robot)
+    groups = parse_calibrate(args.calibrate)
+    if groups is not None:
+        robot = robot.with_calibration(groups)
+    window = parse_window(args.window)
+    log = open_log(args.log, robot, args.topics)
+    params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
+    result = tune(log, robot, window, parameters=params, estimate_offsets=not args.no_offsets,
+                  max_lag_s=args.max_lag, max_evaluations=args.evaluations)
+    command = tune_command(args)
+    header = (f"# Produced by: {command}\n"
+              f"# Tuned on [{window[0]:g}, {window[1]:g}) s of {log.name}: time offsets by yaw-rate cross-correlation,\n"
+              f"# noise by maximum likelihood of the EKF innovations ({result.evaluations} evaluations).\n"
+              f"# Include it from a robot config that holds name, geometry and estimator: include: <this file>\n")
+    text = header + yaml.safe_dump(result.includable(), sort_keys=False, default_flow_style=None)
+    for o in result.offsets:
+        print(f"time offset {o.source:<10} vs {o.anchor:<10} {o.offset_s:+.3f} s  (yaw-rate corr {o.corr_zero:.3f} "
+              f"at 0 s -> {o.corr_peak:.3f}; {o.anchor}/{o.source} yaw-rate scale {o.scale:.3f})", file=sys.stderr)
+    for name, before in result.values_before.items():
+        print(f"{name:<24} {before:.4g} -> {result.values_after[name]:.4g}", file=sys.stderr)
+    print(f"negative log-likelihood {result.nll_before:.1f} -> {result.nll_after:.1f}", file=sys.stderr)
+    for name, nis in result.nis_after.items():
+        b = result.nis_before.get(name)
+        was = f"{b.mean_per_dof:.2f} ({100 * b.outside_95:.0f} % outside) -> " if b else ""
+        print(f"NIS/dof {name:<10} {was}{nis.mean_per_dof:.2f} ({100 * nis.outside_95:.0f} % outside the 95 % band)",
+              file=sys.stderr)
+    if result.log_covariance:
+        print(f"note: {', '.join(result.log_covariance)} carried per-sample covariances in the log; the tuned sigmas "
+              f"apply when the topic map sets use_covariance: false", file=sys.stderr)
+    if args.output:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        args.output.write_text(text)
+        print(f"wrote {args.output}", file=sys.stderr)
+    else:
+        print(text, end="")
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(result.summary(), indent=1, default=float))
+    return 0
