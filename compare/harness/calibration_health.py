@@ -1,0 +1,190 @@
+"""Calibration health of one run: is online calibration believable here, or likely harming?
+
+Per run (issue 13 item 6):
+
+- the final radii, track and gyro bias with their 3-sigma bounds, and the
+  values at the start of each outage window (what the outage freezes);
+- whether each estimate stayed inside its PHYSICAL BOUNDS over the whole run
+  (``HealthBounds``: radii within +-20 % of nominal, the effective track
+  within a factor 2 of nominal, |b| below 10 mrad/s = 0.57 deg/s, the in-run
+  bias of a poor MEMS gyro);
+- the largest move of each estimate over 10 s in units of its own sigma
+  (``max_step_sigma``): a slowly varying parameter the filter believes moves
+  by a fraction of a sigma; repeated 10-sigma jumps mean something
+  unmodelled drives it (issue 13's first look at the Husky);
+- per source, the NIS mean over the measurement dimension (1 when the
+  filter's covariance matches its innovations) and the fraction of records
+  outside the two-sided 95 % chi-square band (0.05 when consistent).
+
+``warnings`` says in words why calibration is likely harming: an estimate at
+or outside its bounds, an inconsistent NIS, or sigma-jumps. Only calibrated
+groups are judged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fusion.config import RobotConfig
+from fusion.state import S
+
+#: largest 10-s move of a calibration estimate, in its sigmas, that is still believable
+MAX_STEP_SIGMA = 5.0
+#: NIS mean per dof outside this band, or more than this fraction outside the 95 % band: inconsistent
+NIS_BAND = (0.5, 2.0)
+MAX_OUTSIDE_95 = 0.15
+STEP_S = 10.0
+
+
+@dataclass(frozen=True)
+class HealthBounds:
+    """Physical bounds: radii within +-radius_fraction of nominal, track within a factor track_factor of
+    nominal, |b| <= bias_rad_s."""
+
+    radius_fraction: float = 0.20
+    track_factor: float = 2.0
+    bias_rad_s: float = 0.01
+
+    def limits(self, robot: RobotConfig) -> dict[str, tuple[float, float]]:
+        g = robot.geometry
+        r = self.radius_fraction
+        return {"RR": (g.wheel_radius_right_m * (1 - r), g.wheel_radius_right_m * (1 + r)),
+                "RL": (g.wheel_radius_left_m * (1 - r), g.wheel_radius_left_m * (1 + r)),
+                "b": (-self.bias_rad_s, self.bias_rad_s),
+                "T": (g.track_width_m / self.track_factor, g.track_width_m * self.track_factor)}
+
+
+_GROUP_STATES = {"radii": ("RR", "RL"), "bias": ("b",), "track": ("T",)}
+_INDEX = {"RR": int(S.RR), "RL": int(S.RL), "b": int(S.B), "T": int(S.T)}
+
+
+def _innovation_rows(innovations) -> Iterable[tuple[str, int, float, bool]]:
+    """(source, rows, nis, gated) of a list of Innovation or an InnovationArrays."""
+    if hasattr(innovations, "nis") and hasattr(innovations, "sources"):
+        for r in range(len(innovations)):
+            yield (innovations.sources[int(innovations.source[r])], int(innovations.rows[r]),
+                   float(innovations.nis[r]), bool(innovations.gated[r]))
+        return
+    for i in innovations:
+        yield i.source, int(np.asarray(i.nu).size), float(i.nis), bool(i.gated)
+
+
+def nis_consistency(innovations, t_min: float | None = None) -> dict[str, dict[str, Any]]:
+    """{source: {records, mean_per_dof, outside_95}} over the non-gated innovation records."""
+    from scipy.stats import chi2
+
+    rows: dict[str, list[tuple[int, float]]] = {}
+    times = None
+    if t_min is not None:
+        times = (np.asarray(innovations.t) if hasattr(innovations, "nis")
+                 else np.array([i.t for i in innovations]))
+    for k, (src, n, nis, gated) in enumerate(_innovation_rows(innovations)):
+        if gated or (times is not None and times[k] < t_min):
+            continue
+        rows.setdefault(src, []).append((n, nis))
+    out = {}
+    for src, recs in rows.items():
+        n = np.array([r[0] for r in recs])
+        nis = np.array([r[1] for r in recs])
+        outside = (nis < chi2.ppf(0.025, n)) | (nis > chi2.ppf(0.975, n))
+        out[src] = {"records": int(n.size), "mean_per_dof": float(np.mean(nis / n)),
+                    "outside_95": float(np.mean(outside))}
+    return out
+
+
+def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: RobotConfig, innovations=(),
+                       outage_windows: Sequence[tuple[float, float]] = (), bounds: HealthBounds | None = None,
+                       warmup_s: float = 30.0) -> dict[str, Any]:
+    """Health of one run: t (K,) [s], x (K, n), sigma (K, n) the estimate's standard deviations, the
+    robot config it ran with (its calibrated groups), its innovations (list of Innovation or an
+    InnovationArrays), outage windows (absolute [s]). See the module docstring for the keys."""
+    bounds = bounds or HealthBounds()
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    sigma = np.asarray(sigma, dtype=float)
+    limits = bounds.limits(robot)
+    groups = robot.calibrate
+    t_min = (t[0] + warmup_s) if t.size else None
+    states: dict[str, Any] = {}
+    warnings: list[str] = []
+    settled = t >= t_min if t.size else np.zeros(0, dtype=bool)
+    for group in groups:
+        for name in _GROUP_STATES[group]:
+            i = _INDEX[name]
+            if x.ndim != 2 or i >= x.shape[1] or not t.size:
+                continue
+            lo, hi = limits[name]
+            v, s = x[:, i], sigma[:, i]
+            inside = bool(np.all((v[settled] > lo) & (v[settled] < hi))) if np.any(settled) else True
+            step = _max_step_sigma(t, v, s, settled)
+            at_outage = []
+            for a, _ in outage_windows:
+                k = int(np.searchsorted(t, a, side="right")) - 1
+                if 0 <= k < t.size:
+                    at_outage.append({"t": float(a - t[0]), "value": float(v[k]), "three_sigma": float(3 * s[k])})
+            states[name] = {"final": float(v[-1]), "three_sigma": float(3 * s[-1]), "bounds": [lo, hi],
+                            "stayed_inside": inside, "max_step_sigma": step, "at_outage_start": at_outage}
+            if not inside:
+                warnings.append(f"{name} left its physical bounds [{lo:.4g}, {hi:.4g}] "
+                                f"(range {np.min(v[settled]):.4g} to {np.max(v[settled]):.4g})")
+            if step is not None and step > MAX_STEP_SIGMA:
+                warnings.append(f"{name} moved by {step:.0f} sigma within {STEP_S:g} s: something unmodelled drives "
+                                "it and the filter believes each new value")
+    nis = nis_consistency(innovations, t_min) if innovations is not None else {}
+    inconsistent = [src for src, d in nis.items()
+                    if not (NIS_BAND[0] <= d["mean_per_dof"] <= NIS_BAND[1]) or d["outside_95"] > MAX_OUTSIDE_95]
+    if groups and inconsistent:
+        warnings.append("NIS inconsistent for " + ", ".join(
+            f"{s} (mean/dof {nis[s]['mean_per_dof']:.2f}, {100 * nis[s]['outside_95']:.0f} % outside the 95 % band)"
+            for s in inconsistent) + ": the noise model does not fit, calibration absorbs the misfit")
+    return {"calibrate": list(groups), "states": states, "nis": nis, "warnings": warnings,
+            "likely_harming": bool(groups) and bool(warnings), "bounds": {
+                "radius_fraction": bounds.radius_fraction, "track_factor": bounds.track_factor,
+                "bias_rad_s": bounds.bias_rad_s}}
+
+
+def _max_step_sigma(t: np.ndarray, v: np.ndarray, s: np.ndarray, settled: np.ndarray) -> float | None:
+    """Largest |v(t + 10 s) - v(t)| / sigma(t + 10 s) over the settled part."""
+    ts = t[settled]
+    if ts.size < 2 or ts[-1] - ts[0] < STEP_S:
+        return None
+    grid = np.arange(ts[0], ts[-1] - STEP_S + 1e-9, 1.0)
+    a = np.interp(grid, t, v)
+    b = np.interp(grid + STEP_S, t, v)
+    sb = np.interp(grid + STEP_S, t, s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.abs(b - a) / sb
+    r = r[np.isfinite(r)]
+    return float(np.max(r)) if r.size else None
+
+
+def health_markdown(rows: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
+    """Report lines: a table of final calibration estimates with 3 sigma and bounds, NIS per source, and the
+    warnings. rows: (run label, health dict)."""
+    if not rows:
+        return []
+    lines = ["### Calibration health", "",
+             "Final estimates with 3σ; bounds: radii ±20 % of nominal, track within 2x nominal, |b| < 10 mrad/s. "
+             "Max step: the largest 10-s move of an estimate in its own sigmas.", "",
+             "| run | state | final | 3σ | inside bounds | max step [σ] |", "| --- | --- | --- | --- | --- | --- |"]
+    for label, h in rows:
+        for name, st in h["states"].items():
+            scale, unit = (1e3, "mm") if name in ("RR", "RL") else (1e3, "mrad/s") if name == "b" else (1.0, "m")
+            step = st["max_step_sigma"]
+            lines.append(f"| {label} | {name} | {st['final'] * scale:.4g} {unit} | {st['three_sigma'] * scale:.3g} | "
+                         f"{'yes' if st['stayed_inside'] else 'NO'} | {'–' if step is None else f'{step:.1f}'} |")
+    lines += ["", "| run | source | NIS mean / dof | outside 95 % |", "| --- | --- | --- | --- |"]
+    for label, h in rows:
+        for src, d in h["nis"].items():
+            lines.append(f"| {label} | {src} | {d['mean_per_dof']:.2f} | {100 * d['outside_95']:.0f} % |")
+    lines.append("")
+    for label, h in rows:
+        if h["likely_harming"]:
+            lines.append(f"- **Warning, {label}: calibration is likely harming here.** " + "; ".join(h["warnings"]))
+    if any(h["likely_harming"] for _, h in rows):
+        lines.append("")
+    return lines

@@ -1,0 +1,75 @@
+"""Calibration health: bounds, sigma-jumps and NIS consistency flag a calibration that is likely harming."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from compare.config import load_robot_config
+from compare.harness.calibration_health import HealthBounds, calibration_health, nis_consistency
+from fusion.types import Innovation
+
+
+def _trace(robot, b_of_t, sigma_b=1e-4, n=600):
+    t = np.arange(n, dtype=float)  # 1 Hz, 600 s
+    g = robot.geometry
+    x = np.zeros((n, 8))
+    x[:, 5], x[:, 6], x[:, 7] = g.wheel_radius_right_m, g.wheel_radius_left_m, b_of_t(t)
+    sigma = np.full((n, 8), 1e-4)
+    sigma[:, 7] = sigma_b
+    return t, x, sigma
+
+
+def _consistent_innovations(n=2000, seed=0, scale=1.0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        nu = rng.normal(size=2) * scale
+        out.append(Innovation(40.0 + 0.1 * k, "gnss", nu, np.eye(2), float(nu @ nu)))
+    return out
+
+
+def test_a_steady_calibration_is_healthy():
+    robot = load_robot_config()
+    t, x, sigma = _trace(robot, lambda t: np.full(t.shape, -1e-3))
+    h = calibration_health(t, x, sigma, robot, _consistent_innovations(), outage_windows=[(220.0, 350.0)])
+    assert h["likely_harming"] is False and h["warnings"] == []
+    assert h["states"]["b"]["final"] == pytest.approx(-1e-3)
+    assert h["states"]["b"]["three_sigma"] == pytest.approx(3e-4)
+    assert h["states"]["b"]["at_outage_start"][0]["value"] == pytest.approx(-1e-3)
+    assert h["nis"]["gnss"]["mean_per_dof"] == pytest.approx(1.0, abs=0.1)
+    assert h["nis"]["gnss"]["outside_95"] == pytest.approx(0.05, abs=0.02)
+
+
+def test_a_jumping_bias_out_of_bounds_with_bad_nis_is_flagged():
+    robot = load_robot_config()
+    # +-3 mrad/s square wave every 50 s with sigma 0.8 mrad/s (the Husky's first look), then out of bounds
+    t, x, sigma = _trace(robot, lambda t: np.where((t // 50) % 2, 3e-3, -3e-3) + np.where(t > 500, 0.02, 0.0),
+                         sigma_b=8e-4)
+    h = calibration_health(t, x, sigma, robot, _consistent_innovations(scale=2.0))
+    assert h["likely_harming"] is True
+    text = " ".join(h["warnings"])
+    assert "b left its physical bounds" in text
+    assert "sigma within 10 s" in text
+    assert "NIS inconsistent for gnss" in text
+    assert h["states"]["b"]["max_step_sigma"] > 5
+    assert h["states"]["RR"]["stayed_inside"] is True
+
+
+def test_only_calibrated_groups_are_judged():
+    robot = load_robot_config().with_calibration(["radii"])
+    t, x, sigma = _trace(robot, lambda t: np.full(t.shape, 0.05))  # a wild bias, but the bias is frozen
+    h = calibration_health(t, x, sigma, robot, _consistent_innovations())
+    assert set(h["states"]) == {"RR", "RL"} and not h["likely_harming"]
+    off = calibration_health(t, x, sigma, robot.with_calibration(False), _consistent_innovations(scale=3.0))
+    assert off["states"] == {} and off["likely_harming"] is False  # nothing calibrated: nothing to harm
+
+
+def test_bounds_and_nis_with_gated_records():
+    robot = load_robot_config()
+    lim = HealthBounds(radius_fraction=0.1).limits(robot)
+    assert lim["RR"] == pytest.approx((0.9 * robot.geometry.wheel_radius_right_m,
+                                       1.1 * robot.geometry.wheel_radius_right_m))
+    inn = [Innovation(0.0, "gyro", np.array([1.0]), np.eye(1), 1.0),
+           Innovation(0.0, "gyro", np.array([9.0]), np.eye(1), 81.0, gated=True)]
+    assert nis_consistency(inn)["gyro"] == {"records": 1, "mean_per_dof": 1.0, "outside_95": 0.0}
