@@ -54,3 +54,19 @@ def test_summary_splits_at_the_tuning_end_and_pairs_windows():
     assert s["after_tuning"]["ratio_to_off"]["radii+bias"]["median"] == pytest.approx(2.0)
     assert s["after_tuning"]["drift_m"]["off"]["median"] == pytest.approx(2.0)
     assert s["all"]["drift_m"]["radii+bias"]["max"] == pytest.approx(6.0)
+
+
+def test_calibrate_option_and_ablation_subsets():
+    from compare.harness.calibration_runs import ablation, calibration_label, parse_calibrate
+
+    assert parse_calibrate("bias,radii") == ("radii", "bias")
+    assert parse_calibrate("all") == ("radii", "bias", "track")
+    assert parse_calibrate("none") == ()
+    assert parse_calibrate(None) is None
+    with pytest.raises(ConfigError, match="--calibrate: unknown calibration group 'wheels'"):
+        parse_calibrate("radii,wheels")
+    subsets = ablation()
+    assert len(subsets) == 8 and subsets[0] == () and subsets[-1] == ("radii", "bias", "track")
+    assert len(set(subsets)) == 8
+    assert [calibration_label(s) for s in subsets[:2]] == ["off", "radii"]
+    assert calibration_label(True) == "on" and calibration_label(("radii", "track")) == "radii+track"

@@ -34,20 +34,6 @@ def add_parser(subparsers) -> None:
     p.set_defaults(func=main)
 
 
-def parse_calibrate(text: str | None):
-    """``radii,bias`` | ``all`` | ``none`` -> groups (None: keep the config's)."""
-    from fusion.state import GROUP_NAMES
-
-    if text is None:
-        return None
-    text = text.strip()
-    if text == "all":
-        return GROUP_NAMES
-    if text == "none":
-        return ()
-    return tuple(g.strip() for g in text.split(",") if g.strip())
-
-
 def tune_command(args: argparse.Namespace) -> str:
     """The command line that reproduces this tuning (for the YAML's header)."""
     parts = ["locbench tune", str(args.log)]
@@ -67,6 +53,7 @@ def tune_command(args: argparse.Namespace) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from ..config import load_robot_config
+    from ..harness.calibration_runs import parse_calibrate
     from ..harness.tune import parse_window, tune
     from ..logio import open_log
 

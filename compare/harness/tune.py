@@ -326,15 +326,17 @@ class Parameter:
 
 def default_parameters(robot: RobotConfig, log: Log) -> list[Parameter]:
     """Every source sigma of the sources in the log, the wheel-speed noise and the calibration random walks
-    of the robot's calibrated groups."""
+    of the robot's calibrated groups (the bias's only when a gyro is in the log)."""
     params = []
     for name, src in robot.sources.items():
         if name in log.sources and len(log.sources[name]):
             for f in SIGMA_FIELDS.get(src.kind, ()):
                 params.append(Parameter(f"{name}.{f}", name, f))
     params.append(Parameter("q_wheel"))
+    has_gyro = any(s.kind == "gyro" and len(s) for s in log.sources.values())
     for pname, group in PARAM_GROUP.items():
-        if group in robot.calibrate:
+        # without a gyro the bias is in no measurement: its random walk has no likelihood to tune
+        if group in robot.calibrate and (group != "bias" or has_gyro):
             params.append(Parameter(pname))
     return params
 

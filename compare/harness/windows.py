@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from compare.harness.calibration_runs import calibration_label
 from compare.log import Log
 from compare.scenarios import Outage, Scenario
 from fusion.config import RobotConfig
@@ -97,14 +98,6 @@ def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) ->
     return Scenario(name=f"slide_{start_s:g}s", operations=(
         Outage(sources=tuple(sources), start_s=float(start_s), duration_s=float(spec.duration_s)),),
         description=f"{', '.join(sources)} out from t={start_s:g} s for {spec.duration_s:g} s")
-
-
-def calibration_label(value: Any) -> str:
-    """'on' / 'off' for a bool, else the groups joined by '+' ('off' when empty)."""
-    if isinstance(value, (bool, np.bool_)):
-        return "on" if value else "off"
-    groups = tuple(value or ())
-    return "+".join(groups) if groups else "off"
 
 
 @dataclass(frozen=True)
