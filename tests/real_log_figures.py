@@ -24,6 +24,7 @@ import numpy as np
 
 from compare.bags import read_log
 from compare.config import builtin_config, load_robot_config
+from compare.harness.time_offsets import apply_time_offsets
 from compare.estimators import make_estimator
 from compare.log import Log
 from compare.metrics import score_run
@@ -64,7 +65,9 @@ def husky_config() -> RobotConfig:
 def husky_log() -> Log:
     from data_paths import require
 
-    return read_log(require("husky_test1.bag"), builtin_config("sources", "husky.yaml"), husky_config())
+    # the source time offsets of the robot config, as the harness applies them when it prepares a log
+    return apply_time_offsets(read_log(require("husky_test1.bag"), builtin_config("sources", "husky.yaml"),
+                                       husky_config()), husky_config())
 
 
 @cache
@@ -77,7 +80,7 @@ def mrclam_log() -> Log:
     from data_paths import data_dir, require
 
     require("mrclam", "D6_R1")
-    return read_mrclam(data_dir() / "mrclam" / "D6_R1", mrclam_config(), seed=0)
+    return apply_time_offsets(read_mrclam(data_dir() / "mrclam" / "D6_R1", mrclam_config(), seed=0), mrclam_config())
 
 
 @dataclass(frozen=True)

@@ -22,9 +22,10 @@ window), in two steps:
    logarithms of the chosen parameters with Nelder-Mead (derivative-free:
    the EKF is the objective). Sources tuned this way use the configured
    sigma, not per-sample covariances from the log (the report says which
-   ones carried them). Parameters: the measurement sigmas of the sources,
-   the wheel-speed process noise, and the random-walk densities of the
-   calibration groups listed in ``calibrate``.
+   ones carried them). Parameters: the measurement sigmas of the sources
+   and the wheel-speed process noise; the random-walk densities of the
+   calibration groups only when asked for (``default_parameters`` says
+   why).
 
 The result reports the NIS consistency of every source before and after (its
 mean over the measurement dimension, 1 when consistent, and the fraction of
@@ -63,8 +64,6 @@ SIGMA_FIELDS = {"encoders": ("sigma_rad_s",), "gyro": ("sigma_rad_s",), "gnss": 
                 "pose": ("sigma_xy_m", "sigma_yaw_rad")}
 #: process-noise parameters: name -> the ProcessNoise fields that share it
 PROCESS_PARAMS = {"q_wheel": ("wR", "wL"), "q_radii": ("RR", "RL"), "q_bias": ("b",), "q_track": ("T",)}
-#: which calibration group a calibration process parameter belongs to
-PARAM_GROUP = {"q_radii": "radii", "q_bias": "bias", "q_track": "track"}
 
 
 # --------------------------------------------------------------------------- windows
@@ -325,19 +324,19 @@ class Parameter:
 
 
 def default_parameters(robot: RobotConfig, log: Log) -> list[Parameter]:
-    """Every source sigma of the sources in the log, the wheel-speed noise and the calibration random walks
-    of the robot's calibrated groups (the bias's only when a gyro is in the log)."""
+    """Every source sigma of the sources in the log and the wheel-speed noise.
+
+    Not the calibration random walks (q_radii, q_bias, q_track; ask for them by name): the one-step
+    likelihood rewards a calibration state that TRACKS whatever the model misses (on the Husky it makes
+    the bias, and with a time offset removed the radii, fast random walks), while an outage freezes the
+    last value for minutes, so what helps the likelihood harms the outage. They keep the configured
+    (slowly varying) densities."""
     params = []
     for name, src in robot.sources.items():
         if name in log.sources and len(log.sources[name]):
             for f in SIGMA_FIELDS.get(src.kind, ()):
                 params.append(Parameter(f"{name}.{f}", name, f))
     params.append(Parameter("q_wheel"))
-    has_gyro = any(s.kind == "gyro" and len(s) for s in log.sources.values())
-    for pname, group in PARAM_GROUP.items():
-        # without a gyro the bias is in no measurement: its random walk has no likelihood to tune
-        if group in robot.calibrate and (group != "bias" or has_gyro):
-            params.append(Parameter(pname))
     return params
 
 

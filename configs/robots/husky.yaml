@@ -19,23 +19,22 @@ geometry:
   wheel_radius_right_m: 0.1651          # Husky 13" tyres (husky_description)
   wheel_radius_left_m: 0.1651
   gyro_bias_rad_s: 0.0
-process_noise:
-  X: 1.0e-4
-  Y: 1.0e-4
-  psi: 1.0e-5
-  wR: 10.0
-  wL: 10.0
-  RR: 1.0e-8
-  RL: 1.0e-8
-  b: 1.0e-8
 estimator:
   rate_hz: 30.0                         # the fastest sensor (IMU, 30 Hz)
   calibration: true
   initial_sigma: {X: 10.0, Y: 10.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.01, RL: 0.01, b: 0.01}
-sources:
-  encoders: {kind: encoders, rate_hz: 10.0, sigma_rad_s: 0.15}
-  gyro: {kind: gyro, rate_hz: 30.0, sigma_rad_s: 0.02}        # the IMU reports 4e-4 (rad/s)^2
-  gnss: {kind: gnss, rate_hz: 2.5, sigma_m: 1.0, lever_arm_d_m: 0.0, lever_arm_alpha_rad: 0.0}
 # Working frame = local ENU at the first fix (the topic map's datum); no map.
 frames:
   T_work_enu: {x_m: 0.0, y_m: 0.0, yaw_rad: 0.0}
+# Process noise, sources and their time offsets: tuned/husky.yaml, written by `locbench tune` on
+# [0, 220) s, before the scored window (husky_gnss_outage_130s withholds GNSS from 220 s):
+#   locbench tune ../shared/data/husky_test1.bag --robot configs/robots/husky.yaml \
+#     --topics configs/sources/husky.yaml --window 0:220 \
+#     --params encoders.sigma_rad_s,gyro.sigma_rad_s,q_wheel -o configs/robots/tuned/husky.yaml
+# (run first on the hand-set values of commit 2be53d2: encoders 0.15 rad/s, gyro 0.02 rad/s, wheel
+# noise 10). It found the odometry twist 0.40 s LATE against the IMU (yaw-rate correlation 0.940 ->
+# 0.996: diff_drive_controller averages the wheel speeds over a trailing window), so the encoders carry
+# time_offset_s -0.396; the GNSS keeps the receiver's covariance (its NIS is reported, 2.4 per dof:
+# the SBAS errors are correlated over minutes, which a white model cannot fit). The calibration random
+# walks are not tuned by the one-step likelihood (compare.harness.tune.default_parameters says why).
+include: tuned/husky.yaml

@@ -18,7 +18,9 @@ sources:
     # axis (y is up) and angular_velocity.y correlates +0.85 with the odometry yaw rate
     # (the README's reading gives -0.85). Only the yaw rate is used (orientation is unreliable).
     mounting: {roll_rad: 1.5707963267948966, pitch_rad: 0.0, yaw_rad: -1.5707963267948966}
-    use_covariance: true               # angular_velocity_covariance (4e-4), -1 -> configured sigma
+    # angular_velocity_covariance is the constant 4e-4 (rad/s)^2 (sigma 20 mrad/s), ten times the
+    # scatter the gyro shows: use the robot config's sigma, which `locbench tune` identifies
+    use_covariance: false
   gnss:
     topic: /fix
     type: sensor_msgs/msg/NavSatFix
