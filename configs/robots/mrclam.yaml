@@ -12,19 +12,18 @@ geometry:
   wheel_radius_right_m: 0.036
   wheel_radius_left_m: 0.036
   gyro_bias_rad_s: 0.0
-process_noise:
-  X: 1.0e-5
-  Y: 1.0e-5
-  psi: 1.0e-6
-  wR: 40.0
-  wL: 40.0
-  RR: 1.0e-10
-  RL: 1.0e-10
-  b: 1.0e-12
 estimator:
   rate_hz: 60.0                 # the paper's rate (odometry ~67 Hz on average)
   calibration: true
   initial_sigma: {X: 1.0, Y: 1.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.003, RL: 0.003, b: 1.0e-6}
-sources:
-  encoders: {kind: encoders, rate_hz: 67.0, sigma_rad_s: 0.1}
-  map_pose: {kind: pose, rate_hz: 5.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.02}
+# Process noise and sources with their time offset: tuned/mrclam.yaml, written by `locbench tune` on
+# [0, 220) s of D6_R1, before the scored window (mrclam_pose_outage_130s withholds the pose from 220 s):
+#   locbench tune ../shared/data/mrclam/D6_R1 --robot configs/robots/mrclam.yaml --window 0:220 \
+#     --params encoders.sigma_rad_s,q_wheel -o configs/robots/tuned/mrclam.yaml
+# (run first on the hand-set values of commit 2be53d2: encoders 0.1 rad/s, wheel noise 40). It found the
+# velocity commands 0.21 s AHEAD of the motion capture (yaw-rate correlation 0.854 -> 0.906), so the
+# encoders carry time_offset_s +0.212, and a real yaw rate 0.88 x the commanded one (reported, absorbed
+# by the radii, or the track when calibrated). The map pose keeps the reader's covariance (its noise is
+# seeded by compare.textlog.read_mrclam, not set here); the calibration random walks are not tuned by the
+# one-step likelihood (compare.harness.tune.default_parameters says why).
+include: tuned/mrclam.yaml
