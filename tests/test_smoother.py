@@ -20,9 +20,9 @@ from baselines.smoother import (  # noqa: E402
     pin_error,
     prior_error,
 )
-from compare.config import load_robot_config  # noqa: E402
 from compare.estimators import make_estimator  # noqa: E402
-from compare.runner import run_estimator, tick_schedule  # noqa: E402
+from compare.harness.runner import run_estimator, tick_schedule  # noqa: E402
+from compare.io.config import load_robot_config  # noqa: E402
 from fusion import STATE_DIM, S  # noqa: E402
 from fusion.angles import wrap_angle  # noqa: E402
 from fusion.errors import ConfigError  # noqa: E402
@@ -394,7 +394,7 @@ def test_calibration_cuts_outage_drift():
     smoother E3 check. The run starts at 140 s, which halves its cost and gives the full run's drifts
     (EKF 0.31 m with calibration, 4.58 m without; smoother 0.33 m and 4.58 m).
     """
-    from compare.sim import simulated_log
+    from compare.sim.simulator import simulated_log
     from fusion.ekf import Ekf
 
     log = simulated_log(0, "main")

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
 from compare.harness.time_offsets import APPLIED_KEY, apply_time_offsets
+from compare.io.config import load_robot_config, robot_config_mapping
 from compare.log import Log, SourceSeries
-from compare.pipeline import robot_config_mapping
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 
@@ -60,18 +59,18 @@ def test_apply_adds_the_offset_to_that_source_only_and_once():
 @pytest.mark.slow
 def test_run_log_scores_the_shifted_stamps():
     """A sim log whose odometry stamps are made 0.3 s late is better with the offset that undoes it."""
-    from compare.commands.run import run_log
+    from compare.harness.case import run_log
+    from compare.io.open_log import open_log
     from compare.log import crop_log
-    from compare.logio import open_log
-    from compare.scenarios import builtin_scenario
+    from compare.scenarios.scenario import builtin_scenario
 
     robot = load_robot_config()
     log = crop_log(open_log("sim:1", robot_config=robot), 120.0)
     enc = log.source("encoders")
     late = log.with_sources({**log.sources, "encoders": SourceSeries(enc.name, enc.kind, enc.t + 0.3, enc.z)})
     scenario = builtin_scenario("nominal")
-    _, plain = run_log(late, "ekf", robot.with_calibration(False), scenario)
-    _, fixed = run_log(late, "ekf", _with_offsets(robot, encoders=-0.3).with_calibration(False), scenario)
-    _, truth = run_log(log, "ekf", robot.with_calibration(False), scenario)
-    assert fixed["position_rmse_m"] == pytest.approx(truth["position_rmse_m"], rel=1e-6)
-    assert plain["position_rmse_m"] > fixed["position_rmse_m"]
+    plain = run_log(late, "ekf", robot.with_calibration(False), scenario).metrics
+    fixed = run_log(late, "ekf", _with_offsets(robot, encoders=-0.3).with_calibration(False), scenario).metrics
+    truth = run_log(log, "ekf", robot.with_calibration(False), scenario).metrics
+    assert fixed.position_rmse_m == pytest.approx(truth.position_rmse_m, rel=1e-6)
+    assert plain.position_rmse_m > fixed.position_rmse_m

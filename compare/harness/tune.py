@@ -390,7 +390,7 @@ class TuneResult:
 
     def includable(self) -> dict[str, Any]:
         """The ``process_noise`` and ``sources`` sections of the tuned robot config."""
-        from compare.pipeline import robot_config_mapping
+        from compare.io.config import robot_config_mapping
 
         full = robot_config_mapping(self.robot)
         return {"process_noise": full["process_noise"], "sources": full["sources"]}
@@ -401,7 +401,7 @@ def _without_covariance(log: Log, names: Sequence[str]) -> Log:
 
 
 def _evaluate(robot: RobotConfig, log: Log, rate_hz: float, t_min: float | None):
-    from compare.runner import tick_schedule
+    from compare.harness.runner import tick_schedule
     from fusion.ekf import Ekf
 
     present = [n for n in robot.sources if n in log.sources and len(log.sources[n])]

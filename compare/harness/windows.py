@@ -26,7 +26,8 @@ import numpy as np
 
 from compare.harness.calibration_runs import calibration_label
 from compare.log import Log
-from compare.scenarios import Outage, Scenario
+from compare.scenarios.operations import Outage
+from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 
@@ -120,8 +121,8 @@ class WindowDrift:
 def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
                          spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
     """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
+    from compare.harness.comparison import GroupSpec, RunSpec, open_group_log, run_groups
     from compare.harness.time_offsets import apply_time_offsets
-    from compare.pipeline import GroupSpec, RunSpec, open_group_log, run_groups
 
     opened = apply_time_offsets(open_group_log(log, robot, topic_map), robot)
     starts = window_starts(opened, spec)
