@@ -22,8 +22,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
     p.add_argument("--scenario", action="append", metavar="FILE",
                    help="scenario YAML or built-in name (e.g. e3_total_outage); repeatable (default nominal)")
-    p.add_argument("--calibration", choices=("on", "off", "both"), default="both",
-                   help="model-uncertainty estimation on, off or both (default both)")
+    p.add_argument("--calibration", choices=("on", "off", "both", "ablation"), default="both",
+                   help="model-uncertainty estimation on, off or both (default both); ablation: every subset of "
+                        "{radii, bias, track} for the estimators that can calibrate")
+    p.add_argument("--calibrate", metavar="GROUPS",
+                   help="the groups the calibrated runs estimate: a comma list of radii, bias, track, or all, or "
+                        "none (= --calibration off); default: the robot config's estimator.calibrate")
+    p.add_argument("--sliding-windows", metavar="DURATION:STEP",
+                   help="also withhold every absolute source on windows of DURATION s starting every STEP s "
+                        "(e.g. 130:20) and report the drift with and without calibration per estimator; windows "
+                        "starting at or after --tuning-end are reported separately")
+    p.add_argument("--tuning-end", type=float, default=220.0, metavar="S",
+                   help="end of the data the robot config was tuned on [s from the log start] (default 220)")
     p.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default configs/robots/yape.yaml)")
     p.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bags (default configs/sources/yape.yaml)")
     p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
@@ -35,28 +45,50 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from compare.harness.calibration_runs import parse_calibrate
     from compare.harness.comparison import run_comparison
     from compare.harness.executors import default_workers
+    from compare.harness.windows import WindowSpec
     from compare.report.comparison import write_comparison
+    from fusion.errors import ConfigError
 
+    groups = parse_calibrate(args.calibrate)
+    calibration = args.calibration
+    if groups == ():
+        if calibration not in ("off", "both"):
+            raise ConfigError(f"--calibrate none and --calibration {calibration} contradict each other")
+        calibration, groups = "off", None
+    elif groups is not None and calibration == "ablation":
+        raise ConfigError("--calibration ablation runs every subset of the groups: drop --calibrate")
+    sliding = WindowSpec.parse(args.sliding_windows, args.tuning_end) if args.sliding_windows else None
     t0 = time.perf_counter()
     with progress_bar("compare", quiet=args.quiet) as progress:
-        comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], args.calibration,
+        comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], calibration,
                                     robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
-                                    workers=args.workers or default_workers(), progress=progress)
+                                    workers=args.workers or default_workers(), progress=progress,
+                                    calibrate=groups, sliding_windows=sliding)
     written = write_comparison(comparison, args.output, figures=not args.no_figures)
     for c in comparison.cases:
         if c.metrics is None:
-            print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}",
+            print(f"FAILED {c.log} / {c.scenario} / {c.label}: {c.error}",
                   file=sys.stderr)
             continue
         m = c.metrics
         drift = m.last_outage_drift_m
         drift_text = "" if drift is None else f", outage drift {drift:.3f} m"
         rmse, step = m.position_rmse_m, m.step_time_us.mean
-        print(f"{c.log_name:<22} {c.scenario:<18} {c.estimator:<14} cal={'on ' if c.calibration else 'off'} "
+        print(f"{c.log_name:<22} {c.scenario:<18} {c.estimator:<14} cal={c.calibration_text:<3} "
               f"pos RMSE {rmse if rmse is None else f'{rmse:.3f}'} m{drift_text}, "
               f"step {'-' if step is None else f'{step:.0f}'} us")
+    if comparison.sliding_windows is not None:
+        for log, per_est in comparison.sliding_windows["summary"].items():
+            for est, entry in per_est.items():
+                for subset in ("all", "after_tuning"):
+                    block = entry[subset]
+                    for label, st in block["ratio_to_off"].items():
+                        if st["n"]:
+                            print(f"sliding windows {log} {est} {label} ({subset.replace('_', ' ')}, "
+                                  f"{st['n']} windows): median drift ratio with/without {st['median']:.2f}")
     print(f"wrote {written.results}, {written.report}, {len(written.figures)} figures, config in "
           f"{written.results.parent / 'config'} ({time.perf_counter() - t0:.1f} s)")
     return 1 if comparison.failures else 0

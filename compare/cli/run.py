@@ -1,4 +1,4 @@
-"""``locbench run LOG --estimator NAME [--no-calibration] [--outage SOURCE:T0:T1 ...] -o OUT``.
+"""``locbench run LOG --estimator NAME [--calibrate radii,bias|all|none] [--outage SOURCE:T0:T1 ...] -o OUT``.
 
 Runs ``compare.harness.case.run_log`` (the one ``run_case``): the robot config
 restricted to the sources present in the scenario-applied log, scored against
@@ -20,8 +20,12 @@ def add_parser(subparsers) -> None:
                        __doc__.splitlines()[0])
     p.add_argument("log", help="bag path, or sim / sim:SEED for the built-in simulated robot")
     p.add_argument("--estimator", default="ekf", choices=ESTIMATOR_NAMES)
+    p.add_argument("--calibrate", metavar="GROUPS",
+                   help="calibration groups estimated online: a comma list of radii, bias, track, or all, or none "
+                        "(default: the robot config's estimator.calibrate)")
     p.add_argument("--no-calibration", action="store_true",
-                   help="hold radii and bias at nominal (ablation; always so for an estimator that cannot calibrate)")
+                   help="the same as --calibrate none: everything at nominal (the paper's ablation; always so for "
+                        "an estimator that cannot calibrate)")
     p.add_argument("--outage", action="append", default=[], metavar="SOURCE:T0:T1",
                    help="drop SOURCE from T0 to T1 s after the log start (repeatable)")
     p.add_argument("--scenario", help="scenario YAML file or built-in name, applied before --outage")
@@ -35,6 +39,7 @@ def add_parser(subparsers) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from compare.harness.calibration_runs import parse_calibrate
     from compare.harness.case import run_log
     from compare.io.config import load_robot_config
     from compare.io.open_log import open_log
@@ -55,7 +60,16 @@ def main(args: argparse.Namespace) -> int:
         options["every_n_ticks"] = args.every
     if options and not args.estimator.startswith("smoother"):
         raise ConfigError("--lag and --every apply to the smoother only")
-    calibration = not args.no_calibration and estimator_entry(args.estimator).can_calibrate
+    groups = parse_calibrate(args.calibrate)
+    if args.no_calibration:
+        if groups:
+            raise ConfigError(f"--no-calibration and --calibrate {args.calibrate} contradict each other")
+        groups = ()
+    if not estimator_entry(args.estimator).can_calibrate:
+        if groups:
+            raise ConfigError(f"{args.estimator} cannot calibrate: drop --calibrate {args.calibrate}")
+        groups = ()
+    calibration = robot.calibrate if groups is None else groups
     with progress_bar(args.estimator, args.quiet, unit="tick") as progress:
         done = run_log(log, args.estimator, robot, scenario, calibration=calibration, options=options,
                        progress=progress)

@@ -21,6 +21,7 @@ optional callback ``progress(done_runs, total_runs, label)``, and
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import platform
@@ -33,9 +34,12 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import check_estimator_names, estimator_entry
+from compare.harness.calibration_health import calibration_health
+from compare.harness.calibration_runs import ablation, calibration_label
 from compare.harness.case import CaseInputs, ErrorSeries, prepare_case, run_case
 from compare.harness.executors import run_in_processes
 from compare.harness.runner import Progress
+from compare.harness.windows import WindowSpec, sliding_window_drift, summarize_windows
 from compare.io.topicmap import TopicMap, resolve_topic_map
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
@@ -52,10 +56,14 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One estimator run inside a group: estimator name, calibration on/off, constructor options."""
+    """One estimator run inside a group: estimator name, calibration, constructor options.
+
+    calibration: True (the robot config's groups, or the paper's radii and bias when it calibrates none),
+    False (none), or the groups to calibrate (``RobotConfig.with_calibration``; () is off).
+    """
 
     estimator: str
-    calibration: bool
+    calibration: bool | tuple[str, ...]
     options: tuple[tuple[str, Any], ...] = ()
 
 
@@ -107,17 +115,32 @@ class CaseResult:
     step_ns: np.ndarray
     errors: dict[str, ErrorSeries] = field(default_factory=dict)
     error: str | None = None
+    calibrate: tuple[str, ...] = ()
+    health: dict[str, Any] | None = None
+
+    @property
+    def calibration_text(self) -> str:
+        """For tables: yes / no for the on/off runs, the groups ("radii+track") for per-group runs."""
+        if isinstance(self.calibration, (bool, np.bool_)):
+            return "yes" if self.calibration else "no"
+        return calibration_label(self.calibration).replace("off", "no")
 
     @property
     def label(self) -> str:
-        return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'})"
+        if isinstance(self.calibration, (bool, np.bool_)):
+            return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'})"
+        return f"{self.estimator} (cal {calibration_label(self.calibration)})"
 
     def entry(self) -> dict[str, Any]:
-        """The results.json entry of this run."""
-        return {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
-                "estimator": self.estimator, "calibration": bool(self.calibration),
-                "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
-                "error": self.error, "metrics": None if self.metrics is None else self.metrics.to_dict()}
+        """The results.json entry of this run (calibrate: the groups it estimated; calibration_health: see
+        ``compare.harness.calibration_health``, for a run that calibrated)."""
+        out = {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
+               "estimator": self.estimator, "calibration": bool(self.calibration), "calibrate": list(self.calibrate),
+               "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
+               "error": self.error, "metrics": None if self.metrics is None else self.metrics.to_dict()}
+        if self.health is not None:
+            out["calibration_health"] = self.health
+        return out
 
 
 @dataclass
@@ -155,6 +178,8 @@ class Comparison:
     robot_config: RobotConfig
     topic_map: TopicMap | None
     metadata: dict[str, Any]
+    #: the sliding outage windows when asked for: {"spec": {...}, "windows": [...], "summary": {...}}
+    sliding_windows: dict[str, Any] | None = None
 
     @property
     def cases(self) -> list[CaseResult]:
@@ -188,15 +213,18 @@ def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: 
 
 def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConfig, warmup_s: float) -> CaseResult:
     """One run of the group (a failing estimator becomes a failed case, not a stopped comparison)."""
-    label = f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={'on' if r.calibration else 'off'}"
+    label = f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={calibration_label(r.calibration)}"
     try:
-        done = run_case(r.estimator, case, robot, calibration=r.calibration, options=dict(r.options),
-                        warmup_s=warmup_s)
+        done = run_case(r.estimator, case, robot, calibration=_resolved(r.calibration, robot),
+                        options=dict(r.options), warmup_s=warmup_s)
         run = done.run
         sigma = np.sqrt(np.clip(np.einsum("kii->ki", run.P), 0.0, None))
+        health = None
+        if done.calibration:
+            health = calibration_health(run.t, run.x, sigma, done.config, run.innovations, case.outage_windows)
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, done.metrics, run.t, run.x, sigma,
-                          run.step_ns, done.errors)
+                          run.step_ns, done.errors, calibrate=done.calibration, health=health)
     except Exception as exc:  # one failing estimator must not stop the comparison
         if not isinstance(exc, LocbenchError):
             logger.exception("%s failed", label)
@@ -206,6 +234,13 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, None, np.zeros(0), np.zeros((0, n)),
                           np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}")
+
+
+def _resolved(calibration: bool | tuple[str, ...], robot: RobotConfig) -> bool | tuple[str, ...]:
+    """True means the robot config's own groups when it names any (e.g. radii, bias, track)."""
+    if calibration is True and robot.calibrate:
+        return robot.calibrate
+    return calibration
 
 
 def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupResult:
@@ -262,23 +297,35 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
     return [r for r in results if r is not None]
 
 
-def calibration_modes(mode: str | bool | Sequence[bool]) -> tuple[bool, ...]:
-    """'on' -> (True,), 'off' -> (False,), 'both' -> (True, False)."""
+CALIBRATION_MODES = ("on", "off", "both", "ablation")
+
+
+def calibration_modes(mode: str | bool | Sequence[bool | Sequence[str]]) -> tuple[bool | tuple[str, ...], ...]:
+    """'on' -> (True,), 'off' -> (False,), 'both' -> (True, False), 'ablation' -> every subset of the
+    calibration groups (``compare.harness.calibration_runs.ablation``: (), ("radii",), ..., all three)."""
     if isinstance(mode, bool):
         return (mode,)
     if isinstance(mode, str):
+        if mode == "ablation":
+            return ablation()
         try:
             return {"on": (True,), "off": (False,), "both": (True, False)}[mode]
         except KeyError:
-            raise ConfigError(f"calibration must be on, off or both, got {mode!r}") from None
-    return tuple(bool(m) for m in mode)
+            raise ConfigError(f"calibration must be one of {', '.join(CALIBRATION_MODES)}, got {mode!r}") from None
+    return tuple(m if isinstance(m, (bool, np.bool_)) else tuple(m) for m in mode)
 
 
-def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence[bool] = "both"
+def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence = "both"
                     ) -> tuple[RunSpec, ...]:
     """The runs of a group: each estimator with each calibration mode it can honour (see the module docstring)."""
     modes = calibration_modes(calibration)
-    return tuple(RunSpec(e, c) for e in estimators for c in estimator_entry(e).calibration_modes(modes))
+    runs = []
+    for e in estimators:
+        if estimator_entry(e).can_calibrate:
+            runs += [RunSpec(e, m) for m in dict.fromkeys(modes)]
+        else:  # its runs with and without calibration would be identical: once, off
+            runs.append(RunSpec(e, False))
+    return tuple(runs)
 
 
 def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf", "smoother"),
@@ -286,8 +333,14 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                    robot_config: RobotConfig | str | Path | None = None,
                    topic_map: TopicMap | str | Path | None = None, rate_hz: float | None = None,
                    warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
-                   progress: Progress | None = None) -> Comparison:
-    """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``."""
+                   progress: Progress | None = None, calibrate: Sequence[str] | None = None,
+                   sliding_windows: WindowSpec | None = None) -> Comparison:
+    """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``.
+
+    calibrate: the groups the calibrated runs estimate (default: the robot config's); sliding_windows:
+    also run every estimator with and without calibration on outage windows sliding over each log
+    (``compare.harness.windows``), into ``Comparison.sliding_windows``.
+    """
     from compare.io.config import load_robot_config
 
     if not logs:
@@ -298,6 +351,8 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     robot = robot_config if isinstance(robot_config, RobotConfig) else load_robot_config(robot_config)
     if rate_hz is not None:
         robot = robot.with_rate(rate_hz)
+    if calibrate is not None:
+        robot = robot.with_calibration(calibrate)
     tmap = resolve_topic_map(topic_map)
     scen = [resolve_scenario(s) for s in scenarios]
     runs = comparison_runs(estimators, calibration)
@@ -309,8 +364,28 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, warmup_s=warmup_s,
                 rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
                 scenarios=[s.name for s in scen], estimators=list(estimators),
-                calibration=[bool(c) for c in calibration_modes(calibration)])
-    return Comparison(results, robot, tmap, meta)
+                calibration=[bool(c) for c in calibration_modes(calibration)],
+                calibrate=[calibration_label(c) for c in calibration_modes(calibration)])
+    sliding = None
+    if sliding_windows is not None:
+        sliding = sliding_window_report(logs, robot, estimators, sliding_windows, topic_map=tmap, workers=workers,
+                                        progress=progress)
+        meta["elapsed_s"] = time.perf_counter() - t0
+    return Comparison(results, robot, tmap, meta, sliding)
+
+
+def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimators: Sequence[str],
+                          spec: WindowSpec, *, topic_map=None, workers: int = 1,
+                          progress: Progress | None = None) -> dict[str, Any]:
+    """Sliding outage windows on every log that has an absolute source, each calibrating estimator with
+    and without calibration: {"spec", "windows" (one entry per run), "summary" (``summarize_windows``)}."""
+    calibrating = [e for e in estimators if estimator_entry(e).can_calibrate]
+    drifts = []
+    for log in logs:
+        drifts += sliding_window_drift(log, robot, calibrating, (True, False), spec, topic_map=topic_map,
+                                       workers=workers, progress=progress)
+    return {"spec": dataclasses.asdict(spec), "calibrate": list(robot.calibrate or ("radii", "bias")),
+            "windows": [d.to_dict() for d in drifts], "summary": summarize_windows(drifts, spec.tuning_end_s)}
 
 
 # --------------------------------------------------------------------------- metadata

@@ -134,9 +134,9 @@ def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequenc
     for start, group in zip(starts, results, strict=True):
         for case in group.cases:
             drift = distance = None
-            if case.metrics is not None and case.metrics.get("outage"):
-                w = case.metrics["outage"][0]
-                drift, distance = w.get("drift_m"), w.get("distance_m")
+            if case.metrics is not None and case.metrics.outage:
+                w = case.metrics.outage[0]
+                drift, distance = w.drift_m, w.distance_m
             out.append(WindowDrift(group.log_name, start, case.estimator, calibration_label(case.calibration),
                                    None if drift is None else float(drift),
                                    None if distance is None else float(distance)))

@@ -13,7 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from compare.harness.calibration_health import health_markdown
 from compare.harness.comparison import Comparison
+from compare.harness.windows import WindowSpec, sliding_markdown
 from compare.io.files import make_dir, write_json, write_text
 from compare.report.markdown import accuracy_table, fmt, runtime_summary_table, runtime_table, source_table
 from compare.report.resolved_config import write_resolved_config
@@ -31,7 +33,8 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
              f"locbench {v.get('locbench')}, numpy {v.get('numpy')}, gtsam {v.get('gtsam')}; "
              f"elapsed {fmt(meta.get('elapsed_s'), 1)} s.", "",
              "Errors are causal (the estimate a robot would use at each tick). `calibration` says whether the "
-             "wheel radii and gyro bias were estimated online (yes) or held at their nominal values (no). "
+             "calibration groups were estimated online (yes: the robot config's, by default the wheel radii and "
+             "the gyro bias; or the groups named, e.g. radii+track) or held at their nominal values (no). "
              "Outage drift is read at the end of the last window in which all absolute sources are out.", ""]
     for g in comparison.groups:
         lines += [f"## {g.log_name} / scenario `{g.scenario.name}`", ""]
@@ -44,10 +47,14 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines += ["All absolute sources out: " + ", ".join(
                 f"{a - g.t_origin:.1f}-{b - g.t_origin:.1f} s" for a, b in g.outage_windows) + ".", ""]
         lines += [accuracy_table(g.cases), ""]
+        lines += health_markdown([(c.label, c.health) for c in g.cases if c.health is not None])
         st = source_table(g.cases)
         if st:
             lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",
                       st, ""]
+    if comparison.sliding_windows is not None:
+        lines += sliding_markdown(comparison.sliding_windows["summary"],
+                                  WindowSpec(**comparison.sliding_windows["spec"]))
     lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
               runtime_summary_table(comparison.cases), ""]
     if comparison.failures:
@@ -87,6 +94,9 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
         from compare.report.figures import comparison_figures
 
         figs = comparison_figures(comparison.groups, out / "figures")
-    results = write_json(out / "results.json", results_document(comparison.groups, comparison.metadata))
+    document = results_document(comparison.groups, comparison.metadata)
+    if comparison.sliding_windows is not None:
+        document["sliding_windows"] = comparison.sliding_windows
+    results = write_json(out / "results.json", document)
     report = write_text(out / "report.md", comparison_markdown(comparison, figs, out))
     return WrittenReport(results, report, figs, config)

@@ -46,10 +46,10 @@ def accuracy_table(cases: Sequence[CaseResult]) -> str:
     for c in cases:
         m = c.metrics
         if m is None:
-            rows.append([c.estimator, fmt(c.calibration), "FAILED: " + (c.error or "")] + ["-"] * 8)
+            rows.append([c.estimator, c.calibration_text, "FAILED: " + (c.error or "")] + ["-"] * 8)
             continue
         d, drift, yaw_drift = _outage_cells(m)
-        rows.append([c.estimator, fmt(c.calibration), m.reference or "-", fmt(m.position_rmse_m),
+        rows.append([c.estimator, c.calibration_text, m.reference or "-", fmt(m.position_rmse_m),
                      fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2), fmt(m.yaw_final_deg, 2),
                      fmt(m.nees_mean, 2), d, drift, yaw_drift])
     return markdown_table(["estimator", "calibration", "reference", "pos RMSE [m]", "pos final [m]",
@@ -65,7 +65,7 @@ def source_table(cases: Sequence[CaseResult]) -> str | None:
             continue
         for name, v in c.metrics.vs.items():
             pos, yaw = v.position, v.yaw_deg
-            rows.append([c.estimator, fmt(c.calibration), name, fmt(None if pos is None else pos.median),
+            rows.append([c.estimator, c.calibration_text, name, fmt(None if pos is None else pos.median),
                          fmt(None if pos is None else pos.p95), fmt(v.position_rmse_m),
                          fmt(None if yaw is None else yaw.median, 2), fmt(v.yaw_rmse_deg, 2)])
     if not rows:
@@ -82,7 +82,7 @@ def runtime_table(cases: Sequence[CaseResult]) -> str:
         if m is None:
             continue
         st = m.step_time_us
-        rows.append([c.log_name, c.scenario, c.estimator, fmt(c.calibration), fmt(st.mean, 1), fmt(st.p50, 1),
+        rows.append([c.log_name, c.scenario, c.estimator, c.calibration_text, fmt(st.mean, 1), fmt(st.p50, 1),
                      fmt(st.p99, 1), fmt(st.max, 0), fmt(m.realtime_factor, 0), m.ticks])
     return markdown_table(["log", "scenario", "estimator", "calibration", "step mean [us]", "p50 [us]",
                            "p99 [us]", "max [us]", "real-time factor", "ticks"], rows)
