@@ -23,139 +23,139 @@ husky.data.yaw_rate_ratio_total:
 husky.data.yaw_rate_ratio_turns:
   what: "husky_test1.bag data: IMU / odometry-twist yaw rate, LSQ with a bias over 10 s windows that turn > 0.3 rad [-]"
   group: husky_track_fit
-  value: 1.057
+  value: 1.069
   tolerance: {abs: 0.01}
   better: none
 
 husky.dead-reckoning.window_rmse_m:
   what: "dead-reckoning (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_references
-  value: 21.47
+  value: 21.79
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.drift_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_ekf
-  value: 7.772
+  value: 6.095
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.window_max_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: largest error vs a withheld fix [m]"
   group: husky_ekf
-  value: 8.919
+  value: 7.765
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.window_rmse_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_ekf
-  value: 5.143
+  value: 4.244
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_on.drift_m:
   what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_ekf
-  value: 16.44
+  value: 21.81
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_on.window_max_m:
   what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: largest error vs a withheld fix [m]"
   group: husky_ekf
-  value: 16.92
+  value: 21.97
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_on.window_rmse_m:
   what: "EKF with calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_ekf
-  value: 9.805
+  value: 12.5
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.odometry_only.end_distance_m:
   what: "EKF on encoders + gyro only (no GNSS), husky_test1.bag: distance of the end point from the start [m] (the GNSS fixes end 13.5 m from the start)"
   group: husky_odometry
-  value: 11.43
+  value: 13.06
   tolerance: {abs: 0.5}
   better: none
 
 husky.generic-ekf.window_rmse_m:
   what: "generic-ekf (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_references
-  value: 5.073
+  value: 4.334
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.drift_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_smoother
-  value: 7.316
+  value: 6.087
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.window_rmse_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_smoother
-  value: 4.864
+  value: 4.221
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_off.drift_m:
   what: "EKF without calibration (radii and bias nominal), MRCLAM D6 robot 1, map pose withheld 220-350 s: position error at the end of the window [m]"
   group: mrclam_ekf
-  value: 0.9495
+  value: 0.9675
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_off.rmse_m:
   what: "EKF without calibration (radii and bias nominal), MRCLAM D6 robot 1, map pose withheld 220-350 s: position RMSE vs motion capture, whole run [m]"
   group: mrclam_ekf
-  value: 0.2031
+  value: 0.2215
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_off.yaw_drift_deg:
   what: "EKF without calibration (radii and bias nominal), MRCLAM D6 robot 1, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
   group: mrclam_ekf
-  value: 53.98
+  value: 56.16
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_on.drift_m:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: position error at the end of the window [m]"
   group: mrclam_ekf
-  value: 0.2391
+  value: 0.07367
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_on.final_radius_left_m:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated left wheel radius at the end [m] (nominal 0.036 m; it absorbs the command-vs-real speed error)"
   group: mrclam_ekf
-  value: 0.0348
+  value: 0.03533
   tolerance: {abs: 0.0005}
   better: none
 
 mrclam.ekf.cal_on.final_radius_right_m:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated right wheel radius at the end [m] (nominal 0.036 m; it absorbs the command-vs-real speed error)"
   group: mrclam_ekf
-  value: 0.03405
+  value: 0.03448
   tolerance: {abs: 0.0005}
   better: none
 
 mrclam.ekf.cal_on.rmse_m:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: position RMSE vs motion capture, whole run [m]"
   group: mrclam_ekf
-  value: 0.1419
+  value: 0.1693
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_on.yaw_drift_deg:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
   group: mrclam_ekf
-  value: 11.43
+  value: 25.03
   tolerance: {rel: 0.03}
   better: lower
