@@ -3,8 +3,10 @@
 Every entry point that runs an estimator (``locbench compare``, ``paper``,
 ``sweep``, ``run``, ``soak`` and ``bench``) goes through ``run_case``:
 
-1. ``prepare_case(original, scenario, rate_hz)`` applies the scenario once
-   and builds the tick list once (``compare.harness.runner.tick_schedule``),
+1. ``prepare_case(original, scenario, rate_hz, robot)`` applies the robot
+   config's source time offsets (``sources.<name>.time_offset_s``; the one
+   place they are applied, ``compare.harness.time_offsets``) and the
+   scenario once, and builds the tick list once (``compare.harness.runner.tick_schedule``),
    to share between every estimator of a group: they all see the identical
    ticks (``ticks_sha1`` is the list's fingerprint);
 2. ``run_case(estimator, case, robot)`` builds the estimator from the
@@ -36,6 +38,7 @@ import numpy as np
 
 from compare.estimators import estimator_entry
 from compare.harness.runner import Progress, RunResult, Tick, TickObserver, run_estimator, tick_schedule
+from compare.harness.time_offsets import apply_time_offsets
 from compare.log import Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S, PoseErrors, estimate_trajectory, gnss_lever_arm, pose_errors
 from compare.metrics.result import RunMetrics
@@ -97,11 +100,15 @@ class CaseInputs:
 
 
 def prepare_case(original: Log, scenario: Scenario = NOMINAL, rate_hz: float = 60.0,
-                 limits: InputLimits = DEFAULT_LIMITS) -> CaseInputs:
-    """Apply the scenario once and build the tick list once (see the module docstring).
-
-    limits: the robot's bounds on the rate, span and tick count (``tick_schedule``).
-    """
+                 robot: RobotConfig | None = None) -> CaseInputs:
+    """Apply the robot's source time offsets (when given) and the scenario once, and build the tick list once
+    (see the module docstring). ``original`` of the result is the log with the offsets applied; the tick
+    schedule keeps within the robot's bounds on the rate, span and tick count (``tick_schedule``; the
+    defaults without a robot)."""
+    limits = DEFAULT_LIMITS
+    if robot is not None:
+        original = apply_time_offsets(original, robot)
+        limits = robot.limits
     inputs = scenario.apply(original)
     ticks = tick_schedule(inputs, rate_hz, limits=limits)
     return CaseInputs(original, scenario, inputs, ticks, tick_fingerprint(ticks), float(rate_hz))
@@ -236,5 +243,6 @@ def run_log(log: Log, estimator: str, robot: RobotConfig, scenario: Scenario = N
             calibration: Calibration = None, options: Mapping[str, Any] | None = None,
             warmup_s: float = DEFAULT_WARMUP_S, progress: Progress | None = None) -> CaseRun:
     """One estimator on one log and scenario at the robot's tick rate, scored: the library side of ``locbench run``."""
-    return run_case(estimator, prepare_case(log, scenario, robot.estimator.rate_hz, robot.limits), robot, calibration=calibration,
+    return run_case(estimator, prepare_case(log, scenario, robot.estimator.rate_hz, robot), robot,
+                    calibration=calibration,
                     options=options, warmup_s=warmup_s, progress=progress)

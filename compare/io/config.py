@@ -159,6 +159,8 @@ def robot_config_mapping(config: RobotConfig) -> dict[str, Any]:
             d["gate_probability"] = src.gate_probability
         if src.robust.kernel != "none":
             d["robust"] = src.robust.to_mapping()
+        if src.time_offset_s != 0.0:
+            d["time_offset_s"] = src.time_offset_s
         for f in dataclasses.fields(src.model):
             if f.init and f.name != "track_width_m":
                 d[f.name] = getattr(src.model, f.name)
