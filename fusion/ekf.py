@@ -34,50 +34,137 @@ discounts the gyro. The effective track T is a state (the 9-state layout)
 only when "track" is calibrated; otherwise the model uses the configured
 track width. Both backends run on either layout.
 
-Optional chi-square gating per source rejects a measurement whose own
-NIS exceeds the configured quantile (off by default, as in the paper).
+Robust losses per source (``sources.<name>.robust``, issue 12):
+
+- ``gate`` (``gate_probability`` is its short form): a measurement whose own
+  NIS nu' (H P H' + R)^-1 nu exceeds the chi-square quantile is rejected
+  (counted in ``dropped["gated:<source>"]``, its record flagged ``gated``).
+- ``huber`` / ``cauchy``: an iteratively reweighted update. The weight is
+  per measurement (one sample's block of rows): w = huber k/u (1 when
+  u <= k) or cauchy 1 / (1 + (u/k)^2), u the norm of the sample's linearized
+  posterior residual nu - H dx whitened by its own R (in sigmas, the
+  smoother's convention for ``gtsam.noiseModel.Robust``). The tick's update
+  is computed with w = 1 (plain least squares), then repeated from the
+  prediction with each robust sample's R divided by its weight, until no
+  weight moves by more than ``IRLS_WEIGHT_TOL`` (1e-4) or after
+  ``IRLS_MAX_ITERATIONS`` (10) updates; the last update (x, Joseph P with
+  the inflated R, innovation records with the S it used) is the tick's. A
+  huber source whose residuals stay within k sigmas gets the plain update.
+
+Late measurements (issue 12; ``estimator.late_measurements`` or the
+``late_measurements`` option). A tick delivers what *arrived* in
+(t_{k-1}, t_k]; a measurement is late when its stamp is not after the
+previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
+
+- ``apply``: fuse it now as if current (what many robot EKFs do).
+- ``drop``: discard it, counted in ``dropped["late"]``.
+- ``replay`` (the default): the filter keeps the posterior and the
+  measurements of every tick of the last ``history_s`` seconds
+  (``estimator.history_s``, 2 s); a late measurement is inserted into the
+  tick its stamp belongs to, the filter rolls back to the tick before the
+  earliest such one and re-runs the ticks from there (robot_localization's
+  ``smooth_lagged_data`` / ``history_length``). The result equals the filter
+  that got it on time (from the tick it arrives on). Older than the history
+  (its age at arrival beyond ``history_s``, or stamped before the first
+  remembered tick): dropped, counted in ``dropped["too-old"]``. The
+  innovation records of a replayed measurement are reported with the tick
+  it arrived on (after the replayed tick's time, ``Innovation.t``).
+
+  Why replay is the default: it is the only policy whose estimate does not
+  depend on transport delays (within the history), it changes nothing when
+  nothing is late (with ``t_arrival == t`` every policy gives the same
+  estimates, bit for bit), and it costs nothing then but copying the tick's
+  posterior into the history (inside the compiled step; the history's memory
+  is bounded by ``history_s`` and ``HISTORY_MAX_TICKS``).
+
+  Before the pose is initialized there is no history: late measurements are
+  used as if current then (``drop`` still drops them), so that an
+  initializing fix that arrives late still initializes.
+
+Guards (issue 14; ``fusion.input_limits``). A non-finite stamp, value or
+covariance is dropped and counted (``dropped["non-finite"]``); a finite but
+absurd value (beyond ``InputLimits``) or a covariance that is not symmetric
+positive semi-definite raises ``EstimatorError`` naming the source and the
+time, before the tick changes anything. A non-finite tick time raises too.
+If x or P ever became non-finite, the step raises ``EstimatorError`` with the
+time, and the filter refuses further ticks until ``reset()``: it never
+returns a NaN estimate.
+
+Memory. A tick of more than ``CHUNK_MEASUREMENTS`` (32) measurements is
+stacked in chunks: each chunk's optimal sequential gain makes up the same
+stacked gain (G <- G + K_c (E_c - H_c G)), masked and applied once, so the
+result is the stacked update (to rounding) with memory linear in the tick's
+size instead of quadratic; a tick of up to 32 measurements is computed as
+before, operation for operation. Innovation records of a chunked tick are per
+source and chunk.
 
 Speed. The filter has two implementations of the same tick, chosen per
 instance (``backend``):
 
 - ``"compiled"`` (default when every source uses one of the four built-in
-  measurement models): the predict and correct of a tick
-  run as numba kernels (``fusion._ekf_kernels``) on preallocated buffers,
-  with Cholesky solves instead of general-purpose LAPACK calls. ``step`` and
-  ``tick`` (the online, streaming path) call the per-tick kernel;
-  ``run_ticks`` / ``run_offline`` (the offline whole-log path) pack all ticks
-  into flat arrays and run one compiled loop over them that calls the very
-  same per-tick kernel, so both give the same estimates
-  (``tests/test_fast_ekf.py`` checks 1e-9).
-- ``"numpy"``: the reference implementation that calls the shared model's
-  classes (``DiffDriveModel.f/F/Q``, ``MeasurementModel.h/H/residual``)
-  directly. It is used for sources of any other model class (adding a
-  source needs no kernel), and as the test oracle the compiled kernels are
-  checked against.
+  measurement models): the tick runs as numba kernels
+  (``fusion._ekf_kernels``) on preallocated buffers, with Cholesky solves
+  instead of general-purpose LAPACK calls. ``step`` (the online path) packs
+  the tick's measurements into one bytes object and makes one compiled call
+  on the filter's two state buffers (``fusion.ekf_packed``); ``run_ticks``
+  (the offline whole-log path) packs every tick and loops over the very same
+  per-tick kernel in compiled code, late measurements and replays included,
+  so both give the same estimates. ``load_kernels()`` loads (or compiles) the
+  kernels and returns the seconds it took: the warm-up to report apart from
+  step times.
+- ``"numpy"``: the reference implementation (``fusion.ekf_reference``) that
+  calls the shared model's classes. It is used for sources of any other
+  model class (adding a source needs no kernel), and as the test oracle the
+  compiled kernels are checked against.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import struct
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import block_diag
 
-from .config import RobotConfig
+from .capabilities import Capabilities
+from .config import DEFAULT_HISTORY_S, LATE_POLICIES, RobotConfig
+from .ekf_reference import ReferenceCore, Row, SourceSpec
 from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
+from .input_limits import (
+    DEFAULT_INPUT_LIMITS,
+    InputLimits,
+    absurd_value_message,
+    bad_covariance_message,
+    covariance_problem,
+)
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
-from .state import WHEEL_SPEEDS, S
-from .types import Estimate, Innovation, Measurement, tick_interval
+from .state import GROUP_NAMES, WHEEL_SPEEDS
+from .types import Estimate, Innovation, Measurement
 
 logger = logging.getLogger(__name__)
 
 BACKENDS = ("auto", "compiled", "numpy")
+DEFAULT_LATE_POLICY = "replay"
+# the most ticks a replay history holds, whatever history_s and the rate (at 60 Hz: 18 minutes)
+HISTORY_MAX_TICKS = 1 << 16
 # the built-in model classes, whose h/H are the compiled kernels (a subclass may override them)
 _KERNEL_MODELS = (EncoderModel, GyroModel, GnssModel, PoseModel)
+_LOSS_CODES = {"none": 0, "gate": 1, "huber": 2, "cauchy": 3}
+_POLICY_CODES = {"apply": 0, "drop": 1, "replay": 2}
+_F8 = np.dtype(np.float64)
+_PACK_T = struct.Struct("d").pack
+_EVENTS = 32  # the compiled tick's status "fine, and a counter left zero" (_ekf_kernels.EVENTS)
+
+CAPABILITIES = Capabilities(
+    robust_kernels={"gate", "huber", "cauchy"},
+    late_policies=set(LATE_POLICIES),
+    calibration_groups=set(GROUP_NAMES),
+    options={"corrected_without_absolute", "backend", "late_measurements", "history_s", "input_limits"},
+)
 
 
 def _load_kernels():
@@ -87,14 +174,46 @@ def _load_kernels():
     return _ekf_kernels
 
 
+def load_kernels() -> float:
+    """Load (or, the first time on a machine, compile) every compiled EKF kernel; the seconds it took.
+
+    The first call in a process pays numba's import and cache load (or JIT
+    compile); later calls return about 0. Report it as the warm-up, apart
+    from step times.
+    """
+    start = time.perf_counter()
+    from .config import RobotConfig as _RobotConfig
+
+    for groups in (["radii", "bias"], ["radii", "bias", "track"]):
+        config = _RobotConfig.from_mapping({
+            "name": "warm-up",
+            "geometry": {"track_width_m": 0.5, "wheel_radius_right_m": 0.1, "wheel_radius_left_m": 0.1},
+            "estimator": {"calibrate": groups},
+            "sources": {"encoders": {"kind": "encoders"}, "gyro": {"kind": "gyro"}, "gnss": {"kind": "gnss"},
+                        "map_pose": {"kind": "pose"}},
+        }, where="warm-up")
+        ticks = [(0.0, [Measurement(0.0, "map_pose", np.zeros(3)), Measurement(0.0, "encoders", np.ones(2))]),
+                 (0.1, [Measurement(0.1, "encoders", np.ones(2)), Measurement(0.1, "gyro", np.zeros(1)),
+                        Measurement(0.1, "gnss", np.zeros(2), np.eye(2) * 1e-4)]),
+                 (0.2, [Measurement(0.05, "gnss", np.zeros(2))])]
+        ekf = Ekf(config, backend="compiled")
+        for t, ms in ticks:
+            ekf.step(t, ms)
+        ekf.last_innovations  # noqa: B018 (builds the records)
+        ekf.run_ticks(ticks)
+    return time.perf_counter() - start
+
+
 @dataclass(frozen=True)
 class InnovationArrays:
     """Innovation records of a whole run, as flat arrays (what ``run_ticks`` returns).
 
-    Record r: tick index tick[r], time t[r] [s], source sources[source[r]],
-    gated[r], nis[r], innovation nu_flat[nu_offset[r] : nu_offset[r] + rows[r]]
-    and its covariance S_flat[S_offset[r] : ...] as (rows, rows) row-major.
-    Per tick, records come in the order of ``Ekf.last_innovations``.
+    Record r: reported at tick index tick[r] (a replayed late measurement's
+    record: at the tick it arrived on), time t[r] [s] (of the tick it was
+    fused at), source sources[source[r]], gated[r], nis[r], innovation
+    nu_flat[nu_offset[r] : nu_offset[r] + rows[r]] and its covariance
+    S_flat[S_offset[r] : ...] as (rows, rows) row-major. Per tick, records
+    come in the order of ``Ekf.last_innovations``.
     """
 
     sources: tuple[str, ...]
@@ -133,6 +252,18 @@ class OfflineRun:
     innovations: InnovationArrays
 
 
+def _new_estimate(t: float, x: np.ndarray, P: np.ndarray) -> Estimate:
+    """An Estimate of arrays the filter made itself (shapes known): skips the dataclass's checks, a third
+    of a compiled step."""
+    est = object.__new__(Estimate)
+    est.__dict__.update(t=t, x=x, P=P)
+    return est
+
+
+class _Slow(Exception):
+    """A measurement the fast packing does not take as it is (converted or refused by the general one)."""
+
+
 class Ekf:
     """The paper's EKF on the shared differential-drive model.
 
@@ -142,34 +273,65 @@ class Ekf:
     ``push(measurement)`` as samples arrive, and ``tick(t)`` at the filter's
     rate to fuse what was pushed since the last tick. ``last_innovations``
     holds the per-source innovations of the last tick; ``dropped`` counts
-    measurements that were not fused, by reason.
+    measurements that were not fused, by reason; ``late`` counts what
+    happened to late measurements.
 
-    backend: "auto" (compiled kernels when possible, see the module
+    Options: backend "auto" (compiled kernels when possible, see the module
     docstring), "compiled" (require them: ConfigError otherwise) or "numpy"
-    (the reference implementation on the shared model's classes).
+    (the reference implementation on the shared model's classes);
+    late_measurements (apply | drop | replay; default the config's
+    ``estimator.late_measurements``, else "replay") and history_s [s]
+    (default the config's); input_limits (``InputLimits``: the plausible
+    ranges of measurement values); corrected_without_absolute (the states
+    corrected on ticks without an absolute source; the paper's: the wheel
+    speeds). Any other option, or a config setting the EKF cannot honour, is
+    a ConfigError.
     """
 
     name = "ekf"
+    capabilities = CAPABILITIES
 
     def __init__(self, config: RobotConfig, corrected_without_absolute: Sequence[int] = tuple(WHEEL_SPEEDS),
-                 backend: str = "auto") -> None:
+                 backend: str = "auto", late_measurements: str | None = None, history_s: float | None = None,
+                 input_limits: InputLimits | None = None, **unknown) -> None:
+        CAPABILITIES.check_options("ekf", unknown)
+        CAPABILITIES.check("ekf", config)
         if backend not in BACKENDS:
             raise ConfigError(f"ekf: backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        policy = late_measurements if late_measurements is not None else config.estimator.late_measurements
+        policy = DEFAULT_LATE_POLICY if policy is None else policy
+        if policy not in LATE_POLICIES:
+            raise ConfigError(f"ekf: late_measurements must be one of {', '.join(LATE_POLICIES)}, got {policy!r}")
+        history_s = config.estimator.history_s if history_s is None else history_s
+        if isinstance(history_s, bool) or not isinstance(history_s, (int, float)) or not (
+                math.isfinite(history_s) and history_s > 0):
+            raise ConfigError(f"ekf: history_s must be a positive number of seconds, got {history_s!r}")
+        if input_limits is not None and not isinstance(input_limits, InputLimits):
+            raise ConfigError(f"ekf: input_limits must be a fusion.input_limits.InputLimits, got {input_limits!r}")
         self.config = config
         self.model = config.model
         self.layout = config.layout
         self.calibrate = config.calibrate
         self.calibration = config.estimator.calibration
+        self.late_measurements = policy
+        self.history_s = float(history_s)
+        self.input_limits = input_limits or DEFAULT_INPUT_LIMITS
         self._n = self.layout.dim
         self._models = {name: src.model for name, src in config.sources.items()}
-        self._gates = {name: _gate_threshold(src.loss.probability if src.loss.kernel == "gate" else None, src.model.dim)
+        self._names = tuple(self._models)
+        self._index = {name: i for i, name in enumerate(self._names)}
+        self._gates = {name: _gate_threshold(src.loss.probability if src.loss.kernel == "gate" else None,
+                                             src.model.dim)
                        for name, src in config.sources.items()}
         self._R_default = {name: m.R for name, m in self._models.items()}
+        self._limits = {name: self.input_limits.component_limits(m, config.geometry) for name, m in self._models.items()}
         frozen = config.frozen_states
         self._mask_relative = _row_mask(self._n, corrected_without_absolute, frozen)
         self._mask_absolute = _row_mask(self._n, range(self._n), frozen)
+        self._masks = np.vstack([self._mask_relative, self._mask_absolute])
         self._initializer = PoseInitializer(config)
         self._pending: list[Measurement] = []
+        self._warned: set[str] = set()
         self._kernels = None
         if backend != "numpy":
             unsupported = [n for n, m in self._models.items() if type(m) not in _KERNEL_MODELS]
@@ -180,54 +342,121 @@ class Ekf:
             if kernels is not None:
                 self._setup_kernels(kernels)
         self.backend = "compiled" if self._kernels is not None else "numpy"
+        if self._kernels is None:
+            specs = {name: SourceSpec(src.model, self._gates[name], src.loss.kernel, src.loss.k)
+                     for name, src in config.sources.items()}
+            self._core = ReferenceCore(self.model, specs, self._masks, policy, self.history_s, HISTORY_MAX_TICKS)
         self.reset()
 
     # -- Estimator protocol -------------------------------------------------
 
     def reset(self) -> None:
-        self.x, self.P = prior_state(self.config)
+        x0, P0 = prior_state(self.config)
         self.t: float | None = None
         self.initialized = False
+        self._fast = False
         self._initializer.reset()
         self._pending.clear()
         self._innovations: list[Innovation] | None = []
-        self._last_records: tuple | None = None
-        self.dropped: dict[str, int] = {}
+        self._offline_last = None
+        self._dropped_py: dict[str, int] = {}
+        self._late_pre = {"applied": 0, "dropped": 0}
+        if self._kernels is not None:
+            self._pk.reset(x0, P0)
+        else:
+            self._core.reset(x0, P0)
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
-        """Predict to tick time t [s], then correct with ``measurements`` (those since the last tick)."""
+        """Predict to tick time t [s], then correct with ``measurements`` (those that arrived since the last tick)."""
+        if not self._fast:
+            return self._step_general(t, measurements)
+        # the online fast path (compiled, initialized): pack, one compiled call, the estimate
         t = float(t)
-        if self._kernels is not None:
-            self.x = self.x.copy()  # the state arrays are replaced, never changed under a caller's feet
-            self.P = self.P.copy()
-        Ts = tick_interval("ekf", self.t, t)
-        if Ts > 0:
-            self._predict(Ts)
+        parts = []
+        add = parts.append
+        try:
+            spec = self._pack_spec
+            for m in measurements:
+                hdr, shape, cov_hdr, cov_shape = spec[m.source]
+                v = m.value
+                if type(v) is not np.ndarray or v.dtype is not _F8 or v.shape != shape:
+                    raise _Slow
+                c = m.covariance
+                if c is None:
+                    add(hdr)
+                    add(_PACK_T(m.t))
+                    add(v)
+                else:
+                    if type(c) is not np.ndarray or c.dtype is not _F8 or c.shape != cov_shape:
+                        raise _Slow
+                    parts += (cov_hdr, _PACK_T(m.t), v, c)
+            blob = b"".join(parts)
+        except (KeyError, _Slow, ValueError, BufferError, TypeError, struct.error):
+            blob = self._pack_general(measurements)
+        status = self._k_online(self._fbuf, self._ibuf, t, blob)
+        if status:
+            self._after_status(status, t, blob)
         self.t = t
-        usable = self._usable(measurements)
-        if not self.initialized:
-            usable = self._initialize(t, usable)
-        if self._kernels is not None:
-            self._correct_compiled(t, usable)
-        else:
-            self._correct(t, usable)
-        return Estimate(t, self.x.copy(), self.P.copy())
+        self._innovations = None
+        return _new_estimate(t, self._x_buf.copy(), self._P_buf.copy())
+
+    @property
+    def x(self) -> np.ndarray:
+        """The current state (n,), a copy."""
+        return self._pk.x.copy() if self._kernels is not None else self._core.x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """The current covariance (n, n), a copy."""
+        return self._pk.P.copy() if self._kernels is not None else self._core.P.copy()
 
     @property
     def last_innovations(self) -> list[Innovation]:
-        """Per-source innovations of the last tick (gated ones first, in measurement order)."""
+        """Per-source innovations of the last tick: those of late measurements a replay fused first, then the
+        tick's own (gated ones first, in measurement order)."""
         if self._innovations is None:  # compiled path: built on first access
-            self._innovations = self._records_to_innovations(*self._last_records)
+            self._innovations = self._compiled_records()
         return self._innovations
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Measurements not fused, by reason: non-finite, late (policy drop), too-old (replay), gated:<source>."""
+        out = dict(self._dropped_py)
+        if self._kernels is not None:
+            k, i = self._kernels, self._pk.ibuf
+            counts = {"non-finite": i[k.I_C_NONFINITE], "late": i[k.I_C_LATE_DROPPED], "too-old": i[k.I_C_TOO_OLD]}
+            counts.update({f"gated:{name}": self._pk.gated[s] for s, name in enumerate(self._names)})
+        else:
+            core = self._core
+            counts = {"late": core.late["dropped"], "too-old": core.late["too-old"]}
+            counts.update({f"gated:{name}": n for name, n in core.gated.items()})
+        for reason, n in counts.items():
+            if n:
+                out[reason] = out.get(reason, 0) + int(n)
+        return out
+
+    @property
+    def late(self) -> dict[str, int]:
+        """What happened to late measurements: applied (fused as current), replayed, dropped, too-old."""
+        if self._kernels is not None:
+            k, i = self._kernels, self._pk.ibuf
+            out = {"applied": int(i[k.I_C_LATE_APPLIED]), "replayed": int(i[k.I_C_REPLAYED]),
+                   "dropped": int(i[k.I_C_LATE_DROPPED]), "too-old": int(i[k.I_C_TOO_OLD])}
+        else:
+            out = {key: int(v) for key, v in self._core.late.items()}
+        out["applied"] += self._late_pre["applied"]
+        out["dropped"] += self._late_pre["dropped"]
+        return out
 
     # -- offline whole-log path ---------------------------------------------
 
     def run_ticks(self, ticks: Sequence) -> OfflineRun:
         """Reset, then run every tick (objects with ``.t`` and ``.measurements``, or (t, measurements) pairs).
 
-        The same estimates as ``step`` tick by tick, in one compiled loop
-        (ticks before the pose is initialized go through ``step``). Leaves
-        the filter in the state after the last tick, as ``step`` would.
+        The same estimates as ``step`` tick by tick (late measurements and
+        replays included), in one compiled loop (ticks before the pose is
+        initialized go through ``step``). Leaves the filter in the state
+        after the last tick, as ``step`` would.
         """
         self.reset()
         pairs = [(float(tk.t), tk.measurements) if hasattr(tk, "measurements") else (float(tk[0]), tk[1])
@@ -237,48 +466,17 @@ class Ekf:
         out_x = np.empty((K, self._n))
         out_P = np.empty((K, self._n, self._n))
         head: list[InnovationArrays] = []
+        sources = self._names
         k = 0
         while k < K and (self._kernels is None or not self.initialized):
             est = self.step(*pairs[k])
             out_x[k], out_P[k] = est.x, est.P
-            head.append(_innovations_to_arrays(self.last_innovations, k, tuple(self._models)))
+            head.append(_innovations_to_arrays(self.last_innovations, k, sources))
             k += 1
         if k == K:
-            return OfflineRun(t, out_x, out_P, _concat_innovations(head, tuple(self._models)))
-        if np.any(np.diff(t[k - 1:]) < 0) if k > 0 else np.any(np.diff(t) < 0):
-            bad = int(np.flatnonzero(np.diff(t) < 0)[0])
-            raise EstimatorError(f"ekf: tick time went backwards ({t[bad + 1]:.6f} after {t[bad]:.6f})")
-        tick_lo, meas_src, meas_f, cap_S = self._pack([p[1] for p in pairs[k:]])
-        n_meas = int(meas_src.size)
-        ker = self._kernels
-        innov_i = np.empty((n_meas, 4), dtype=np.int64)
-        innov_off_S = np.empty(n_meas, dtype=np.int64)
-        innov_nis = np.empty(n_meas)
-        innov_nu = np.empty(3 * n_meas)
-        innov_S = np.empty(cap_S)
-        innov_tick = np.empty(n_meas, dtype=np.int64)
-        ws_n, wsi_n = ker.workspace_size(int(np.max(np.diff(tick_lo))) if tick_lo.size > 1 else 1, self._n)
-        t_prev = self.t if self.t is not None else t[k]
-        n_rec, n_gated = self._k_run_ticks(
-            self.x, self.P, t_prev, t[k:], tick_lo, self._model_params, self._sources, self._masks, meas_src, meas_f,
-            out_x[k:], out_P[k:], innov_i, innov_off_S, innov_nis, innov_nu, innov_S, innov_tick,
-            np.empty(ws_n), np.empty(wsi_n, dtype=np.int64))
-        recs = (innov_i[:n_rec], innov_off_S[:n_rec], innov_nis[:n_rec], innov_nu, innov_S)
-        if n_gated:
-            gated_src = innov_i[:n_rec][innov_i[:n_rec, 2] == 1, 0]
-            for si, count in zip(*np.unique(gated_src, return_counts=True), strict=True):
-                self._drop(f"gated:{self._names[int(si)]}", int(count))
-        tail = InnovationArrays(
-            tuple(self._models), innov_tick[:n_rec] + k, t[innov_tick[:n_rec] + k], innov_i[:n_rec, 0].copy(),
-            innov_i[:n_rec, 1].copy(), innov_i[:n_rec, 2].astype(bool), innov_nis[:n_rec].copy(),
-            innov_i[:n_rec, 3].copy(), innov_off_S[:n_rec].copy(), innov_nu, innov_S,
-        )
-        self.t = float(t[-1])
-        self.x, self.P = out_x[-1].copy(), out_P[-1].copy()
-        last = np.flatnonzero(tail.tick == K - 1)
-        self._last_records = (self.t, recs[0][last], recs[1][last], recs[2][last], innov_nu, innov_S)
-        self._innovations = None
-        return OfflineRun(t, out_x, out_P, _concat_innovations(head + [tail], tuple(self._models)))
+            return OfflineRun(t, out_x, out_P, _concat_innovations(head, sources))
+        tail = self._run_compiled(t, pairs, k, out_x, out_P)
+        return OfflineRun(t, out_x, out_P, _concat_innovations(head + [tail], sources))
 
     # -- streaming API ------------------------------------------------------
 
@@ -296,17 +494,17 @@ class Ekf:
     @property
     def estimate(self) -> Estimate:
         """The latest estimate (after the last tick)."""
-        return Estimate(self.t if self.t is not None else math.nan, self.x.copy(), self.P.copy())
+        return Estimate(self.t if self.t is not None else math.nan, self.x, self.P)
 
-    # -- internals ----------------------------------------------------------
+    # -- set-up of the compiled backend ------------------------------------------------------
 
     def _setup_kernels(self, kernels) -> None:
+        from .ekf_packed import PackedState
+
         self._kernels = kernels
-        self._names = tuple(self._models)
-        self._index = {name: i for i, name in enumerate(self._names)}
-        self._dims = {name: m.dim for name, m in self._models.items()}
         sources = np.zeros((len(self._names), kernels.SRC_COLS))
         for i, (name, m) in enumerate(self._models.items()):
+            loss = self.config.sources[name].loss
             sources[i, kernels.SRC_KIND] = m.kernel_kind
             sources[i, kernels.SRC_DIM] = m.dim
             sources[i, kernels.SRC_ABS] = float(m.absolute)
@@ -316,122 +514,350 @@ class Ekf:
             R = np.zeros((3, 3))
             R[: m.dim, : m.dim] = m.R
             sources[i, kernels.SRC_R : kernels.SRC_R + 9] = R.reshape(-1)
-        self._sources = sources
-        self._model_params = np.concatenate([[self.model.geometry.track_width_m],
-                                             self.model.process_noise.densities(self.layout)])
-        self._masks = np.vstack([self._mask_relative, self._mask_absolute])
-        self._xn = np.empty(self._n)
-        self._F = np.empty((self._n, self._n))
-        self._tmp = np.empty((self._n, self._n))
-        self._counts = np.zeros(3, dtype=np.int64)
-        # the kernels compiled for this layout (kernels.predict etc. would dispatch on x's length every call)
-        self._k_predict, self._k_correct, self._k_run_ticks = kernels.LAYOUT_KERNELS[self._n]
-        self._meas_columns = (kernels.MEAS_VAL, kernels.MEAS_COV, kernels.MEAS_HAS_COV)
-        self._grow(8)
+            sources[i, kernels.SRC_LOSS] = _LOSS_CODES[loss.kernel]
+            sources[i, kernels.SRC_K] = loss.k if loss.k is not None else 0.0
+            limits = np.full(3, np.inf)
+            limits[: m.dim] = self._limits[name][0]
+            sources[i, kernels.SRC_LIM : kernels.SRC_LIM + 3] = limits
+        model_params = np.concatenate([[self.model.geometry.track_width_m],
+                                       self.model.process_noise.densities(self.layout)])
+        replay = self.late_measurements == "replay"
+        hist = min(int(math.ceil(self.history_s * self.config.estimator.rate_hz)) + 4, HISTORY_MAX_TICKS) if replay \
+            else 1
+        self._pk = PackedState(kernels, self._n, sources, model_params, self._masks,
+                               _POLICY_CODES[self.late_measurements], self.history_s, hist,
+                               HISTORY_MAX_TICKS if replay else 1)
+        self._sources = self._pk.sources
+        # the layout's kernels, called directly (kernels.X would dispatch on x's length every call)
+        (self._k_predict, self._k_correct, _update, self._k_tick, online, self._k_run,
+         self._k_remember) = kernels.LAYOUT_KERNELS[self._n]
+        self._k_online = _entry_point(online, self._pk.fbuf, self._pk.ibuf, 0.0, b"")
+        self._pack_spec = {}
+        for i, (name, m) in enumerate(self._models.items()):
+            d = m.dim
+            self._pack_spec[name] = (np.array([i, 0.0]).tobytes(), (d,), np.array([i, 1.0]).tobytes(), (d, d))
+        self._bind_buffers()
 
-    def _grow(self, n: int) -> None:
-        """Per-tick buffers for n measurements."""
-        ker = self._kernels
-        self._cap = n
-        self._meas_src = np.empty(n, dtype=np.int64)
-        self._meas_f = np.zeros((n, ker.MEAS_COLS))
-        self._innov_i = np.empty((n, 4), dtype=np.int64)
-        self._innov_off_S = np.empty(n, dtype=np.int64)
-        self._innov_nis = np.empty(n)
-        self._innov_nu = np.empty(3 * n)
-        self._innov_S = np.empty(9 * n * n)
-        ws_n, wsi_n = ker.workspace_size(n, self._n)
-        self._ws = np.empty(ws_n)
-        self._wsi = np.empty(wsi_n, dtype=np.int64)
+    def _bind_buffers(self) -> None:
+        """Cache the buffers the fast path uses (after the packed state was (re)allocated)."""
+        self._fbuf, self._ibuf = self._pk.fbuf, self._pk.ibuf
+        self._x_buf, self._P_buf = self._pk.x, self._pk.P
+        self._sources = self._pk.sources
 
-    def _predict(self, Ts: float) -> None:
-        if self._kernels is not None:
-            self._k_predict(self.x, self.P, Ts, self._model_params, self._xn, self._F, self._tmp)
+    # -- the general step (numpy backend, and the compiled one before initialization) ----------------------
+
+    def _step_general(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
+        t = float(t)
+        if not math.isfinite(t):
+            raise EstimatorError(f"ekf: tick time must be finite, got {t!r}")
+        if self.t is not None and t < self.t:
+            raise EstimatorError(f"ekf: tick time went backwards ({t:.6f} after {self.t:.6f})")
+        if self._kernels is not None and self._pk.ibuf[self._kernels.I_FAILED]:
+            raise EstimatorError("ekf: the filter failed (its estimate became non-finite); reset() it first")
+        if self._kernels is not None and self.initialized:
+            # initialized but not on the fast path (never happens after _fast is set); pack and go
+            blob = self._pack_general(measurements)
+            status = self._k_online(self._fbuf, self._ibuf, t, blob)
+            if status:
+                self._after_status(status, t, blob)
+            self.t = t
+            self._innovations = None
+            return _new_estimate(t, self._x_buf.copy(), self._P_buf.copy())
+        rows = self._validated_rows(t, measurements)
+        if self._kernels is None and self.initialized:
+            core = self._core
+            if getattr(core, "failed", False):
+                raise EstimatorError("ekf: the filter failed (its estimate became non-finite); reset() it first")
+            core.tick(t, [r.row for r in rows])
+            self.t = t
+            self._innovations = core.records
+            self._guard(t, core.x, core.P)
+            self._log_counters()
+            return Estimate(t, core.x.copy(), core.P.copy())
+        return self._step_before_initialization(t, rows)
+
+    def _step_before_initialization(self, t: float, rows: list[Row]) -> Estimate:
+        """A tick before the pose is known: predict, offer the tick to the initializer, fuse the relative rows."""
+        Ts = 0.0 if self.t is None else t - self.t
+        if self.t is not None:
+            late = [r for r in rows if r.t <= self.t]
+            if late and self.late_measurements == "drop":
+                self._late_pre["dropped"] += len(late)
+                self._count("late", len(late))
+                rows = [r for r in rows if r.t > self.t]
+            else:
+                self._late_pre["applied"] += len(late)
+        compiled = self._kernels is not None
+        x, P = (self._pk.x, self._pk.P) if compiled else (None, None)
+        if Ts > 0:
+            if compiled:
+                self._k_predict(x, P, Ts, self._pk.model_params, self._pk.xn, self._pk.F, self._pk.tmp)
+            else:
+                self._core.predict(Ts)
+        self.t = t
+        found = self._initializer.offer(t, [Measurement(r.t, r.source, r.z, r.R_given) for r in rows])
+        if found is not None:
+            if compiled:
+                found.apply_to(x, P)
+            else:
+                found.apply_to(self._core.x, self._core.P)
+            self.initialized = True
+            logger.debug("ekf: initialized at t=%.3f pose=%s", t, found.pose)
+        relative = [r for r in rows if not self._models[r.source].absolute]
+        if compiled:
+            self._correct_rows_compiled(t, relative)
+            ibuf, k = self._pk.ibuf, self._kernels
+            self._guard(t, self._pk.x, self._pk.P)
+            self._pk.fbuf[k.F_T_PREV] = t
+            ibuf[k.I_HAS_PREV] = 1
+            if self.initialized:
+                if self.late_measurements == "replay":
+                    ibuf[k.I_HISTORY_ON] = 1
+                    self._k_remember(self._pk.fbuf, ibuf, t, self._pk.in_src, self._pk.in_f, 0, 0)
+                self._fast = True
+            self._log_counters()
+            return Estimate(t, self._pk.x.copy(), self._pk.P.copy())
+        core = self._core
+        self._innovations = core.correct_now(t, [r.row for r in relative])
+        core.t = t
+        self._guard(t, core.x, core.P)
+        if self.initialized and self.late_measurements == "replay":
+            core.history_on = True
+            core.remember(t, [])
+        self._log_counters()
+        return Estimate(t, core.x.copy(), core.P.copy())
+
+    def _correct_rows_compiled(self, t: float, rows: list) -> None:
+        """Correct the packed state with validated rows (the kernel of the initialized ticks)."""
+        pk, k = self._pk, self._kernels
+        n = len(rows)
+        if n == 0:
+            k.wrap_heading(pk.x)
+            pk.ibuf[k.I_REC_N] = 0
+            self._innovations = []
             return
-        F = self.model.F(self.x, Ts)
-        self.x = self.model.f(self.x, Ts)
-        self.P = F @ self.P @ F.T + self.model.Q(Ts)
+        pk.grow(ws=n, inp=n, rec=k.record_capacity(n))
+        self._bind_buffers()
+        for q, r in enumerate(rows):
+            self._fill_row(pk.in_src, pk.in_f, q, r)
+        self._k_correct(pk.x, pk.P, pk.sources, pk.masks, pk.in_src, pk.in_f, 0, n, t, pk.rec_i, pk.rec_f,
+                        pk.rec_nu, pk.rec_S, 0, 0, 0, pk.counts, pk.gated, pk.ws, pk.wsi)
+        pk.ibuf[k.I_REC_N] = pk.counts[0]
+        pk.ibuf[k.I_C_IRLS] += pk.counts[4]
+        self._innovations = None
 
-    def _usable(self, measurements: Iterable[Measurement]) -> list[Measurement]:
-        usable = []
-        isfinite = math.isfinite
+    def _fill_row(self, src, f, q, r) -> None:
+        k = self._kernels
+        d = r.z.size
+        src[q] = self._index[r.source]
+        f[q, :] = 0.0
+        f[q, k.MEAS_VAL : k.MEAS_VAL + d] = r.z
+        if r.R_given is not None:
+            cov = np.zeros((3, 3))
+            cov[:d, :d] = r.R_given
+            f[q, k.MEAS_COV : k.MEAS_COV + 9] = cov.reshape(-1)
+            f[q, k.MEAS_HAS_COV] = 1.0
+        f[q, k.MEAS_T] = r.t
+
+    def _validated_rows(self, t: float, measurements: Iterable[Measurement]) -> list:
+        """The usable measurements as rows: unknown source or wrong shape raise; non-finite ones are dropped and
+        counted; absurd ones raise (``fusion.input_limits``)."""
+        rows = []
         for m in measurements:
             model = self._models.get(m.source)
             if model is None:
                 raise EstimatorError(
-                    f"ekf: measurement from unknown source {m.source!r}; configured: {', '.join(self._models)}"
-                )
-            value = m.value if type(m.value) is np.ndarray else np.asarray(m.value, dtype=float)
-            if value.shape != (model.dim,):
-                raise EstimatorError(f"ekf: source {m.source!r} gave a value of shape {value.shape}, "
+                    f"ekf: measurement from unknown source {m.source!r}; configured: {', '.join(self._models)}")
+            value = _as_vector(m.value)
+            if value is None or value.shape != (model.dim,):
+                shape = np.shape(m.value) if value is None else value.shape
+                raise EstimatorError(f"ekf: source {m.source!r} gave a value of shape {shape}, "
                                      f"expected ({model.dim},)")
-            if not all(map(isfinite, value.tolist())) or (
-                    m.covariance is not None and not np.all(np.isfinite(m.covariance))):
-                self._drop("non-finite")
+            cov = None
+            if m.covariance is not None:
+                cov = _as_matrix(m.covariance)
+                if cov is None or cov.shape != (model.dim, model.dim):
+                    raise EstimatorError(f"ekf: source {m.source!r} gave a covariance of shape "
+                                         f"{np.shape(m.covariance)}, expected ({model.dim}, {model.dim})")
+            stamp = float(m.t)
+            if not (math.isfinite(stamp) and np.all(np.isfinite(value)) and (cov is None or np.all(np.isfinite(cov)))):
+                self._count("non-finite")
                 continue
-            usable.append(m)
-        return usable
+            limits, fields = self._limits[m.source]
+            over = np.flatnonzero(np.abs(value) > limits)
+            if over.size:
+                i = int(over[0])
+                raise EstimatorError(absurd_value_message("ekf", m.source, stamp, i, float(value[i]), float(limits[i]),
+                                                          fields[i]))
+            if cov is not None:
+                problem = covariance_problem(cov)
+                if problem is not None:
+                    raise EstimatorError(bad_covariance_message("ekf", m.source, stamp, problem))
+            rows.append(_InRow(m.source, value, cov, stamp, self._R_default[m.source]))
+        return rows
 
-    def _drop(self, reason: str, count: int = 1) -> None:
-        if reason not in self.dropped:
-            logger.warning("ekf: dropping measurements (%s); counting them in Ekf.dropped", reason)
-        self.dropped[reason] = self.dropped.get(reason, 0) + count
+    def _count(self, reason: str, n: int = 1) -> None:
+        if self._kernels is not None and reason == "non-finite":
+            self._pk.ibuf[self._kernels.I_C_NONFINITE] += n
+        else:
+            self._dropped_py[reason] = self._dropped_py.get(reason, 0) + n
+        self._log_counters()
 
-    def _initialize(self, t: float, usable: list[Measurement]) -> list[Measurement]:
-        """Offer the tick to the initializer; fuse only relative sources until the pose is known."""
-        found = self._initializer.offer(t, usable)
-        if found is not None:
-            found.apply_to(self.x, self.P)
-            self.initialized = True
-            logger.debug("ekf: initialized at t=%.3f pose=%s", t, found.pose)
-        return [m for m in usable if not self._models[m.source].absolute]
+    def _log_counters(self) -> None:
+        """Warn once per reason when measurements start being dropped."""
+        for reason, n in self.dropped.items():
+            if n and reason not in self._warned:
+                self._warned.add(reason)
+                logger.warning("ekf: dropping measurements (%s); counting them in Ekf.dropped", reason)
+        if self._kernels is not None:
+            truncated = self._pk.ibuf[self._kernels.I_C_TRUNCATED]
+        else:
+            truncated = self._core.truncated
+        if truncated and "history" not in self._warned:
+            self._warned.add("history")
+            logger.warning("ekf: the replay history reached its %d-tick limit; it covers less than history_s "
+                           "= %g s at this rate", HISTORY_MAX_TICKS, self.history_s)
 
-    def _correct_compiled(self, t: float, usable: list[Measurement]) -> None:
-        """The tick's correction by the compiled kernel (the same one ``run_ticks`` loops over)."""
-        n = len(usable)
-        if n == 0:
-            self._innovations = []
-            self._kernels.wrap_heading(self.x)
-            return
-        if n > self._cap:
-            self._grow(max(n, 2 * self._cap))
-        meas_src, meas_f, index = self._meas_src, self._meas_f, self._index
-        val, cov0, has_cov = self._meas_columns
-        for i, m in enumerate(usable):
-            meas_src[i] = index[m.source]
-            d = self._dims[m.source]
-            meas_f[i, val : val + d] = m.value
-            if m.covariance is None:
-                meas_f[i, has_cov] = 0.0
+    def _guard(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            if self._kernels is not None:
+                self._pk.ibuf[self._kernels.I_FAILED] = 1
             else:
-                cov = np.zeros((3, 3))
-                cov[:d, :d] = m.covariance
-                meas_f[i, cov0 : cov0 + 9] = cov.reshape(-1)
-                meas_f[i, has_cov] = 1.0
-        n_gated = self._k_correct(self.x, self.P, self._sources, self._masks, meas_src, meas_f, 0, n,
-                                  self._innov_i, self._innov_off_S, self._innov_nis, self._innov_nu,
-                                  self._innov_S, 0, 0, 0, self._counts, self._ws, self._wsi)
-        n_rec = int(self._counts[0])
-        self._last_records = (t, self._innov_i[:n_rec].copy(), self._innov_off_S[:n_rec].copy(),
-                              self._innov_nis[:n_rec].copy(), self._innov_nu[: self._counts[1]].copy(),
-                              self._innov_S[: self._counts[2]].copy())
-        self._innovations = None
-        if n_gated:
-            for r in range(n_rec):
-                if self._innov_i[r, 2]:
-                    self._drop(f"gated:{self._names[int(self._innov_i[r, 0])]}")
+                self._core.failed = True
+            raise EstimatorError(f"ekf: the estimate became non-finite at t={t:.6f} s; reset() the filter")
 
-    def _records_to_innovations(self, t, innov_i, off_S, nis, nu_flat, S_flat) -> list[Innovation]:
+    # -- the compiled path's packing and status handling ---------------------------------------------------
+
+    def _pack_general(self, measurements: Sequence[Measurement]) -> bytes:
+        """The online blob of any measurements (converting values; refusing unknown sources and bad shapes)."""
+        parts = []
+        for m in measurements:
+            model = self._models.get(m.source)
+            if model is None:
+                raise EstimatorError(
+                    f"ekf: measurement from unknown source {m.source!r}; configured: {', '.join(self._models)}")
+            value = _as_vector(m.value)
+            if value is None or value.shape != (model.dim,):
+                shape = np.shape(m.value) if value is None else value.shape
+                raise EstimatorError(f"ekf: source {m.source!r} gave a value of shape {shape}, "
+                                     f"expected ({model.dim},)")
+            head = [float(self._index[m.source]), 0.0, float(m.t)]
+            cov = None
+            if m.covariance is not None:
+                cov = _as_matrix(m.covariance)
+                if cov is None or cov.shape != (model.dim, model.dim):
+                    raise EstimatorError(f"ekf: source {m.source!r} gave a covariance of shape "
+                                         f"{np.shape(m.covariance)}, expected ({model.dim}, {model.dim})")
+                head[1] = 1.0
+            parts.append(np.array(head).tobytes())
+            parts.append(np.ascontiguousarray(value, dtype=float).tobytes())
+            if cov is not None:
+                parts.append(np.ascontiguousarray(cov, dtype=float).tobytes())
+        return b"".join(parts)
+
+    def _after_status(self, status: int, t: float, blob: bytes) -> None:
+        """Grow and retry on NEED_CAPACITY, log events, raise for errors (the online path)."""
+        k, pk = self._kernels, self._pk
+        while status == k.NEED_CAPACITY:
+            pk.grow_from_needs()
+            self._bind_buffers()
+            status = self._k_online(self._fbuf, self._ibuf, t, blob)
+        if status == _EVENTS:
+            self._ibuf[k.I_EVENTS] = 0
+            self._log_counters()
+            return
+        if status != k.OK:
+            raise self._error(status, t, pk.in_src, pk.in_f)
+
+    def _error(self, status: int, t: float, src: np.ndarray, f: np.ndarray, t_prev: float | None = None):
+        k, i = self._kernels, self._pk.ibuf
+        if status == k.ERR_BACKWARDS:
+            prev = self._pk.fbuf[k.F_T_PREV] if t_prev is None else t_prev
+            return EstimatorError(f"ekf: tick time went backwards ({t:.6f} after {prev:.6f})")
+        if status == k.ERR_NONFINITE_TIME:
+            return EstimatorError(f"ekf: tick time must be finite, got {t!r}")
+        if status == k.ERR_NONFINITE_STATE:
+            return EstimatorError(f"ekf: the estimate became non-finite at t={t:.6f} s; reset() the filter")
+        if status == k.ERR_FAILED:
+            return EstimatorError("ekf: the filter failed (its estimate became non-finite); reset() it first")
+        if status in (k.ERR_ABSURD_VALUE, k.ERR_BAD_COVARIANCE):
+            q, comp = int(i[k.I_ERR_INDEX]), int(i[k.I_ERR_COMP])
+            name = self._names[int(src[q])]
+            stamp = float(f[q, k.MEAS_T])
+            if status == k.ERR_ABSURD_VALUE:
+                limits, fields = self._limits[name]
+                return EstimatorError(absurd_value_message("ekf", name, stamp, comp, float(f[q, k.MEAS_VAL + comp]),
+                                                           float(limits[comp]), fields[comp]))
+            problem = "symmetric" if comp == -1 else "positive semi-definite"
+            return EstimatorError(bad_covariance_message("ekf", name, stamp, problem))
+        return EstimatorError(f"ekf: internal error {status} at t={t:.6f} s (packing)")
+
+    def _compiled_records(self) -> list[Innovation]:
+        pk, k = self._pk, self._kernels
+        if self._offline_last is not None:
+            arrays, rows = self._offline_last
+            return [arrays.record(int(r)) for r in rows]
+        n = int(pk.ibuf[k.I_REC_N])
         out = []
-        for r in range(innov_i.shape[0]):
-            si, k, gated, o = (int(v) for v in innov_i[r])
-            so = int(off_S[r])
-            out.append(Innovation(t, self._names[si], nu_flat[o : o + k].copy(),
-                                  S_flat[so : so + k * k].reshape(k, k).copy(), float(nis[r]), bool(gated)))
+        for r in range(n):
+            si, rows, gated, o, so, _fresh = (int(v) for v in pk.rec_i[r])
+            out.append(Innovation(float(pk.rec_f[r, 1]), self._names[si], pk.rec_nu[o : o + rows].copy(),
+                                  pk.rec_S[so : so + rows * rows].reshape(rows, rows).copy(), float(pk.rec_f[r, 0]),
+                                  bool(gated)))
         return out
 
-    def _pack(self, tick_measurements: Sequence[Sequence[Measurement]]):
-        """Flat measurement arrays for ``_ekf_kernels.run_ticks`` (validated like ``_usable``)."""
+    def _run_compiled(self, t: np.ndarray, pairs, k0: int, out_x: np.ndarray, out_P: np.ndarray) -> InnovationArrays:
+        """Ticks k0.. of run_ticks in the compiled loop; their innovation records."""
+        k = self._kernels
+        tick_lo, meas_src, meas_f = self._pack_ticks([p[1] for p in pairs[k0:]])
+        counts = np.diff(tick_lo)
+        n_meas = int(meas_src.size)
+        biggest = int(counts.max()) if counts.size else 1
+        self._pk.grow(ws=biggest)
+        self._bind_buffers()
+        S_bound = int(np.sum(9 * counts * np.minimum(counts, k.CHUNK_MEASUREMENTS))) + 16
+        rec_i = np.empty((n_meas + 16, k.REC_ICOLS), dtype=np.int64)
+        rec_f = np.empty((n_meas + 16, 2))
+        rec_nu = np.empty(3 * n_meas + 48)
+        rec_S = np.empty(S_bound)
+        rec_tick = np.empty(n_meas + 16, dtype=np.int64)
+        progress = np.zeros(4, dtype=np.int64)
+        progress[0] = 0
+        tt = t[k0:]
+        while True:
+            status = self._k_run(self._fbuf, self._ibuf, tt, tick_lo, meas_src, meas_f, int(progress[0]),
+                                 out_x[k0:], out_P[k0:], rec_i, rec_f, rec_nu, rec_S, rec_tick, progress)
+            if status in (k.OK, _EVENTS):
+                break
+            if status != k.NEED_CAPACITY:
+                kk = int(progress[0])
+                prev = tt[kk - 1] if kk > 0 else (t[k0 - 1] if k0 > 0 else None)
+                raise self._error(status, float(tt[kk]), meas_src, meas_f, t_prev=prev)
+            i = self._ibuf
+            if i[k.I_NEED_REC] > 0:
+                need = (int(i[k.I_NEED_REC]), int(i[k.I_NEED_NU]), int(i[k.I_NEED_S]))
+                rec_i, rec_f, rec_tick = (_grown(a, 2 * max(need[0], a.shape[0])) for a in (rec_i, rec_f, rec_tick))
+                rec_nu = _grown(rec_nu, 2 * max(need[1], rec_nu.size))
+                rec_S = _grown(rec_S, 2 * max(need[2], rec_S.size))
+                i[k.I_NEED_REC] = 0
+            self._pk.grow_from_needs()
+            self._bind_buffers()
+        n_rec = int(progress[1])
+        self._ibuf[k.I_EVENTS] = 0
+        self._log_counters()
+        self.t = float(t[-1])
+        arrays = InnovationArrays(
+            self._names, rec_tick[:n_rec] + k0, rec_f[:n_rec, 1].copy(), rec_i[:n_rec, 0].copy(),
+            rec_i[:n_rec, 1].copy(), rec_i[:n_rec, 2].astype(bool), rec_f[:n_rec, 0].copy(),
+            rec_i[:n_rec, 3].copy(), rec_i[:n_rec, 4].copy(), rec_nu, rec_S,
+        )
+        self._offline_last = (arrays, np.flatnonzero(arrays.tick == len(t) - 1))
+        self._innovations = None
+        return arrays
+
+    def _pack_ticks(self, tick_measurements: Sequence[Sequence[Measurement]]):
+        """Flat measurement rows of many ticks for the compiled loop (shapes and sources checked here; values
+        by the kernel)."""
         ker = self._kernels
         counts = np.fromiter((len(ms) for ms in tick_measurements), dtype=np.int64, count=len(tick_measurements))
         tick_lo = np.zeros(counts.size + 1, dtype=np.int64)
@@ -445,102 +871,88 @@ class Ekf:
             raise EstimatorError(f"ekf: measurement from unknown source {exc.args[0]!r}; "
                                  f"configured: {', '.join(self._models)}") from None
         meas_f = np.zeros((N, ker.MEAS_COLS))
-        finite = np.ones(N, dtype=bool)
+        meas_f[:, ker.MEAS_T] = np.fromiter((m.t for m in flat), dtype=float, count=N)
         for si, name in enumerate(self._names):
             sel = np.flatnonzero(meas_src == si)
             if sel.size == 0:
                 continue
-            d = self._dims[name]
+            d = self._models[name].dim
             values = [flat[i].value for i in sel]
             try:
                 V = np.array(values, dtype=float)
-            except ValueError:
+            except (ValueError, TypeError):
                 V = None
             if V is None or V.shape != (sel.size, d):
                 for v in values:
-                    shape = np.asarray(v).shape
+                    shape = np.shape(v)
                     if shape != (d,):
                         raise EstimatorError(f"ekf: source {name!r} gave a value of shape {shape}, expected ({d},)")
             meas_f[sel, ker.MEAS_VAL : ker.MEAS_VAL + d] = V
-            finite[sel] &= np.isfinite(V).all(axis=1)
             with_cov = [i for i in sel if flat[i].covariance is not None]
             if with_cov:
-                C = np.array([np.asarray(flat[i].covariance, dtype=float).reshape(d, d) for i in with_cov])
+                covs = [np.asarray(flat[i].covariance, dtype=float) for i in with_cov]
+                for c in covs:
+                    if c.shape != (d, d):
+                        raise EstimatorError(f"ekf: source {name!r} gave a covariance of shape {c.shape}, "
+                                             f"expected ({d}, {d})")
                 full = np.zeros((len(with_cov), 3, 3))
-                full[:, :d, :d] = C
+                full[:, :d, :d] = np.array(covs)
                 meas_f[with_cov, ker.MEAS_COV : ker.MEAS_COV + 9] = full.reshape(-1, 9)
                 meas_f[with_cov, ker.MEAS_HAS_COV] = 1.0
-                finite[with_cov] &= np.isfinite(C).all(axis=(1, 2))
-        bad = int(N - np.count_nonzero(finite))
-        if bad:
-            self._drop("non-finite", bad)
-            meas_src[~finite] = -1
-        rows = 3 * counts
-        cap_S = int(np.sum(rows * rows)) + 1
-        return tick_lo, meas_src, meas_f, cap_S
+        return tick_lo, meas_src, meas_f
 
-    def _correct(self, t: float, usable: list[Measurement]) -> None:
-        self._innovations = []
-        if not usable:
-            self._wrap_heading()
-            return
-        x, P = self.x, self.P
-        rows_H, rows_nu, blocks_R, groups = [], [], [], []
-        any_absolute = False
-        for m in usable:
-            model = self._models[m.source]
-            H = model.H(x)
-            nu = model.residual(m.value, model.h(x))
-            R = self._R_default[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
-            gate = self._gates[m.source]
-            if gate is not None:
-                S_m = H @ P @ H.T + R
-                nis = float(nu @ np.linalg.solve(S_m, nu))
-                if nis > gate:
-                    self._innovations.append(Innovation(t, m.source, nu, S_m, nis, gated=True))
-                    self._drop(f"gated:{m.source}")
-                    continue
-            rows_H.append(H)
-            rows_nu.append(nu)
-            blocks_R.append(R)
-            groups.append(m.source)
-            any_absolute |= model.absolute
-        if not rows_H:
-            self._wrap_heading()
-            return
-        H = np.vstack(rows_H)
-        nu = np.concatenate(rows_nu)
-        R = block_diag(*blocks_R)
-        PHt = P @ H.T
-        S_all = H @ PHt + R
-        S_inv = np.linalg.inv(S_all)
-        K = PHt @ S_inv
-        K *= (self._mask_absolute if any_absolute else self._mask_relative)[:, None]
-        self.x = x + K @ nu
-        self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
-        A = np.eye(self._n) - K @ H
-        P_new = A @ P @ A.T + K @ R @ K.T
-        self.P = 0.5 * (P_new + P_new.T)
-        self._record_innovations(t, groups, rows_nu, S_all)
 
-    def _wrap_heading(self) -> None:
-        """psi to [-pi, pi) when outside: a tick that fuses nothing returns the prediction as it is."""
-        if not -math.pi <= self.x[S.PSI] < math.pi:
-            self.x[S.PSI] = (self.x[S.PSI] + math.pi) % (2 * math.pi) - math.pi
+@dataclass
+class _InRow:
+    """A validated measurement on its way in: value z (m,), its own covariance (or None), stamp, default R."""
 
-    def _record_innovations(self, t: float, groups: list[str], rows_nu: list[np.ndarray], S_all: np.ndarray) -> None:
-        """Per-source innovation, innovation covariance and NIS of this tick."""
-        start = 0
-        spans: dict[str, list[int]] = {}
-        for source, nu in zip(groups, rows_nu, strict=True):
-            spans.setdefault(source, []).extend(range(start, start + nu.size))
-            start += nu.size
-        nu_all = np.concatenate(rows_nu)
-        for source, idx in spans.items():
-            nu_s = nu_all[idx]
-            S_s = S_all[np.ix_(idx, idx)]
-            nis = float(nu_s @ np.linalg.solve(S_s, nu_s))
-            self._innovations.append(Innovation(t, source, nu_s, S_s, nis))
+    source: str
+    z: np.ndarray
+    R_given: np.ndarray | None
+    t: float
+    R_default: np.ndarray
+
+    @property
+    def R(self) -> np.ndarray:
+        return self.R_default if self.R_given is None else self.R_given
+
+    @property
+    def row(self) -> Row:
+        return Row(self.source, self.z, self.R, self.t)
+
+
+def _as_vector(value) -> np.ndarray | None:
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return v if v.ndim == 1 else None
+
+
+def _as_matrix(value) -> np.ndarray | None:
+    try:
+        c = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return c if c.ndim == 2 else None
+
+
+def _grown(a: np.ndarray, n: int) -> np.ndarray:
+    out = np.empty((n,) + a.shape[1:], dtype=a.dtype)
+    out[: a.shape[0]] = a
+    return out
+
+
+def _entry_point(dispatcher, *args):
+    """The compiled function of ``dispatcher`` for these argument types, callable without numba's dispatch
+    (which costs about 0.1 us per argument and call): compiled or loaded from the cache now."""
+    import numba
+
+    sig = tuple(numba.typeof(a) for a in args)
+    try:
+        return dispatcher.compile(sig)
+    except Exception:  # pragma: no cover - a numba without Dispatcher.compile's entry point: dispatch
+        return dispatcher
 
 
 def _row_mask(n: int, corrected: Iterable[int], frozen: np.ndarray) -> np.ndarray:
@@ -557,7 +969,6 @@ def _gate_threshold(probability: float | None, dof: int) -> float | None:
     from scipy.stats import chi2
 
     return float(chi2.ppf(probability, dof))
-
 
 
 def _innovations_to_arrays(innovations: Sequence[Innovation], tick: int, sources: tuple[str, ...]) -> InnovationArrays:
@@ -596,3 +1007,7 @@ def _concat_innovations(parts: Sequence[InnovationArrays], sources: tuple[str, .
 def run_offline(config: RobotConfig, ticks: Sequence, **options) -> OfflineRun:
     """The offline fast path: a fresh ``Ekf(config, **options)`` run over a whole tick sequence (``Ekf.run_ticks``)."""
     return Ekf(config, **options).run_ticks(ticks)
+
+
+__all__ = ["BACKENDS", "CAPABILITIES", "DEFAULT_HISTORY_S", "DEFAULT_LATE_POLICY", "HISTORY_MAX_TICKS", "Ekf",
+           "InnovationArrays", "InputLimits", "OfflineRun", "load_kernels", "run_offline"]
