@@ -20,10 +20,11 @@ constant, so the loops are as fast as fixed-size ones.
 
 What one tick does (``tick_n``; ``fusion.ekf`` documents the policies):
 
-1. validate the tick's measurements: a non-finite value or covariance is
-   dropped and counted; a finite but absurd one (beyond the source's limits,
-   a covariance that is not symmetric positive semi-definite) stops the tick
-   with an error code before anything changed;
+1. validate the tick's measurements by ``fusion.plausibility``'s rules: a
+   non-finite value or covariance is dropped and counted; a non-finite
+   stamp, a finite but absurd value (beyond the source's limits) or a
+   covariance that is not symmetric positive definite stops the tick with an
+   error code before anything changed;
 2. with ``late_measurements: drop`` or ``replay``, find the late ones (stamp
    not after the previous tick): drop them, or insert each into the history
    tick its stamp belongs to, roll back to the tick before the earliest one,
@@ -105,9 +106,8 @@ CHUNK_MEASUREMENTS = 32
 # when no weight changes by more than IRLS_WEIGHT_TOL.
 IRLS_MAX_ITERATIONS = 10
 IRLS_WEIGHT_TOL = 1e-4
-# Relative tolerances of the covariance checks (symmetry, positive semi-definiteness).
-COV_SYMMETRY_RTOL = 1e-9
-COV_PSD_RTOL = 1e-9
+# Relative tolerance of the covariance symmetry check.
+COV_SYMMETRY_RTOL = 1e-9  # fusion.plausibility.COVARIANCE_SYMMETRY_RTOL
 
 POLICY_APPLY, POLICY_DROP, POLICY_REPLAY = 0, 1, 2
 
@@ -120,6 +120,7 @@ ERR_BAD_COVARIANCE = 4
 ERR_NONFINITE_STATE = 5
 ERR_PACKING = 6
 ERR_FAILED = 7
+ERR_BAD_TIME = 8
 NEED_CAPACITY = 16
 EVENTS = 32  # fine, and a counter left zero (ibuf[I_EVENTS] says which): the caller logs it once
 # event bits (ibuf[I_EVENTS], set by a tick when a counter leaves zero: the caller logs it once)
@@ -267,10 +268,10 @@ def _write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, dim, gated, fresh, n
 
 @njit(cache=True)
 def _row_finite(sources, meas_src, meas_f, q):
-    """True when row q's stamp, value and covariance (if it has one) are all finite."""
+    """True when row q's value and covariance (if it has one) are all finite (its stamp is checked apart)."""
     si = meas_src[q]
     dim = int(sources[si, SRC_DIM])
-    finite = math.isfinite(meas_f[q, MEAS_T])
+    finite = True
     for r in range(dim):
         finite = finite and math.isfinite(meas_f[q, MEAS_VAL + r])
     if meas_f[q, MEAS_HAS_COV] != 0.0:
@@ -281,12 +282,14 @@ def _row_finite(sources, meas_src, meas_f, q):
 
 
 @njit(cache=True)
-def check_rows(sources, meas_src, meas_f, lo, hi, out):
-    """Check rows lo..hi-1 without changing them: out[0] = how many are non-finite (to be dropped).
+def check_rows(sources, meas_src, meas_f, lo, hi, out, C, L):
+    """Check rows lo..hi-1 without changing them, by ``fusion.plausibility``'s rules: out[0] = how many
+    have a non-finite value or covariance (to be dropped).
 
-    Returns OK, or ERR_ABSURD_VALUE / ERR_BAD_COVARIANCE for the first finite row with a component
-    beyond its source's limit or a covariance that is not symmetric positive semi-definite: out[1]
-    the row, out[2] the component (-1: not symmetric, -2: not positive semi-definite).
+    Returns OK, or for the first other row that breaks a rule: ERR_BAD_TIME (its stamp is not
+    finite), ERR_ABSURD_VALUE (a component beyond its source's limit; out[2] the component) or
+    ERR_BAD_COVARIANCE (a covariance that is not symmetric to COV_SYMMETRY_RTOL of its largest
+    entry, out[2] = -1, or not positive definite, out[2] = -2); out[1] the row. C, L: (3, 3) scratch.
     """
     out[0] = 0
     for q in range(lo, hi):
@@ -296,37 +299,31 @@ def check_rows(sources, meas_src, meas_f, lo, hi, out):
         if not _row_finite(sources, meas_src, meas_f, q):
             out[0] += 1
             continue
+        out[1] = q
+        if not math.isfinite(meas_f[q, MEAS_T]):
+            out[2] = 0
+            return ERR_BAD_TIME
         dim = int(sources[si, SRC_DIM])
         for r in range(dim):
             if abs(meas_f[q, MEAS_VAL + r]) > sources[si, SRC_LIM + r]:
-                out[1] = q
                 out[2] = r
                 return ERR_ABSURD_VALUE
         if meas_f[q, MEAS_HAS_COV] != 0.0:
             scale = 0.0
             for r in range(dim):
-                scale = max(scale, abs(meas_f[q, MEAS_COV + 4 * r]))
+                for c in range(dim):
+                    C[r, c] = meas_f[q, MEAS_COV + 3 * r + c]
+                    scale = max(scale, abs(C[r, c]))
+            symmetric = scale > 0.0
             for r in range(dim):
                 for c in range(r):
-                    a, b = meas_f[q, MEAS_COV + 3 * r + c], meas_f[q, MEAS_COV + 3 * c + r]
-                    if abs(a - b) > COV_SYMMETRY_RTOL * scale:
-                        out[1] = q
-                        out[2] = -1
-                        return ERR_BAD_COVARIANCE
-            # positive semi-definite: every principal minor >= 0 (to a tolerance relative to the scale)
-            c00, c11, c22 = meas_f[q, MEAS_COV], meas_f[q, MEAS_COV + 4], meas_f[q, MEAS_COV + 8]
-            c01, c02, c12 = meas_f[q, MEAS_COV + 1], meas_f[q, MEAS_COV + 2], meas_f[q, MEAS_COV + 5]
-            tol = COV_PSD_RTOL * scale
-            psd = c00 >= -tol
-            if dim > 1:
-                psd = psd and c11 >= -tol and c00 * c11 - c01 * c01 >= -tol * scale
-            if dim > 2:
-                psd = psd and c22 >= -tol and c00 * c22 - c02 * c02 >= -tol * scale
-                psd = psd and c11 * c22 - c12 * c12 >= -tol * scale
-                det = c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) + c02 * (c01 * c12 - c11 * c02)
-                psd = psd and det >= -tol * scale * scale
-            if not psd:
-                out[1] = q
+                    if abs(C[r, c] - C[c, r]) > COV_SYMMETRY_RTOL * scale:
+                        symmetric = False
+            if not symmetric:
+                out[2] = -1
+                return ERR_BAD_COVARIANCE
+            # positive definite: its Cholesky factor exists (from the lower triangle, as LAPACK's)
+            if not _cholesky(C, dim, L):
                 out[2] = -2
                 return ERR_BAD_COVARIANCE
     return OK
@@ -334,7 +331,7 @@ def check_rows(sources, meas_src, meas_f, lo, hi, out):
 
 @njit(cache=True)
 def drop_nonfinite(sources, meas_src, meas_f, lo, hi):
-    """Mark rows lo..hi-1 with a non-finite stamp, value or covariance as skipped (meas_src -1)."""
+    """Mark rows lo..hi-1 with a non-finite value or covariance as skipped (meas_src -1)."""
     for q in range(lo, hi):
         if meas_src[q] >= 0 and not _row_finite(sources, meas_src, meas_f, q):
             meas_src[q] = -1
@@ -884,6 +881,8 @@ def _layout_kernels(n_x):
         xn = scr[0:n_x]
         F = scr[n_x : n_x + n_x * n_x].reshape(n_x, n_x)
         tmp = scr[n_x + n_x * n_x : n_x + 2 * n_x * n_x].reshape(n_x, n_x)
+        C3 = scr[n_x + 2 * n_x * n_x : n_x + 2 * n_x * n_x + 9].reshape(3, 3)
+        L3 = scr[n_x + 2 * n_x * n_x + 9 : n_x + 2 * n_x * n_x + 18].reshape(3, 3)
         ws_cap = ibuf[I_WS_MEAS]
         ws_n, wsi_n = workspace_lengths(ws_cap, n_x)
         ws = fbuf[ibuf[I_F_WS] : ibuf[I_F_WS] + ws_n]
@@ -900,7 +899,7 @@ def _layout_kernels(n_x):
         t_prev = fbuf[F_T_PREV]
         if ibuf[I_HAS_PREV] != 0 and t < t_prev:
             return ERR_BACKWARDS
-        status = check_rows(sources, meas_src, meas_f, lo, hi, vout)
+        status = check_rows(sources, meas_src, meas_f, lo, hi, vout, C3, L3)
         if status != OK:
             ibuf[I_ERR_INDEX] = vout[1]
             ibuf[I_ERR_COMP] = vout[2]

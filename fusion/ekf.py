@@ -81,11 +81,15 @@ previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
   used as if current then (``drop`` still drops them), so that an
   initializing fix that arrives late still initializes.
 
-Guards (issue 14; ``fusion.input_limits``). A non-finite stamp, value or
-covariance is dropped and counted (``dropped["non-finite"]``); a finite but
-absurd value (beyond ``InputLimits``) or a covariance that is not symmetric
-positive semi-definite raises ``EstimatorError`` naming the source and the
-time, before the tick changes anything. A non-finite tick time raises too.
+Guards (issue 14; ``fusion.plausibility``, the rules every estimator
+shares). A non-finite value or covariance is dropped and counted
+(``dropped["non-finite"]``); a stamp or arrival time that is not finite, a
+finite but absurd value (beyond ``InputLimits``, by default 1e3 rad/s for a
+wheel, 1e2 rad/s for the gyro, 1e7 m for a position, 1e4 rad for a yaw; the
+``input_limits`` option changes them) or a covariance that is not symmetric
+positive definite raises ``EstimatorError`` naming the source and the time,
+before the tick changes anything (the compiled kernel checks the same rules
+as ``plausibility.InputGuard``, which the numpy path calls). A non-finite tick time raises too.
 If x or P ever became non-finite, the step raises ``EstimatorError`` with the
 time, and the filter refuses further ticks until ``reset()``: it never
 returns a NaN estimate.
@@ -134,14 +138,16 @@ from .config import DEFAULT_HISTORY_S, LATE_POLICIES, RobotConfig
 from .ekf_reference import ReferenceCore, Row, SourceSpec
 from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
-from .input_limits import (
+from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
+from .plausibility import (
     DEFAULT_INPUT_LIMITS,
+    InputGuard,
     InputLimits,
     absurd_value_message,
     bad_covariance_message,
-    covariance_problem,
+    bad_time_message,
+    check_estimate,
 )
-from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
 from .state import GROUP_NAMES, WHEEL_SPEEDS
 from .types import Estimate, Innovation, Measurement
 
@@ -307,7 +313,7 @@ class Ekf:
                 math.isfinite(history_s) and history_s > 0):
             raise ConfigError(f"ekf: history_s must be a positive number of seconds, got {history_s!r}")
         if input_limits is not None and not isinstance(input_limits, InputLimits):
-            raise ConfigError(f"ekf: input_limits must be a fusion.input_limits.InputLimits, got {input_limits!r}")
+            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.InputLimits, got {input_limits!r}")
         self.config = config
         self.model = config.model
         self.layout = config.layout
@@ -324,7 +330,11 @@ class Ekf:
                                              src.model.dim)
                        for name, src in config.sources.items()}
         self._R_default = {name: m.R for name, m in self._models.items()}
-        self._limits = {name: self.input_limits.component_limits(m, config.geometry) for name, m in self._models.items()}
+        self._input_guard = InputGuard("ekf", self._models, self.input_limits)
+        self._limits = {}
+        for name, m in self._models.items():
+            bounds, fields = self.input_limits.bounds(m.kind, m.dim)
+            self._limits[name] = (np.array(bounds), fields)
         frozen = config.frozen_states
         self._mask_relative = _row_mask(self._n, corrected_without_absolute, frozen)
         self._mask_absolute = _row_mask(self._n, range(self._n), frozen)
@@ -381,6 +391,9 @@ class Ekf:
                 v = m.value
                 if type(v) is not np.ndarray or v.dtype is not _F8 or v.shape != shape:
                     raise _Slow
+                ta = m.t_arrival
+                if ta is not None and ta - ta != 0.0:  # not a finite time: the general packing says so
+                    raise _Slow
                 c = m.covariance
                 if c is None:
                     add(hdr)
@@ -395,7 +408,7 @@ class Ekf:
             blob = self._pack_general(measurements)
         status = self._k_online(self._fbuf, self._ibuf, t, blob)
         if status:
-            self._after_status(status, t, blob)
+            self._after_status(status, t, blob, measurements)
         self.t = t
         self._innovations = None
         return _new_estimate(t, self._x_buf.copy(), self._P_buf.copy())
@@ -559,7 +572,7 @@ class Ekf:
             blob = self._pack_general(measurements)
             status = self._k_online(self._fbuf, self._ibuf, t, blob)
             if status:
-                self._after_status(status, t, blob)
+                self._after_status(status, t, blob, measurements)
             self.t = t
             self._innovations = None
             return _new_estimate(t, self._x_buf.copy(), self._P_buf.copy())
@@ -660,40 +673,21 @@ class Ekf:
         f[q, k.MEAS_T] = r.t
 
     def _validated_rows(self, t: float, measurements: Iterable[Measurement]) -> list:
-        """The usable measurements as rows: unknown source or wrong shape raise; non-finite ones are dropped and
-        counted; absurd ones raise (``fusion.input_limits``)."""
+        """The usable measurements as rows, by ``plausibility.InputGuard``'s rules: unknown source, wrong
+        shape, non-finite stamp, absurd value or bad covariance raise (before anything is counted); non-finite
+        values are dropped and counted."""
         rows = []
+        n_bad = 0
+        check = self._input_guard.check
         for m in measurements:
-            model = self._models.get(m.source)
-            if model is None:
-                raise EstimatorError(
-                    f"ekf: measurement from unknown source {m.source!r}; configured: {', '.join(self._models)}")
-            value = _as_vector(m.value)
-            if value is None or value.shape != (model.dim,):
-                shape = np.shape(m.value) if value is None else value.shape
-                raise EstimatorError(f"ekf: source {m.source!r} gave a value of shape {shape}, "
-                                     f"expected ({model.dim},)")
-            cov = None
-            if m.covariance is not None:
-                cov = _as_matrix(m.covariance)
-                if cov is None or cov.shape != (model.dim, model.dim):
-                    raise EstimatorError(f"ekf: source {m.source!r} gave a covariance of shape "
-                                         f"{np.shape(m.covariance)}, expected ({model.dim}, {model.dim})")
-            stamp = float(m.t)
-            if not (math.isfinite(stamp) and np.all(np.isfinite(value)) and (cov is None or np.all(np.isfinite(cov)))):
-                self._count("non-finite")
+            if not check(m):
+                n_bad += 1
                 continue
-            limits, fields = self._limits[m.source]
-            over = np.flatnonzero(np.abs(value) > limits)
-            if over.size:
-                i = int(over[0])
-                raise EstimatorError(absurd_value_message("ekf", m.source, stamp, i, float(value[i]), float(limits[i]),
-                                                          fields[i]))
-            if cov is not None:
-                problem = covariance_problem(cov)
-                if problem is not None:
-                    raise EstimatorError(bad_covariance_message("ekf", m.source, stamp, problem))
-            rows.append(_InRow(m.source, value, cov, stamp, self._R_default[m.source]))
+            value = np.asarray(m.value, dtype=float)
+            cov = None if m.covariance is None else np.asarray(m.covariance, dtype=float)
+            rows.append(_InRow(m.source, value, cov, float(m.t), self._R_default[m.source]))
+        if n_bad:
+            self._count("non-finite", n_bad)
         return rows
 
     def _count(self, reason: str, n: int = 1) -> None:
@@ -719,12 +713,16 @@ class Ekf:
                            "= %g s at this rate", HISTORY_MAX_TICKS, self.history_s)
 
     def _guard(self, t: float, x: np.ndarray, P: np.ndarray) -> None:
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+        """EstimatorError when x or P is not finite (``plausibility.check_estimate``); the filter then refuses
+        further ticks until ``reset()``."""
+        try:
+            check_estimate("ekf", t, x, P)
+        except EstimatorError:
             if self._kernels is not None:
                 self._pk.ibuf[self._kernels.I_FAILED] = 1
             else:
                 self._core.failed = True
-            raise EstimatorError(f"ekf: the estimate became non-finite at t={t:.6f} s; reset() the filter")
+            raise
 
     # -- the compiled path's packing and status handling ---------------------------------------------------
 
@@ -741,7 +739,13 @@ class Ekf:
                 shape = np.shape(m.value) if value is None else value.shape
                 raise EstimatorError(f"ekf: source {m.source!r} gave a value of shape {shape}, "
                                      f"expected ({model.dim},)")
-            head = [float(self._index[m.source]), 0.0, float(m.t)]
+            if m.t_arrival is not None and not _finite_time(m.t_arrival):
+                raise EstimatorError(bad_time_message("ekf", m.source, m.t, m.t_arrival))
+            try:
+                stamp = float(m.t)
+            except (TypeError, ValueError):
+                raise EstimatorError(bad_time_message("ekf", m.source, m.t, m.t_arrival)) from None
+            head = [float(self._index[m.source]), 0.0, stamp]
             cov = None
             if m.covariance is not None:
                 cov = _as_matrix(m.covariance)
@@ -755,7 +759,7 @@ class Ekf:
                 parts.append(np.ascontiguousarray(cov, dtype=float).tobytes())
         return b"".join(parts)
 
-    def _after_status(self, status: int, t: float, blob: bytes) -> None:
+    def _after_status(self, status: int, t: float, blob: bytes, measurements: Sequence[Measurement]) -> None:
         """Grow and retry on NEED_CAPACITY, log events, raise for errors (the online path)."""
         k, pk = self._kernels, self._pk
         while status == k.NEED_CAPACITY:
@@ -767,9 +771,11 @@ class Ekf:
             self._log_counters()
             return
         if status != k.OK:
-            raise self._error(status, t, pk.in_src, pk.in_f)
+            raise self._error(status, t, pk.in_src, pk.in_f, measurements)
 
-    def _error(self, status: int, t: float, src: np.ndarray, f: np.ndarray, t_prev: float | None = None):
+    def _error(self, status: int, t: float, src: np.ndarray, f: np.ndarray, measurements: Sequence[Measurement],
+               t_prev: float | None = None):
+        """The EstimatorError of a compiled tick's error status (rows src, f packed from ``measurements``)."""
         k, i = self._kernels, self._pk.ibuf
         if status == k.ERR_BACKWARDS:
             prev = self._pk.fbuf[k.F_T_PREV] if t_prev is None else t_prev
@@ -780,16 +786,21 @@ class Ekf:
             return EstimatorError(f"ekf: the estimate became non-finite at t={t:.6f} s; reset() the filter")
         if status == k.ERR_FAILED:
             return EstimatorError("ekf: the filter failed (its estimate became non-finite); reset() it first")
-        if status in (k.ERR_ABSURD_VALUE, k.ERR_BAD_COVARIANCE):
+        if status in (k.ERR_ABSURD_VALUE, k.ERR_BAD_COVARIANCE, k.ERR_BAD_TIME):
             q, comp = int(i[k.I_ERR_INDEX]), int(i[k.I_ERR_COMP])
             name = self._names[int(src[q])]
             stamp = float(f[q, k.MEAS_T])
+            if status == k.ERR_BAD_TIME:
+                return EstimatorError(bad_time_message("ekf", name, stamp, measurements[q].t_arrival))
             if status == k.ERR_ABSURD_VALUE:
                 limits, fields = self._limits[name]
-                return EstimatorError(absurd_value_message("ekf", name, stamp, comp, float(f[q, k.MEAS_VAL + comp]),
-                                                           float(limits[comp]), fields[comp]))
-            problem = "symmetric" if comp == -1 else "positive semi-definite"
-            return EstimatorError(bad_covariance_message("ekf", name, stamp, problem))
+                return EstimatorError(absurd_value_message("ekf", name, self._models[name].kind, stamp, comp,
+                                                           float(f[q, k.MEAS_VAL + comp]), float(limits[comp]),
+                                                           fields[comp]))
+            problem = "symmetric with a positive diagonal" if comp == -1 else "positive definite"
+            d = self._models[name].dim
+            cov = f[q, k.MEAS_COV : k.MEAS_COV + 9].reshape(3, 3)[:d, :d]
+            return EstimatorError(bad_covariance_message("ekf", name, stamp, problem, cov))
         return EstimatorError(f"ekf: internal error {status} at t={t:.6f} s (packing)")
 
     def _compiled_records(self) -> list[Innovation]:
@@ -809,7 +820,7 @@ class Ekf:
     def _run_compiled(self, t: np.ndarray, pairs, k0: int, out_x: np.ndarray, out_P: np.ndarray) -> InnovationArrays:
         """Ticks k0.. of run_ticks in the compiled loop; their innovation records."""
         k = self._kernels
-        tick_lo, meas_src, meas_f = self._pack_ticks([p[1] for p in pairs[k0:]])
+        tick_lo, meas_src, meas_f, flat = self._pack_ticks([p[1] for p in pairs[k0:]])
         counts = np.diff(tick_lo)
         n_meas = int(meas_src.size)
         biggest = int(counts.max()) if counts.size else 1
@@ -832,7 +843,7 @@ class Ekf:
             if status != k.NEED_CAPACITY:
                 kk = int(progress[0])
                 prev = tt[kk - 1] if kk > 0 else (t[k0 - 1] if k0 > 0 else None)
-                raise self._error(status, float(tt[kk]), meas_src, meas_f, t_prev=prev)
+                raise self._error(status, float(tt[kk]), meas_src, meas_f, flat, t_prev=prev)
             i = self._ibuf
             if i[k.I_NEED_REC] > 0:
                 need = (int(i[k.I_NEED_REC]), int(i[k.I_NEED_NU]), int(i[k.I_NEED_S]))
@@ -856,8 +867,8 @@ class Ekf:
         return arrays
 
     def _pack_ticks(self, tick_measurements: Sequence[Sequence[Measurement]]):
-        """Flat measurement rows of many ticks for the compiled loop (shapes and sources checked here; values
-        by the kernel)."""
+        """Flat measurement rows of many ticks for the compiled loop, and the flat list of measurements they came
+        from (shapes, sources and arrival times checked here; stamps and values by the kernel)."""
         ker = self._kernels
         counts = np.fromiter((len(ms) for ms in tick_measurements), dtype=np.int64, count=len(tick_measurements))
         tick_lo = np.zeros(counts.size + 1, dtype=np.int64)
@@ -899,7 +910,10 @@ class Ekf:
                 full[:, :d, :d] = np.array(covs)
                 meas_f[with_cov, ker.MEAS_COV : ker.MEAS_COV + 9] = full.reshape(-1, 9)
                 meas_f[with_cov, ker.MEAS_HAS_COV] = 1.0
-        return tick_lo, meas_src, meas_f
+        for m in flat:
+            if m.t_arrival is not None and not _finite_time(m.t_arrival):
+                raise EstimatorError(bad_time_message("ekf", m.source, m.t, m.t_arrival))
+        return tick_lo, meas_src, meas_f, flat
 
 
 @dataclass
@@ -919,6 +933,13 @@ class _InRow:
     @property
     def row(self) -> Row:
         return Row(self.source, self.z, self.R, self.t)
+
+
+def _finite_time(t) -> bool:
+    try:
+        return math.isfinite(t)
+    except TypeError:
+        return False
 
 
 def _as_vector(value) -> np.ndarray | None:
