@@ -579,7 +579,7 @@ class Ekf:
         rows = self._validated_rows(t, measurements)
         if self._kernels is None and self.initialized:
             core = self._core
-            if getattr(core, "failed", False):
+            if core.failed:
                 raise EstimatorError("ekf: the filter failed (its estimate became non-finite); reset() it first")
             core.tick(t, [r.row for r in rows])
             self.t = t

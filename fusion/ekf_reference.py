@@ -228,6 +228,7 @@ class ReferenceCore:
         self.truncated = 0
         self.records: list[Innovation] = []
         self.irls_updates = 0
+        self.failed = False  # the estimate became non-finite: refuse ticks until reset
 
     def predict(self, Ts: float) -> None:
         F = self.model.F(self.x, Ts)
