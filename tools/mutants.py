@@ -64,7 +64,7 @@ NUMBA_DEPENDENTS = {
 # a script that compiles every kernel the tests use (run once per worker, into its seed cache)
 WARM_UP = """
 import numpy as np
-from compare.config import load_robot_config
+from compare.io.config import load_robot_config
 from fusion import Measurement
 from fusion.ekf import Ekf
 config = load_robot_config()
