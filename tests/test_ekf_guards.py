@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
+from compare.io.config import load_robot_config
 from fusion import Measurement
 from fusion import _ekf_kernels as kernels
 from fusion.ekf import Ekf

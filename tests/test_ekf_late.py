@@ -13,9 +13,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
-from compare.runner import tick_schedule
-from compare.sim import simulated_log
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
+from compare.sim.simulator import simulated_log
 from fusion.config import LATE_POLICIES
 from fusion.ekf import CAPABILITIES, DEFAULT_LATE_POLICY, Ekf
 from fusion.errors import ConfigError

@@ -12,9 +12,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
-from compare.runner import tick_schedule
-from compare.sim import simulated_log
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
+from compare.sim.simulator import simulated_log
 from fusion import _ekf_kernels as kernels
 from fusion import ekf_reference
 from fusion.config import RobustLoss

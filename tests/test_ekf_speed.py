@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 
-from compare.config import load_robot_config
-from compare.runner import tick_schedule
-from compare.sim import simulated_log
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
+from compare.sim.simulator import simulated_log
 from fusion.config import LATE_POLICIES, ROBUST_KERNELS
 from fusion.ekf import CAPABILITIES, Ekf, load_kernels
 from fusion.errors import ConfigError
