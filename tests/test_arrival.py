@@ -79,7 +79,8 @@ def test_with_arrival_and_shift_arrival_change_arrival_only():
         s.shift_arrival(np.zeros(3))
 
 
-def test_latency_shifts_stamps_and_each_sample_keeps_its_arrival():
+def test_latency_shifts_stamps_and_each_sample_keeps_its_transport_delay():
+    # a sample stamped late was produced late: its arrival moves with its stamp, reordered with it
     arrival = np.arange(5) * 0.1 + np.array([0.05, 0.01, 0.07, 0.02, 0.03])
     log = Log("l", {"gnss": _series(t_arrival_s=arrival)})
     op = Latency(sources=("gnss",), delay_s=0.0, jitter_s=0.5)  # jitter this large reorders the samples
@@ -87,7 +88,7 @@ def test_latency_shifts_stamps_and_each_sample_keeps_its_arrival():
     assert np.all(np.diff(out.t) > 0)
     original = np.rint(out.z[:, 0] * 10).astype(int)  # z[:, 0] is the original stamp
     assert list(original) != sorted(original), "the draw must reorder for this test to mean anything"
-    np.testing.assert_array_equal(out.t_arrival_s, arrival[original])
+    np.testing.assert_allclose(out.t_arrival_s - out.t, arrival[original] - out.z[:, 0], atol=1e-12)
 
 
 # --------------------------------------------------------------------------- ticks by arrival
