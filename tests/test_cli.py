@@ -143,7 +143,7 @@ def test_process_exit_codes(tmp_path):
 
 # -- one vocabulary: -o/--output, -q/--quiet, --estimators a,b; the old spellings warn -----------------------
 
-WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert")
+WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert", "tune")
 SEVERAL_ESTIMATORS = ("compare", "paper", "bench", "soak")
 
 

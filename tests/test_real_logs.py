@@ -69,7 +69,7 @@ def test_baseline_lists_every_figure(computed, group):
 def test_husky_reads_all_sources():
     husky = figures.husky_log()
     assert {n: len(s) for n, s in husky.sources.items()} == {"encoders": 3952, "gyro": 11865, "gnss": 989}
-    assert husky.duration_s == pytest.approx(395.3, abs=0.1)
+    assert husky.duration_s == pytest.approx(395.65, abs=0.1)  # with the odometry's -0.40 s time offset
     assert "dropped" not in husky.metadata  # clean bag: nothing dropped, every fix is an SBAS fix
     gnss = husky.source("gnss")
     np.testing.assert_allclose(gnss.z[0], [0.0, 0.0], atol=1e-9)  # datum = first fix
@@ -106,7 +106,7 @@ def test_husky_effective_track_fit(computed):
 def test_husky_withheld_gnss_physical_bounds(estimator, calibration):
     r = figures.husky_run(estimator, calibration)
     assert np.all(np.isfinite(r.run.x)) and np.all(np.isfinite(r.run.P))
-    assert r.window["position"]["count"] == 325  # fixes inside [220, 350] s
+    assert r.window["position"]["count"] == 326  # fixes inside [220, 350] s (from the offset odometry's start)
     assert r.drift["distance_m"] == pytest.approx(115.6, abs=1.0)  # path of the fixes in the window
     assert 0.0 < r.drift["drift_m"] < MAX_DRIFT_PER_DISTANCE * r.drift["distance_m"]
     assert 0.0 < r.window["position_rmse_m"] <= r.window["position"]["max"] < MAX_DRIFT_PER_DISTANCE * 115.6
@@ -143,7 +143,7 @@ def test_husky_pure_odometry(computed):
 def test_mrclam_reads():
     mrclam = figures.mrclam_log()
     assert {n: len(s) for n, s in mrclam.sources.items()} == {"encoders": 49236, "map_pose": 3799}
-    assert mrclam.duration_s == pytest.approx(759.8, abs=0.2)  # cropped to the ground truth's span
+    assert mrclam.duration_s == pytest.approx(760.0, abs=0.2)  # the ground truth's span, commands +0.21 s
     assert len(mrclam.reference) == 48561  # of 49241, cropped to the odometry start
     pose = mrclam.source("map_pose")
     rate = (len(pose) - 1) / (pose.t[-1] - pose.t[0])

@@ -45,7 +45,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.harness.calibration_runs import parse_calibrate
+    from compare.harness.calibration_runs import calibration_label, parse_calibrate
     from compare.harness.comparison import run_comparison
     from compare.harness.executors import default_workers
     from compare.harness.windows import WindowSpec
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     written = write_comparison(comparison, args.output, figures=not args.no_figures)
     for c in comparison.cases:
         if c.metrics is None:
-            print(f"FAILED {c.log} / {c.scenario} / {c.label}: {c.error}",
+            print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={calibration_label(c.calibration)}: {c.error}",
                   file=sys.stderr)
             continue
         m = c.metrics

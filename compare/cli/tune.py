@@ -10,13 +10,15 @@ from pathlib import Path
 
 import yaml
 
+from compare.cli.options import add_output, command_parser
+
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser(
-        "tune", help="identify source time offsets and noise on a log window; write an includable YAML",
-        description="Estimate each source's time offset (yaw-rate cross-correlation against a pose source or the "
-                    "gyro), then the measurement sigmas, the wheel-speed noise and the random walks of the "
-                    "calibrated groups by maximum likelihood of the EKF's innovations on the window "
+    p = command_parser(
+        subparsers, "tune", "identify source time offsets and noise on a log window; write an includable YAML",
+        "Estimate each source's time offset (yaw-rate cross-correlation against a pose source or the "
+                    "gyro), then the measurement sigmas and the wheel-speed noise (and, when named in --params, the "
+                    "calibration random walks) by maximum likelihood of the EKF's innovations on the window "
                     "(compare.harness.tune). Tune on data BEFORE any window you score.")
     p.add_argument("log", help="bag path, MRCLAM or text log, or sim / sim:SEED")
     p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
@@ -29,7 +31,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-offsets", action="store_true", help="keep the configured time offsets")
     p.add_argument("--max-lag", type=float, default=1.0, help="time-offset search range [s] (default 1)")
     p.add_argument("--evaluations", type=int, default=300, help="likelihood evaluations at most (default 300)")
-    p.add_argument("-o", "--output", type=Path, help="write the includable YAML here (default: print it)")
+    add_output(p, metavar="YAML", help="write the includable YAML here (default: print it)")
     p.add_argument("--report", type=Path, help="also write the tuning report (JSON) here")
     p.set_defaults(func=main)
 
@@ -87,6 +89,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"note: {', '.join(result.log_covariance)} carried per-sample covariances in the log; the tuned sigmas "
               f"apply when the topic map sets use_covariance: false", file=sys.stderr)
     if args.output:
+        args.output = Path(args.output)
         args.output.parent.mkdir(parents=True, exist_ok=True)
         args.output.write_text(text)
         print(f"wrote {args.output}", file=sys.stderr)
