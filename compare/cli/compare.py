@@ -47,7 +47,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from compare.harness.calibration_runs import parse_calibrate
+    from compare.harness.calibration_runs import calibration_label, parse_calibrate
     from compare.harness.comparison import run_comparison
     from compare.harness.executors import default_workers
     from compare.harness.windows import WindowSpec
@@ -77,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
                       figures=[out.final(f) for f in staged.figures], config=[out.final(c) for c in staged.config])
     for c in comparison.cases:
         if c.metrics is None:
-            print(f"FAILED {c.log} / {c.scenario} / {c.label}: {c.error}",
+            print(f"FAILED {c.log} / {c.scenario} / {c.estimator} cal={calibration_label(c.calibration)}: {c.error}",
                   file=sys.stderr)
             continue
         m = c.metrics
