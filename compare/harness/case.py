@@ -45,7 +45,7 @@ from compare.metrics.result import RunMetrics
 from compare.metrics.score import runtime_only, score_against_source, score_run
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
-from fusion.config import DEFAULT_LIMITS, InputLimits, RobotConfig
+from fusion.config import DEFAULT_LIMITS, RobotConfig
 from fusion.errors import ConfigError
 from fusion.types import Estimator
 
