@@ -1,7 +1,7 @@
 """The regression figures of the real logs: how each is computed, what it means, its default tolerance.
 
 ``tests/regression/real_logs.yaml`` holds the reviewed values (and their tolerances);
-``tests/test_real_logs.py`` recomputes every figure and compares it with that file;
+``tests/integration/test_real_logs.py`` recomputes every figure and compares it with that file;
 ``python tests/update_baselines.py`` recomputes them and rewrites the file. A figure is
 computed by one function of a group (one group: one set of runs on one log), so the test
 and the update command cannot disagree on how.
@@ -62,7 +62,7 @@ def husky_config() -> RobotConfig:
 
 @cache
 def husky_log() -> Log:
-    from data_paths import require
+    from tests.data_paths import require
 
     return read_log(require("husky_test1.bag"), builtin_config("sources", "husky.yaml"), husky_config())
 
@@ -74,7 +74,7 @@ def mrclam_config() -> RobotConfig:
 
 @cache
 def mrclam_log() -> Log:
-    from data_paths import data_dir, require
+    from tests.data_paths import data_dir, require
 
     require("mrclam", "D6_R1")
     return read_mrclam(data_dir() / "mrclam" / "D6_R1", mrclam_config(), seed=0)

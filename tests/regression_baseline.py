@@ -109,7 +109,7 @@ def load_baseline(path: Path = BASELINE_FILE) -> dict[str, Entry]:
 
 HEADER = f"""\
 # Regression figures of the real logs in ../shared/data: the values the committed code and
-# configs produce, each with the band it may move in. tests/test_real_logs.py recomputes every
+# configs produce, each with the band it may move in. tests/integration/test_real_logs.py recomputes every
 # figure (tests/real_log_figures.py says how) and compares it with this file.
 #
 # Do not edit values by hand. After an intended change, run

@@ -18,11 +18,12 @@ import logging
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # data_paths, real_log_figures, baselines
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: the tests package and its helpers
 
 import pytest  # noqa: E402 - data_paths.require skips (raises pytest's Skipped) when a log is missing
-from real_log_figures import GROUPS  # noqa: E402
-from regression_baseline import BASELINE_FILE, Entry, load_baseline, render, rounded  # noqa: E402
+
+from tests.real_log_figures import GROUPS  # noqa: E402
+from tests.regression_baseline import BASELINE_FILE, Entry, load_baseline, render, rounded  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -45,12 +45,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 COPY_IGNORE = (".venv", ".git", "__pycache__", ".pytest_cache", "mutants", "*.egg-info", "runs", "out")
 
-EKF = ("tests/test_ekf_unit.py", "tests/test_fast_ekf.py")
-CONFORMANCE = ("tests/test_conformance.py",)
-SMOOTHER = ("tests/test_smoother.py",)
-REFERENCES = ("tests/test_references.py",)
-MODEL = ("tests/test_model.py",)
-ALIGNMENT = ("tests/test_alignment.py",)
+EKF = ("tests/unit/fusion/test_ekf_unit.py", "tests/unit/fusion/test_fast_ekf.py")
+CONFORMANCE = ("tests/conformance/test_conformance.py",)
+SMOOTHER = ("tests/unit/baselines/test_smoother.py",)
+REFERENCES = ("tests/unit/baselines/test_references.py",)
+MODEL = ("tests/unit/fusion/test_model.py",)
+ALIGNMENT = ("tests/unit/fusion/test_alignment.py",)
 
 # numba modules, and the numba modules that compile (inline) each one's functions into their own
 NUMBA_DEPENDENTS = {

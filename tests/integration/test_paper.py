@@ -6,7 +6,6 @@ import contextlib
 import io
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +13,9 @@ import pytest
 from compare.cli.main import main
 from compare.harness.paper import integrate_odometry
 from compare.report.results import check_results_entry
+from tests.data_paths import REPO
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 #: the tests of the one `locbench paper --quick` run: one worker runs them, so the paper runs once
@@ -144,7 +144,7 @@ def test_paper_report_shows_the_results(paper):
 @PAPER_RUN
 def test_paper_quick_results_show_the_papers_effects(paper):
     """Our figures (not the paper's constants) show what the paper claims. The 90 % E3 reduction over seeds
-    is asserted in tests/test_paper_claims.py; here, the seed-0 run of the command."""
+    is asserted in tests/integration/test_paper_claims.py; here, the seed-0 run of the command."""
     _, _, doc, _, _ = paper
     v = doc["summary"]["E3"]["ekf@sim:0"]
     # E3 (measured 0.31 m / 4.58 m, 0.60 / 12.1 deg over 71.3 m): estimation keeps the drift well below

@@ -11,7 +11,7 @@ import pymap3d
 import pytest
 import yaml
 
-from compare.io.config import builtin_config, load_robot_config, load_yaml
+from compare.io.config import builtin_config, load_yaml
 from compare.io.converters import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_KNOWN,
@@ -27,11 +27,6 @@ from compare.io.topicmap import TopicMap, load_topic_map, log_from_rows, series_
 from fusion.errors import ConfigError, LogError
 
 T0 = 1_700_000_000_000_000_000
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot_config()
 
 
 @pytest.fixture(scope="module")

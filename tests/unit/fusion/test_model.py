@@ -4,7 +4,6 @@ import math
 
 import numpy as np
 import pytest
-from states import central_difference, random_states
 
 from fusion import (
     STATE_DIM,
@@ -18,6 +17,7 @@ from fusion import (
     S,
 )
 from fusion.angles import wrap_angle
+from tests.states import central_difference, random_states
 
 GEOMETRY = RobotGeometry(track_width_m=0.5, wheel_radius_right_m=0.125, wheel_radius_left_m=0.124)
 MODEL = DiffDriveModel(GEOMETRY, ProcessNoise())

@@ -1,12 +1,12 @@
 """The README's quick start and Python examples stay true."""
 
 import logging
-import pathlib
 import re
 
 import pytest
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+from tests.data_paths import REPO
+
 README = (REPO / "README.md").read_text()
 
 

@@ -11,8 +11,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
-from oracles import ekf_tick
-from states import random_states
 
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config
@@ -23,6 +21,8 @@ from fusion.config import SourceConfig
 from fusion.ekf import Ekf, run_offline
 from fusion.errors import ConfigError, EstimatorError
 from fusion.measurements import EncoderModel, GnssModel, GyroModel, MeasurementModel
+from tests.oracles import ekf_tick
+from tests.states import random_states
 
 CONFIG = load_robot_config()
 TOL = 1e-9
@@ -36,7 +36,7 @@ def sim_ticks():
 
 
 # -- the EKF packs each source's kernel parameters correctly (the kernels themselves are the shared
-# model's own h/H, which tests/test_model.py checks against finite differences)
+# model's own h/H, which tests/unit/fusion/test_model.py checks against finite differences)
 
 
 def test_packed_source_parameters_reproduce_each_model():

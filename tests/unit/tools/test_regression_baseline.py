@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 
 import pytest
-import real_log_figures
-from regression_baseline import BASELINE_FILE, Entry, entry_from_mapping, load_baseline, render, rounded
+
+from tests import real_log_figures
+from tests.regression_baseline import BASELINE_FILE, Entry, entry_from_mapping, load_baseline, render, rounded
 
 
 def entry(better="lower", tolerance=None, value=10.0):

@@ -12,7 +12,6 @@ import pytest
 from compare.estimators import ENTRIES, ESTIMATOR_NAMES, REGISTRY, estimator_entry, make_estimator
 from compare.harness.case import case_config, prepare_case, primary_reference, run_case, run_log
 from compare.harness.comparison import comparison_runs
-from compare.io.config import load_robot_config
 from compare.io.open_log import open_log
 from compare.log import crop_log
 from compare.scenarios.scenario import NOMINAL, builtin_scenario
@@ -20,11 +19,6 @@ from fusion.errors import ConfigError
 from fusion.types import HasGraphStats, HasInnovations, SmoothedTrajectory, Smooths
 
 SHORT_S = 20.0
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot_config()
 
 
 @pytest.fixture(scope="module")

@@ -1,13 +1,14 @@
 """`import fusion` works without gtsam; gtsam stays inside baselines/."""
 
-import pathlib
 import subprocess
 import sys
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+from tests.data_paths import REPO
 
 HIDE_GTSAM = """
 import sys
+
+from tests.data_paths import REPO
 class _HideGtsam:
     def find_spec(self, name, path=None, target=None):
         if name == "gtsam" or name.startswith("gtsam."):
@@ -16,6 +17,7 @@ class _HideGtsam:
 sys.meta_path.insert(0, _HideGtsam())
 import fusion, fusion.ekf, fusion.alignment, fusion.initialization
 import baselines
+from tests.data_paths import REPO
 try:
     import gtsam
 except ImportError:

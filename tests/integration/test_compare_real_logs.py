@@ -1,21 +1,21 @@
 """`locbench compare` end to end on the real logs in ../shared/data (skipped when absent).
 
 The command must give what the library gives (tests/real_log_figures.py, whose figures
-tests/test_real_logs.py holds to the baseline file) and stay within physical bounds; no
+tests/integration/test_real_logs.py holds to the baseline file) and stay within physical bounds; no
 figure is pinned here.
 """
 
 import json
 
 import pytest
-import real_log_figures as figures
-from data_paths import require
 
 from compare.cli.main import main
 from compare.io.config import builtin_config
 from compare.report.results import check_results_entry
+from tests import real_log_figures as figures
+from tests.data_paths import require
 
-# the same worker as tests/test_real_logs.py: the library runs compared with are computed once
+# the same worker as tests/integration/test_real_logs.py: the library runs compared with are computed once
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("real_logs")]
 
 

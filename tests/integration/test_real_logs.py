@@ -15,12 +15,12 @@ import warnings
 
 import numpy as np
 import pytest
-import real_log_figures as figures
-from data_paths import data_dir
-from regression_baseline import BaselineImprovement, load_baseline
 
 from compare.io.textlog import read_mrclam
 from fusion.state import S
+from tests import real_log_figures as figures
+from tests.data_paths import data_dir
+from tests.regression_baseline import BaselineImprovement, load_baseline
 
 # one worker runs the module, so the logs are read and every estimator run once
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("real_logs")]

@@ -13,6 +13,7 @@ from compare.harness.executors import DaskExecutor, LocalExecutor
 from compare.harness.sweep import TIMING_KEYS, SweepSpec, cell_id, cells_dir, expand, load_sweep, run_sweep
 from compare.report.sweep import write_sweep_results
 from fusion.errors import ConfigError
+from tests.data_paths import REPO
 
 # 2 seeds x (ekf with calibration on and off, dead-reckoning, which cannot calibrate, off only) x 2 outage lengths
 # = 12 cells on 20 s crops
@@ -226,7 +227,7 @@ def test_failing_cell_is_reported_and_others_complete(tmp_path):
 
 
 def test_example_sweeps_are_valid():
-    root = Path(__file__).resolve().parents[1] / "configs" / "sweeps"
+    root = REPO / "configs" / "sweeps"
     files = sorted(root.glob("*.yaml"))
     assert files
     for path in files:

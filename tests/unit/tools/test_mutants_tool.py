@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import importlib.util
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.data_paths import REPO
+
+ROOT = REPO
 
 
 @pytest.fixture(scope="module")

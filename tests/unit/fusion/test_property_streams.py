@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from synthetic import synthetic_log
 
 from compare.estimators import make_estimator
 from compare.io.config import load_robot_config
 from fusion.types import Measurement
+from tests.synthetic import synthetic_log
 
 RATE_HZ = 60.0
 

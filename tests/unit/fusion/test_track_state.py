@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 import pytest
-from states import central_difference, random_states
 
 from compare.io.config import load_robot_config
 from fusion import (
@@ -37,6 +36,7 @@ from fusion.state import (
     TRACK_LAYOUT,
     StateLayout,
 )
+from tests.states import central_difference, random_states
 
 GEOMETRY = RobotGeometry(track_width_m=0.5, wheel_radius_right_m=0.125, wheel_radius_left_m=0.124)
 MODEL = DiffDriveModel(GEOMETRY, ProcessNoise(), TRACK_LAYOUT)

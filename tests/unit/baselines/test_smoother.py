@@ -6,9 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from oracles import smoother_factors, solve_factors
-from states import central_difference, random_states
-from synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
 
 from baselines.gtsam_graph import FactorSpec, linearize_factor, whitening  # noqa: E402
 from baselines.smoother import (  # noqa: E402
@@ -26,6 +23,9 @@ from compare.io.config import load_robot_config  # noqa: E402
 from fusion import STATE_DIM, S  # noqa: E402
 from fusion.angles import wrap_angle  # noqa: E402
 from fusion.errors import ConfigError  # noqa: E402
+from tests.oracles import smoother_factors, solve_factors
+from tests.states import central_difference, random_states
+from tests.synthetic import TRUE_BIAS, TRUE_RL, TRUE_RR, synthetic_log  # noqa: E402
 
 CONFIG = load_robot_config()
 MODEL = CONFIG.model
@@ -390,7 +390,7 @@ def test_calibration_cuts_outage_drift():
     """Paper Section V-C: gnss and map_pose removed from t = 220 s to 350 s; drift at the end of the outage.
 
     The smoother with calibration must show the paper's >= 90 % drift reduction, as the EKF does
-    (tests/test_paper_claims.py), and not drift more than 1.5 times the EKF. This is the suite's one
+    (tests/integration/test_paper_claims.py), and not drift more than 1.5 times the EKF. This is the suite's one
     smoother E3 check. The run starts at 140 s, which halves its cost and gives the full run's drifts
     (EKF 0.31 m with calibration, 4.58 m without; smoother 0.33 m and 4.58 m).
     """

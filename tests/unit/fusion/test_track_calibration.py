@@ -16,12 +16,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from synthetic import TRUE_BIAS, synthetic_log
 
 from compare.harness.runner import tick_schedule
 from compare.io.config import load_robot_config
 from fusion import S
 from fusion.ekf import Ekf
+from tests.synthetic import TRUE_BIAS, synthetic_log
 
 pytest.importorskip("gtsam")
 from baselines.smoother import FixedLagSmoother  # noqa: E402

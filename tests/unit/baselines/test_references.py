@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from synthetic import TRUE_BIAS, synthetic_log
 
 from baselines.dead_reckoning import DeadReckoning
 from baselines.generic_ekf import GENERIC_DIM, GenericEkf, cv_transition
@@ -16,6 +15,7 @@ from compare.io.config import load_robot_config
 from fusion import STATE_DIM, S
 from fusion.angles import wrap_angle
 from fusion.types import Estimate
+from tests.synthetic import TRUE_BIAS, synthetic_log
 
 CONFIG = load_robot_config()
 

@@ -5,8 +5,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from oracles import assert_records_equal, ekf_tick, finite, predict, process_noise, wrap
-from synthetic import synthetic_log
 
 from compare.harness.runner import tick_schedule
 from compare.io.config import load_robot_config
@@ -15,6 +13,8 @@ from fusion.config import SourceConfig
 from fusion.ekf import Ekf
 from fusion.initialization import FROZEN_CALIBRATION_SIGMA, PoseInitializer, prior_state
 from fusion.measurements import GnssModel
+from tests.oracles import assert_records_equal, ekf_tick, finite, predict, process_noise, wrap
+from tests.synthetic import synthetic_log
 
 CONFIG = load_robot_config()
 TS = 1.0 / 60

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from data_paths import require
 
 from compare.cli.main import main as cli_main
 from compare.io.bag_summary import format_inspection, inspect_log, topic_info
@@ -13,6 +12,7 @@ from compare.io.config import builtin_config, load_robot_config
 from compare.io.convert import convert_bag, infer_format
 from compare.sim.simulator import simulate
 from fusion.errors import LogError
+from tests.data_paths import require
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_inspect_reports_missing_and_wrong_sources(small_bag, tmp_path):
 
 def test_inspect_mrclam_text():
     require("mrclam", "D6_R1")
-    from data_paths import data_dir
+    from tests.data_paths import data_dir
 
     ins = inspect_log(data_dir() / "mrclam" / "D6_R1")
     counts = {t.topic: t.count for t in ins.topics}
