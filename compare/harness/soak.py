@@ -53,9 +53,10 @@ from compare.harness.case import CaseInputs, prepare_case, run_case
 from compare.harness.executors import run_in_processes
 from compare.harness.runner import Progress
 from compare.io.config import load_robot_config
+from compare.io.files import read_text
 from compare.log import crop_log
 from compare.scenarios.scenario import NOMINAL
-from fusion.errors import ConfigError
+from fusion.errors import ConfigError, LogError
 from fusion.types import Estimator, HasGraphStats, Smooths
 
 logger = logging.getLogger(__name__)
@@ -71,9 +72,8 @@ DEFAULT_MEMORY_TOLERANCE = 16 * 2**20
 def current_rss_bytes() -> int:
     """Resident set size of this process now [bytes] (Linux /proc; else the peak)."""
     try:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        return int(read_text("/proc/self/statm").split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (LogError, ValueError, IndexError):  # pragma: no cover - not Linux
         return peak_rss_bytes()
 
 
