@@ -24,7 +24,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--batch-duration", type=float, default=DEFAULT_BATCH_DURATION_S, metavar="S",
                    help=f"run smoother-batch on the first S seconds only (default {DEFAULT_BATCH_DURATION_S:g}; "
                         "0 for the whole log)")
-    p.add_argument("--repeats", type=int, default=3, help="runs of the offline EKF path; the median is reported")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="runs of every configuration but smoother-batch (default 3); the median run is reported")
     p.add_argument("--robot", metavar="YAML", help="robot config (default configs/robots/yape.yaml)")
     p.set_defaults(func=run)
     return p

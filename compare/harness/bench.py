@@ -173,8 +173,9 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
     Every configuration but the offline ``ekf`` path runs through
     ``compare.harness.case.run_case`` on one shared tick list.
     batch_duration_s: run smoother-batch on the first this many seconds only
-    (None: the whole log). repeats: runs of the offline EKF path (median
-    reported). progress(done, total, label) as configurations finish.
+    (None: the whole log). repeats: runs of every configuration but
+    smoother-batch (the median is reported: the offline path's median total,
+    a per-tick configuration's run of median mean step time). progress(done, total, label) as configurations finish.
     """
     from baselines.smoother import FixedLagSmoother
     from fusion.ekf import Ekf
@@ -193,14 +194,17 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
     entries: dict[str, BenchEntry] = {}
     notes: list[str] = []
 
+    offline_warmup_s = None
     if any(BENCH_CONFIGURATIONS[n].estimator == "ekf" for n in names):
         t0 = time.perf_counter()
         warm_ticks = ticks[: min(len(ticks), 200)]
         _config, ekf_config = case_config("ekf", config, case.inputs)
         make_estimator("ekf", ekf_config).run_ticks(warm_ticks)
+        offline_warmup_s = time.perf_counter() - t0
         run_case("ekf", case, config, score=False, ticks=warm_ticks)
         notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({time.perf_counter() - t0:.1f} s, "
-                     "numba JIT compile or cache load excluded from every timing)")
+                     "numba JIT compile or cache load excluded from every timing); every per-tick run also makes "
+                     "its own warm-up pass (its warmup_s), never inside step_time_us")
     for i, name in enumerate(names):
         logger.info("bench: %s", name)
         bc = BENCH_CONFIGURATIONS[name]
@@ -219,7 +223,7 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
                       f"/ ticks, median of {len(totals)} runs; no per-tick clock, so no percentiles",
                 len(ticks), duration, {"mean": mean_us, "p50": None, "p99": None, "max": None},
                 duration / (total_ns / 1e9), _rmse(off, log),
-                {"runs_total_s": [t / 1e9 for t in totals], "backend": ekf.backend})
+                {"runs_total_s": [t / 1e9 for t in totals], "backend": ekf.backend, "warmup_s": offline_warmup_s})
         else:
             use = ticks
             extra: dict[str, Any] = {}
@@ -229,7 +233,16 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
                 what += f" (CROPPED to the first {batch_duration_s:g} s: slow)"
                 extra["cropped_s"] = batch_duration_s
                 notes.append(f"smoother-batch ran on the first {batch_duration_s:g} s of the log only (slow)")
-            done = run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use)
+            # median of N runs (by mean step time); the batch smoother once (slow)
+            n_runs = 1 if bc.estimator == "smoother-batch" else max(1, int(repeats))
+            runs = [run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use)
+                    for _ in range(n_runs)]
+            means = [float(np.mean(r.run.step_ns)) / 1e3 for r in runs]
+            done = runs[int(np.argsort(means)[(n_runs - 1) // 2])]
+            extra["runs_mean_us"] = means
+            extra["warmup_s"] = done.run.warmup_s
+            if n_runs > 1:
+                what += f", median of {n_runs} runs"
             estimator = done.built
             if isinstance(estimator, Ekf):
                 what = what.format(backend=estimator.backend)
@@ -256,9 +269,19 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
                 return float(ma / mb)
         return None
 
+    def ratio_at(a: str, b: str, stat: str) -> float | None:
+        if a in entries and b in entries:
+            sa, sb = entries[a].step_time_us[stat], entries[b].step_time_us[stat]
+            if sa and sb and math.isfinite(sa) and math.isfinite(sb):
+                return float(sa / sb)
+        return None
+
     ratios = {
         "ekf_vs_filterpy": ratio("filterpy-ekf", "ekf"),
         "ekf_online_vs_filterpy": ratio("filterpy-ekf", "ekf-online"),
+        # like paths: both per tick, online, at the median tick and at the mean
+        "ekf_online_vs_filterpy_p50": ratio_at("filterpy-ekf", "ekf-online", "p50"),
+        "ekf_online_vs_filterpy_mean": ratio_at("filterpy-ekf", "ekf-online", "mean"),
         "ekf_vs_ekf_numpy": ratio("ekf-numpy", "ekf"),
     }
     if "filterpy-ekf" in entries and "ekf" in entries:

@@ -89,7 +89,9 @@ class CaseResult:
     state layout's dimension); sigma (K, n) its standard deviations;
     step_ns (K,) the wall time of every step [ns]. errors: per reference
     label ("primary", "vs_gnss", ...) the error series. error: the message
-    when the run failed (metrics is then None).
+    when the run failed (metrics is then None). same_run_as: the scenario
+    whose identical run this is, reported again under this one's name (its
+    times are not a second measurement), else None.
     """
 
     log: str
@@ -107,6 +109,12 @@ class CaseResult:
     step_ns: np.ndarray
     errors: dict[str, ErrorSeries] = field(default_factory=dict)
     error: str | None = None
+    same_run_as: str | None = None
+
+    @property
+    def measured(self) -> bool:
+        """A run of its own (not another scenario's identical run relabelled): its times count."""
+        return self.same_run_as is None
 
     @property
     def label(self) -> str:
@@ -117,7 +125,7 @@ class CaseResult:
         return {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
                 "estimator": self.estimator, "calibration": bool(self.calibration),
                 "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
-                "error": self.error, "metrics": None if self.metrics is None else self.metrics.to_dict()}
+                "error": self.error, "same_run_as": self.same_run_as, "metrics": None if self.metrics is None else self.metrics.to_dict()}
 
 
 @dataclass
@@ -240,7 +248,7 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
     total = sum(len(g.runs) for g in groups)
     done = 0
     results: list[GroupResult | None] = [None] * len(jobs)
-    parallel = workers > 1 and len(jobs) > 1 and not any(isinstance(g.log, Log) for g in groups)
+    parallel = runs_in_parallel(groups, workers)
     if not parallel:
         for job in jobs:
             def on_run(label: str) -> None:
@@ -258,6 +266,20 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
             if progress is not None:
                 progress(done, total, f"{res.spec.log_label} / {res.scenario.name}")
     return [r for r in results if r is not None]
+
+
+def runs_in_parallel(groups: Sequence[GroupSpec], workers: int) -> bool:
+    """Whether ``run_groups`` runs these groups in worker processes at the same time (their step times then
+    include contention for the cores): more than one worker and group, and no in-memory log."""
+    return workers > 1 and len(groups) > 1 and not any(isinstance(g.log, Log) for g in groups)
+
+
+def parallel_note(metadata: dict[str, Any]) -> str:
+    """One sentence for a report's runtime section: how many runs shared the machine's cores."""
+    if metadata.get("parallel"):
+        return (f"Runs were executed in {metadata.get('workers')} parallel worker processes, so these times "
+                "include contention for the cores.")
+    return "Runs were executed one at a time in one process."
 
 
 def calibration_modes(mode: str | bool | Sequence[bool]) -> tuple[bool, ...]:
@@ -304,7 +326,8 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
                          warmup_s=warmup_s, workers=workers, progress=progress)
     meta = run_metadata()
-    meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, warmup_s=warmup_s,
+    meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, parallel=runs_in_parallel(groups, workers),
+                warmup_s=warmup_s,
                 rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
                 scenarios=[s.name for s in scen], estimators=list(estimators),
                 calibration=[bool(c) for c in calibration_modes(calibration)])

@@ -26,6 +26,9 @@ Experiments:
   wheel speeds) with a perturbed left radius (wheel odometry) and a perturbed
   gyro bias (wheels for distance, gyro for heading), from the true pose.
 
+E1 "both" and E2 fuse every source of the same log: one computation, run
+once and reported under both names (``identical_groups``).
+
 ``quick=True`` crops the logs of E1 and E2 to ``QUICK_CROP_S`` (E3 and E4 stay
 complete) for tests; the command runs the full thing.
 """
@@ -42,13 +45,21 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import check_estimator_names
-from compare.harness.comparison import CaseResult, GroupResult, GroupSpec, RunSpec, run_groups, run_metadata
+from compare.harness.comparison import (
+    CaseResult,
+    GroupResult,
+    GroupSpec,
+    comparison_runs,
+    run_groups,
+    run_metadata,
+    runs_in_parallel,
+)
 from compare.harness.executors import default_workers
 from compare.harness.runner import Progress
 from compare.log import Log, crop_log
 from compare.metrics.consistency import coherency_check
 from compare.metrics.stats import json_float
-from compare.scenarios.scenario import builtin_scenario
+from compare.scenarios.scenario import Scenario, builtin_scenario
 from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
@@ -192,7 +203,7 @@ class PaperResult:
 def paper_groups(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "smoother"),
                  quick: bool = False, robot_config: RobotConfig | None = None) -> list[GroupSpec]:
     """The run groups of E1, E2 and E3 (E4 needs no estimator)."""
-    runs = tuple(RunSpec(e, c) for e in estimators for c in (True, False))
+    runs = comparison_runs(estimators, "both")
     groups: list[GroupSpec] = []
     for seed in seeds:
         spec = f"sim:{seed}"
@@ -209,6 +220,40 @@ def paper_groups(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf"
                                       description="All sources fused (E2: coherency with and without estimation).")
         groups.append(GroupSpec(short, nominal, runs, "E2"))
     return groups
+
+
+def _unchanged_input(scenario: Scenario) -> bool:
+    """True when the scenario gives the estimators the log as it is (no operation, nothing withheld)."""
+    return not scenario.operations and not scenario.withheld
+
+
+def identical_groups(specs: Sequence[GroupSpec]) -> dict[int, int]:
+    """{index of a group: index of an earlier group whose runs are the same computation}.
+
+    Two groups are the same computation when they run the same runs on the
+    same log through scenarios that leave it unchanged (E1 "both" and E2, all
+    sources fused): same ticks, same configs, same scores (neither has an
+    outage window or a withheld reference). The later one is then a relabelled
+    copy, not a second run.
+    """
+    same: dict[int, int] = {}
+    for i, g in enumerate(specs):
+        if not _unchanged_input(g.scenario):
+            continue
+        for j in range(i):
+            h = specs[j]
+            same_log = h.log is g.log or (isinstance(h.log, str) and h.log == g.log)
+            if j not in same and same_log and h.runs == g.runs and _unchanged_input(h.scenario):
+                same[i] = j
+                break
+    return same
+
+
+def relabelled(result: GroupResult, spec: GroupSpec) -> GroupResult:
+    """The result of an identical group (``identical_groups``) under another group's spec and scenario name."""
+    cases = [dataclasses.replace(c, scenario=spec.scenario.name, experiment=spec.experiment, same_run_as=c.scenario)
+             for c in result.cases]
+    return dataclasses.replace(result, spec=spec, scenario=spec.scenario, cases=cases)
 
 
 def groups_of(groups: Sequence[GroupResult], experiment: str) -> list[GroupResult]:
@@ -287,7 +332,11 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     robot = robot_config or load_robot_config()
     specs = paper_groups(seeds, estimators, quick, robot)
     workers = default_workers() if workers is None else workers
-    groups = run_groups(specs, robot, None, workers=workers, progress=progress)
+    same = identical_groups(specs)  # E2 is E1 "both" relabelled: run once
+    run_specs = [g for i, g in enumerate(specs) if i not in same]
+    ran = dict(zip([i for i in range(len(specs)) if i not in same],
+                   run_groups(run_specs, robot, None, workers=workers, progress=progress)))
+    groups = [ran[i] if i in ran else relabelled(ran[same[i]], specs[i]) for i in range(len(specs))]
     sensitivity: list[OdometryRun] = []
     for seed in seeds:
         sensitivity += odometry_sensitivity(open_log(f"sim:{seed}", robot_config=robot), robot)
@@ -295,6 +344,7 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
                "E4": [r.row() for r in sensitivity]}
     meta = run_metadata()
     meta.update(command="paper", seeds=list(seeds), estimators=list(estimators), quick=quick, workers=workers,
-                paper=PAPER)
+                parallel=runs_in_parallel(run_specs, workers), shared_runs={specs[i].scenario.name:
+                specs[j].scenario.name for i, j in same.items()}, paper=PAPER)
     return PaperResult(groups, sensitivity, summary, time.perf_counter() - t_start, robot, meta,
                        tuple(seeds), tuple(estimators), quick)

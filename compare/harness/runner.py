@@ -4,6 +4,14 @@ Ticks are t_k = t_start + k * Ts for k = 1..K (t_start the log's first stamp);
 tick k receives exactly the measurements with t_{k-1} < t <= t_k, sorted by
 stamp. Every estimator sees this same sequence (``tick_schedule``), and the
 wall time of every ``step`` is recorded with ``time.perf_counter_ns``.
+
+Warm-up: a first call pays for compiling (numba JIT or loading its cache) and
+for first-use allocations, which is not the cost of a tick. So the loop
+first steps the estimator over the first ``WARMUP_TICKS`` ticks, untimed per
+tick, and records that pass's wall time as ``warmup_s``; then it resets the
+estimator and runs every tick, timed. ``reset`` returns an estimator to its
+initial state (the conformance suite checks it), so the estimates are the
+same as without the pass.
 """
 
 from __future__ import annotations
@@ -22,6 +30,9 @@ from fusion.state import StateLayout
 from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
 
 logger = logging.getLogger(__name__)
+
+#: Ticks of the warm-up pass (one second at 60 Hz: every source has spoken, every kernel has been called).
+WARMUP_TICKS = 60
 
 
 @dataclass(frozen=True)
@@ -77,7 +88,9 @@ class RunResult:
     not recorded); step_ns (K,) wall time of each step [ns]; cpu_s total
     process CPU time of the run [s]; innovations: every tick's records when
     the estimator reports them (``fusion.types.HasInnovations``); smoothed:
-    its smoothed trajectory when it keeps one (``fusion.types.Smooths``).
+    its smoothed trajectory when it keeps one (``fusion.types.Smooths``);
+    warmup_s: wall time of the warm-up pass before the timed run [s] (None:
+    no pass), never part of step_ns.
     """
 
     estimator: str
@@ -90,6 +103,7 @@ class RunResult:
     wall_s: float
     innovations: list[Innovation] = field(default_factory=list)
     smoothed: SmoothedTrajectory | None = None
+    warmup_s: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -110,6 +124,7 @@ def run_estimator(
     *,
     observer: TickObserver | None = None,
     record: bool = True,
+    warmup_ticks: int = WARMUP_TICKS,
 ) -> RunResult:
     """Reset the estimator and step it over every tick of the log: the one tick loop.
 
@@ -117,13 +132,21 @@ def run_estimator(
     progress(done, total, label) every 1000 ticks and at the end; observer:
     sees every tick outside the timed call; record: keep every estimate
     (x, P); off, only times are kept (a long soak must not hold an hour of
-    covariances).
+    covariances); warmup_ticks: length of the warm-up pass (0: none; see
+    the module docstring).
     """
     if ticks is None:
         ticks = tick_schedule(log, rate_hz)
     if not ticks:
         raise LogError(f"log {log.name!r}: too short for one tick at {rate_hz} Hz")
     name = estimator.name
+    warmup_s = None
+    if warmup_ticks > 0:
+        estimator.reset()
+        w0 = time.perf_counter()
+        for tick in ticks[:warmup_ticks]:
+            estimator.step(tick.t, tick.measurements)
+        warmup_s = time.perf_counter() - w0
     estimator.reset()
     K = len(ticks)
     t = np.empty(K)
@@ -158,4 +181,4 @@ def run_estimator(
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
-    return RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed)
+    return RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s)

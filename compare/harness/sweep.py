@@ -49,7 +49,7 @@ Determinism. ``results.deterministic.json`` is identical, bit for bit,
 whatever the executor and worker count: cells are pure, workers run one
 thread each (OMP/OPENBLAS/MKL_NUM_THREADS=1), and runs are ordered by cell
 order, not by completion. Runtime figures (``TIMING_KEYS`` in each run's
-metrics: step_time_us, realtime_factor, cpu_time_s) necessarily differ from
+metrics: step_time_us, realtime_factor, cpu_time_s, warmup_s) necessarily differ from
 run to run and are kept only in ``results.json``.
 
 Resume: a rerun loads every valid ``cells/<id>.json`` of a finished cell and
@@ -96,9 +96,9 @@ from fusion.errors import ConfigError, LocbenchError
 logger = logging.getLogger(__name__)
 
 #: Version of the cell description layout (part of every cell ID).
-CELL_FORMAT = 1
+CELL_FORMAT = 2  # 2: metrics gained warmup_s (runtime) and score_warmup_s
 #: Keys of a run's metrics that are wall-clock measurements (excluded from results.deterministic.json).
-TIMING_KEYS = ("step_time_us", "realtime_factor", "cpu_time_s")
+TIMING_KEYS = ("step_time_us", "realtime_factor", "cpu_time_s", "warmup_s")
 
 SWEEP_KEYS = {"name", "description", "robot", "topic_map", "rate_hz", "warmup_s", "duration_s", "seeds", "logs",
               "scenarios", "estimators", "calibration", "parameters"}

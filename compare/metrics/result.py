@@ -120,11 +120,13 @@ class RunMetrics:
     start); nees_mean, nees_fraction_in_band (None without ground truth);
     nis by source; coherency (E2: final distance and yaw error, or None);
     calibration (errors against the true values, or None). Runtime:
-    step_time_us, realtime_factor, cpu_time_s, ticks. Bookkeeping:
-    reference_independent (False when the reference is a fused source),
-    outage_windows (relative [t0, t1]), vs (per absolute source of the
-    original log, ``SourceScores``), warmup_s (seconds excluded from the
-    statistics).
+    step_time_us, realtime_factor, cpu_time_s, ticks (the timed run);
+    warmup_s: wall time [s] of the warm-up pass before it (first-call
+    compile or cache load; never inside step_time_us; None when not
+    measured). Bookkeeping: reference_independent (False when the reference
+    is a fused source), outage_windows (relative [t0, t1]), vs (per absolute
+    source of the original log, ``SourceScores``), score_warmup_s (seconds of
+    log at the start excluded from the accuracy statistics).
     """
 
     estimator: str
@@ -135,6 +137,7 @@ class RunMetrics:
     cpu_time_s: float | None
     ticks: int
     warmup_s: float | None = None
+    score_warmup_s: float | None = None
     position_rmse_m: float | None = None
     position_final_m: float | None = None
     yaw_rmse_deg: float | None = None
@@ -174,7 +177,8 @@ class RunMetrics:
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (results.json ``metrics``): NaN and infinities are None."""
         out: dict[str, Any] = {
-            "estimator": self.estimator, "log": self.log, "reference": self.reference, "warmup_s": self.warmup_s,
+            "estimator": self.estimator, "log": self.log, "reference": self.reference,
+            "score_warmup_s": self.score_warmup_s,
             "position_rmse_m": self.position_rmse_m, "position_final_m": self.position_final_m,
             "yaw_rmse_deg": self.yaw_rmse_deg, "yaw_final_deg": self.yaw_final_deg,
             "position": None if self.position is None else self.position.to_dict(),
@@ -187,7 +191,7 @@ class RunMetrics:
             "coherency": None if self.coherency is None else dict(self.coherency),
             "calibration": None if self.calibration is None else dict(self.calibration),
             "step_time_us": self.step_time_us.to_dict(), "realtime_factor": self.realtime_factor,
-            "cpu_time_s": self.cpu_time_s, "ticks": self.ticks,
+            "cpu_time_s": self.cpu_time_s, "ticks": self.ticks, "warmup_s": self.warmup_s,
             "reference_independent": self.reference_independent,
             "outage_windows": [list(w) for w in self.outage_windows],
         }
@@ -205,6 +209,7 @@ class RunMetrics:
             step_time_us=StepTimes.from_dict(d.get("step_time_us") or {}),
             realtime_factor=_optional(d.get("realtime_factor")), cpu_time_s=_optional(d.get("cpu_time_s")),
             ticks=int(d.get("ticks") or 0), warmup_s=_optional(d.get("warmup_s")),
+            score_warmup_s=_optional(d.get("score_warmup_s")),
             position_rmse_m=_optional(d.get("position_rmse_m")), position_final_m=_optional(d.get("position_final_m")),
             yaw_rmse_deg=_optional(d.get("yaw_rmse_deg")), yaw_final_deg=_optional(d.get("yaw_final_deg")),
             position=error_stats_from_dict(d.get("position")), yaw_deg=error_stats_from_dict(d.get("yaw_deg")),

@@ -45,7 +45,7 @@ def runtime_only(run: RunArrays, log: Log) -> RunMetrics:
     """The metrics of a run with no reference: runtime only (every accuracy figure None)."""
     rt = runtime_stats(run.step_ns, log.duration_s, run.cpu_s)
     return RunMetrics(run.estimator, run.log, None, StepTimes.from_runtime(rt), json_float(rt.realtime_factor),
-                      json_float(rt.cpu_time_s), rt.ticks)
+                      json_float(rt.cpu_time_s), rt.ticks, warmup_s=json_float(run.warmup_s))
 
 
 def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
@@ -95,7 +95,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
                      "yaw_final_deg": json_float(coh.final_yaw_error_deg)}
     rt = runtime_stats(run.step_ns, log.duration_s, run.cpu_s)
     return RunMetrics(
-        estimator=run.estimator, log=run.log, reference=ref.label, warmup_s=float(warmup_s),
+        estimator=run.estimator, log=run.log, reference=ref.label, score_warmup_s=float(warmup_s),
         position_rmse_m=json_float(errors.position.rmse), position_final_m=json_float(errors.final_position_m),
         yaw_rmse_deg=None if yaw_stats is None else json_float(yaw_stats.rmse),
         yaw_final_deg=json_float(errors.final_yaw_deg), position=errors.position, yaw_deg=yaw_stats,
@@ -111,7 +111,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
         calibration=(calibration_errors(run, log.calibration_truth).to_dict()
                      if log.calibration_truth is not None else None),
         step_time_us=StepTimes.from_runtime(rt), realtime_factor=json_float(rt.realtime_factor),
-        cpu_time_s=json_float(rt.cpu_time_s), ticks=rt.ticks,
+        cpu_time_s=json_float(rt.cpu_time_s), ticks=rt.ticks, warmup_s=json_float(run.warmup_s),
     )
 
 

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from compare.harness.comparison import Comparison
+from compare.harness.comparison import Comparison, parallel_note
 from compare.io.files import make_dir, write_json, write_text
 from compare.report.markdown import accuracy_table, fmt, runtime_summary_table, runtime_table, source_table
 from compare.report.resolved_config import write_resolved_config
@@ -49,7 +49,7 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",
                       st, ""]
     lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
-              runtime_summary_table(comparison.cases), ""]
+              runtime_summary_table(comparison.cases), "", parallel_note(comparison.metadata), ""]
     if comparison.failures:
         lines += ["## Failed runs", ""]
         lines += [f"- {c.log} / {c.scenario} / {c.estimator} calibration={c.calibration}: {c.error}"

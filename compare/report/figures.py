@@ -227,7 +227,7 @@ def plot_calibration(group: GroupResult, path: str | Path, cases: Sequence[CaseR
 
 def plot_runtime(cases: Sequence[CaseResult], path: str | Path, title: str = "Step time per tick") -> Path:
     """Distributions of per-tick step times [us] per run (log scale), with mean and p99 marked."""
-    cases = _ok(cases)
+    cases = [c for c in _ok(cases) if c.measured]
     labels: list[str] = []
     data: dict[str, list[np.ndarray]] = {}
     colors: dict[str, str] = {}

@@ -83,29 +83,33 @@ def runtime_table(cases: Sequence[CaseResult]) -> str:
             continue
         st = m.step_time_us
         rows.append([c.log_name, c.scenario, c.estimator, fmt(c.calibration), fmt(st.mean, 1), fmt(st.p50, 1),
-                     fmt(st.p99, 1), fmt(st.max, 0), fmt(m.realtime_factor, 0), m.ticks])
+                     fmt(st.p99, 1), fmt(st.max, 0), fmt(m.realtime_factor, 0), m.ticks, fmt(m.warmup_s, 3)])
     return markdown_table(["log", "scenario", "estimator", "calibration", "step mean [us]", "p50 [us]",
-                           "p99 [us]", "max [us]", "real-time factor", "ticks"], rows)
+                           "p99 [us]", "max [us]", "real-time factor", "ticks", "warm-up [s]"], rows)
 
 
 def runtime_summary_table(cases: Sequence[CaseResult]) -> str:
-    """Step times pooled per estimator (over all its runs)."""
+    """Step times pooled per estimator (over all its measured runs: a relabelled identical run counts once)."""
     import numpy as np
 
     by: dict[str, list] = {}
     dur: dict[str, float] = {}
+    warm: dict[str, list[float]] = {}
     for c in cases:
-        if c.metrics is None or not c.step_ns.size:
+        if c.metrics is None or not c.step_ns.size or not c.measured:
             continue
         by.setdefault(c.estimator, []).append(c.step_ns)
+        if c.metrics.warmup_s is not None:
+            warm.setdefault(c.estimator, []).append(c.metrics.warmup_s)
         dur[c.estimator] = dur.get(c.estimator, 0.0) + float(c.t[-1] - c.t[0])
     rows = []
     for name, arrays in by.items():
         us = np.concatenate(arrays) / 1e3
         rows.append([name, len(arrays), fmt(float(np.mean(us)), 1), fmt(float(np.percentile(us, 50)), 1),
                      fmt(float(np.percentile(us, 99)), 1), fmt(float(np.max(us)), 0),
-                     fmt(dur[name] / (float(np.sum(us)) / 1e6), 0)])
+                     fmt(dur[name] / (float(np.sum(us)) / 1e6), 0),
+                     fmt(float(np.median(warm[name])) if warm.get(name) else None, 3)])
     return markdown_table(["estimator", "runs", "step mean [us]", "p50 [us]", "p99 [us]", "max [us]",
-                           "real-time factor"], rows)
+                           "real-time factor", "warm-up [s] (median)"], rows)
 
 

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from compare.harness.comparison import GroupResult
+from compare.harness.comparison import GroupResult, parallel_note
 from compare.harness.paper import (
     BIAS_OFFSETS,
     E1_SCENARIOS,
@@ -244,9 +244,11 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
     # ---- runtime
     lines += ["## Runtime", "", runtime_summary_table(result.cases), "",
               "Step time = wall time of one `step` (one 60 Hz tick), `time.perf_counter_ns`; real-time factor = "
-              "log duration / total step time. Runs were executed in parallel worker processes, so the times "
-              "include contention for the two cores. The paper runs its EKF online on a Jetson Xavier at 60 Hz "
-              "and gives no timing.", ""]
+              "log duration / total step time. Warm-up = wall time of the pass over the first ticks made before "
+              "the timed run (numba compile or cache load, first allocations), never inside the step times. "
+              + parallel_note(result.metadata) + " E2 and E1 'both' fuse every "
+              "source of the same log: one run each, reported under both names and counted once here. The paper "
+              "runs its EKF online on a Jetson Xavier at 60 Hz and gives no timing.", ""]
 
     # ---- differences
     lines += ["## Where we differ from the paper, and why", "",

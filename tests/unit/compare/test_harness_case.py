@@ -134,3 +134,42 @@ def test_a_smoother_case_carries_its_smoothed_trajectory(robot, short_log):
     assert isinstance(smoothed, SmoothedTrajectory) and len(smoothed) > 0
     assert smoothed.x.shape == (len(smoothed), done.run.x.shape[1])
     assert np.all(np.diff(smoothed.t) > 0)
+
+
+# -- honest runtime: the warm-up pass, shared identical groups ------------------------------------------------
+
+
+def test_the_warm_up_pass_is_timed_apart_and_changes_no_estimate(robot, short_log):
+    from compare.harness.runner import WARMUP_TICKS, run_estimator, tick_schedule
+
+    ticks = tick_schedule(short_log, robot.estimator.rate_hz)[:300]
+    warm = run_estimator(make_estimator("ekf", robot), short_log, ticks)
+    cold = run_estimator(make_estimator("ekf", robot), short_log, ticks, warmup_ticks=0)
+    assert warm.warmup_s > 0 and cold.warmup_s is None and WARMUP_TICKS < len(ticks)
+    assert warm.step_ns.size == cold.step_ns.size == len(ticks)  # the pass is not in the step times
+    assert np.array_equal(warm.x, cold.x) and np.array_equal(warm.P, cold.P)
+
+
+def test_warmup_s_is_reported_beside_the_step_times(robot, short_log):
+    m = run_case("dead-reckoning", prepare_case(short_log, NOMINAL, robot.estimator.rate_hz), robot).metrics
+    d = m.to_dict()
+    assert d["warmup_s"] == m.warmup_s > 0 and "warmup_s" not in d["step_time_us"]
+    assert d["score_warmup_s"] == 5.0  # the seconds of log left out of the accuracy statistics
+
+
+def test_paper_runs_e1_both_and_e2_once():
+    from compare.harness.paper import identical_groups, paper_groups
+
+    specs = paper_groups((0,), ("ekf",))
+    names = [g.scenario.name for g in specs]
+    assert names == ["e3_total_outage", "e1_gnss_only", "e1_map_only", "e1_both", "e2_all_sources"]
+    assert identical_groups(specs) == {4: 3}
+    two_seeds = paper_groups((0, 1), ("ekf",))
+    assert identical_groups(two_seeds) == {4: 3, 9: 8}  # never across logs
+
+
+def test_a_report_says_whether_its_runs_shared_the_cores():
+    from compare.harness.comparison import parallel_note
+
+    assert "2 parallel worker processes" in parallel_note({"parallel": True, "workers": 2})
+    assert "one at a time" in parallel_note({"parallel": False, "workers": 2})
