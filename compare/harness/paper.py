@@ -330,6 +330,8 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     estimators = check_estimator_names(estimators)
     t_start = time.perf_counter()
     robot = robot_config or load_robot_config()
+    # simulated once here, before the workers fork (they inherit the simulator's cache); E4 reuses them
+    main_logs = {seed: open_log(f"sim:{seed}", robot_config=robot) for seed in seeds}
     specs = paper_groups(seeds, estimators, quick, robot)
     workers = default_workers() if workers is None else workers
     same = identical_groups(specs)  # E2 is E1 "both" relabelled: run once
@@ -339,7 +341,7 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     groups = [ran[i] if i in ran else relabelled(ran[same[i]], specs[i]) for i in range(len(specs))]
     sensitivity: list[OdometryRun] = []
     for seed in seeds:
-        sensitivity += odometry_sensitivity(open_log(f"sim:{seed}", robot_config=robot), robot)
+        sensitivity += odometry_sensitivity(main_logs[seed], robot)
     summary = {"E2": e2_summary(groups, robot), "E3": e3_summary(groups),
                "E4": [r.row() for r in sensitivity]}
     meta = run_metadata()

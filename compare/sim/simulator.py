@@ -23,6 +23,7 @@ Everything is deterministic for a given seed (numpy Generators spawned from
 from __future__ import annotations
 
 import functools
+import json
 import logging
 import math
 from dataclasses import dataclass
@@ -152,7 +153,27 @@ def simulate(seed: int = 0, run: str = "main", sim_config: SimConfig | None = No
                          LONG_RUN_LAP_S if lap_s is None else float(lap_s))
     if sim_config is None and robot_config is None:
         return _simulate_default(int(seed), run)
-    return _simulate(int(seed), run, sim_config or load_sim_config(), robot_config or _default_robot())
+    if sim_config is None:
+        return _simulate_for_robot(int(seed), run, robot_config)
+    return _simulate(int(seed), run, sim_config, robot_config or _default_robot())
+
+
+#: Runs simulated for a given robot config, by (seed, run, the config's content); at most 8 kept.
+_RUNS_FOR_ROBOT: dict[tuple[int, str, str], SimRun] = {}
+
+
+def _simulate_for_robot(seed: int, run: str, robot_config: RobotConfig) -> SimRun:
+    """``_simulate`` with the default sim config, cached by the robot config's CONTENT (every case of a
+    comparison opens "sim:SEED" with its own copy of the same config; the arrays are read-only)."""
+    from compare.io.config import robot_config_mapping
+
+    key = (seed, run, json.dumps(robot_config_mapping(robot_config), sort_keys=True, default=repr))
+    found = _RUNS_FOR_ROBOT.get(key)
+    if found is None:
+        if len(_RUNS_FOR_ROBOT) >= 8:
+            _RUNS_FOR_ROBOT.pop(next(iter(_RUNS_FOR_ROBOT)))
+        found = _RUNS_FOR_ROBOT[key] = _simulate(seed, run, load_sim_config(), robot_config)
+    return found
 
 
 def _default_robot() -> RobotConfig:

@@ -263,3 +263,18 @@ def test_open_log_sim_specs(log):
             open_log(bad)
     with pytest.raises(LogError, match="no such log"):
         open_log("/nonexistent/bag")
+
+
+def test_runs_for_an_equal_robot_config_are_simulated_once():
+    """Every case of a comparison opens sim:SEED with its own copy of the config: one simulation for all."""
+    import dataclasses
+
+    from compare.io.config import load_robot_config
+    from compare.sim.simulator import simulate
+
+    a = simulate(0, "mapping", robot_config=load_robot_config())
+    assert simulate(0, "mapping", robot_config=load_robot_config()) is a
+    assert np.array_equal(a.truth, simulate(0, "mapping").truth)  # the same as the default run
+    wider = load_robot_config()
+    wider = dataclasses.replace(wider, geometry=dataclasses.replace(wider.geometry, track_width_m=0.6))
+    assert simulate(0, "mapping", robot_config=wider) is not a
