@@ -45,20 +45,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 COPY_IGNORE = (".venv", ".git", "__pycache__", ".pytest_cache", "mutants", "*.egg-info", "runs", "out")
 
-EKF = ("tests/test_ekf_unit.py", "tests/test_fast_ekf.py")
-LATE = ("tests/test_ekf_late.py",)
-ROBUST = ("tests/test_ekf_robust.py",)
-GUARDS = ("tests/test_ekf_guards.py",)
-CONFORMANCE = ("tests/test_conformance.py",)
-SMOOTHER = ("tests/test_smoother.py", "tests/test_smoother_lagged.py")
-STACKED = ("tests/test_smoother_stacked.py",) + SMOOTHER
-LATE = ("tests/test_smoother_late.py",)
-ROBUST = ("tests/test_smoother_robust.py",)
-LAGGED = ("tests/test_smoother_lagged.py",)
-GUARDS = ("tests/test_estimator_guards.py",) + CONFORMANCE
-REFERENCES = ("tests/test_references.py",)
-MODEL = ("tests/test_model.py",)
-ALIGNMENT = ("tests/test_alignment.py",)
+EKF = ("tests/unit/fusion/test_ekf_unit.py", "tests/unit/fusion/test_fast_ekf.py")
+EKF_LATE = ("tests/unit/fusion/test_ekf_late.py",)
+EKF_ROBUST = ("tests/unit/fusion/test_ekf_robust.py",)
+EKF_GUARDS = ("tests/unit/fusion/test_ekf_guards.py",)
+CONFORMANCE = ("tests/conformance/test_conformance.py",)
+SMOOTHER = ("tests/unit/baselines/test_smoother.py", "tests/unit/baselines/test_smoother_lagged.py")
+STACKED = ("tests/unit/baselines/test_smoother_stacked.py",) + SMOOTHER
+SMOOTHER_LATE = ("tests/unit/baselines/test_smoother_late.py",)
+SMOOTHER_ROBUST = ("tests/unit/baselines/test_smoother_robust.py",)
+LAGGED = ("tests/unit/baselines/test_smoother_lagged.py",)
+GUARDS = ("tests/unit/baselines/test_estimator_guards.py",) + CONFORMANCE
+REFERENCES = ("tests/unit/baselines/test_references.py",)
+MODEL = ("tests/unit/fusion/test_model.py",)
+ALIGNMENT = ("tests/unit/fusion/test_alignment.py",)
 
 # numba modules, and the numba modules that compile (inline) each one's functions into their own
 NUMBA_DEPENDENTS = {
@@ -148,36 +148,36 @@ MUTANTS: tuple[Mutant, ...] = (
        "                nis = 0.5 * _quad_inv(Ls, k, nu_s, w)",
        EKF, "per-source NIS of fused measurements wrong"),
     _m("kernel-replay-skips-short-predictions", K, "                    if Ts > 0.0:\n                        if n_x == _BASE_DIM:",
-       "                    if Ts > 0.02:\n                        if n_x == _BASE_DIM:", LATE,
+       "                    if Ts > 0.02:\n                        if n_x == _BASE_DIM:", EKF_LATE,
        "a replay re-runs the remembered ticks without their predictions"),
     # late measurements, robust weights, guards (the compiled tick)
     _m("kernel-late-never-detected", K, "if meas_src[q] >= 0 and meas_f[q, MEAS_T] <= t_prev:\n                    n_late += 1",
-       "if meas_src[q] >= 0 and meas_f[q, MEAS_T] <= t_prev - 1e9:\n                    n_late += 1", LATE,
+       "if meas_src[q] >= 0 and meas_f[q, MEAS_T] <= t_prev - 1e9:\n                    n_late += 1", EKF_LATE,
        "late measurements taken as current under drop and replay"),
     _m("kernel-replay-rolls-back-too-little", K, "e0 = (head + first_target - 1) % hr_cap", "e0 = (head + first_target) % hr_cap",
-       LATE, "a replay starts from the posterior of the tick it re-runs"),
+       EKF_LATE, "a replay starts from the posterior of the tick it re-runs"),
     _m("kernel-replay-ignores-history-length", K, "if not (history and t - s_q <= history_s and count > 0 and s_q > hr_t[head]):",
-       "if not (history and count > 0 and s_q > hr_t[head]):", LATE, "measurements older than history_s are replayed"),
+       "if not (history and count > 0 and s_q > hr_t[head]):", EKF_LATE, "measurements older than history_s are replayed"),
     _m("kernel-drop-policy-fuses", K, "                    ibuf[I_C_LATE_DROPPED] += 1\n                    meas_src[q] = -1\n",
-       "                    ibuf[I_C_LATE_DROPPED] += 1\n", LATE, "drop counts late measurements but fuses them"),
+       "                    ibuf[I_C_LATE_DROPPED] += 1\n", EKF_LATE, "drop counts late measurements but fuses them"),
     _m("kernel-huber-weight-one", K, "        return 1.0 if u <= k else k / u\n", "        return 1.0\n",
-       ROBUST, "huber never down-weights"),
+       EKF_ROBUST, "huber never down-weights"),
     _m("kernel-cauchy-weight-squared-wrong", K, "return 1.0 / (1.0 + (u / k) * (u / k))", "return 1.0 / (1.0 + (u / k))",
-       ROBUST, "cauchy weight 1 / (1 + u/k)"),
+       EKF_ROBUST, "cauchy weight 1 / (1 + u/k)"),
     _m("kernel-irls-one-update", K, "                if delta <= IRLS_WEIGHT_TOL or it == IRLS_MAX_ITERATIONS - 1:",
-       "                if True:", ROBUST, "the reweighted update stops after the plain one"),
+       "                if True:", EKF_ROBUST, "the reweighted update stops after the plain one"),
     _m("kernel-robust-weight-not-applied", K, "S_all[b0 + r, b0 + c] += blk_R[b, r, c] / blk_w[b]",
-       "S_all[b0 + r, b0 + c] += blk_R[b, r, c]", ROBUST, "the weights never inflate R in S"),
+       "S_all[b0 + r, b0 + c] += blk_R[b, r, c]", EKF_ROBUST, "the weights never inflate R in S"),
     _m("kernel-absurd-value-accepted", K, "if abs(meas_f[q, MEAS_VAL + r]) > sources[si, SRC_LIM + r]:", "if False:",
-       GUARDS, "values beyond the plausible bounds are fused"),
+       EKF_GUARDS, "values beyond the plausible bounds are fused"),
     _m("kernel-covariance-definiteness-unchecked", K, "            if not _cholesky(C, dim, L):\n", "            if False:\n",
-       GUARDS, "an indefinite covariance is fused"),
+       EKF_GUARDS, "an indefinite covariance is fused"),
     _m("kernel-nonfinite-stamp-accepted", K, "        if not math.isfinite(meas_f[q, MEAS_T]):\n            out[2] = 0",
-       "        if False:\n            out[2] = 0", GUARDS, "a NaN stamp is taken"),
+       "        if False:\n            out[2] = 0", EKF_GUARDS, "a NaN stamp is taken"),
     _m("kernel-nonfinite-estimate-returned", K, "        if not finite:\n            ibuf[I_FAILED] = 1",
-       "        if False:\n            ibuf[I_FAILED] = 1", GUARDS, "a non-finite estimate is returned"),
+       "        if False:\n            ibuf[I_FAILED] = 1", EKF_GUARDS, "a non-finite estimate is returned"),
     _m("kernel-chunks-forget-earlier-gains", K, "                if a > 0:\n                    for r in range(rc):",
-       "                if False:\n                    for r in range(rc):", GUARDS,
+       "                if False:\n                    for r in range(rc):", EKF_GUARDS,
        "a chunked tick does not correct the earlier chunks' gains"),
     # -- the shared model's kernels (fusion/model_kernels.py) -------------------------------------------
     _m("model-transition-cos-sin-swapped", MK, "out[0] = x[0] + v * math.cos(x[2]) * Ts", "out[0] = x[0] + v * math.sin(x[2]) * Ts",
@@ -213,15 +213,15 @@ MUTANTS: tuple[Mutant, ...] = (
        "                finite = finite and math.isfinite(meas_f[q, MEAS_COV + 3 * r + c])\n",
        "                pass\n", EKF, "a NaN covariance is fused (compiled)"),
     _m("numpy-replay-rolls-back-too-little", ER, "                start = self.history[first_target - 1]",
-       "                start = self.history[first_target]", LATE, "a replay starts from the posterior of the tick it re-runs"),
+       "                start = self.history[first_target]", EKF_LATE, "a replay starts from the posterior of the tick it re-runs"),
     _m("numpy-drop-policy-fuses", ER, "                    self.late[\"dropped\"] += 1\n                    continue\n",
-       "                    self.late[\"dropped\"] += 1\n", LATE, "drop counts late measurements but fuses them"),
+       "                    self.late[\"dropped\"] += 1\n", EKF_LATE, "drop counts late measurements but fuses them"),
     _m("numpy-huber-weight-one", ER, "        return 1.0 if u <= k else k / u\n", "        return 1.0\n",
-       ROBUST, "huber never down-weights (numpy)"),
+       EKF_ROBUST, "huber never down-weights (numpy)"),
     _m("plausibility-absurd-value-accepted", PL, "            if abs(v) > bound:", "            if False:",
-       GUARDS, "values beyond the plausible bounds are fused (numpy path, smoother)"),
+       GUARDS + EKF_GUARDS, "values beyond the plausible bounds are fused (numpy path, smoother)"),
     _m("plausibility-indefinite-covariance-accepted", PL, "        np.linalg.cholesky(cov)\n", "        pass\n",
-       GUARDS, "an indefinite covariance is fused (numpy path, smoother)"),
+       GUARDS + EKF_GUARDS, "an indefinite covariance is fused (numpy path, smoother)"),
     _m("calibration-rows-not-frozen", E, "    mask[frozen] = 0.0\n    return mask",
        "    return mask", EKF, "calibration off still corrects radii and bias"),
     _m("gate-with-one-dof", E, "else None,\n                                             src.model.dim)",
@@ -297,23 +297,23 @@ MUTANTS: tuple[Mutant, ...] = (
        SMOOTHER, "smoothed trajectory's psi not wrapped"),
     # -- the smoother's late measurements, robust losses, gates, offline solve -----------------------------
     _m("late-attached-at-arrival", SM, "        current = [m for m in usable if m.t > t_previous]\n",
-       "        current = list(usable)\n", LATE, "late samples fused at their arrival tick, not at their stamp"),
+       "        current = list(usable)\n", SMOOTHER_LATE, "late samples fused at their arrival tick, not at their stamp"),
     _m("late-stamp-tick-off-by-one", SM, "return self._tick_base + bisect.bisect_left(times, stamp)",
-       "return self._tick_base + bisect.bisect_left(times, stamp) + 1", LATE, "a late sample placed one tick late"),
+       "return self._tick_base + bisect.bisect_left(times, stamp) + 1", SMOOTHER_LATE, "a late sample placed one tick late"),
     _m("late-too-old-not-counted", SM, "                self._drop(f\"too-old:{m.source}\")\n",
-       "                pass\n", LATE, "too-old samples dropped silently"),
-    _m("late-drop-policy-applies", SM, "        if policy == \"drop\":", "        if policy == \"dropped\":", LATE,
+       "                pass\n", SMOOTHER_LATE, "too-old samples dropped silently"),
+    _m("late-drop-policy-applies", SM, "        if policy == \"drop\":", "        if policy == \"dropped\":", SMOOTHER_LATE,
        "the drop policy fuses late samples"),
     _m("robust-loss-ignored", G, "                model = gtsam.noiseModel.Robust.Create(_m_estimator(*robust), model)\n",
-       "                pass\n", ROBUST, "huber / cauchy silently least squares"),
+       "                pass\n", SMOOTHER_ROBUST, "huber / cauchy silently least squares"),
     _m("robust-huber-is-cauchy", G, "        return gtsam.noiseModel.mEstimator.Huber.Create(float(k))",
-       "        return gtsam.noiseModel.mEstimator.Cauchy.Create(float(k))", ROBUST, "huber builds a cauchy kernel"),
-    _m("gate-S-without-R", SM, "        S_m = H @ P_pred @ H.T + R\n", "        S_m = H @ P_pred @ H.T\n", ROBUST,
+       "        return gtsam.noiseModel.mEstimator.Cauchy.Create(float(k))", SMOOTHER_ROBUST, "huber builds a cauchy kernel"),
+    _m("gate-S-without-R", SM, "        S_m = H @ P_pred @ H.T + R\n", "        S_m = H @ P_pred @ H.T\n", SMOOTHER_ROBUST,
        "smoother gate NIS from H P H' without R"),
-    _m("gate-never-rejects", SM, "        gated = gate is not None and nis > gate\n", "        gated = False\n", ROBUST,
+    _m("gate-never-rejects", SM, "        gated = gate is not None and nis > gate\n", "        gated = False\n", SMOOTHER_ROBUST,
        "the smoother's gate rejects nothing"),
     _m("gate-with-one-dof-smoother", SM, "float(chi2.ppf(loss.probability, src.model.dim))",
-       "float(chi2.ppf(loss.probability, 1))", ROBUST, "smoother gate quantile of 1 dof for every source"),
+       "float(chi2.ppf(loss.probability, 1))", SMOOTHER_ROBUST, "smoother gate quantile of 1 dof for every source"),
     _m("offline-not-solved", G, "            result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()",
        "            result = values", LAGGED, "the offline optimum is its starting point"),
     # -- the references ---------------------------------------------------------------------------------
@@ -341,7 +341,7 @@ MUTANTS: tuple[Mutant, ...] = (
        "generic EKF's gate rejects nothing"),
     # -- the shared input guards (fusion/plausibility.py) -------------------------------------------------
     _m("guard-accepts-nan-covariance", PL,
-       " or (cov is not None and not np.isfinite(cov).all())", "", GUARDS, "a NaN covariance passes the guard"),
+       " or (cov is not None and not np.isfinite(cov).all())", "", GUARDS + EKF_GUARDS, "a NaN covariance passes the guard"),
     # -- frame alignment (Horn) --------------------------------------------------------------------------
     _m("horn-2d-rotation-sign", "fusion/alignment.py", "s_sin = float(w @ (pc[:, 0] * qc[:, 1] - pc[:, 1] * qc[:, 0]))",
        "s_sin = float(w @ (pc[:, 1] * qc[:, 0] - pc[:, 0] * qc[:, 1]))", ALIGNMENT, "Horn 2-D rotates the wrong way"),

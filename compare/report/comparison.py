@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from compare.harness.calibration_health import health_markdown
-from compare.harness.comparison import Comparison
+from compare.harness.comparison import Comparison, parallel_note
 from compare.harness.windows import WindowSpec, sliding_markdown
 from compare.io.files import make_dir, write_json, write_text
 from compare.report.markdown import accuracy_table, fmt, runtime_summary_table, runtime_table, source_table
@@ -56,7 +56,7 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
         lines += sliding_markdown(comparison.sliding_windows["summary"],
                                   WindowSpec(**comparison.sliding_windows["spec"]))
     lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
-              runtime_summary_table(comparison.cases), ""]
+              runtime_summary_table(comparison.cases), "", parallel_note(comparison.metadata), ""]
     if comparison.failures:
         lines += ["## Failed runs", ""]
         lines += [f"- {c.log} / {c.scenario} / {c.estimator} calibration={c.calibration}: {c.error}"
