@@ -8,8 +8,6 @@ import math
 
 import numpy as np
 import pytest
-from oracles import smoother_factors, solve_factors
-from synthetic import synthetic_log
 
 from baselines.smoother import FixedLagSmoother, FixedLagTrajectory, OfflineSmoother
 from compare.harness.runner import tick_schedule
@@ -19,6 +17,8 @@ from compare.sim.simulator import simulated_log
 from fusion import STATE_DIM, S
 from fusion.angles import wrap_angle
 from fusion.errors import ConfigError
+from tests.oracles import smoother_factors, solve_factors
+from tests.synthetic import synthetic_log
 
 CONFIG = load_robot_config()
 EVERY_N = 3

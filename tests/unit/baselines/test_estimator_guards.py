@@ -8,7 +8,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from synthetic import synthetic_log
 
 from baselines.dead_reckoning import DeadReckoning
 from baselines.generic_ekf import GenericEkf
@@ -18,6 +17,7 @@ from compare.io.config import load_robot_config
 from fusion.config import RobustLoss
 from fusion.errors import ConfigError, EstimatorError
 from fusion.types import Measurement
+from tests.synthetic import synthetic_log
 
 CONFIG = load_robot_config()
 RATE = CONFIG.estimator.rate_hz

@@ -8,7 +8,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from synthetic import synthetic_log
 
 from baselines.smoother import FixedLagSmoother, OfflineSmoother
 from compare.harness.runner import tick_schedule
@@ -17,6 +16,7 @@ from compare.log import crop_log
 from compare.sim.simulator import simulated_log
 from fusion import S
 from fusion.angles import wrap_angle
+from tests.synthetic import synthetic_log
 
 CONFIG = load_robot_config()
 RATE = CONFIG.estimator.rate_hz

@@ -9,7 +9,6 @@ import numpy as np
 import pymap3d
 import pytest
 import yaml
-from data_paths import data_dir, require
 
 from compare.cli.main import main as cli_main
 from compare.io.config import builtin_config, load_robot_config
@@ -19,6 +18,7 @@ from compare.io.textlog import mrclam_column_map, read_mrclam
 from compare.io.topicmap import load_topic_map, topic_map_from_mapping
 from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel
+from tests.data_paths import data_dir, require
 
 YAPE = load_robot_config()  # encoders, gyro, gnss, map_pose; T_work_enu rotated 35 deg and shifted
 DATUM = {"lat_deg": 45.4781, "lon_deg": 9.2273, "alt_m": 122.0}

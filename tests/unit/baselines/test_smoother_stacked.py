@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from states import central_difference, random_states
 
 from baselines.smoother import IntervalPropagator, MeasurementItem, StackedError
 from compare.io.config import load_robot_config
 from fusion import STATE_DIM, S
+from tests.states import central_difference, random_states
 
 CONFIG = load_robot_config()
 MODEL = CONFIG.model
