@@ -87,7 +87,7 @@ from compare.harness.executors import LocalExecutor, limit_threads
 from compare.harness.runner import Progress
 from compare.io.files import make_dir, read_json, write_json
 from compare.io.open_log import open_log
-from compare.io.topicmap import TopicMap
+from compare.io.topicmap import topic_map_from_mapping
 from compare.log import crop_log
 from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
@@ -501,7 +501,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     scenario = Scenario.from_mapping(copy.deepcopy(d["scenario"]), where=f"cell scenario {d['scenario']['name']}")
     topic_map = None
     if d.get("topic_map") is not None:
-        topic_map = TopicMap.from_mapping(copy.deepcopy(d["topic_map"]), where="cell topic map")
+        topic_map = topic_map_from_mapping(copy.deepcopy(d["topic_map"]), where="cell topic map")
     original = open_log(d["log"], robot_config=robot, topic_map=topic_map)
     if d.get("duration_s") is not None:
         original = crop_log(original, float(d["duration_s"]))
