@@ -3,7 +3,12 @@
 Names: ``ekf`` (the paper's filter), ``smoother`` (iSAM2 fixed-lag),
 ``smoother-batch`` (batch fixed-lag), ``dead-reckoning`` and ``generic-ekf``
 (the references) are the compared estimators (``ESTIMATOR_NAMES``);
-``filterpy-ekf`` is a peer for timing only (``locbench bench``). An entry's
+``smoother-offline`` (``baselines.smoother.OfflineSmoother``: the fixed-lag
+smoother online, and the whole-log optimum as its smoothed trajectory) is
+the offline optimum, not a causal estimator (``offline``; in
+``OFFLINE_NAMES``, runnable by ``locbench compare`` and ``run`` but left out
+of sweeps, soak and bench); ``filterpy-ekf`` is a peer for timing only
+(``locbench bench``). An entry's
 class is imported when it is first used, so gtsam is imported only for a
 smoother and filterpy only for its peer.
 
@@ -41,7 +46,9 @@ class EstimatorEntry:
     red-ish without, as the paper draws them); line_style: matplotlib's;
     peer: a peer implementation for timing, not one of the compared
     estimators; undeclared_calibration: the calibration groups it can
-    estimate while its class declares no ``capabilities``.
+    estimate while its class declares no ``capabilities``; offline: its
+    score that matters is of the whole log after the run (the offline
+    optimum), not what it knew at each tick.
     """
 
     name: str
@@ -54,6 +61,12 @@ class EstimatorEntry:
     options: Mapping[str, Any] = field(default_factory=dict)
     peer: bool = False
     undeclared_calibration: tuple[str, ...] = ()
+    offline: bool = False
+
+    @property
+    def display_name(self) -> str:
+        """The name for tables: marked when it is the offline optimum."""
+        return f"{self.name} (offline optimum, not causal)" if self.offline else self.name
 
     @property
     def estimator_class(self) -> type:
@@ -100,6 +113,8 @@ ENTRIES: tuple[EstimatorEntry, ...] = (
                    "tab:brown", undeclared_calibration=_ALL_GROUPS),
     EstimatorEntry("smoother-batch", "baselines.smoother", "FixedLagSmoother", "fixed-lag smoother (batch)",
                    "tab:purple", "tab:pink", options={"batch": True}, undeclared_calibration=_ALL_GROUPS),
+    EstimatorEntry("smoother-offline", "baselines.smoother", "OfflineSmoother", "batch smoother, whole log (offline)",
+                   "darkcyan", "darkkhaki", line_style=":", undeclared_calibration=_ALL_GROUPS, offline=True),
     EstimatorEntry("dead-reckoning", "baselines.dead_reckoning", "DeadReckoning", "dead reckoning", "tab:gray",
                    "black"),
     EstimatorEntry("generic-ekf", "baselines.generic_ekf", "GenericEkf", "generic EKF (constant velocity)",
@@ -109,7 +124,11 @@ ENTRIES: tuple[EstimatorEntry, ...] = (
 )
 REGISTRY: dict[str, EstimatorEntry] = {e.name: e for e in ENTRIES}
 #: The compared estimators (peers left out), in the registry's order.
-ESTIMATOR_NAMES: tuple[str, ...] = tuple(e.name for e in ENTRIES if not e.peer)
+ESTIMATOR_NAMES: tuple[str, ...] = tuple(e.name for e in ENTRIES if not e.peer and not e.offline)
+#: The offline optima (whole-log solutions, not causal), runnable beside the compared estimators.
+OFFLINE_NAMES: tuple[str, ...] = tuple(e.name for e in ENTRIES if e.offline)
+#: What ``locbench compare`` and ``run`` accept: the compared estimators and the offline optima.
+RUNNABLE_NAMES: tuple[str, ...] = ESTIMATOR_NAMES + OFFLINE_NAMES
 
 
 def estimator_entry(name: str) -> EstimatorEntry:
@@ -125,7 +144,7 @@ def make_estimator(name: str, config: RobotConfig, **options: Any) -> Estimator:
     return estimator_entry(name).make(config, **options)
 
 
-def check_estimator_names(names: Sequence[str], known: Sequence[str] = ESTIMATOR_NAMES) -> tuple[str, ...]:
+def check_estimator_names(names: Sequence[str], known: Sequence[str] = RUNNABLE_NAMES) -> tuple[str, ...]:
     """names as a tuple; ConfigError when it is empty or names an estimator not in ``known``."""
     unknown = [n for n in names if n not in known]
     if unknown or not names:

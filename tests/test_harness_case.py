@@ -9,7 +9,15 @@ import sys
 import numpy as np
 import pytest
 
-from compare.estimators import ENTRIES, ESTIMATOR_NAMES, REGISTRY, estimator_entry, make_estimator
+from compare.estimators import (
+    ENTRIES,
+    ESTIMATOR_NAMES,
+    OFFLINE_NAMES,
+    REGISTRY,
+    RUNNABLE_NAMES,
+    estimator_entry,
+    make_estimator,
+)
 from compare.harness.case import case_config, prepare_case, primary_reference, run_case, run_log
 from compare.harness.comparison import comparison_runs
 from compare.io.config import load_robot_config
@@ -37,7 +45,10 @@ def short_log(robot):
 
 def test_the_registry_names_every_compared_estimator_once():
     assert ESTIMATOR_NAMES == ("ekf", "smoother", "smoother-batch", "dead-reckoning", "generic-ekf")
-    assert set(REGISTRY) == {*ESTIMATOR_NAMES, "filterpy-ekf"} and REGISTRY["filterpy-ekf"].peer
+    assert set(REGISTRY) == {*ESTIMATOR_NAMES, "filterpy-ekf", "smoother-offline"} and REGISTRY["filterpy-ekf"].peer
+    assert OFFLINE_NAMES == ("smoother-offline",) and REGISTRY["smoother-offline"].offline
+    assert RUNNABLE_NAMES == ESTIMATOR_NAMES + OFFLINE_NAMES
+    assert "offline optimum" in REGISTRY["smoother-offline"].display_name
     assert len({e.label for e in ENTRIES}) == len(ENTRIES)
     colours = [c for e in ENTRIES for c in (e.colour, e.colour_off)]
     assert len(set(colours)) == len(colours), "every estimator and calibration setting has its own colour"

@@ -8,7 +8,7 @@ import time
 
 from compare.cli.options import add_estimators, add_output, command_parser
 from compare.cli.progress import progress_bar
-from compare.estimators import ESTIMATOR_NAMES
+from compare.estimators import RUNNABLE_NAMES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -19,7 +19,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "and the resolved configuration in DIR/config/. An estimator that cannot calibrate (dead-reckoning, "
         "generic-ekf) runs once, with calibration off.")
     p.add_argument("logs", nargs="+", metavar="LOG", help="bag paths, or sim / sim:SEED / sim:SEED:mapping")
-    add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
+    add_estimators(p, RUNNABLE_NAMES, ("ekf", "smoother"))
     p.add_argument("--scenario", action="append", metavar="FILE",
                    help="scenario YAML or built-in name (e.g. e3_total_outage); repeatable (default nominal)")
     p.add_argument("--calibration", choices=("on", "off", "both"), default="both",

@@ -12,14 +12,14 @@ from pathlib import Path
 
 from compare.cli.options import add_output, command_parser
 from compare.cli.progress import progress_bar
-from compare.estimators import ESTIMATOR_NAMES, estimator_entry
+from compare.estimators import RUNNABLE_NAMES, estimator_entry
 
 
 def add_parser(subparsers) -> None:
     p = command_parser(subparsers, "run", "run one estimator on a log and write its trajectory",
                        __doc__.splitlines()[0])
     p.add_argument("log", help="bag path, or sim / sim:SEED for the built-in simulated robot")
-    p.add_argument("--estimator", default="ekf", choices=ESTIMATOR_NAMES)
+    p.add_argument("--estimator", default="ekf", choices=RUNNABLE_NAMES)
     p.add_argument("--no-calibration", action="store_true",
                    help="hold radii and bias at nominal (ablation; always so for an estimator that cannot calibrate)")
     p.add_argument("--outage", action="append", default=[], metavar="SOURCE:T0:T1",

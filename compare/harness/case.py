@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +41,7 @@ from compare.log import Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S, PoseErrors, estimate_trajectory, gnss_lever_arm, pose_errors
 from compare.metrics.result import RunMetrics
 from compare.metrics.score import runtime_only, score_against_source, score_run
+from compare.metrics.smoothed import score_smoothed
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
 from fusion.config import RobotConfig
@@ -203,8 +205,14 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
     for name, src in case.absolute_sources.items():
         vs[name], errors = score_against_source(run, src, robot_config, t_origin + warmup_s, windows, t_origin)
         series[f"vs_{name}"] = ErrorSeries.of(errors)
+    # a smoother's smoothed trajectory: the same reference, warm-up and windows as its causal estimate
+    smoothed = None
+    if run.smoothed is not None and reference is not None and len(run.smoothed):
+        smoothed = score_smoothed(run.smoothed, reference, windows, robot_config, t_min=t_origin + warmup_s,
+                                  t_origin=t_origin, offline=math.isinf(run.smoothed.lag_s))
     return metrics.with_context(reference_independent=independent,
-                                outage_windows=[(a - t_origin, b - t_origin) for a, b in windows], vs=vs), series
+                                outage_windows=[(a - t_origin, b - t_origin) for a, b in windows], vs=vs,
+                                smoothed=smoothed), series
 
 
 def run_case(estimator: str, case: CaseInputs, robot: RobotConfig, *, calibration: Calibration = None,

@@ -106,6 +106,46 @@ class SourceScores:
 
 
 @dataclass(frozen=True)
+class SmoothedScores:
+    """Accuracy of a run's smoothed trajectory (``metrics.smoothed``), scored like the causal estimate.
+
+    position_rmse_m, position_final_m [m], yaw_rmse_deg (None without a yaw
+    reference); outage: drift at the end of each all-absolute-out window
+    (times relative to the log start); lag_s: how much later data each state
+    had at most [s] (inf for the whole-log optimum: JSON null, with offline
+    true); states: how many smoothed states were scored from; offline: the
+    whole-log optimum (not a fixed-lag estimate); position, yaw_deg: their
+    ``ErrorStats``.
+    """
+
+    position_rmse_m: float | None
+    yaw_rmse_deg: float | None
+    position_final_m: float | None
+    outage: tuple[OutageDrift, ...] = ()
+    lag_s: float = math.nan
+    states: int = 0
+    offline: bool = False
+    position: ErrorStats | None = None
+    yaw_deg: ErrorStats | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"position_rmse_m": self.position_rmse_m, "yaw_rmse_deg": self.yaw_rmse_deg,
+                "position_final_m": self.position_final_m, "outage": [o.to_dict() for o in self.outage],
+                "lag_s": json_float(self.lag_s), "offline": self.offline, "states": self.states,
+                "position": None if self.position is None else self.position.to_dict(),
+                "yaw_deg": None if self.yaw_deg is None else self.yaw_deg.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> SmoothedScores:
+        offline = bool(d.get("offline", False))
+        lag = d.get("lag_s")
+        return cls(_optional(d.get("position_rmse_m")), _optional(d.get("yaw_rmse_deg")),
+                   _optional(d.get("position_final_m")), tuple(outage_from_dict(o) for o in d.get("outage") or ()),
+                   math.inf if (lag is None and offline) else _float(lag), int(d.get("states") or 0), offline,
+                   error_stats_from_dict(d.get("position")), error_stats_from_dict(d.get("yaw_deg")))
+
+
+@dataclass(frozen=True)
 class RunMetrics:
     """Everything scored of one run (the ``metrics`` of a results.json entry).
 
@@ -124,7 +164,9 @@ class RunMetrics:
     reference_independent (False when the reference is a fused source),
     outage_windows (relative [t0, t1]), vs (per absolute source of the
     original log, ``SourceScores``), warmup_s (seconds excluded from the
-    statistics).
+    statistics). smoothed: the scores of the run's smoothed trajectory
+    (``SmoothedScores``) for an estimator that keeps one
+    (``fusion.types.Smooths``), None for the others.
     """
 
     estimator: str
@@ -153,6 +195,7 @@ class RunMetrics:
     reference_independent: bool | None = None
     outage_windows: tuple[tuple[float | None, float | None], ...] = ()
     vs: Mapping[str, SourceScores] = field(default_factory=dict)
+    smoothed: SmoothedScores | None = None
 
     @property
     def last_outage(self) -> OutageDrift | None:
@@ -166,10 +209,11 @@ class RunMetrics:
         return None if last is None else json_float(last.drift_m)
 
     def with_context(self, *, reference_independent: bool, outage_windows: Sequence[tuple[float, float]],
-                     vs: Mapping[str, SourceScores]) -> RunMetrics:
+                     vs: Mapping[str, SourceScores], smoothed: SmoothedScores | None = None) -> RunMetrics:
         """A copy with the harness's bookkeeping (see the class docstring)."""
         windows = tuple((json_float(a), json_float(b)) for a, b in outage_windows)
-        return replace(self, reference_independent=bool(reference_independent), outage_windows=windows, vs=dict(vs))
+        return replace(self, reference_independent=bool(reference_independent), outage_windows=windows, vs=dict(vs),
+                       smoothed=smoothed)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (results.json ``metrics``): NaN and infinities are None."""
@@ -190,6 +234,7 @@ class RunMetrics:
             "cpu_time_s": self.cpu_time_s, "ticks": self.ticks,
             "reference_independent": self.reference_independent,
             "outage_windows": [list(w) for w in self.outage_windows],
+            "smoothed": None if self.smoothed is None else self.smoothed.to_dict(),
         }
         for name, scores in self.vs.items():
             out[f"vs_{name}"] = scores.to_dict()
@@ -215,6 +260,7 @@ class RunMetrics:
             reference_independent=d.get("reference_independent"),
             outage_windows=tuple(tuple(w) for w in d.get("outage_windows") or ()),
             vs={k[3:]: SourceScores.from_dict(v) for k, v in d.items() if k.startswith("vs_") and isinstance(v, Mapping)},
+            smoothed=None if d.get("smoothed") is None else SmoothedScores.from_dict(d["smoothed"]),
         )
 
 

@@ -15,7 +15,14 @@ from pathlib import Path
 
 from compare.harness.comparison import Comparison
 from compare.io.files import make_dir, write_json, write_text
-from compare.report.markdown import accuracy_table, fmt, runtime_summary_table, runtime_table, source_table
+from compare.report.markdown import (
+    accuracy_table,
+    fmt,
+    runtime_summary_table,
+    runtime_table,
+    smoothed_table,
+    source_table,
+)
 from compare.report.resolved_config import write_resolved_config
 from compare.report.results import results_document
 
@@ -44,6 +51,11 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines += ["All absolute sources out: " + ", ".join(
                 f"{a - g.t_origin:.1f}-{b - g.t_origin:.1f} s" for a, b in g.outage_windows) + ".", ""]
         lines += [accuracy_table(g.cases), ""]
+        smoothed = smoothed_table(g.cases)
+        if smoothed:
+            lines += ["Causal against smoothed: the causal estimate is what each estimator knew at each tick; a "
+                      "smoother's smoothed estimate is each state as it left its window, with up to its lag of "
+                      "later data (the offline optimum: with the whole log).", "", smoothed, ""]
         st = source_table(g.cases)
         if st:
             lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",

@@ -6,8 +6,15 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from compare.estimators import REGISTRY
 from compare.harness.comparison import CaseResult
 from compare.metrics.result import RunMetrics
+
+
+def estimator_label(name: str) -> str:
+    """An estimator's name for a table, marked when it is the offline optimum (not causal)."""
+    entry = REGISTRY.get(name)
+    return entry.display_name if entry is not None else name
 
 
 def fmt(value: Any, digits: int = 3) -> str:
@@ -46,15 +53,43 @@ def accuracy_table(cases: Sequence[CaseResult]) -> str:
     for c in cases:
         m = c.metrics
         if m is None:
-            rows.append([c.estimator, fmt(c.calibration), "FAILED: " + (c.error or "")] + ["-"] * 8)
+            rows.append([estimator_label(c.estimator), fmt(c.calibration), "FAILED: " + (c.error or "")] + ["-"] * 8)
             continue
         d, drift, yaw_drift = _outage_cells(m)
-        rows.append([c.estimator, fmt(c.calibration), m.reference or "-", fmt(m.position_rmse_m),
+        rows.append([estimator_label(c.estimator), fmt(c.calibration), m.reference or "-", fmt(m.position_rmse_m),
                      fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2), fmt(m.yaw_final_deg, 2),
                      fmt(m.nees_mean, 2), d, drift, yaw_drift])
     return markdown_table(["estimator", "calibration", "reference", "pos RMSE [m]", "pos final [m]",
                            "yaw RMSE [deg]", "yaw final [deg]", "NEES mean (dof 3)", "outage dist [m]",
                            "outage drift [m]", "outage yaw drift [deg]"], rows)
+
+
+def lag_label(lag_s: float | None, offline: bool = False) -> str:
+    """A smoothed estimate's lag for a table: seconds, or 'whole log' for the offline optimum."""
+    if offline or (lag_s is not None and math.isinf(lag_s)):
+        return "whole log"
+    return fmt(lag_s, 1)
+
+
+def smoothed_table(cases: Sequence[CaseResult]) -> str | None:
+    """Causal against smoothed accuracy, one row per run: every estimator's causal column, and for a
+    smoother (``metrics.smoothed``) its estimate at its lag; None when no run has a smoothed estimate."""
+    if not any(c.metrics is not None and c.metrics.smoothed is not None for c in cases):
+        return None
+    rows = []
+    for c in cases:
+        m = c.metrics
+        if m is None:
+            continue
+        sm = m.smoothed
+        rows.append([estimator_label(c.estimator), fmt(c.calibration), fmt(m.position_rmse_m, 4),
+                     "-" if sm is None else fmt(sm.position_rmse_m, 4), fmt(m.yaw_rmse_deg, 2),
+                     "-" if sm is None else fmt(sm.yaw_rmse_deg, 2), fmt(m.last_outage_drift_m),
+                     "-" if sm is None or not sm.outage else fmt(sm.outage[-1].drift_m),
+                     "-" if sm is None else lag_label(sm.lag_s, sm.offline)])
+    return markdown_table(["estimator", "calibration", "causal pos RMSE [m]", "smoothed pos RMSE [m]",
+                           "causal yaw RMSE [deg]", "smoothed yaw RMSE [deg]", "causal outage drift [m]",
+                           "smoothed outage drift [m]", "smoothed at lag [s]"], rows)
 
 
 def source_table(cases: Sequence[CaseResult]) -> str | None:
