@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -27,11 +28,28 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default configs/robots/yape.yaml)")
     p.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bags (default configs/sources/yape.yaml)")
     p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
+    p.add_argument("--lags", type=parse_lags, metavar="S,S,...",
+                   help="run every fixed-lag smoother once per window [s], e.g. 0.5,1,2,5,10, and draw "
+                        "figures/lag_tradeoff.png (RMSE causal and smoothed, real-time factor, against lag)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
     add_output(p, metavar="DIR", help="output folder", required=True)
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.set_defaults(func=run)
     return p
+
+
+def parse_lags(text: str) -> tuple[float, ...]:
+    """'0.5,1,2' -> (0.5, 1.0, 2.0); an argparse error naming the bad entry otherwise."""
+    out = []
+    for part in text.split(","):
+        try:
+            lag = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--lags: {part!r} is not a number of seconds") from None
+        if not (math.isfinite(lag) and lag > 0):
+            raise argparse.ArgumentTypeError(f"--lags: {part!r} is not a positive number of seconds")
+        out.append(lag)
+    return tuple(out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     with progress_bar("compare", quiet=args.quiet) as progress:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], args.calibration,
                                     robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
-                                    workers=args.workers or default_workers(), progress=progress)
+                                    workers=args.workers or default_workers(), progress=progress,
+                                    lags=args.lags)
     written = write_comparison(comparison, args.output, figures=not args.no_figures)
     for c in comparison.cases:
         if c.metrics is None:
@@ -54,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
         drift = m.last_outage_drift_m
         drift_text = "" if drift is None else f", outage drift {drift:.3f} m"
         rmse, step = m.position_rmse_m, m.step_time_us.mean
-        print(f"{c.log_name:<22} {c.scenario:<18} {c.estimator:<14} cal={'on ' if c.calibration else 'off'} "
+        name = c.estimator if c.lag_s is None else f"{c.estimator}@{c.lag_s:g}s"
+        print(f"{c.log_name:<22} {c.scenario:<18} {name:<14} cal={'on ' if c.calibration else 'off'} "
               f"pos RMSE {rmse if rmse is None else f'{rmse:.3f}'} m{drift_text}, "
               f"step {'-' if step is None else f'{step:.0f}'} us")
     print(f"wrote {written.results}, {written.report}, {len(written.figures)} figures, config in "

@@ -107,17 +107,25 @@ class CaseResult:
     step_ns: np.ndarray
     errors: dict[str, ErrorSeries] = field(default_factory=dict)
     error: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def lag_s(self) -> float | None:
+        """The smoother window [s] this run was given (``--lags``), or None for the estimator's default."""
+        lag = self.options.get("lag_s")
+        return None if lag is None else float(lag)
 
     @property
     def label(self) -> str:
-        return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'})"
+        lag = "" if self.lag_s is None else f", lag {self.lag_s:g} s"
+        return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'}{lag})"
 
     def entry(self) -> dict[str, Any]:
         """The results.json entry of this run."""
         return {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
                 "estimator": self.estimator, "calibration": bool(self.calibration),
                 "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
-                "error": self.error, "metrics": None if self.metrics is None else self.metrics.to_dict()}
+                "options": dict(self.options), "error": self.error, "metrics": None if self.metrics is None else self.metrics.to_dict()}
 
 
 @dataclass
@@ -196,7 +204,7 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
         sigma = np.sqrt(np.clip(np.einsum("kii->ki", run.P), 0.0, None))
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, done.metrics, run.t, run.x, sigma,
-                          run.step_ns, done.errors)
+                          run.step_ns, done.errors, options=dict(r.options))
     except Exception as exc:  # one failing estimator must not stop the comparison
         if not isinstance(exc, LocbenchError):
             logger.exception("%s failed", label)
@@ -205,7 +213,8 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
         n = robot.layout.dim
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, None, np.zeros(0), np.zeros((0, n)),
-                          np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}")
+                          np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}",
+                          options=dict(r.options))
 
 
 def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupResult:
@@ -272,11 +281,40 @@ def calibration_modes(mode: str | bool | Sequence[bool]) -> tuple[bool, ...]:
     return tuple(bool(m) for m in mode)
 
 
-def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence[bool] = "both"
-                    ) -> tuple[RunSpec, ...]:
-    """The runs of a group: each estimator with each calibration mode it can honour (see the module docstring)."""
+def takes_lag(estimator: str) -> bool:
+    """Whether a registered estimator has a window to vary (a fixed-lag smoother's ``lag_s``; not the offline
+    optimum, whose smoothed estimate has the whole log whatever its window)."""
+    entry = estimator_entry(estimator)
+    caps = entry.capabilities
+    return not entry.offline and caps is not None and "lag_s" in caps.options
+
+
+def check_lags(lags: Sequence[float]) -> tuple[float, ...]:
+    """lags as sorted unique floats; ConfigError unless each is a positive finite number of seconds."""
+    out = []
+    for lag in lags:
+        if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not (math.isfinite(lag) and lag > 0):
+            raise ConfigError(f"--lags: each lag must be a positive number of seconds, got {lag!r}")
+        out.append(float(lag))
+    if not out:
+        raise ConfigError("--lags: give at least one lag")
+    return tuple(sorted(set(out)))
+
+
+def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence[bool] = "both",
+                    lags: Sequence[float] | None = None) -> tuple[RunSpec, ...]:
+    """The runs of a group: each estimator with each calibration mode it can honour (see the module docstring);
+    with lags, every fixed-lag smoother once per lag (``lag_s``) instead of once at its default window."""
     modes = calibration_modes(calibration)
-    return tuple(RunSpec(e, c) for e in estimators for c in estimator_entry(e).calibration_modes(modes))
+    lag_values = check_lags(lags) if lags is not None else None
+    runs = []
+    for e in estimators:
+        for c in estimator_entry(e).calibration_modes(modes):
+            if lag_values is not None and takes_lag(e):
+                runs += [RunSpec(e, c, (("lag_s", lag),)) for lag in lag_values]
+            else:
+                runs.append(RunSpec(e, c))
+    return tuple(runs)
 
 
 def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf", "smoother"),
@@ -284,8 +322,11 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                    robot_config: RobotConfig | str | Path | None = None,
                    topic_map: TopicMap | str | Path | None = None, rate_hz: float | None = None,
                    warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
-                   progress: Progress | None = None) -> Comparison:
-    """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``."""
+                   progress: Progress | None = None, lags: Sequence[float] | None = None) -> Comparison:
+    """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``.
+
+    lags: run every fixed-lag smoother once per window [s] (``locbench compare --lags``; the lag trade-off).
+    """
     from compare.io.config import load_robot_config
 
     if not logs:
@@ -298,7 +339,7 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
         robot = robot.with_rate(rate_hz)
     tmap = resolve_topic_map(topic_map)
     scen = [resolve_scenario(s) for s in scenarios]
-    runs = comparison_runs(estimators, calibration)
+    runs = comparison_runs(estimators, calibration, lags)
     groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
     t0 = time.perf_counter()
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
@@ -307,7 +348,8 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, warmup_s=warmup_s,
                 rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
                 scenarios=[s.name for s in scen], estimators=list(estimators),
-                calibration=[bool(c) for c in calibration_modes(calibration)])
+                calibration=[bool(c) for c in calibration_modes(calibration)],
+                lags=None if lags is None else list(check_lags(lags)))
     return Comparison(results, robot, tmap, meta)
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from compare.harness.comparison import Comparison
 from compare.io.files import make_dir, write_json, write_text
+from compare.report.lags import lag_table
 from compare.report.markdown import (
     accuracy_table,
     fmt,
@@ -56,6 +57,12 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines += ["Causal against smoothed: the causal estimate is what each estimator knew at each tick; a "
                       "smoother's smoothed estimate is each state as it left its window, with up to its lag of "
                       "later data (the offline optimum: with the whole log).", "", smoothed, ""]
+        lags = lag_table(g.cases)
+        if lags:
+            lines += ["Lag trade-off (`--lags`): each fixed-lag smoother once per window; the estimators without "
+                      "a window as reference. The causal estimate does not depend on the lag; the smoothed one "
+                      "uses up to the lag of later data. Figure: figures/lag_tradeoff.png (first group).", "",
+                      lags, ""]
         st = source_table(g.cases)
         if st:
             lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",

@@ -323,6 +323,51 @@ def plot_drift_bars(rows: Sequence[tuple[str, float, float]], path: str | Path,
     return _save(fig, path)
 
 
+def plot_lag_tradeoff(cases: Sequence[CaseResult], path: str | Path, title: str = "Fixed-lag window trade-off"
+                      ) -> Path | None:
+    """RMSE (causal and smoothed) and real-time factor against the smoother's lag; estimators without a
+    window (the EKF) as horizontal lines. None when no run was given a window."""
+    from compare.report.lags import lag_rows
+
+    rows = lag_rows(cases)
+    if not rows:
+        return None
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    series: dict[tuple[str, bool], list] = {}
+    for r in rows:
+        if r.lag_s is not None:
+            series.setdefault((r.estimator, r.calibration), []).append(r)
+    for (name, cal), rs in series.items():
+        entry = estimator_entry(name)
+        colour = entry.colour_for(cal)
+        lags = [r.lag_s for r in rs]
+        tag = f"{name} ({'cal on' if cal else 'cal off'})"
+        ax1.plot(lags, [np.nan if r.causal_rmse_m is None else r.causal_rmse_m for r in rs], "o--", color=colour,
+                 label=f"{tag}: causal")
+        ax1.plot(lags, [np.nan if r.smoothed_rmse_m is None else r.smoothed_rmse_m for r in rs], "s-", color=colour,
+                 label=f"{tag}: smoothed at its lag")
+        ax2.plot(lags, [np.nan if r.realtime_factor is None else r.realtime_factor for r in rs], "o-", color=colour,
+                 label=tag)
+    for r in rows:
+        if r.lag_s is None:
+            colour = estimator_entry(r.estimator).colour_for(r.calibration)
+            tag = f"{r.estimator} ({'cal on' if r.calibration else 'cal off'})"
+            if r.causal_rmse_m is not None:
+                ax1.axhline(r.causal_rmse_m, color=colour, ls=":", label=f"{tag}: causal")
+            if r.realtime_factor is not None:
+                ax2.axhline(r.realtime_factor, color=colour, ls=":", label=tag)
+    ax1.set_ylabel("position RMSE [m]")
+    ax1.set_title(title)
+    ax1.legend(fontsize=7)
+    ax1.grid(alpha=0.3)
+    ax2.set_yscale("log")
+    ax2.set_ylabel("real-time factor")
+    ax2.set_xlabel("smoother lag [s]")
+    ax2.legend(fontsize=7)
+    ax2.grid(alpha=0.3, which="both")
+    return _save(fig, path)
+
+
 def comparison_figures(groups: Sequence[GroupResult], out_dir: str | Path) -> list[Path]:
     """The standard figures of a comparison: per group trajectories, errors, calibration; per log error
     boxes by scenario (fused inputs); one runtime figure."""
@@ -345,6 +390,13 @@ def comparison_figures(groups: Sequence[GroupResult], out_dir: str | Path) -> li
     all_cases = [c for g in groups for c in g.cases]
     if _ok(all_cases):
         written.append(plot_runtime(all_cases, out / "runtime.png"))
+    lag_groups = [g for g in groups if any(c.lag_s is not None for c in g.cases)]
+    if lag_groups:  # the first (log, scenario) with windowed runs; the table has every group
+        g = lag_groups[0]
+        lag_fig = plot_lag_tradeoff(g.cases, out / "lag_tradeoff.png",
+                                    title=f"Fixed-lag window trade-off: {g.log_name} / {g.scenario.name}")
+        if lag_fig is not None:
+            written.append(lag_fig)
     return written
 
 

@@ -17,6 +17,12 @@ def estimator_label(name: str) -> str:
     return entry.display_name if entry is not None else name
 
 
+def run_name(case: CaseResult) -> str:
+    """A run's estimator for a table: its label, with its window when it was given one (``--lags``)."""
+    lag = case.lag_s
+    return estimator_label(case.estimator) + ("" if lag is None else f" (lag {lag:g} s)")
+
+
 def fmt(value: Any, digits: int = 3) -> str:
     """A number for a table: fixed digits, '-' for None/NaN."""
     if value is None:
@@ -53,10 +59,10 @@ def accuracy_table(cases: Sequence[CaseResult]) -> str:
     for c in cases:
         m = c.metrics
         if m is None:
-            rows.append([estimator_label(c.estimator), fmt(c.calibration), "FAILED: " + (c.error or "")] + ["-"] * 8)
+            rows.append([run_name(c), fmt(c.calibration), "FAILED: " + (c.error or "")] + ["-"] * 8)
             continue
         d, drift, yaw_drift = _outage_cells(m)
-        rows.append([estimator_label(c.estimator), fmt(c.calibration), m.reference or "-", fmt(m.position_rmse_m),
+        rows.append([run_name(c), fmt(c.calibration), m.reference or "-", fmt(m.position_rmse_m),
                      fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2), fmt(m.yaw_final_deg, 2),
                      fmt(m.nees_mean, 2), d, drift, yaw_drift])
     return markdown_table(["estimator", "calibration", "reference", "pos RMSE [m]", "pos final [m]",
@@ -82,7 +88,7 @@ def smoothed_table(cases: Sequence[CaseResult]) -> str | None:
         if m is None:
             continue
         sm = m.smoothed
-        rows.append([estimator_label(c.estimator), fmt(c.calibration), fmt(m.position_rmse_m, 4),
+        rows.append([run_name(c), fmt(c.calibration), fmt(m.position_rmse_m, 4),
                      "-" if sm is None else fmt(sm.position_rmse_m, 4), fmt(m.yaw_rmse_deg, 2),
                      "-" if sm is None else fmt(sm.yaw_rmse_deg, 2), fmt(m.last_outage_drift_m),
                      "-" if sm is None or not sm.outage else fmt(sm.outage[-1].drift_m),
@@ -117,7 +123,7 @@ def runtime_table(cases: Sequence[CaseResult]) -> str:
         if m is None:
             continue
         st = m.step_time_us
-        rows.append([c.log_name, c.scenario, c.estimator, fmt(c.calibration), fmt(st.mean, 1), fmt(st.p50, 1),
+        rows.append([c.log_name, c.scenario, run_name(c), fmt(c.calibration), fmt(st.mean, 1), fmt(st.p50, 1),
                      fmt(st.p99, 1), fmt(st.max, 0), fmt(m.realtime_factor, 0), m.ticks])
     return markdown_table(["log", "scenario", "estimator", "calibration", "step mean [us]", "p50 [us]",
                            "p99 [us]", "max [us]", "real-time factor", "ticks"], rows)
