@@ -172,6 +172,18 @@ def _wrap(a: float) -> float:
     return (a + _PI) % _TWO_PI - _PI
 
 
+@dataclass(frozen=True)
+class FixedLagTrajectory(SmoothedTrajectory):
+    """A smoother's ``fusion.types.SmoothedTrajectory`` (t (N,) [s], x (N, n) psi wrapped, sigma (N, n) or
+    None), with what only a smoother knows: P (N, n, n) the marginal covariances sigma comes from, or None
+    when not computed; lag_s how much later data each estimate had at most [s] (the fixed-lag window;
+    math.inf for the whole-log optimum of ``OfflineSmoother``; states still in the window when the run
+    ended had less)."""
+
+    P: np.ndarray | None = None
+    lag_s: float = math.nan
+
+
 # -- error functions on the shared model (plain numpy) ----------------------------------------------
 
 
@@ -582,7 +594,7 @@ class FixedLagSmoother:
     relinearization every this many updates. pin_sigma: (3,) sigmas holding
     RR, RL, b at nominal when their group is not calibrated.
     smoothed_covariance: keep each state's marginal covariance when it leaves
-    the window (``SmoothedTrajectory.P``; costly, see the module docstring). record_innovations: record every
+    the window (``FixedLagTrajectory.P``; costly, see the module docstring). record_innovations: record every
     sample's innovation at insertion in ``last_innovations`` (gated sources
     always are). initializer: the initial-pose source, an object with
     ``offer(t, measurements) -> InitialPose | None`` and ``reset()``
@@ -778,7 +790,7 @@ class FixedLagSmoother:
             per_state += _array_bytes(self._smoothed_P[0]) + 8
         return len(self._smoothed_t) * per_state
 
-    def smoothed_trajectory(self) -> SmoothedTrajectory:
+    def smoothed_trajectory(self) -> FixedLagTrajectory:
         """Every state's fixed-lag smoothed estimate, in time order: as it left the window (with ``lag_s`` of
         later data), or, for the states still in the window, now."""
         t, x, P = list(self._smoothed_t), list(self._smoothed_x), list(self._smoothed_P)
@@ -796,7 +808,8 @@ class FixedLagSmoother:
         if self.smoothed_covariance:
             P_arr = np.array(P, dtype=float).reshape(-1, n, n)
             P_arr = 0.5 * (P_arr + np.swapaxes(P_arr, 1, 2))
-        return SmoothedTrajectory(np.array(t, dtype=float), x_arr, P_arr, self.lag_s)
+        sigma = None if P_arr is None else np.sqrt(np.diagonal(P_arr, axis1=1, axis2=2))
+        return FixedLagTrajectory(np.array(t, dtype=float), x_arr, sigma, P=P_arr, lag_s=self.lag_s)
 
     # -- placing measurements ---------------------------------------------------------------------------
 
@@ -1066,19 +1079,19 @@ class OfflineSmoother(FixedLagSmoother):
         super().reset()
         self._solved: tuple[int, SmoothedTrajectory] | None = None
 
-    def smoothed_trajectory(self) -> SmoothedTrajectory:
+    def smoothed_trajectory(self) -> FixedLagTrajectory:
         """The optimum of the whole problem over every state so far, in time order (solved once per run end)."""
         if self._solved is not None and self._solved[0] == self._k:
             return self._solved[1]
         graph = self._graph
         if graph is None:
-            out = SmoothedTrajectory(np.empty(0), np.empty((0, self.layout.dim)), None, math.inf)
+            out = FixedLagTrajectory(np.empty(0), np.empty((0, self.layout.dim)), lag_s=math.inf)
         else:
             # start from the fixed-lag smoothed states (as they left the window, or now), unwrapped as in the graph
             estimates = self._smoothed_x + [graph.estimate(i) for i in self._live_index]
             solution = graph.solve_all(dict(enumerate(estimates)))
             x = np.array([solution[i] for i in range(len(estimates))], dtype=float)
             x[:, _PSI] = (x[:, _PSI] + _PI) % _TWO_PI - _PI
-            out = SmoothedTrajectory(np.array(self._smoothed_t + self._live_t, dtype=float), x, None, math.inf)
+            out = FixedLagTrajectory(np.array(self._smoothed_t + self._live_t, dtype=float), x, lag_s=math.inf)
         self._solved = (self._k, out)
         return out

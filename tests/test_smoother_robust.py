@@ -12,10 +12,10 @@ from scipy.stats import chi2
 
 from baselines.gtsam_graph import FactorSpec, linearize_factor, robust_weight
 from baselines.smoother import FixedLagSmoother, MeasurementItem, StackedError
-from compare.config import load_robot_config
+from compare.harness.runner import tick_schedule
+from compare.io.config import load_robot_config
 from compare.log import crop_log
-from compare.runner import tick_schedule
-from compare.sim import simulated_log
+from compare.sim.simulator import simulated_log
 from fusion.config import RobustLoss
 
 CONFIG = load_robot_config()

@@ -10,7 +10,7 @@ import pytest
 from states import central_difference, random_states
 
 from baselines.smoother import IntervalPropagator, MeasurementItem, StackedError
-from compare.config import load_robot_config
+from compare.io.config import load_robot_config
 from fusion import STATE_DIM, S
 
 CONFIG = load_robot_config()
