@@ -16,7 +16,6 @@ members, so a harness can ask for them with ``isinstance`` (they are
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -119,27 +118,15 @@ def tick_interval(estimator: str, t_previous: float | None, t: float) -> float:
 
 @dataclass(frozen=True)
 class SmoothedTrajectory:
-    """Smoothed states of one run, in time order.
-
-    t: (N,) state times [s]. x: (N, n) estimates in a state layout's order
-    (psi wrapped; n the layout's dimension). P: (N, n, n) their marginal
-    covariances, or None when not computed. lag_s: how much later data each
-    estimate had at most [s] (a fixed-lag window; math.inf for a whole-log
-    optimum). States still in the window when the run ended had less.
-    """
+    """Smoothed states, in time order: t (N,) [s]; x (N, n) in a state layout's order (psi wrapped);
+    sigma (N, n) their marginal standard deviations, or None when the smoother does not keep them."""
 
     t: np.ndarray
     x: np.ndarray
-    P: np.ndarray | None = None
-    lag_s: float = math.nan
+    sigma: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.size)
-
-    @property
-    def sigma(self) -> np.ndarray | None:
-        """(N, n) marginal standard deviations, or None."""
-        return None if self.P is None else np.sqrt(np.diagonal(self.P, axis1=1, axis2=2))
 
 
 @runtime_checkable

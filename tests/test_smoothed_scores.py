@@ -8,23 +8,23 @@ import math
 import numpy as np
 import pytest
 
+from baselines.smoother import FixedLagTrajectory
 from compare.harness.comparison import run_comparison
 from compare.io.open_log import open_log
 from compare.log import Trajectory, crop_log
 from compare.metrics.result import RunMetrics
 from compare.metrics.smoothed import score_smoothed
 from compare.report.comparison import comparison_markdown
-from fusion.types import SmoothedTrajectory
 
 SHORT_S = 20.0
 
 
-def _states(reference: Trajectory, dx_m: float, dyaw_rad: float, lag_s: float) -> SmoothedTrajectory:
+def _states(reference: Trajectory, dx_m: float, dyaw_rad: float, lag_s: float) -> FixedLagTrajectory:
     x = np.zeros((reference.t.size, 8))
     x[:, 0] = reference.xy[:, 0] + dx_m
     x[:, 1] = reference.xy[:, 1]
     x[:, 2] = reference.yaw + dyaw_rad
-    return SmoothedTrajectory(reference.t.copy(), x, None, lag_s)
+    return FixedLagTrajectory(reference.t.copy(), x, lag_s=lag_s)
 
 
 def test_a_smoothed_trajectory_is_scored_with_the_causal_metric_functions():

@@ -41,7 +41,7 @@ from compare.log import Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S, PoseErrors, estimate_trajectory, gnss_lever_arm, pose_errors
 from compare.metrics.result import RunMetrics
 from compare.metrics.score import runtime_only, score_against_source, score_run
-from compare.metrics.smoothed import score_smoothed
+from compare.metrics.smoothed import score_smoothed, smoothed_lag_s
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
 from fusion.config import RobotConfig
@@ -209,7 +209,7 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
     smoothed = None
     if run.smoothed is not None and reference is not None and len(run.smoothed):
         smoothed = score_smoothed(run.smoothed, reference, windows, robot_config, t_min=t_origin + warmup_s,
-                                  t_origin=t_origin, offline=math.isinf(run.smoothed.lag_s))
+                                  t_origin=t_origin, offline=math.isinf(smoothed_lag_s(run.smoothed)))
     return metrics.with_context(reference_independent=independent,
                                 outage_windows=[(a - t_origin, b - t_origin) for a, b in windows], vs=vs,
                                 smoothed=smoothed), series

@@ -9,6 +9,7 @@ only the estimate differs, so the two are directly comparable.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -20,6 +21,12 @@ from compare.metrics.stats import json_float
 from fusion.config import RobotConfig
 from fusion.state import S
 from fusion.types import SmoothedTrajectory
+
+
+def smoothed_lag_s(smoothed: SmoothedTrajectory) -> float:
+    """How much later data the smoothed states had at most [s]: a smoother's ``lag_s`` (inf: the whole log),
+    NaN when the trajectory does not say."""
+    return float(getattr(smoothed, "lag_s", math.nan))
 
 
 def smoothed_estimate(smoothed: SmoothedTrajectory) -> Trajectory:
@@ -50,5 +57,5 @@ def score_smoothed(smoothed: SmoothedTrajectory, reference: ReferenceLike,
         position_rmse_m=json_float(errors.position.rmse), yaw_rmse_deg=None if yaw is None else json_float(yaw.rmse),
         position_final_m=json_float(errors.final_position_m),
         outage=tuple(relative_outage(d, t_origin) for d in drift),
-        lag_s=float(smoothed.lag_s), states=len(smoothed), offline=bool(offline),
+        lag_s=smoothed_lag_s(smoothed), states=len(smoothed), offline=bool(offline),
         position=errors.position, yaw_deg=yaw)
