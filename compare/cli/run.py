@@ -1,4 +1,4 @@
-"""``locbench run LOG --estimator NAME [--no-calibration] [--outage SOURCE:T0:T1 ...] -o OUT``.
+"""``locbench run LOG --estimator NAME [--no-calibration] [--late POLICY] [--outage SOURCE:T0:T1 ...] -o OUT``.
 
 Runs ``compare.harness.case.run_log`` (the one ``run_case``): the robot config
 restricted to the sources present in the scenario-applied log, scored against
@@ -13,6 +13,7 @@ from pathlib import Path
 from compare.cli.options import add_output, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES, estimator_entry
+from fusion.config import LATE_POLICIES
 
 
 def add_parser(subparsers) -> None:
@@ -28,6 +29,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
     p.add_argument("--topics", type=Path, help="topic map YAML for bags (default: built-in yape)")
     p.add_argument("--rate", type=float, help="tick rate [Hz] (default: the robot config's)")
+    p.add_argument("--late", choices=LATE_POLICIES, metavar="POLICY",
+                   help="what to do with a measurement that arrives after its stamp: apply (fuse at arrival as if "
+                        "current), drop (discard, counted) or replay (roll back to its stamp; the smoother attaches "
+                        "it at its stamp); sets estimator.late_measurements (default: the robot config's, else "
+                        "each estimator's own: replay)")
     p.add_argument("--lag", type=float, help="smoother lag [s]")
     p.add_argument("--every", type=int, help="smoother: one state every N ticks")
     add_output(p, metavar="DIR", help="output folder", required=True, old=("--out",))
@@ -36,6 +42,7 @@ def add_parser(subparsers) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from compare.harness.case import run_log
+    from compare.harness.differences import with_late_policy
     from compare.io.config import load_robot_config
     from compare.io.open_log import open_log
     from compare.report.run_outputs import write_run_outputs
@@ -43,6 +50,8 @@ def main(args: argparse.Namespace) -> int:
     from fusion.errors import ConfigError
 
     robot = load_robot_config(args.robot)
+    if args.late is not None:
+        robot = with_late_policy(robot, args.late)
     if args.rate is not None:
         robot = robot.with_rate(args.rate)
     base = resolve_scenario(args.scenario) if args.scenario else None
@@ -65,6 +74,9 @@ def main(args: argparse.Namespace) -> int:
           f"in {run.wall_s:.2f} s ({run.duration_s / max(run.wall_s, 1e-9):.0f}x real time)")
     for kind, path in paths.items():
         print(f"  {kind}: {path}")
+    dropped = getattr(done.built, "dropped", None)
+    if dropped:
+        print("  not fused: " + ", ".join(f"{k} {v}" for k, v in sorted(dropped.items())))
     if m is not None and m.reference is not None:
         yaw = "-" if m.yaw_rmse_deg is None else f"{m.yaw_rmse_deg:.2f}"
         print(f"  against {m.reference}: position RMSE {m.position_rmse_m:.3f} m, final {m.position_final_m:.3f} m; "
