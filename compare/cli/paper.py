@@ -23,6 +23,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
     p.add_argument("--quick", action="store_true",
                    help="shorter E1/E2 logs (for tests; E3 and E4 stay complete)")
+    p.add_argument("--ekf-vs-smoother", action="store_true",
+                   help="add the EKF-against-smoother runs to the report's section of that name: lag trade-off "
+                        "(figures/lag_tradeoff.png), late measurements, multipath, unknown heading, on short logs "
+                        "(about a minute more on 2 quiet cores; E1-E4 unchanged)")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.set_defaults(func=run)
     return p
@@ -40,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     with progress_bar("paper", quiet=args.quiet) as progress:
         result = run_paper(seeds=seeds, estimators=args.estimators, progress=progress, quick=args.quick,
-                           workers=args.workers)
+                           workers=args.workers, ekf_vs_smoother=args.ekf_vs_smoother)
     written = write_paper(result, args.output, figures=not args.no_figures)
     print("E3, loss of all absolute sources for 130 s from t = 220 s (paper: 0.35 m with vs 5.3 m without):")
     for v in result.summary["E3"].values():

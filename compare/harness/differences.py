@@ -203,3 +203,53 @@ def unknown_heading_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenar
         if done.run.smoothed is not None and len(done.run.smoothed):
             rows.append(_heading_row(name, "smoothed", smoothed_estimate(done.run.smoothed), case, done.config))
     return rows
+
+
+# --------------------------------------------------------------------------- all of it, for the paper
+
+
+#: the paper section's windows and log lengths (short logs keep its cost small; see ``run_differences``)
+PAPER_LAGS_S = (0.5, 1.0, 2.0, 5.0, 10.0)
+PAPER_LOG_S = 60.0
+PAPER_MULTIPATH_LOG_S = 170.0  # multipath_rtk's second jump ends at 165 s
+
+
+@dataclass
+class Differences:
+    """What ``run_differences`` produced: the lag runs (``CaseResult``s of one group, the EKF beside the
+    smoother at each lag), the three tables' rows, the log and lengths they used, and the seconds it took."""
+
+    log: str
+    log_s: float
+    multipath_log_s: float
+    lag_cases: list
+    late: list[LateRow]
+    multipath: list[MultipathRow]
+    heading: list[HeadingRow]
+    elapsed_s: float
+
+
+def run_differences(log: str | Log, robot: RobotConfig, *, log_s: float = PAPER_LOG_S,
+                    multipath_log_s: float = PAPER_MULTIPATH_LOG_S, lags: Sequence[float] = PAPER_LAGS_S,
+                    progress=None) -> Differences:
+    """The lag trade-off (EKF and the smoother at each lag, calibration on), the late-measurement, multipath
+    and unknown-heading tables, on the first log_s [s] of one log (the multipath table on its first
+    multipath_log_s, which its jumps need). Cost: about 5 smoother runs of log_s for the lags, 4 EKF and
+    2 smoother runs of log_s for the late table, one EKF and one smoother run of multipath_log_s."""
+    import time
+
+    from compare.harness.comparison import GroupSpec, comparison_runs, run_groups
+    from compare.io.open_log import open_log
+    from compare.log import crop_log
+
+    t0 = time.perf_counter()
+    full = open_log(log, robot_config=robot) if isinstance(log, str) else log
+    short = crop_log(full, log_s)
+    runs = comparison_runs(("ekf", "smoother"), "on", lags)
+    group = run_groups([GroupSpec(short, NOMINAL, runs)], robot, rate_hz=robot.estimator.rate_hz,
+                       progress=progress)[0]
+    late = late_measurement_rows(short, robot)
+    multipath = multipath_rows(crop_log(full, multipath_log_s), robot)
+    heading = unknown_heading_rows(short, robot)
+    return Differences(full.name, float(log_s), float(multipath_log_s), group.cases, late, multipath, heading,
+                       time.perf_counter() - t0)

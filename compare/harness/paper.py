@@ -178,6 +178,7 @@ class PaperResult:
     seeds: tuple[int, ...] = (0,)
     estimators: tuple[str, ...] = ("ekf", "smoother")
     quick: bool = False
+    differences: Any = None  # compare.harness.differences.Differences with --ekf-vs-smoother, else None
 
     @property
     def cases(self) -> list[CaseResult]:
@@ -271,8 +272,12 @@ def e2_summary(groups: Sequence[GroupResult], robot_config: RobotConfig) -> list
 
 def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "smoother"),
               progress: Progress | None = None, *, quick: bool = False, workers: int | None = None,
-              robot_config: RobotConfig | None = None) -> PaperResult:
+              robot_config: RobotConfig | None = None, ekf_vs_smoother: bool = False) -> PaperResult:
     """Run E1-E3 (every estimator with and without estimation) and E4 on the simulated robot.
+
+    ekf_vs_smoother: also run the "EKF against smoother" runs (lag trade-off, late measurements,
+    multipath, unknown heading: ``compare.harness.differences.run_differences`` on the first seed's
+    log), after E1-E4 and timed apart (``differences.elapsed_s``), so E1-E4 do not change.
 
     Nothing is written here: ``compare.report.paper.write_paper`` writes
     results.json, report.md, figures/ and config/ of the result.
@@ -293,8 +298,15 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
         sensitivity += odometry_sensitivity(open_log(f"sim:{seed}", robot_config=robot), robot)
     summary = {"E2": e2_summary(groups, robot), "E3": e3_summary(groups),
                "E4": [r.row() for r in sensitivity]}
+    elapsed = time.perf_counter() - t_start
+    differences = None
+    if ekf_vs_smoother:
+        from compare.harness.differences import run_differences
+
+        differences = run_differences(f"sim:{seeds[0]}", robot)
     meta = run_metadata()
     meta.update(command="paper", seeds=list(seeds), estimators=list(estimators), quick=quick, workers=workers,
-                paper=PAPER)
-    return PaperResult(groups, sensitivity, summary, time.perf_counter() - t_start, robot, meta,
-                       tuple(seeds), tuple(estimators), quick)
+                paper=PAPER, ekf_vs_smoother=bool(ekf_vs_smoother),
+                ekf_vs_smoother_s=None if differences is None else differences.elapsed_s)
+    return PaperResult(groups, sensitivity, summary, elapsed, robot, meta,
+                       tuple(seeds), tuple(estimators), quick, differences)

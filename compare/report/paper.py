@@ -57,6 +57,14 @@ def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True) 
     doc = results_document(result.groups, meta)
     doc["sensitivity"] = result.summary["E4"]
     doc["summary"] = {"E2": result.summary["E2"], "E3": result.summary["E3"]}
+    if result.differences is not None:
+        from compare.report.differences import rows_document
+
+        d = result.differences
+        doc["ekf_vs_smoother"] = {"log": d.log, "log_s": d.log_s, "multipath_log_s": d.multipath_log_s,
+                                  "elapsed_s": d.elapsed_s, "lags": [c.entry() for c in d.lag_cases],
+                                  "late": rows_document(d.late), "multipath": rows_document(d.multipath),
+                                  "unknown_heading": rows_document(d.heading)}
     results = write_json(out / "results.json", doc)
     config = write_resolved_config(out / "config", result.robot_config, load_topic_map(),
                                    [g.scenario for g in result.groups],
@@ -68,7 +76,21 @@ def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True) 
 
 
 def paper_figures(result: PaperResult, out: Path) -> list[Path]:
-    """The paper's figures (E1 box plots, E2 coherency, E3 calibration, trajectories, errors, drift; E4; runtime)."""
+    """The paper's figures (E1 box plots, E2 coherency, E3 calibration, trajectories, errors, drift; E4; runtime;
+    the lag trade-off with ``--ekf-vs-smoother``)."""
+    written = _paper_figures(result, out)
+    if result.differences is not None:
+        from compare.report.figures import plot_lag_tradeoff
+
+        lag_fig = plot_lag_tradeoff(result.differences.lag_cases, out / "lag_tradeoff.png",
+                                    title=f"Fixed-lag window trade-off: first {result.differences.log_s:g} s of "
+                                          f"{result.differences.log}")
+        if lag_fig is not None:
+            written.append(lag_fig)
+    return written
+
+
+def _paper_figures(result: PaperResult, out: Path) -> list[Path]:
     robot = result.robot_config
     written: list[Path] = []
     groups = result.groups
@@ -242,6 +264,11 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
               "of a mrad/s already move the end point by metres, is what the table shows.", ""]
 
     # ---- runtime
+    if "smoother" in estimators:
+        from compare.report.differences import ekf_vs_smoother_lines
+
+        e3_cases = [c for g in groups_of(groups, "E3")[:1] for c in g.cases]
+        lines += ekf_vs_smoother_lines(e3_cases, result.differences, figures)
     lines += ["## Runtime", "", runtime_summary_table(result.cases), "",
               "Step time = wall time of one `step` (one 60 Hz tick), `time.perf_counter_ns`; real-time factor = "
               "log duration / total step time. Runs were executed in parallel worker processes, so the times "
