@@ -82,3 +82,21 @@ def test_multipath_at_rtk_sigma_is_rejected_by_both_estimators():
     for r in rows:
         assert r.error is None and r.max_error_m <= 0.2 and r.gated.get("gnss", 0) >= 2 * 5 * 9
     assert "samples rejected by the gates" in multipath_table(rows)
+
+
+def test_compare_adds_the_tables_it_is_asked_for(tmp_path):
+    import json
+
+    from compare.harness.comparison import run_comparison
+    from compare.report.comparison import write_comparison
+
+    with pytest.raises(ConfigError, match="unknown table"):
+        run_comparison(["sim"], ["ekf"], differences=("late", "lateness"))
+    log = crop_log(open_log("sim:9"), 10.0)
+    comparison = run_comparison([log], ["ekf"], calibration="on", differences=("late",))
+    rows = comparison.differences[log.name]["late"]
+    assert [r.policy for r in rows] == ["apply", "drop", "replay", "default (at the stamp)"]  # both estimators
+    written = write_comparison(comparison, tmp_path / "out", figures=False)
+    assert f"## EKF against smoother on {log.name}: Late measurements" in written.report.read_text()
+    doc = json.loads(written.results.read_text())
+    assert [r["policy"] for r in doc["ekf_vs_smoother"][log.name]["late"]][:3] == ["apply", "drop", "replay"]

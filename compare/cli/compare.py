@@ -31,6 +31,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--lags", type=parse_lags, metavar="S,S,...",
                    help="run every fixed-lag smoother once per window [s], e.g. 0.5,1,2,5,10, and draw "
                         "figures/lag_tradeoff.png (RMSE causal and smoothed, real-time factor, against lag)")
+    p.add_argument("--differences", type=lambda text: tuple(w for w in text.split(",") if w), default=(),
+                   metavar="late,multipath,heading",
+                   help="add EKF-against-smoother tables per log, each on the whole log with its own built-in "
+                        "scenario: late (late_absolute: EKF apply/drop/replay and the smoother against on time), "
+                        "multipath (multipath_rtk: max error and gate rejections), heading (unknown_heading: "
+                        "time to converge, first 30 s)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
     add_output(p, metavar="DIR", help="output folder", required=True)
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
@@ -62,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], args.calibration,
                                     robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
                                     workers=args.workers or default_workers(), progress=progress,
-                                    lags=args.lags)
+                                    lags=args.lags, differences=args.differences)
     written = write_comparison(comparison, args.output, figures=not args.no_figures)
     for c in comparison.cases:
         if c.metrics is None:

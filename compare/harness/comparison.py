@@ -163,6 +163,8 @@ class Comparison:
     robot_config: RobotConfig
     topic_map: TopicMap | None
     metadata: dict[str, Any]
+    #: per log label, the EKF-against-smoother tables asked for (``compare.harness.differences``)
+    differences: dict[str, dict[str, list]] = field(default_factory=dict)
 
     @property
     def cases(self) -> list[CaseResult]:
@@ -322,16 +324,23 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                    robot_config: RobotConfig | str | Path | None = None,
                    topic_map: TopicMap | str | Path | None = None, rate_hz: float | None = None,
                    warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
-                   progress: Progress | None = None, lags: Sequence[float] | None = None) -> Comparison:
+                   progress: Progress | None = None, lags: Sequence[float] | None = None,
+                   differences: Sequence[str] = ()) -> Comparison:
     """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``.
 
     lags: run every fixed-lag smoother once per window [s] (``locbench compare --lags``; the lag trade-off).
+    differences: EKF-against-smoother tables to add per log (``compare.harness.differences.TABLES``: late,
+    multipath, heading; ``locbench compare --differences``), each on the whole log with its own scenario.
     """
     from compare.io.config import load_robot_config
 
     if not logs:
         raise ConfigError("give at least one log")
     estimators = check_estimator_names(estimators)
+    if differences:
+        from compare.harness.differences import check_tables
+
+        check_tables(differences)
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate must be a positive number of Hz, got {rate_hz!r}")
     robot = robot_config if isinstance(robot_config, RobotConfig) else load_robot_config(robot_config)
@@ -344,13 +353,20 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     t0 = time.perf_counter()
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
                          warmup_s=warmup_s, workers=workers, progress=progress)
+    tables: dict[str, dict[str, list]] = {}
+    if differences:
+        from compare.harness.differences import difference_tables
+
+        for lg in logs:
+            label = GroupSpec(lg, scen[0], ()).log_label
+            tables[label] = difference_tables(open_group_log(lg, robot, tmap), robot, differences)
     meta = run_metadata()
     meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, warmup_s=warmup_s,
                 rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
                 scenarios=[s.name for s in scen], estimators=list(estimators),
                 calibration=[bool(c) for c in calibration_modes(calibration)],
                 lags=None if lags is None else list(check_lags(lags)))
-    return Comparison(results, robot, tmap, meta)
+    return Comparison(results, robot, tmap, meta, tables)
 
 
 # --------------------------------------------------------------------------- metadata

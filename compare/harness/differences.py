@@ -253,3 +253,23 @@ def run_differences(log: str | Log, robot: RobotConfig, *, log_s: float = PAPER_
     heading = unknown_heading_rows(short, robot)
     return Differences(full.name, float(log_s), float(multipath_log_s), group.cases, late, multipath, heading,
                        time.perf_counter() - t0)
+
+
+#: the tables ``locbench compare --differences`` can add, by name
+TABLES = ("late", "multipath", "heading")
+
+
+def check_tables(which: Sequence[str]) -> tuple[str, ...]:
+    """which as a tuple; ConfigError naming any table not in ``TABLES``."""
+    unknown = [w for w in which if w not in TABLES]
+    if unknown:
+        raise ConfigError(f"--differences: unknown table(s) {', '.join(unknown)}; known: {', '.join(TABLES)}")
+    return tuple(which)
+
+
+def difference_tables(log: Log, robot: RobotConfig, which: Sequence[str] = TABLES) -> dict[str, list]:
+    """The requested tables (``TABLES``) on one whole log: {"late": [LateRow], "multipath": [MultipathRow],
+    "heading": [HeadingRow]} (only those asked for)."""
+    check_tables(which)
+    makers = {"late": late_measurement_rows, "multipath": multipath_rows, "heading": unknown_heading_rows}
+    return {w: makers[w](log, robot) for w in which}

@@ -67,6 +67,7 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
         if st:
             lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",
                       st, ""]
+    lines += _difference_lines(comparison)
     lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
               runtime_summary_table(comparison.cases), ""]
     if comparison.failures:
@@ -81,6 +82,20 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines.append(f"- [{p.name}]({rel.as_posix()})")
         lines.append("")
     return "\n".join(lines)
+
+
+def _difference_lines(comparison: Comparison) -> list[str]:
+    from compare.report.differences import heading_table, late_table, multipath_table
+
+    titles = {"late": ("Late measurements (`late_absolute`)", late_table),
+              "multipath": ("Multipath at RTK sigma (`multipath_rtk`, gates on)", multipath_table),
+              "heading": ("Unknown heading (`unknown_heading`)", heading_table)}
+    lines: list[str] = []
+    for log, tables in comparison.differences.items():
+        for name, rows in tables.items():
+            title, table = titles[name]
+            lines += [f"## EKF against smoother on {log}: {title}", "", table(rows), ""]
+    return lines
 
 
 @dataclass
@@ -106,6 +121,12 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
         from compare.report.figures import comparison_figures
 
         figs = comparison_figures(comparison.groups, out / "figures")
-    results = write_json(out / "results.json", results_document(comparison.groups, comparison.metadata))
+    doc = results_document(comparison.groups, comparison.metadata)
+    if comparison.differences:
+        from compare.report.differences import rows_document
+
+        doc["ekf_vs_smoother"] = {log: {name: rows_document(rows) for name, rows in tables.items()}
+                                  for log, tables in comparison.differences.items()}
+    results = write_json(out / "results.json", doc)
     report = write_text(out / "report.md", comparison_markdown(comparison, figs, out))
     return WrittenReport(results, report, figs, config)
