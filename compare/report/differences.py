@@ -85,14 +85,16 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
                   "data. On the E3 runs:", "", table, ""]
         sm = next((c for c in cases if c.estimator == "smoother" and c.calibration and c.metrics
                    and c.metrics.smoothed), None)
-        if sm is not None:
+        if sm is not None and sm.metrics.smoothed.outage:  # the statement is about the outage
             m, s = sm.metrics, sm.metrics.smoothed
             drift_c, drift_s = m.last_outage_drift_m, (s.outage[-1].drift_m if s.outage else None)
-            lines += [f"Smoothing at a {fmt(s.lag_s, 1)} s lag changes the position RMSE from {fmt(m.position_rmse_m, 4)} "
-                      f"to {fmt(s.position_rmse_m, 4)} m and the drift at the end of the 130 s outage from "
-                      f"{fmt(drift_c, 3)} to {fmt(drift_s, 3)} m: a window of seconds cannot reach across a "
-                      "two-minute outage, so on E3 the smoother's smoothed estimate is no substitute for the "
-                      "calibration the EKF and the smoother both estimate.", ""]
+            lines += [f"Smoothing at a {fmt(s.lag_s, 1)} s lag changes the position RMSE over the run from "
+                      f"{fmt(m.position_rmse_m, 4)} to {fmt(s.position_rmse_m, 4)} m, and the error read at the end "
+                      f"of the 130 s outage from {fmt(drift_c, 3)} (causal) to {fmt(drift_s, 3)} m (smoothed): the "
+                      f"fixes that return lie within the window of the outage's last states and pull them back, "
+                      f"while the states more than {fmt(s.lag_s, 1)} s before the fixes return get no later data, "
+                      "which is why the RMSE barely moves. The smoothed estimate repairs the past only as far back "
+                      "as its lag; in real time the robot drifts as much as with the EKF.", ""]
     if differences is None:
         lines += ["(Run `locbench paper --ekf-vs-smoother` for the lag trade-off, late measurements, multipath "
                   "and unknown-heading tables.)", ""]
