@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
 from compare.cli.options import add_estimators, add_output, command_parser
 from compare.cli.progress import progress_bar
-from compare.estimators import ESTIMATOR_NAMES
+from compare.estimators import RUNNABLE_NAMES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -19,7 +20,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "and the resolved configuration in DIR/config/. An estimator that cannot calibrate (dead-reckoning, "
         "generic-ekf) runs once, with calibration off.")
     p.add_argument("logs", nargs="+", metavar="LOG", help="bag paths, or sim / sim:SEED / sim:SEED:mapping")
-    add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
+    add_estimators(p, RUNNABLE_NAMES, ("ekf", "smoother"))
     p.add_argument("--scenario", action="append", metavar="FILE",
                    help="scenario YAML or built-in name (e.g. e3_total_outage); repeatable (default nominal)")
     p.add_argument("--calibration", choices=("on", "off", "both", "ablation"), default="both",
@@ -37,11 +38,34 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default configs/robots/yape.yaml)")
     p.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bags (default configs/sources/yape.yaml)")
     p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
+    p.add_argument("--lags", type=parse_lags, metavar="S,S,...",
+                   help="run every fixed-lag smoother once per window [s], e.g. 0.5,1,2,5,10, and draw "
+                        "figures/lag_tradeoff.png (RMSE causal and smoothed, real-time factor, against lag)")
+    p.add_argument("--differences", type=lambda text: tuple(w for w in text.split(",") if w), default=(),
+                   metavar="late,multipath,heading",
+                   help="add EKF-against-smoother tables per log, each on the whole log with its own built-in "
+                        "scenario: late (late_absolute: EKF apply/drop/replay and the smoother against on time), "
+                        "multipath (multipath_rtk: max error and gate rejections), heading (unknown_heading: "
+                        "time to converge, first 30 s)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
     add_output(p, metavar="DIR", help="output folder", required=True)
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.set_defaults(func=run)
     return p
+
+
+def parse_lags(text: str) -> tuple[float, ...]:
+    """'0.5,1,2' -> (0.5, 1.0, 2.0); an argparse error naming the bad entry otherwise."""
+    out = []
+    for part in text.split(","):
+        try:
+            lag = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--lags: {part!r} is not a number of seconds") from None
+        if not (math.isfinite(lag) and lag > 0):
+            raise argparse.ArgumentTypeError(f"--lags: {part!r} is not a positive number of seconds")
+        out.append(lag)
+    return tuple(out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], calibration,
                                     robot_config=args.robot, topic_map=args.topics, rate_hz=args.rate,
                                     workers=args.workers or default_workers(), progress=progress,
-                                    calibrate=groups, sliding_windows=sliding)
+                                    calibrate=groups, sliding_windows=sliding,
+                                    lags=args.lags, differences=args.differences)
     # results.json, report.md, figures/ and config/ are one output set: all in place together, or none
     with output_set(args.output, "compare") as out:
         staged = write_comparison(comparison, out.staging, figures=not args.no_figures)
@@ -84,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
         drift = m.last_outage_drift_m
         drift_text = "" if drift is None else f", outage drift {drift:.3f} m"
         rmse, step = m.position_rmse_m, m.step_time_us.mean
-        print(f"{c.log_name:<22} {c.scenario:<18} {c.estimator:<14} cal={c.calibration_text:<3} "
+        name = c.estimator if c.lag_s is None else f"{c.estimator}@{c.lag_s:g}s"
+        print(f"{c.log_name:<22} {c.scenario:<18} {name:<14} cal={c.calibration_text:<3} "
               f"pos RMSE {rmse if rmse is None else f'{rmse:.3f}'} m{drift_text}, "
               f"step {'-' if step is None else f'{step:.0f}'} us")
     if comparison.sliding_windows is not None:

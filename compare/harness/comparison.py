@@ -127,6 +127,13 @@ class CaseResult:
             return "yes" if self.calibration else "no"
         return calibration_label(self.calibration).replace("off", "no")
     same_run_as: str | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def lag_s(self) -> float | None:
+        """The smoother window [s] this run was given (``--lags``), or None for the estimator's default."""
+        lag = self.options.get("lag_s")
+        return None if lag is None else float(lag)
 
     @property
     def measured(self) -> bool:
@@ -135,9 +142,10 @@ class CaseResult:
 
     @property
     def label(self) -> str:
+        lag = "" if self.lag_s is None else f", lag {self.lag_s:g} s"
         if isinstance(self.calibration, (bool, np.bool_)):
-            return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'})"
-        return f"{self.estimator} (cal {calibration_label(self.calibration)})"
+            return f"{self.estimator} ({'cal on' if self.calibration else 'cal off'}{lag})"
+        return f"{self.estimator} (cal {calibration_label(self.calibration)}{lag})"
 
     def entry(self) -> dict[str, Any]:
         """The results.json entry of this run (calibrate: the groups it estimated; calibration_health: see
@@ -145,7 +153,7 @@ class CaseResult:
         out = {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
                "estimator": self.estimator, "calibration": bool(self.calibration), "calibrate": list(self.calibrate),
                "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
-               "error": self.error, "same_run_as": self.same_run_as,
+               "options": dict(self.options), "error": self.error, "same_run_as": self.same_run_as,
                "metrics": None if self.metrics is None else self.metrics.to_dict()}
         if self.health is not None:
             out["calibration_health"] = self.health
@@ -189,6 +197,8 @@ class Comparison:
     metadata: dict[str, Any]
     #: the sliding outage windows when asked for: {"spec": {...}, "windows": [...], "summary": {...}}
     sliding_windows: dict[str, Any] | None = None
+    #: per log label, the EKF-against-smoother tables asked for (``compare.harness.differences``)
+    differences: dict[str, dict[str, list]] = field(default_factory=dict)
 
     @property
     def cases(self) -> list[CaseResult]:
@@ -233,7 +243,8 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
             health = calibration_health(run.t, run.x, sigma, done.config, run.innovations, case.outage_windows)
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, done.metrics, run.t, run.x, sigma,
-                          run.step_ns, done.errors, calibrate=done.calibration, health=health)
+                          run.step_ns, done.errors, calibrate=done.calibration, health=health,
+                          options=dict(r.options))
     except Exception as exc:  # one failing estimator must not stop the comparison
         if not isinstance(exc, LocbenchError):
             logger.exception("%s failed", label)
@@ -242,7 +253,8 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
         n = robot.layout.dim
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, None, np.zeros(0), np.zeros((0, n)),
-                          np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}")
+                          np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}",
+                          options=dict(r.options))
 
 
 def _resolved(calibration: bool | tuple[str, ...], robot: RobotConfig) -> bool | tuple[str, ...]:
@@ -338,16 +350,40 @@ def calibration_modes(mode: str | bool | Sequence[bool | Sequence[str]]) -> tupl
     return tuple(m if isinstance(m, (bool, np.bool_)) else tuple(m) for m in mode)
 
 
-def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence = "both"
-                    ) -> tuple[RunSpec, ...]:
-    """The runs of a group: each estimator with each calibration mode it can honour (see the module docstring)."""
+def takes_lag(estimator: str) -> bool:
+    """Whether a registered estimator has a window to vary (a fixed-lag smoother's ``lag_s``; not the offline
+    optimum, whose smoothed estimate has the whole log whatever its window)."""
+    entry = estimator_entry(estimator)
+    caps = entry.capabilities
+    return not entry.offline and caps is not None and "lag_s" in caps.options
+
+
+def check_lags(lags: Sequence[float]) -> tuple[float, ...]:
+    """lags as sorted unique floats; ConfigError unless each is a positive finite number of seconds."""
+    out = []
+    for lag in lags:
+        if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not (math.isfinite(lag) and lag > 0):
+            raise ConfigError(f"--lags: each lag must be a positive number of seconds, got {lag!r}")
+        out.append(float(lag))
+    if not out:
+        raise ConfigError("--lags: give at least one lag")
+    return tuple(sorted(set(out)))
+
+
+def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequence = "both",
+                    lags: Sequence[float] | None = None) -> tuple[RunSpec, ...]:
+    """The runs of a group: each estimator with each calibration mode it can honour (see the module docstring);
+    with lags, every fixed-lag smoother once per lag (``lag_s``) instead of once at its default window."""
     modes = calibration_modes(calibration)
+    lag_values = check_lags(lags) if lags is not None else None
     runs = []
     for e in estimators:
-        if estimator_entry(e).can_calibrate:
-            runs += [RunSpec(e, m) for m in dict.fromkeys(modes)]
-        else:  # its runs with and without calibration would be identical: once, off
-            runs.append(RunSpec(e, False))
+        # an estimator that cannot calibrate would give identical runs with and without: once, off
+        for c in (dict.fromkeys(modes) if estimator_entry(e).can_calibrate else (False,)):
+            if lag_values is not None and takes_lag(e):
+                runs += [RunSpec(e, c, (("lag_s", lag),)) for lag in lag_values]
+            else:
+                runs.append(RunSpec(e, c))
     return tuple(runs)
 
 
@@ -357,18 +393,26 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
                    topic_map: TopicMap | str | Path | None = None, rate_hz: float | None = None,
                    warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
                    progress: Progress | None = None, calibrate: Sequence[str] | None = None,
-                   sliding_windows: WindowSpec | None = None) -> Comparison:
+                   sliding_windows: WindowSpec | None = None, lags: Sequence[float] | None = None,
+                   differences: Sequence[str] = ()) -> Comparison:
     """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``.
 
     calibrate: the groups the calibrated runs estimate (default: the robot config's); sliding_windows:
     also run every estimator with and without calibration on outage windows sliding over each log
     (``compare.harness.windows``), into ``Comparison.sliding_windows``.
+    lags: run every fixed-lag smoother once per window [s] (``locbench compare --lags``; the lag trade-off).
+    differences: EKF-against-smoother tables to add per log (``compare.harness.differences.TABLES``: late,
+    multipath, heading; ``locbench compare --differences``), each on the whole log with its own scenario.
     """
     from compare.io.config import load_robot_config
 
     if not logs:
         raise ConfigError("give at least one log")
     estimators = check_estimator_names(estimators)
+    if differences:
+        from compare.harness.differences import check_tables
+
+        check_tables(differences)
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise ConfigError(f"rate must be a positive number of Hz, got {rate_hz!r}")
     robot = robot_config if isinstance(robot_config, RobotConfig) else load_robot_config(robot_config)
@@ -378,24 +422,32 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
         robot = robot.with_calibration(calibrate)
     tmap = resolve_topic_map(topic_map)
     scen = [resolve_scenario(s) for s in scenarios]
-    runs = comparison_runs(estimators, calibration)
+    runs = comparison_runs(estimators, calibration, lags)
     groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
     t0 = time.perf_counter()
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
                          warmup_s=warmup_s, workers=workers, progress=progress)
+    tables: dict[str, dict[str, list]] = {}
+    if differences:
+        from compare.harness.differences import difference_tables
+
+        for lg in logs:
+            label = GroupSpec(lg, scen[0], ()).log_label
+            tables[label] = difference_tables(open_group_log(lg, robot, tmap), robot, differences)
     meta = run_metadata()
     meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, parallel=runs_in_parallel(groups, workers),
                 warmup_s=warmup_s,
                 rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
                 scenarios=[s.name for s in scen], estimators=list(estimators),
                 calibration=[bool(c) for c in calibration_modes(calibration)],
-                calibrate=[calibration_label(c) for c in calibration_modes(calibration)])
+                calibrate=[calibration_label(c) for c in calibration_modes(calibration)],
+                lags=None if lags is None else list(check_lags(lags)))
     sliding = None
     if sliding_windows is not None:
         sliding = sliding_window_report(logs, robot, estimators, sliding_windows, topic_map=tmap, workers=workers,
                                         progress=progress)
         meta["elapsed_s"] = time.perf_counter() - t0
-    return Comparison(results, robot, tmap, meta, sliding)
+    return Comparison(results, robot, tmap, meta, sliding_windows=sliding, differences=tables)
 
 
 def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimators: Sequence[str],

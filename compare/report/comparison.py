@@ -17,7 +17,15 @@ from compare.harness.calibration_health import health_markdown
 from compare.harness.comparison import Comparison, parallel_note
 from compare.harness.windows import WindowSpec, sliding_markdown
 from compare.io.files import make_dir, write_json, write_text
-from compare.report.markdown import accuracy_table, fmt, runtime_summary_table, runtime_table, source_table
+from compare.report.lags import lag_table
+from compare.report.markdown import (
+    accuracy_table,
+    fmt,
+    runtime_summary_table,
+    runtime_table,
+    smoothed_table,
+    source_table,
+)
 from compare.report.resolved_config import write_resolved_config
 from compare.report.results import results_document
 
@@ -47,6 +55,17 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines += ["All absolute sources out: " + ", ".join(
                 f"{a - g.t_origin:.1f}-{b - g.t_origin:.1f} s" for a, b in g.outage_windows) + ".", ""]
         lines += [accuracy_table(g.cases), ""]
+        smoothed = smoothed_table(g.cases)
+        if smoothed:
+            lines += ["Causal against smoothed: the causal estimate is what each estimator knew at each tick; a "
+                      "smoother's smoothed estimate is each state as it left its window, with up to its lag of "
+                      "later data (the offline optimum: with the whole log).", "", smoothed, ""]
+        lags = lag_table(g.cases)
+        if lags:
+            lines += ["Lag trade-off (`--lags`): each fixed-lag smoother once per window; the estimators without "
+                      "a window as reference. The causal estimate does not depend on the lag; the smoothed one "
+                      "uses up to the lag of later data. Figure: figures/lag_tradeoff.png (first group).", "",
+                      lags, ""]
         lines += health_markdown([(c.label, c.health) for c in g.cases if c.health is not None])
         st = source_table(g.cases)
         if st:
@@ -55,6 +74,7 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
     if comparison.sliding_windows is not None:
         lines += sliding_markdown(comparison.sliding_windows["summary"],
                                   WindowSpec(**comparison.sliding_windows["spec"]))
+    lines += _difference_lines(comparison)
     lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
               runtime_summary_table(comparison.cases), "", parallel_note(comparison.metadata), ""]
     if comparison.failures:
@@ -69,6 +89,20 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines.append(f"- [{p.name}]({rel.as_posix()})")
         lines.append("")
     return "\n".join(lines)
+
+
+def _difference_lines(comparison: Comparison) -> list[str]:
+    from compare.report.differences import heading_table, late_table, multipath_table
+
+    titles = {"late": ("Late measurements (`late_absolute`)", late_table),
+              "multipath": ("Multipath at RTK sigma (`multipath_rtk`, gates on)", multipath_table),
+              "heading": ("Unknown heading (`unknown_heading`)", heading_table)}
+    lines: list[str] = []
+    for log, tables in comparison.differences.items():
+        for name, rows in tables.items():
+            title, table = titles[name]
+            lines += [f"## EKF against smoother on {log}: {title}", "", table(rows), ""]
+    return lines
 
 
 @dataclass
@@ -97,6 +131,11 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
     document = results_document(comparison.groups, comparison.metadata)
     if comparison.sliding_windows is not None:
         document["sliding_windows"] = comparison.sliding_windows
+    if comparison.differences:
+        from compare.report.differences import rows_document
+
+        document["ekf_vs_smoother"] = {log: {name: rows_document(rows) for name, rows in tables.items()}
+                                       for log, tables in comparison.differences.items()}
     results = write_json(out / "results.json", document)
     report = write_text(out / "report.md", comparison_markdown(comparison, figs, out))
     return WrittenReport(results, report, figs, config)
