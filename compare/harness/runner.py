@@ -191,7 +191,10 @@ def run_estimator(
         estimator.reset()
         w0 = time.perf_counter()
         for tick in ticks[:warmup_ticks]:
-            estimator.step(tick.t, tick.measurements)
+            try:
+                estimator.step(tick.t, tick.measurements)
+            except Exception:  # the timed run below meets the same failure and reports it with its tick
+                break
         warmup_s = time.perf_counter() - w0
     estimator.reset()
     K = len(ticks)

@@ -258,6 +258,7 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
     if not np.all(in_range):
         keep_idx, t_ns, z = keep_idx[in_range], t_ns[in_range], z[in_range]
         cov = None if cov is None else cov[in_range]
+        arrival_ns = None if arrival_ns is None else arrival_ns[in_range]
     dropped: dict[str, int] = {**ranges.dropped, **out.notes}
     finite = np.all(np.isfinite(z), axis=1)
     if cov is not None:

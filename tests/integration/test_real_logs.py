@@ -74,7 +74,7 @@ def test_husky_reads_all_sources():
     gnss = husky.source("gnss")
     np.testing.assert_allclose(gnss.z[0], [0.0, 0.0], atol=1e-9)  # datum = first fix
     assert gnss.cov is not None and np.all(gnss.cov[:, 0, 0] >= 0.64)  # reported covariance is used
-    assert np.all(husky.source("gyro").cov[:, 0, 0] == pytest.approx(4e-4))
+    assert husky.source("gyro").cov is None  # configs/sources/husky.yaml: the tuned sigma, not the IMU's covariance
     for name, rate in (("encoders", 10.0), ("gyro", 30.0), ("gnss", 2.5)):
         s = husky.source(name)
         assert (len(s) - 1) / (s.t[-1] - s.t[0]) == pytest.approx(rate, rel=0.01), name

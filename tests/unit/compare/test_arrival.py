@@ -184,7 +184,7 @@ def test_in_memory_simulator_log_is_on_time_but_its_bag_is_not(tmp_path):
 
 
 def test_husky_imu_arrives_about_25_ms_after_its_stamp():
-    from data_paths import REPO, require
+    from tests.data_paths import REPO, require
 
     bag = require("husky_test1.bag")
     log = open_log(str(bag), load_robot_config(REPO / "configs/robots/husky.yaml"), REPO / "configs/sources/husky.yaml")

@@ -20,7 +20,7 @@ from compare.scenarios.scenario import Scenario, builtin_scenario, load_scenario
 from fusion import Measurement
 from fusion.errors import ConfigError
 from fusion.initialization import PoseInitializer
-from tests.test_scenarios import T0, make_log, write
+from tests.unit.compare.test_scenarios import T0, make_log, write
 
 
 def ctx(seed=0):
