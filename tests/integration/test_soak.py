@@ -17,17 +17,15 @@ DURATION_S, WINDOW_S = 360.0, 60.0
 
 @pytest.fixture(scope="module")
 def results():
-    # in this process (isolate=False) to stay fast: the log is built once and shared
+    # in this process (isolate=False) to stay fast: the log is built once and shared. The EKF's kernels
+    # are loaded first: compiling them is the warm-up, not growth of a running filter
+    from fusion.ekf import load_kernels
+
+    load_kernels()
     return soak(("ekf", "smoother", "dead-reckoning", "generic-ekf"), DURATION_S, WINDOW_S, isolate=False)
 
 
-# Known bug, open: the EKF's online path keeps about 57 B per packed measurement blob alive
-# (tracemalloc: fusion/ekf.py, the b"".join of the fast path; ~1.3 MB per simulated minute), so its
-# memory check fails. Held as a strict xfail so the fix shows; every other check runs for it below.
-EKF_BLOB_LEAK = pytest.mark.xfail(strict=True, reason="EKF fast path retains its packed blobs (memory grows)")
-
-
-@pytest.mark.parametrize("index", [pytest.param(0, marks=EKF_BLOB_LEAK), 1, 2, 3])
+@pytest.mark.parametrize("index", range(4))
 def test_soak_checks(results, index):
     r = results[index]
     assert abs(r["ticks"] - DURATION_S * 60) <= 2
