@@ -340,6 +340,19 @@ def drop_nonfinite(sources, meas_src, meas_f, lo, hi):
 # -- one tick, and the whole-log loop, per layout ----------------------------------------------------------
 
 
+def _njit_per_layout(n_x):
+    """``njit(cache=True)`` for a function written once per layout: its name gets the layout's size, so the
+    two layouts' machine code go to two cache entries (numba keys a cache entry by the function's qualified
+    name and line, not by the constants a closure captures: with one entry, a fresh cache written by one
+    layout was loaded for the other)."""
+
+    def decorate(fn):
+        fn.__qualname__ = f"{fn.__qualname__}_n{n_x}"
+        return njit(cache=True)(fn)
+
+    return decorate
+
+
 def _layout_kernels(n_x):
     """The kernels for states of n_x components, n_x a compile-time constant.
 
@@ -351,7 +364,7 @@ def _layout_kernels(n_x):
     # kernels called here are chosen by module globals in branches on the constant n_x, which numba
     # prunes at compile time (no dispatch at run time).
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def predict_n(x, P, Ts, model_params, xn, F, tmp):
         """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes)."""
         T = model_params[0]
@@ -379,7 +392,7 @@ def _layout_kernels(n_x):
                 P[i, j] = s
             P[i, i] += model_params[1 + i] * Ts
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def records_n(Sr, nus, row_src, row_fresh, r0, r1, t, rec_i, rec_f, rec_nu, rec_S, rec, nu_off, S_off,
                   idx, Ss, Ls, nu_s, w, counts):
         """Per-source innovation records of stacked rows r0..r1-1 (Sr their S, rows indexed from r0).
@@ -421,7 +434,7 @@ def _layout_kernels(n_x):
             rec += 1
         return rec, nu_off, S_off
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def update_n(x_pred, P_pred, x, P, Hs, nus, blk_R, blk_w, blk_start, nb, m, mask, row_src, row_fresh, t,
                  rec_i, rec_f, rec_nu, rec_S, rec0, nu_off0, S_off0, counts, ws, wsi, dx):
         """One stacked update from (x_pred, P_pred) into (x, P) with the blocks' R divided by their weights.
@@ -681,7 +694,7 @@ def _layout_kernels(n_x):
                 P[i, j] = v
                 P[j, i] = v
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def correct_n(x, P, sources, masks, meas_src, meas_f, lo, hi, t, rec_i, rec_f, rec_nu, rec_S,
                   rec0, nu_off0, S_off0, counts, gated_counts, ws, wsi):
         """Correct x, P in place with measurement rows lo..hi-1 (the tick's), as ``fusion.ekf.Ekf`` describes.
@@ -864,7 +877,7 @@ def _layout_kernels(n_x):
         counts[4] = n_updates
         return n_gated
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def tick_n(fbuf, ibuf, t, meas_src, meas_f, lo, hi, rec_i, rec_f, rec_nu, rec_S, rec0, nu0, S0):
         """One initialized tick at time t [s] with measurement rows lo..hi-1 (see the module docstring).
 
@@ -1135,7 +1148,7 @@ def _layout_kernels(n_x):
                 remember_dim9(fbuf, ibuf, t, meas_src, meas_f, lo, hi)
         return EVENTS if ibuf[I_EVENTS] != 0 else OK
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def remember_n(fbuf, ibuf, t, meas_src, meas_f, lo, hi):
         """Append the tick at t [s] to the history: the posterior x, P in fbuf and rows lo..hi-1 not skipped.
 
@@ -1199,7 +1212,7 @@ def _layout_kernels(n_x):
         ibuf[I_HR_HEAD] = head
         ibuf[I_HR_COUNT] = count + 1
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def online_n(fbuf, ibuf, t, blob):
         """The online step: unpack one tick's measurements from ``blob`` and run ``tick_n``.
 
@@ -1253,7 +1266,7 @@ def _layout_kernels(n_x):
             return tick_dim8(fbuf, ibuf, t, in_src, in_f, 0, n, rec_i, rec_f, rec_nu, rec_S, 0, 0, 0)
         return tick_dim9(fbuf, ibuf, t, in_src, in_f, 0, n, rec_i, rec_f, rec_nu, rec_S, 0, 0, 0)
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def run_n(fbuf, ibuf, tick_t, tick_lo, meas_src, meas_f, k0, out_x, out_P, rec_i, rec_f, rec_nu, rec_S,
               rec_tick, progress):
         """The whole-log loop from tick k0: ``tick_n`` per tick, x, P after each into out_x (K, n), out_P.

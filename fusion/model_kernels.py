@@ -42,6 +42,19 @@ def wrap(a):
     return (a + math.pi) % TWO_PI - math.pi
 
 
+def _njit_per_layout(n_x):
+    """``njit(cache=True)`` for a function written once per layout: its name gets the layout's size, so the
+    two layouts' machine code go to two cache entries (numba keys a cache entry by the function's qualified
+    name and line, not by the constants a closure captures: with one entry, a fresh cache written by one
+    layout was loaded for the other)."""
+
+    def decorate(fn):
+        fn.__qualname__ = f"{fn.__qualname__}_n{n_x}"
+        return njit(cache=True)(fn)
+
+    return decorate
+
+
 def _layout_model(n_x):
     """transition, transition_jacobian and measure for states of n_x components (a compile-time constant).
 
@@ -49,7 +62,7 @@ def _layout_model(n_x):
     known (as fast as fixed-size loops; the 8-state code is the pre-track one).
     """
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def transition(x, Ts, T, out):
         """out = f(x, Ts) (paper eq. 2). x, out: (8,) or (9,); T track width [m], replaced by x[8] in the 9-state layout."""
         if n_x > _BASE_DIM:
@@ -64,7 +77,7 @@ def _layout_model(n_x):
         out[2] = x[2] + (right - left) / T * Ts
 
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def transition_jacobian(x, Ts, T, J):
         """J = F(x, Ts) = df/dx, (n, n) for x (n,); with 9 states dpsi+/dT = -(wR RR - wL RL) / T^2 Ts."""
         if n_x > _BASE_DIM:
@@ -86,7 +99,7 @@ def _layout_model(n_x):
             J[2, _TRACK] = -(wR * RR - wL * RL) / (T * T) * Ts
 
 
-    @njit(cache=True)
+    @_njit_per_layout(n_x)
     def measure(kind, p0, p1, x, z_hat, H):
         """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,) (rows 0..dim-1, columns 0..n-1 written)."""
         dim = 1 if kind == KIND_GYRO else (3 if kind == KIND_POSE else 2)
