@@ -130,6 +130,34 @@ def mrclam_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
     return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
 
 
+@cache
+def tuc_config() -> RobotConfig:
+    return load_robot_config(builtin_config("robots", "tuc.yaml"))
+
+
+@cache
+def tuc_log() -> Log:
+    from compare.io.open_log import open_log
+    from tests.data_paths import data_dir, require
+
+    require("tuc_slam", "Lecture_Hall_Input.txt")
+    require("tuc_slam", "Lecture_Hall_GT.txt")
+    log = open_log(str(data_dir() / "tuc_slam" / "Lecture_Hall"), tuc_config(),
+                   builtin_config("sources", "tuc_lecture_hall.yaml"))
+    return apply_time_offsets(log, tuc_config())
+
+
+@cache
+def tuc_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
+    """The EKF on the TUC Lecture Hall run, map pose withheld 220-350 s (the MRCLAM protocol's scenario)."""
+    log = tuc_log()
+    scenario = builtin_scenario("mrclam_pose_outage_130s")
+    inputs = scenario.apply(log)
+    config = tuc_config().with_calibration(calibration)
+    run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
+    return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
+
+
 def husky_odometry_yaw_rate(log: Log, config: RobotConfig) -> np.ndarray:
     """Yaw rate [rad/s] of the odometry twist at the encoder stamps (the twist's own 1.0406 m track)."""
     enc = log.source("encoders")
@@ -230,6 +258,19 @@ def mrclam_ekf() -> dict[str, Figure]:
     return out
 
 
+def tuc_ekf() -> dict[str, Figure]:
+    out = {}
+    for cal in (True, False):
+        run, score = tuc_run(cal)
+        outage = score["outage"][0]
+        what = f"EKF {ON_OFF[cal]}, TUC Lecture Hall, map pose withheld 220-350 s"
+        key = f"tuc.ekf.{CAL[cal]}"
+        out[f"{key}.rmse_m"] = Figure(score["position_rmse_m"], f"{what}: position RMSE vs the ground truth, whole run [m]")
+        out[f"{key}.drift_m"] = Figure(outage["drift_m"], f"{what}: position error at the end of the window [m]")
+        out[f"{key}.yaw_drift_deg"] = Figure(outage["yaw_drift_deg"], f"{what}: yaw error at the end of the window [deg]")
+    return out
+
+
 #: group name -> function computing its figures (each group: one set of runs on one log)
 GROUPS: dict[str, Callable[[], dict[str, Figure]]] = {
     "husky_ekf": husky_ekf,
@@ -238,4 +279,5 @@ GROUPS: dict[str, Callable[[], dict[str, Figure]]] = {
     "husky_odometry": husky_odometry,
     "husky_track_fit": husky_track_fit,
     "mrclam_ekf": mrclam_ekf,
+    "tuc_ekf": tuc_ekf,
 }

@@ -27,6 +27,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="add the EKF-against-smoother runs to the report's section of that name: lag trade-off "
                         "(figures/lag_tradeoff.png), late measurements, multipath, unknown heading, on short logs "
                         "(about a minute more on 2 quiet cores; E1-E4 unchanged)")
+    p.add_argument("--preset", choices=("ideal", "realistic"), default="ideal",
+                   help="realistic: also run E3 in the simulator's realistic world (configs/sim/realistic.yaml: slip, "
+                        "skid-steer track, varying radii, gyro scale factor, correlated and late GNSS) for every "
+                        "calibration subset, reported next to the ideal world's (E1-E4 unchanged); default ideal")
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.set_defaults(func=run)
     return p
@@ -44,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     with progress_bar("paper", quiet=args.quiet) as progress:
         result = run_paper(seeds=seeds, estimators=args.estimators, progress=progress, quick=args.quick,
-                           workers=args.workers, ekf_vs_smoother=args.ekf_vs_smoother)
+                           workers=args.workers, ekf_vs_smoother=args.ekf_vs_smoother,
+                           presets=("ideal", args.preset))
     written = write_paper(result, args.output, figures=not args.no_figures)
     print("E3, loss of all absolute sources for 130 s from t = 220 s (paper: 0.35 m with vs 5.3 m without):")
     for v in result.summary["E3"].values():
@@ -53,6 +58,12 @@ def run(args: argparse.Namespace) -> int:
               f"{v['drift_without_m']:.2f} m without ({'-' if red is None else f'{red:.1f}'} % less), "
               f"yaw {v['yaw_drift_with_deg']:.2f} vs {v['yaw_drift_without_deg']:.2f} deg "
               f"over {v['distance_m']:.1f} m")
+    if "E3_realistic" in result.summary:
+        print("E3 in the realistic world (drift; ratio to calibration off):")
+        for v in result.summary["E3_realistic"]:
+            drift = "FAILED" if v["error"] or v["drift_m"] is None else f"{v['drift_m']:.3f} m"
+            ratio = "" if v["ratio_to_off"] is None else f" ({v['ratio_to_off']:.2f})"
+            print(f"  {v['estimator']:<10} {v['calibration']:<17} {drift}{ratio}")
     failed = [c for c in result.cases if c.error]
     for c in failed:
         print(f"FAILED {c.scenario} / {c.estimator} cal={'on' if c.calibration else 'off'}: {c.error}")

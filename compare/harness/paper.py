@@ -31,6 +31,14 @@ once and reported under both names (``identical_groups``).
 
 ``quick=True`` crops the logs of E1 and E2 to ``QUICK_CROP_S`` (E3 and E4 stay
 complete) for tests; the command runs the full thing.
+
+``presets=("ideal", "realistic")`` (``locbench paper --preset realistic``) adds
+E3 on the simulator's realistic world (``sim:SEED:main:realistic``,
+configs/sim/realistic.yaml: slip, skid-steer track, varying radii, a gyro scale
+factor, correlated and late GNSS), a world the estimators' model does not
+describe, with every calibration group subset (experiment tag
+``E3_REALISTIC``, summary ``E3_realistic``). E1-E4 on the ideal world do not
+change.
 """
 
 from __future__ import annotations
@@ -45,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import check_estimator_names
+from compare.harness.calibration_runs import calibration_label
 from compare.harness.comparison import (
     CaseResult,
     GroupResult,
@@ -67,6 +76,11 @@ from fusion.model import DiffDriveModel, RobotGeometry
 from fusion.state import STATE_DIM, S
 
 logger = logging.getLogger(__name__)
+
+#: the experiment tag of E3 on the realistic world (``presets`` with "realistic")
+E3_REALISTIC = "E3_REALISTIC"
+#: the simulator worlds ``run_paper`` knows: the ideal one (E1-E4 always run there) and the realistic one
+PAPER_PRESETS = ("ideal", "realistic")
 
 #: The paper's numbers (Section V).
 PAPER = {
@@ -190,6 +204,7 @@ class PaperResult:
     estimators: tuple[str, ...] = ("ekf", "smoother")
     quick: bool = False
     differences: Any = None  # compare.harness.differences.Differences with --ekf-vs-smoother, else None
+    presets: tuple[str, ...] = ("ideal",)
 
     @property
     def cases(self) -> list[CaseResult]:
@@ -201,9 +216,25 @@ class PaperResult:
         return None if row is None else row["reduction_pct"]
 
 
+def realistic_log_spec(seed: int) -> str:
+    """The log spec of the realistic world's main run of one seed."""
+    return f"sim:{seed}:main:realistic"
+
+
+def check_presets(presets: Sequence[str]) -> tuple[str, ...]:
+    """The presets in canonical order; "ideal" is always in (E1-E4 run there)."""
+    unknown = [p for p in presets if p not in PAPER_PRESETS]
+    if unknown:
+        raise ConfigError(f"paper: unknown simulator preset(s) {', '.join(map(repr, unknown))}; "
+                          f"known: {', '.join(PAPER_PRESETS)}")
+    return tuple(p for p in PAPER_PRESETS if p == "ideal" or p in presets)
+
+
 def paper_groups(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "smoother"),
-                 quick: bool = False, robot_config: RobotConfig | None = None) -> list[GroupSpec]:
-    """The run groups of E1, E2 and E3 (E4 needs no estimator)."""
+                 quick: bool = False, robot_config: RobotConfig | None = None,
+                 presets: Sequence[str] = ("ideal",)) -> list[GroupSpec]:
+    """The run groups of E1, E2 and E3 (E4 needs no estimator); with "realistic" in presets, also E3 on the
+    realistic world with every calibration subset (after the ideal groups, so those run as before)."""
     runs = comparison_runs(estimators, "both")
     groups: list[GroupSpec] = []
     for seed in seeds:
@@ -220,6 +251,11 @@ def paper_groups(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf"
         nominal = dataclasses.replace(builtin_scenario("nominal"), name="e2_all_sources", experiment="E2",
                                       description="All sources fused (E2: coherency with and without estimation).")
         groups.append(GroupSpec(short, nominal, runs, "E2"))
+    if "realistic" in check_presets(presets):
+        ablation_runs = comparison_runs(estimators, "ablation")
+        for seed in seeds:
+            groups.append(GroupSpec(realistic_log_spec(seed), builtin_scenario("e3_total_outage"), ablation_runs,
+                                    E3_REALISTIC))
     return groups
 
 
@@ -287,6 +323,32 @@ def e3_summary(groups: Sequence[GroupResult]) -> dict[str, Any]:
     return out
 
 
+def _groups_of_case(case: CaseResult) -> tuple[str, ...]:
+    """The calibration groups a run estimated (an ablation run holds them in ``calibration`` itself)."""
+    if isinstance(case.calibration, (bool, np.bool_)):
+        return tuple(case.calibrate) if case.calibration else ()
+    return tuple(case.calibration)
+
+
+def e3_ablation_summary(groups: Sequence[GroupResult], experiment: str = E3_REALISTIC) -> list[dict[str, Any]]:
+    """Per run of an E3 calibration ablation: drift at the end of the loss and its ratio to the same
+    estimator's run without calibration (None where that run failed or has no loss window)."""
+    rows: list[dict[str, Any]] = []
+    for g in groups_of(groups, experiment):
+        off = {c.estimator: c.metrics.last_outage_drift_m for c in g.cases
+               if c.metrics is not None and not c.calibration and c.metrics.last_outage is not None}
+        for c in g.cases:
+            window = None if c.metrics is None else c.metrics.last_outage
+            drift = None if window is None else c.metrics.last_outage_drift_m
+            base = off.get(c.estimator)
+            rows.append({"estimator": c.estimator, "log": g.spec.log_label, "calibration": calibration_label(_groups_of_case(c)),
+                         "drift_m": drift, "yaw_drift_deg": None if window is None else json_float(window.yaw_drift_deg),
+                         "distance_m": None if window is None else json_float(window.distance_m),
+                         "ratio_to_off": None if drift is None or not base else drift / base,
+                         "error": c.error})
+    return rows
+
+
 def e2_checks(groups: Sequence[GroupResult], robot_config: RobotConfig, warmup_s: float = 5.0):
     """(group, case, CoherencyCheck) for every E2 run."""
     out = []
@@ -317,8 +379,12 @@ def e2_summary(groups: Sequence[GroupResult], robot_config: RobotConfig) -> list
 
 def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "smoother"),
               progress: Progress | None = None, *, quick: bool = False, workers: int | None = None,
-              robot_config: RobotConfig | None = None, ekf_vs_smoother: bool = False) -> PaperResult:
+              robot_config: RobotConfig | None = None, ekf_vs_smoother: bool = False,
+              presets: Sequence[str] = ("ideal",)) -> PaperResult:
     """Run E1-E3 (every estimator with and without estimation) and E4 on the simulated robot.
+
+    presets: with "realistic", also E3 on the realistic world for every calibration subset
+    (``paper_groups``; summary ``E3_realistic``, rows of ``e3_ablation_summary``).
 
     ekf_vs_smoother: also run the "EKF against smoother" runs (lag trade-off, late measurements,
     multipath, unknown heading: ``compare.harness.differences.run_differences`` on the first seed's
@@ -333,11 +399,15 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     if not seeds:
         raise ConfigError("give at least one seed")
     estimators = check_estimator_names(estimators)
+    presets = check_presets(presets)
     t_start = time.perf_counter()
     robot = robot_config or load_robot_config()
     # simulated once here, before the workers fork (they inherit the simulator's cache); E4 reuses them
     main_logs = {seed: open_log(f"sim:{seed}", robot_config=robot) for seed in seeds}
-    specs = paper_groups(seeds, estimators, quick, robot)
+    if "realistic" in presets:
+        for seed in seeds:
+            open_log(realistic_log_spec(seed), robot_config=robot)
+    specs = paper_groups(seeds, estimators, quick, robot, presets)
     workers = default_workers() if workers is None else workers
     same = identical_groups(specs)  # E2 is E1 "both" relabelled: run once
     run_specs = [g for i, g in enumerate(specs) if i not in same]
@@ -349,6 +419,8 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
         sensitivity += odometry_sensitivity(main_logs[seed], robot)
     summary = {"E2": e2_summary(groups, robot), "E3": e3_summary(groups),
                "E4": [r.row() for r in sensitivity]}
+    if "realistic" in presets:
+        summary["E3_realistic"] = e3_ablation_summary(groups)
     elapsed = time.perf_counter() - t_start
     differences = None
     if ekf_vs_smoother:
@@ -357,8 +429,9 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
         differences = run_differences(f"sim:{seeds[0]}", robot)
     meta = run_metadata()
     meta.update(command="paper", seeds=list(seeds), estimators=list(estimators), quick=quick, workers=workers,
+                presets=list(presets),
                 parallel=runs_in_parallel(run_specs, workers), shared_runs={specs[i].scenario.name:
                 specs[j].scenario.name for i, j in same.items()}, paper=PAPER, ekf_vs_smoother=bool(ekf_vs_smoother),
                 ekf_vs_smoother_s=None if differences is None else differences.elapsed_s)
     return PaperResult(groups, sensitivity, summary, elapsed, robot, meta,
-                       tuple(seeds), tuple(estimators), quick, differences)
+                       tuple(seeds), tuple(estimators), quick, differences, presets)

@@ -88,7 +88,7 @@ def smoothed_table(cases: Sequence[CaseResult]) -> str | None:
         if m is None:
             continue
         sm = m.smoothed
-        rows.append([run_name(c), fmt(c.calibration), fmt(m.position_rmse_m, 4),
+        rows.append([run_name(c), c.calibration_text, fmt(m.position_rmse_m, 4),
                      "-" if sm is None else fmt(sm.position_rmse_m, 4), fmt(m.yaw_rmse_deg, 2),
                      "-" if sm is None else fmt(sm.yaw_rmse_deg, 2), fmt(m.last_outage_drift_m),
                      "-" if sm is None or not sm.outage else fmt(sm.outage[-1].drift_m),

@@ -10,10 +10,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from compare.harness.comparison import GroupResult, parallel_note
 from compare.harness.paper import (
@@ -57,6 +59,8 @@ def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True) 
     doc = results_document(result.groups, meta)
     doc["sensitivity"] = result.summary["E4"]
     doc["summary"] = {"E2": result.summary["E2"], "E3": result.summary["E3"]}
+    if "E3_realistic" in result.summary:
+        doc["summary"]["E3_realistic"] = result.summary["E3_realistic"]
     if result.differences is not None:
         from compare.report.differences import rows_document
 
@@ -163,6 +167,31 @@ def _case(cases, est, cal):
     return next((c for c in cases if c.estimator == est and c.calibration == cal and c.metrics), None)
 
 
+def e3_realistic_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The report's section on E3 in the realistic world: one row per estimator and calibration subset."""
+    from compare.sim.config import preset_config
+
+    realism = preset_config("realistic").realism
+    effects = ", ".join(f"`{f.name}` {getattr(realism, f.name):g}" for f in dataclasses.fields(realism)
+                        if getattr(realism, f.name))
+    table = [[r["log"], r["estimator"], r["calibration"], fmt(r["distance_m"], 1),
+              "FAILED" if r["error"] else fmt(r["drift_m"], 3), fmt(r["ratio_to_off"], 2), fmt(r["yaw_drift_deg"], 2)]
+             for r in rows]
+    return ["## E3 in the realistic world (`--preset realistic`)", "",
+            "The same loss of all absolute sources (130 s from 220 s), in the simulator's realistic world "
+            "(configs/sim/realistic.yaml), which the estimators' model does not describe: " + effects + "; GNSS "
+            "transport delay as configured there. Every subset of the calibration groups is run; 'off' holds the "
+            "nominal model. Ratio = drift with that subset / drift with calibration off (below 1: calibration helps).",
+            "", "The two estimators learn the calibration from different information: the paper's EKF corrects the "
+            "calibration states only on ticks with an absolute source (its masked gain: between them, and in the loss, "
+            "only the wheel speeds), the smoother from every factor, so also from the gyro against the wheels. With "
+            "the radii held at nominal and the bias free, the smoother's bias absorbs the wheels' yaw-rate error (the "
+            "radius asymmetry) and keeps moving in the loss, where the EKF's stays where the absolute sources left it: "
+            "hence the smoother's rows with the bias and without the radii.",
+            "", markdown_table(["log", "estimator", "calibration", "distance in the loss [m]", "drift [m]",
+                                "ratio to off", "yaw drift [deg]"], table), ""]
+
+
 def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
     """report.md of the paper: our numbers next to the paper's, with the differences explained."""
     robot = result.robot_config
@@ -207,6 +236,9 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
     lines += ["Drift is the position (yaw) error against ground truth at the end of the 130 s loss. The paper scores "
               "against the trajectory of the filter fed with both absolute inputs; we have the simulator's truth, "
               "which is stricter (it also contains the filter's own error before the loss, a few mm here).", ""]
+
+    if "E3_realistic" in result.summary:
+        lines += e3_realistic_lines(result.summary["E3_realistic"])
 
     # ---- E1
     lines += ["## E1: loss of one absolute source (Figs. 4, 5)", ""]

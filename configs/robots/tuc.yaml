@@ -8,28 +8,26 @@
 # RL/R scale the speed and, through their difference over T, the yaw rate (the odometry is 2.6 %
 # long in distance and ~7 % over-rotated: see ../shared/data/README.md). No IMU, no GNSS: the EKF
 # runs on encoders + map_pose (the ground truth sub-sampled at 1 Hz plus seeded noise).
-# Noise values are first guesses scaled from configs/robots/mrclam.yaml; the calibration owner
-# tunes them (issue 13) on data before any scored window.
 name: tuc
 geometry:
   track_width_m: 0.33
   wheel_radius_right_m: 0.0975
   wheel_radius_left_m: 0.0975
   gyro_bias_rad_s: 0.0
-process_noise:
-  X: 1.0e-5
-  Y: 1.0e-5
-  psi: 1.0e-6
-  wR: 10.0                      # mrclam's 40 scaled by its (0.036 / 0.0975)^2, rounded up
-  wL: 10.0
-  RR: 1.0e-10
-  RL: 1.0e-10
-  b: 1.0e-12
 estimator:
   rate_hz: 20.0                 # odometry at 10 Hz: two ticks per sample (60 Hz would only add empty ticks)
   calibration: true
   initial_sigma: {X: 1.0, Y: 1.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.003, RL: 0.003, b: 1.0e-6}
-sources:
-  # sigma of the twist's v (0.05 m/s, the file's var_vx 0.0025) over the nominal radius
-  encoders: {kind: encoders, rate_hz: 10.0, sigma_rad_s: 0.5}
-  map_pose: {kind: pose, rate_hz: 1.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.02}
+# Process noise and sources with their time offset: tuned/tuc.yaml, written by `locbench tune` on
+# [0, 220) s, before the scored window (mrclam_pose_outage_130s withholds the map pose from 220 s):
+#   locbench tune ../shared/data/tuc_slam/Lecture_Hall --robot configs/robots/tuc.yaml \
+#     --topics configs/sources/tuc_lecture_hall.yaml --window 0:220 \
+#     --params encoders.sigma_rad_s,q_wheel -o configs/robots/tuned/tuc.yaml
+# (run first on first guesses scaled from mrclam.yaml: process_noise X, Y 1e-5, psi 1e-6, wR, wL 10,
+# RR, RL 1e-10, b 1e-12; encoders sigma 0.5 rad/s at 10 Hz; map_pose 0.05 m, 0.02 rad at 1 Hz). It
+# found the odometry twist 0.52 s AHEAD of the ground truth (yaw-rate correlation 0.744 -> 0.812), so the
+# encoders carry time_offset_s +0.516, and a real yaw rate 0.87 x the odometry's (the over-rotation,
+# absorbed by the radii, or by the track: calibrating both leaves them poorly separable). The map pose
+# keeps its configured sigmas (its noise is seeded from the reference); the calibration random walks
+# are not tuned by the one-step likelihood (compare.harness.tune.default_parameters says why).
+include: tuned/tuc.yaml

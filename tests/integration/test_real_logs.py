@@ -175,3 +175,22 @@ def test_mrclam_ekf_pose_outage_physical_bounds(calibration):
         assert np.all(np.abs(radii / nominal - 1.0) < 0.10)
     else:
         assert np.allclose(radii, nominal, rtol=0, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- TUC Lecture Hall
+
+
+@pytest.mark.parametrize("calibration", [True, False])
+def test_tuc_ekf_pose_outage_physical_bounds(calibration):
+    run, score = figures.tuc_run(calibration)
+    assert np.all(np.isfinite(run.x)) and np.all(np.isfinite(run.P))
+    (outage,) = score["outage"]
+    assert outage["distance_m"] == pytest.approx(78.5, abs=0.5)  # ground-truth path in the window
+    assert 0.0 < outage["drift_m"] < MAX_DRIFT_PER_DISTANCE * outage["distance_m"]
+    assert 0.0 < score["position_rmse_m"] < 1.0
+    nominal = figures.tuc_config().geometry.wheel_radius_right_m
+    radii = run.x[-1, [S.RR, S.RL]] / nominal
+    if calibration:  # the odometry is 2.6 % long in distance (data README): both radii come out short
+        assert np.all((radii > 0.93) & (radii < 0.99))
+    else:
+        assert np.allclose(radii, 1.0, rtol=0, atol=1e-12)

@@ -159,3 +159,45 @@ mrclam.ekf.cal_on.yaw_drift_deg:
   value: 25.03
   tolerance: {rel: 0.03}
   better: lower
+
+tuc.ekf.cal_off.drift_m:
+  what: "EKF without calibration (radii and bias nominal), TUC Lecture Hall, map pose withheld 220-350 s: position error at the end of the window [m]"
+  group: tuc_ekf
+  value: 3.709
+  tolerance: {rel: 0.03}
+  better: lower
+
+tuc.ekf.cal_off.rmse_m:
+  what: "EKF without calibration (radii and bias nominal), TUC Lecture Hall, map pose withheld 220-350 s: position RMSE vs the ground truth, whole run [m]"
+  group: tuc_ekf
+  value: 0.7699
+  tolerance: {rel: 0.03}
+  better: lower
+
+tuc.ekf.cal_off.yaw_drift_deg:
+  what: "EKF without calibration (radii and bias nominal), TUC Lecture Hall, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
+  group: tuc_ekf
+  value: 35.14
+  tolerance: {rel: 0.03}
+  better: lower
+
+tuc.ekf.cal_on.drift_m:
+  what: "EKF with calibration, TUC Lecture Hall, map pose withheld 220-350 s: position error at the end of the window [m]"
+  group: tuc_ekf
+  value: 1.983
+  tolerance: {rel: 0.03}
+  better: lower
+
+tuc.ekf.cal_on.rmse_m:
+  what: "EKF with calibration, TUC Lecture Hall, map pose withheld 220-350 s: position RMSE vs the ground truth, whole run [m]"
+  group: tuc_ekf
+  value: 0.5372
+  tolerance: {rel: 0.03}
+  better: lower
+
+tuc.ekf.cal_on.yaw_drift_deg:
+  what: "EKF with calibration, TUC Lecture Hall, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
+  group: tuc_ekf
+  value: 15.09
+  tolerance: {rel: 0.03}
+  better: lower

@@ -179,6 +179,25 @@ def test_paper_runs_e1_both_and_e2_once():
     assert identical_groups(two_seeds) == {4: 3, 9: 8}  # never across logs
 
 
+def test_the_realistic_preset_adds_e3_with_every_calibration_subset_after_the_ideal_groups():
+    from compare.harness.calibration_runs import ablation
+    from compare.harness.paper import E3_REALISTIC, check_presets, paper_groups
+
+    specs = paper_groups((0, 1), ("ekf", "dead-reckoning"), presets=("realistic",))
+    ideal = paper_groups((0, 1), ("ekf", "dead-reckoning"))
+    assert [(g.log, g.scenario.name) for g in specs[: len(ideal)]] == [(g.log, g.scenario.name) for g in ideal]
+    extra = specs[len(ideal):]
+    assert [(g.log, g.scenario.name, g.experiment) for g in extra] == [
+        ("sim:0:main:realistic", "e3_total_outage", E3_REALISTIC), ("sim:1:main:realistic", "e3_total_outage",
+                                                                    E3_REALISTIC)]
+    # every subset for the EKF; dead reckoning cannot calibrate: once, off
+    assert [(r.estimator, r.calibration) for r in extra[0].runs] == (
+        [("ekf", groups) for groups in ablation()] + [("dead-reckoning", False)])
+    assert check_presets(("realistic", "ideal")) == ("ideal", "realistic")
+    with pytest.raises(ConfigError, match="'wet'"):
+        check_presets(("wet",))
+
+
 def test_a_report_says_whether_its_runs_shared_the_cores():
     from compare.harness.comparison import parallel_note
 
