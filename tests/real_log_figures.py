@@ -61,13 +61,21 @@ def husky_config() -> RobotConfig:
     return load_robot_config(builtin_config("robots", "husky.yaml"))
 
 
+HUSKY_TOPICS = builtin_config("sources", "husky.yaml")
+
+
 @cache
-def husky_log() -> Log:
+def husky_log_as_read() -> Log:
+    """The bag as read, before the robot config's time offsets."""
     from tests.data_paths import require
 
+    return read_log(require("husky_test1.bag"), HUSKY_TOPICS, husky_config())
+
+
+@cache
+def husky_log() -> Log:
     # the source time offsets of the robot config, as the harness applies them when it prepares a log
-    return apply_time_offsets(read_log(require("husky_test1.bag"), builtin_config("sources", "husky.yaml"),
-                                       husky_config()), husky_config())
+    return apply_time_offsets(husky_log_as_read(), husky_config())
 
 
 @cache
@@ -81,6 +89,14 @@ def mrclam_log() -> Log:
 
     require("mrclam", "D6_R1")
     return apply_time_offsets(read_mrclam(data_dir() / "mrclam" / "D6_R1", mrclam_config(), seed=0), mrclam_config())
+
+
+def with_calibration(config: RobotConfig, calibration: bool) -> RobotConfig:
+    """As ``locbench compare`` runs "cal on": the config's own groups (its estimator.calibrate, chosen by
+    ``locbench tune --select-calibration``), or the paper's radii and bias when it calibrates none."""
+    if calibration and config.calibrate:
+        return config
+    return config.with_calibration(calibration)
 
 
 @dataclass(frozen=True)
@@ -112,7 +128,7 @@ class ProtocolRun:
 
 @cache
 def husky_run(estimator: str, calibration: bool) -> ProtocolRun:
-    config = husky_config().with_calibration(calibration)
+    config = with_calibration(husky_config(), calibration)
     p = husky_protocol()
     run = run_estimator(make_estimator(estimator, config), p.inputs, rate_hz=config.estimator.rate_hz)
     window = score_run(run, p.inputs, p.in_window, p.windows, config).to_dict()
@@ -125,7 +141,7 @@ def mrclam_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
     log = mrclam_log()
     scenario = builtin_scenario("mrclam_pose_outage_130s")
     inputs = scenario.apply(log)
-    config = mrclam_config().with_calibration(calibration)
+    config = with_calibration(mrclam_config(), calibration)
     run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
     return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
 
@@ -153,7 +169,7 @@ def tuc_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
     log = tuc_log()
     scenario = builtin_scenario("mrclam_pose_outage_130s")
     inputs = scenario.apply(log)
-    config = tuc_config().with_calibration(calibration)
+    config = with_calibration(tuc_config(), calibration)
     run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
     return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
 
@@ -203,7 +219,8 @@ def husky_references() -> dict[str, Figure]:
 
 
 def husky_odometry() -> dict[str, Figure]:
-    log, config = husky_log(), husky_config()
+    # the paper's calibration states (radii and bias, uncertain from their prior; never corrected without GNSS)
+    log, config = husky_log(), with_calibration(husky_config(), True)
     odometry = log.with_sources({n: s for n, s in log.sources.items() if n != "gnss"})
     config = config.with_sources(["encoders", "gyro"])
     run = run_estimator(make_estimator("ekf", config), odometry, rate_hz=config.estimator.rate_hz)
@@ -249,12 +266,17 @@ def mrclam_ekf() -> dict[str, Figure]:
         out[f"{key}.rmse_m"] = Figure(score["position_rmse_m"], f"{what}: position RMSE vs motion capture, whole run [m]")
         out[f"{key}.drift_m"] = Figure(outage["drift_m"], f"{what}: position error at the end of the window [m]")
         out[f"{key}.yaw_drift_deg"] = Figure(outage["yaw_drift_deg"], f"{what}: yaw error at the end of the window [deg]")
-        if cal:
+        groups = with_calibration(mrclam_config(), cal).calibrate if cal else ()
+        if "radii" in groups:
             for side, index in (("right", S.RR), ("left", S.RL)):
                 out[f"{key}.final_radius_{side}_m"] = Figure(
                     float(run.x[-1, index]), f"{what}: estimated {side} wheel radius at the end [m] (nominal 0.036 m; "
                                              "it absorbs the command-vs-real speed error)",
                     better="none", tolerance={"abs": 0.0005})
+        if "track" in groups:
+            out[f"{key}.final_track_m"] = Figure(
+                float(run.x[-1, S.T]), f"{what}: estimated effective track at the end [m] (nominal 0.258 m; it "
+                                       "absorbs the commanded-vs-real yaw rate)", better="none", tolerance={"abs": 0.005})
     return out
 
 

@@ -24,13 +24,22 @@ def add_parser(subparsers) -> None:
     p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
     p.add_argument("--topics", type=Path, help="topic map YAML for bags")
     p.add_argument("--window", required=True, metavar="T0:T1", help="seconds from the log start, e.g. 0:220")
-    p.add_argument("--params", help="comma list of parameters (SOURCE.FIELD, q_wheel, q_radii, q_bias, q_track); "
-                                    "default: every source sigma, q_wheel and the calibrated groups' random walks")
+    p.add_argument("--params", help="comma list of parameters (SOURCE.FIELD, q_wheel, q_radii, q_bias, q_track), or "
+                                    "none (keep the configured noise); default: every source sigma and q_wheel (the "
+                                    "calibration random walks only when named)")
     p.add_argument("--calibrate", help="calibration groups during tuning (radii,bias | all | none; default: the "
                                        "robot config's)")
     p.add_argument("--no-offsets", action="store_true", help="keep the configured time offsets")
     p.add_argument("--max-lag", type=float, default=1.0, help="time-offset search range [s] (default 1)")
     p.add_argument("--evaluations", type=int, default=300, help="likelihood evaluations at most (default 300)")
+    p.add_argument("--select-calibration", metavar="DURATION:STEP",
+                   help="also choose the calibration groups by held-out outages inside the window: every absolute "
+                        "source withheld for DURATION s from starts every STEP s, the EKF run with every subset of "
+                        "the groups, the subset with the lowest median drift ratio to none kept if it gains at least "
+                        "5 %% (compare.harness.calibration_selection), e.g. 60:10")
+    p.add_argument("--calibration-output", type=Path, metavar="YAML",
+                   help="with --select-calibration: write the includable estimator.calibrate YAML here "
+                        "(default: print it)")
     add_output(p, metavar="YAML", help="write the includable YAML here (default: print it)")
     p.add_argument("--report", type=Path, help="also write the tuning report (JSON) here")
     p.set_defaults(func=main)
@@ -40,7 +49,9 @@ def tune_command(args: argparse.Namespace) -> str:
     """The command line that reproduces this tuning (for the YAML's header)."""
     parts = ["locbench tune", str(args.log)]
     for flag, value in (("--robot", args.robot), ("--topics", args.topics), ("--window", args.window),
-                        ("--params", args.params), ("--calibrate", args.calibrate)):
+                        ("--params", args.params), ("--calibrate", args.calibrate),
+                        ("--select-calibration", args.select_calibration),
+                        ("--calibration-output", args.calibration_output)):
         if value is not None:
             parts += [flag, str(value)]
     if args.no_offsets:
@@ -58,6 +69,7 @@ def main(args: argparse.Namespace) -> int:
     from compare.harness.tune import parse_window, tune
     from compare.io.config import load_robot_config
     from compare.io.open_log import open_log
+    from fusion.errors import ConfigError
 
     robot = load_robot_config(args.robot)
     groups = parse_calibrate(args.calibrate)
@@ -66,9 +78,17 @@ def main(args: argparse.Namespace) -> int:
     window = parse_window(args.window)
     log = open_log(args.log, robot, args.topics)
     params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
+    if params == ["none"]:
+        params = []
+    if args.calibration_output and not args.select_calibration:
+        raise ConfigError("--calibration-output needs --select-calibration DURATION:STEP")
     result = tune(log, robot, window, parameters=params, estimate_offsets=not args.no_offsets,
                   max_lag_s=args.max_lag, max_evaluations=args.evaluations)
     command = tune_command(args)
+    if args.select_calibration:
+        _select_calibration(args, log, result.robot, window, command)
+    if params == [] and args.no_offsets:
+        return 0  # nothing tuned but the calibration groups: no noise file
     header = (f"# Produced by: {command}\n"
               f"# Tuned on [{window[0]:g}, {window[1]:g}) s of {log.name}: time offsets by yaw-rate cross-correlation,\n"
               f"# noise by maximum likelihood of the EKF innovations ({result.evaluations} evaluations).\n"
@@ -99,3 +119,40 @@ def main(args: argparse.Namespace) -> int:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text(json.dumps(result.summary(), indent=1, default=float))
     return 0
+
+
+def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[float, float], command: str) -> None:
+    """--select-calibration: choose the groups on held-out outages of the window, print the table, write the YAML."""
+    from compare.harness.calibration_selection import select_calibration
+    from compare.harness.windows import WindowSpec
+
+    spec = WindowSpec.parse(args.select_calibration)
+    sel = select_calibration(log, robot, window, spec, topic_map=args.topics)
+    print(f"calibration groups by {sel.windows} held-out {spec.duration_s:g} s outages (one every {spec.step_s:g} s) "
+          f"in [{window[0]:g}, {window[1]:g}) s; median drift with none {sel.drift_off_median_m:.3g} m:",
+          file=sys.stderr)
+    lines = []
+    for label, st in sorted(sel.ratios.items(), key=lambda kv: kv[1]["median"] if kv[1]["median"] is not None
+                            else float("inf")):
+        line = (f"{label:<18} median ratio {st['median']:.2f} (quartiles {st['p25']:.2f}-{st['p75']:.2f})"
+                if st["median"] is not None else f"{label:<18} no scored window")
+        print("  " + line, file=sys.stderr)
+        lines.append(line)
+    verdict = (f"chose {sel.chosen_label}" if sel.chosen else
+               f"chose none: no subset beats calibration off by {100 * sel.margin:.0f} % on these windows")
+    print("  " + verdict, file=sys.stderr)
+    header = (f"# Produced by: {command}\n"
+              f"# Calibration groups chosen on {sel.windows} held-out {spec.duration_s:g} s outages of every absolute\n"
+              f"# source (one every {spec.step_s:g} s) inside [{window[0]:g}, {window[1]:g}) s of {log.name}, EKF with every\n"
+              f"# subset; median drift ratio to none calibrated (compare.harness.calibration_selection):\n"
+              + "".join(f"#   {line}\n" for line in lines) + f"# {verdict}.\n"
+              "# Include it from the robot config (whose estimator section must not set calibration or calibrate).\n")
+    text = header + yaml.safe_dump({"estimator": {"calibrate": list(sel.chosen)}}, sort_keys=False,
+                                   default_flow_style=None)
+    if args.calibration_output:
+        out = Path(args.calibration_output)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+        print(f"wrote {out}", file=sys.stderr)
+    else:
+        print(text, end="")

@@ -460,9 +460,12 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
     from scipy.optimize import minimize
 
     theta0 = np.log([max(v, 1e-300) for v in before.values()])
-    best = minimize(objective, theta0, method="Nelder-Mead",
-                    options={"maxfev": max_evaluations, "xatol": 0.02, "fatol": 0.5, "adaptive": len(params) > 4})
-    result_cfg = build(best.x)
+    if params:
+        best = minimize(objective, theta0, method="Nelder-Mead",
+                        options={"maxfev": max_evaluations, "xatol": 0.02, "fatol": 0.5, "adaptive": len(params) > 4})
+        result_cfg = build(best.x)
+    else:  # nothing to fit (--params none): the offsets alone, and the likelihood reported
+        result_cfg = tuned
     nll1, run1 = _evaluate(result_cfg, data, rate, t_min)
     after = {p.name: p.get(result_cfg) for p in params}
     return TuneResult(result_cfg, tuple(window_s), offsets, before, after, nll0, nll1,

@@ -105,10 +105,12 @@ def load_yaml_with_includes(path: str | Path) -> Any:
 
 
 def _merge_includes(data: dict, path: Path) -> dict:
-    """``include: [other.yaml, ...]``: take those files' top-level keys.
+    """``include: [other.yaml, ...]``: take those files' keys.
 
-    A key set in two places (this file and an include, or two includes) is an
-    error rather than a silent override: the user must say which one holds.
+    Mappings merge key by key (a tuned file may add ``estimator.calibrate`` to
+    the robot file's ``estimator``); a value set in two places (this file and
+    an include, or two includes) is an error rather than a silent override:
+    the user must say which one holds.
     """
     includes = data.pop("include")
     if isinstance(includes, str):
@@ -116,18 +118,30 @@ def _merge_includes(data: dict, path: Path) -> dict:
     if not isinstance(includes, list) or not all(isinstance(i, str) for i in includes):
         raise ConfigError(f"{path}: include must be a file name or a list of file names")
     merged: dict = {}
+    origin: dict[str, str] = {}  # dotted key -> the file that set it
     for name in includes:
         inc_path = (path.parent / name).resolve()
         inc = load_yaml(inc_path)
         if not isinstance(inc, dict):
             raise ConfigError(f"{inc_path}: must hold a mapping to be included by {path}")
-        for key, value in inc.items():
-            if key in merged or key in data:
-                other = path if key in data else "an earlier include"
-                raise ConfigError(f"{inc_path}: key {key!r} is also set in {other}; keep it in one place")
-            merged[key] = value
-    merged.update(data)
+        _merge_into(merged, inc, "", str(inc_path), origin)
+    _merge_into(merged, data, "", str(path), origin)
     return merged
+
+
+def _merge_into(target: dict, source: dict, prefix: str, where: str, origin: dict[str, str]) -> None:
+    """Add ``source``'s keys to ``target``: mappings on both sides merge, anything else set twice is an error."""
+    for key, value in source.items():
+        dotted = f"{prefix}{key}"
+        if key not in target:
+            target[key] = value
+            origin[dotted] = where
+        elif isinstance(target[key], dict) and isinstance(value, dict):
+            target[key] = dict(target[key])
+            _merge_into(target[key], value, f"{dotted}.", where, origin)
+        else:
+            other = origin.get(dotted) or next((origin[k] for k in origin if dotted.startswith(k + ".")), "another file")
+            raise ConfigError(f"{where}: key {dotted!r} is also set in {other}; keep it in one place")
 
 
 # --------------------------------------------------------------------------- writing back

@@ -21,7 +21,6 @@ geometry:
   gyro_bias_rad_s: 0.0
 estimator:
   rate_hz: 30.0                         # the fastest sensor (IMU, 30 Hz)
-  calibration: true
   initial_sigma: {X: 10.0, Y: 10.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.01, RL: 0.01, b: 0.01}
 # Working frame = local ENU at the first fix (the topic map's datum); no map.
 frames:
@@ -37,7 +36,11 @@ frames:
 # time_offset_s -0.396; the GNSS keeps the receiver's covariance (its NIS is reported, 2.4 per dof:
 # the SBAS errors are correlated over minutes, which a white model cannot fit). The calibration random
 # walks are not tuned by the one-step likelihood (compare.harness.tune.default_parameters says why).
-include: tuned/husky.yaml
+# The calibration groups (estimator.calibrate): tuned/husky_calibration.yaml, chosen by the same command with
+# --params none --no-offsets --select-calibration 60:10 --calibration-output configs/robots/tuned/husky_calibration.yaml:
+# held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose
+# median drift ratio to none is lowest kept if it gains at least 5 % (its file lists the ratios).
+include: [tuned/husky.yaml, tuned/husky_calibration.yaml]
 # Plausibility limits of the inputs (fusion.config.InputLimits; every key optional, defaults
 # documented there): the log readers drop samples beyond them and count them.
 limits:

@@ -14,7 +14,6 @@ geometry:
   gyro_bias_rad_s: 0.0
 estimator:
   rate_hz: 60.0                 # the paper's rate (odometry ~67 Hz on average)
-  calibration: true
   initial_sigma: {X: 1.0, Y: 1.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.003, RL: 0.003, b: 1.0e-6}
 # Process noise and sources with their time offset: tuned/mrclam.yaml, written by `locbench tune` on
 # [0, 220) s of D6_R1, before the scored window (mrclam_pose_outage_130s withholds the pose from 220 s):
@@ -26,7 +25,11 @@ estimator:
 # by the radii, or the track when calibrated). The map pose keeps the reader's covariance (its noise is
 # seeded by compare.textlog.read_mrclam, not set here); the calibration random walks are not tuned by the
 # one-step likelihood (compare.harness.tune.default_parameters says why).
-include: tuned/mrclam.yaml
+# The calibration groups (estimator.calibrate): tuned/mrclam_calibration.yaml, chosen by the same command with
+# --params none --no-offsets --select-calibration 60:10 --calibration-output configs/robots/tuned/mrclam_calibration.yaml:
+# held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose
+# median drift ratio to none is lowest kept if it gains at least 5 % (its file lists the ratios).
+include: [tuned/mrclam.yaml, tuned/mrclam_calibration.yaml]
 # Plausibility limits of the inputs (fusion.config.InputLimits; every key optional, defaults
 # documented there): the log readers drop samples beyond them and count them.
 limits:

@@ -16,7 +16,6 @@ geometry:
   gyro_bias_rad_s: 0.0
 estimator:
   rate_hz: 20.0                 # odometry at 10 Hz: two ticks per sample (60 Hz would only add empty ticks)
-  calibration: true
   initial_sigma: {X: 1.0, Y: 1.0, psi: 3.14, wR: 1.0, wL: 1.0, RR: 0.003, RL: 0.003, b: 1.0e-6}
 # Process noise and sources with their time offset: tuned/tuc.yaml, written by `locbench tune` on
 # [0, 220) s, before the scored window (mrclam_pose_outage_130s withholds the map pose from 220 s):
@@ -30,4 +29,8 @@ estimator:
 # absorbed by the radii, or by the track: calibrating both leaves them poorly separable). The map pose
 # keeps its configured sigmas (its noise is seeded from the reference); the calibration random walks
 # are not tuned by the one-step likelihood (compare.harness.tune.default_parameters says why).
-include: tuned/tuc.yaml
+# The calibration groups (estimator.calibrate): tuned/tuc_calibration.yaml, chosen by the same command with
+# --params none --no-offsets --select-calibration 60:10 --calibration-output configs/robots/tuned/tuc_calibration.yaml:
+# held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose
+# median drift ratio to none is lowest kept if it gains at least 5 % (its file lists the ratios).
+include: [tuned/tuc.yaml, tuned/tuc_calibration.yaml]

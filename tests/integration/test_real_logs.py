@@ -169,12 +169,15 @@ def test_mrclam_ekf_pose_outage_physical_bounds(calibration):
     assert 0.0 < outage["drift_m"] < MAX_DRIFT_PER_DISTANCE * outage["distance_m"]
     assert 0.0 < score["position_rmse_m"] < 0.5 and 0.0 < outage["yaw_drift_deg"] < 90.0
     assert score["nees_mean"] is not None and np.isfinite(score["nees_mean"])
-    nominal = figures.mrclam_config().geometry.wheel_radius_right_m
+    config = figures.mrclam_config()
+    nominal = config.geometry.wheel_radius_right_m
     radii = run.x[-1, [S.RR, S.RL]]
-    if calibration:  # the radii absorb the command-vs-real speed error, within 10 % of the nominal 36 mm
-        assert np.all(np.abs(radii / nominal - 1.0) < 0.10)
-    else:
-        assert np.allclose(radii, nominal, rtol=0, atol=1e-12)
+    # the committed config calibrates the track alone (tuned/mrclam_calibration.yaml): the radii stay nominal
+    assert config.calibrate == ("track",)
+    assert np.allclose(radii, nominal, rtol=0, atol=1e-12)
+    if calibration:  # the real yaw rate is below the commanded one (tune: 0.88x): the effective track grows
+        assert run.x.shape[1] == 9
+        assert 1.0 < run.x[-1, S.T] / config.geometry.track_width_m < 1.15
 
 
 # --------------------------------------------------------------------------- TUC Lecture Hall
@@ -194,3 +197,25 @@ def test_tuc_ekf_pose_outage_physical_bounds(calibration):
         assert np.all((radii > 0.93) & (radii < 0.99))
     else:
         assert np.allclose(radii, 1.0, rtol=0, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- calibration groups chosen on the tuning data
+
+
+def test_husky_tuning_data_reject_the_bias_group():
+    """Held-out 60 s outages inside [0, 220) s (data before the scored window): every subset with the gyro bias
+    at least 1.5x the drift of none, the radii and track alone no gain beyond the margin; so the committed
+    config calibrates nothing (tuned/husky_calibration.yaml), and `compare`'s calibrated runs show the paper's
+    radii and bias against it."""
+    from compare.harness.calibration_selection import select_calibration
+    from compare.harness.windows import WindowSpec
+
+    sel = select_calibration(figures.husky_log_as_read(), figures.husky_config(), (0.0, 220.0), WindowSpec(60.0, 20.0),
+                             topic_map=figures.HUSKY_TOPICS)
+    assert sel.windows >= 7
+    for label, st in sel.ratios.items():
+        if "bias" in label.split("+"):
+            assert st["median"] > 1.5, label
+        else:
+            assert 0.9 < st["median"] < 1.1, label
+    assert sel.chosen == () == figures.husky_config().calibrate

@@ -37,7 +37,7 @@ husky.dead-reckoning.window_rmse_m:
 husky.ekf.cal_off.drift_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_ekf
-  value: 6.095
+  value: 6.094
   tolerance: {rel: 0.03}
   better: lower
 
@@ -93,14 +93,14 @@ husky.generic-ekf.window_rmse_m:
 husky.smoother.cal_off.drift_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_smoother
-  value: 6.087
+  value: 6.089
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.window_rmse_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_smoother
-  value: 4.221
+  value: 4.222
   tolerance: {rel: 0.03}
   better: lower
 
@@ -128,35 +128,28 @@ mrclam.ekf.cal_off.yaw_drift_deg:
 mrclam.ekf.cal_on.drift_m:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: position error at the end of the window [m]"
   group: mrclam_ekf
-  value: 0.07367
+  value: 0.4438
   tolerance: {rel: 0.03}
   better: lower
 
-mrclam.ekf.cal_on.final_radius_left_m:
-  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated left wheel radius at the end [m] (nominal 0.036 m; it absorbs the command-vs-real speed error)"
+mrclam.ekf.cal_on.final_track_m:
+  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated effective track at the end [m] (nominal 0.258 m; it absorbs the commanded-vs-real yaw rate)"
   group: mrclam_ekf
-  value: 0.03533
-  tolerance: {abs: 0.0005}
-  better: none
-
-mrclam.ekf.cal_on.final_radius_right_m:
-  what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: estimated right wheel radius at the end [m] (nominal 0.036 m; it absorbs the command-vs-real speed error)"
-  group: mrclam_ekf
-  value: 0.03448
-  tolerance: {abs: 0.0005}
+  value: 0.2704
+  tolerance: {abs: 0.005}
   better: none
 
 mrclam.ekf.cal_on.rmse_m:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: position RMSE vs motion capture, whole run [m]"
   group: mrclam_ekf
-  value: 0.1693
+  value: 0.2521
   tolerance: {rel: 0.03}
   better: lower
 
 mrclam.ekf.cal_on.yaw_drift_deg:
   what: "EKF with calibration, MRCLAM D6 robot 1, map pose withheld 220-350 s: yaw error at the end of the window [deg]"
   group: mrclam_ekf
-  value: 25.03
+  value: 25.53
   tolerance: {rel: 0.03}
   better: lower
 

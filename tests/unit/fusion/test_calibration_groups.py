@@ -64,10 +64,20 @@ def test_short_form_and_default():
                                     ).calibrate == ("radii", "bias")
 
 
-@pytest.mark.parametrize("name", ["husky.yaml", "mrclam.yaml", "yape.yaml"])
-def test_committed_robot_configs_keep_the_papers_groups(name):
-    config = load_robot_config(builtin_config("robots", name))
+def test_the_simulated_robot_keeps_the_papers_groups():
+    config = load_robot_config(builtin_config("robots", "yape.yaml"))
     assert config.calibrate == ("radii", "bias") and config.layout == BASE_LAYOUT
+
+
+@pytest.mark.parametrize("name, groups", [("husky.yaml", ()), ("mrclam.yaml", ("track",)), ("tuc.yaml", ("radii",))])
+def test_real_robots_calibrate_the_groups_their_tuning_data_chose(name, groups):
+    """The real robots' groups come from `locbench tune --select-calibration` (tuned/*_calibration.yaml), not
+    from a hand edit: the file says so and lists the subsets' ratios."""
+    config = load_robot_config(builtin_config("robots", name))
+    assert config.calibrate == groups
+    assert config.layout.track == ("track" in groups)
+    chosen = builtin_config("robots", "tuned", name.replace(".yaml", "_calibration.yaml")).read_text()
+    assert "--select-calibration 60:10" in chosen and "median ratio" in chosen
 
 
 @pytest.mark.parametrize(

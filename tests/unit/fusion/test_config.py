@@ -77,5 +77,22 @@ def test_include_conflict_is_an_error(tmp_path):
     base["include"] = "alignment.yaml"
     (tmp_path / "alignment.yaml").write_text("frames:\n  T_work_enu: {x_m: 1.5, y_m: -2.0, yaw_rad: 0.3}\n")
     (tmp_path / "robot.yaml").write_text(yaml.safe_dump(base))
-    with pytest.raises(ConfigError, match="'frames' is also set"):
+    with pytest.raises(ConfigError, match=r"robot.yaml: key 'frames.T_work_enu.x_m' is also set in .*alignment.yaml"):
+        load_robot_config(tmp_path / "robot.yaml")
+
+
+def test_include_merges_mappings_key_by_key(tmp_path):
+    """A tuned file may add estimator.calibrate to the robot file's estimator section; the same key twice is
+    still an error."""
+    base = yaml.safe_load(builtin_config("robots", "yape.yaml").read_text())
+    base["estimator"].pop("calibration", None)
+    base["include"] = ["calibration.yaml"]
+    (tmp_path / "calibration.yaml").write_text("estimator:\n  calibrate: [track]\n")
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(base))
+    config = load_robot_config(tmp_path / "robot.yaml")
+    assert config.calibrate == ("track",)
+    assert config.estimator.rate_hz == base["estimator"]["rate_hz"]  # the robot file's keys stay
+    base["estimator"]["calibrate"] = ["radii"]
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(base))
+    with pytest.raises(ConfigError, match="'estimator.calibrate' is also set"):
         load_robot_config(tmp_path / "robot.yaml")
