@@ -269,6 +269,23 @@ _NO_MATRIX = np.empty((0, 0))
 _NINE_ZEROS = [0.0] * 9
 
 
+def _evaluate_packed(ints: np.ndarray, floats: np.ndarray, slots: int, motion: bool, rows_after_motion: int, xs,
+                     want_jacobians: bool):
+    """A packed stack's (e (m,), [J_slot (m, n)] or None) at states xs, by ``_smoother_kernels.stacked_error``."""
+    x0 = xs[0]
+    x1 = xs[1] if slots == 2 else x0
+    n = x0.shape[0]
+    m = (n if motion else 0) + rows_after_motion
+    e = np.empty(m)
+    if not want_jacobians:
+        kernels.stacked_error(x0, x1, False, ints, floats, e, _NO_MATRIX, _NO_MATRIX)
+        return e, None
+    J0 = np.zeros((m, n))
+    J1 = np.zeros((m, n)) if slots == 2 else J0
+    kernels.stacked_error(x0, x1, True, ints, floats, e, J0, J1)
+    return e, ([J0, J1] if slots == 2 else [J0])
+
+
 class StackedError:
     """The error of one gtsam factor: a stack of parts on 1 or 2 states, evaluated in one callback.
 
@@ -402,12 +419,7 @@ class StackedError:
             z = np.asarray(it.z, dtype=float).tolist()
             floats += model.kernel_params
             floats += z + [0.0] * (kernels.MAX_ITEM_DIM - dim)
-            if W is None:
-                floats += _NINE_ZEROS
-            else:
-                padded = np.zeros((3, 3))
-                padded[:dim, :dim] = W
-                floats += padded.reshape(-1).tolist()
+            floats += _NINE_ZEROS if W is None else _padded_whitening(W)
         if self._pin is not None:
             slot, indices, nominal, _, _ = self._pin
             ints[kernels.I_PIN_SLOT], ints[kernels.I_PIN_N] = slot, indices.size
@@ -448,18 +460,8 @@ class StackedError:
     def __call__(self, xs, want_jacobians):
         packed = self._packed
         if packed is not None:
-            x0 = xs[0]
-            x1 = xs[1] if self.slots == 2 else x0
-            n = x0.shape[0]
-            m = (n if self._motion is not None else 0) + self._rows_after_motion
-            e = np.empty(m)
-            if not want_jacobians:
-                kernels.stacked_error(x0, x1, False, packed[0], packed[1], e, _NO_MATRIX, _NO_MATRIX)
-                return e, None
-            J0 = np.zeros((m, n))
-            J1 = np.zeros((m, n)) if self.slots == 2 else J0
-            kernels.stacked_error(x0, x1, True, packed[0], packed[1], e, J0, J1)
-            return e, ([J0, J1] if self.slots == 2 else [J0])
+            return _evaluate_packed(packed[0], packed[1], self.slots, self._motion is not None,
+                                    self._rows_after_motion, xs, want_jacobians)
         return self._numpy(xs, want_jacobians)
 
     def _numpy(self, xs, want_jacobians):
@@ -500,6 +502,75 @@ class StackedError:
             slot, indices, nominal, a, b = self._pin
             e[base + a : base + b] = xs[slot][indices] - nominal
         return e, Js
+
+
+class PackedStateStack:
+    """A state factor packed straight from its samples: what ``StackedError`` packs for the same parts.
+
+    The parts (see ``FixedLagSmoother._packed_state_stack``): the motion part
+    on x_i (slot 0) and x_j (slot 1), samples of the interval predicted from
+    x_i, samples of the tick on x_j, the pin on x_j; the same arrays, rows
+    and variances as ``StackedError(2, items, motion=..., pin=...)`` of those
+    parts, without building its items (one such factor per state: its Python
+    bookkeeping was the cost). ``StackedError`` is the reference it is tested
+    against. ints, floats: ``_smoother_kernels.stacked_error``'s layout;
+    variances (m,): the stack's diagonal noise.
+    """
+
+    __slots__ = ("ints", "floats", "rows_after_motion", "variances")
+    slots = 2
+    compiled = True
+
+    def __init__(self, ints: np.ndarray, floats: np.ndarray, rows_after_motion: int, variances: np.ndarray) -> None:
+        self.ints, self.floats = ints, floats
+        self.rows_after_motion = rows_after_motion
+        self.variances = variances
+
+    def __call__(self, xs, want_jacobians):
+        return _evaluate_packed(self.ints, self.floats, 2, True, self.rows_after_motion, xs, want_jacobians)
+
+    def rows(self, n: int) -> int:
+        return n + self.rows_after_motion
+
+    def covariance(self, n: int) -> np.ndarray:
+        del n  # the motion block's size is the state's, already in the variances
+        return self.variances
+
+
+@dataclass(frozen=True)
+class _KernelSource:
+    """What every packed item of a compilable source shares (``StackedError._pack``'s per-item constants):
+    its model, the ints after the slot and steps (dim, whitened, angle bits) for its default noise, the kernel's
+    parameters, the zeros padding z, and its default noise as (m,) variances, or, for a full R, the padded
+    whitening W = L^-1 (9 floats, row-major) with unit variances."""
+
+    model: MeasurementModel
+    kind: int
+    dim: int
+    angles: int
+    params: tuple[float, float]
+    pad: list[float]
+    variances: np.ndarray
+    whitened: bool
+    whitening: list[float]
+
+    @staticmethod
+    def of(model: MeasurementModel, R_noise: np.ndarray) -> _KernelSource:
+        dim = model.dim
+        whitened = R_noise.ndim == 2  # _diagonal_or_full kept it full: whitened in the error
+        if whitened:
+            variances, whitening = np.ones(dim), _padded_whitening(np.linalg.inv(np.linalg.cholesky(R_noise)))
+        else:
+            variances, whitening = R_noise, _NINE_ZEROS
+        return _KernelSource(model, int(model.kernel_kind), dim, _angle_bits(model), tuple(model.kernel_params),
+                             [0.0] * (kernels.MAX_ITEM_DIM - dim), variances, whitened, whitening)
+
+
+def _padded_whitening(W: np.ndarray) -> list[float]:
+    """W (m, m) padded to 3 x 3, row-major, as ``StackedError._pack`` stores it."""
+    padded = np.zeros((3, 3))
+    padded[: W.shape[0], : W.shape[1]] = W
+    return padded.reshape(-1).tolist()
 
 
 def motion_error(propagator: IntervalPropagator, steps: int = 1):
@@ -607,6 +678,7 @@ class FixedLagSmoother:
 
     name = "smoother"
     capabilities = SMOOTHER_CAPABILITIES
+    _pack_states = True  # state factors by _packed_state_stack (False: always StackedError, the reference)
     _keep_all_factors = False  # OfflineSmoother keeps every factor for its whole-problem solve
 
     def __init__(
@@ -674,6 +746,12 @@ class FixedLagSmoother:
         self._R = {name: m.R for name, m in self._models.items()}
         self._R_noise = {name: _diagonal_or_full(R) for name, R in self._R.items()}
         self._q = self.model.process_noise.densities(self.layout)
+        self._diagonal = np.diag_indices(n)
+        # the state factor packed straight from the samples when the transition and every source are the shared
+        # model's kernels (PackedStateStack); otherwise StackedError evaluates what it cannot compile in numpy
+        self._motion_compiled = (type(self.model).f is DiffDriveModel.f and type(self.model).F is DiffDriveModel.F)
+        self._kernel_sources = {name: _KernelSource.of(m, self._R_noise[name])
+                                for name, m in self._models.items() if _compilable(m)}
         # robust losses and gates per source (fusion.config.RobustLoss)
         self._robust: dict[str, tuple[str, float]] = {}
         self._gate: dict[str, float] = {}
@@ -876,10 +954,14 @@ class FixedLagSmoother:
         steps = self._live_k[pos + 1] - self._live_k[pos]
         return IntervalPropagator(self.model, (self._live_t[pos + 1] - self._live_t[pos]) / steps)
 
+    def _sample_R(self, m: Measurement) -> np.ndarray:
+        """Sample m's noise in a factor: its own covariance when it carries one, else its source's."""
+        return self._R_noise[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
+
     def _item(self, m: Measurement, slot: int, pos: int, steps: int, propagator: IntervalPropagator | None = None
               ) -> MeasurementItem:
         """The factor item of sample m on ``slot``, ``steps`` ticks after live state ``pos``."""
-        R = self._R_noise[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        R = self._sample_R(m)
         if steps == 0 or self._pose_free[m.source]:
             return MeasurementItem(slot, self._models[m.source], m.value, R)
         if propagator is None:
@@ -978,21 +1060,82 @@ class FixedLagSmoother:
         t_i = self._live_t[-1]
         steps = self._k - self._live_k[-1]
         Ts = t - t_i
-        propagator = IntervalPropagator(self.model, Ts / steps)
-        pos = len(self._live_k) - 1
-        pending_plain, pending_robust = self._split_robust(
-            [(p.m, min(steps, max(0, p.steps))) for p in self._pending], 0, pos, propagator)
-        current_plain, current_robust = self._split_robust([(m, 0) for m in current], 1, pos, propagator)
-        pin = (1, self._frozen, self._nominal) if self._frozen.size else None
-        stacked = StackedError(2, pending_plain + current_plain, motion=(propagator, steps), pin=pin,
-                               motion_covariance=self._q * Ts, pin_variances=self._pin_variances)
-        factors = [FactorSpec((i, j), stacked, stacked.covariance(self.layout.dim), "state")]
-        factors += [self._robust_factor(m, item, i) for m, item in pending_robust]
-        factors += [self._robust_factor(m, item, j) for m, item in current_robust]
+        pending = [(p.m, min(steps, max(0, p.steps))) for p in self._pending]
+        packed = self._packed_state_stack(pending, current, steps, Ts) if self._pack_states else None
+        if packed is not None:
+            factors = [FactorSpec((i, j), packed, packed.variances, "state")]
+        else:  # StackedError (the reference): a source without a kernel, or a robust loss
+            propagator = IntervalPropagator(self.model, Ts / steps)
+            pos = len(self._live_k) - 1
+            pending_plain, pending_robust = self._split_robust(pending, 0, pos, propagator)
+            current_plain, current_robust = self._split_robust([(m, 0) for m in current], 1, pos, propagator)
+            pin = (1, self._frozen, self._nominal) if self._frozen.size else None
+            stacked = StackedError(2, pending_plain + current_plain, motion=(propagator, steps), pin=pin,
+                                   motion_covariance=self._q * Ts, pin_variances=self._pin_variances)
+            factors = [FactorSpec((i, j), stacked, stacked.covariance(self.layout.dim), "state")]
+            factors += [self._robust_factor(m, item, i) for m, item in pending_robust]
+            factors += [self._robust_factor(m, item, j) for m, item in current_robust]
         if self._late_factors:
             factors += self._late_factors
             self._late_factors = []
         self._commit(j, t, self._run_x, factors, None)
+
+    def _packed_state_stack(self, pending: list[tuple[Measurement, int]], current: list[Measurement], steps: int,
+                            Ts: float) -> PackedStateStack | None:
+        """The state factor of x_i -> x_j (``steps`` ticks, Ts [s]) with the pending samples [(m, ticks after
+        x_i)] and this tick's, packed as ``StackedError`` packs its items (``_item``'s attachment, its grouping
+        by slot, model and prediction, its rows and noise), or None when a sample's source has no kernel or a
+        robust loss (then StackedError builds it)."""
+        if not self._motion_compiled:
+            return None
+        sources, robust, pose_free = self._kernel_sources, self._robust, self._pose_free
+        groups: dict[tuple, list] = {}  # (slot, model, prediction steps) -> [(m, source)], first-seen order
+        for slot, samples in ((0, pending), (1, [(m, 0) for m in current])):
+            for m, s in samples:
+                src = sources.get(m.source)
+                if src is None or m.source in robust:
+                    return None
+                if pose_free[m.source]:
+                    s = 0
+                key = (slot, id(src.model), s)
+                group = groups.get(key)
+                if group is None:
+                    group = groups[key] = []
+                group.append((m, src))
+        n_items = len(pending) + len(current)
+        ints = [n_items, steps, steps, 0, 0]
+        floats = [Ts / steps, self.model.geometry.track_width_m]
+        blocks = [self._q * Ts]
+        rows = 0
+        for (slot, _, s), members in groups.items():
+            if s > ints[kernels.I_MAX_STEPS]:
+                ints[kernels.I_MAX_STEPS] = s
+            for m, src in members:
+                if m.covariance is None:
+                    variances, whitened, whitening = src.variances, src.whitened, src.whitening
+                else:  # its own R: whitened in the error when not diagonal (as StackedError does)
+                    R = self._sample_R(m)
+                    whitened = bool(np.any(R - np.diag(np.diag(R))))
+                    if whitened:
+                        variances = np.ones(src.dim)
+                        whitening = _padded_whitening(np.linalg.inv(np.linalg.cholesky(R)))
+                    else:
+                        variances, whitening = np.diag(R), _NINE_ZEROS
+                ints += (src.kind, slot, s, src.dim, whitened, src.angles)
+                z = m.value
+                floats += src.params
+                floats += (z.tolist() if type(z) is np.ndarray else np.asarray(z, dtype=float).tolist())
+                floats += src.pad
+                floats += whitening
+                blocks.append(variances)
+                rows += src.dim
+        if self._frozen.size:
+            ints[kernels.I_PIN_SLOT], ints[kernels.I_PIN_N] = 1, self._frozen.size
+            ints += self._frozen.tolist()
+            floats += self._nominal.tolist()
+            blocks.append(self._pin_variances)
+            rows += self._frozen.size
+        return PackedStateStack(np.array(ints, dtype=np.int64), np.array(floats), rows, np.concatenate(blocks))
 
     def _commit(self, index: int, t: float, x_init: np.ndarray, factors: list[FactorSpec], P_pred):
         graph = self._graph
