@@ -107,9 +107,12 @@ class GraphStats:
                 "queries": self.queries}
 
 
+_KEY_BASE = gtsam.symbol(STATE_SYMBOL, 0)  # a symbol's key is its character's bits plus its index
+
+
 def state_key(index: int) -> int:
-    """The gtsam key of state ``index``."""
-    return gtsam.symbol(STATE_SYMBOL, index)
+    """The gtsam key of state ``index`` (gtsam.symbol(STATE_SYMBOL, index), without the call into gtsam)."""
+    return _KEY_BASE + index
 
 
 def _first_line(exc: BaseException) -> str:
@@ -163,6 +166,19 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             e, Js = error([values.atVector(k0)], jacobians is not None)
             if jacobians is not None:
                 jacobians[0] = Js[0]
+            if stats is not None:
+                stats.callback_ns += clock() - start
+                stats.callbacks += 1
+            return e
+    elif len(keys) == 2:  # a state factor (x_i, x_j): the common case, without the loops
+        k0, k1 = keys
+
+        def callback(this, values, jacobians):
+            start = clock()
+            e, Js = error([values.atVector(k0), values.atVector(k1)], jacobians is not None)
+            if jacobians is not None:
+                jacobians[0] = Js[0]
+                jacobians[1] = Js[1]
             if stats is not None:
                 stats.callback_ns += clock() - start
                 stats.callbacks += 1
@@ -333,7 +349,18 @@ class FixedLagGraph:
 
     def marginal_covariance(self, index: int) -> np.ndarray:
         """Marginal covariance (n, n) of a live state (see ``marginal_covariances``)."""
-        return self.marginal_covariances([index])[0]
+        if self.batch:
+            return self.marginal_covariances([index])[0]
+        self._check_live(index)
+        start = time.perf_counter_ns()
+        try:
+            P = self._smoother.marginalCovariance(_KEY_BASE + index)
+        except RuntimeError as exc:
+            raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) {index} at "
+                                 f"t={self._t_newest:.3f} s ({_first_line(exc)})") from exc
+        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.queries += 1
+        return P
 
     def marginal_covariances(self, indices: Sequence[int]) -> list[np.ndarray]:
         """Marginal covariances (n, n) of live states.

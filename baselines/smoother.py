@@ -752,6 +752,7 @@ class FixedLagSmoother:
         self._motion_compiled = (type(self.model).f is DiffDriveModel.f and type(self.model).F is DiffDriveModel.F)
         self._kernel_sources = {name: _KernelSource.of(m, self._R_noise[name])
                                 for name, m in self._models.items() if _compilable(m)}
+        self._sample_noises: dict[bytes, tuple[np.ndarray, bool, list[float]]] = {}
         # robust losses and gates per source (fusion.config.RobustLoss)
         self._robust: dict[str, tuple[str, float]] = {}
         self._gate: dict[str, float] = {}
@@ -1090,18 +1091,24 @@ class FixedLagSmoother:
             return None
         sources, robust, pose_free = self._kernel_sources, self._robust, self._pose_free
         groups: dict[tuple, list] = {}  # (slot, model, prediction steps) -> [(m, source)], first-seen order
-        for slot, samples in ((0, pending), (1, [(m, 0) for m in current])):
-            for m, s in samples:
-                src = sources.get(m.source)
-                if src is None or m.source in robust:
-                    return None
-                if pose_free[m.source]:
-                    s = 0
-                key = (slot, id(src.model), s)
-                group = groups.get(key)
-                if group is None:
-                    group = groups[key] = []
-                group.append((m, src))
+        for m, s in pending:
+            src = sources.get(m.source)
+            if src is None or (robust and m.source in robust):
+                return None
+            key = (0, id(src.model), 0 if pose_free[m.source] else s)
+            group = groups.get(key)
+            if group is None:
+                group = groups[key] = []
+            group.append((m, src))
+        for m in current:
+            src = sources.get(m.source)
+            if src is None or (robust and m.source in robust):
+                return None
+            key = (1, id(src.model), 0)
+            group = groups.get(key)
+            if group is None:
+                group = groups[key] = []
+            group.append((m, src))
         n_items = len(pending) + len(current)
         ints = [n_items, steps, steps, 0, 0]
         floats = [Ts / steps, self.model.geometry.track_width_m]
@@ -1113,14 +1120,8 @@ class FixedLagSmoother:
             for m, src in members:
                 if m.covariance is None:
                     variances, whitened, whitening = src.variances, src.whitened, src.whitening
-                else:  # its own R: whitened in the error when not diagonal (as StackedError does)
-                    R = self._sample_R(m)
-                    whitened = bool(np.any(R - np.diag(np.diag(R))))
-                    if whitened:
-                        variances = np.ones(src.dim)
-                        whitening = _padded_whitening(np.linalg.inv(np.linalg.cholesky(R)))
-                    else:
-                        variances, whitening = np.diag(R), _NINE_ZEROS
+                else:
+                    variances, whitened, whitening = self._sample_noise(src, self._sample_R(m))
                 ints += (src.kind, slot, s, src.dim, whitened, src.angles)
                 z = m.value
                 floats += src.params
@@ -1136,6 +1137,21 @@ class FixedLagSmoother:
             blocks.append(self._pin_variances)
             rows += self._frozen.size
         return PackedStateStack(np.array(ints, dtype=np.int64), np.array(floats), rows, np.concatenate(blocks))
+
+    def _sample_noise(self, src: _KernelSource, R: np.ndarray) -> tuple[np.ndarray, bool, list[float]]:
+        """A sample's own R in a packed item: (variances (m,), whitened, padded W), whitened in the error when not
+        diagonal (as StackedError does). Cached by value: a source's samples mostly repeat a few covariances."""
+        key = R.tobytes()
+        noise = self._sample_noises.get(key)
+        if noise is None or noise[0].shape[0] != src.dim:
+            if np.any(R - np.diag(np.diag(R))):
+                noise = (np.ones(src.dim), True, _padded_whitening(np.linalg.inv(np.linalg.cholesky(R))))
+            else:
+                noise = (np.diag(R).copy(), False, _NINE_ZEROS)
+            if len(self._sample_noises) > 4096:  # per-sample covariances: do not grow without bound
+                self._sample_noises.clear()
+            self._sample_noises[key] = noise
+        return noise
 
     def _commit(self, index: int, t: float, x_init: np.ndarray, factors: list[FactorSpec], P_pred):
         graph = self._graph
@@ -1190,7 +1206,7 @@ class FixedLagSmoother:
             x, P, dt = self._run_from
             F = self.model.F(x, dt)
             P = F @ P @ F.T
-            P[np.diag_indices_from(P)] += self._q * dt
+            P[self._diagonal] += self._q * dt
             self._run_P = 0.5 * (P + P.T)
         return self._run_P
 

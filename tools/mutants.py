@@ -285,7 +285,7 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("smoother-sample-covariance-ignored", SM,
        "        R = self._R_noise[m.source] if m.covariance is None else np.asarray(m.covariance, dtype=float)",
        "        R = self._R_noise[m.source]", SMOOTHER, "a measurement's own covariance ignored"),
-    _m("smoother-causal-prediction-without-Q", SM, "            P[np.diag_indices_from(P)] += self._q * dt\n", "",
+    _m("smoother-causal-prediction-without-Q", SM, "            P[self._diagonal] += self._q * dt\n", "",
        SMOOTHER, "between states the causal covariance is propagated without Q"),
     _m("smoother-no-marginal-covariance", SM, "if self._states_since_cov >= self.covariance_every_n or index == 0:",
        "if index == 0:", SMOOTHER, "the newest state's covariance is the prediction's, never the marginal"),

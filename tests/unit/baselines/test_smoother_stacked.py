@@ -101,3 +101,93 @@ def test_stack_rows_are_the_shared_models_errors(compiled):
     assert gnss_rows  # the full-covariance sample became unit variances (it is whitened in the error)
     start = STATE_DIM + sum(it.model.dim for it in with_noise.items[: gnss_rows[0]])
     np.testing.assert_array_equal(variances[start : start + 2], 1.0)
+
+
+# -- the smoother's state factor packed straight from its samples (PackedStateStack) ----------------------
+
+
+def _samples(rng, t0):
+    """Samples of every source at x_i's neighbourhood: plain ones, a GNSS fix with its own full covariance, a
+    map pose with its own diagonal one."""
+    from fusion import Measurement
+
+    x = random_states(1, int(rng.integers(1 << 30)))[0]
+    out = []
+    for name, model in MODELS.items():
+        out.append(Measurement(t0, name, model.h(x) + rng.normal(0.0, 0.05, model.dim)))
+    gnss, pose = MODELS["gnss"], MODELS["map_pose"]
+    out.append(Measurement(t0, "gnss", gnss.h(x) + 0.01, FULL_R))
+    out.append(Measurement(t0, "map_pose", pose.h(x) - 0.01, pose.R * 4.0))
+    return out
+
+
+@pytest.mark.parametrize("calibrate", [True, False], ids=["calibration", "no-calibration"])
+@pytest.mark.parametrize("seed", range(3))
+def test_packed_state_stack_equals_the_stacked_error_of_the_same_samples(calibrate, seed):
+    """The fast path packs exactly what StackedError packs from the smoother's items: same ints, floats, noise,
+    so the same rows, errors and Jacobians (pending samples predicted 0..steps ticks, pose-free sources attached
+    without prediction, a full sample covariance whitened, the pin when calibration is off)."""
+    from baselines.smoother import FixedLagSmoother
+
+    rng = np.random.default_rng(seed)
+    config = CONFIG.with_calibration(calibrate)
+    smoother = FixedLagSmoother(config)
+    steps, Ts = 5, 5 * TS
+    pending = [(m, int(rng.integers(0, steps + 1))) for m in _samples(rng, 0.0) + _samples(rng, 0.01)]
+    current = _samples(rng, Ts)
+    packed = smoother._packed_state_stack(pending, current, steps, Ts)
+    assert packed is not None and packed.compiled
+    propagator = IntervalPropagator(config.model, Ts / steps)
+    plain_i, robust_i = smoother._split_robust(pending, 0, 0, propagator)
+    plain_j, robust_j = smoother._split_robust([(m, 0) for m in current], 1, 0, propagator)
+    assert not robust_i and not robust_j
+    pin = (1, smoother._frozen, smoother._nominal) if smoother._frozen.size else None
+    assert (pin is None) == calibrate
+    reference = StackedError(2, plain_i + plain_j, motion=(propagator, steps), pin=pin,
+                             motion_covariance=smoother._q * Ts, pin_variances=smoother._pin_variances)
+    assert reference.compiled
+    np.testing.assert_array_equal(packed.ints, reference._packed[0])
+    np.testing.assert_array_equal(packed.floats, reference._packed[1])
+    np.testing.assert_array_equal(packed.covariance(STATE_DIM), reference.covariance(STATE_DIM))
+    assert packed.rows(STATE_DIM) == reference.rows(STATE_DIM)
+    x_i, x_j = random_states(2, seed + 100)
+    e_p, (J0_p, J1_p) = packed([x_i, x_j], True)
+    e_r, (J0_r, J1_r) = reference([x_i, x_j], True)
+    np.testing.assert_array_equal(e_p, e_r)
+    np.testing.assert_array_equal(J0_p, J0_r)
+    np.testing.assert_array_equal(J1_p, J1_r)
+
+
+def test_packed_state_stack_leaves_robust_sources_to_stacked_error():
+    """A sample of a source with a robust loss gets a factor of its own: the fast path declines the state."""
+    from baselines.smoother import FixedLagSmoother
+
+    smoother = FixedLagSmoother(CONFIG)
+    smoother._robust = {"gnss": ("huber", 2.0)}  # as a huber loss on gnss in the config sets it
+    current = _samples(np.random.default_rng(0), TS)
+    assert smoother._packed_state_stack([], current, 1, TS) is None
+    assert smoother._packed_state_stack([], [m for m in current if m.source != "gnss"], 1, TS) is not None
+
+
+@pytest.mark.parametrize("every_n_ticks", [1, 3])
+def test_smoother_runs_bit_identical_with_and_without_the_packed_state_factors(every_n_ticks):
+    """The whole run: causal estimates, covariances and smoothed states equal to the bit with the state factors
+    built by StackedError (the reference) and by PackedStateStack."""
+    from baselines.smoother import FixedLagSmoother
+    from compare.harness.runner import tick_schedule
+    from tests.synthetic import synthetic_log
+
+    log = synthetic_log(CONFIG, duration_s=4.0, seed=11)
+    ticks = [(tk.t, list(tk.measurements)) for tk in tick_schedule(log, 60.0)]
+    ticks = [(t, [type(m)(m.t, m.source, m.value, FULL_R) if m.source == "gnss" and k % 2 else m for m in ms])
+             for k, (t, ms) in enumerate(ticks)]
+    runs = []
+    for pack in (True, False):
+        smoother = FixedLagSmoother(CONFIG, lag_s=1.0, every_n_ticks=every_n_ticks)
+        smoother._pack_states = pack
+        estimates = [smoother.step(t, ms) for t, ms in ticks]
+        runs.append((np.array([e.x for e in estimates]), np.array([e.P for e in estimates]),
+                     smoother.smoothed_trajectory().x))
+    assert runs[0][2].shape[0] > 30
+    for a, b in zip(runs[0], runs[1]):
+        np.testing.assert_array_equal(a, b)
