@@ -169,8 +169,9 @@ def test_packed_state_stack_leaves_robust_sources_to_stacked_error():
     assert smoother._packed_state_stack([], [m for m in current if m.source != "gnss"], 1, TS) is not None
 
 
+@pytest.mark.parametrize("calibrate", [True, False], ids=["calibration", "no-calibration"])
 @pytest.mark.parametrize("every_n_ticks", [1, 3])
-def test_smoother_runs_bit_identical_with_and_without_the_packed_state_factors(every_n_ticks):
+def test_smoother_runs_bit_identical_with_and_without_the_packed_state_factors(every_n_ticks, calibrate):
     """The whole run: causal estimates, covariances and smoothed states equal to the bit with the state factors
     built by StackedError (the reference) and by PackedStateStack."""
     from baselines.smoother import FixedLagSmoother
@@ -183,7 +184,7 @@ def test_smoother_runs_bit_identical_with_and_without_the_packed_state_factors(e
              for k, (t, ms) in enumerate(ticks)]
     runs = []
     for pack in (True, False):
-        smoother = FixedLagSmoother(CONFIG, lag_s=1.0, every_n_ticks=every_n_ticks)
+        smoother = FixedLagSmoother(CONFIG.with_calibration(calibrate), lag_s=1.0, every_n_ticks=every_n_ticks)
         smoother._pack_states = pack
         estimates = [smoother.step(t, ms) for t, ms in ticks]
         runs.append((np.array([e.x for e in estimates]), np.array([e.P for e in estimates]),
