@@ -16,7 +16,7 @@ members, so a harness can ask for them with ``isinstance`` (they are
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -152,6 +152,15 @@ class GraphStatistics(Protocol):
 
     def to_dict(self) -> dict[str, float]:
         """e.g. callback_s, callbacks, update_s, updates, gtsam_in_update_s, query_s."""
+
+
+@runtime_checkable
+class HasDropCounts(Protocol):
+    """An estimator that counts the measurements it did not fuse, by reason (non-finite, late, gated:SOURCE, ...)."""
+
+    @property
+    def dropped(self) -> Mapping[str, int]:
+        """{reason: count} since the last reset (empty when every measurement was fused)."""
 
 
 @runtime_checkable

@@ -14,6 +14,7 @@ from compare.cli.options import add_output, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES, estimator_entry
 from fusion.config import LATE_POLICIES
+from fusion.types import HasDropCounts
 
 
 def add_parser(subparsers) -> None:
@@ -88,7 +89,7 @@ def main(args: argparse.Namespace) -> int:
           f"in {run.wall_s:.2f} s ({run.duration_s / max(run.wall_s, 1e-9):.0f}x real time)")
     for kind, path in paths.items():
         print(f"  {kind}: {path}")
-    dropped = getattr(done.built, "dropped", None)
+    dropped = done.built.dropped if isinstance(done.built, HasDropCounts) else None
     if dropped:
         print("  not fused: " + ", ".join(f"{k} {v}" for k, v in sorted(dropped.items())))
     if m is not None and m.reference is not None:

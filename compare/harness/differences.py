@@ -33,6 +33,7 @@ from compare.metrics.smoothed import smoothed_estimate
 from compare.scenarios.scenario import NOMINAL, Scenario, resolve_scenario
 from fusion.config import LATE_POLICIES, RobotConfig
 from fusion.errors import ConfigError, LocbenchError
+from fusion.types import HasDropCounts
 
 logger = logging.getLogger(__name__)
 
@@ -61,7 +62,8 @@ def _run(estimator: str, case: CaseInputs, robot: RobotConfig, calibration) -> t
 
 
 def _dropped(run: CaseRun) -> dict[str, int]:
-    return {k: int(v) for k, v in (getattr(run.built, "dropped", None) or {}).items()}
+    dropped = run.built.dropped if isinstance(run.built, HasDropCounts) else {}
+    return {k: int(v) for k, v in dropped.items()}
 
 
 # --------------------------------------------------------------------------- late measurements
