@@ -58,10 +58,10 @@ Packed layouts (float64 unless said):
   rec_nu, offset into rec_S, fresh (it describes a measurement seen for the first time)],
   ``rec_f`` (M, 2) [nis, time of the tick], ``rec_nu`` and ``rec_S`` flat.
 - the filter state ``fbuf`` (float) and ``ibuf`` (int64): one buffer each, regions at the
-  offsets in ``ibuf``'s header (slots I_*), laid out by ``fusion.ekf._Packed``: x, P,
+  offsets in ``ibuf``'s header (slots I_*), laid out by ``fusion.ekf_packed.PackedState``: x, P,
   model_params, sources, masks, scratch, the workspace, the history ring (per tick: time,
-  posterior x and P, its measurement rows in a row store), this tick's input rows, and
-  the last tick's innovation records.
+  posterior x and P, its measurement rows in a row store), this tick's input rows, the
+  last tick's innovation records, and the online step's raw packed measurements.
 """
 
 from __future__ import annotations
@@ -69,7 +69,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from .model_kernels import (  # noqa: F401 (the shared model, compiled once for both paths)
     KIND_ENCODERS,
@@ -137,10 +139,81 @@ I_C_ROLLBACKS, I_C_REPLAY_TICKS, I_C_IRLS = 35, 36, 37
 I_O_WSI, I_O_HR_LO, I_O_HR_CNT, I_O_MS_SRC, I_O_IN_SRC, I_O_REC_I, I_O_GATED, I_O_ISCR = 38, 39, 40, 41, 42, 43, 44, 45
 I_F_X, I_F_P, I_F_PARAMS, I_F_SOURCES, I_F_MASKS, I_F_SCR, I_F_WS = 46, 47, 48, 49, 50, 51, 52
 I_F_HR_T, I_F_HR_X, I_F_HR_P, I_F_MS, I_F_IN, I_F_REC, I_F_NU, I_F_S = 53, 54, 55, 56, 57, 58, 59, 60
+I_F_RAW, I_RAW_CAP = 61, 62
 I_HEADER = 64
 # fbuf header slots
 F_T_PREV, F_HISTORY_S = 0, 1
 F_HEADER = 8
+
+
+# -- views of the flat buffers -----------------------------------------------------------------------------
+# A tick works on views of the filter's two buffers. numba's ndarray.reshape goes through a runtime helper
+# (numba_attempt_nocopy_reshape) and a shape normalization on every call, and every view, and every array
+# passed to another kernel, increments and decrements its buffer's reference count with an atomic
+# operation: together about half of a tick's time. Here the entry points (``online_n``, ``run_n``) first
+# *borrow* their array arguments: a view without a reference count (NULL meminfo, so numba's reference
+# counting of it and of everything sliced from it returns at once), valid while the call runs because the
+# caller holds the arrays. A borrowed view must never outlive the call (none is stored or returned).
+
+
+def _view_codegen(context, builder, signature, args):
+    """A borrowed C-contiguous view of the 1D C-contiguous array args[0], with shape args[1:] (the array's
+    own shape when there are none)."""
+    aryty = signature.args[0]
+    ary = make_array(aryty)(context, builder, args[0])
+    if len(args) > 1:
+        shape = [context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], signature.args[1:], strict=True)]
+    else:
+        shape = [ary.nitems]
+    strides = [ary.itemsize]
+    for dim in reversed(shape[1:]):
+        strides.insert(0, builder.mul(strides[0], dim))
+    out = make_array(signature.return_type)(context, builder)
+    populate_array(out, data=ary.data, shape=shape, strides=strides, itemsize=ary.itemsize, meminfo=None,
+                   parent=None)
+    return out._getvalue()
+
+
+def _flat_c(a):
+    return isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
+
+
+@intrinsic
+def _borrow(typingctx, flat):
+    """A borrowed view of the 1D C-contiguous array flat (see above)."""
+    if not _flat_c(flat):
+        return None
+    return flat(flat), _view_codegen
+
+
+@intrinsic
+def _view2d_unchecked(typingctx, flat, rows, cols):
+    if not _flat_c(flat):
+        return None
+    return flat.copy(ndim=2, layout="C")(flat, rows, cols), _view_codegen
+
+
+@intrinsic
+def _view3d_unchecked(typingctx, flat, a, b, c):
+    if not _flat_c(flat):
+        return None
+    return flat.copy(ndim=3, layout="C")(flat, a, b, c), _view_codegen
+
+
+@njit(cache=True)
+def _as2d(flat, rows, cols):
+    """flat.reshape(rows, cols), borrowed, for a 1D C-contiguous flat (a slice of a buffer) of rows * cols items."""
+    if rows < 0 or cols < 0 or flat.size != rows * cols:
+        raise ValueError("view: size does not match the shape")
+    return _view2d_unchecked(flat, rows, cols)
+
+
+@njit(cache=True)
+def _as3d(flat, a, b, c):
+    """flat.reshape(a, b, c), borrowed, for a 1D C-contiguous flat of a * b * c items."""
+    if a < 0 or b < 0 or c < 0 or flat.size != a * b * c:
+        raise ValueError("view: size does not match the shape")
+    return _view3d_unchecked(flat, a, b, c)
 
 
 # -- small dense linear algebra (SPD solves by Cholesky, no LAPACK calls) -------------------------------
@@ -450,15 +523,15 @@ def _layout_kernels(n_x):
         counts[1] = 0
         counts[2] = 0
         o = 0
-        K = ws[o : o + n_x * m].reshape(n_x, m)
+        K = _as2d(ws[o : o + n_x * m], n_x, m)
         o += n_x * m
-        KR = ws[o : o + n_x * m].reshape(n_x, m)
+        KR = _as2d(ws[o : o + n_x * m], n_x, m)
         o += n_x * m
-        A = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        A = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
         o += n_x * n_x
-        AP = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        AP = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
         o += n_x * n_x
-        Pn = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        Pn = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
         o += n_x * n_x
         w = ws[o : o + m + 3]
         o += m + 3
@@ -466,23 +539,21 @@ def _layout_kernels(n_x):
         rec, nu_off, S_off = rec0, nu_off0, S_off0
         if nb <= CHUNK_MEASUREMENTS:
             # PHt (n, m), S = H PHt + R (m, m)
-            PHt = ws[o : o + n_x * m].reshape(n_x, m)
+            PHt = _as2d(ws[o : o + n_x * m], n_x, m)
             o += n_x * m
             for i in range(n_x):
                 for r in range(m):
                     s = 0.0
-                    for j in range(n_x):
-                        if Hs[r, j] != 0.0:
-                            s += P_pred[i, j] * Hs[r, j]
+                    for j in range(n_x):  # no test for H's zeros: a branch here costs more than it saves
+                        s += P_pred[i, j] * Hs[r, j]
                     PHt[i, r] = s
-            S_all = ws[o : o + m * m].reshape(m, m)
+            S_all = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             for r in range(m):
                 for c in range(r + 1):
                     s = 0.0
                     for j in range(n_x):
-                        if Hs[r, j] != 0.0:
-                            s += Hs[r, j] * PHt[j, c]
+                        s += Hs[r, j] * PHt[j, c]
                     S_all[r, c] = s
                     S_all[c, r] = s
             for b in range(nb):
@@ -491,11 +562,11 @@ def _layout_kernels(n_x):
                 for r in range(d):
                     for c in range(d):
                         S_all[b0 + r, b0 + c] += blk_R[b, r, c] / blk_w[b]
-            L = ws[o : o + m * m].reshape(m, m)
+            L = _as2d(ws[o : o + m * m], m, m)
             o += m * m
-            Li = ws[o : o + m * m].reshape(m, m)
+            Li = _as2d(ws[o : o + m * m], m, m)
             o += m * m
-            S_inv = ws[o : o + m * m].reshape(m, m)
+            S_inv = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             _inverse_spd(S_all, m, L, Li, S_inv)
             for i in range(n_x):
@@ -504,9 +575,9 @@ def _layout_kernels(n_x):
                     for r in range(m):
                         s += PHt[i, r] * S_inv[r, c]
                     K[i, c] = s * mask[i]
-            Ss = ws[o : o + m * m].reshape(m, m)
+            Ss = _as2d(ws[o : o + m * m], m, m)
             o += m * m
-            Ls = ws[o : o + m * m].reshape(m, m)
+            Ls = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             nu_s = ws[o : o + m]
             o += m
@@ -517,34 +588,34 @@ def _layout_kernels(n_x):
             for i in range(n_x):
                 for c in range(m):
                     G[i, c] = 0.0
-            Pc = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+            Pc = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
             o += n_x * n_x
-            KcH = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+            KcH = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
             o += n_x * n_x
             rc_max = blk_start[min(nb, CHUNK_MEASUREMENTS)] if nb > 0 else 0
             for b in range(nb):  # the largest chunk's rows (blocks of up to 3 rows)
                 if b + CHUNK_MEASUREMENTS <= nb:
                     rc_max = max(rc_max, blk_start[b + CHUNK_MEASUREMENTS] - blk_start[b])
             rc_max = min(rc_max, 3 * CHUNK_MEASUREMENTS)
-            PHc = ws[o : o + n_x * rc_max].reshape(n_x, rc_max)
+            PHc = _as2d(ws[o : o + n_x * rc_max], n_x, rc_max)
             o += n_x * rc_max
-            Kc = ws[o : o + n_x * rc_max].reshape(n_x, rc_max)
+            Kc = _as2d(ws[o : o + n_x * rc_max], n_x, rc_max)
             o += n_x * rc_max
-            HG = ws[o : o + rc_max * m].reshape(rc_max, m)
+            HG = _as2d(ws[o : o + rc_max * m], rc_max, m)
             o += rc_max * m
-            Sc = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            Sc = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
-            Sr = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            Sr = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
-            L = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            L = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
-            Li = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            Li = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
-            S_inv = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            S_inv = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
-            Ss = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            Ss = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
-            Ls = ws[o : o + rc_max * rc_max].reshape(rc_max, rc_max)
+            Ls = _as2d(ws[o : o + rc_max * rc_max], rc_max, rc_max)
             o += rc_max * rc_max
             nu_s = ws[o : o + rc_max]
             o += rc_max
@@ -715,11 +786,11 @@ def _layout_kernels(n_x):
         n_meas = hi - lo
         rc = 3 * n_meas
         o = 0
-        Hs = ws[o : o + rc * n_x].reshape(rc, n_x)
+        Hs = _as2d(ws[o : o + rc * n_x], rc, n_x)
         o += rc * n_x
         nus = ws[o : o + rc]
         o += rc
-        blk_R = ws[o : o + 9 * n_meas].reshape(n_meas, 3, 3)
+        blk_R = _as3d(ws[o : o + 9 * n_meas], n_meas, 3, 3)
         o += 9 * n_meas
         blk_w = ws[o : o + n_meas]
         o += n_meas
@@ -727,15 +798,15 @@ def _layout_kernels(n_x):
         o += n_meas
         z_hat = ws[o : o + 3]
         o += 3
-        Hm = ws[o : o + 3 * n_x].reshape(3, n_x)
+        Hm = _as2d(ws[o : o + 3 * n_x], 3, n_x)
         o += 3 * n_x
-        Sm = ws[o : o + 9].reshape(3, 3)
+        Sm = _as2d(ws[o : o + 9], 3, 3)
         o += 9
-        Lm = ws[o : o + 9].reshape(3, 3)
+        Lm = _as2d(ws[o : o + 9], 3, 3)
         o += 9
         nu = ws[o : o + 3]
         o += 3
-        R = ws[o : o + 9].reshape(3, 3)
+        R = _as2d(ws[o : o + 9], 3, 3)
         o += 9
         w = ws[o : o + rc + 3]
         o += rc + 3
@@ -743,7 +814,7 @@ def _layout_kernels(n_x):
         o += n_x
         dx = ws[o : o + n_x]
         o += n_x
-        P_pred = ws[o : o + n_x * n_x].reshape(n_x, n_x)
+        P_pred = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
         o += n_x * n_x
         row_src = wsi[0:rc]
         row_fresh = wsi[rc : 2 * rc]
@@ -885,17 +956,17 @@ def _layout_kernels(n_x):
         tell what was written or what capacity is short. Returns a status (OK, ERR_*, NEED_CAPACITY).
         """
         n_src = ibuf[I_NSRC]
-        sources = fbuf[ibuf[I_F_SOURCES] : ibuf[I_F_SOURCES] + n_src * SRC_COLS].reshape(n_src, SRC_COLS)
+        sources = _as2d(fbuf[ibuf[I_F_SOURCES] : ibuf[I_F_SOURCES] + n_src * SRC_COLS], n_src, SRC_COLS)
         x = fbuf[ibuf[I_F_X] : ibuf[I_F_X] + n_x]
-        P = fbuf[ibuf[I_F_P] : ibuf[I_F_P] + n_x * n_x].reshape(n_x, n_x)
+        P = _as2d(fbuf[ibuf[I_F_P] : ibuf[I_F_P] + n_x * n_x], n_x, n_x)
         model_params = fbuf[ibuf[I_F_PARAMS] : ibuf[I_F_PARAMS] + 1 + n_x]
-        masks = fbuf[ibuf[I_F_MASKS] : ibuf[I_F_MASKS] + 2 * n_x].reshape(2, n_x)
+        masks = _as2d(fbuf[ibuf[I_F_MASKS] : ibuf[I_F_MASKS] + 2 * n_x], 2, n_x)
         scr = fbuf[ibuf[I_F_SCR] : ibuf[I_F_SCR] + 3 * n_x * n_x + n_x]
         xn = scr[0:n_x]
-        F = scr[n_x : n_x + n_x * n_x].reshape(n_x, n_x)
-        tmp = scr[n_x + n_x * n_x : n_x + 2 * n_x * n_x].reshape(n_x, n_x)
-        C3 = scr[n_x + 2 * n_x * n_x : n_x + 2 * n_x * n_x + 9].reshape(3, 3)
-        L3 = scr[n_x + 2 * n_x * n_x + 9 : n_x + 2 * n_x * n_x + 18].reshape(3, 3)
+        F = _as2d(scr[n_x : n_x + n_x * n_x], n_x, n_x)
+        tmp = _as2d(scr[n_x + n_x * n_x : n_x + 2 * n_x * n_x], n_x, n_x)
+        C3 = _as2d(scr[n_x + 2 * n_x * n_x : n_x + 2 * n_x * n_x + 9], 3, 3)
+        L3 = _as2d(scr[n_x + 2 * n_x * n_x + 9 : n_x + 2 * n_x * n_x + 18], 3, 3)
         ws_cap = ibuf[I_WS_MEAS]
         ws_n, wsi_n = workspace_lengths(ws_cap, n_x)
         ws = fbuf[ibuf[I_F_WS] : ibuf[I_F_WS] + ws_n]
@@ -922,13 +993,13 @@ def _layout_kernels(n_x):
         history = ibuf[I_HISTORY_ON] != 0 and policy == POLICY_REPLAY
         hr_cap = ibuf[I_HR_CAP]
         hr_t = fbuf[ibuf[I_F_HR_T] : ibuf[I_F_HR_T] + hr_cap]
-        hr_x = fbuf[ibuf[I_F_HR_X] : ibuf[I_F_HR_X] + hr_cap * n_x].reshape(hr_cap, n_x)
-        hr_P = fbuf[ibuf[I_F_HR_P] : ibuf[I_F_HR_P] + hr_cap * n_x * n_x].reshape(hr_cap, n_x, n_x)
+        hr_x = _as2d(fbuf[ibuf[I_F_HR_X] : ibuf[I_F_HR_X] + hr_cap * n_x], hr_cap, n_x)
+        hr_P = _as3d(fbuf[ibuf[I_F_HR_P] : ibuf[I_F_HR_P] + hr_cap * n_x * n_x], hr_cap, n_x, n_x)
         hr_lo = ibuf[ibuf[I_O_HR_LO] : ibuf[I_O_HR_LO] + hr_cap]
         hr_cnt = ibuf[ibuf[I_O_HR_CNT] : ibuf[I_O_HR_CNT] + hr_cap]
         ms_cap = ibuf[I_MS_CAP]
         ms_src = ibuf[ibuf[I_O_MS_SRC] : ibuf[I_O_MS_SRC] + ms_cap]
-        ms_f = fbuf[ibuf[I_F_MS] : ibuf[I_F_MS] + ms_cap * MEAS_COLS].reshape(ms_cap, MEAS_COLS)
+        ms_f = _as2d(fbuf[ibuf[I_F_MS] : ibuf[I_F_MS] + ms_cap * MEAS_COLS], ms_cap, MEAS_COLS)
         history_s = fbuf[F_HISTORY_S]
         head = ibuf[I_HR_HEAD]
         count = ibuf[I_HR_COUNT]
@@ -1156,16 +1227,16 @@ def _layout_kernels(n_x):
         oldest tick is forgotten (counted: I_C_TRUNCATED).
         """
         x = fbuf[ibuf[I_F_X] : ibuf[I_F_X] + n_x]
-        P = fbuf[ibuf[I_F_P] : ibuf[I_F_P] + n_x * n_x].reshape(n_x, n_x)
+        P = _as2d(fbuf[ibuf[I_F_P] : ibuf[I_F_P] + n_x * n_x], n_x, n_x)
         hr_cap = ibuf[I_HR_CAP]
         hr_t = fbuf[ibuf[I_F_HR_T] : ibuf[I_F_HR_T] + hr_cap]
-        hr_x = fbuf[ibuf[I_F_HR_X] : ibuf[I_F_HR_X] + hr_cap * n_x].reshape(hr_cap, n_x)
-        hr_P = fbuf[ibuf[I_F_HR_P] : ibuf[I_F_HR_P] + hr_cap * n_x * n_x].reshape(hr_cap, n_x, n_x)
+        hr_x = _as2d(fbuf[ibuf[I_F_HR_X] : ibuf[I_F_HR_X] + hr_cap * n_x], hr_cap, n_x)
+        hr_P = _as3d(fbuf[ibuf[I_F_HR_P] : ibuf[I_F_HR_P] + hr_cap * n_x * n_x], hr_cap, n_x, n_x)
         hr_lo = ibuf[ibuf[I_O_HR_LO] : ibuf[I_O_HR_LO] + hr_cap]
         hr_cnt = ibuf[ibuf[I_O_HR_CNT] : ibuf[I_O_HR_CNT] + hr_cap]
         ms_cap = ibuf[I_MS_CAP]
         ms_src = ibuf[ibuf[I_O_MS_SRC] : ibuf[I_O_MS_SRC] + ms_cap]
-        ms_f = fbuf[ibuf[I_F_MS] : ibuf[I_F_MS] + ms_cap * MEAS_COLS].reshape(ms_cap, MEAS_COLS)
+        ms_f = _as2d(fbuf[ibuf[I_F_MS] : ibuf[I_F_MS] + ms_cap * MEAS_COLS], ms_cap, MEAS_COLS)
         head = ibuf[I_HR_HEAD]
         count = ibuf[I_HR_COUNT]
         n_in = 0
@@ -1213,19 +1284,25 @@ def _layout_kernels(n_x):
         ibuf[I_HR_COUNT] = count + 1
 
     @_njit_per_layout(n_x)
-    def online_n(fbuf, ibuf, t, blob):
-        """The online step: unpack one tick's measurements from ``blob`` and run ``tick_n``.
+    def online_n(fbuf, ibuf, t, n_raw):
+        """The online step: unpack one tick's measurements from the first n_raw floats of the raw region and
+        run ``tick_n``.
 
-        blob: float64 bytes, per measurement [source row, has covariance (0/1), stamp [s],
-        value (dim), covariance (dim x dim, when it has one)]. Records go to the last-tick
-        record region. Returns tick_n's status (ERR_PACKING when blob does not parse).
+        The raw region (fbuf from ibuf[I_F_RAW], ibuf[I_RAW_CAP] floats; the caller copies the tick's packed
+        bytes there) holds per measurement [source row, has covariance (0/1), stamp [s], value (dim),
+        covariance (dim x dim, when it has one)]. Records go to the last-tick record region. Returns
+        tick_n's status (ERR_PACKING when the rows do not parse).
         """
-        raw = np.frombuffer(blob, np.float64)
+        fbuf = _borrow(fbuf)  # no reference counting below (the views section)
+        ibuf = _borrow(ibuf)
+        if n_raw < 0 or n_raw > ibuf[I_RAW_CAP]:
+            return ERR_PACKING
+        raw = fbuf[ibuf[I_F_RAW] : ibuf[I_F_RAW] + n_raw]
         n_src = ibuf[I_NSRC]
-        sources = fbuf[ibuf[I_F_SOURCES] : ibuf[I_F_SOURCES] + n_src * SRC_COLS].reshape(n_src, SRC_COLS)
+        sources = _as2d(fbuf[ibuf[I_F_SOURCES] : ibuf[I_F_SOURCES] + n_src * SRC_COLS], n_src, SRC_COLS)
         in_cap = ibuf[I_IN_CAP]
         in_src = ibuf[ibuf[I_O_IN_SRC] : ibuf[I_O_IN_SRC] + in_cap]
-        in_f = fbuf[ibuf[I_F_IN] : ibuf[I_F_IN] + in_cap * MEAS_COLS].reshape(in_cap, MEAS_COLS)
+        in_f = _as2d(fbuf[ibuf[I_F_IN] : ibuf[I_F_IN] + in_cap * MEAS_COLS], in_cap, MEAS_COLS)
         n = 0
         o = 0
         N = raw.size
@@ -1258,8 +1335,8 @@ def _layout_kernels(n_x):
             o += size
             n += 1
         rec_cap = ibuf[I_REC_CAP]
-        rec_i = ibuf[ibuf[I_O_REC_I] : ibuf[I_O_REC_I] + rec_cap * REC_ICOLS].reshape(rec_cap, REC_ICOLS)
-        rec_f = fbuf[ibuf[I_F_REC] : ibuf[I_F_REC] + rec_cap * 2].reshape(rec_cap, 2)
+        rec_i = _as2d(ibuf[ibuf[I_O_REC_I] : ibuf[I_O_REC_I] + rec_cap * REC_ICOLS], rec_cap, REC_ICOLS)
+        rec_f = _as2d(fbuf[ibuf[I_F_REC] : ibuf[I_F_REC] + rec_cap * 2], rec_cap, 2)
         rec_nu = fbuf[ibuf[I_F_NU] : ibuf[I_F_NU] + ibuf[I_NU_CAP]]
         rec_S = fbuf[ibuf[I_F_S] : ibuf[I_F_S] + ibuf[I_S_CAP]]
         if n_x == _BASE_DIM:
@@ -1275,8 +1352,11 @@ def _layout_kernels(n_x):
         resumes from it after growing a capacity). Returns the first status that is not OK (the
         tick it stopped at is progress[0]), or OK when every tick ran.
         """
+        fbuf, ibuf, tick_t, tick_lo = _borrow(fbuf), _borrow(ibuf), _borrow(tick_t), _borrow(tick_lo)
+        meas_src, rec_nu, rec_S, rec_tick, progress = (_borrow(meas_src), _borrow(rec_nu), _borrow(rec_S),
+                                                       _borrow(rec_tick), _borrow(progress))
         x = fbuf[ibuf[I_F_X] : ibuf[I_F_X] + n_x]
-        P = fbuf[ibuf[I_F_P] : ibuf[I_F_P] + n_x * n_x].reshape(n_x, n_x)
+        P = _as2d(fbuf[ibuf[I_F_P] : ibuf[I_F_P] + n_x * n_x], n_x, n_x)
         for k in range(k0, tick_t.size):
             rec, nu_off, S_off = progress[1], progress[2], progress[3]
             if n_x == _BASE_DIM:

@@ -163,6 +163,7 @@ _LOSS_CODES = {"none": 0, "gate": 1, "huber": 2, "cauchy": 3}
 _POLICY_CODES = {"apply": 0, "drop": 1, "replay": 2}
 _F8 = np.dtype(np.float64)
 _PACK_T = struct.Struct("d").pack
+_object_new = object.__new__
 _EVENTS = 32  # the compiled tick's status "fine, and a counter left zero" (_ekf_kernels.EVENTS)
 
 CAPABILITIES = Capabilities(
@@ -410,12 +411,22 @@ class Ekf:
             blob = b"".join(parts)
         except (KeyError, _Slow, ValueError, BufferError, TypeError, struct.error):
             blob = self._pack_general(measurements)
-        status = self._k_online(self._fbuf, self._ibuf, t, blob)
+        # the packed bytes into the filter's raw region (preallocated: the kernel takes no Python buffer)
+        n = len(blob)
+        if n > self._raw_nbytes:
+            self._grow_raw(n)
+        self._raw_bytes[:n] = blob
+        status = self._k_online(self._fbuf, self._ibuf, t, n >> 3)
         if status:
             self._after_status(status, t, blob, measurements)
         self.t = t
         self._innovations = None
-        return _new_estimate(t, self._x_buf.copy(), self._P_buf.copy())
+        est = _object_new(Estimate)  # arrays the filter made itself, shapes known: no dataclass checks
+        d = est.__dict__
+        d["t"] = t
+        d["x"] = self._x_buf.copy()
+        d["P"] = self._P_buf.copy()
+        return est
 
     @property
     def x(self) -> np.ndarray:
@@ -548,7 +559,7 @@ class Ekf:
         # the layout's kernels, called directly (kernels.X would dispatch on x's length every call)
         (self._k_predict, self._k_correct, _update, self._k_tick, online, self._k_run,
          self._k_remember) = kernels.LAYOUT_KERNELS[self._n]
-        self._k_online = _entry_point(online, self._pk.fbuf, self._pk.ibuf, 0.0, b"")
+        self._k_online = _entry_point(online, self._pk.fbuf, self._pk.ibuf, 0.0, 0)
         self._pack_spec = {}
         for i, (name, m) in enumerate(self._models.items()):
             d = m.dim
@@ -560,6 +571,8 @@ class Ekf:
         self._fbuf, self._ibuf = self._pk.fbuf, self._pk.ibuf
         self._x_buf, self._P_buf = self._pk.x, self._pk.P
         self._sources = self._pk.sources
+        self._raw_bytes = self._pk.raw_bytes
+        self._raw_nbytes = len(self._raw_bytes)
 
     # -- the general step (numpy backend, and the compiled one before initialization) ----------------------
 
@@ -574,7 +587,7 @@ class Ekf:
         if self._kernels is not None and self.initialized:
             # initialized but not on the fast path (never happens after _fast is set); pack and go
             blob = self._pack_general(measurements)
-            status = self._k_online(self._fbuf, self._ibuf, t, blob)
+            status = self._online(t, blob)
             if status:
                 self._after_status(status, t, blob, measurements)
             self.t = t
@@ -763,13 +776,25 @@ class Ekf:
                 parts.append(np.ascontiguousarray(cov, dtype=float).tobytes())
         return b"".join(parts)
 
+    def _online(self, t: float, blob: bytes) -> int:
+        """The compiled online tick on the packed bytes ``blob`` (copied into the raw region); its status."""
+        n = len(blob)
+        if n > self._raw_nbytes:
+            self._grow_raw(n)
+        self._raw_bytes[:n] = blob
+        return self._k_online(self._fbuf, self._ibuf, t, n >> 3)
+
+    def _grow_raw(self, n_bytes: int) -> None:
+        self._pk.grow(raw=(n_bytes + 7) >> 3)
+        self._bind_buffers()
+
     def _after_status(self, status: int, t: float, blob: bytes, measurements: Sequence[Measurement]) -> None:
         """Grow and retry on NEED_CAPACITY, log events, raise for errors (the online path)."""
         k, pk = self._kernels, self._pk
         while status == k.NEED_CAPACITY:
             pk.grow_from_needs()
             self._bind_buffers()
-            status = self._k_online(self._fbuf, self._ibuf, t, blob)
+            status = self._online(t, blob)  # the grown buffers' raw region is empty: copied again
         if status == _EVENTS:
             self._ibuf[k.I_EVENTS] = 0
             self._log_counters()

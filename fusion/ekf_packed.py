@@ -12,7 +12,8 @@ scratch, the tick workspace (for ticks of up to ``ws_meas`` measurements),
 the history ring (``hr`` ticks: time, posterior x and P, first row and row
 count in the row store), the row store (``ms`` rows), this tick's input rows
 (``inp`` rows), the last tick's innovation records (``rec`` records, ``nu``
-and ``S`` entries), the per-source gate counters.
+and ``S`` entries), the online step's raw packed measurements (``raw``
+floats, written through ``raw_bytes``), the per-source gate counters.
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ class PackedState:
         self.k = kernels
         self.n = int(n)
         self.n_src = int(sources.shape[0])
-        self.caps = {"ws": 16, "inp": 16, "rec": 0, "nu": 0, "S": 0, "hr": max(1, int(hist_ticks)), "ms": 0}
+        # raw: 16 measurements of the largest packing (3 header floats, 3 values, a 3 x 3 covariance)
+        self.caps = {"ws": 16, "inp": 16, "rec": 0, "nu": 0, "S": 0, "hr": max(1, int(hist_ticks)), "ms": 0,
+                     "raw": 16 * 15}
         self.caps["rec"], self.caps["nu"], self.caps["S"] = kernels.record_capacity(16)
         self.caps["ms"] = 8 * self.caps["hr"] if hist_max > 1 else 1
         self._constants = (sources, model_params, masks, int(policy), float(history_s), int(hist_max))
@@ -44,7 +47,8 @@ class PackedState:
         f_regions = [("X", n), ("P", n * n), ("PARAMS", 1 + n), ("SOURCES", self.n_src * k.SRC_COLS),
                      ("MASKS", 2 * n), ("SCR", 3 * n * n + n), ("WS", ws_f), ("HR_T", c["hr"]),
                      ("HR_X", c["hr"] * n), ("HR_P", c["hr"] * n * n), ("MS", c["ms"] * k.MEAS_COLS),
-                     ("IN", c["inp"] * k.MEAS_COLS), ("REC", 2 * c["rec"]), ("NU", c["nu"]), ("S", c["S"])]
+                     ("IN", c["inp"] * k.MEAS_COLS), ("REC", 2 * c["rec"]), ("NU", c["nu"]), ("S", c["S"]),
+                     ("RAW", c["raw"])]
         i_regions = [("WSI", ws_i), ("HR_LO", c["hr"]), ("HR_CNT", c["hr"]), ("MS_SRC", c["ms"]),
                      ("IN_SRC", c["inp"]), ("REC_I", k.REC_ICOLS * c["rec"]), ("GATED", self.n_src), ("ISCR", 16)]
         return f_regions, i_regions
@@ -76,6 +80,7 @@ class PackedState:
         ibuf[k.I_WS_MEAS], ibuf[k.I_IN_CAP] = c["ws"], c["inp"]
         ibuf[k.I_REC_CAP], ibuf[k.I_NU_CAP], ibuf[k.I_S_CAP] = c["rec"], c["nu"], c["S"]
         ibuf[k.I_HR_CAP], ibuf[k.I_MS_CAP] = c["hr"], c["ms"]
+        ibuf[k.I_RAW_CAP] = c["raw"]
         sources, model_params, masks, policy, history_s, hist_max = self._constants
         ibuf[k.I_POLICY], ibuf[k.I_HR_MAX] = policy, hist_max
         self.fbuf, self.ibuf = fbuf, ibuf
@@ -138,6 +143,8 @@ class PackedState:
         self.rec_f = fv("REC", 2 * c["rec"], (c["rec"], 2))
         self.rec_nu = fv("NU", c["nu"])
         self.rec_S = fv("S", c["S"])
+        self.raw = fv("RAW", c["raw"])
+        self.raw_bytes = memoryview(self.raw).cast("B")  # the online step copies its packed bytes here
         self.gated = iv("GATED", self.n_src)
         self.counts = iv("ISCR", 16)[:8]
 
@@ -149,12 +156,12 @@ class PackedState:
     # -- growth ---------------------------------------------------------------------------------------
 
     def grow(self, ws: int = 0, inp: int = 0, rec: tuple[int, int, int] | None = None, ms: int = 0,
-             hr: int = 0) -> None:
+             hr: int = 0, raw: int = 0) -> None:
         """Make room for ticks of ws measurements, inp input rows, (records, nu, S) records, ms stored rows,
-        hr remembered ticks (each at least doubled when it grows, so that growth is rare)."""
+        hr remembered ticks, raw packed floats (each at least doubled when it grows, so that growth is rare)."""
         c = self.caps
         changed = False
-        for key, want in (("ws", ws), ("inp", inp), ("ms", ms), ("hr", hr)):
+        for key, want in (("ws", ws), ("inp", inp), ("ms", ms), ("hr", hr), ("raw", raw)):
             if want > c[key]:
                 c[key] = max(int(want), 2 * c[key]) if key != "hr" else int(want)
                 changed = True
