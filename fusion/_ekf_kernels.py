@@ -303,7 +303,7 @@ def workspace_lengths(n_meas, n_x):
     r = 3 * n_meas
     rcc = 3 * min(n_meas, CHUNK_MEASUREMENTS)
     floats = r * (4 * n_x + 4 + rcc) + 11 * n_meas + 6 * n_x + 2 * n_x * rcc + 7 * rcc * rcc + 2 * rcc
-    return floats + 6 * n_x * n_x + 64, 3 * r + 2 * n_meas + 8
+    return floats + 2 * n_x * r + 8 * n_x * n_x + 64, 3 * r + 2 * n_meas + 8
 
 
 def workspace_size(max_meas, n=8):
@@ -439,7 +439,12 @@ def _layout_kernels(n_x):
 
     @_njit_per_layout(n_x)
     def predict_n(x, P, Ts, model_params, xn, F, tmp):
-        """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes)."""
+        """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes;
+        F holds F' on return).
+
+        The products run row by row (out[i, :] += a[i, k] * b[k, :], k ascending): each entry is summed in
+        the order of a dot-product loop, so the result is the same to the bit, and the row loop vectorizes.
+        """
         T = model_params[0]
         if n_x == _BASE_DIM:
             transition_jacobian_dim8(x, Ts, T, F)
@@ -452,17 +457,24 @@ def _layout_kernels(n_x):
         # tmp = F P
         for i in range(n_x):
             for j in range(n_x):
-                s = 0.0
-                for k in range(n_x):
-                    s += F[i, k] * P[k, j]
-                tmp[i, j] = s
-        # P = tmp F' + Q
+                tmp[i, j] = 0.0
+            for k in range(n_x):
+                a = F[i, k]
+                for j in range(n_x):
+                    tmp[i, j] += a * P[k, j]
+        # P = tmp F' + Q (F transposed in place first)
+        for i in range(n_x):
+            for j in range(i):
+                v = F[i, j]
+                F[i, j] = F[j, i]
+                F[j, i] = v
         for i in range(n_x):
             for j in range(n_x):
-                s = 0.0
-                for k in range(n_x):
-                    s += tmp[i, k] * F[j, k]
-                P[i, j] = s
+                P[i, j] = 0.0
+            for k in range(n_x):
+                a = tmp[i, k]
+                for j in range(n_x):
+                    P[i, j] += a * F[k, j]
             P[i, i] += model_params[1 + i] * Ts
 
     @_njit_per_layout(n_x)
@@ -533,9 +545,21 @@ def _layout_kernels(n_x):
         o += n_x * n_x
         Pn = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
         o += n_x * n_x
+        # transposes and a second product, so that every product below runs row by row (see predict_n)
+        Ht = _as2d(ws[o : o + n_x * m], n_x, m)
+        o += n_x * m
+        Kt = _as2d(ws[o : o + m * n_x], m, n_x)
+        o += m * n_x
+        At = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
+        o += n_x * n_x
+        Pk = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
+        o += n_x * n_x
         w = ws[o : o + m + 3]
         o += m + 3
         idx = wsi[0:m]
+        for r in range(m):
+            for j in range(n_x):
+                Ht[j, r] = Hs[r, j]
         rec, nu_off, S_off = rec0, nu_off0, S_off0
         if nb <= CHUNK_MEASUREMENTS:
             # PHt (n, m), S = H PHt + R (m, m)
@@ -543,19 +567,22 @@ def _layout_kernels(n_x):
             o += n_x * m
             for i in range(n_x):
                 for r in range(m):
-                    s = 0.0
-                    for j in range(n_x):  # no test for H's zeros: a branch here costs more than it saves
-                        s += P_pred[i, j] * Hs[r, j]
-                    PHt[i, r] = s
+                    PHt[i, r] = 0.0
+                for j in range(n_x):
+                    a = P_pred[i, j]
+                    for r in range(m):
+                        PHt[i, r] += a * Ht[j, r]
             S_all = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             for r in range(m):
                 for c in range(r + 1):
-                    s = 0.0
-                    for j in range(n_x):
-                        s += Hs[r, j] * PHt[j, c]
-                    S_all[r, c] = s
-                    S_all[c, r] = s
+                    S_all[r, c] = 0.0
+                for j in range(n_x):
+                    a = Hs[r, j]
+                    for c in range(r + 1):
+                        S_all[r, c] += a * PHt[j, c]
+                for c in range(r):
+                    S_all[c, r] = S_all[r, c]
             for b in range(nb):
                 b0 = blk_start[b]
                 d = blk_start[b + 1] - b0
@@ -571,10 +598,13 @@ def _layout_kernels(n_x):
             _inverse_spd(S_all, m, L, Li, S_inv)
             for i in range(n_x):
                 for c in range(m):
-                    s = 0.0
-                    for r in range(m):
-                        s += PHt[i, r] * S_inv[r, c]
-                    K[i, c] = s * mask[i]
+                    K[i, c] = 0.0
+                for r in range(m):
+                    a = PHt[i, r]
+                    for c in range(m):
+                        K[i, c] += a * S_inv[r, c]
+                for c in range(m):
+                    K[i, c] = K[i, c] * mask[i]
             Ss = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             Ls = _as2d(ws[o : o + m * m], m, m)
@@ -731,16 +761,20 @@ def _layout_kernels(n_x):
         # Joseph form: A = I - K H; P = A P A' + K R K'
         for i in range(n_x):
             for j in range(n_x):
-                s = 0.0
-                for r in range(m):
-                    s += K[i, r] * Hs[r, j]
-                A[i, j] = (1.0 if i == j else 0.0) - s
+                A[i, j] = 0.0
+            for r in range(m):
+                a = K[i, r]
+                for j in range(n_x):
+                    A[i, j] += a * Hs[r, j]
+            for j in range(n_x):
+                A[i, j] = (1.0 if i == j else 0.0) - A[i, j]
         for i in range(n_x):
             for j in range(n_x):
-                s = 0.0
-                for k in range(n_x):
-                    s += A[i, k] * P_pred[k, j]
-                AP[i, j] = s
+                AP[i, j] = 0.0
+            for k in range(n_x):
+                a = A[i, k]
+                for j in range(n_x):
+                    AP[i, j] += a * P_pred[k, j]
         for b in range(nb):
             b0 = blk_start[b]
             d = blk_start[b + 1] - b0
@@ -752,13 +786,23 @@ def _layout_kernels(n_x):
                     KR[i, b0 + c] = s
         for i in range(n_x):
             for j in range(n_x):
-                s = 0.0
-                for k in range(n_x):
-                    s += AP[i, k] * A[j, k]
-                t2 = 0.0
-                for r in range(m):
-                    t2 += KR[i, r] * K[j, r]
-                Pn[i, j] = s + t2
+                At[j, i] = A[i, j]
+            for r in range(m):
+                Kt[r, i] = K[i, r]
+        for i in range(n_x):
+            for j in range(n_x):
+                Pn[i, j] = 0.0
+                Pk[i, j] = 0.0
+            for k in range(n_x):
+                a = AP[i, k]
+                for j in range(n_x):
+                    Pn[i, j] += a * At[k, j]
+            for r in range(m):
+                a = KR[i, r]
+                for j in range(n_x):
+                    Pk[i, j] += a * Kt[r, j]
+            for j in range(n_x):
+                Pn[i, j] = Pn[i, j] + Pk[i, j]
         for i in range(n_x):
             for j in range(i, n_x):
                 v = 0.5 * (Pn[i, j] + Pn[j, i])

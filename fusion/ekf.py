@@ -387,10 +387,10 @@ class Ekf:
             return self._step_general(t, measurements)
         # the online fast path (compiled, initialized): pack, one compiled call, the estimate
         t = float(t)
+        spec, raw, raw_nbytes, online, fbuf, ibuf, x, P = self._fast_path
         parts = []
         add = parts.append
         try:
-            spec = self._pack_spec
             for m in measurements:
                 hdr, shape, cov_hdr, cov_shape = spec[m.source]
                 v = m.value
@@ -399,33 +399,37 @@ class Ekf:
                 ta = m.t_arrival
                 if ta is not None and ta - ta != 0.0:  # not a finite time: the general packing says so
                     raise _Slow
+                # tobytes, not the array itself: b"".join would export the caller's array's buffer, and
+                # numpy keeps an exported array's buffer info (~57 bytes) until the array dies
                 c = m.covariance
                 if c is None:
                     add(hdr)
                     add(_PACK_T(m.t))
-                    add(v)
+                    add(v.tobytes())
                 else:
                     if type(c) is not np.ndarray or c.dtype is not _F8 or c.shape != cov_shape:
                         raise _Slow
-                    parts += (cov_hdr, _PACK_T(m.t), v, c)
+                    parts += (cov_hdr, _PACK_T(m.t), v.tobytes(), c.tobytes())
             blob = b"".join(parts)
-        except (KeyError, _Slow, ValueError, BufferError, TypeError, struct.error):
+        except (KeyError, _Slow, ValueError, TypeError, struct.error):
             blob = self._pack_general(measurements)
         # the packed bytes into the filter's raw region (preallocated: the kernel takes no Python buffer)
         n = len(blob)
-        if n > self._raw_nbytes:
-            self._grow_raw(n)
-        self._raw_bytes[:n] = blob
-        status = self._k_online(self._fbuf, self._ibuf, t, n >> 3)
+        if n > raw_nbytes:
+            status = self._online(t, blob)
+        else:
+            raw[:n] = blob
+            status = online(fbuf, ibuf, t, n >> 3)
         if status:
             self._after_status(status, t, blob, measurements)
+            x, P = self._x_buf, self._P_buf  # the buffers may have grown
         self.t = t
         self._innovations = None
         est = _object_new(Estimate)  # arrays the filter made itself, shapes known: no dataclass checks
         d = est.__dict__
         d["t"] = t
-        d["x"] = self._x_buf.copy()
-        d["P"] = self._P_buf.copy()
+        d["x"] = x.copy()
+        d["P"] = P.copy()
         return est
 
     @property
@@ -573,6 +577,8 @@ class Ekf:
         self._sources = self._pk.sources
         self._raw_bytes = self._pk.raw_bytes
         self._raw_nbytes = len(self._raw_bytes)
+        self._fast_path = (self._pack_spec, self._raw_bytes, self._raw_nbytes, self._k_online, self._fbuf,
+                           self._ibuf, self._x_buf, self._P_buf)
 
     # -- the general step (numpy backend, and the compiled one before initialization) ----------------------
 

@@ -5,6 +5,7 @@ estimates the filter's own (copies, equal to the offline path); the EKF's declar
 from __future__ import annotations
 
 import time
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -44,6 +45,26 @@ def test_the_step_returns_copies_and_equals_the_offline_path(ticks):
     offline = Ekf(CONFIG, backend="compiled").run_ticks(ticks[:600])
     np.testing.assert_array_equal(np.array(xs), offline.x)
     np.testing.assert_array_equal(ekf.x, offline.x[-1])
+
+
+def test_the_online_step_retains_no_memory(ticks):
+    """The step keeps nothing per call, not even on the caller's arrays (joining an array's buffer made numpy
+    keep ~57 bytes of buffer info on every measurement value until it died: ~0.2 MB per 1000 ticks here)."""
+    ekf = Ekf(CONFIG, backend="compiled")
+    for t, ms in ticks[:100]:
+        ekf.step(t, ms)
+    live = ticks[100:1100]  # held, as a log holds its measurements
+    tracemalloc.start()
+    try:
+        before = tracemalloc.take_snapshot()
+        for t, ms in live:
+            ekf.step(t, ms)
+        after = tracemalloc.take_snapshot()
+    finally:
+        tracemalloc.stop()
+    grown = {str(st.traceback): st.size_diff for st in after.compare_to(before, "lineno")
+             if "fusion" in st.traceback[0].filename and st.size_diff > 0}
+    assert sum(grown.values()) < 4096, grown
 
 
 @pytest.mark.slow
