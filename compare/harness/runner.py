@@ -23,6 +23,7 @@ same as without the pass.
 
 from __future__ import annotations
 
+import gc
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -177,15 +178,14 @@ def run_estimator(
     ticks: the shared tick list (default ``tick_schedule(log, rate_hz)``);
     progress(done, total, label) every 1000 ticks and at the end; observer:
     sees every tick outside the timed call; record: keep every estimate
-    (x, P); off, only times are kept (a long soak must not hold an hour of
-    covariances); warmup_ticks: length of the warm-up pass (0: none; see
+    (x, P) and innovation; off, only times are kept (a long soak must not
+    hold an hour of covariances and innovation records); warmup_ticks: length of the warm-up pass (0: none; see
     the module docstring).
     """
     if ticks is None:
         ticks = tick_schedule(log, rate_hz)
     if not ticks:
         raise LogError(f"log {log.name!r}: too short for one tick at {rate_hz} Hz")
-    name = estimator.name
     warmup_s = None
     if warmup_ticks > 0:
         estimator.reset()
@@ -197,14 +197,28 @@ def run_estimator(
                 break
         warmup_s = time.perf_counter() - w0
     estimator.reset()
+    if observer is not None:
+        observer.start(estimator, len(ticks))
+    # the harness's own objects (logs, earlier runs' results) out of the collector's sight while timing: a
+    # full collection of a big process is a pause of seconds that would land in some estimator's step
+    gc.collect()
+    gc.freeze()
+    try:
+        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s)
+    finally:
+        gc.unfreeze()
+
+
+def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress: Progress | None,
+                observer: TickObserver | None, record: bool, warmup_s: float | None) -> RunResult:
+    """The timed pass of ``run_estimator`` (the estimator reset, the observer not started)."""
+    name = estimator.name
     K = len(ticks)
     t = np.empty(K)
     x = P = None
     step_ns = np.empty(K, dtype=np.int64)
     innovations: list[Innovation] = []
-    reports_innovations = isinstance(estimator, HasInnovations)
-    if observer is not None:
-        observer.start(estimator, K)
+    reports_innovations = record and isinstance(estimator, HasInnovations)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for k, tick in enumerate(ticks):
         start = time.perf_counter_ns()
