@@ -136,14 +136,17 @@ def husky_run(estimator: str, calibration: bool) -> ProtocolRun:
     return ProtocolRun(run, window, drift)
 
 
-@cache
-def mrclam_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
-    log = mrclam_log()
+def pose_outage_run(log: Log, config: RobotConfig) -> tuple[RunResult, dict[str, Any]]:
+    """The EKF with the map pose withheld 220-350 s (mrclam_pose_outage_130s), scored against the ground truth."""
     scenario = builtin_scenario("mrclam_pose_outage_130s")
     inputs = scenario.apply(log)
-    config = with_calibration(mrclam_config(), calibration)
     run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
     return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
+
+
+@cache
+def mrclam_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
+    return pose_outage_run(mrclam_log(), with_calibration(mrclam_config(), calibration))
 
 
 @cache
@@ -166,12 +169,7 @@ def tuc_log() -> Log:
 @cache
 def tuc_run(calibration: bool) -> tuple[RunResult, dict[str, Any]]:
     """The EKF on the TUC Lecture Hall run, map pose withheld 220-350 s (the MRCLAM protocol's scenario)."""
-    log = tuc_log()
-    scenario = builtin_scenario("mrclam_pose_outage_130s")
-    inputs = scenario.apply(log)
-    config = with_calibration(tuc_config(), calibration)
-    run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
-    return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
+    return pose_outage_run(tuc_log(), with_calibration(tuc_config(), calibration))
 
 
 def husky_odometry_yaw_rate(log: Log, config: RobotConfig) -> np.ndarray:
