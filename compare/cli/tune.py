@@ -87,8 +87,8 @@ def main(args: argparse.Namespace) -> int:
     command = tune_command(args)
     if args.select_calibration:
         _select_calibration(args, log, result.robot, window, command)
-    if params == [] and args.no_offsets:
-        return 0  # nothing tuned but the calibration groups: no noise file
+    if params == [] and args.no_offsets and not args.output:
+        return 0  # nothing tuned but the calibration groups: no noise YAML to print
     header = (f"# Produced by: {command}\n"
               f"# Tuned on [{window[0]:g}, {window[1]:g}) s of {log.name}: time offsets by yaw-rate cross-correlation,\n"
               f"# noise by maximum likelihood of the EKF innovations ({result.evaluations} evaluations).\n"
