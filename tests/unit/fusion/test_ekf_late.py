@@ -200,3 +200,22 @@ def test_policy_from_config_and_constructor_and_its_default():
         Ekf(CONFIG, late_measurements="later")
     with pytest.raises(ConfigError, match="history_s"):
         Ekf(CONFIG, history_s=-1.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_replay_reaches_back_exactly_history_s(on_time, backend):
+    """A late sample a hair older than history_s is too old even when its stamp lies after the oldest stored tick
+    (the ring keeps the newest tick at or before t - history_s, so such a stamp can be inside it); a hair younger,
+    it is replayed."""
+    t = np.array([p[0] for p in on_time])
+    k, m = next((k, m) for k, (tk, ms) in enumerate(on_time) if tk > t[0] + 5.0
+                for m in ms if m.source == "gnss" and tk - m.t > 0.004 and m.t > t[k - 1])
+    j = k + 30
+    ticks = [(tk, list(ms)) for tk, ms in on_time]
+    ticks[k][1].remove(m)
+    ticks[j][1].append(replace(m, t_arrival=t[j]))
+    age = t[j] - m.t
+    older, _, _ = run_steps(CONFIG, ticks, backend=backend, late_measurements="replay", history_s=age - 0.002)
+    assert older.dropped.get("too-old", 0) == 1 and older.late["replayed"] == 0
+    younger, _, _ = run_steps(CONFIG, ticks, backend=backend, late_measurements="replay", history_s=age + 0.002)
+    assert younger.dropped.get("too-old", 0) == 0 and younger.late["replayed"] == 1
