@@ -78,6 +78,7 @@ from .model_kernels import (  # noqa: F401 (the shared model, compiled once for 
     KIND_GNSS,
     KIND_GYRO,
     KIND_POSE,
+    _njit_per_layout,  # one cache entry per layout (see there)
     measure,
     measure_dim8,
     measure_dim9,
@@ -411,19 +412,6 @@ def drop_nonfinite(sources, meas_src, meas_f, lo, hi):
 
 
 # -- one tick, and the whole-log loop, per layout ----------------------------------------------------------
-
-
-def _njit_per_layout(n_x):
-    """``njit(cache=True)`` for a function written once per layout: its name gets the layout's size, so the
-    two layouts' machine code go to two cache entries (numba keys a cache entry by the function's qualified
-    name and line, not by the constants a closure captures: with one entry, a fresh cache written by one
-    layout was loaded for the other)."""
-
-    def decorate(fn):
-        fn.__qualname__ = f"{fn.__qualname__}_n{n_x}"
-        return njit(cache=True)(fn)
-
-    return decorate
 
 
 def _layout_kernels(n_x):
