@@ -323,13 +323,6 @@ def e3_summary(groups: Sequence[GroupResult]) -> dict[str, Any]:
     return out
 
 
-def _groups_of_case(case: CaseResult) -> tuple[str, ...]:
-    """The calibration groups a run estimated (an ablation run holds them in ``calibration`` itself)."""
-    if isinstance(case.calibration, (bool, np.bool_)):
-        return tuple(case.calibrate) if case.calibration else ()
-    return tuple(case.calibration)
-
-
 def e3_ablation_summary(groups: Sequence[GroupResult], experiment: str = E3_REALISTIC) -> list[dict[str, Any]]:
     """Per run of an E3 calibration ablation: drift at the end of the loss and its ratio to the same
     estimator's run without calibration (None where that run failed or has no loss window)."""
@@ -341,7 +334,7 @@ def e3_ablation_summary(groups: Sequence[GroupResult], experiment: str = E3_REAL
             window = None if c.metrics is None else c.metrics.last_outage
             drift = None if window is None else c.metrics.last_outage_drift_m
             base = off.get(c.estimator)
-            rows.append({"estimator": c.estimator, "log": g.spec.log_label, "calibration": calibration_label(_groups_of_case(c)),
+            rows.append({"estimator": c.estimator, "log": g.spec.log_label, "calibration": calibration_label(c.calibrate),
                          "drift_m": drift, "yaw_drift_deg": None if window is None else json_float(window.yaw_drift_deg),
                          "distance_m": None if window is None else json_float(window.distance_m),
                          "ratio_to_off": None if drift is None or not base else drift / base,
