@@ -280,6 +280,19 @@ def _inverse_spd(A, n, L, Li, out):
 
 
 @njit(cache=True)
+def _unit_row(M, i, n):
+    """True when row i of the n x n M is the unit row e_i.
+
+    A product with such a row is a copy: the dot product adds only +-0 to the one nonzero term, so the
+    copy is the same to the bit (but for the sign of an exact zero). The kernels skip those products:
+    most rows of the motion Jacobian, and the masked rows of the gain, are unit rows."""
+    for k in range(n):
+        if M[i, k] != (1.0 if k == i else 0.0):
+            return False
+    return True
+
+
+@njit(cache=True)
 def wrap_heading(x):
     """Wrap x[2] (psi) to [-pi, pi) when it is outside (a tick that fuses nothing returns the prediction)."""
     if x[2] >= math.pi or x[2] < -math.pi:
@@ -304,7 +317,7 @@ def workspace_lengths(n_meas, n_x):
     r = 3 * n_meas
     rcc = 3 * min(n_meas, CHUNK_MEASUREMENTS)
     floats = r * (4 * n_x + 4 + rcc) + 11 * n_meas + 6 * n_x + 2 * n_x * rcc + 7 * rcc * rcc + 2 * rcc
-    return floats + 2 * n_x * r + 8 * n_x * n_x + 64, 3 * r + 2 * n_meas + 8
+    return floats + 6 * n_x * n_x + n_x + 64, 3 * r + 2 * n_meas + 8
 
 
 def workspace_size(max_meas, n=8):
@@ -427,11 +440,10 @@ def _layout_kernels(n_x):
 
     @_njit_per_layout(n_x)
     def predict_n(x, P, Ts, model_params, xn, F, tmp):
-        """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes;
-        F holds F' on return).
+        """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes).
 
-        The products run row by row (out[i, :] += a[i, k] * b[k, :], k ascending): each entry is summed in
-        the order of a dot-product loop, so the result is the same to the bit, and the row loop vectorizes.
+        Every product entry is a dot product summed in a local (k ascending from 0.0): an accumulator in
+        memory (out[i, :] += a[i, k] * b[k, :]) waits on its own store at each k, twice the time.
         """
         T = model_params[0]
         if n_x == _BASE_DIM:
@@ -442,27 +454,28 @@ def _layout_kernels(n_x):
             transition_dim9(x, Ts, T, xn)
         for i in range(n_x):
             x[i] = xn[i]
-        # tmp = F P
+        # tmp = F P; P = tmp F' + Q; xn (free now) flags F's unit rows, whose products are copies
+        for i in range(n_x):
+            xn[i] = 1.0 if _unit_row(F, i, n_x) else 0.0
+        for i in range(n_x):
+            if xn[i] != 0.0:
+                for j in range(n_x):
+                    tmp[i, j] = P[i, j]
+                continue
+            for j in range(n_x):
+                s = 0.0
+                for k in range(n_x):
+                    s += F[i, k] * P[k, j]
+                tmp[i, j] = s
         for i in range(n_x):
             for j in range(n_x):
-                tmp[i, j] = 0.0
-            for k in range(n_x):
-                a = F[i, k]
-                for j in range(n_x):
-                    tmp[i, j] += a * P[k, j]
-        # P = tmp F' + Q (F transposed in place first)
-        for i in range(n_x):
-            for j in range(i):
-                v = F[i, j]
-                F[i, j] = F[j, i]
-                F[j, i] = v
-        for i in range(n_x):
-            for j in range(n_x):
-                P[i, j] = 0.0
-            for k in range(n_x):
-                a = tmp[i, k]
-                for j in range(n_x):
-                    P[i, j] += a * F[k, j]
+                if xn[j] != 0.0:
+                    P[i, j] = tmp[i, j]
+                    continue
+                s = 0.0
+                for k in range(n_x):
+                    s += tmp[i, k] * F[j, k]
+                P[i, j] = s
             P[i, i] += model_params[1 + i] * Ts
 
     @_njit_per_layout(n_x)
@@ -533,42 +546,30 @@ def _layout_kernels(n_x):
         o += n_x * n_x
         Pn = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
         o += n_x * n_x
-        # transposes and a second product, so that every product below runs row by row (see predict_n)
-        Ht = _as2d(ws[o : o + n_x * m], n_x, m)
-        o += n_x * m
-        Kt = _as2d(ws[o : o + m * n_x], m, n_x)
-        o += m * n_x
-        At = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
-        o += n_x * n_x
-        Pk = _as2d(ws[o : o + n_x * n_x], n_x, n_x)
-        o += n_x * n_x
         w = ws[o : o + m + 3]
         o += m + 3
+        unit = ws[o : o + n_x]  # 1.0 where the gain's row is zero: A's row is e_i (see _unit_row)
+        o += n_x
         idx = wsi[0:m]
-        for r in range(m):
-            for j in range(n_x):
-                Ht[j, r] = Hs[r, j]
         rec, nu_off, S_off = rec0, nu_off0, S_off0
         if nb <= CHUNK_MEASUREMENTS:
-            # PHt (n, m), S = H PHt + R (m, m)
+            # PHt (n, m), S = H PHt + R (m, m); every entry a dot product in a local (see predict_n)
             PHt = _as2d(ws[o : o + n_x * m], n_x, m)
             o += n_x * m
             for i in range(n_x):
                 for r in range(m):
-                    PHt[i, r] = 0.0
-                for j in range(n_x):
-                    a = P_pred[i, j]
-                    for r in range(m):
-                        PHt[i, r] += a * Ht[j, r]
+                    s = 0.0
+                    for j in range(n_x):
+                        s += P_pred[i, j] * Hs[r, j]
+                    PHt[i, r] = s
             S_all = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             for r in range(m):
                 for c in range(r + 1):
-                    S_all[r, c] = 0.0
-                for j in range(n_x):
-                    a = Hs[r, j]
-                    for c in range(r + 1):
-                        S_all[r, c] += a * PHt[j, c]
+                    s = 0.0
+                    for j in range(n_x):
+                        s += Hs[r, j] * PHt[j, c]
+                    S_all[r, c] = s
                 for c in range(r):
                     S_all[c, r] = S_all[r, c]
             for b in range(nb):
@@ -585,14 +586,16 @@ def _layout_kernels(n_x):
             o += m * m
             _inverse_spd(S_all, m, L, Li, S_inv)
             for i in range(n_x):
-                for c in range(m):
-                    K[i, c] = 0.0
-                for r in range(m):
-                    a = PHt[i, r]
+                g = mask[i]
+                if g == 0.0:  # a masked row is zero (its sign of zero does not matter: see _unit_row)
                     for c in range(m):
-                        K[i, c] += a * S_inv[r, c]
+                        K[i, c] = 0.0
+                    continue
                 for c in range(m):
-                    K[i, c] = K[i, c] * mask[i]
+                    s = 0.0
+                    for r in range(m):
+                        s += PHt[i, r] * S_inv[r, c]
+                    K[i, c] = s * g
             Ss = _as2d(ws[o : o + m * m], m, m)
             o += m * m
             Ls = _as2d(ws[o : o + m * m], m, m)
@@ -746,23 +749,29 @@ def _layout_kernels(n_x):
             dx[i] = s
             x[i] = x_pred[i] + s
         x[2] = wrap(x[2])
-        # Joseph form: A = I - K H; P = A P A' + K R K'
+        # Joseph form: A = I - K H; P = A P A' + K R K' (the products with A's unit rows are copies)
         for i in range(n_x):
-            for j in range(n_x):
-                A[i, j] = 0.0
+            unit[i] = 1.0
             for r in range(m):
-                a = K[i, r]
-                for j in range(n_x):
-                    A[i, j] += a * Hs[r, j]
-            for j in range(n_x):
-                A[i, j] = (1.0 if i == j else 0.0) - A[i, j]
+                if K[i, r] != 0.0:
+                    unit[i] = 0.0
+                    break
         for i in range(n_x):
-            for j in range(n_x):
-                AP[i, j] = 0.0
-            for k in range(n_x):
-                a = A[i, k]
+            if unit[i] != 0.0:
                 for j in range(n_x):
-                    AP[i, j] += a * P_pred[k, j]
+                    A[i, j] = 1.0 if i == j else 0.0
+                    AP[i, j] = P_pred[i, j]
+                continue
+            for j in range(n_x):
+                s = 0.0
+                for r in range(m):
+                    s += K[i, r] * Hs[r, j]
+                A[i, j] = (1.0 if i == j else 0.0) - s
+            for j in range(n_x):
+                s = 0.0
+                for k in range(n_x):
+                    s += A[i, k] * P_pred[k, j]
+                AP[i, j] = s
         for b in range(nb):
             b0 = blk_start[b]
             d = blk_start[b + 1] - b0
@@ -774,23 +783,16 @@ def _layout_kernels(n_x):
                     KR[i, b0 + c] = s
         for i in range(n_x):
             for j in range(n_x):
-                At[j, i] = A[i, j]
-            for r in range(m):
-                Kt[r, i] = K[i, r]
-        for i in range(n_x):
-            for j in range(n_x):
-                Pn[i, j] = 0.0
-                Pk[i, j] = 0.0
-            for k in range(n_x):
-                a = AP[i, k]
-                for j in range(n_x):
-                    Pn[i, j] += a * At[k, j]
-            for r in range(m):
-                a = KR[i, r]
-                for j in range(n_x):
-                    Pk[i, j] += a * Kt[r, j]
-            for j in range(n_x):
-                Pn[i, j] = Pn[i, j] + Pk[i, j]
+                if unit[j] != 0.0:  # A[j] = e_j and K[j] = 0: s = AP[i, j], u = +-0
+                    Pn[i, j] = AP[i, j] + 0.0
+                    continue
+                s = 0.0
+                for k in range(n_x):
+                    s += AP[i, k] * A[j, k]
+                u = 0.0
+                for r in range(m):
+                    u += KR[i, r] * K[j, r]
+                Pn[i, j] = s + u
         for i in range(n_x):
             for j in range(i, n_x):
                 v = 0.5 * (Pn[i, j] + Pn[j, i])

@@ -162,7 +162,7 @@ _KERNEL_MODELS = (EncoderModel, GyroModel, GnssModel, PoseModel)
 _LOSS_CODES = {"none": 0, "gate": 1, "huber": 2, "cauchy": 3}
 _POLICY_CODES = {"apply": 0, "drop": 1, "replay": 2}
 _F8 = np.dtype(np.float64)
-_PACK_T = struct.Struct("d").pack
+_PACK_HEAD = struct.Struct("3d").pack  # [source row, has covariance, stamp]
 _object_new = object.__new__
 _EVENTS = 32  # the compiled tick's status "fine, and a counter left zero" (_ekf_kernels.EVENTS)
 
@@ -390,26 +390,30 @@ class Ekf:
         spec, raw, raw_nbytes, online, fbuf, ibuf, x, P = self._fast_path
         parts = []
         add = parts.append
+        ndarray, f8, head = np.ndarray, _F8, _PACK_HEAD
         try:
             for m in measurements:
-                hdr, shape, cov_hdr, cov_shape = spec[m.source]
+                row, nbytes, cov_shape = spec[m.source]
                 v = m.value
-                if type(v) is not np.ndarray or v.dtype is not _F8 or v.shape != shape:
-                    raise _Slow
-                ta = m.t_arrival
-                if ta is not None and ta - ta != 0.0:  # not a finite time: the general packing says so
-                    raise _Slow
                 # tobytes, not the array itself: b"".join would export the caller's array's buffer, and
                 # numpy keeps an exported array's buffer info (~57 bytes) until the array dies
+                if type(v) is not ndarray or v.dtype is not f8 or v.ndim != 1:
+                    raise _Slow
+                b = v.tobytes()
+                ta = m.t_arrival
+                # a value of another size, or an arrival that is not a finite time: the general packing says so
+                if len(b) != nbytes or (ta is not None and ta - ta != 0.0):
+                    raise _Slow
                 c = m.covariance
                 if c is None:
-                    add(hdr)
-                    add(_PACK_T(m.t))
-                    add(v.tobytes())
+                    add(head(row, 0.0, m.t))
+                    add(b)
                 else:
-                    if type(c) is not np.ndarray or c.dtype is not _F8 or c.shape != cov_shape:
+                    if type(c) is not ndarray or c.dtype is not f8 or c.shape != cov_shape:
                         raise _Slow
-                    parts += (cov_hdr, _PACK_T(m.t), v.tobytes(), c.tobytes())
+                    add(head(row, 1.0, m.t))
+                    add(b)
+                    add(c.tobytes())
             blob = b"".join(parts)
         except (KeyError, _Slow, ValueError, TypeError, struct.error):
             blob = self._pack_general(measurements)
@@ -564,10 +568,8 @@ class Ekf:
         (self._k_predict, self._k_correct, _update, self._k_tick, online, self._k_run,
          self._k_remember) = kernels.LAYOUT_KERNELS[self._n]
         self._k_online = _entry_point(online, self._pk.fbuf, self._pk.ibuf, 0.0, 0)
-        self._pack_spec = {}
-        for i, (name, m) in enumerate(self._models.items()):
-            d = m.dim
-            self._pack_spec[name] = (np.array([i, 0.0]).tobytes(), (d,), np.array([i, 1.0]).tobytes(), (d, d))
+        # per source: its row, the byte size of a value (d,), the shape of a covariance
+        self._pack_spec = {name: (float(i), 8 * m.dim, (m.dim, m.dim)) for i, (name, m) in enumerate(self._models.items())}
         self._bind_buffers()
 
     def _bind_buffers(self) -> None:
