@@ -546,3 +546,32 @@ def test_filter_takes_the_initial_pose_with_zero_cross_covariances(backend):
     np.testing.assert_array_equal(est.P[np.ix_(POSE, POSE)], cov)
     np.testing.assert_array_equal(est.P[np.ix_(POSE, [3, 4, 5, 6, 7])], 0.0)
     assert [i.source for i in ekf.last_innovations] == ["encoders"]  # the initializing pose is not fused again
+
+
+@pytest.mark.parametrize("value, cov, problem", [
+    (np.zeros(2), None, "value of shape (2,)"),                       # a gyro sample of two values
+    (np.zeros((1, 1)), None, "value of shape (1, 1)"),                # the right size, not a vector
+    (np.array([0.05]), np.eye(2) * 1e-4, "covariance of shape (2, 2)"),
+    (np.array([0.05]), np.zeros(1) + 1e-4, "covariance of shape (1,)"),
+])
+def test_the_online_step_refuses_bad_shapes_and_changes_nothing(value, cov, problem):
+    """The initialized filter's fast packing checks every value and covariance (by size, dimensions, dtype)
+    before the compiled tick reads them: a wrong one is the same clear error as on the general path."""
+    ekf = initialized_filter()
+    assert ekf._fast
+    x, P, t = ekf.x, ekf.P, ekf.t + TS
+    with pytest.raises(EstimatorError, match=r"source 'gyro' gave a " + problem.replace("(", r"\(").replace(")", r"\)")):
+        ekf.step(t, [enc(t), Measurement(t, "gyro", value, cov)])
+    np.testing.assert_array_equal(ekf.x, x)
+    np.testing.assert_array_equal(ekf.P, P)
+    # values the fast packing does not take as they are (another dtype, a list) are converted: the same
+    # tick as with the converted float64 arrays
+    t2 = ekf.t + TS
+    enc32 = enc(t2).value.astype(np.float32)
+    given = [Measurement(t2, "encoders", enc32), Measurement(t2, "gyro", [0.07]), pose(t2, 1.2, 2.0, 0.3)]
+    as_f8 = [Measurement(t2, "encoders", enc32.astype(float)), gyro(t2, 0.07), pose(t2, 1.2, 2.0, 0.3)]
+    twin = initialized_filter()
+    a, b = ekf.step(t2, given), twin.step(t2, as_f8)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.P, b.P)
+    assert not np.array_equal(a.x, x)
