@@ -284,8 +284,9 @@ def _unit_row(M, i, n):
     """True when row i of the n x n M is the unit row e_i.
 
     A product with such a row is a copy: the dot product adds only +-0 to the one nonzero term, so the
-    copy is the same to the bit (but for the sign of an exact zero). The kernels skip those products:
-    most rows of the motion Jacobian, and the masked rows of the gain, are unit rows."""
+    copy is the same to the bit (but for the sign of an exact zero). Predict skips those products (most
+    rows of the motion Jacobian are unit rows); the Joseph form does the same for the rows of A = I - K H
+    whose gain row is zero (the masked ones), which it finds from K."""
     for k in range(n):
         if M[i, k] != (1.0 if k == i else 0.0):
             return False

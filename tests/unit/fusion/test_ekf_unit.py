@@ -1,6 +1,7 @@
 """The EKF's mechanics on hand-made ticks: masking, ablation, stacking, Joseph form, gating, streaming."""
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -560,7 +561,7 @@ def test_the_online_step_refuses_bad_shapes_and_changes_nothing(value, cov, prob
     ekf = initialized_filter()
     assert ekf._fast
     x, P, t = ekf.x, ekf.P, ekf.t + TS
-    with pytest.raises(EstimatorError, match=r"source 'gyro' gave a " + problem.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(EstimatorError, match=re.escape(f"source 'gyro' gave a {problem}")):
         ekf.step(t, [enc(t), Measurement(t, "gyro", value, cov)])
     np.testing.assert_array_equal(ekf.x, x)
     np.testing.assert_array_equal(ekf.P, P)
