@@ -777,6 +777,8 @@ def _layout_kernels(n_x):
             b0 = blk_start[b]
             d = blk_start[b + 1] - b0
             for i in range(n_x):
+                if unit[i] != 0.0:  # K[i] = 0: KR[i] = +0, not read below
+                    continue
                 for c in range(d):
                     s = 0.0
                     for r in range(d):
@@ -791,8 +793,9 @@ def _layout_kernels(n_x):
                 for k in range(n_x):
                     s += AP[i, k] * A[j, k]
                 u = 0.0
-                for r in range(m):
-                    u += KR[i, r] * K[j, r]
+                if unit[i] == 0.0:  # else K[i] = 0: u = KR[i] K[j]' would be +0 exactly (KR[i] is +0)
+                    for r in range(m):
+                        u += KR[i, r] * K[j, r]
                 Pn[i, j] = s + u
         for i in range(n_x):
             for j in range(i, n_x):

@@ -31,6 +31,14 @@ JIT compilation (numba) is excluded: the EKF is run once on a few ticks
 before timing (``warmup`` says so). ``realtime_factor`` is log duration /
 total step time. Position RMSE against the reference (after a warm-up of
 ``accuracy_t_min_s``) is reported when the log has one.
+
+Between two timed steps the runner keeps each estimate (x, P: the RMSE
+needs them) but builds no innovation records, which the bench does not
+report: building an estimator's records after every step evicts the
+step's data from the caches, and the next step paid for it (about 0.8 us
+of the EKF's 6.5 us p50 when it was measured). Every configuration is
+timed this way. ``compare`` and ``paper`` keep the records (their NIS and
+health need them), so their step times include that effect.
 """
 
 from __future__ import annotations
@@ -235,7 +243,8 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
                 notes.append(f"smoother-batch ran on the first {batch_duration_s:g} s of the log only (slow)")
             # median of N runs (by mean step time); the batch smoother once (slow)
             n_runs = 1 if bc.estimator == "smoother-batch" else max(1, int(repeats))
-            runs = [run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use)
+            runs = [run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use,
+                             innovations=False)
                     for _ in range(n_runs)]
             means = [float(np.mean(r.run.step_ns)) / 1e3 for r in runs]
             done = runs[int(np.argsort(means)[(n_runs - 1) // 2])]

@@ -229,19 +229,19 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
 def run_case(estimator: str, case: CaseInputs, robot: RobotConfig, *, calibration: Calibration = None,
              options: Mapping[str, Any] | None = None, warmup_s: float = DEFAULT_WARMUP_S, score: bool = True,
              ticks: Sequence[Tick] | None = None, observer: TickObserver | None = None, record: bool = True,
-             progress: Progress | None = None) -> CaseRun:
+             innovations: bool = True, progress: Progress | None = None) -> CaseRun:
     """Run one registered estimator on a prepared case and score it (see the module docstring).
 
     options: constructor options (e.g. the smoother's lag_s); ticks: a
     prefix of ``case.ticks`` to run instead (bench's cropped batch
     smoother); score: False for runs that only time or watch (soak);
-    observer, record, progress: passed to ``run_estimator``.
+    observer, record, innovations, progress: passed to ``run_estimator``.
     """
     # the settings the scenario needs (a start with no heading prior, gates on) reach every estimator
     config, estimator_config = case_config(estimator, case.scenario.configure(robot), case.inputs, calibration)
     built = estimator_entry(estimator).make(estimator_config, **dict(options or {}))
     run = run_estimator(built, case.inputs, case.ticks if ticks is None else ticks, case.rate_hz, progress,
-                        observer=observer, record=record)
+                        observer=observer, record=record, innovations=innovations)
     metrics, series = score_case(run, case, config, warmup_s) if score else (None, {})
     return CaseRun(estimator, tuple(config.estimator.calibrate), config, estimator_config, built, run, metrics,
                    series)

@@ -171,6 +171,7 @@ def run_estimator(
     *,
     observer: TickObserver | None = None,
     record: bool = True,
+    innovations: bool = True,
     warmup_ticks: int = WARMUP_TICKS,
 ) -> RunResult:
     """Reset the estimator and step it over every tick of the log: the one tick loop.
@@ -179,7 +180,10 @@ def run_estimator(
     progress(done, total, label) every 1000 ticks and at the end; observer:
     sees every tick outside the timed call; record: keep every estimate
     (x, P) and innovation; off, only times are kept (a long soak must not
-    hold an hour of covariances and innovation records); warmup_ticks: length of the warm-up pass (0: none; see
+    hold an hour of covariances and innovation records); innovations: with
+    record, also keep the innovation records (off for a run that needs only
+    the trajectory: building them between steps evicts the step's data from
+    the caches, which the next step pays for); warmup_ticks: length of the warm-up pass (0: none; see
     the module docstring).
     """
     if ticks is None:
@@ -204,13 +208,14 @@ def run_estimator(
     gc.collect()
     gc.freeze()
     try:
-        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s)
+        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s, innovations)
     finally:
         gc.unfreeze()
 
 
 def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress: Progress | None,
-                observer: TickObserver | None, record: bool, warmup_s: float | None) -> RunResult:
+                observer: TickObserver | None, record: bool, warmup_s: float | None,
+                keep_innovations: bool) -> RunResult:
     """The timed pass of ``run_estimator`` (the estimator reset, the observer not started)."""
     name = estimator.name
     K = len(ticks)
@@ -218,7 +223,7 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
     x = P = None
     step_ns = np.empty(K, dtype=np.int64)
     innovations: list[Innovation] = []
-    reports_innovations = record and isinstance(estimator, HasInnovations)
+    reports_innovations = record and keep_innovations and isinstance(estimator, HasInnovations)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for k, tick in enumerate(ticks):
         start = time.perf_counter_ns()

@@ -203,3 +203,32 @@ def test_a_report_says_whether_its_runs_shared_the_cores():
 
     assert "2 parallel worker processes" in parallel_note({"parallel": True, "workers": 2})
     assert "one at a time" in parallel_note({"parallel": False, "workers": 2})
+
+
+def test_a_run_without_innovation_records_keeps_the_same_trajectory(robot, short_log):
+    from compare.harness.runner import run_estimator, tick_schedule
+
+    ticks = tick_schedule(short_log, robot.estimator.rate_hz)
+    full = run_estimator(make_estimator("ekf", robot), short_log, ticks)
+    lean = run_estimator(make_estimator("ekf", robot), short_log, ticks, innovations=False)
+    assert len(full.innovations) > len(ticks) // 2  # once initialized, every tick fuses the encoders
+    assert lean.innovations == []
+    assert np.array_equal(full.x, lean.x) and np.array_equal(full.P, lean.P) and lean.x.shape == (len(ticks), 8)
+
+
+def test_the_bench_times_its_runs_without_innovation_records(monkeypatch, robot, short_log):
+    # the bench reports no NIS: building records between timed steps would only evict the step's data
+    import compare.harness.bench as bench
+    from compare.harness.case import run_case as real_run_case
+
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("innovations", True))
+        return real_run_case(*args, **kwargs)
+
+    monkeypatch.setattr(bench, "run_case", spy)
+    bench.run_bench(crop_log(short_log, 10.0), robot,
+                    estimators=["ekf-online", "dead-reckoning"], repeats=1)
+    timed = seen[1:]  # the first is the EKF's warm-up on both paths (not timed)
+    assert timed == [False, False]
