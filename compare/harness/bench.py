@@ -213,6 +213,8 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
         notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({time.perf_counter() - t0:.1f} s, "
                      "numba JIT compile or cache load excluded from every timing); every per-tick run also makes "
                      "its own warm-up pass (its warmup_s), never inside step_time_us")
+    notes.append("between timed steps the runner keeps each estimate (for the RMSE) but builds no innovation records "
+                 "(the bench reports none; compare and paper build them, and their step times include the cache cost)")
     for i, name in enumerate(names):
         logger.info("bench: %s", name)
         bc = BENCH_CONFIGURATIONS[name]
