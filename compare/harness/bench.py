@@ -36,9 +36,10 @@ Between two timed steps the runner keeps each estimate (x, P: the RMSE
 needs them) but builds no innovation records, which the bench does not
 report: building an estimator's records after every step evicts the
 step's data from the caches, and the next step paid for it (about 0.8 us
-of the EKF's 6.5 us p50 when it was measured). Every configuration is
-timed this way. ``compare`` and ``paper`` keep the records (their NIS and
-health need them), so their step times include that effect.
+of the EKF's 6.5 us p50 when it was measured). Every per-tick
+configuration is timed this way. ``compare`` and ``paper`` keep the
+records (their NIS and health need them), so their step times include
+that effect.
 """
 
 from __future__ import annotations
