@@ -55,6 +55,7 @@ STACKED = ("tests/unit/baselines/test_smoother_stacked.py",) + SMOOTHER
 SMOOTHER_LATE = ("tests/unit/baselines/test_smoother_late.py",)
 SMOOTHER_ROBUST = ("tests/unit/baselines/test_smoother_robust.py",)
 LAGGED = ("tests/unit/baselines/test_smoother_lagged.py",)
+GRAPH = ("tests/unit/baselines/test_gtsam_graph.py",)
 GUARDS = ("tests/unit/baselines/test_estimator_guards.py",) + CONFORMANCE
 REFERENCES = ("tests/unit/baselines/test_references.py",)
 MODEL = ("tests/unit/fusion/test_model.py",)
@@ -161,6 +162,9 @@ MUTANTS: tuple[Mutant, ...] = (
        "                    if Ts > 0.02:\n                        if n_x == _BASE_DIM:", EKF_LATE,
        "a replay re-runs the remembered ticks without their predictions"),
     # late measurements, robust weights, guards (the compiled tick)
+    _m("kernel-replay-row-out-of-stamp-order", K, "                while at > hr_lo[e] and ms_f[at - 1, MEAS_T] > s_q:",
+       "                while at > hr_lo[e] and ms_f[at - 2, MEAS_T] > s_q:", EKF_LATE,
+       "a replayed row inserted one row off its stamp's place among the stored tick's rows"),
     _m("kernel-late-never-detected", K, "if meas_src[q] >= 0 and meas_f[q, MEAS_T] <= t_prev:\n                    n_late += 1",
        "if meas_src[q] >= 0 and meas_f[q, MEAS_T] <= t_prev - 1e9:\n                    n_late += 1", EKF_LATE,
        "late measurements taken as current under drop and replay"),
@@ -245,6 +249,12 @@ MUTANTS: tuple[Mutant, ...] = (
        EKF, "chi-square quantile of 1 dof for every source"),
     _m("absolute-fused-before-initialization", E, "        relative = [r for r in rows if not self._models[r.source].absolute]",
        "        relative = rows", EKF, "the initializing fix is fused again"),
+    _m("late-boundary-before-initialization", E, "            late = [r for r in rows if r.t <= self.t]",
+       "            late = [r for r in rows if r.t < self.t]", EKF_LATE,
+       "before initialization a sample stamped at the previous tick is taken as on time"),
+    _m("run-ticks-error-names-wrong-previous-tick", E, "                prev = tt[kk - 1] if kk > 0 else",
+       "                prev = tt[kk - 1] if kk > 1 else", EKF_GUARDS,
+       "run_ticks' backwards-time error names the tick before the compiled loop"),
     # -- configuration and initialization shared by every estimator ---------------------------------------
     _m("calibration-off-keeps-Q", "fusion/config.py",
        "noise = replace(noise, **{_STATE_NAME[i]: 0.0 for g in frozen for i in CALIBRATION_GROUPS[g]})", "noise = noise",
@@ -341,6 +351,34 @@ MUTANTS: tuple[Mutant, ...] = (
        "float(chi2.ppf(loss.probability, 1))", SMOOTHER_ROBUST, "smoother gate quantile of 1 dof for every source"),
     _m("offline-not-solved", G, "            result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()",
        "            result = values", LAGGED, "the offline optimum is its starting point"),
+    _m("noise-correlation-dropped", G, "            elif not np.any(cov - np.diag(np.diag(cov))):",
+       "            elif np.any(cov - np.diag(np.diag(cov))):", GRAPH,
+       "a correlated covariance whitened by its diagonal alone (and a diagonal one as full)"),
+    _m("graph-stats-callbacks-counted-twice", G,
+       "            e, Js = error([values.atVector(k0)], jacobians is not None)\n            if jacobians is not None:\n"
+       "                jacobians[0] = Js[0]\n            if stats is not None:\n"
+       "                stats.callback_ns += clock() - start\n                stats.callbacks += 1",
+       "            e, Js = error([values.atVector(k0)], jacobians is not None)\n            if jacobians is not None:\n"
+       "                jacobians[0] = Js[0]\n            if stats is not None:\n"
+       "                stats.callback_ns += clock() - start\n                stats.callbacks += 2", GRAPH,
+       "a one-state factor's callback counted twice in GraphStats"),
+    _m("smoother-initializing-tick-tested-only-with-gate-and-records", SM,
+       "        relative = [m for m in usable if not self._models[m.source].absolute]\n"
+       "        if self._gate or self.record_innovations:",
+       "        relative = [m for m in usable if not self._models[m.source].absolute]\n"
+       "        if self._gate and self.record_innovations:", SMOOTHER_ROBUST,
+       "the initializing tick's relative samples neither gated (no records asked) nor recorded (no gate)"),
+    _m("stacked-whitening-rows-of-later-samples", SM, "whiten.append((offset + q * m, offset + (q + 1) * m, W))",
+       "whiten.append((offset - q * m, offset + (q + 1) * m, W))", STACKED,
+       "a group's second full-covariance sample whitened over the wrong rows (the numpy stack)"),
+    _m("smoother-zero-relinearize-threshold-accepted", SM, "if threshold.shape != (n,) or np.any(threshold <= 0):",
+       "if threshold.shape != (n,) or np.any(threshold < 0):", SMOOTHER, "a zero relinearization threshold accepted"),
+    _m("graph-stats-queries-not-counted", G, "        self.stats.queries += len(indices)\n", "", GRAPH,
+       "marginal covariance queries not counted in GraphStats"),
+    _m("graph-stats-query-time-wrong", G,
+       "        self.stats.query_ns += time.perf_counter_ns() - start\n        self.stats.queries += 1\n        return x",
+       "        self.stats.query_ns += time.perf_counter_ns() + start\n        self.stats.queries += 1\n        return x",
+       GRAPH, "an estimate query's time added as a clock reading"),
     # -- the references ---------------------------------------------------------------------------------
     _m("dead-reckoning-heading-from-wheels", "baselines/dead_reckoning.py", "if self._has_gyro and self._gyro_rate is not None:",
        "if False:", REFERENCES, "dead reckoning ignores the gyro"),
@@ -367,12 +405,21 @@ MUTANTS: tuple[Mutant, ...] = (
     # -- the shared input guards (fusion/plausibility.py) -------------------------------------------------
     _m("guard-accepts-nan-covariance", PL,
        " or (cov is not None and not np.isfinite(cov).all())", "", GUARDS + EKF_GUARDS, "a NaN covariance passes the guard"),
+    _m("guard-accepts-zero-limit", PL, "or not value > 0:", "or not value >= 0:", EKF_GUARDS,
+       "an input limit of zero accepted (it would reject every value)"),
+    _m("gnss-default-lever-angle", "fusion/measurements.py",
+       "    lever_arm_alpha_rad: float = 0.0\n    sigma_m: float = 0.02", "    lever_arm_alpha_rad: float = 1.0\n    sigma_m: float = 0.02",
+       MODEL, "an omitted lever-arm angle is not straight ahead"),
     # -- frame alignment (Horn) --------------------------------------------------------------------------
     _m("horn-2d-rotation-sign", "fusion/alignment.py", "s_sin = float(w @ (pc[:, 0] * qc[:, 1] - pc[:, 1] * qc[:, 0]))",
        "s_sin = float(w @ (pc[:, 1] * qc[:, 0] - pc[:, 0] * qc[:, 1]))", ALIGNMENT, "Horn 2-D rotates the wrong way"),
     _m("horn-2d-translation-unrotated", "fusion/alignment.py", "    t = q_bar - R @ p_bar\n    transform = Transform2D(",
        "    t = q_bar - p_bar\n    transform = Transform2D(",
        ALIGNMENT, "Horn 2-D translation without the rotation"),
+    _m("alignment-weighting-needs-target-covariances", "fusion/alignment.py",
+       "        if association.source_cov is None and association.target_cov is None:",
+       "        if association.source_cov is not None and association.target_cov is None:", ALIGNMENT,
+       "weighted alignment refuses covariances on the source side only"),
 )
 
 

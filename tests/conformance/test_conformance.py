@@ -181,3 +181,18 @@ def test_time_going_backwards_is_a_clear_error(name, ticks):
         estimator.step(tick.t, tick.measurements)
     with pytest.raises(EstimatorError, match="backwards"):
         estimator.step(ticks[0].t, ())
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_before_the_first_fix_the_pose_sigma_is_the_configured_prior(name):
+    """Odometry alone says nothing about where the robot is: until an absolute source initializes the pose,
+    its reported sigma is ``estimator.initial_sigma`` (a heading sigma of pi rad, not some other power of it)."""
+    estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
+    estimator.reset()
+    for k in range(3):
+        t = k / CONFIG.estimator.rate_hz
+        estimate = estimator.step(t, [Measurement(t, "encoders", np.ones(2))])
+    prior_sigma = np.asarray(CONFIG.estimator.initial_sigma)[[S.X, S.Y, S.PSI]]
+    assert prior_sigma[2] == pytest.approx(math.pi, rel=0.01)  # the default robot's: a sigma far from 1
+    sigma = np.sqrt(np.diag(estimate.P)[[S.X, S.Y, S.PSI]])
+    np.testing.assert_allclose(sigma, prior_sigma, rtol=1e-5)

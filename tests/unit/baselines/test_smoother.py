@@ -281,6 +281,19 @@ def test_names_and_factory():
         FixedLagSmoother(CONFIG, lag_s=0.01, every_n_ticks=6)
 
 
+@pytest.mark.parametrize("option, value, key", [
+    ("relinearize_threshold", np.zeros(STATE_DIM), "relinearize_threshold"),  # zero: relinearize always
+    ("relinearize_threshold", -np.ones(STATE_DIM), "relinearize_threshold"),
+    ("pin_sigma", np.array([1e-6, 1e-6, 0.0]), "pin_sigma"),
+    ("covariance_every_n", 0, "covariance_every_n"),
+    ("relinearize_skip", 0, "relinearize_skip"),
+    ("lag_s", 1.0 / 60.0, "lag_s"),  # no longer than the state period
+], ids=lambda v: v if isinstance(v, str) else None)
+def test_impossible_options_are_config_errors_naming_the_option(option, value, key):
+    with pytest.raises(ConfigError, match=key):
+        FixedLagSmoother(CONFIG, **{option: value})
+
+
 def test_smoother_tracks_truth_and_calibration(short_log, smoother_run):
     est, run = smoother_run
     assert _position_rmse(short_log, run.t, run.x) < 0.02

@@ -16,6 +16,7 @@ from compare.harness.runner import tick_schedule
 from compare.io.config import load_robot_config
 from compare.log import crop_log
 from compare.sim.simulator import simulated_log
+from fusion import Measurement
 from fusion.config import RobustLoss
 
 CONFIG = load_robot_config()
@@ -124,3 +125,26 @@ def test_robust_factor_is_the_least_squares_one_reweighted(kernel):
         assert (w == 1.0) if (kernel == "huber" and offset == 0.01) else (w < 0.2 if offset == 0.2 else w < 1.0)
         np.testing.assert_allclose(robust_e, np.sqrt(w) * plain_e, rtol=1e-9)
         np.testing.assert_allclose(robust_J[0], np.sqrt(w) * plain_J[0], rtol=1e-9, atol=1e-12)
+
+
+INIT_TICK_T = 0.0
+
+
+def _initializing_tick(encoders):
+    return [Measurement(INIT_TICK_T, "map_pose", np.array([1.0, 2.0, 0.3])),
+            Measurement(INIT_TICK_T, "encoders", np.asarray(encoders, dtype=float))]
+
+
+def test_the_initializing_tick_records_its_relative_samples_without_a_gate():
+    smoother = FixedLagSmoother(CONFIG, record_innovations=True)
+    smoother.step(INIT_TICK_T, _initializing_tick([1.0, 1.0]))
+    records = smoother.last_innovations
+    assert [r.source for r in records] == ["encoders"] and not records[0].gated
+
+
+def test_the_initializing_tick_gates_its_relative_samples_without_records():
+    gated = replace(CONFIG, sources={n: replace(s, gate_probability=0.999) if n == "encoders" else s
+                                     for n, s in CONFIG.sources.items()})
+    smoother = FixedLagSmoother(gated)  # record_innovations off: only the gate tests the samples
+    smoother.step(INIT_TICK_T, _initializing_tick([400.0, -400.0]))  # wheel speeds far outside their prior
+    assert smoother.dropped.get("gated:encoders") == 1

@@ -22,7 +22,7 @@ FULL_R = np.array([[2.5e-3, 1e-3], [1e-3, 4e-3]])  # a GNSS sample's own, non-di
 
 def _stack(x_i, compiled, steps=4):
     """A state factor as the smoother builds it: motion over ``steps`` ticks, samples predicted inside the
-    interval (slot 0, with steps), samples at x_j (slot 1), one with a full covariance, and a pin."""
+    interval (slot 0, with steps), samples at x_j (slot 1), two with a full covariance, and a pin."""
     rng = np.random.default_rng(3)
     propagator = IntervalPropagator(MODEL, TS)
     items = []
@@ -31,6 +31,9 @@ def _stack(x_i, compiled, steps=4):
         R = FULL_R if name == "gnss" else np.diag(model.R)
         items.append(MeasurementItem(0, model, z, R, propagator, 2))
         items.append(MeasurementItem(1, model, z + 0.01, np.diag(model.R)))
+    # a second full-covariance sample in the same group (slot, model, prediction): its rows follow the first's
+    gnss = MODELS["gnss"]
+    items.append(MeasurementItem(0, gnss, gnss.h(x_i) - 0.03, 2.0 * FULL_R, propagator, 2))
     pose = MODELS["map_pose"]
     items.append(MeasurementItem(0, pose, pose.h(x_i) + 0.02, np.diag(pose.R), propagator, 3))
     pin = (1, np.array([S.RR, S.RL, S.B]), CONFIG.geometry.nominal_calibration())

@@ -333,6 +333,23 @@ def test_segment_selection_drops_the_high_covariance_part():
     assert math.hypot(w.transform.x_m - T_TRUE.x_m, w.transform.y_m - T_TRUE.y_m) < 0.05
 
 
+def test_weighting_takes_the_covariances_of_either_side_and_needs_one():
+    rng = np.random.default_rng(12)
+    gnss, pose = mapping_run(T_TRUE, bad_interval=(20.0, 35.0, 1.5), rng=rng)
+    bare_gnss, bare_pose = dataclasses.replace(gnss, cov=None), dataclasses.replace(pose, cov=None)
+
+    def error_m(result):
+        T = result.transform
+        return math.hypot(T.x_m - T_TRUE.x_m, T.y_m - T_TRUE.y_m)
+
+    loose = align_sources(gnss, bare_pose, target_lever_arm=LEVER, max_sigma_m=10.0)
+    # the GNSS (source) covariances alone weight the fit, and tame the bad part as both sides' do
+    one_sided = align_sources(gnss, bare_pose, target_lever_arm=LEVER, max_sigma_m=10.0, weighted=True)
+    assert one_sided.weighted and error_m(one_sided) < 0.05 < error_m(loose)
+    with pytest.raises(LogError, match="weighted=True needs per-sample covariances"):
+        align_sources(bare_gnss, bare_pose, target_lever_arm=LEVER, max_sigma_m=10.0, weighted=True)
+
+
 def test_min_segment_length_drops_short_segments():
     t = np.arange(0.0, 10.0, 0.1)
     sig = np.full(t.size, 0.02)

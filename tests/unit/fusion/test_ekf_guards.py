@@ -9,6 +9,7 @@ it reports as non-finite, on both backends and both paths.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -128,6 +129,8 @@ def test_the_limits_are_configurable(backend):
         Ekf(CONFIG, backend=backend, input_limits=slow).run_ticks(ticks)
     with pytest.raises(ConfigError, match="position_m"):
         InputLimits(position_m=-1.0)
+    with pytest.raises(ConfigError, match="angle_rad"):  # a zero bound would reject every value
+        InputLimits(angle_rad=0.0)
     with pytest.raises(ConfigError, match="input_limits"):
         Ekf(CONFIG, input_limits={"position_m": 1.0})
     assert DEFAULT_INPUT_LIMITS.bounds("encoders", 2)[0] == (1e3, 1e3)
@@ -214,3 +217,21 @@ def test_a_tick_of_thousands_of_measurements_runs_in_bounded_memory():
     ekf = Ekf(replace(CONFIG), backend="compiled", late_measurements="apply")
     run = ekf.run_ticks(ticks + [(t, ms)])
     assert np.all(np.isfinite(run.x)) and np.all(np.isfinite(run.P))
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("lead", [1, 2, 3, 4], ids=lambda n: f"after {n} ticks")
+def test_a_tick_going_backwards_names_the_tick_it_follows(backend, lead):
+    """run_ticks says what step says: the offending time and the previous tick's, wherever in the run it is
+    (the first tick initializes on the general path, the others run in the compiled loop)."""
+    ticks = (start_ticks() + [(T_BAD, [Measurement(T_BAD, "encoders", np.ones(2))])])[:lead]
+    t_prev = ticks[-1][0]
+    bad = (t_prev - 0.5 / 60, [Measurement(t_prev - 0.5 / 60, "encoders", np.ones(2))])
+    expected = re.escape(f"({bad[0]:.6f} after {t_prev:.6f})")
+    with pytest.raises(EstimatorError, match=expected):
+        Ekf(CONFIG, backend=backend).run_ticks(ticks + [bad])
+    stepper = Ekf(CONFIG, backend=backend)
+    for t, ms in ticks:
+        stepper.step(t, ms)
+    with pytest.raises(EstimatorError, match=expected):
+        stepper.step(*bad)

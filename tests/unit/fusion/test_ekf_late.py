@@ -16,6 +16,7 @@ import pytest
 from compare.harness.runner import tick_schedule
 from compare.io.config import load_robot_config
 from compare.sim.simulator import simulated_log
+from fusion import Measurement
 from fusion.config import LATE_POLICIES
 from fusion.ekf import CAPABILITIES, DEFAULT_LATE_POLICY, Ekf
 from fusion.errors import ConfigError
@@ -112,8 +113,9 @@ def test_replay_equals_the_on_time_filter_after_each_arrival(on_time, backend):
     assert ekf.late["replayed"] == len(moved) and ekf.dropped.get("too-old", 0) == 0
     waiting = pending(moved, len(on_time))
     settled = ~waiting
-    assert np.max(np.abs(x[settled] - x_ref[settled])) <= 1e-12
-    assert np.max(np.abs(P[settled] - P_ref[settled])) <= 1e-12
+    # the replay re-runs each stored tick with the late row in its stamp's place, as it came on time: same bits
+    np.testing.assert_array_equal(x[settled], x_ref[settled])
+    np.testing.assert_array_equal(P[settled], P_ref[settled])
     # while a fix is on its way the filter does not know it: the estimates differ (this test can fail)
     assert np.max(np.abs(x[waiting, :2] - x_ref[waiting, :2])) > 1e-4
 
@@ -219,3 +221,20 @@ def test_replay_reaches_back_exactly_history_s(on_time, backend):
     assert older.dropped.get("too-old", 0) == 1 and older.late["replayed"] == 0
     younger, _, _ = run_steps(CONFIG, ticks, backend=backend, late_measurements="replay", history_s=age + 0.002)
     assert younger.dropped.get("too-old", 0) == 0 and younger.late["replayed"] == 1
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_sample_stamped_at_the_previous_tick_is_late_before_and_after_initialization(on_time, backend):
+    """The previous tick already covered its own time, so a sample stamped exactly then that arrives a tick
+    later is late: dropped under "drop", on the general path (before the pose is known) as in the compiled tick."""
+    t = np.array([p[0] for p in on_time])
+    ticks = [(tk, list(ms)) for tk, ms in on_time]
+    probe = Ekf(CONFIG, backend=backend)
+    k_init = next(k for k, (tk, ms) in enumerate(ticks) if probe.step(tk, ms) and probe.initialized)
+    assert k_init >= 2  # so tick 1 runs before initialization
+    for k in (1, k_init + 5):
+        ticks[k][1].append(Measurement(t[k - 1], "encoders", np.array([1.0, 1.0]), t_arrival=t[k]))
+    ekf, _, _ = run_steps(CONFIG, ticks, backend=backend, late_measurements="drop")
+    assert ekf.dropped.get("late", 0) == 2 and ekf.late["dropped"] == 2
+    applier, _, _ = run_steps(CONFIG, ticks, backend=backend, late_measurements="apply")
+    assert applier.late["applied"] == 2

@@ -76,6 +76,12 @@ def test_gnss_lever_arm_rotates_with_yaw():
     np.testing.assert_allclose(model.h(x), [0.0, 0.3], atol=1e-15)
 
 
+def test_an_omitted_lever_arm_angle_puts_the_antenna_straight_ahead():
+    x = np.zeros(STATE_DIM)
+    x[S.PSI] = math.pi / 2
+    np.testing.assert_allclose(GnssModel(lever_arm_d_m=0.3).h(x), [0.0, 0.3], atol=1e-15)
+
+
 def test_process_noise_is_diagonal_densities_times_ts():
     q = ProcessNoise(X=1, Y=2, psi=3, wR=4, wL=5, RR=6, RL=7, b=8)
     Q = DiffDriveModel(GEOMETRY, q).Q(0.5)
