@@ -186,7 +186,7 @@ def test_time_going_backwards_is_a_clear_error(name, ticks):
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_before_the_first_fix_the_pose_sigma_is_the_configured_prior(name):
     """Odometry alone says nothing about where the robot is: until an absolute source initializes the pose,
-    its reported sigma is ``estimator.initial_sigma`` (a heading sigma of pi rad, not some other power of it)."""
+    its reported sigma is ``estimator.initial_sigma`` (for the default robot a heading sigma of pi rad)."""
     estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
     estimator.reset()
     for k in range(3):

@@ -36,6 +36,7 @@ def _two_state_graph(batch: bool) -> FixedLagGraph:
 
 def _priors(values, calls):
     """Prior factors whose error functions count their calls in calls[0]."""
+
     def counted(error):
         def wrapper(xs, want_jacobians):
             calls[0] += 1
@@ -48,9 +49,10 @@ def _priors(values, calls):
 def test_graph_stats_count_updates_callbacks_and_queries(batch):
     graph = _two_state_graph(batch)
     x0, x1 = np.array([1.0, 2.0, 0.1]), np.array([1.5, 2.0, 0.2])
-    start = time.perf_counter_ns()
     calls = [0]
-    graph.update({0: (0.0, x0), 1: (0.1, x1)}, _priors([x0, x1], calls))
+    factors = _priors([x0, x1], calls)
+    start = time.perf_counter_ns()
+    graph.update({0: (0.0, x0), 1: (0.1, x1)}, factors)
     update_wall_ns = time.perf_counter_ns() - start
     stats = graph.stats
     assert stats.updates == 1 and stats.queries == 0 and stats.query_ns == 0

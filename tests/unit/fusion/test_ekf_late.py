@@ -230,9 +230,12 @@ def test_a_sample_stamped_at_the_previous_tick_is_late_before_and_after_initiali
     t = np.array([p[0] for p in on_time])
     ticks = [(tk, list(ms)) for tk, ms in on_time]
     probe = Ekf(CONFIG, backend=backend)
-    k_init = next(k for k, (tk, ms) in enumerate(ticks) if probe.step(tk, ms) and probe.initialized)
-    assert k_init >= 2  # so tick 1 runs before initialization
-    for k in (1, k_init + 5):
+    k_init = 0
+    while not probe.initialized:
+        probe.step(*ticks[k_init])
+        k_init += 1
+    assert k_init >= 3  # initialized by tick k_init - 1 >= 2, so tick 1 runs before initialization
+    for k in (1, k_init + 4):
         ticks[k][1].append(Measurement(t[k - 1], "encoders", np.array([1.0, 1.0]), t_arrival=t[k]))
     ekf, _, _ = run_steps(CONFIG, ticks, backend=backend, late_measurements="drop")
     assert ekf.dropped.get("late", 0) == 2 and ekf.late["dropped"] == 2
