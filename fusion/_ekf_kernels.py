@@ -793,7 +793,7 @@ def _layout_kernels(n_x):
                 for k in range(n_x):
                     s += AP[i, k] * A[j, k]
                 u = 0.0
-                if unit[i] == 0.0:  # else K[i] = 0: u = KR[i] K[j]' would be +0 exactly (KR[i] is +0)
+                if unit[i] == 0.0:  # else K[i] = 0: its K R K' term is +0 exactly (and KR[i] was not computed)
                     for r in range(m):
                         u += KR[i, r] * K[j, r]
                 Pn[i, j] = s + u

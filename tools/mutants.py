@@ -125,7 +125,7 @@ MUTANTS: tuple[Mutant, ...] = (
        "                if K[i, r] == 0.0:\n                    unit[i] = 0.0", EKF,
        "the Joseph products skip a row of the gain that is not zero"),
     _m("kernel-joseph-noise-term-dropped", K,
-       "                if unit[i] == 0.0:  # else K[i] = 0: u = KR[i] K[j]' would be +0 exactly (KR[i] is +0)\n",
+       "                if unit[i] == 0.0:  # else K[i] = 0: its K R K' term is +0 exactly (and KR[i] was not computed)\n",
        "                if unit[i] != 0.0:\n", EKF,
        "the Joseph form's K R K' term dropped on the gain's nonzero rows (kept only where it is zero)"),
     _m("kernel-no-psi-wrap-after-update", K, "        x[2] = wrap(x[2])\n        # Joseph form", "        # Joseph form",
