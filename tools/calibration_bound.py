@@ -46,8 +46,9 @@ def _fmt(v: float | None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     default = BoundGrid()
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("log", help="bag path or sim / sim:SEED")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                epilog="A list that starts with a minus sign takes the = form: --asymmetries=-0.01,0,0.01")
+    p.add_argument("log", help="bag path, MRCLAM or text log, or sim / sim:SEED")
     p.add_argument("--robot", required=True, help="robot config YAML")
     p.add_argument("--topics", help="topic map YAML (bags and text logs)")
     p.add_argument("--windows", default="130:20", help="DURATION:STEP of the sliding outages [s] (default 130:20)")
