@@ -65,6 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--top", type=int, default=15, help="grid points printed, best first (default 15)")
     p.add_argument("-o", "--output", help="write every point as JSON here")
     args = p.parse_args(argv)
+    if args.output and not Path(args.output).resolve().parent.is_dir():
+        print(f"error: -o {args.output}: its folder does not exist", file=sys.stderr)  # before a long run
+        return 2
     logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
     try:
         spec = WindowSpec.parse(args.windows, tuning_end_s=args.tuning_end)
@@ -75,9 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     except LocbenchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    scored = [d for d in bound.nominal_drift_m if d is not None]
+    nominal = f"{statistics.median(scored):.2f} m" if scored else "- (no window scored)"
     print(f"{bound.log}: {len(bound.starts_s)} outages of {spec.duration_s:g} s (one every {spec.step_s:g} s), "
-          f"EKF with calibration off; nominal median drift "
-          f"{statistics.median(d for d in bound.nominal_drift_m if d is not None):.2f} m")
+          f"EKF with calibration off; nominal median drift {nominal}")
     print("median drift ratio to the nominal, best first (all / inside tuning / after tuning):")
     ranked = sorted((q for q in bound.points if q.ratio_median is not None), key=lambda q: q.ratio_median)
     for q in ranked[: args.top]:
@@ -85,7 +89,11 @@ def main(argv: list[str] | None = None) -> int:
               f"asym {q.asymmetry:+.3f}  track x{q.track_scale:.3f}   "
               f"{_fmt(q.ratio_median)} / {_fmt(q.ratio_inside_tuning)} / {_fmt(q.ratio_after_tuning)}")
     if args.output:
-        Path(args.output).write_text(json.dumps(bound.to_dict(), indent=1))
+        try:
+            Path(args.output).write_text(json.dumps(bound.to_dict(), indent=1))
+        except OSError as exc:
+            print(f"error: cannot write {args.output}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
         print(f"wrote {args.output}")
     return 0
 

@@ -28,6 +28,8 @@ def test_a_grid_without_the_nominal_is_refused_naming_the_axis(tool, capsys):
     with pytest.raises(SystemExit):
         tool.main(["sim", "--robot", robot, "--track-scales", "1,x"])
     assert "comma list of numbers" in capsys.readouterr().err
+    assert tool.main(["sim", "--robot", robot, "-o", str(REPO / "no-such-folder" / "bound.json")]) == 2
+    assert "no-such-folder" in capsys.readouterr().err
 
 
 def test_a_run_writes_every_point_with_the_offsets_in_rad_s(tool, tmp_path, capsys):
