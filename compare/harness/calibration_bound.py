@@ -21,7 +21,7 @@ import itertools
 import logging
 import multiprocessing
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,14 @@ class BoundGrid:
         if max(abs(a) for a in self.radius_asymmetries) >= 1.0:
             raise ConfigError(f"calibration bound: radius_asymmetries must lie in (-1, 1), got "
                               f"{self.radius_asymmetries!r}")
+
+    def for_robot(self, robot: RobotConfig) -> BoundGrid:
+        """This grid, its bias axis reduced to the nominal when ``robot`` has no gyro (nothing reads the bias:
+        every offset would repeat the nominal's runs)."""
+        if any(src.kind == "gyro" for src in robot.sources.values()) or self.bias_offsets_rad_s == (0.0,):
+            return self
+        logger.info("calibration bound: %s has no gyro; the bias offsets are not run", robot.name)
+        return replace(self, bias_offsets_rad_s=(0.0,))
 
     def points(self) -> list[tuple[float, float, float, float]]:
         """(bias offset, radius scale, asymmetry, track scale) of every grid point, the nominal's first."""
@@ -148,14 +156,15 @@ def _point_drifts(point: tuple[float, float, float, float]) -> dict[float, float
 
 def calibration_bound(log: str | Log, robot: RobotConfig, spec: WindowSpec, grid: BoundGrid = BoundGrid(), *,
                       estimator: str = "ekf", topic_map=None, workers: int = 1, progress=None) -> CalibrationBound:
-    """Run the grid of the module docstring on ``log``'s sliding windows (calibration off at every point;
-    ``workers`` processes share the points; ``progress(done, total, label)`` after each point)."""
+    """Run the grid of the module docstring on ``log``'s sliding windows (calibration off at every point; no
+    bias offsets without a gyro; ``workers`` processes share the points; ``progress(done, total, label)`` after
+    each point)."""
     from compare.harness.comparison import open_group_log
     from compare.harness.executors import check_workers, run_in_processes
 
     check_workers(workers)
     opened = open_group_log(log, robot, topic_map)
-    points = grid.points()
+    points = grid.for_robot(robot).points()
     _SHARED.update(log=opened, robot=robot, spec=spec, estimator=estimator, topic_map=topic_map)
     results: list[dict[float, float | None] | None] = [None] * len(points)
     try:

@@ -20,6 +20,15 @@ def test_the_grid_holds_the_nominal_first_and_every_combination():
     assert (2e-4, 1.02, 0.0, 0.9) in points
 
 
+def test_without_a_gyro_the_bias_axis_is_not_run(robot):
+    from compare.io.config import builtin_config, load_robot_config
+
+    grid = BoundGrid((-1e-4, 0.0, 2e-4), (1.0, 1.02), (0.0,), (1.0,))
+    assert grid.for_robot(robot) is grid  # yape has a gyro
+    no_gyro = grid.for_robot(load_robot_config(builtin_config("robots", "mrclam.yaml")))
+    assert no_gyro.points() == [(0.0, 1.0, 0.0, 1.0), (0.0, 1.02, 0.0, 1.0)]
+
+
 @pytest.mark.parametrize("kwargs, axis", [
     ({"bias_offsets_rad_s": (1e-4,)}, "bias_offsets_rad_s"),          # no nominal point to divide by
     ({"radius_scales": (0.99, 1.01)}, "radius_scales"),
