@@ -512,7 +512,8 @@ def _layout_kernels(n_x):
                 nis = _quad_inv(Ls, k, nu_s, w)
             else:
                 nis = np.dot(nu_s[:k], np.linalg.solve(Ss[:k, :k].copy(), nu_s[:k]))
-            _write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, k, 0, fresh, nu_off, S_off, nis, t, nu_s, Ss)
+            _write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, k, np.int64(0), fresh, nu_off, S_off, nis, t,
+                              nu_s, Ss)
             nu_off += k
             S_off += k * k
             counts[0] += 1
@@ -603,8 +604,8 @@ def _layout_kernels(n_x):
             o += m * m
             nu_s = ws[o : o + m]
             o += m
-            rec, nu_off, S_off = records_n(S_all, nus, row_src, row_fresh, 0, m, t, rec_i, rec_f, rec_nu, rec_S,
-                                           rec, nu_off, S_off, idx, Ss, Ls, nu_s, w, counts)
+            rec, nu_off, S_off = records_n(S_all, nus, row_src, row_fresh, np.int64(0), m, t, rec_i, rec_f, rec_nu,
+                                           rec_S, rec, nu_off, S_off, idx, Ss, Ls, nu_s, w, counts)
         else:
             G = K  # the unmasked gain, column blocks filled chunk by chunk
             for i in range(n_x):
@@ -859,9 +860,10 @@ def _layout_kernels(n_x):
         blk_start = wsi[2 * rc : 2 * rc + n_meas + 1]
         blk_loss = wsi[2 * rc + n_meas + 1 : 2 * rc + 2 * n_meas + 1]
         rec, nu_off, S_off = rec0, nu_off0, S_off0
-        n_gated = 0
-        m = 0  # stacked rows
-        nb = 0  # stacked blocks
+        # counters start as np.int64(0), not 0: see the note on literal arguments (online_n)
+        n_gated = np.int64(0)
+        m = np.int64(0)  # stacked rows
+        nb = np.int64(0)  # stacked blocks
         any_absolute = False
         robust = False
         for q in range(lo, hi):
@@ -900,8 +902,8 @@ def _layout_kernels(n_x):
                 else:
                     nis = np.dot(nu[:dim], np.linalg.solve(Sm[:dim, :dim].copy(), nu[:dim]))
                 if nis > gate:
-                    _write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, dim, 1, fresh, nu_off, S_off, nis, t,
-                                      nu, Sm)
+                    _write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, dim, np.int64(1), fresh, nu_off, S_off,
+                                      nis, t, nu, Sm)
                     nu_off += dim
                     S_off += dim * dim
                     rec += 1
@@ -1377,9 +1379,14 @@ def _layout_kernels(n_x):
         rec_f = _as2d(fbuf[ibuf[I_F_REC] : ibuf[I_F_REC] + rec_cap * 2], rec_cap, 2)
         rec_nu = fbuf[ibuf[I_F_NU] : ibuf[I_F_NU] + ibuf[I_NU_CAP]]
         rec_S = fbuf[ibuf[I_F_S] : ibuf[I_F_S] + ibuf[I_S_CAP]]
+        # np.int64(0), not the literal 0: numba compiles a kernel once per literal argument it is called with,
+        # and a caller's typing passes call its callees with the literals they see first (0 before the loop
+        # that makes it an int64). Literal zeros here and in correct_n compiled correct_n six times and
+        # update_n four: 78 s of a cold compile of one layout, 35 s without them.
+        zero = np.int64(0)
         if n_x == _BASE_DIM:
-            return tick_dim8(fbuf, ibuf, t, in_src, in_f, 0, n, rec_i, rec_f, rec_nu, rec_S, 0, 0, 0)
-        return tick_dim9(fbuf, ibuf, t, in_src, in_f, 0, n, rec_i, rec_f, rec_nu, rec_S, 0, 0, 0)
+            return tick_dim8(fbuf, ibuf, t, in_src, in_f, zero, n, rec_i, rec_f, rec_nu, rec_S, zero, zero, zero)
+        return tick_dim9(fbuf, ibuf, t, in_src, in_f, zero, n, rec_i, rec_f, rec_nu, rec_S, zero, zero, zero)
 
     @_njit_per_layout(n_x)
     def run_n(fbuf, ibuf, tick_t, tick_lo, meas_src, meas_f, k0, out_x, out_P, rec_i, rec_f, rec_nu, rec_S,
