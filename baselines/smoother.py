@@ -746,7 +746,6 @@ class FixedLagSmoother:
         self._R = {name: m.R for name, m in self._models.items()}
         self._R_noise = {name: _diagonal_or_full(R) for name, R in self._R.items()}
         self._q = self.model.process_noise.densities(self.layout)
-        self._diagonal = np.diag_indices(n)
         # the state factor packed straight from the samples when the transition and every source are the shared
         # model's kernels (PackedStateStack); otherwise StackedError evaluates what it cannot compile in numpy
         self._motion_compiled = (type(self.model).f is DiffDriveModel.f and type(self.model).F is DiffDriveModel.F)
@@ -984,9 +983,8 @@ class FixedLagSmoother:
         model = self.model
         for k in range(k0, k0 + steps):
             dt = times[k + 1 - self._tick_base] - times[k - self._tick_base]
-            F = model.F(x, dt)
+            P = model.propagate_covariance(x, P, dt)
             x = model.f(x, dt)
-            P = F @ P @ F.T + np.diag(self._q * dt)
         return self._test(m, self._t_last, x, 0.5 * (P + P.T))
 
     def _test(self, m: Measurement, t: float, x_pred: np.ndarray, P_pred: np.ndarray) -> bool:
@@ -1204,9 +1202,7 @@ class FixedLagSmoother:
         """The causal prediction's covariance at the current tick: F P F' + Q(dt) from the last tick's."""
         if self._run_P is None:
             x, P, dt = self._run_from
-            F = self.model.F(x, dt)
-            P = F @ P @ F.T
-            P[self._diagonal] += self._q * dt
+            P = self.model.propagate_covariance(x, P, dt)
             self._run_P = 0.5 * (P + P.T)
         return self._run_P
 

@@ -82,6 +82,8 @@ from .model_kernels import (  # noqa: F401 (the shared model, compiled once for 
     measure,
     measure_dim8,
     measure_dim9,
+    propagate_covariance_dim8,
+    propagate_covariance_dim9,
     transition,
     transition_dim8,
     transition_dim9,
@@ -280,20 +282,6 @@ def _inverse_spd(A, n, L, Li, out):
 
 
 @njit(cache=True)
-def _unit_row(M, i, n):
-    """True when row i of the n x n M is the unit row e_i.
-
-    A product with such a row is a copy: the dot product adds only +-0 to the one nonzero term, so the
-    copy is the same to the bit (but for the sign of an exact zero). Predict skips those products (most
-    rows of the motion Jacobian are unit rows); the Joseph form does the same for the rows of A = I - K H
-    whose gain row is zero (the masked ones), which it finds from K."""
-    for k in range(n):
-        if M[i, k] != (1.0 if k == i else 0.0):
-            return False
-    return True
-
-
-@njit(cache=True)
 def wrap_heading(x):
     """Wrap x[2] (psi) to [-pi, pi) when it is outside (a tick that fuses nothing returns the prediction)."""
     if x[2] >= math.pi or x[2] < -math.pi:
@@ -441,11 +429,8 @@ def _layout_kernels(n_x):
 
     @_njit_per_layout(n_x)
     def predict_n(x, P, Ts, model_params, xn, F, tmp):
-        """x, P <- f(x, Ts), F P F' + Q(Ts) in place; x (n,), P (n, n) (xn, F, tmp scratch of those sizes).
-
-        Every product entry is a dot product summed in a local (k ascending from 0.0): an accumulator in
-        memory (out[i, :] += a[i, k] * b[k, :]) waits on its own store at each k, twice the time.
-        """
+        """x, P <- f(x, Ts), F P F' + Q(Ts) in place (the shared model's); x (n,), P (n, n) (xn, F, tmp scratch
+        of those sizes)."""
         T = model_params[0]
         if n_x == _BASE_DIM:
             transition_jacobian_dim8(x, Ts, T, F)
@@ -455,29 +440,11 @@ def _layout_kernels(n_x):
             transition_dim9(x, Ts, T, xn)
         for i in range(n_x):
             x[i] = xn[i]
-        # tmp = F P; P = tmp F' + Q; xn (free now) flags F's unit rows, whose products are copies
-        for i in range(n_x):
-            xn[i] = 1.0 if _unit_row(F, i, n_x) else 0.0
-        for i in range(n_x):
-            if xn[i] != 0.0:
-                for j in range(n_x):
-                    tmp[i, j] = P[i, j]
-                continue
-            for j in range(n_x):
-                s = 0.0
-                for k in range(n_x):
-                    s += F[i, k] * P[k, j]
-                tmp[i, j] = s
-        for i in range(n_x):
-            for j in range(n_x):
-                if xn[j] != 0.0:
-                    P[i, j] = tmp[i, j]
-                    continue
-                s = 0.0
-                for k in range(n_x):
-                    s += tmp[i, k] * F[j, k]
-                P[i, j] = s
-            P[i, i] += model_params[1 + i] * Ts
+        # xn (free now) is the scratch of the unit-row flags
+        if n_x == _BASE_DIM:
+            propagate_covariance_dim8(P, F, model_params[1:], Ts, xn, tmp)
+        else:
+            propagate_covariance_dim9(P, F, model_params[1:], Ts, xn, tmp)
 
     @_njit_per_layout(n_x)
     def records_n(Sr, nus, row_src, row_fresh, r0, r1, t, rec_i, rec_f, rec_nu, rec_S, rec, nu_off, S_off,
@@ -550,7 +517,7 @@ def _layout_kernels(n_x):
         o += n_x * n_x
         w = ws[o : o + m + 3]
         o += m + 3
-        unit = ws[o : o + n_x]  # 1.0 where the gain's row is zero: A's row is e_i (see _unit_row)
+        unit = ws[o : o + n_x]  # 1.0 where the gain's row is zero: A's row is e_i (see unit_row)
         o += n_x
         idx = wsi[0:m]
         rec, nu_off, S_off = rec0, nu_off0, S_off0
@@ -589,7 +556,7 @@ def _layout_kernels(n_x):
             _inverse_spd(S_all, m, L, Li, S_inv)
             for i in range(n_x):
                 g = mask[i]
-                if g == 0.0:  # a masked row is zero (its sign of zero does not matter: see _unit_row)
+                if g == 0.0:  # a masked row is zero (its sign of zero does not matter: see unit_row)
                     for c in range(m):
                         K[i, c] = 0.0
                     continue

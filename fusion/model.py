@@ -122,6 +122,32 @@ class DiffDriveModel:
         kernels.transition_jacobian(x, float(Ts), self.geometry.track_width_m, J)
         return J
 
+    def propagate_covariance(self, x: np.ndarray, P: np.ndarray, Ts: float) -> np.ndarray:
+        """F P F' + Q(Ts) with F = F(x, Ts): the covariance predicted over Ts seconds from P (n, n) at x (n,), a
+        new (n, n) array. Compiled, the EKF's own prediction to the bit (numpy with a subclass's own ``F``)."""
+        x = _state(x)
+        P = np.ascontiguousarray(P, dtype=float)
+        if P.shape != (x.size, x.size):
+            raise ValueError(f"a covariance of a state of {x.size} must have shape ({x.size}, {x.size}), got {P.shape}")
+        if x.size != self.layout.dim:
+            raise ValueError(f"a state of {x.size} in the model of the {self.layout.dim}-state layout")
+        if type(self).F is not DiffDriveModel.F:  # a subclass's own Jacobian
+            F = self.F(x, Ts)
+            return F @ P @ F.T + np.diag(self._densities * Ts)
+        out = np.empty((x.size, x.size))
+        kernels.predicted_covariance(x, P, float(Ts), self.geometry.track_width_m, self._densities, out)
+        return out
+
+    @property
+    def _densities(self) -> np.ndarray:
+        """The process noise's densities in the layout's order (built once: the model is frozen)."""
+        q = self.__dict__.get("_q_densities")
+        if q is None:
+            q = self.process_noise.densities(self.layout)
+            q.flags.writeable = False
+            object.__setattr__(self, "_q_densities", q)
+        return q
+
     def Q(self, Ts: float) -> np.ndarray:
         """Discrete process noise over Ts seconds, (n, n) diagonal for the model's layout."""
         return np.diag(self.process_noise.densities(self.layout) * Ts)

@@ -10,7 +10,9 @@ definition for every estimator. ``cache=True`` keeps the machine code in
 State layouts (fusion.state): x = [X, Y, psi, wR, wL, RR, RL, b] (8), or
 x = [X, Y, psi, wR, wL, RR, RL, b, T] (9) with the effective track width T as
 a calibration state. Every entry point (``transition``,
-``transition_jacobian``, ``measure``) takes either: the layout is x's length,
+``transition_jacobian``, ``measure``, and ``predicted_covariance``: F P F' + Q,
+which the EKF's prediction and the smoother's causal one share) takes
+either: the layout is x's length,
 and with 9 states T is x[8] instead of the configured track width argument.
 Their bodies are written once (``_layout_model``) and compiled per layout
 with the dimension a compile-time constant (``MODEL_KERNELS[n]``), so the
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 from .state import BASE_LAYOUT, TRACK_LAYOUT, S
@@ -40,6 +43,20 @@ KIND_POSE = 3
 def wrap(a):
     """Wrap to [-pi, pi) exactly as fusion.angles.wrap_angle."""
     return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True)
+def unit_row(M, i, n):
+    """True when row i of the n x n M is the unit row e_i.
+
+    A product with such a row is a copy: the dot product adds only +-0 to the one nonzero term, so the
+    copy is the same to the bit (but for the sign of an exact zero). The covariance prediction skips those
+    products (most rows of the motion Jacobian are unit rows); the EKF's Joseph form does the same for the
+    rows of A = I - K H whose gain row is zero (the masked ones), which it finds from K."""
+    for k in range(n):
+        if M[i, k] != (1.0 if k == i else 0.0):
+            return False
+    return True
 
 
 def _njit_per_layout(n_x):
@@ -139,12 +156,44 @@ def _layout_model(n_x):
             H[2, 2] = 1.0
         return dim
 
-    return transition, transition_jacobian, measure
+    @_njit_per_layout(n_x)
+    def propagate_covariance(P, F, q, Ts, unit, tmp):
+        """P <- F P F' + diag(q) Ts in place (the covariance prediction of paper eq. 2's model); P, F, tmp
+        (n, n), q (n,) the spectral densities, unit (n,) scratch.
+
+        Every product entry is a dot product summed in a local (k ascending from 0.0): an accumulator in
+        memory (out[i, :] += a[i, k] * b[k, :]) waits on its own store at each k, twice the time. The
+        products with F's unit rows (most of them) are copies (see ``unit_row``).
+        """
+        for i in range(n_x):
+            unit[i] = 1.0 if unit_row(F, i, n_x) else 0.0
+        for i in range(n_x):  # tmp = F P
+            if unit[i] != 0.0:
+                for j in range(n_x):
+                    tmp[i, j] = P[i, j]
+                continue
+            for j in range(n_x):
+                s = 0.0
+                for k in range(n_x):
+                    s += F[i, k] * P[k, j]
+                tmp[i, j] = s
+        for i in range(n_x):  # P = tmp F' + Q
+            for j in range(n_x):
+                if unit[j] != 0.0:
+                    P[i, j] = tmp[i, j]
+                    continue
+                s = 0.0
+                for k in range(n_x):
+                    s += tmp[i, k] * F[j, k]
+                P[i, j] = s
+            P[i, i] += q[i] * Ts
+
+    return transition, transition_jacobian, measure, propagate_covariance
 
 
 MODEL_KERNELS = {layout.dim: _layout_model(layout.dim) for layout in (BASE_LAYOUT, TRACK_LAYOUT)}
-transition_dim8, transition_jacobian_dim8, measure_dim8 = MODEL_KERNELS[BASE_LAYOUT.dim]
-transition_dim9, transition_jacobian_dim9, measure_dim9 = MODEL_KERNELS[TRACK_LAYOUT.dim]
+transition_dim8, transition_jacobian_dim8, measure_dim8, propagate_covariance_dim8 = MODEL_KERNELS[BASE_LAYOUT.dim]
+transition_dim9, transition_jacobian_dim9, measure_dim9, propagate_covariance_dim9 = MODEL_KERNELS[TRACK_LAYOUT.dim]
 
 
 # -- the entry points: either layout, by the length of x ---------------------------------------------------
@@ -176,3 +225,19 @@ def measure(kind, p0, p1, x, z_hat, H):
     return measure_dim9(kind, p0, p1, x, z_hat, H)
 
 
+@njit(cache=True)
+def predicted_covariance(x, P, Ts, T, q, out):
+    """out = F P F' + diag(q) Ts, F = F(x, Ts) (n, n) for x (n,), P, out (n, n), q (n,) spectral densities."""
+    n = x.shape[0]
+    F = np.empty((n, n))
+    tmp = np.empty((n, n))
+    unit = np.empty(n)
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = P[i, j]
+    if n == _BASE_DIM:
+        transition_jacobian_dim8(x, Ts, T, F)
+        propagate_covariance_dim8(out, F, q, Ts, unit, tmp)
+    else:
+        transition_jacobian_dim9(x, Ts, T, F)
+        propagate_covariance_dim9(out, F, q, Ts, unit, tmp)

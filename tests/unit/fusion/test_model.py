@@ -17,6 +17,7 @@ from fusion import (
     S,
 )
 from fusion.angles import wrap_angle
+from fusion.state import BASE_LAYOUT, TRACK_LAYOUT
 from tests.states import central_difference, random_states
 
 GEOMETRY = RobotGeometry(track_width_m=0.5, wheel_radius_right_m=0.125, wheel_radius_left_m=0.124)
@@ -86,6 +87,45 @@ def test_process_noise_is_diagonal_densities_times_ts():
     q = ProcessNoise(X=1, Y=2, psi=3, wR=4, wL=5, RR=6, RL=7, b=8)
     Q = DiffDriveModel(GEOMETRY, q).Q(0.5)
     np.testing.assert_array_equal(Q, np.diag(np.arange(1, 9) * 0.5))
+
+
+def _covariances(n, count, seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        A = rng.normal(size=(n, n)) * rng.uniform(0.01, 10.0, n)
+        yield A @ A.T
+
+
+@pytest.mark.parametrize("layout", [BASE_LAYOUT, TRACK_LAYOUT], ids=["8 states", "9 states"])
+def test_propagated_covariance_is_F_P_Ft_plus_Q(layout):
+    q = ProcessNoise(X=1e-3, Y=2e-3, psi=3e-4, wR=4.0, wL=5.0, RR=6e-9, RL=7e-9, b=8e-9, T=9e-8)
+    model = DiffDriveModel(GEOMETRY, q, layout)
+    states = random_states(100, seed=21)
+    if layout.track:
+        states = np.column_stack([states, np.random.default_rng(22).uniform(0.3, 0.8, len(states))])
+    for x, P, Ts in zip(states, _covariances(layout.dim, len(states), seed=23), np.linspace(1e-3, 0.5, len(states))):
+        F = model.F(x, Ts)
+        expected = F @ P @ F.T + model.Q(Ts)
+        got = model.propagate_covariance(x, P, Ts)
+        assert relative_error(got, expected) < 1e-14
+        assert np.abs(got - expected).max() <= 1e-13 * np.abs(expected).max()
+    # P itself is not modified, and a covariance of the wrong size is refused
+    P0 = np.eye(layout.dim)
+    model.propagate_covariance(states[0], P0, 0.1)
+    np.testing.assert_array_equal(P0, np.eye(layout.dim))
+    with pytest.raises(ValueError, match="shape"):
+        model.propagate_covariance(states[0], np.eye(layout.dim + 1), 0.1)
+
+
+def test_propagated_covariance_uses_a_subclass_jacobian():
+    class Scaled(DiffDriveModel):
+        def F(self, x, Ts):
+            return 2.0 * DiffDriveModel.F(self, x, Ts)
+
+    model = Scaled(GEOMETRY, ProcessNoise())
+    x, P = random_states(1, seed=24)[0], np.eye(STATE_DIM)
+    F = model.F(x, 0.1)
+    np.testing.assert_allclose(model.propagate_covariance(x, P, 0.1), F @ P @ F.T + model.Q(0.1), rtol=1e-14)
 
 
 @pytest.mark.parametrize(
