@@ -124,16 +124,16 @@ class DiffDriveModel:
 
     def propagate_covariance(self, x: np.ndarray, P: np.ndarray, Ts: float) -> np.ndarray:
         """F P F' + Q(Ts) with F = F(x, Ts): the covariance predicted over Ts seconds from P (n, n) at x (n,), a
-        new (n, n) array. Compiled, the EKF's own prediction to the bit (numpy with a subclass's own ``F``)."""
+        new (n, n) array. Compiled, the EKF's own prediction to the bit (numpy with a subclass's own ``F`` or ``Q``)."""
         x = _state(x)
         P = np.ascontiguousarray(P, dtype=float)
         if P.shape != (x.size, x.size):
             raise ValueError(f"a covariance of a state of {x.size} must have shape ({x.size}, {x.size}), got {P.shape}")
         if x.size != self.layout.dim:
             raise ValueError(f"a state of {x.size} in the model of the {self.layout.dim}-state layout")
-        if type(self).F is not DiffDriveModel.F:  # a subclass's own Jacobian
+        if type(self).F is not DiffDriveModel.F or type(self).Q is not DiffDriveModel.Q:  # a subclass's own
             F = self.F(x, Ts)
-            return F @ P @ F.T + np.diag(self._densities * Ts)
+            return F @ P @ F.T + self.Q(Ts)
         out = np.empty((x.size, x.size))
         kernels.predicted_covariance(x, P, float(Ts), self.geometry.track_width_m, self._densities, out)
         return out
@@ -150,7 +150,7 @@ class DiffDriveModel:
 
     def Q(self, Ts: float) -> np.ndarray:
         """Discrete process noise over Ts seconds, (n, n) diagonal for the model's layout."""
-        return np.diag(self.process_noise.densities(self.layout) * Ts)
+        return np.diag(self._densities * Ts)
 
     def track_width(self, x: np.ndarray):
         """The track width T [m] the model uses at x (n,) or states as columns (n, ...): x[S.T] or the geometry's."""

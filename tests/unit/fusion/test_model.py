@@ -117,15 +117,21 @@ def test_propagated_covariance_is_F_P_Ft_plus_Q(layout):
         model.propagate_covariance(states[0], np.eye(layout.dim + 1), 0.1)
 
 
-def test_propagated_covariance_uses_a_subclass_jacobian():
-    class Scaled(DiffDriveModel):
+def test_propagated_covariance_uses_a_subclass_jacobian_and_noise():
+    class ScaledF(DiffDriveModel):
         def F(self, x, Ts):
             return 2.0 * DiffDriveModel.F(self, x, Ts)
 
-    model = Scaled(GEOMETRY, ProcessNoise())
+    class ScaledQ(DiffDriveModel):
+        def Q(self, Ts):
+            return 3.0 * DiffDriveModel.Q(self, Ts)
+
     x, P = random_states(1, seed=24)[0], np.eye(STATE_DIM)
-    F = model.F(x, 0.1)
-    np.testing.assert_allclose(model.propagate_covariance(x, P, 0.1), F @ P @ F.T + model.Q(0.1), rtol=1e-14)
+    for model in (ScaledF(GEOMETRY, ProcessNoise()), ScaledQ(GEOMETRY, ProcessNoise())):
+        F = model.F(x, 0.1)
+        expected = F @ P @ F.T + model.Q(0.1)
+        np.testing.assert_allclose(model.propagate_covariance(x, P, 0.1), expected, rtol=1e-14)
+        assert not np.allclose(expected, MODEL.propagate_covariance(x, P, 0.1), rtol=1e-3)
 
 
 @pytest.mark.parametrize(
