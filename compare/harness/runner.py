@@ -10,7 +10,9 @@ earlier. Measurements arriving at or before t_start go to tick 1; the last
 tick is the first at or after the last arrival. With every arrival equal to
 its stamp this is exactly the stamp schedule. Every estimator sees this same
 sequence (``tick_schedule``), and the wall time of every ``step`` is recorded
-with ``time.perf_counter_ns``.
+with ``time.perf_counter_ns`` around the call alone: not the loop's lookups,
+nor the freeing of the previous tick's estimate (the loop drops it after the
+tick, outside the next interval).
 
 Warm-up: a first call pays for compiling (numba JIT or loading its cache) and
 for first-use allocations, which is not the cost of a tick. So the loop
@@ -224,18 +226,22 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
     step_ns = np.empty(K, dtype=np.int64)
     innovations: list[Innovation] = []
     reports_innovations = record and keep_innovations and isinstance(estimator, HasInnovations)
+    # the clock brackets the call alone: the method and the tick's fields are looked up before it, and the
+    # previous estimate is freed after the tick (rebinding est would free it inside the next tick's interval)
+    step, clock_ns = estimator.step, time.perf_counter_ns
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for k, tick in enumerate(ticks):
-        start = time.perf_counter_ns()
+        t_tick, measurements = tick.t, tick.measurements
+        start = clock_ns()
         try:
-            est: Estimate = estimator.step(tick.t, tick.measurements)
+            est: Estimate = step(t_tick, measurements)
         except LocbenchError:
             raise
         except Exception as exc:  # a numerical failure inside an estimator: fail this case with a clear error
             logger.debug("%s failed at t=%.6f", name, tick.t, exc_info=True)
             raise EstimatorError(f"estimator {name} failed on log {log.name!r} at tick t={tick.t:.6f} s "
                                  f"({k + 1} of {K}): {type(exc).__name__}: {exc}") from exc
-        elapsed = time.perf_counter_ns() - start
+        elapsed = clock_ns() - start
         step_ns[k] = elapsed
         t[k] = est.t
         if x is None:  # the layout's dimension is the first estimate's
@@ -251,6 +257,7 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
             observer.tick(k, tick, est, elapsed)
         if progress is not None and k % 1000 == 0:
             progress(k, K, name)
+        del est
     cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
     if progress is not None:
         progress(K, K, name)

@@ -161,6 +161,47 @@ def test_the_warm_up_pass_is_timed_apart_and_changes_no_estimate(robot, short_lo
     assert np.array_equal(warm.x, cold.x) and np.array_equal(warm.P, cold.P)
 
 
+def test_a_step_time_is_the_call_alone_not_the_freeing_of_the_last_estimate(robot, short_log):
+    """The clock brackets ``step``: its own work is in the time, the freeing of the previous tick's estimate
+    (which rebinding the loop's variable would do inside the next interval) is not."""
+    import time
+
+    from compare.harness.runner import run_estimator, tick_schedule
+    from fusion.types import Estimate
+
+    def busy(seconds):
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            pass
+
+    class SlowToFree(Estimate):
+        def __del__(self):
+            busy(0.002)
+
+    class Wrapped:
+        """The EKF, each estimate returned as one whose freeing takes 2 ms, every 10th step itself 1 ms longer."""
+
+        def __init__(self, inner):
+            self.inner, self.name, self.k = inner, "slow-to-free", 0
+
+        def reset(self):
+            self.inner.reset()
+            self.k = 0
+
+        def step(self, t, measurements):
+            est = self.inner.step(t, measurements)
+            self.k += 1
+            if self.k % 10 == 0:
+                busy(0.001)
+            return SlowToFree(est.t, est.x, est.P)
+
+    ticks = tick_schedule(short_log, robot.estimator.rate_hz)[:60]
+    run = run_estimator(Wrapped(make_estimator("ekf", robot)), short_log, ticks)  # warmed up: no first-call cost
+    slow = np.arange(len(ticks)) % 10 == 9
+    assert np.all(run.step_ns[slow] >= 1_000_000)  # the step's own time is measured
+    assert np.all(run.step_ns[~slow] < 1_000_000), np.max(run.step_ns[~slow])  # the 2 ms freeing is not
+
+
 def test_warmup_s_is_reported_beside_the_step_times(robot, short_log):
     m = run_case("dead-reckoning", prepare_case(short_log, NOMINAL, robot.estimator.rate_hz), robot).metrics
     d = m.to_dict()
