@@ -38,6 +38,7 @@ from fusion.angles import wrap_angle
 from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.initialization import PoseInitializer, prior_state
+from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, S
 from fusion.types import Estimate, Measurement, tick_interval
@@ -116,4 +117,4 @@ class DeadReckoning:
             x_next[S.PSI] = self.x[S.PSI] + (self._gyro_rate - self._nominal[2]) * Ts
         self.x = x_next
         P = F @ self.P @ F.T + self.model.Q(Ts)
-        self.P = 0.5 * (P + P.T)
+        self.P = symmetrized(P)

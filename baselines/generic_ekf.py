@@ -70,6 +70,7 @@ from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.initialization import PoseInitializer, prior_state
+from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
 from fusion.types import Estimate, Measurement, tick_interval
@@ -180,7 +181,7 @@ class GenericEkf:
     def _predict(self, dt: float) -> None:
         self.s, A = cv_transition(self.s, dt)
         P = A @ self.P @ A.T + np.diag(self._q * dt)
-        self.P = 0.5 * (P + P.T)
+        self.P = symmetrized(P)
 
     def _fuse(self, m: Measurement) -> None:
         model = self._models[m.source]
@@ -221,7 +222,7 @@ class GenericEkf:
         self.s[GYAW] = wrap_angle(self.s[GYAW])
         A = np.eye(GENERIC_DIM) - K @ H
         P = A @ self.P @ A.T + K @ R @ K.T
-        self.P = 0.5 * (P + P.T)
+        self.P = symmetrized(P)
         return True
 
     def _estimate(self, t: float) -> Estimate:
@@ -239,6 +240,6 @@ class GenericEkf:
         idx = [GVX, GR]
         P[np.ix_([S.WR, S.WL], [S.WR, S.WL])] = self._B_inv @ self.P[np.ix_(idx, idx)] @ self._B_inv.T
         P[np.ix_(CALIBRATION, CALIBRATION)] = self._P_calibration
-        P = 0.5 * (P + P.T)
+        P = symmetrized(P)
         check_estimate(self.name, t, x, P)
         return Estimate(t, x, P)

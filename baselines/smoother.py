@@ -139,6 +139,7 @@ from fusion.errors import ConfigError, EstimatorError
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.measurements import MeasurementModel
 from fusion.model import DiffDriveModel
+from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, GROUP_NAMES, POSE, STATE_DIM, S, StateLayout
 from fusion.types import Estimate, Innovation, Measurement, SmoothedTrajectory, tick_interval
@@ -985,7 +986,7 @@ class FixedLagSmoother:
             dt = times[k + 1 - self._tick_base] - times[k - self._tick_base]
             P = model.propagate_covariance(x, P, dt)
             x = model.f(x, dt)
-        return self._test(m, self._t_last, x, 0.5 * (P + P.T))
+        return self._test(m, self._t_last, x, symmetrized(P))
 
     def _test(self, m: Measurement, t: float, x_pred: np.ndarray, P_pred: np.ndarray) -> bool:
         """The insertion test of sample m against the prediction (x_pred, P_pred); records its innovation.
@@ -1179,7 +1180,7 @@ class FixedLagSmoother:
             self._states_since_cov = 0
         else:
             P = self._run_covariance() if P_pred is None else P_pred
-        P = 0.5 * (P + P.T)
+        P = symmetrized(P)
         check_estimate(self.name, t, x, P)
         self._x_state, self._P_state = x, P
         self._run_x, self._run_t = x, t
@@ -1203,7 +1204,7 @@ class FixedLagSmoother:
         if self._run_P is None:
             x, P, dt = self._run_from
             P = self.model.propagate_covariance(x, P, dt)
-            self._run_P = 0.5 * (P + P.T)
+            self._run_P = symmetrized(P)
         return self._run_P
 
 

@@ -17,7 +17,8 @@ and with 9 states T is x[8] instead of the configured track width argument.
 Their bodies are written once (``_layout_model``) and compiled per layout
 with the dimension a compile-time constant (``MODEL_KERNELS[n]``), so the
 arithmetic of the 8-state layout is exactly what it was before the track
-state existed (bit for bit).
+state existed (bit for bit). ``symmetrized`` is the estimators' one way of
+keeping a covariance symmetric, 0.5 (P + P').
 """
 
 from __future__ import annotations
@@ -223,6 +224,23 @@ def measure(kind, p0, p1, x, z_hat, H):
     if x.shape[0] == _BASE_DIM:
         return measure_dim8(kind, p0, p1, x, z_hat, H)
     return measure_dim9(kind, p0, p1, x, z_hat, H)
+
+
+@njit(cache=True)
+def symmetrized(P):
+    """0.5 (P + P') as a new (n, n) array: how the estimators keep a covariance symmetric.
+
+    The same numbers as numpy's ``0.5 * (P + P.T)`` (entry by entry the same sum and product), in one
+    compiled call: numpy's three small-array operations cost 1.2 us hot and about 6 us inside a smoother
+    tick, where gtsam's update has evicted numpy's code and data from the caches."""
+    n = P.shape[0]
+    if P.shape[1] != n:
+        raise ValueError("symmetrized: P must be square")
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            out[i, j] = 0.5 * (P[i, j] + P[j, i])
+    return out
 
 
 @njit(cache=True)

@@ -117,6 +117,25 @@ def test_propagated_covariance_is_F_P_Ft_plus_Q(layout):
         model.propagate_covariance(states[0], np.eye(layout.dim + 1), 0.1)
 
 
+def test_symmetrized_is_numpys_half_sum_to_the_bit_for_every_memory_order():
+    from fusion.model_kernels import symmetrized
+
+    rng = np.random.default_rng(31)
+    for n in (8, 9):
+        A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-6, 6, (n, n))  # far from symmetric, wide magnitudes
+        for P in (A, np.asfortranarray(A), A.T, A[::1, :]):
+            S = symmetrized(P)
+            np.testing.assert_array_equal(S, 0.5 * (P + P.T))
+            np.testing.assert_array_equal(S, S.T)
+            assert S is not P and not np.shares_memory(S, P)
+    P = rng.normal(size=(8, 8))
+    before = P.copy()
+    symmetrized(P)
+    np.testing.assert_array_equal(P, before)  # P itself is left alone
+    with pytest.raises(ValueError, match="square"):
+        symmetrized(np.zeros((8, 9)))
+
+
 def test_propagated_covariance_uses_a_subclass_jacobian_and_noise():
     class ScaledF(DiffDriveModel):
         def F(self, x, Ts):
