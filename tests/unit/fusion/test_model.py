@@ -123,7 +123,9 @@ def test_symmetrized_is_numpys_half_sum_to_the_bit_for_every_memory_order():
     rng = np.random.default_rng(31)
     for n in (8, 9):
         A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-6, 6, (n, n))  # far from symmetric, wide magnitudes
-        for P in (A, np.asfortranarray(A), A.T, A[::1, :]):
+        strided = np.zeros((2 * n, 2 * n))
+        strided[::2, ::2] = A
+        for P in (A, np.asfortranarray(A), A.T, strided[::2, ::2]):  # C, Fortran, transposed, strided views
             S = symmetrized(P)
             np.testing.assert_array_equal(S, 0.5 * (P + P.T))
             np.testing.assert_array_equal(S, S.T)
