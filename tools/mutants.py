@@ -204,6 +204,9 @@ MUTANTS: tuple[Mutant, ...] = (
        MODEL, "GNSS lever arm subtracted"),
     _m("model-wrap-is-identity", MK, "    return (a + math.pi) % TWO_PI - math.pi", "    return a",
        EKF, "the compiled wrap does nothing"),
+    _m("model-symmetrized-keeps-one-triangle", MK, "            out[i, j] = 0.5 * (P[i, j] + P[j, i])\n",
+       "            out[i, j] = P[max(i, j), min(i, j)]\n", MODEL + STACKED,
+       "the estimators' symmetrization copies the lower triangle instead of averaging"),
     # -- the EKF's numpy path and its set-up (fusion/ekf.py) ---------------------------------------------
     _m("numpy-joseph-simple-form", ER, "P_new = A @ P_pred @ A.T + KRK", "P_new = A @ P_pred",
        EKF, "P = (I - K H) P instead of the Joseph form"),
