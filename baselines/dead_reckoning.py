@@ -111,10 +111,10 @@ class DeadReckoning:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def _predict(self, Ts: float) -> None:
-        F = self.model.F(self.x, Ts)
+        # the covariance over the model's F at the previous state (the shared prediction), then the mean
+        P = self.model.propagate_covariance(self.x, self.P, Ts)
         x_next = self.model.f(self.x, Ts)
         if self._has_gyro and self._gyro_rate is not None:
             x_next[S.PSI] = self.x[S.PSI] + (self._gyro_rate - self._nominal[2]) * Ts
         self.x = x_next
-        P = F @ self.P @ F.T + self.model.Q(Ts)
         self.P = symmetrized(P)

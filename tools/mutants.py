@@ -388,8 +388,9 @@ MUTANTS: tuple[Mutant, ...] = (
     # -- the references ---------------------------------------------------------------------------------
     _m("dead-reckoning-heading-from-wheels", "baselines/dead_reckoning.py", "if self._has_gyro and self._gyro_rate is not None:",
        "if False:", REFERENCES, "dead reckoning ignores the gyro"),
-    _m("dead-reckoning-without-Q", "baselines/dead_reckoning.py", "P = F @ self.P @ F.T + self.model.Q(Ts)",
-       "P = F @ self.P @ F.T", REFERENCES, "dead reckoning covariance without Q"),
+    _m("dead-reckoning-covariance-not-propagated", "baselines/dead_reckoning.py",
+       "P = self.model.propagate_covariance(self.x, self.P, Ts)", "P = self.P + self.model.Q(Ts)", REFERENCES,
+       "dead reckoning adds Q without propagating the covariance through F"),
     _m("dead-reckoning-ignores-guard", "baselines/dead_reckoning.py", "            if not self._guard.check(m):",
        "            if not (self._guard.check(m) or True):", CONFORMANCE, "dead reckoning uses samples with a NaN covariance"),
     _m("dead-reckoning-drop-policy-ignored", "baselines/dead_reckoning.py",
