@@ -179,7 +179,7 @@ def _child(marks_path: Path, repeats: int) -> int:
 def classify(dso: str, symbol: str) -> tuple[str, str]:
     """(group, name) of one sample's code: a compiled kernel by its name, the others by what they are."""
     base = os.path.basename(dso.strip("()"))
-    if base.startswith("perf-") and base.endswith(".map") or dso.startswith("[JIT]"):
+    if (base.startswith("perf-") and base.endswith(".map")) or dso.startswith("[JIT]"):
         return ("compiled kernels", short_name(symbol) if symbol and symbol != "[unknown]" else "(unnamed JIT code)")
     if "libpython" in base or re.fullmatch(r"python3(\.\d+)?", base):
         return ("Python interpreter", "")
@@ -187,7 +187,7 @@ def classify(dso: str, symbol: str) -> tuple[str, str]:
         return ("numpy", "")
     if base.startswith(("libc.", "libm.", "libc-", "libm-")):
         return ("libc / libm (malloc, memcpy, math)", "")
-    if "kernel" in base or dso == "[unknown]" and not symbol:
+    if base.startswith("[kernel"):  # perf's [kernel.kallsyms]
         return ("operating system", "")
     return ("other", base)
 

@@ -78,6 +78,7 @@ def test_samples_are_tallied_by_where_they_fell(tool):
         "    7f2000003000 __memmove_avx512_unaligned_erms+0x1 (/usr/lib/x86_64-linux-gnu/libc.so.6)",
         "    ffffffff81000000 clear_page_erms+0x7 ([kernel.kallsyms])",
         "    7f2000004000 llvm::Value::setName(llvm::Twine const&)+0x2 (/venv/llvmlite/binding/libllvmlite.so)",
+        "    7f2000005000 [unknown] ([unknown])",
         "not a sample line",
     ]
     counts = tool.tally(script)
@@ -89,13 +90,14 @@ def test_samples_are_tallied_by_where_they_fell(tool):
     assert counts[("libc / libm (malloc, memcpy, math)", "")] == 1
     assert counts[("operating system", "")] == 1
     assert counts[("other", "libllvmlite.so")] == 1
-    assert sum(counts.values()) == 9
-    table = tool.report(counts, us_per_tick=9.0, top=1)
-    # 4 of 9 samples in the kernels: 44.4 % of a 9 us tick is 4 us; update_n alone 2 of 9
-    assert " 44.4%      4.00  compiled kernels" in table
-    assert " 22.2%      2.00      fusion._ekf_kernels.update_n_n8" in table
+    assert counts[("other", "[unknown]")] == 1  # code perf could not place is not called the OS's
+    assert sum(counts.values()) == 10
+    table = tool.report(counts, us_per_tick=10.0, top=1)
+    # 4 of 10 samples in the kernels: 40 % of a 10 us tick is 4 us; update_n alone 2 of 10
+    assert " 40.0%      4.00  compiled kernels" in table
+    assert " 20.0%      2.00      fusion._ekf_kernels.update_n_n8" in table
     assert "(2 more)" in table
-    assert table.endswith("9 samples")
+    assert table.endswith("10 samples")
     assert tool.report(tool.tally([]), 9.0, 1) == "no samples in the timed window"
 
 
