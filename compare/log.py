@@ -13,7 +13,8 @@ arrival (``compare.harness.runner.tick_schedule``); estimators place them by sta
 Every operation on a series keeps the arrival of the samples it keeps:
 ``select``, ``take``, ``crop_log``. To change arrival only, stamps and values
 untouched: ``with_arrival`` (set, or None for on time) and ``shift_arrival``
-(add a delay, scalar or per sample). To change stamps only (e.g. a stamp
+(add a delay, scalar or per sample). To move a source's clock (stamps and
+arrivals together): ``shift``. To change stamps only (e.g. a stamp
 latency), ``take(order, t=new_stamps)``: each sample keeps its arrival.
 """
 
@@ -128,6 +129,12 @@ class SourceSeries:
         """The same samples arriving delay_s later [s] (scalar or (N,)), from their current arrival."""
         delay = np.broadcast_to(np.asarray(delay_s, dtype=float), self.t.shape)
         return self.with_arrival(self.arrival + delay)
+
+    def shift(self, dt_s: float) -> SourceSeries:
+        """The same samples with ``dt_s`` [s] added to both stamps and arrivals: a clock offset moves
+        when a sample was true and when it arrived together, so each sample's delay is unchanged."""
+        return replace(self, t=self.t + float(dt_s),
+                       t_arrival_s=None if self.t_arrival_s is None else self.t_arrival_s + float(dt_s))
 
     def measurement(self, i: int) -> Measurement:
         return Measurement(

@@ -149,7 +149,7 @@ def _child(marks_path: Path, repeats: int) -> int:
     bc = BENCH_CONFIGURATIONS["ekf-online"]
     config = load_robot_config()
     log = open_log("sim", robot_config=config)
-    case = prepare_case(log, NOMINAL, config.estimator.rate_hz)
+    case = prepare_case(log, config)
     compile_s = load_kernels()
     run_case(bc.estimator, case, config, options=bc.options, score=False, innovations=False)  # warm, untimed
     modules = [m for name, m in list(sys.modules.items()) if name.split(".")[0] in PACKAGES and m is not None]

@@ -197,7 +197,7 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
     if "filterpy-ekf" in names:
         load_filterpy()  # fail early with a clear message
     rate = config.estimator.rate_hz
-    case = prepare_case(log, NOMINAL, rate)
+    case = prepare_case(log, config, NOMINAL, rate)
     ticks = case.ticks
     duration = _duration(ticks, log)
     entries: dict[str, BenchEntry] = {}

@@ -3,7 +3,7 @@
 Every entry point that runs an estimator (``locbench compare``, ``paper``,
 ``sweep``, ``run``, ``soak`` and ``bench``) goes through ``run_case``:
 
-1. ``prepare_case(original, scenario, rate_hz, robot)`` applies the robot
+1. ``prepare_case(original, robot, scenario, rate_hz)`` applies the robot
    config's source time offsets (``sources.<name>.time_offset_s``; the one
    place they are applied, ``compare.harness.time_offsets``) and the
    scenario once, and builds the tick list once (``compare.harness.runner.tick_schedule``),
@@ -47,7 +47,7 @@ from compare.metrics.score import runtime_only, score_against_source, score_run
 from compare.metrics.smoothed import score_smoothed, smoothed_lag_s
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
-from fusion.config import DEFAULT_LIMITS, RobotConfig
+from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.types import Estimator
 
@@ -101,19 +101,17 @@ class CaseInputs:
         return {n: s for n, s in self.original.sources.items() if s.kind in ABSOLUTE_KINDS and len(s)}
 
 
-def prepare_case(original: Log, scenario: Scenario = NOMINAL, rate_hz: float = 60.0,
-                 robot: RobotConfig | None = None) -> CaseInputs:
-    """Apply the robot's source time offsets (when given) and the scenario once, and build the tick list once
-    (see the module docstring). ``original`` of the result is the log with the offsets applied; the tick
-    schedule keeps within the robot's bounds on the rate, span and tick count (``tick_schedule``; the
-    defaults without a robot)."""
-    limits = DEFAULT_LIMITS
-    if robot is not None:
-        original = apply_time_offsets(original, robot)
-        limits = robot.limits
+def prepare_case(original: Log, robot: RobotConfig, scenario: Scenario = NOMINAL,
+                 rate_hz: float | None = None) -> CaseInputs:
+    """Apply the robot's source time offsets and the scenario once, and build the tick list once
+    (see the module docstring). ``original`` of the result is the log with the offsets applied;
+    rate_hz: the tick rate [Hz], default the robot's ``estimator.rate_hz``; the tick schedule keeps
+    within the robot's bounds on the rate, span and tick count (``tick_schedule``)."""
+    original = apply_time_offsets(original, robot)
+    rate = robot.estimator.rate_hz if rate_hz is None else float(rate_hz)
     inputs = scenario.apply(original)
-    ticks = tick_schedule(inputs, rate_hz, limits=limits)
-    return CaseInputs(original, scenario, inputs, ticks, tick_fingerprint(ticks), float(rate_hz))
+    ticks = tick_schedule(inputs, rate, limits=robot.limits)
+    return CaseInputs(original, scenario, inputs, ticks, tick_fingerprint(ticks), rate)
 
 
 @dataclass
@@ -251,6 +249,6 @@ def run_log(log: Log, estimator: str, robot: RobotConfig, scenario: Scenario = N
             calibration: Calibration = None, options: Mapping[str, Any] | None = None,
             warmup_s: float = DEFAULT_WARMUP_S, progress: Progress | None = None) -> CaseRun:
     """One estimator on one log and scenario at the robot's tick rate, scored: the library side of ``locbench run``."""
-    return run_case(estimator, prepare_case(log, scenario, robot.estimator.rate_hz, robot), robot,
+    return run_case(estimator, prepare_case(log, robot, scenario), robot,
                     calibration=calibration,
                     options=options, warmup_s=warmup_s, progress=progress)

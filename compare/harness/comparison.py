@@ -268,8 +268,8 @@ def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupRe
     """Apply the scenario once, build the tick list once, run every estimator of the group on it."""
     spec = job.spec
     original = open_group_log(spec.log, job.robot_config, job.topic_map)
-    case = prepare_case(original, spec.scenario, float(job.rate_hz or job.robot_config.estimator.rate_hz),
-                        job.robot_config)
+    case = prepare_case(original, job.robot_config, spec.scenario,
+                        float(job.rate_hz or job.robot_config.estimator.rate_hz))
     cases: list[CaseResult] = []
     for r in spec.runs:
         cases.append(_case_result(spec, case, r, job.robot_config, job.warmup_s))

@@ -103,8 +103,8 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
     attach at the stamp). Rows in that order.
     """
     rate = robot.estimator.rate_hz
-    on_time = prepare_case(log, NOMINAL, rate)
-    late = prepare_case(log, _scenario(scenario), rate)
+    on_time = prepare_case(log, robot, NOMINAL, rate)
+    late = prepare_case(log, robot, _scenario(scenario), rate)
     rows: list[LateRow] = []
     for name in estimators:
         base, base_error = _run(name, on_time, robot, calibration)
@@ -140,7 +140,7 @@ class MultipathRow:
 def multipath_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenario = "multipath_rtk",
                    estimators: Sequence[str] = ("ekf", "smoother"), calibration=None) -> list[MultipathRow]:
     """Each estimator on the multipath scenario (its ``robot`` settings turn the gates on)."""
-    case = prepare_case(log, _scenario(scenario), robot.estimator.rate_hz)
+    case = prepare_case(log, robot, _scenario(scenario))
     rows = []
     for name in estimators:
         done, error = _run(name, case, robot, calibration)
@@ -192,7 +192,7 @@ def unknown_heading_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenar
                          calibration=None) -> list[HeadingRow]:
     """Time to converge and first-30-s errors: every estimator's causal estimate, and the smoothed one of
     those that keep it (the offline optimum only smoothed: its causal estimate is the smoother's)."""
-    case = prepare_case(log, _scenario(scenario), robot.estimator.rate_hz)
+    case = prepare_case(log, robot, _scenario(scenario))
     rows = []
     for name in estimators:
         done, error = _run(name, case, robot, calibration)

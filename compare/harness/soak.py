@@ -256,9 +256,9 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     robot = robot_config or load_robot_config()
     rate = robot.estimator.rate_hz
     if case is None:
-        case = prepare_case(soak_log(seed, duration_s, window_s, robot), NOMINAL, rate)
+        case = prepare_case(soak_log(seed, duration_s, window_s, robot), robot, NOMINAL, rate)
     elif case.original.duration_s > duration_s + 1.0 / rate:
-        case = prepare_case(crop_log(case.original, duration_s), case.scenario, rate)
+        case = prepare_case(crop_log(case.original, duration_s), robot, case.scenario, rate)
     n_ticks = min(len(case.ticks), int(round(duration_s * rate)))
     window_ticks = int(round(window_s * rate))
     monitor = SoakMonitor(case.inputs.t_start, rate, window_ticks, check_every)
@@ -328,11 +328,11 @@ def soak(estimators: Sequence[str] = SOAK_ESTIMATORS, duration_s: float = 3600.0
 
     if not isolate:
         shared: dict[tuple[float, float], CaseInputs] = {}
-        rate = load_robot_config().estimator.rate_hz
+        robot = load_robot_config()
         for i, job in enumerate(jobs):
             key = (job["duration_s"], job["window_s"])
             if key not in shared:
-                shared[key] = prepare_case(soak_log(seed, job["duration_s"], job["window_s"]), NOMINAL, rate)
+                shared[key] = prepare_case(soak_log(seed, job["duration_s"], job["window_s"], robot), robot)
             finished(i, soak_estimator(**job, case=shared[key]).to_dict())
         return results  # type: ignore[return-value]
     # one process per estimator: a fresh peak RSS for each

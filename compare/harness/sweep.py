@@ -505,7 +505,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     original = open_log(d["log"], robot_config=robot, topic_map=topic_map)
     if d.get("duration_s") is not None:
         original = crop_log(original, float(d["duration_s"]))
-    case = prepare_case(original, scenario, float(d["rate_hz"]), robot)
+    case = prepare_case(original, robot, scenario, float(d["rate_hz"]))
     done = run_case(d["estimator"], case, robot, calibration=bool(d["calibration"]), options=dict(d["options"]),
                     warmup_s=float(d["warmup_s"]))
     return {"log_name": original.name, "fused": list(case.fused), "ticks_sha1": case.ticks_sha1,

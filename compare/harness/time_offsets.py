@@ -14,9 +14,7 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 
-import numpy as np
-
-from compare.log import Log, SourceSeries
+from compare.log import Log
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
@@ -29,15 +27,6 @@ APPLIED_KEY = "time_offsets_s"
 def configured_offsets(robot: RobotConfig) -> dict[str, float]:
     """{source: time_offset_s} for the robot's sources with a nonzero offset."""
     return {name: float(src.time_offset_s) for name, src in robot.sources.items() if src.time_offset_s != 0.0}
-
-
-def shift_series(series: SourceSeries, offset_s: float) -> SourceSeries:
-    """The series with ``offset_s`` added to its stamps (and arrival times, when it has them)."""
-    changes = {"t": series.t + offset_s}
-    arrival = getattr(series, "t_arrival", None)
-    if arrival is not None:
-        changes["t_arrival"] = np.asarray(arrival, dtype=float) + offset_s
-    return replace(series, **changes)
 
 
 def apply_time_offsets(log: Log, robot: RobotConfig) -> Log:
@@ -56,5 +45,5 @@ def apply_time_offsets(log: Log, robot: RobotConfig) -> Log:
     if not offsets:
         return log
     logger.debug("log %s: source time offsets %s s", log.name, offsets)
-    sources = {n: shift_series(s, offsets[n]) if n in offsets else s for n, s in log.sources.items()}
+    sources = {n: s.shift(offsets[n]) if n in offsets else s for n, s in log.sources.items()}
     return replace(log, sources=sources, metadata=dict(log.metadata) | {APPLIED_KEY: offsets})

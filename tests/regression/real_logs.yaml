@@ -30,14 +30,14 @@ husky.data.yaw_rate_ratio_turns:
 husky.dead-reckoning.window_rmse_m:
   what: "dead-reckoning (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_references
-  value: 21.79
+  value: 21.75
   tolerance: {rel: 0.03}
   better: lower
 
 husky.ekf.cal_off.drift_m:
   what: "EKF without calibration (radii and bias nominal), husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_ekf
-  value: 6.094
+  value: 6.095
   tolerance: {rel: 0.03}
   better: lower
 
@@ -86,21 +86,21 @@ husky.ekf.odometry_only.end_distance_m:
 husky.generic-ekf.window_rmse_m:
   what: "generic-ekf (reference estimator), husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_references
-  value: 4.334
+  value: 4.41
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.drift_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: error vs GNSS at the end of the window [m]"
   group: husky_smoother
-  value: 6.089
+  value: 6.087
   tolerance: {rel: 0.03}
   better: lower
 
 husky.smoother.cal_off.window_rmse_m:
   what: "iSAM2 smoother without calibration, husky_test1.bag, GNSS withheld 220-350 s: position RMSE vs the withheld fixes [m]"
   group: husky_smoother
-  value: 4.222
+  value: 4.221
   tolerance: {rel: 0.03}
   better: lower
 

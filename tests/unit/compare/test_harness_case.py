@@ -131,7 +131,7 @@ def test_run_log_scores_against_the_primary_reference(robot, short_log):
 
 
 def test_every_estimator_of_a_case_sees_the_same_ticks(robot, short_log):
-    case = prepare_case(short_log, builtin_scenario("e3_total_outage"), robot.estimator.rate_hz)
+    case = prepare_case(short_log, robot, builtin_scenario("e3_total_outage"))
     a = run_case("ekf", case, robot, calibration=True)
     b = run_case("generic-ekf", case, robot)
     assert np.array_equal(a.run.t, b.run.t) and a.run.t.size == len(case.ticks)
@@ -140,7 +140,7 @@ def test_every_estimator_of_a_case_sees_the_same_ticks(robot, short_log):
 
 
 def test_a_smoother_case_carries_its_smoothed_trajectory(robot, short_log):
-    done = run_case("smoother", prepare_case(crop_log(short_log, 8.0), NOMINAL, robot.estimator.rate_hz), robot)
+    done = run_case("smoother", prepare_case(crop_log(short_log, 8.0), robot), robot)
     smoothed = done.run.smoothed
     assert isinstance(smoothed, SmoothedTrajectory) and len(smoothed) > 0
     assert smoothed.x.shape == (len(smoothed), done.run.x.shape[1])
@@ -203,7 +203,7 @@ def test_a_step_time_is_the_call_alone_not_the_freeing_of_the_last_estimate(robo
 
 
 def test_warmup_s_is_reported_beside_the_step_times(robot, short_log):
-    m = run_case("dead-reckoning", prepare_case(short_log, NOMINAL, robot.estimator.rate_hz), robot).metrics
+    m = run_case("dead-reckoning", prepare_case(short_log, robot), robot).metrics
     d = m.to_dict()
     assert d["warmup_s"] == m.warmup_s > 0 and "warmup_s" not in d["step_time_us"]
     assert d["score_warmup_s"] == 5.0  # the seconds of log left out of the accuracy statistics

@@ -56,6 +56,44 @@ def test_apply_adds_the_offset_to_that_source_only_and_once():
     assert apply_time_offsets(log, load_robot_config()) is log  # no offsets: the same log
 
 
+def test_a_series_with_arrivals_keeps_each_delay():
+    """A clock offset moves stamp and arrival together: arrival - stamp is unchanged, sample by sample."""
+    t = np.arange(1.0, 3.0, 0.5)
+    delay = np.array([0.0, 0.05, 0.3, 0.01])
+    enc = SourceSeries("encoders", "encoders", t, np.ones((t.size, 2)), t_arrival_s=t + delay)
+    log = Log("l", {"encoders": enc, "gyro": SourceSeries("gyro", "gyro", t, np.zeros((t.size, 1)))})
+    out = apply_time_offsets(log, _with_offsets(load_robot_config(), encoders=-0.4))
+    shifted = out.source("encoders")
+    np.testing.assert_allclose(shifted.t, t - 0.4, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(shifted.t_arrival_s, t + delay - 0.4, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(shifted.delay, delay, rtol=0, atol=1e-12)
+    assert out.source("gyro").t_arrival_s is None
+
+
+def test_shift_moves_stamps_and_arrivals_and_keeps_on_time_series_on_time():
+    t = np.array([0.0, 1.0, 2.0])
+    on_time = SourceSeries("gyro", "gyro", t, np.zeros((3, 1)))
+    assert on_time.shift(2.5).t_arrival_s is None
+    np.testing.assert_array_equal(on_time.shift(2.5).t, t + 2.5)
+    late = on_time.with_arrival(t + 1.0).shift(-0.5)
+    np.testing.assert_array_equal(late.t, t - 0.5)
+    np.testing.assert_array_equal(late.t_arrival_s, t + 0.5)
+
+
+def test_every_prepared_case_applies_the_offsets():
+    """prepare_case takes the robot (required), so no study can skip the offsets."""
+    import inspect
+
+    from compare.harness.case import prepare_case
+
+    log = _log()
+    robot = _with_offsets(load_robot_config(), encoders=-0.4)
+    case = prepare_case(log, robot)
+    np.testing.assert_allclose(case.original.source("encoders").t, log.source("encoders").t - 0.4)
+    np.testing.assert_allclose(case.inputs.source("encoders").t, log.source("encoders").t - 0.4)
+    assert inspect.signature(prepare_case).parameters["robot"].default is inspect.Parameter.empty
+
+
 @pytest.mark.slow
 def test_run_log_scores_the_shifted_stamps():
     """A sim log whose odometry stamps are made 0.3 s late is better with the offset that undoes it."""
@@ -74,3 +112,24 @@ def test_run_log_scores_the_shifted_stamps():
     truth = run_log(log, "ekf", robot.with_calibration(False), scenario).metrics
     assert fixed.position_rmse_m == pytest.approx(truth.position_rmse_m, rel=1e-6)
     assert plain.position_rmse_m > fixed.position_rmse_m
+
+
+@pytest.mark.slow
+def test_husky_encoders_are_on_time_after_the_offsets():
+    """The Husky bag's odometry carries a -0.396 s offset; its arrivals (record times) move with it, so no
+    encoder sample arrives after its stamp by more than it did as read, and none is late for the EKF."""
+    from compare.harness.case import prepare_case
+    from tests.real_log_figures import husky_config, husky_log_as_read
+
+    read = husky_log_as_read()
+    robot = husky_config()
+    assert robot.sources["encoders"].time_offset_s == pytest.approx(-0.396, abs=1e-3)
+    enc_read = read.source("encoders")
+    assert enc_read.t_arrival_s is not None  # bag record times
+    case = prepare_case(read, robot)
+    enc = case.original.source("encoders")
+    np.testing.assert_allclose(enc.delay, enc_read.delay, rtol=0, atol=1e-9)
+    assert float(np.max(enc.delay)) < 0.01  # as read: each record time within 1 ms of its stamp
+    # the tick that delivers each encoder sample is the first at or after its stamp (nothing replayed)
+    late = [m for tk in case.ticks for m in tk.measurements if m.source == "encoders" and m.arrival - m.t > 0.01]
+    assert late == []
