@@ -176,13 +176,11 @@ def _wrap(a: float) -> float:
 @dataclass(frozen=True)
 class FixedLagTrajectory(SmoothedTrajectory):
     """A smoother's ``fusion.types.SmoothedTrajectory`` (t (N,) [s], x (N, n) psi wrapped, sigma (N, n) or
-    None), with what only a smoother knows: P (N, n, n) the marginal covariances sigma comes from, or None
-    when not computed; lag_s how much later data each estimate had at most [s] (the fixed-lag window;
-    math.inf for the whole-log optimum of ``OfflineSmoother``; states still in the window when the run
-    ended had less)."""
+    None, lag_s: the fixed-lag window, math.inf for the whole-log optimum of ``OfflineSmoother``; states
+    still in the window when the run ended had less), with what only a smoother knows: P (N, n, n) the
+    marginal covariances sigma comes from, or None when not computed."""
 
     P: np.ndarray | None = None
-    lag_s: float = math.nan
 
 
 # -- error functions on the shared model (plain numpy) ----------------------------------------------

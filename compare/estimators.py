@@ -13,8 +13,8 @@ class is imported when it is first used, so gtsam is imported only for a
 smoother and filterpy only for its peer.
 
 Whether an estimator can calibrate (estimate radii, bias or track online) is
-read from its class's declared ``capabilities`` (``fusion.capabilities``).
-A class that declares none yet takes the entry's ``undeclared_calibration``.
+read from its class's declared ``capabilities`` (``fusion.capabilities``);
+every registered class must declare them.
 
 Adding an estimator is adding its class (``baselines/``) and one
 ``EstimatorEntry`` to ``ENTRIES`` here; the CLI, the comparison, sweeps,
@@ -28,10 +28,9 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from fusion.capabilities import Capabilities
+from fusion.capabilities import Capabilities, DeclaresCapabilities
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
-from fusion.state import GROUP_NAMES
 from fusion.types import Estimator
 
 
@@ -45,8 +44,7 @@ class EstimatorEntry:
     colour with and without model-uncertainty estimation (green-ish with,
     red-ish without, as the paper draws them); line_style: matplotlib's;
     peer: a peer implementation for timing, not one of the compared
-    estimators; undeclared_calibration: the calibration groups it can
-    estimate while its class declares no ``capabilities``; offline: its
+    estimators; offline: its
     score that matters is of the whole log after the run (the offline
     optimum), not what it knew at each tick.
     """
@@ -60,7 +58,6 @@ class EstimatorEntry:
     line_style: str = "--"
     options: Mapping[str, Any] = field(default_factory=dict)
     peer: bool = False
-    undeclared_calibration: tuple[str, ...] = ()
     offline: bool = False
 
     @property
@@ -74,17 +71,18 @@ class EstimatorEntry:
         return getattr(importlib.import_module(self.module), self.class_name)
 
     @property
-    def capabilities(self) -> Capabilities | None:
-        """The class's declared ``fusion.capabilities.Capabilities``, or None when it declares none yet."""
-        # a class attribute, read from the class (never from an instance)
-        declared = getattr(self.estimator_class, "capabilities", None)
-        return declared if isinstance(declared, Capabilities) else None
+    def capabilities(self) -> Capabilities:
+        """The class's declared ``fusion.capabilities.Capabilities`` (a class attribute, read from the class)."""
+        cls = self.estimator_class
+        if not isinstance(cls, DeclaresCapabilities) or not isinstance(cls.capabilities, Capabilities):
+            raise ConfigError(f"estimator {self.name!r}: its class {self.module}.{self.class_name} declares no "
+                              "`capabilities` (a fusion.capabilities.Capabilities class attribute)")
+        return cls.capabilities
 
     @property
     def calibration_groups(self) -> frozenset[str]:
         """The calibration groups (radii, bias, track) it can estimate online."""
-        caps = self.capabilities
-        return caps.calibration_groups if caps is not None else frozenset(self.undeclared_calibration)
+        return self.capabilities.calibration_groups
 
     @property
     def can_calibrate(self) -> bool:
@@ -104,17 +102,14 @@ class EstimatorEntry:
         return self.estimator_class(config, **{**dict(self.options), **options})
 
 
-_ALL_GROUPS = tuple(GROUP_NAMES)
-
 ENTRIES: tuple[EstimatorEntry, ...] = (
-    EstimatorEntry("ekf", "fusion.ekf", "Ekf", "EKF (paper)", "tab:green", "tab:red", line_style="-",
-                   undeclared_calibration=_ALL_GROUPS),
+    EstimatorEntry("ekf", "fusion.ekf", "Ekf", "EKF (paper)", "tab:green", "tab:red", line_style="-"),
     EstimatorEntry("smoother", "baselines.smoother", "FixedLagSmoother", "fixed-lag smoother (iSAM2)", "tab:blue",
-                   "tab:brown", undeclared_calibration=_ALL_GROUPS),
+                   "tab:brown"),
     EstimatorEntry("smoother-batch", "baselines.smoother", "FixedLagSmoother", "fixed-lag smoother (batch)",
-                   "tab:purple", "tab:pink", options={"batch": True}, undeclared_calibration=_ALL_GROUPS),
+                   "tab:purple", "tab:pink", options={"batch": True}),
     EstimatorEntry("smoother-offline", "baselines.smoother", "OfflineSmoother", "batch smoother, whole log (offline)",
-                   "darkcyan", "darkkhaki", line_style=":", undeclared_calibration=_ALL_GROUPS, offline=True),
+                   "darkcyan", "darkkhaki", line_style=":", offline=True),
     EstimatorEntry("dead-reckoning", "baselines.dead_reckoning", "DeadReckoning", "dead reckoning", "tab:gray",
                    "black"),
     EstimatorEntry("generic-ekf", "baselines.generic_ekf", "GenericEkf", "generic EKF (constant velocity)",

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -304,13 +304,27 @@ class Association:
         return int(self.t.size)
 
 
-def _series_arrays(series: Any, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    try:
-        t = np.asarray(series.t, dtype=float)
-        z = np.asarray(series.z, dtype=float)
-        cov = getattr(series, "cov", None)
-    except AttributeError as exc:
-        raise LogError(f"{what}: needs .t (N,) and .z (N, m) ({exc})") from None
+@runtime_checkable
+class TimeSeries(Protocol):
+    """What alignment reads of a source's samples (``compare.log.SourceSeries`` is one): t (N,) [s]
+    strictly increasing, z (N, m), cov (N, m, m) or None."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+
+    @property
+    def z(self) -> np.ndarray: ...
+
+    @property
+    def cov(self) -> np.ndarray | None: ...
+
+
+def _series_arrays(series: TimeSeries, what: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    if not isinstance(series, TimeSeries):
+        raise LogError(f"{what}: needs .t (N,), .z (N, m) and .cov (N, m, m) or None; got {type(series).__name__}")
+    t = np.asarray(series.t, dtype=float)
+    z = np.asarray(series.z, dtype=float)
+    cov = series.cov
     if z.ndim == 1:
         z = z[:, None]
     if t.ndim != 1 or z.ndim != 2 or z.shape[0] != t.size:
@@ -363,7 +377,7 @@ def _median_dt(t: np.ndarray) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else math.inf
 
 
-def associate(source_series: Any, target_series: Any, max_gap_s: float = 0.2, *,
+def associate(source_series: TimeSeries, target_series: TimeSeries, max_gap_s: float = 0.2, *,
               source_angle_columns: tuple[int, ...] | None = None,
               target_angle_columns: tuple[int, ...] | None = None) -> Association:
     """Associate two sources sampled at different rates (paper Section II: multi-rate sources).
@@ -546,7 +560,7 @@ def _lever_arm_points(z: np.ndarray, lever_arm: tuple[float, float] | None, whic
             f"{which} xy shifted by the lever arm (d={d_m:g} m, alpha={alpha_rad:g} rad) with the {which}'s yaw")
 
 
-def align_sources(source_series: Any, target_series: Any, *, max_gap_s: float = 0.2, max_sigma_m: float = 0.1,
+def align_sources(source_series: TimeSeries, target_series: TimeSeries, *, max_gap_s: float = 0.2, max_sigma_m: float = 0.1,
                   min_segment_s: float = 0.0, source_lever_arm: tuple[float, float] | None = None,
                   target_lever_arm: tuple[float, float] | None = None, weighted: bool = False,
                   min_points: int = 3) -> AlignmentResult:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 from .config import LATE_POLICIES, ROBUST_KERNELS, RobotConfig
 from .errors import ConfigError
@@ -87,3 +87,10 @@ class Capabilities:
         if unknown:
             known = ", ".join(sorted(self.options)) or "none"
             raise ConfigError(f"{estimator}: unknown option(s) {', '.join(unknown)} (its options: {known})")
+
+
+@runtime_checkable
+class DeclaresCapabilities(Protocol):
+    """An estimator class (or instance) that declares what it honours, as a class attribute."""
+
+    capabilities: ClassVar[Capabilities]

@@ -149,7 +149,7 @@ from .plausibility import (
     check_estimate,
 )
 from .state import GROUP_NAMES, WHEEL_SPEEDS
-from .types import Estimate, Innovation, Measurement
+from .types import Estimate, Innovation, Measurement, TickLike
 
 logger = logging.getLogger(__name__)
 
@@ -486,7 +486,7 @@ class Ekf:
 
     # -- offline whole-log path ---------------------------------------------
 
-    def run_ticks(self, ticks: Sequence) -> OfflineRun:
+    def run_ticks(self, ticks: Sequence[TickLike] | Sequence[tuple[float, Sequence[Measurement]]]) -> OfflineRun:
         """Reset, then run every tick (objects with ``.t`` and ``.measurements``, or (t, measurements) pairs).
 
         The same estimates as ``step`` tick by tick (late measurements and
@@ -495,7 +495,7 @@ class Ekf:
         after the last tick, as ``step`` would.
         """
         self.reset()
-        pairs = [(float(tk.t), tk.measurements) if hasattr(tk, "measurements") else (float(tk[0]), tk[1])
+        pairs = [(float(tk.t), tk.measurements) if isinstance(tk, TickLike) else (float(tk[0]), tk[1])
                  for tk in ticks]
         K = len(pairs)
         t = np.array([p[0] for p in pairs], dtype=float)

@@ -16,6 +16,7 @@ members, so a harness can ask for them with ``isinstance`` (they are
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -94,6 +95,18 @@ class Innovation:
 
 
 @runtime_checkable
+class TickLike(Protocol):
+    """One tick as the harness builds it (``compare.harness.runner.Tick``): its time [s] and the
+    measurements that arrived since the previous tick."""
+
+    @property
+    def t(self) -> float: ...
+
+    @property
+    def measurements(self) -> Sequence[Measurement]: ...
+
+
+@runtime_checkable
 class Estimator(Protocol):
     """The interface every estimator implements."""
 
@@ -119,11 +132,13 @@ def tick_interval(estimator: str, t_previous: float | None, t: float) -> float:
 @dataclass(frozen=True)
 class SmoothedTrajectory:
     """Smoothed states, in time order: t (N,) [s]; x (N, n) in a state layout's order (psi wrapped);
-    sigma (N, n) their marginal standard deviations, or None when the smoother does not keep them."""
+    sigma (N, n) their marginal standard deviations, or None when the smoother does not keep them;
+    lag_s how much later data each state had at most [s] (math.inf: the whole log; NaN: not said)."""
 
     t: np.ndarray
     x: np.ndarray
     sigma: np.ndarray | None = None
+    lag_s: float = math.nan
 
     def __len__(self) -> int:
         return int(self.t.size)

@@ -143,7 +143,6 @@ def _child(marks_path: Path, repeats: int) -> int:
     from compare.harness.case import prepare_case, run_case
     from compare.io.config import load_robot_config
     from compare.io.open_log import open_log
-    from compare.scenarios.scenario import NOMINAL
     from fusion.ekf import load_kernels
 
     bc = BENCH_CONFIGURATIONS["ekf-online"]

@@ -28,7 +28,7 @@ DEPRECATED_IN = "it is removed in the next release"
 
 def note_deprecated(namespace: argparse.Namespace, message: str) -> None:
     """Record a deprecated spelling on the parsed namespace (``main`` logs the notes after parsing)."""
-    namespace.deprecations = (*getattr(namespace, "deprecations", ()), message)
+    namespace.deprecations = (*vars(namespace).get("deprecations", ()), message)
 
 
 class _DeprecatedStore(argparse.Action):
@@ -94,7 +94,7 @@ class _AppendDeprecated(argparse.Action):
         if values not in self.choices_list:
             parser.error(f"argument {option_string}: invalid choice: {values!r} "
                          f"(choose from {', '.join(self.choices_list)})")
-        if not getattr(namespace, "_appended_" + self.dest, False):
+        if not vars(namespace).get("_appended_" + self.dest, False):
             note_deprecated(namespace, f"{option_string} NAME is deprecated; use {self.replacement} ({DEPRECATED_IN})")
             setattr(namespace, self.dest, ())
             setattr(namespace, "_appended_" + self.dest, True)

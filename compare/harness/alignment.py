@@ -63,8 +63,6 @@ def as_transform2d(value: Any) -> Transform2D | None:
                                float(value.get("yaw_rad", 0.0)))
         except (TypeError, ValueError):
             raise LogError(f"true_T_work_enu in the log's metadata is malformed: {value!r}") from None
-    if all(hasattr(value, k) for k in ("x_m", "y_m", "yaw_rad")):
-        return Transform2D(float(value.x_m), float(value.y_m), float(value.yaw_rad))
     raise LogError(f"true_T_work_enu in the log's metadata is not a transform: {value!r}")
 
 

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from fusion.config import RobotConfig
+from fusion.ekf import InnovationArrays
 from fusion.state import S
 
 #: largest 10-s move of a calibration estimate, in its sigmas, that is still believable
@@ -64,7 +65,7 @@ _INDEX = {"RR": int(S.RR), "RL": int(S.RL), "b": int(S.B), "T": int(S.T)}
 
 def _innovation_rows(innovations) -> Iterable[tuple[str, int, float, bool]]:
     """(source, rows, nis, gated) of a list of Innovation or an InnovationArrays."""
-    if hasattr(innovations, "nis") and hasattr(innovations, "sources"):
+    if isinstance(innovations, InnovationArrays):
         for r in range(len(innovations)):
             yield (innovations.sources[int(innovations.source[r])], int(innovations.rows[r]),
                    float(innovations.nis[r]), bool(innovations.gated[r]))
@@ -80,7 +81,7 @@ def nis_consistency(innovations, t_min: float | None = None) -> dict[str, dict[s
     rows: dict[str, list[tuple[int, float]]] = {}
     times = None
     if t_min is not None:
-        times = (np.asarray(innovations.t) if hasattr(innovations, "nis")
+        times = (np.asarray(innovations.t) if isinstance(innovations, InnovationArrays)
                  else np.array([i.t for i in innovations]))
     for k, (src, n, nis, gated) in enumerate(_innovation_rows(innovations)):
         if gated or (times is not None and times[k] < t_min):

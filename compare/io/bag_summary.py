@@ -91,6 +91,15 @@ class Inspection:
         return asdict(self) | {"duration_s": self.duration_s}
 
 
+def _header_stamp_ns(msg: Any) -> int | None:
+    """The header stamp of a deserialized message [ns], or None for a message type without a header."""
+    try:
+        stamp = msg.header.stamp
+    except AttributeError:
+        return None
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
 def topic_info(topic: str, msgtype: str, stamps_ns: np.ndarray, stamp: str) -> TopicInfo:
     """Statistics of one topic from its stamps in bag (arrival) order."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
@@ -133,9 +142,9 @@ def _read_bag(path: Path) -> tuple[str, dict[str, str], dict[str, list], dict[st
                 items[t], stamps[t] = [], []
             for conn, recv_ns, raw in reader.messages():
                 msg = reader.deserialize(raw, conn.msgtype)
-                header = getattr(msg, "header", None)
-                if header is not None and hasattr(header, "stamp"):
-                    stamps[conn.topic].append(int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec))
+                stamp_ns = _header_stamp_ns(msg)
+                if stamp_ns is not None:
+                    stamps[conn.topic].append(stamp_ns)
                     stamp_kind.setdefault(conn.topic, "header")
                 else:
                     stamps[conn.topic].append(int(recv_ns))

@@ -80,10 +80,11 @@ def load_yaml(path: str | Path) -> Any:
     except _DuplicateKey as exc:
         raise ConfigError(f"{path}: line {exc.line}: duplicate key {exc.key!r} (first given at line "
                           f"{exc.first_line}); keep one") from None
+    except yaml.MarkedYAMLError as exc:
+        line = f" line {exc.problem_mark.line + 1}" if exc.problem_mark is not None else ""
+        raise ConfigError(f"{path}:{line} invalid YAML: {exc.problem or exc}") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}:{line} invalid YAML: {getattr(exc, 'problem', exc)}") from None
+        raise ConfigError(f"{path}: invalid YAML: {exc}") from None
     if data is None:
         raise ConfigError(f"{path}: empty file")
     return data

@@ -48,8 +48,8 @@ def runtime_only(run: RunArrays, log: Log) -> RunMetrics:
                       json_float(rt.cpu_time_s), rt.ticks, warmup_s=json_float(run.warmup_s))
 
 
-def require_finite(run: RunArrays) -> None:
-    """EstimatorError naming the first tick with a non-finite estimate: the metrics never skip such rows.
+def require_finite(run: RunArrays, log_name: str) -> None:
+    """EstimatorError naming the log and the first tick with a non-finite estimate: the metrics never skip such rows.
 
     (The harness's runner refuses such runs already; this guards runs built elsewhere.)
     """
@@ -59,8 +59,7 @@ def require_finite(run: RunArrays) -> None:
         & np.all(np.isfinite(np.asarray(run.P, dtype=float).reshape(K, -1)), axis=1)
     if not np.all(ok):
         k = int(np.argmax(~ok))
-        raise EstimatorError(f"estimator {getattr(run, 'estimator', '?')} returned a non-finite estimate on log "
-                             f"{getattr(run, 'log', '?')!r} at tick t={t[k]:.6f} s ({k + 1} of {K}; "
+        raise EstimatorError(f"a non-finite estimate on log {log_name!r} at tick t={t[k]:.6f} s ({k + 1} of {K}; "
                              f"{int(np.count_nonzero(~ok))} such ticks); it cannot be scored")
 
 
@@ -87,7 +86,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
         reference = log.reference
     if reference is None:
         raise LogError(f"log {log.name!r} has no ground truth; give a reference (e.g. a withheld source)")
-    require_finite(run)  # non-finite estimates fail the case; they are never skipped in the statistics
+    require_finite(run, log.name)  # non-finite estimates fail the case; they are never skipped in the statistics
     if t_origin is None:
         t_origin = float(log.metadata.get("t_origin", log.t_start)) if log.metadata else log.t_start
     t_min = t_origin + warmup_s

@@ -9,7 +9,6 @@ only the estimate differs, so the two are directly comparable.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 
 import numpy as np
@@ -26,7 +25,7 @@ from fusion.types import SmoothedTrajectory
 def smoothed_lag_s(smoothed: SmoothedTrajectory) -> float:
     """How much later data the smoothed states had at most [s]: a smoother's ``lag_s`` (inf: the whole log),
     NaN when the trajectory does not say."""
-    return float(getattr(smoothed, "lag_s", math.nan))
+    return float(smoothed.lag_s)
 
 
 def smoothed_estimate(smoothed: SmoothedTrajectory) -> Trajectory:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from compare.harness.differences import EARLY_WINDOW_S, HeadingRow, LateRow, MultipathRow
@@ -54,14 +55,10 @@ def rows_document(rows: Sequence[Any]) -> list[dict[str, Any]]:
     out = []
     for r in rows:
         d = dict(vars(r))
-        if hasattr(r, "ratio"):
+        if isinstance(r, LateRow):
             d["ratio"] = r.ratio
         out.append({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()})
     return out
-
-
-def _find(rows, **match):
-    return next((r for r in rows if all(getattr(r, k) == v for k, v in match.items())), None)
 
 
 def _cmp(a: float | None, b: float | None) -> str:
@@ -70,7 +67,7 @@ def _cmp(a: float | None, b: float | None) -> str:
     return f"{a / b:.2f}x"
 
 
-def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures: Sequence[Any] = ()) -> list[str]:
+def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures: Sequence[Path] = ()) -> list[str]:
     """The "EKF against smoother" section: the smoothed column of the given runs (e.g. the paper's E3),
     and with ``differences`` (``compare.harness.differences.Differences``) the lag trade-off, the
     late-measurement, multipath and unknown-heading tables, each with what it shows in plain words."""
@@ -105,9 +102,9 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
     lt = lag_table(d.lag_cases)
     if lt:
         lines += ["### Lag trade-off", "", lt, ""]
-        lag_fig = next((p for p in figures if getattr(p, "name", "") == "lag_tradeoff.png"), None)
+        lag_fig = next((p for p in figures if Path(p).name == "lag_tradeoff.png"), None)
         if lag_fig is not None:
-            lines += [f"![lag trade-off](figures/{lag_fig.name})", ""]
+            lines += [f"![lag trade-off](figures/{Path(lag_fig).name})", ""]
         rows = lag_rows(d.lag_cases)
         windowed = [r for r in rows if r.lag_s is not None and r.smoothed_rmse_m is not None]
         ekf = next((r for r in rows if r.lag_s is None and r.estimator == "ekf"), None)
@@ -122,7 +119,8 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
     if d.late:
         lines += ["### Late measurements (`late_absolute`: GNSS and map pose 0.5 s late, 0.1 s jitter, stamps true)",
                   "", late_table(d.late), ""]
-        apply, replay = _find(d.late, estimator="ekf", policy="apply"), _find(d.late, estimator="ekf", policy="replay")
+        apply = next((r for r in d.late if r.estimator == "ekf" and r.policy == "apply"), None)
+        replay = next((r for r in d.late if r.estimator == "ekf" and r.policy == "replay"), None)
         sm = next((r for r in d.late if r.estimator != "ekf"), None)
         if apply and replay and sm and not (apply.error or replay.error or sm.error):
             lines += [f"Fusing late fixes as if current (`apply`) costs {_cmp(apply.rmse_late_m, replay.rmse_late_m)} "
@@ -145,7 +143,7 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
         lines += ["### Unknown heading (`unknown_heading`: no heading prior, noisy first fixes, no map pose)", "",
                   heading_table(d.heading), ""]
         failed = [r.estimator for r in d.heading if r.error]
-        ekf = _find(d.heading, estimator="ekf", estimate="causal")
+        ekf = next((r for r in d.heading if r.estimator == "ekf" and r.estimate == "causal"), None)
         text = []
         if ekf is not None and not ekf.error:
             text.append(f"The EKF's heading converges after {_seconds(ekf.converge_s)} s")

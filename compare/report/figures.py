@@ -149,7 +149,7 @@ def plot_error_boxes(columns: Mapping[str, Sequence[CaseResult]], path: str | Pa
     n_rows = 2 if yaw else 1
     fig, axes = plt.subplots(n_rows, 1, figsize=(9, 3.4 * n_rows), squeeze=False)
     width = 0.8 / max(1, len(run_labels))
-    for row, what in enumerate(["position_m", "yaw_deg"][:n_rows]):
+    for row, yaw_row in enumerate([False, True][:n_rows]):
         ax = axes[row, 0]
         handles = []
         for j, rl in enumerate(run_labels):
@@ -159,7 +159,7 @@ def plot_error_boxes(columns: Mapping[str, Sequence[CaseResult]], path: str | Pa
                     e = c.errors.get(key)
                     if c.label != rl or e is None:
                         continue
-                    values = getattr(e, what)
+                    values = e.yaw_deg if yaw_row else e.position_m
                     if values is None or not len(values):
                         continue
                     data.append(np.asarray(values, dtype=float))
@@ -177,7 +177,7 @@ def plot_error_boxes(columns: Mapping[str, Sequence[CaseResult]], path: str | Pa
             handles.append(plt.Rectangle((0, 0), 1, 1, color=color, alpha=0.6, label=rl))
         ax.set_xticks(range(len(labels)))
         ax.set_xticklabels(labels)
-        ax.set_ylabel("position error [m]" if what == "position_m" else "|yaw error| [deg]")
+        ax.set_ylabel("position error [m]" if not yaw_row else "|yaw error| [deg]")
         ax.grid(alpha=0.3, axis="y")
         if row == 0:
             ax.set_title(title)

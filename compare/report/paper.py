@@ -33,6 +33,7 @@ from compare.io.files import make_dir, write_json, write_text
 from compare.io.topicmap import load_topic_map
 from compare.log import Log
 from compare.metrics.result import SourceScores
+from compare.metrics.stats import ErrorStats
 from compare.report import figures as F
 from compare.report.markdown import fmt, markdown_table, runtime_summary_table
 from compare.report.resolved_config import write_resolved_config
@@ -156,11 +157,20 @@ def _first_seed(groups: Sequence[GroupResult]) -> int:
 # --------------------------------------------------------------------------- report
 
 
-def _stat(vs: Mapping[str, SourceScores], source: str, which: str, stat: str) -> float | None:
-    """One statistic (median, p95) of the position or yaw_deg errors against an absolute source, or None."""
+def _errors(vs: Mapping[str, SourceScores], source: str, yaw: bool = False) -> ErrorStats | None:
+    """The position (or yaw, deg) error statistics against an absolute source, or None."""
     scores = vs.get(source)
-    stats = None if scores is None else getattr(scores, which)
-    return None if stats is None else getattr(stats, stat)
+    if scores is None:
+        return None
+    return scores.yaw_deg if yaw else scores.position
+
+
+def _median(stats: ErrorStats | None) -> float | None:
+    return None if stats is None else stats.median
+
+
+def _p95(stats: ErrorStats | None) -> float | None:
+    return None if stats is None else stats.p95
 
 
 def _case(cases, est, cal):
@@ -251,10 +261,10 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
                 continue
             vs = c.metrics.vs
             rows.append([f"{label_of.get(g.scenario.name, g.scenario.name)} ({group_log_label(g)})", c.estimator,
-                         fmt(c.calibration), fmt(_stat(vs, "map_pose", "position", "median")),
-                         fmt(_stat(vs, "map_pose", "position", "p95")),
-                         fmt(_stat(vs, "map_pose", "yaw_deg", "median"), 2),
-                         fmt(_stat(vs, "gnss", "position", "median")), fmt(_stat(vs, "gnss", "position", "p95")),
+                         fmt(c.calibration), fmt(_median(_errors(vs, "map_pose"))),
+                         fmt(_p95(_errors(vs, "map_pose"))),
+                         fmt(_median(_errors(vs, "map_pose", yaw=True)), 2),
+                         fmt(_median(_errors(vs, "gnss"))), fmt(_p95(_errors(vs, "gnss"))),
                          fmt(c.metrics.position_rmse_m), fmt(c.metrics.yaw_rmse_deg, 2)])
     lines += [markdown_table(["fused inputs", "estimator", "calibration", "vs map pose: pos median [m]",
                               "pos p95 [m]", "yaw median [deg]", "vs GNSS: pos median [m]", "pos p95 [m]",
@@ -262,7 +272,7 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
     gnss_only = [g for g in groups_of(groups, "E1") if g.scenario.name == "e1_gnss_only"]
     ekf_gnss = _case(gnss_only[0].cases, estimators[0], True) if gnss_only else None
     if ekf_gnss is not None:
-        ym = _stat(ekf_gnss.metrics.vs, "map_pose", "yaw_deg", "median")
+        ym = _median(_errors(ekf_gnss.metrics.vs, "map_pose", yaw=True))
         lines += [f"Paper: with GNSS only (no yaw measurement at all) the yaw error against Cartographer keeps a "
                   f"median of {PAPER['E1_gnss_only_yaw_median_deg']:.0f} deg. Ours ({estimators[0]}, cal on): "
                   f"{fmt(ym, 2)} deg against the simulated map pose. Against a source that is fused the error is "

@@ -111,20 +111,77 @@ def test_settings_an_estimator_cannot_honour_are_refused(name, config, key):
     assert name in str(info.value)
 
 
-def test_what_each_honours():
-    # dead reckoning integrates only encoders and gyro: a loss on an absolute source does not concern it
-    DeadReckoning(_loss(CONFIG, "gnss", RobustLoss("huber")))
-    GenericEkf(_loss(CONFIG, "gnss", RobustLoss("gate", probability=0.99)))
-    for kernel in ("huber", "cauchy"):
-        FixedLagSmoother(_loss(CONFIG, "gnss", RobustLoss(kernel)))
-    for policy in ("apply", "drop", "replay"):
-        FixedLagSmoother(_late(CONFIG, policy))
+def _jump_gnss(ticks, after_k: int, jump_m: float = 7.0):
+    return [(t, [replace(m, value=m.value + np.array([jump_m, 0.0])) if m.source == "gnss" and t > ticks[after_k][0]
+                 else m for m in ms]) for t, ms in ticks]
+
+
+def _delivered_late(ticks, delay_s: float):
+    """The ticks with every measurement arriving delay_s after its stamp (delivered at the first tick after)."""
+    times = np.array([t for t, _ in ticks])
+    out = [(t, []) for t, _ in ticks]
+    for _, ms in ticks:
+        for m in ms:
+            k = int(np.searchsorted(times, m.t + delay_s - 1e-12))
+            if k < len(out):
+                out[k][1].append(replace(m, t_arrival=m.t + delay_s))
+    return out
+
+
+def test_dead_reckoning_takes_a_loss_on_gnss_and_gnss_changes_nothing(ticks):
+    """A setting on a source it does not fuse does not concern it: accepted, and GNSS leaves it untouched."""
+    dr = DeadReckoning(_loss(CONFIG, "gnss", RobustLoss("huber")))
+    with_gnss = _run(dr, _jump_gnss(ticks, 90))
+    without = _run(dr, [(t, [m for m in ms if m.source != "gnss"]) for t, ms in ticks])
+    for a, b in zip(with_gnss, without):
+        np.testing.assert_array_equal(a.x, b.x)
+    assert dr.dropped == {}
+
+
+@pytest.mark.parametrize("kernel", ["huber", "cauchy"])
+def test_the_smoother_applies_a_robust_loss_it_accepts(kernel, ticks):
+    """With a robust loss on GNSS the smoother is pulled less by a 7 m jump than without one."""
+    jumped = _jump_gnss(ticks, 90)
+    x_clean = _run(FixedLagSmoother(CONFIG), ticks)[-1].x
+    x_plain = _run(FixedLagSmoother(CONFIG), jumped)[-1].x
+    x_robust = _run(FixedLagSmoother(_loss(CONFIG, "gnss", RobustLoss(kernel))), jumped)[-1].x
+    pulled_plain = np.linalg.norm(x_plain[:2] - x_clean[:2])
+    pulled_robust = np.linalg.norm(x_robust[:2] - x_clean[:2])
+    assert pulled_plain > 1.0 and pulled_robust < 0.5 * pulled_plain
+
+
+def test_the_smoother_honours_every_late_policy(ticks):
+    """drop counts every late sample and fuses none; apply fuses them all at arrival; replay places them at their
+    stamps (dropping only those older than the window, at the start when the window is one state long)."""
+    late = _delivered_late(ticks, 0.05)
+    dropper = FixedLagSmoother(_late(CONFIG, "drop"))
+    dropper.reset()
+    n_late = 0  # late samples delivered once the smoother has a state (before, the initializer takes them)
+    for t, ms in late:
+        if dropper.window_states > 0:
+            n_late += sum(1 for m in ms if m.t <= t - 1.0 / RATE + 1e-9)
+        dropper.step(t, ms)
+    assert n_late > 100 and sum(dropper.dropped.values()) == n_late
+    assert set(dropper.dropped) <= {f"late:{s}" for s in CONFIG.sources}
+    finals = {}
+    for policy in ("apply", "replay"):
+        est = FixedLagSmoother(_late(CONFIG, policy))
+        finals[policy] = _run(est, late)[-1].x
+        assert not any(k.startswith("late:") for k in est.dropped)
+        assert est.dropped == {} if policy == "apply" else sum(est.dropped.values()) < 0.02 * n_late
+    # replay attaches each sample at its stamp, apply at its arrival: two different estimates
+    assert not np.array_equal(finals["apply"], finals["replay"])
+
+
+def test_the_references_accept_apply_and_drop_and_never_calibrate():
     for policy in ("apply", "drop"):
-        DeadReckoning(_late(CONFIG, policy))
-        GenericEkf(_late(CONFIG, policy))
+        assert DeadReckoning(_late(CONFIG, policy)).dropped == {}
+        assert GenericEkf(_late(CONFIG, policy)).dropped == {}
     # the references never calibrate: that is what they are for, not a setting they ignore
-    DeadReckoning(CONFIG.with_calibration(True))
-    GenericEkf(CONFIG.with_calibration(True))
+    for cls in (DeadReckoning, GenericEkf):
+        assert cls.capabilities.calibration_groups == frozenset()
+        est = cls(CONFIG.with_calibration(True))
+        assert est.step(0.0, []).x.shape == (8,)
 
 
 @pytest.mark.parametrize("name", ["dead-reckoning", "generic-ekf"])

@@ -45,6 +45,21 @@ def test_every_required_field_is_required(path, key):
         RobotConfig.from_mapping(data, "robot.yaml")
 
 
+NOT_DEFAULT = {"gyro_bias_rad_s": 0.002, "estimator": {"rate_hz": 50.0}, "limits": {"gyro_range_rad_s": 10.0},
+               "frames": {"T_work_enu": {"x_m": 1.0, "y_m": 0.0, "yaw_rad": 0.0}}, "rate_hz": 5.0}
+
+
+def _default_taken(key: str, robot: RobotConfig) -> bool:
+    """Whether ``robot`` holds the documented default of ``key`` (README: the keys that have defaults)."""
+    from fusion.config import DEFAULT_CALIBRATION, DEFAULT_LIMITS, Transform2D
+
+    return {"gyro_bias_rad_s": lambda: robot.geometry.gyro_bias_rad_s == 0.0,
+            "estimator": lambda: robot.estimator.rate_hz == 60.0 and robot.estimator.calibrate == DEFAULT_CALIBRATION,
+            "limits": lambda: robot.limits == DEFAULT_LIMITS,
+            "frames": lambda: robot.T_work_enu == Transform2D(),
+            "rate_hz": lambda: robot.sources["gnss"].rate_hz is None}[key]()
+
+
 @pytest.mark.parametrize("path, key", [(("geometry",), "gyro_bias_rad_s"), ((), "estimator"), ((), "limits"),
                                        ((), "frames"), (("sources", "gnss"), "rate_hz")])
 def test_documented_defaults_may_be_left_out(path, key):
@@ -52,8 +67,10 @@ def test_documented_defaults_may_be_left_out(path, key):
     node = data
     for p in path:
         node = node[p]
+    node[key] = NOT_DEFAULT[key]  # given: a value other than the default, so the test sees the default taken
+    assert not _default_taken(key, RobotConfig.from_mapping(data, "robot.yaml"))
     del node[key]
-    RobotConfig.from_mapping(data, "robot.yaml")
+    assert _default_taken(key, RobotConfig.from_mapping(data, "robot.yaml"))
 
 
 # ------------------------------------------------------------------ duplicate keys

@@ -417,3 +417,17 @@ def test_estimate_trajectory_from_run():
     traj = estimate_trajectory(make_run(t, x))
     np.testing.assert_array_equal(traj.xy, x[:, :2])
     np.testing.assert_array_equal(traj.yaw, x[:, 2])
+
+
+def test_scoring_refuses_a_non_finite_estimate_naming_the_log_and_tick():
+    from compare.metrics.score import require_finite
+    from fusion.errors import EstimatorError
+
+    t = np.arange(5) * 0.1
+    x = np.zeros((5, 8))
+    x[3, 1] = np.inf
+    run = RunResult("ekf", "l", t, x, np.tile(np.eye(8), (5, 1, 1)), np.zeros(5, dtype=np.int64), 0.0, 0.0)
+    with pytest.raises(EstimatorError, match=r"non-finite estimate on log 'walk' at tick t=0\.300000 s \(4 of 5; 1 such"):
+        require_finite(run, "walk")
+    x[3, 1] = 0.0
+    require_finite(run, "walk")  # finite: no error
