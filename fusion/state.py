@@ -22,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import IntEnum
+from itertools import combinations
 
 import numpy as np
 
@@ -80,6 +81,37 @@ def calibration_groups(groups: Iterable[str], where: str = "calibrate") -> tuple
     if duplicates:
         raise ConfigError(f"{where}: calibration group(s) {', '.join(duplicates)} given more than once")
     return tuple(g for g in GROUP_NAMES if g in names)
+
+
+def parse_calibrate(text: str | None, option: str = "--calibrate") -> tuple[str, ...] | None:
+    """``radii,bias`` | ``all`` | ``none`` -> the groups in canonical order (None for None); ``option``
+    names the setting in the error."""
+    if text is None:
+        return None
+    text = str(text).strip()
+    if text == "all":
+        return GROUP_NAMES
+    if text == "none":
+        return ()
+    names = [g.strip() for g in text.split(",") if g.strip()]
+    if not names:
+        raise ConfigError(f"{option} {text!r}: give groups ({', '.join(GROUP_NAMES)}), all or none")
+    return calibration_groups(names, option)
+
+
+def ablation(groups: Iterable[str] = GROUP_NAMES) -> tuple[tuple[str, ...], ...]:
+    """Every subset of ``groups`` in canonical order: (), the singles, the pairs, ..., all (the ablation)."""
+    valid = calibration_groups(groups, "ablation groups")
+    return tuple(c for k in range(len(valid) + 1) for c in combinations(valid, k))
+
+
+def calibration_label(value: bool | Iterable[str] | None) -> str:
+    """A calibration setting in tables and results: 'on' / 'off' for a bool, else the groups joined by '+'
+    ('off' when empty)."""
+    if isinstance(value, (bool, np.bool_)):
+        return "on" if value else "off"
+    groups = tuple(value or ())
+    return "+".join(groups) if groups else "off"
 
 
 @dataclass(frozen=True)

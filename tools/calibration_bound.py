@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""The hindsight bound on what constant calibration could buy on a log (``compare.harness.calibration_bound``).
+"""The hindsight bound on what constant calibration could buy on a log (``compare.studies.calibration_bound``).
 
 Runs the EKF with calibration off on the log's sliding outage windows, once
 per point of a grid of constant nominal values (gyro-bias offset, radius
@@ -27,9 +27,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from compare.cli.progress import progress_bar  # noqa: E402
-from compare.harness.calibration_bound import BoundGrid, calibration_bound  # noqa: E402
-from compare.harness.windows import WindowSpec  # noqa: E402
 from compare.io.config import load_robot_config  # noqa: E402
+from compare.studies.calibration_bound import BoundGrid, calibration_bound  # noqa: E402
+from compare.studies.windows import WindowSpec  # noqa: E402
 from fusion.errors import LocbenchError  # noqa: E402
 
 

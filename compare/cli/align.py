@@ -4,7 +4,7 @@
                    [--robot ROBOT_YAML] [--topics TOPICMAP_YAML]
 
 Opens the log with GNSS left in raw ENU, fits Horn's closed-form rigid
-transform (``compare.harness.alignment.align_log``), prints the transform and
+transform (``compare.studies.alignment.align_log``), prints the transform and
 residuals; with ``-o`` writes an includable YAML
 ``frames: {T_work_enu: {x_m, y_m, yaw_rad}}``.
 """
@@ -15,7 +15,7 @@ import argparse
 import math
 
 from compare.cli.options import add_output, command_parser
-from compare.harness.alignment import LogAlignment, align_log, open_raw_enu_log
+from compare.studies.alignment import LogAlignment, align_log, open_raw_enu_log
 from fusion.errors import ConfigError
 
 

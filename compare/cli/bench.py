@@ -6,7 +6,7 @@ import argparse
 
 from compare.cli.options import add_duration, add_estimators, add_output, command_parser
 from compare.cli.progress import progress_bar
-from compare.harness.bench import BENCH_CONFIGURATIONS, DEFAULT_BATCH_DURATION_S
+from compare.studies.bench import BENCH_CONFIGURATIONS, DEFAULT_BATCH_DURATION_S
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -32,9 +32,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.harness.bench import bench
     from compare.io.config import load_robot_config
     from compare.report.runtime import bench_table, write_bench
+    from compare.studies.bench import bench
 
     robot = load_robot_config(args.robot) if args.robot else None
     with progress_bar("bench", args.quiet, unit="configuration") as progress:

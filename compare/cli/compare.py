@@ -71,13 +71,13 @@ def parse_lags(text: str) -> tuple[float, ...]:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from compare.harness.calibration_runs import calibration_label, parse_calibrate
-    from compare.harness.comparison import run_comparison
     from compare.harness.executors import default_workers
-    from compare.harness.windows import WindowSpec
     from compare.io.files import output_set
     from compare.report.comparison import write_comparison
+    from compare.studies.compare_logs import run_comparison
+    from compare.studies.windows import WindowSpec
     from fusion.errors import ConfigError
+    from fusion.state import calibration_label, parse_calibrate
 
     groups = parse_calibrate(args.calibrate)
     calibration = args.calibration
@@ -114,14 +114,13 @@ def run(args: argparse.Namespace) -> int:
               f"pos RMSE {rmse if rmse is None else f'{rmse:.3f}'} m{drift_text}, "
               f"step {'-' if step is None else f'{step:.0f}'} us")
     if comparison.sliding_windows is not None:
-        for log, per_est in comparison.sliding_windows["summary"].items():
-            for est, entry in per_est.items():
-                for subset in ("all", "after_tuning"):
-                    block = entry[subset]
-                    for label, st in block["ratio_to_off"].items():
-                        if st["n"]:
-                            print(f"sliding windows {log} {est} {label} ({subset.replace('_', ' ')}, "
-                                  f"{st['n']} windows): median drift ratio with/without {st['median']:.2f}")
+        for summary in comparison.sliding_windows.summaries:
+            for subset in ("all", "after_tuning"):
+                for label, st in summary.subsets[subset].ratio_to_off.items():
+                    if st.n and st.median is not None:
+                        print(f"sliding windows {summary.log} {summary.estimator} {label} "
+                              f"({subset.replace('_', ' ')}, {st.n} windows): median drift ratio with/without "
+                              f"{st.median:.2f}")
     print(f"wrote {written.results}, {written.report}, {len(written.figures)} figures, config in "
           f"{written.results.parent / 'config'} ({time.perf_counter() - t0:.1f} s)")
     return 1 if comparison.failures else 0

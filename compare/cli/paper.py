@@ -37,8 +37,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.harness.paper import run_paper
     from compare.report.paper import write_paper
+    from compare.studies.paper import run_paper
     from fusion.errors import ConfigError
 
     try:

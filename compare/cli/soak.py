@@ -1,6 +1,6 @@
 """``locbench soak [--duration S] [--window S] [--estimators a,b] [-o FILE.json]``.
 
-Runs ``compare.harness.soak.soak``: the simulated "long" run (default one
+Runs ``compare.studies.soak.soak``: the simulated "long" run (default one
 hour) through every estimator, each in its own process, and prints the table
 (non-finite ticks, SPD failures, peak RSS, RSS growth, first/last-window step
 times). Exit code 1 when a check fails.
@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from compare.cli.options import add_duration, add_estimators, add_output, command_parser
-from compare.harness.soak import BATCH_DURATION_S, SOAK_ESTIMATORS
+from compare.studies.soak import BATCH_DURATION_S, SOAK_ESTIMATORS
 
 
 def add_parser(subparsers) -> None:
@@ -30,9 +30,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.harness.soak import soak
     from compare.io.files import write_json
     from compare.report.runtime import soak_table
+    from compare.studies.soak import soak
 
     def status(done: int, total: int, label: str) -> None:
         print(label, file=sys.stderr, flush=True)

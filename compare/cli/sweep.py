@@ -1,6 +1,6 @@
 """``locbench sweep FILE -o DIR [--workers N] [--executor local|dask [--scheduler ADDRESS]]``.
 
-Runs the grid of a sweep YAML (``compare.harness.sweep``), resuming from DIR/cells,
+Runs the grid of a sweep YAML (``compare.studies.sweep``), resuming from DIR/cells,
 and writes DIR/results.json, DIR/results.deterministic.json, DIR/summary.md
 and DIR/figures/. Exit code 1 when any cell failed (the others still ran).
 """
@@ -17,7 +17,7 @@ from compare.cli.progress import progress_bar
 def add_parser(subparsers) -> None:
     p = command_parser(subparsers, "sweep", "run a grid of runs from a sweep YAML and summarise it",
                        __doc__.splitlines()[0])
-    p.add_argument("file", type=Path, help="sweep YAML (see compare/harness/sweep.py; examples in configs/sweeps/)")
+    p.add_argument("file", type=Path, help="sweep YAML (see compare/studies/sweep.py; examples in configs/sweeps/)")
     add_output(p, metavar="DIR", help="output folder (default: sweeps/<name>)", old=("--out",))
     p.add_argument("--workers", type=int, default=1, help="worker processes (local) or LocalCluster workers (dask)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
@@ -30,8 +30,8 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from compare.harness.executors import make_executor
-    from compare.harness.sweep import expand, load_sweep, run_sweep
     from compare.report.sweep import write_sweep_results
+    from compare.studies.sweep import expand, load_sweep, run_sweep
 
     spec = load_sweep(args.file)
     if args.list:

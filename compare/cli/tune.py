@@ -19,7 +19,7 @@ def add_parser(subparsers) -> None:
         "Estimate each source's time offset (yaw-rate cross-correlation against a pose source or the "
                     "gyro), then the measurement sigmas and the wheel-speed noise (and, when named in --params, the "
                     "calibration random walks) by maximum likelihood of the EKF's innovations on the window "
-                    "(compare.harness.tune). Tune on data BEFORE any window you score.")
+                    "(compare.studies.tune). Tune on data BEFORE any window you score.")
     p.add_argument("log", help="bag path, MRCLAM or text log, or sim / sim:SEED")
     p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
     p.add_argument("--topics", type=Path, help="topic map YAML for bags")
@@ -36,7 +36,7 @@ def add_parser(subparsers) -> None:
                    help="also choose the calibration groups by held-out outages inside the window: every absolute "
                         "source withheld for DURATION s from starts every STEP s, the EKF run with every subset of "
                         "the groups, the subset with the lowest median drift ratio to none kept if it gains at least "
-                        "5 %% (compare.harness.calibration_selection), e.g. 60:10")
+                        "5 %% (compare.studies.calibration_selection), e.g. 60:10")
     p.add_argument("--calibration-output", type=Path, metavar="YAML",
                    help="with --select-calibration: write the includable estimator.calibrate YAML here "
                         "(default: print it)")
@@ -65,11 +65,11 @@ def tune_command(args: argparse.Namespace) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from compare.harness.calibration_runs import parse_calibrate
-    from compare.harness.tune import parse_window, tune
     from compare.io.config import load_robot_config
     from compare.io.open_log import open_log
+    from compare.studies.tune import parse_window, tune
     from fusion.errors import ConfigError
+    from fusion.state import parse_calibrate
 
     robot = load_robot_config(args.robot)
     groups = parse_calibrate(args.calibrate)
@@ -123,8 +123,8 @@ def main(args: argparse.Namespace) -> int:
 
 def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[float, float], command: str) -> None:
     """--select-calibration: choose the groups on held-out outages of the window, print the table, write the YAML."""
-    from compare.harness.calibration_selection import select_calibration
-    from compare.harness.windows import WindowSpec
+    from compare.studies.calibration_selection import select_calibration
+    from compare.studies.windows import WindowSpec
 
     spec = WindowSpec.parse(args.select_calibration)
     sel = select_calibration(log, robot, window, spec, topic_map=args.topics)
@@ -132,10 +132,10 @@ def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[floa
           f"in [{window[0]:g}, {window[1]:g}) s; median drift with none {sel.drift_off_median_m:.3g} m:",
           file=sys.stderr)
     lines = []
-    for label, st in sorted(sel.ratios.items(), key=lambda kv: kv[1]["median"] if kv[1]["median"] is not None
+    for label, st in sorted(sel.ratios.items(), key=lambda kv: kv[1].median if kv[1].median is not None
                             else float("inf")):
-        line = (f"{label:<18} median ratio {st['median']:.2f} (quartiles {st['p25']:.2f}-{st['p75']:.2f})"
-                if st["median"] is not None else f"{label:<18} no scored window")
+        line = (f"{label:<18} median ratio {st.median:.2f} (quartiles {st.p25:.2f}-{st.p75:.2f})"
+                if st.median is not None else f"{label:<18} no scored window")
         print("  " + line, file=sys.stderr)
         lines.append(line)
     verdict = (f"chose {sel.chosen_label}" if sel.chosen else
@@ -144,7 +144,7 @@ def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[floa
     header = (f"# Produced by: {command}\n"
               f"# Calibration groups chosen on {sel.windows} held-out {spec.duration_s:g} s outages of every absolute\n"
               f"# source (one every {spec.step_s:g} s) inside [{window[0]:g}, {window[1]:g}) s of {log.name}, EKF with every\n"
-              f"# subset; median drift ratio to none calibrated (compare.harness.calibration_selection):\n"
+              f"# subset; median drift ratio to none calibrated (compare.studies.calibration_selection):\n"
               + "".join(f"#   {line}\n" for line in lines) + f"# {verdict}.\n"
               "# Include it from the robot config (whose estimator section must not set calibration or calibrate).\n")
     text = header + yaml.safe_dump({"estimator": {"calibrate": list(sel.chosen)}}, sort_keys=False,

@@ -1,27 +1,16 @@
-"""Comparisons: log x scenario x estimator x calibration, each case through ``run_case``.
+"""Groups of cases: log x scenario x estimator x calibration, each case through ``run_case``.
 
-A *case* is one estimator, with model-uncertainty estimation on or off, on
-one log transformed by one scenario (``compare.harness.case``). Cases that
-share a (log, scenario) form a *group*: the scenario is applied once and the
-tick list is built once and handed to every estimator of the group, so all
-of them see the identical tick sequence (its fingerprint, ``ticks_sha1``, is
-recorded with every case to prove it).
-
-``run_comparison`` runs every (log, scenario, estimator, calibration) case;
-an estimator that cannot calibrate (dead reckoning, the generic EKF) runs
-once, with calibration off, whatever the calibration mode (its two runs
-would be identical). ``run_groups`` runs a list of groups, optionally over
-worker processes (results do not depend on the worker count: every group is
-deterministic and runs whole in one process).
-
-Library code: nothing here prints or writes; progress goes through an
-optional callback ``progress(done_runs, total_runs, label)``, and
-``compare.report`` writes the results.
+A *case* is one estimator, with or without model-uncertainty estimation, on one log transformed by
+one scenario (``compare.harness.case``). Cases that share a (log, scenario) form a *group*: the
+scenario is applied once and the tick list built once for every estimator of the group, so all see
+the identical ticks (``ticks_sha1`` is recorded with every case to prove it). ``run_groups`` runs
+groups in order, optionally over worker processes (results do not depend on the worker count: a
+group is deterministic and runs whole in one process). An estimator that cannot calibrate runs once,
+with calibration off (``comparison_runs``). Nothing here prints or writes.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import platform
@@ -33,20 +22,19 @@ from typing import Any
 
 import numpy as np
 
-from compare.estimators import check_estimator_names, estimator_entry
-from compare.harness.calibration_health import calibration_health
-from compare.harness.calibration_runs import ablation, calibration_label
+from compare.estimators import estimator_entry
 from compare.harness.case import CaseInputs, ErrorSeries, prepare_case, run_case
 from compare.harness.executors import run_in_processes
 from compare.harness.runner import Progress
-from compare.harness.windows import WindowSpec, sliding_window_drift, summarize_windows
-from compare.io.topicmap import TopicMap, resolve_topic_map
+from compare.io.topicmap import TopicMap
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
+from compare.metrics.calibration_health import calibration_health
 from compare.metrics.result import RunMetrics
-from compare.scenarios.scenario import Scenario, resolve_scenario
+from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError
+from fusion.state import ablation, calibration_label
 
 logger = logging.getLogger(__name__)
 
@@ -149,7 +137,7 @@ class CaseResult:
 
     def entry(self) -> dict[str, Any]:
         """The results.json entry of this run (calibrate: the groups it estimated; calibration_health: see
-        ``compare.harness.calibration_health``, for a run that calibrated)."""
+        ``compare.metrics.calibration_health``, for a run that calibrated)."""
         out = {"log": self.log, "log_name": self.log_name, "scenario": self.scenario,
                "estimator": self.estimator, "calibration": bool(self.calibration), "calibrate": list(self.calibrate),
                "experiment": self.experiment, "fused": list(self.fused), "ticks_sha1": self.ticks_sha1,
@@ -185,28 +173,6 @@ class GroupResult:
     @property
     def experiment(self) -> str | None:
         return self.spec.experiment
-
-
-@dataclass
-class Comparison:
-    """Everything a comparison produced: groups of cases, the resolved inputs, and metadata."""
-
-    groups: list[GroupResult]
-    robot_config: RobotConfig
-    topic_map: TopicMap | None
-    metadata: dict[str, Any]
-    #: the sliding outage windows when asked for: {"spec": {...}, "windows": [...], "summary": {...}}
-    sliding_windows: dict[str, Any] | None = None
-    #: per log label, the EKF-against-smoother tables asked for (``compare.harness.differences``)
-    differences: dict[str, dict[str, list]] = field(default_factory=dict)
-
-    @property
-    def cases(self) -> list[CaseResult]:
-        return [c for g in self.groups for c in g.cases]
-
-    @property
-    def failures(self) -> list[CaseResult]:
-        return [c for c in self.cases if c.error is not None]
 
 
 # --------------------------------------------------------------------------- running
@@ -337,7 +303,7 @@ CALIBRATION_MODES = ("on", "off", "both", "ablation")
 
 def calibration_modes(mode: str | bool | Sequence[bool | Sequence[str]]) -> tuple[bool | tuple[str, ...], ...]:
     """'on' -> (True,), 'off' -> (False,), 'both' -> (True, False), 'ablation' -> every subset of the
-    calibration groups (``compare.harness.calibration_runs.ablation``: (), ("radii",), ..., all three)."""
+    calibration groups (``fusion.state.ablation``: (), ("radii",), ..., all three)."""
     if isinstance(mode, bool):
         return (mode,)
     if isinstance(mode, str):
@@ -385,83 +351,6 @@ def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequenc
             else:
                 runs.append(RunSpec(e, c))
     return tuple(runs)
-
-
-def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf", "smoother"),
-                   scenarios: Sequence[str | Path | Scenario] = ("nominal",), calibration: str = "both", *,
-                   robot_config: RobotConfig | str | Path | None = None,
-                   topic_map: TopicMap | str | Path | None = None, rate_hz: float | None = None,
-                   warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1, experiment: str | None = None,
-                   progress: Progress | None = None, calibrate: Sequence[str] | None = None,
-                   sliding_windows: WindowSpec | None = None, lags: Sequence[float] | None = None,
-                   differences: Sequence[str] = ()) -> Comparison:
-    """Run every (log, scenario, estimator, calibration) case; the library side of ``locbench compare``.
-
-    calibrate: the groups the calibrated runs estimate (default: the robot config's); sliding_windows:
-    also run every estimator with and without calibration on outage windows sliding over each log
-    (``compare.harness.windows``), into ``Comparison.sliding_windows``.
-    lags: run every fixed-lag smoother once per window [s] (``locbench compare --lags``; the lag trade-off).
-    differences: EKF-against-smoother tables to add per log (``compare.harness.differences.TABLES``: late,
-    multipath, heading; ``locbench compare --differences``), each on the whole log with its own scenario.
-    """
-    from compare.io.config import load_robot_config
-
-    if not logs:
-        raise ConfigError("give at least one log")
-    estimators = check_estimator_names(estimators)
-    if differences:
-        from compare.harness.differences import check_tables
-
-        check_tables(differences)
-    if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
-        raise ConfigError(f"rate must be a positive number of Hz, got {rate_hz!r}")
-    robot = robot_config if isinstance(robot_config, RobotConfig) else load_robot_config(robot_config)
-    if rate_hz is not None:
-        robot = robot.with_rate(rate_hz)
-    if calibrate is not None:
-        robot = robot.with_calibration(calibrate)
-    tmap = resolve_topic_map(topic_map)
-    scen = [resolve_scenario(s) for s in scenarios]
-    runs = comparison_runs(estimators, calibration, lags)
-    groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
-    t0 = time.perf_counter()
-    results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
-                         warmup_s=warmup_s, workers=workers, progress=progress)
-    tables: dict[str, dict[str, list]] = {}
-    if differences:
-        from compare.harness.differences import difference_tables
-
-        for lg in logs:
-            label = GroupSpec(lg, scen[0], ()).log_label
-            tables[label] = difference_tables(open_group_log(lg, robot, tmap), robot, differences)
-    meta = run_metadata()
-    meta.update(elapsed_s=time.perf_counter() - t0, workers=workers, parallel=runs_in_parallel(groups, workers),
-                warmup_s=warmup_s,
-                rate_hz=robot.estimator.rate_hz, logs=[GroupSpec(lg, scen[0], ()).log_label for lg in logs],
-                scenarios=[s.name for s in scen], estimators=list(estimators),
-                calibration=[bool(c) for c in calibration_modes(calibration)],
-                calibrate=[calibration_label(c) for c in calibration_modes(calibration)],
-                lags=None if lags is None else list(check_lags(lags)))
-    sliding = None
-    if sliding_windows is not None:
-        sliding = sliding_window_report(logs, robot, estimators, sliding_windows, topic_map=tmap, workers=workers,
-                                        progress=progress)
-        meta["elapsed_s"] = time.perf_counter() - t0
-    return Comparison(results, robot, tmap, meta, sliding_windows=sliding, differences=tables)
-
-
-def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimators: Sequence[str],
-                          spec: WindowSpec, *, topic_map=None, workers: int = 1,
-                          progress: Progress | None = None) -> dict[str, Any]:
-    """Sliding outage windows on every log that has an absolute source, each calibrating estimator with
-    and without calibration: {"spec", "windows" (one entry per run), "summary" (``summarize_windows``)}."""
-    calibrating = [e for e in estimators if estimator_entry(e).can_calibrate]
-    drifts = []
-    for log in logs:
-        drifts += sliding_window_drift(log, robot, calibrating, (True, False), spec, topic_map=topic_map,
-                                       workers=workers, progress=progress)
-    return {"spec": dataclasses.asdict(spec), "calibrate": list(robot.calibrate or ("radii", "bias")),
-            "windows": [d.to_dict() for d in drifts], "summary": summarize_windows(drifts, spec.tuning_end_s)}
 
 
 # --------------------------------------------------------------------------- metadata

@@ -12,7 +12,7 @@ put back in job order by the caller). How the workers start:
 - ``fresh_process_per_task``: one process per job (a job's peak RSS is its own).
 
 ``LocalExecutor`` (local processes) and ``DaskExecutor`` (a Dask cluster)
-share one interface, ``map_unordered(fn, jobs)``, for ``compare.harness.sweep``.
+share one interface, ``map_unordered(fn, jobs)``, for ``compare.studies.sweep``.
 """
 
 from __future__ import annotations

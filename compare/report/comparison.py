@@ -13,10 +13,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from compare.harness.calibration_health import health_markdown
-from compare.harness.comparison import Comparison, parallel_note
-from compare.harness.windows import WindowSpec, sliding_markdown
+from compare.harness.comparison import parallel_note
 from compare.io.files import make_dir, write_json, write_text
+from compare.report.calibration_health import health_markdown
 from compare.report.lags import lag_table
 from compare.report.markdown import (
     accuracy_table,
@@ -28,6 +27,8 @@ from compare.report.markdown import (
 )
 from compare.report.resolved_config import write_resolved_config
 from compare.report.results import results_document
+from compare.report.windows import sliding_markdown
+from compare.studies.compare_logs import Comparison
 
 
 def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), root: Path | None = None) -> str:
@@ -72,8 +73,7 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
             lines += ["Against the log's absolute sources (a fused source is not an independent reference):", "",
                       st, ""]
     if comparison.sliding_windows is not None:
-        lines += sliding_markdown(comparison.sliding_windows["summary"],
-                                  WindowSpec(**comparison.sliding_windows["spec"]))
+        lines += sliding_markdown(comparison.sliding_windows)
     lines += _difference_lines(comparison)
     lines += ["## Runtime", "", runtime_table(comparison.cases), "", "Pooled per estimator:", "",
               runtime_summary_table(comparison.cases), "", parallel_note(comparison.metadata), ""]
@@ -130,7 +130,7 @@ def write_comparison(comparison: Comparison, out_dir: str | Path, figures: bool 
         figs = comparison_figures(comparison.groups, out / "figures")
     document = results_document(comparison.groups, comparison.metadata)
     if comparison.sliding_windows is not None:
-        document["sliding_windows"] = comparison.sliding_windows
+        document["sliding_windows"] = comparison.sliding_windows.to_dict()
     if comparison.differences:
         from compare.report.differences import rows_document
 

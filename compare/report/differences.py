@@ -1,4 +1,4 @@
-"""Markdown of the EKF-against-smoother tables (``compare.harness.differences``): late measurements,
+"""Markdown of the EKF-against-smoother tables (``compare.studies.differences``): late measurements,
 multipath at RTK sigma, unknown heading."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from compare.harness.differences import EARLY_WINDOW_S, HeadingRow, LateRow, MultipathRow
 from compare.metrics.convergence import CONVERGED_YAW_DEG
 from compare.report.markdown import estimator_label, fmt, markdown_table
+from compare.studies.differences import EARLY_WINDOW_S, HeadingRow, LateRow, MultipathRow
 
 
 def late_table(rows: Sequence[LateRow]) -> str:
@@ -69,7 +69,7 @@ def _cmp(a: float | None, b: float | None) -> str:
 
 def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures: Sequence[Path] = ()) -> list[str]:
     """The "EKF against smoother" section: the smoothed column of the given runs (e.g. the paper's E3),
-    and with ``differences`` (``compare.harness.differences.Differences``) the lag trade-off, the
+    and with ``differences`` (``compare.studies.differences.Differences``) the lag trade-off, the
     late-measurement, multipath and unknown-heading tables, each with what it shows in plain words."""
     from compare.report.lags import lag_rows, lag_table
     from compare.report.markdown import smoothed_table

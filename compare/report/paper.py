@@ -18,7 +18,16 @@ from pathlib import Path
 from typing import Any
 
 from compare.harness.comparison import GroupResult, parallel_note
-from compare.harness.paper import (
+from compare.io.files import make_dir, write_json, write_text
+from compare.io.topicmap import load_topic_map
+from compare.log import Log
+from compare.metrics.result import SourceScores
+from compare.metrics.stats import ErrorStats
+from compare.report import figures as F
+from compare.report.markdown import fmt, markdown_table, runtime_summary_table
+from compare.report.resolved_config import write_resolved_config
+from compare.report.results import results_document
+from compare.studies.paper import (
     BIAS_OFFSETS,
     E1_SCENARIOS,
     PAPER,
@@ -29,15 +38,6 @@ from compare.harness.paper import (
     group_log_label,
     groups_of,
 )
-from compare.io.files import make_dir, write_json, write_text
-from compare.io.topicmap import load_topic_map
-from compare.log import Log
-from compare.metrics.result import SourceScores
-from compare.metrics.stats import ErrorStats
-from compare.report import figures as F
-from compare.report.markdown import fmt, markdown_table, runtime_summary_table
-from compare.report.resolved_config import write_resolved_config
-from compare.report.results import results_document
 
 
 @dataclass

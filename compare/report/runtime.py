@@ -7,9 +7,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from compare.harness.bench import BenchResult
 from compare.io.files import make_dir, write_json, write_text
 from compare.report.markdown import markdown_table
+from compare.studies.bench import BenchResult
 
 
 def bench_table(result: BenchResult) -> str:

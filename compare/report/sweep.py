@@ -1,7 +1,7 @@
 """The outputs of a sweep: results.json, results.deterministic.json, summary.md and figures/.
 
 ``write_sweep_results(result)`` writes them under the sweep's folder from a
-``compare.harness.sweep.SweepResult`` (every run in cell order):
+``compare.studies.sweep.SweepResult`` (every run in cell order):
 
     DIR/results.json               {"metadata": ..., "runs": [...]}, the harness schema, in cell order
     DIR/results.deterministic.json the same runs without TIMING_KEYS and without metadata
@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from compare.harness.sweep import TIMING_KEYS, SweepResult, canonical_json
 from compare.io.files import make_dir, write_json, write_text
 from compare.metrics.result import RunMetrics
 from compare.report.markdown import fmt, markdown_table
+from compare.studies.sweep import TIMING_KEYS, SweepResult, canonical_json
 
 
 def deterministic_run(record: Mapping[str, Any]) -> dict[str, Any]:

@@ -35,7 +35,7 @@ frames:
 # 0.996: diff_drive_controller averages the wheel speeds over a trailing window), so the encoders carry
 # time_offset_s -0.396; the GNSS keeps the receiver's covariance (its NIS is reported, 2.4 per dof:
 # the SBAS errors are correlated over minutes, which a white model cannot fit). The calibration random
-# walks are not tuned by the one-step likelihood (compare.harness.tune.default_parameters says why).
+# walks are not tuned by the one-step likelihood (compare.studies.tune.default_parameters says why).
 # The calibration groups (estimator.calibrate): tuned/husky_calibration.yaml, chosen by the same command with
 # --params none --no-offsets --select-calibration 60:10 --calibration-output configs/robots/tuned/husky_calibration.yaml:
 # held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose

@@ -24,7 +24,7 @@ estimator:
 # encoders carry time_offset_s +0.212, and a real yaw rate 0.88 x the commanded one (reported, absorbed
 # by the radii, or the track when calibrated). The map pose keeps the reader's covariance (its noise is
 # seeded by compare.textlog.read_mrclam, not set here); the calibration random walks are not tuned by the
-# one-step likelihood (compare.harness.tune.default_parameters says why).
+# one-step likelihood (compare.studies.tune.default_parameters says why).
 # The calibration groups (estimator.calibrate): tuned/mrclam_calibration.yaml, chosen by the same command with
 # --params none --no-offsets --select-calibration 60:10 --calibration-output configs/robots/tuned/mrclam_calibration.yaml:
 # held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose

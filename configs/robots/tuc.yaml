@@ -28,7 +28,7 @@ estimator:
 # encoders carry time_offset_s +0.516, and a real yaw rate 0.87 x the odometry's (the over-rotation,
 # absorbed by the radii, or by the track: calibrating both leaves them poorly separable). The map pose
 # keeps its configured sigmas (its noise is seeded from the reference); the calibration random walks
-# are not tuned by the one-step likelihood (compare.harness.tune.default_parameters says why).
+# are not tuned by the one-step likelihood (compare.studies.tune.default_parameters says why).
 # The calibration groups (estimator.calibrate): tuned/tuc_calibration.yaml, chosen by the same command with
 # --params none --no-offsets --select-calibration 60:10 --calibration-output configs/robots/tuned/tuc_calibration.yaml:
 # held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose

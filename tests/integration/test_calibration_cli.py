@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from compare.harness.comparison import calibration_modes, comparison_runs, run_comparison
+from compare.harness.comparison import calibration_modes, comparison_runs
+from compare.studies.compare_logs import run_comparison
 from fusion.errors import ConfigError
 
 
@@ -40,8 +41,8 @@ def short_sim():
 
 @pytest.mark.slow
 def test_ablation_comparison_records_groups_health_and_sliding_windows(short_sim, tmp_path):
-    from compare.harness.windows import WindowSpec
     from compare.report.comparison import write_comparison
+    from compare.studies.windows import WindowSpec
 
     comparison = run_comparison([short_sim], ["ekf"], ["nominal"], "ablation",
                                 sliding_windows=WindowSpec(20.0, 10.0, tuning_end_s=40.0))

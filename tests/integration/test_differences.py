@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from compare.cli.main import main
-from compare.harness.differences import HeadingRow, late_measurement_rows, multipath_rows, with_late_policy
 from compare.io.config import load_robot_config
 from compare.io.open_log import open_log
 from compare.log import crop_log
 from compare.metrics.convergence import early_error, time_to_converge
 from compare.report.differences import heading_table, late_table, multipath_table
+from compare.studies.differences import HeadingRow, late_measurement_rows, multipath_rows, with_late_policy
 from fusion.errors import ConfigError
 
 
@@ -87,8 +87,8 @@ def test_multipath_at_rtk_sigma_is_rejected_by_both_estimators():
 def test_compare_adds_the_tables_it_is_asked_for(tmp_path):
     import json
 
-    from compare.harness.comparison import run_comparison
     from compare.report.comparison import write_comparison
+    from compare.studies.compare_logs import run_comparison
 
     with pytest.raises(ConfigError, match="unknown table"):
         run_comparison(["sim"], ["ekf"], differences=("late", "lateness"))

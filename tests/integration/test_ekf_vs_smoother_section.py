@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from compare.harness.differences import run_differences
 from compare.io.config import load_robot_config
 from compare.report.differences import ekf_vs_smoother_lines, rows_document
+from compare.studies.differences import run_differences
 
 
 @pytest.fixture(scope="module")

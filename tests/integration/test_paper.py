@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from compare.cli.main import main
-from compare.harness.paper import integrate_odometry
 from compare.report.results import check_results_entry
+from compare.studies.paper import integrate_odometry
 from tests.data_paths import REPO
 
 ROOT = REPO

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from compare.cli.main import main
-from compare.harness.calibration_runs import ablation, calibration_label
+from fusion.state import ablation, calibration_label
 from tests.integration.test_paper import tables
 
 pytestmark = pytest.mark.slow

@@ -207,15 +207,15 @@ def test_husky_tuning_data_reject_the_bias_group():
     at least 1.5x the drift of none, the radii and track alone no gain beyond the margin; so the committed
     config calibrates nothing (tuned/husky_calibration.yaml), and `compare`'s calibrated runs show the paper's
     radii and bias against it."""
-    from compare.harness.calibration_selection import select_calibration
-    from compare.harness.windows import WindowSpec
+    from compare.studies.calibration_selection import select_calibration
+    from compare.studies.windows import WindowSpec
 
     sel = select_calibration(figures.husky_log_as_read(), figures.husky_config(), (0.0, 220.0), WindowSpec(60.0, 20.0),
                              topic_map=figures.HUSKY_TOPICS)
     assert sel.windows >= 7
     for label, st in sel.ratios.items():
         if "bias" in label.split("+"):
-            assert st["median"] > 1.5, label
+            assert st.median > 1.5, label
         else:
-            assert 0.9 < st["median"] < 1.1, label
+            assert 0.9 < st.median < 1.1, label
     assert sel.chosen == () == figures.husky_config().calibrate

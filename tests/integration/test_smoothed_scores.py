@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from baselines.smoother import FixedLagTrajectory
-from compare.harness.comparison import run_comparison
 from compare.io.open_log import open_log
 from compare.log import Trajectory, crop_log
 from compare.metrics.result import RunMetrics
 from compare.metrics.smoothed import score_smoothed
 from compare.report.comparison import comparison_markdown
+from compare.studies.compare_logs import run_comparison
 
 SHORT_S = 20.0
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.harness.soak import soak, soak_log
 from compare.report.runtime import soak_table
 from compare.sim.route import long_route
 from compare.sim.simulator import simulate
+from compare.studies.soak import soak, soak_log
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("soak")]  # one worker: the soak runs once
 DURATION_S, WINDOW_S = 360.0, 60.0

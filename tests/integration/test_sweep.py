@@ -10,8 +10,8 @@ import yaml
 
 from compare.cli.main import main as cli_main
 from compare.harness.executors import DaskExecutor, LocalExecutor
-from compare.harness.sweep import TIMING_KEYS, SweepSpec, cell_id, cells_dir, expand, load_sweep, run_sweep
 from compare.report.sweep import write_sweep_results
+from compare.studies.sweep import TIMING_KEYS, SweepSpec, cell_id, cells_dir, expand, load_sweep, run_sweep
 from fusion.errors import ConfigError
 from tests.data_paths import REPO
 

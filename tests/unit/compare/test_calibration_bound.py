@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.harness.calibration_bound import BoundGrid, calibration_bound, geometry_variant
-from compare.harness.windows import WindowSpec
 from compare.io.config import robot_config_mapping
 from compare.sim.simulator import simulated_log
+from compare.studies.calibration_bound import BoundGrid, calibration_bound, geometry_variant
+from compare.studies.windows import WindowSpec
 from fusion.errors import ConfigError
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.harness.calibration_health import HealthBounds, calibration_health, nis_consistency
 from compare.io.config import load_robot_config
+from compare.metrics.calibration_health import HealthBounds, calibration_health, nis_consistency
 from fusion.types import Innovation
 
 

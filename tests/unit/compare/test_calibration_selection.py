@@ -1,4 +1,4 @@
-"""compare.harness.calibration_selection: the calibration groups chosen by held-out outages in the tuning data."""
+"""compare.studies.calibration_selection: the calibration groups chosen by held-out outages in the tuning data."""
 
 from __future__ import annotations
 
@@ -9,12 +9,13 @@ import pytest
 import yaml
 
 from compare.cli.main import main
-from compare.harness.calibration_selection import choose_groups
 from compare.io.config import builtin_config, load_robot_config
+from compare.studies.calibration_selection import choose_groups
+from compare.studies.windows import Spread
 
 
 def _st(median):
-    return {"n": 10, "median": median, "p25": median, "p75": median, "min": median, "max": median}
+    return Spread(10, median, median, median, median, median)
 
 
 def test_the_lowest_median_ratio_wins_when_it_gains_the_margin():
@@ -28,7 +29,7 @@ def test_the_lowest_median_ratio_wins_when_it_gains_the_margin():
     assert choose_groups({"radii": _st(0.61), "radii+bias": _st(0.60)}) == ("radii",)
     assert choose_groups({"radii": _st(0.61), "radii+bias": _st(0.60), "radii+bias+track": _st(0.55)}) == (
         "radii", "bias", "track")
-    assert choose_groups({"radii": {"n": 0, "median": None}}) == ()
+    assert choose_groups({"radii": Spread.of([])}) == ()
 
 
 @pytest.mark.slow

@@ -210,7 +210,7 @@ def test_warmup_s_is_reported_beside_the_step_times(robot, short_log):
 
 
 def test_paper_runs_e1_both_and_e2_once():
-    from compare.harness.paper import identical_groups, paper_groups
+    from compare.studies.paper import identical_groups, paper_groups
 
     specs = paper_groups((0,), ("ekf",))
     names = [g.scenario.name for g in specs]
@@ -221,8 +221,8 @@ def test_paper_runs_e1_both_and_e2_once():
 
 
 def test_the_realistic_preset_adds_e3_with_every_calibration_subset_after_the_ideal_groups():
-    from compare.harness.calibration_runs import ablation
-    from compare.harness.paper import E3_REALISTIC, check_presets, paper_groups
+    from compare.studies.paper import E3_REALISTIC, check_presets, paper_groups
+    from fusion.state import ablation
 
     specs = paper_groups((0, 1), ("ekf", "dead-reckoning"), presets=("realistic",))
     ideal = paper_groups((0, 1), ("ekf", "dead-reckoning"))
@@ -259,7 +259,7 @@ def test_a_run_without_innovation_records_keeps_the_same_trajectory(robot, short
 
 def test_the_bench_times_its_runs_without_innovation_records(monkeypatch, robot, short_log):
     # the bench reports no NIS: building records between timed steps would only evict the step's data
-    import compare.harness.bench as bench
+    import compare.studies.bench as bench
     from compare.harness.case import run_case as real_run_case
 
     seen = []

@@ -9,12 +9,12 @@ import pytest
 import yaml
 
 from compare.cli.main import main
-from compare.harness.comparison import run_comparison
 from compare.io.open_log import open_log
 from compare.log import crop_log
 from compare.report.comparison import write_comparison
 from compare.report.markdown import markdown_table
 from compare.report.results import check_results_entry
+from compare.studies.compare_logs import run_comparison
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from compare.harness.windows import WindowDrift, WindowSpec, summarize_windows, window_starts
 from compare.log import Log, SourceSeries
+from compare.studies.windows import WindowDrift, WindowSpec, summarize_windows, window_starts
 from fusion.errors import ConfigError
 
 
@@ -46,18 +46,22 @@ def test_summary_splits_at_the_tuning_end_and_pairs_windows():
         drifts += [WindowDrift("l", s, "ekf", "radii+bias", on, 50.0), WindowDrift("l", s, "ekf", "off", off, 50.0)]
     drifts.append(WindowDrift("l", 260, "ekf", "off", 1.0, 50.0))  # its calibrated run failed: not paired
     drifts.append(WindowDrift("l", 260, "ekf", "radii+bias", None, None))
-    s = summarize_windows(drifts, tuning_end_s=220.0)["l"]["ekf"]
-    assert s["all"]["windows"] == 6 and s["inside_tuning"]["windows"] == 3 and s["after_tuning"]["windows"] == 3
-    assert s["all"]["ratio_to_off"]["radii+bias"]["n"] == 5
-    assert s["all"]["ratio_to_off"]["radii+bias"]["median"] == pytest.approx(1.0)   # 0.5, 1.5, 0.25, 3, 1
-    assert s["inside_tuning"]["ratio_to_off"]["radii+bias"]["median"] == pytest.approx(0.5)
-    assert s["after_tuning"]["ratio_to_off"]["radii+bias"]["median"] == pytest.approx(2.0)
-    assert s["after_tuning"]["drift_m"]["off"]["median"] == pytest.approx(2.0)
-    assert s["all"]["drift_m"]["radii+bias"]["max"] == pytest.approx(6.0)
+    (summary,) = summarize_windows(drifts, tuning_end_s=220.0)
+    assert (summary.log, summary.estimator) == ("l", "ekf")
+    s = summary.subsets
+    assert s["all"].windows == 6 and s["inside_tuning"].windows == 3 and s["after_tuning"].windows == 3
+    assert s["all"].ratio_to_off["radii+bias"].n == 5
+    assert s["all"].ratio_to_off["radii+bias"].median == pytest.approx(1.0)   # 0.5, 1.5, 0.25, 3, 1
+    assert s["inside_tuning"].ratio_to_off["radii+bias"].median == pytest.approx(0.5)
+    assert s["after_tuning"].ratio_to_off["radii+bias"].median == pytest.approx(2.0)
+    assert s["after_tuning"].drift_m["off"].median == pytest.approx(2.0)
+    assert s["all"].drift_m["radii+bias"].max == pytest.approx(6.0)
+    # the JSON form keeps the nesting results.json has always had
+    assert summary.to_dict()["all"]["ratio_to_off"]["radii+bias"]["median"] == pytest.approx(1.0)
 
 
 def test_calibrate_option_and_ablation_subsets():
-    from compare.harness.calibration_runs import ablation, calibration_label, parse_calibrate
+    from fusion.state import ablation, calibration_label, parse_calibrate
 
     assert parse_calibrate("bias,radii") == ("radii", "bias")
     assert parse_calibrate("all") == ("radii", "bias", "track")

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from compare.harness.tune import (
+from compare.io.config import load_robot_config
+from compare.studies.tune import (
     cross_correlation_offset,
     estimate_time_offsets,
     innovation_nll,
@@ -19,7 +20,6 @@ from compare.harness.tune import (
     tune,
     window_log,
 )
-from compare.io.config import load_robot_config
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 

@@ -402,7 +402,7 @@ def _robot_with_lever(lever=LEVER):
 
 def test_align_log_uses_the_robot_lever_arm_and_reports_truth_error():
     from compare.cli.align import format_alignment
-    from compare.harness.alignment import align_log
+    from compare.studies.alignment import align_log
 
     found = align_log(_log(gnss_sigma=0.02, rng=np.random.default_rng(1)), "gnss", "map_pose", _robot_with_lever())
     assert found.lever_arm == LEVER
@@ -444,9 +444,9 @@ def test_cli_registers_align():
 def test_end_to_end_on_simulated_mapping_run(tmp_path, capsys):
     """Acceptance: on the simulated mapping run, T_work_enu within 5 cm and 0.2 deg of the truth."""
     from compare.cli.main import main
-    from compare.harness.alignment import as_transform2d, open_raw_enu_log
     from compare.io.alignment_yaml import read_alignment_yaml
     from compare.io.config import load_robot_config
+    from compare.studies.alignment import as_transform2d, open_raw_enu_log
 
     log = open_raw_enu_log("sim:0:mapping", load_robot_config(), None)
     truth = as_transform2d(log.metadata.get("true_T_work_enu"))
@@ -463,9 +463,9 @@ def test_end_to_end_on_simulated_mapping_run(tmp_path, capsys):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_acceptance_on_simulated_mapping_run_in_memory(seed):
     """Acceptance without open_log: compare.sim.simulator.simulated_log with T_work_enu = identity (raw ENU GNSS)."""
-    from compare.harness.alignment import align_log
     from compare.io.config import load_robot_config
     from compare.sim.simulator import simulated_log
+    from compare.studies.alignment import align_log
 
     raw = dataclasses.replace(load_robot_config(), T_work_enu=Transform2D())
     found = align_log(simulated_log(seed, "mapping", robot_config=raw), "gnss", "map_pose", raw)

@@ -53,16 +53,7 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import check_estimator_names
-from compare.harness.calibration_runs import calibration_label
-from compare.harness.comparison import (
-    CaseResult,
-    GroupResult,
-    GroupSpec,
-    comparison_runs,
-    run_groups,
-    run_metadata,
-    runs_in_parallel,
-)
+from compare.harness.comparison import CaseResult, GroupResult, GroupSpec, comparison_runs, run_groups, run_metadata, runs_in_parallel
 from compare.harness.executors import default_workers
 from compare.harness.runner import Progress
 from compare.log import Log, crop_log
@@ -73,7 +64,7 @@ from fusion.angles import wrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel, RobotGeometry
-from fusion.state import STATE_DIM, S
+from fusion.state import STATE_DIM, S, calibration_label
 
 logger = logging.getLogger(__name__)
 
@@ -203,7 +194,7 @@ class PaperResult:
     seeds: tuple[int, ...] = (0,)
     estimators: tuple[str, ...] = ("ekf", "smoother")
     quick: bool = False
-    differences: Any = None  # compare.harness.differences.Differences with --ekf-vs-smoother, else None
+    differences: Any = None  # compare.studies.differences.Differences with --ekf-vs-smoother, else None
     presets: tuple[str, ...] = ("ideal",)
 
     @property
@@ -380,7 +371,7 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     (``paper_groups``; summary ``E3_realistic``, rows of ``e3_ablation_summary``).
 
     ekf_vs_smoother: also run the "EKF against smoother" runs (lag trade-off, late measurements,
-    multipath, unknown heading: ``compare.harness.differences.run_differences`` on the first seed's
+    multipath, unknown heading: ``compare.studies.differences.run_differences`` on the first seed's
     log), after E1-E4 and timed apart (``differences.elapsed_s``), so E1-E4 do not change.
 
     Nothing is written here: ``compare.report.paper.write_paper`` writes
@@ -417,7 +408,7 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     elapsed = time.perf_counter() - t_start
     differences = None
     if ekf_vs_smoother:
-        from compare.harness.differences import run_differences
+        from compare.studies.differences import run_differences
 
         differences = run_differences(f"sim:{seeds[0]}", robot)
     meta = run_metadata()

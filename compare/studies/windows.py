@@ -17,6 +17,7 @@ the data a config was tuned on).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -24,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from compare.harness.calibration_runs import calibration_label
 from compare.log import Log
 from compare.scenarios.operations import Outage
 from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
+from fusion.state import calibration_label
 
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
@@ -143,68 +144,104 @@ def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequenc
     return out
 
 
-def _stats(values: Sequence[float]) -> dict[str, Any]:
-    v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
-    if v.size == 0:
-        return {"n": 0, "median": None, "p25": None, "p75": None, "min": None, "max": None}
-    return {"n": int(v.size), "median": float(np.median(v)), "p25": float(np.percentile(v, 25)),
-            "p75": float(np.percentile(v, 75)), "min": float(v.min()), "max": float(v.max())}
+@dataclass(frozen=True)
+class Spread:
+    """Median and spread of a set of values (drifts [m] or ratios [-]); None fields when n == 0."""
+
+    n: int
+    median: float | None
+    p25: float | None
+    p75: float | None
+    min: float | None
+    max: float | None
+
+    @classmethod
+    def of(cls, values: Sequence[float | None]) -> Spread:
+        """Over the finite values (None and NaN left out)."""
+        v = np.asarray([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+        if v.size == 0:
+            return cls(0, None, None, None, None, None)
+        return cls(int(v.size), float(np.median(v)), float(np.percentile(v, 25)), float(np.percentile(v, 75)),
+                   float(v.min()), float(v.max()))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"n": self.n, "median": self.median, "p25": self.p25, "p75": self.p75, "min": self.min,
+                "max": self.max}
+
+
+@dataclass(frozen=True)
+class WindowSubset:
+    """The windows of one subset (all, inside the tuning data, after it): their count, per calibration label
+    the drift spread [m], and per calibrated label the spread of drift(label) / drift(off) on the same windows."""
+
+    windows: int
+    drift_m: dict[str, Spread]
+    ratio_to_off: dict[str, Spread]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"windows": self.windows, "drift_m": {k: v.to_dict() for k, v in self.drift_m.items()},
+                "ratio_to_off": {k: v.to_dict() for k, v in self.ratio_to_off.items()}}
+
+
+#: the subsets a summary splits windows into, by start [s from the log start] against the tuning end
+SUBSETS = ("all", "inside_tuning", "after_tuning")
+
+
+@dataclass(frozen=True)
+class WindowSummary:
+    """One log and estimator over its windows: starts_s [s from the log start] and one ``WindowSubset``
+    per name of ``SUBSETS``."""
+
+    log: str
+    estimator: str
+    starts_s: tuple[float, ...]
+    subsets: dict[str, WindowSubset]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"starts_s": list(self.starts_s)} | {k: v.to_dict() for k, v in self.subsets.items()}
 
 
 def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAULT_TUNING_END_S
-                      ) -> dict[str, Any]:
-    """Per log and estimator: for each calibration label the drift statistics, and for each calibrated label
-    the statistics of drift(label) / drift(off) on the same windows; for "all" windows, those starting
-    before ``tuning_end_s`` ("inside_tuning") and at or after it ("after_tuning")."""
-    out: dict[str, Any] = {}
+                      ) -> list[WindowSummary]:
+    """Per log and estimator (in sorted order): for each calibration label the drift statistics, and for each
+    calibrated label the statistics of drift(label) / drift(off) on the same windows; for "all" windows,
+    those starting before ``tuning_end_s`` ("inside_tuning") and at or after it ("after_tuning")."""
+    out = []
     keys = sorted({(d.log, d.estimator) for d in drifts})
-    subsets = {"all": lambda s: True, "inside_tuning": lambda s: s < tuning_end_s,
-               "after_tuning": lambda s: s >= tuning_end_s}
+    keep = {"all": lambda s: True, "inside_tuning": lambda s: s < tuning_end_s,
+            "after_tuning": lambda s: s >= tuning_end_s}
     for log, est in keys:
         rows = [d for d in drifts if d.log == log and d.estimator == est]
         labels = sorted({d.calibration for d in rows}, key=lambda c: (c != "off", c))
         by = {(d.calibration, d.start_s): d.drift_m for d in rows}
         starts = sorted({d.start_s for d in rows})
-        entry: dict[str, Any] = {"starts_s": starts}
-        for subset, keep in subsets.items():
-            chosen = [s for s in starts if keep(s)]
-            block: dict[str, Any] = {"windows": len(chosen), "drift_m": {}, "ratio_to_off": {}}
-            for label in labels:
-                block["drift_m"][label] = _stats([by.get((label, s)) for s in chosen])
-                if label != "off" and "off" in labels:
-                    ratios = [by[(label, s)] / by[("off", s)] for s in chosen
-                              if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)]
-                    block["ratio_to_off"][label] = _stats(ratios)
-            entry[subset] = block
-        out.setdefault(log, {})[est] = entry
+        subsets = {}
+        for subset in SUBSETS:
+            chosen = [s for s in starts if keep[subset](s)]
+            drift = {label: Spread.of([by.get((label, s)) for s in chosen]) for label in labels}
+            ratio = {}
+            if "off" in labels:
+                for label in labels[1:]:
+                    ratio[label] = Spread.of([by[(label, s)] / by[("off", s)] for s in chosen
+                                              if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)])
+            subsets[subset] = WindowSubset(len(chosen), drift, ratio)
+        out.append(WindowSummary(log, est, tuple(starts), subsets))
     return out
 
 
-def sliding_markdown(summary: dict[str, Any], spec: WindowSpec) -> list[str]:
-    """Report lines: one table per log, a row per estimator, calibration and subset."""
-    def f(v, fmt="{:.2f}"):
-        return "–" if v is None else fmt.format(v)
+@dataclass(frozen=True)
+class SlidingWindows:
+    """The sliding-window study of one comparison: its spec, the calibration groups "cal on" estimated,
+    every run on every window, and the summaries (``summarize_windows``)."""
 
-    lines = [f"## Sliding outage windows ({spec.duration_s:g} s, one every {spec.step_s:g} s)", "",
-             "Every absolute source withheld on each window; drift at the window's end. Windows starting at or "
-             f"after {spec.tuning_end_s:g} s lie outside the tuning data and are reported separately. "
-             "Ratio: drift(calibrated) / drift(off) on the same window.", ""]
-    for log, per_est in summary.items():
-        lines += [f"### {log}", "",
-                  "| estimator | calibration | windows | median drift [m] | IQR [m] | range [m] | "
-                  "median ratio | ratio IQR |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for est, entry in per_est.items():
-            for subset in ("all", "inside_tuning", "after_tuning"):
-                block = entry[subset]
-                if not block["windows"]:
-                    continue
-                for label, st in block["drift_m"].items():
-                    r = block["ratio_to_off"].get(label)
-                    ratio = f(r["median"]) if r else "–"
-                    riqr = f"{f(r['p25'])}–{f(r['p75'])}" if r and r["n"] else "–"
-                    lines.append(f"| {est} | {label} ({subset.replace('_', ' ')}) | {st['n']} | {f(st['median'])} | "
-                                 f"{f(st['p25'])}–{f(st['p75'])} | {f(st['min'])}–{f(st['max'])} | {ratio} | "
-                                 f"{riqr} |")
-        lines.append("")
-    return lines
+    spec: WindowSpec
+    calibrate: tuple[str, ...]
+    windows: tuple[WindowDrift, ...]
+    summaries: tuple[WindowSummary, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        summary: dict[str, dict[str, Any]] = {}
+        for s in self.summaries:
+            summary.setdefault(s.log, {})[s.estimator] = s.to_dict()
+        return {"spec": dataclasses.asdict(self.spec), "calibrate": list(self.calibrate),
+                "windows": [d.to_dict() for d in self.windows], "summary": summary}

@@ -5,7 +5,7 @@ radii, gyro bias and track that suit the log. This module runs the EKF with
 calibration off and the nominal geometry replaced by each point of a grid of
 constant values (a gyro-bias offset [rad/s], a common radius scale, a
 right/left radius asymmetry, a track scale), on the sliding outage windows
-the report scores (``compare.harness.windows``), and gives each point's
+the report scores (``compare.studies.windows``), and gives each point's
 drift ratio to the committed nominal, window by window.
 
 The best point is picked with hindsight on the scored windows themselves, so
@@ -26,8 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from compare.harness.windows import WindowSpec, sliding_window_drift
 from compare.log import Log
+from compare.studies.windows import WindowSpec, sliding_window_drift
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 

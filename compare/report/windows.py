@@ -1,0 +1,37 @@
+"""The sliding-window section of a comparison report: a table per log, a row per estimator, calibration and subset."""
+
+from __future__ import annotations
+
+from compare.studies.windows import SUBSETS, SlidingWindows
+
+
+def _f(v: float | None) -> str:
+    return "–" if v is None else f"{v:.2f}"
+
+
+def sliding_markdown(sliding: SlidingWindows) -> list[str]:
+    """Report lines of ``sliding``: what was withheld and when, then one table per log."""
+    spec = sliding.spec
+    lines = [f"## Sliding outage windows ({spec.duration_s:g} s, one every {spec.step_s:g} s)", "",
+             "Every absolute source withheld on each window; drift at the window's end. Windows starting at or "
+             f"after {spec.tuning_end_s:g} s lie outside the tuning data and are reported separately. "
+             "Ratio: drift(calibrated) / drift(off) on the same window.", ""]
+    for log in dict.fromkeys(s.log for s in sliding.summaries):
+        lines += [f"### {log}", "",
+                  "| estimator | calibration | windows | median drift [m] | IQR [m] | range [m] | "
+                  "median ratio | ratio IQR |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for summary in (s for s in sliding.summaries if s.log == log):
+            for subset in SUBSETS:
+                block = summary.subsets[subset]
+                if not block.windows:
+                    continue
+                for label, st in block.drift_m.items():
+                    r = block.ratio_to_off.get(label)
+                    ratio = _f(r.median) if r else "–"
+                    ratio_iqr = f"{_f(r.p25)}–{_f(r.p75)}" if r and r.n else "–"
+                    lines.append(f"| {summary.estimator} | {label} ({subset.replace('_', ' ')}) | {st.n} | "
+                                 f"{_f(st.median)} | {_f(st.p25)}–{_f(st.p75)} | {_f(st.min)}–{_f(st.max)} | "
+                                 f"{ratio} | {ratio_iqr} |")
+        lines.append("")
+    return lines
