@@ -24,8 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from compare.io.converters import normalize_msgtype, ns_to_s, rows_from_messages
-from compare.io.csvlog import CsvLogMap
+from compare.io.assemble import series_from_rows_with_report
+from compare.io.bags import _typestore, bag_format, bag_root
+from compare.io.config import configs_dir, load_robot_config
+from compare.io.converters import converter_for, normalize_msgtype, ns_to_s, rows_from_messages
+from compare.io.csvlog import CsvLogMap, part_stamps, read_csv_log, read_table
+from compare.io.textlog import is_mrclam, mrclam_paths
 from compare.io.topicmap import TopicMap, resolve_topic_map
 from fusion.config import RobotConfig
 from fusion.errors import LocbenchError, LogError
@@ -127,8 +131,6 @@ def topic_info(topic: str, msgtype: str, stamps_ns: np.ndarray, stamp: str) -> T
 def _read_bag(path: Path) -> tuple[str, dict[str, str], dict[str, list], dict[str, np.ndarray], dict[str, str]]:
     from rosbags.highlevel import AnyReader
 
-    from compare.io.bags import _typestore, bag_format, bag_root
-
     root = bag_root(path)
     kind, storage = bag_format(root)
     types: dict[str, str] = {}
@@ -159,8 +161,6 @@ def _read_bag(path: Path) -> tuple[str, dict[str, str], dict[str, list], dict[st
 def _default_robot(topic_map_path: str | Path | None) -> RobotConfig | None:
     if topic_map_path is None:
         return None
-    from compare.io.config import configs_dir, load_robot_config
-
     candidate = configs_dir() / "robots" / Path(topic_map_path).name
     if candidate.is_file():
         return load_robot_config(candidate)
@@ -170,8 +170,6 @@ def _default_robot(topic_map_path: str | Path | None) -> RobotConfig | None:
 def inspect_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
                 robot_config: RobotConfig | None = None) -> Inspection:
     """Inspect a bag or an MRCLAM text robot (see the module docstring)."""
-    from compare.io.textlog import is_mrclam
-
     path = Path(path)
     if topic_map is not None and not isinstance(topic_map, TopicMap):
         tmap = resolve_topic_map(topic_map)
@@ -181,8 +179,6 @@ def inspect_log(path: str | Path, topic_map: TopicMap | str | Path | None = None
             return _inspect_csv(path, tmap, robot)
     if is_mrclam(path):
         return _inspect_mrclam(path)
-    from compare.io.bags import bag_root
-
     if not bag_root(path).exists():
         raise LogError(f"{path}: no such log")
     fmt, types, items, stamps, stamp_kind = _read_bag(path)
@@ -206,8 +202,6 @@ def inspect_log(path: str | Path, topic_map: TopicMap | str | Path | None = None
 
 
 def _plan(spec, types, items, robot: RobotConfig | None, where: str) -> SourcePlan:
-    from compare.io.topicmap import series_from_rows_with_report
-
     if spec.topic not in types:
         return SourcePlan(spec.name, spec.topic, spec.msgtype, "missing topic",
                           detail=f"the log has {', '.join(sorted(types)) or 'no topics'}")
@@ -223,7 +217,7 @@ def _plan(spec, types, items, robot: RobotConfig | None, where: str) -> SourcePl
                           detail=f"robot {robot.name} configures {', '.join(robot.sources)}")
     kind = robot.sources[spec.name].kind
     try:
-        if kind not in spec.converter.kinds:
+        if kind not in converter_for(spec.msgtype).kinds:
             raise LogError(f"a {spec.msgtype} cannot feed a {kind!r} source")
         rows = rows_from_messages(spec.topic, spec.msgtype, items[spec.topic])
         series, report = series_from_rows_with_report(rows, spec, robot, where)
@@ -236,8 +230,6 @@ def _plan(spec, types, items, robot: RobotConfig | None, where: str) -> SourcePl
 
 
 def _inspect_mrclam(path: Path) -> Inspection:
-    from compare.io.textlog import mrclam_paths, read_table
-
     odo, gt = mrclam_paths(path)
     topics = []
     for p, cols, names in ((odo, 3, ("time", "v", "w")), (gt, 4, ("time", "x", "y", "yaw"))):
@@ -249,8 +241,6 @@ def _inspect_mrclam(path: Path) -> Inspection:
 
 
 def _inspect_csv(path: Path, cmap: CsvLogMap, robot: RobotConfig | None) -> Inspection:
-    from compare.io.csvlog import part_stamps, read_csv_log
-
     topics = []
     labels: dict[str, str] = {}
     entries = [*cmap.sources.items()] + ([("reference", cmap.reference)] if cmap.reference is not None else [])

@@ -10,7 +10,8 @@ Truth files sit beside a bag: ``<bagname>.tum`` (ground truth in the map
 frame, TUM format) and ``<bagname>.calibration.csv`` (t,RR,RL,b).
 
 ``read_log(path, topic_map, robot_config)`` turns any of the three into a
-``compare.log.Log`` through the topic map (``compare.io.topicmap``).
+``compare.log.Log`` through the topic map (``compare.io.topicmap``) and row
+assembly (``compare.io.assemble``).
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from compare.io.converters import TopicRows, normalize_msgtype, rows_from_messages
-from compare.io.topicmap import TopicMap, check_topic_map, log_from_rows, resolve_topic_map
+from compare.io.assemble import log_from_rows
+from compare.io.config import load_robot_config
+from compare.io.converters import CONVERTERS, TopicRows, normalize_msgtype, rows_from_messages
+from compare.io.topicmap import TopicMap, check_topic_map, resolve_topic_map
 from compare.io.tum import read_calibration_csv, read_tum
 from compare.log import Log
 from fusion.config import RobotConfig
@@ -233,8 +236,6 @@ def read_topic_rows(path: str | Path, wanted: Mapping[str, str] | None = None,
         with reader:
             available = {topic: info.msgtype for topic, info in reader.topics.items()}
             if wanted is None:
-                from compare.io.converters import CONVERTERS
-
                 wanted = {t: m for t, m in available.items() if m in CONVERTERS}
             for topic, expected in wanted.items():
                 src = f" (source {names[topic]})" if topic in names else ""
@@ -271,8 +272,6 @@ def read_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
     built-in yape robot config. The reference (<bag>.tum) and calibration
     truth (<bag>.calibration.csv) beside the bag are read when present.
     """
-    from compare.io.config import load_robot_config
-
     root = bag_root(path)
     tmap = resolve_topic_map(topic_map)
     robot = robot_config if robot_config is not None else load_robot_config()

@@ -19,17 +19,15 @@ import logging
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pymap3d
 
+from compare.io.source_spec import SourceSpec
 from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel
-
-if TYPE_CHECKING:
-    from compare.io.topicmap import SourceSpec
 
 logger = logging.getLogger(__name__)
 

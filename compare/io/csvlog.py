@@ -73,7 +73,20 @@ from typing import Any
 
 import numpy as np
 
+from compare.io.config import load_robot_config, load_yaml, plain
+from compare.io.converters import (
+    COVARIANCE_TYPE_DIAGONAL_KNOWN,
+    COVARIANCE_TYPE_UNKNOWN,
+    STATUS_FIX,
+    Datum,
+    NavSatFixOptions,
+    OdometryOptions,
+    TopicRows,
+    _parse_navsatfix,
+    converter_for,
+)
 from compare.io.files import read_text
+from compare.io.source_spec import SourceSpec
 from compare.log import Log, SourceSeries, Trajectory
 from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
@@ -159,7 +172,7 @@ class CsvSource:
     covariance_is: str = "variance"
     track_width_m: float | None = None
     frame: str = "enu"
-    datum: Any = None  # compare.io.converters.Datum
+    datum: Datum | None = None
     from_reference: FromReference | None = None
 
     @property
@@ -193,8 +206,6 @@ class CsvLogMap:
 
     def to_mapping(self) -> dict[str, Any]:
         """The map in the YAML layout (loadable again with ``from_mapping``; parts spelled out)."""
-        from compare.io.config import plain
-
         d: dict[str, Any] = {"format": FORMAT, "crop": self.crop,
                              "sources": {n: s.to_mapping() for n, s in self.sources.items()}}
         if self.reference is not None:
@@ -277,8 +288,6 @@ def _parse_part(data: Mapping[str, Any], where: str) -> TablePart:
 
 
 def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str) -> CsvSource:
-    from compare.io.converters import _parse_navsatfix
-
     data = as_mapping(data, where)
     check_keys(data, _SOURCE_KEYS, set(), where)
     if "from_reference" in data:
@@ -349,8 +358,6 @@ def _check_roles(source: CsvSource, allowed: Sequence[tuple[str, ...]], where: s
 
 
 def load_csv_map(path: str | Path) -> CsvLogMap:
-    from compare.io.config import load_yaml
-
     return CsvLogMap.from_mapping(load_yaml(path), where=str(path))
 
 
@@ -593,9 +600,7 @@ def _crop_table(table: _Table, t0: float, t1: float) -> _Table:
 # --------------------------------------------------------------------------- conversion by kind
 
 
-def _converter_rows(table: _Table, msgtype: str, columns: dict[str, Any], topic: str):
-    from compare.io.converters import TopicRows
-
+def _converter_rows(table: _Table, msgtype: str, columns: dict[str, Any], topic: str) -> TopicRows:
     zeros = np.zeros(table.t.size, dtype=np.int64)
     return TopicRows(topic, msgtype, zeros, zeros, columns)
 
@@ -603,16 +608,6 @@ def _converter_rows(table: _Table, msgtype: str, columns: dict[str, Any], topic:
 def _convert(name: str, kind: str, roles: tuple[str, ...], source: CsvSource, table: _Table, robot: RobotConfig,
              where: str) -> tuple[np.ndarray, np.ndarray | None, dict[str, int]]:
     """(z, cov or None, notes) of one source from its table, in SI units and the working frame."""
-    from compare.io.converters import (
-        COVARIANCE_TYPE_DIAGONAL_KNOWN,
-        COVARIANCE_TYPE_UNKNOWN,
-        STATUS_FIX,
-        NavSatFixOptions,
-        OdometryOptions,
-        converter_for,
-    )
-    from compare.io.topicmap import SourceSpec
-
     n = table.t.size
     v, var = table.values, table.variance
     has_cov = bool(var)
@@ -637,7 +632,7 @@ def _convert(name: str, kind: str, roles: tuple[str, ...], source: CsvSource, ta
             "linear": np.column_stack([v["v"], zero, zero]), "angular": np.column_stack([zero, zero, v["w"]]),
             "twist_covariance": tc}, topic)
         spec = SourceSpec(name, topic, "nav_msgs/msg/Odometry", "header", OdometryOptions(source.track_width_m, has_cov))
-        out = spec.converter.convert(rows, spec.options, spec, robot, where)
+        out = converter_for(spec.msgtype).convert(rows, spec.options, spec, robot, where)
         return np.asarray(out.z), out.cov, dict(out.notes)
     if roles[:2] == ("lat", "lon"):  # geodetic: the NavSatFix converter's geodesy and frames
         pc = np.zeros((n, 9))
@@ -697,8 +692,6 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
     built-in yape. The map's sources the robot config lacks are skipped; a
     source whose kind the map's roles cannot feed is a ConfigError.
     """
-    from compare.io.config import load_robot_config
-
     cmap = column_map if isinstance(column_map, CsvLogMap) else load_csv_map(column_map)
     robot = robot_config if robot_config is not None else load_robot_config()
     log_path = Path(log_path)

@@ -2,7 +2,7 @@
 
 A value can be finite and still impossible: a latitude of 95 deg, a wheel
 turning at 1e6 rad/s, an all-zero quaternion, a header stamp of 0 in a bag
-recorded today. The topic-map reader (``compare.io.topicmap``) calls two
+recorded today. Row assembly (``compare.io.assemble``) calls two
 checks around a topic's converter:
 
 - ``check_messages`` before conversion, on message-level fields: header stamps
@@ -22,17 +22,14 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.ndimage import median_filter
 
 from compare.io.converters import TopicRows, normalize_msgtype, ns_to_s
+from compare.io.source_spec import SourceSpec
 from fusion.config import InputLimits, RobotConfig
 from fusion.errors import LogError
-
-if TYPE_CHECKING:
-    from compare.io.topicmap import SourceSpec
 
 logger = logging.getLogger(__name__)
 

@@ -37,16 +37,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from compare.io.csvlog import (  # noqa: F401 - clean_rows, read_table, subsample_times: re-exported
-    CsvLogMap,
-    CsvSource,
-    FromReference,
-    TablePart,
-    clean_rows,
-    read_csv_log,
-    read_table,
-    subsample_times,
-)
+from compare.io.config import builtin_config, load_robot_config
+from compare.io.csvlog import CsvLogMap, CsvSource, FromReference, TablePart, read_csv_log
 from compare.log import Log
 from fusion.config import RobotConfig
 from fusion.errors import LogError
@@ -94,8 +86,6 @@ def read_mrclam(
     (kind encoders); ``pose_source`` (kind pose) is produced when configured.
     The pose noise is drawn from ``numpy.random.default_rng(seed)``.
     """
-    from compare.io.config import builtin_config, load_robot_config
-
     robot = robot_config if robot_config is not None else load_robot_config(builtin_config("robots", "mrclam.yaml"))
     odo_path, gt_path = mrclam_paths(path)
     for p in (odo_path, gt_path):

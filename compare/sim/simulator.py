@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from compare.io.assemble import log_from_rows
 from compare.io.converters import Datum, TopicRows, ns_to_s
-from compare.io.topicmap import TopicMap, log_from_rows, resolve_topic_map
+from compare.io.topicmap import TopicMap, resolve_topic_map
 from compare.log import CalibrationTruth, Log, Trajectory
 from compare.sim.config import IDEAL, SENSORS, RealismConfig, SimConfig, TruthConfig, load_sim_config, preset_config
 from compare.sim.noise import gauss_markov

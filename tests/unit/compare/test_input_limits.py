@@ -11,8 +11,9 @@ import pytest
 import yaml
 
 from compare.harness.runner import RunResult, check_finite_run, run_estimator, tick_schedule
+from compare.io.assemble import series_from_rows_with_report
 from compare.io.config import builtin_config, load_robot_config, load_yaml, robot_config_mapping
-from compare.io.topicmap import load_topic_map, series_from_rows_with_report
+from compare.io.topicmap import load_topic_map
 from compare.log import Log, SourceSeries
 from compare.metrics.score import score_run
 from compare.sim.simulator import simulate

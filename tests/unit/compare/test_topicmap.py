@@ -11,6 +11,7 @@ import pymap3d
 import pytest
 import yaml
 
+from compare.io.assemble import log_from_rows, series_from_rows
 from compare.io.config import builtin_config, load_yaml
 from compare.io.converters import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
@@ -23,7 +24,7 @@ from compare.io.converters import (
     quaternion_from_yaw,
     yaw_from_quaternion,
 )
-from compare.io.topicmap import TopicMap, load_topic_map, log_from_rows, series_from_rows
+from compare.io.topicmap import TopicMap, load_topic_map
 from fusion.errors import ConfigError, LogError
 
 T0 = 1_700_000_000_000_000_000
