@@ -156,7 +156,7 @@ def tuc_config() -> RobotConfig:
 
 @cache
 def tuc_log() -> Log:
-    from compare.io.open_log import open_log
+    from compare.open_log import open_log
     from tests.data_paths import data_dir, require
 
     require("tuc_slam", "Lecture_Hall_Input.txt")

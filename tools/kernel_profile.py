@@ -141,7 +141,7 @@ def _child(marks_path: Path, repeats: int) -> int:
     sys.path.insert(0, str(REPO))
     from compare.harness.case import prepare_case, run_case
     from compare.io.config import load_robot_config
-    from compare.io.open_log import open_log
+    from compare.open_log import open_log
     from compare.studies.bench import BENCH_CONFIGURATIONS
     from fusion.ekf import load_kernels
 

@@ -48,7 +48,7 @@ def add_parser(subparsers) -> None:
 def main(args: argparse.Namespace) -> int:
     from compare.harness.case import run_log
     from compare.io.config import load_robot_config
-    from compare.io.open_log import open_log
+    from compare.open_log import open_log
     from compare.report.run_outputs import write_run_outputs
     from compare.scenarios.scenario import OutageSpec, outage_scenario, resolve_scenario
     from compare.studies.differences import with_late_policy

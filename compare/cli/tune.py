@@ -66,7 +66,7 @@ def tune_command(args: argparse.Namespace) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
-    from compare.io.open_log import open_log
+    from compare.open_log import open_log
     from compare.studies.tune import parse_window, tune
     from fusion.errors import ConfigError
     from fusion.state import parse_calibrate

@@ -191,7 +191,7 @@ class _Job:
 def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: TopicMap | str | Path | None) -> Log:
     if isinstance(log, Log):
         return log
-    from compare.io.open_log import open_log
+    from compare.open_log import open_log
 
     return open_log(log, robot_config=robot_config, topic_map=topic_map)
 

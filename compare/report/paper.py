@@ -133,7 +133,7 @@ def _paper_figures(result: PaperResult, out: Path) -> list[Path]:
             written.append(F.plot_drift_bars(rows, out / "e3_drift.png"))
     sens = [r for r in result.sensitivity]
     if sens:
-        from compare.io.open_log import open_log
+        from compare.open_log import open_log
 
         log0 = open_log(f"sim:{0 if not groups else _first_seed(groups)}", robot_config=robot)
         rad = [(r.label, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]

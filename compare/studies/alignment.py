@@ -15,9 +15,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from compare.io.open_log import open_log
 from compare.log import Log
 from compare.metrics.accuracy import gnss_lever_arm
+from compare.open_log import open_log
 from fusion.alignment import AlignmentResult, align_sources
 from fusion.config import RobotConfig, Transform2D
 from fusion.errors import LogError

@@ -60,10 +60,10 @@ from compare.estimators import make_estimator
 from compare.harness.case import case_config, prepare_case, run_case
 from compare.harness.runner import Progress, RunResult, Tick
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
 from compare.log import Log, crop_log
 from compare.metrics.accuracy import RunArrays, ape, estimate_trajectory
 from compare.metrics.runtime import runtime_stats
+from compare.open_log import open_log
 from compare.scenarios.scenario import NOMINAL
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError

@@ -241,8 +241,8 @@ def run_differences(log: str | Log, robot: RobotConfig, *, log_s: float = PAPER_
     import time
 
     from compare.harness.comparison import GroupSpec, comparison_runs, run_groups
-    from compare.io.open_log import open_log
     from compare.log import crop_log
+    from compare.open_log import open_log
 
     t0 = time.perf_counter()
     full = open_log(log, robot_config=robot) if isinstance(log, str) else log

@@ -232,7 +232,7 @@ def paper_groups(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf"
         spec = f"sim:{seed}"
         short: str | Log = spec
         if quick:
-            from compare.io.open_log import open_log
+            from compare.open_log import open_log
 
             short = crop_log(open_log(spec, robot_config=robot_config), QUICK_CROP_S)
         # E3 first (the longest), then E1 and E2
@@ -378,7 +378,7 @@ def run_paper(seeds: Sequence[int] = (0,), estimators: Sequence[str] = ("ekf", "
     results.json, report.md, figures/ and config/ of the result.
     """
     from compare.io.config import load_robot_config
-    from compare.io.open_log import open_log
+    from compare.open_log import open_log
 
     if not seeds:
         raise ConfigError("give at least one seed")

@@ -86,9 +86,9 @@ from compare.harness.comparison import run_metadata
 from compare.harness.executors import LocalExecutor, limit_threads
 from compare.harness.runner import Progress
 from compare.io.files import make_dir, read_json, write_json
-from compare.io.open_log import open_log
 from compare.io.topicmap import topic_map_from_mapping
 from compare.log import crop_log
+from compare.open_log import open_log
 from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError
@@ -335,7 +335,7 @@ def expand_logs(spec: SweepSpec) -> list[tuple[str, str, int | None]]:
 
 
 def _resolve_path(log: str, base_dir: str) -> str:
-    from compare.io.open_log import parse_sim_spec
+    from compare.open_log import parse_sim_spec
 
     try:
         if parse_sim_spec(log) is not None:

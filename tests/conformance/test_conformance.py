@@ -18,8 +18,8 @@ import pytest
 from compare.estimators import ESTIMATOR_NAMES, make_estimator
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
 from compare.log import Trajectory
+from compare.open_log import open_log
 from fusion import Estimate, Estimator, EstimatorError, Measurement, S
 
 CONFIG = load_robot_config()

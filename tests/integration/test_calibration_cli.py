@@ -33,8 +33,8 @@ def test_run_refuses_contradictory_options():
 @pytest.fixture(scope="module")
 def short_sim():
     from compare.io.config import load_robot_config
-    from compare.io.open_log import open_log
     from compare.log import crop_log
+    from compare.open_log import open_log
 
     return crop_log(open_log("sim:2", robot_config=load_robot_config()), 70.0)
 

@@ -10,9 +10,9 @@ import pytest
 
 from compare.cli.main import main
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
 from compare.log import crop_log
 from compare.metrics.convergence import early_error, time_to_converge
+from compare.open_log import open_log
 from compare.report.differences import heading_table, late_table, multipath_table
 from compare.studies.differences import HeadingRow, late_measurement_rows, multipath_rows, with_late_policy
 from fusion.errors import ConfigError

@@ -11,8 +11,8 @@ import pytest
 
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
 from compare.metrics.consistency import averaged_nees, pose_nees
+from compare.open_log import open_log
 from compare.scenarios.scenario import builtin_scenario
 from fusion import CALIBRATION
 from fusion.angles import wrap_angle

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from baselines.smoother import FixedLagTrajectory
-from compare.io.open_log import open_log
+from compare.open_log import open_log
 from compare.log import Trajectory, crop_log
 from compare.metrics.result import RunMetrics
 from compare.metrics.smoothed import score_smoothed
+from compare.open_log import open_log
 from compare.report.comparison import comparison_markdown
 from compare.studies.compare_logs import run_comparison
 

@@ -10,9 +10,9 @@ from compare.harness.case import tick_fingerprint
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.bags import read_log, write_bag
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
 from compare.io.topicmap import TopicMap, load_topic_map
 from compare.log import Log, SourceSeries, crop_log
+from compare.open_log import open_log
 from compare.scenarios.operations import Latency, OperationContext
 from compare.sim.simulator import simulate, simulated_log
 from fusion.ekf import Ekf

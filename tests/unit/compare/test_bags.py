@@ -10,8 +10,8 @@ from rosbags.typesys import Stores, get_typestore
 from compare.cli.main import main as cli_main
 from compare.io.bags import FORMATS, bag_format, read_log, sidecar_paths, write_bag
 from compare.io.converters import TopicRows
-from compare.io.open_log import open_log
 from compare.io.topicmap import TopicMap, load_topic_map
+from compare.open_log import open_log
 from compare.sim.bags import write_simulated_bags
 from compare.sim.simulator import simulate, simulated_log
 from fusion.errors import LogError

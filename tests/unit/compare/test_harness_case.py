@@ -20,8 +20,8 @@ from compare.estimators import (
 )
 from compare.harness.case import case_config, prepare_case, primary_reference, run_case, run_log
 from compare.harness.comparison import comparison_runs
-from compare.io.open_log import open_log
 from compare.log import crop_log
+from compare.open_log import open_log
 from compare.scenarios.scenario import NOMINAL, builtin_scenario
 from fusion.errors import ConfigError
 from fusion.types import HasGraphStats, HasInnovations, SmoothedTrajectory, Smooths

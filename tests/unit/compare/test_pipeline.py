@@ -13,9 +13,9 @@ import yaml
 from compare.harness.comparison import GroupSpec, RunSpec, calibration_modes, run_groups
 from compare.io.config import builtin_config, load_robot_config
 from compare.io.converters import CONVERTERS
-from compare.io.open_log import open_log
 from compare.io.topicmap import TopicMap, load_topic_map
 from compare.log import crop_log
+from compare.open_log import open_log
 from compare.report.resolved_config import write_resolved_config
 from compare.report.results import check_results_entry, results_document
 from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario, resolve_scenario

@@ -9,8 +9,9 @@ import pytest
 import yaml
 
 from compare.cli.main import main
-from compare.io.open_log import open_log
+from compare.open_log import open_log
 from compare.log import crop_log
+from compare.open_log import open_log
 from compare.report.comparison import write_comparison
 from compare.report.markdown import markdown_table
 from compare.report.results import check_results_entry

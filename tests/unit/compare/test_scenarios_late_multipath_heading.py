@@ -13,8 +13,8 @@ import pytest
 from compare.estimators import ESTIMATOR_NAMES, make_estimator
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config, robot_config_mapping
-from compare.io.open_log import open_log
 from compare.log import crop_log
+from compare.open_log import open_log
 from compare.scenarios.operations import AddNoise, Delay, OperationContext, ScaleCovariance
 from compare.scenarios.scenario import Scenario, builtin_scenario, load_scenario
 from fusion import Measurement

@@ -10,8 +10,8 @@ import yaml
 
 from compare.io.config import builtin_config, load_robot_config, load_yaml
 from compare.io.converters import STATUS_FIX, STATUS_GBAS_FIX, STATUS_NO_FIX, STATUS_SBAS_FIX
-from compare.io.open_log import open_log
 from compare.io.topicmap import load_topic_map
+from compare.open_log import open_log
 from compare.sim.config import load_sim_config
 from compare.sim.route import MAIN_ROUTE, commanded_twist, integrate_arcs
 from compare.sim.simulator import simulate, simulated_log

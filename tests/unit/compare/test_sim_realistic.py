@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
+from compare.open_log import open_log
 from compare.sim.config import IDEAL, RealismConfig, SimConfig, TransportConfig, load_sim_config, preset_config
 from compare.sim.noise import gauss_markov
 from compare.sim.route import commanded_twist, integrate_arcs

@@ -98,8 +98,8 @@ def test_every_prepared_case_applies_the_offsets():
 def test_run_log_scores_the_shifted_stamps():
     """A sim log whose odometry stamps are made 0.3 s late is better with the offset that undoes it."""
     from compare.harness.case import run_log
-    from compare.io.open_log import open_log
     from compare.log import crop_log
+    from compare.open_log import open_log
     from compare.scenarios.scenario import builtin_scenario
 
     robot = load_robot_config()

@@ -28,8 +28,8 @@ LATE_S = 0.25  # the odometry stamps are made this late: tune must answer -0.25 
 
 @pytest.fixture(scope="module")
 def late_log():
-    from compare.io.open_log import open_log
     from compare.log import crop_log
+    from compare.open_log import open_log
 
     log = crop_log(open_log("sim:2", robot_config=load_robot_config()), 80.0)
     enc = log.source("encoders")

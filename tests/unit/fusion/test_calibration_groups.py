@@ -14,8 +14,8 @@ import yaml
 
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import builtin_config, load_robot_config, robot_config_mapping
-from compare.io.open_log import open_log
 from compare.log import crop_log
+from compare.open_log import open_log
 from fusion import ConfigError, RobotConfig, S
 from fusion.ekf import Ekf
 from fusion.initialization import FROZEN_CALIBRATION_SIGMA, prior_state

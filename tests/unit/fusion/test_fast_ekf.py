@@ -14,7 +14,7 @@ import pytest
 
 from compare.harness.runner import run_estimator, tick_schedule
 from compare.io.config import load_robot_config
-from compare.io.open_log import open_log
+from compare.open_log import open_log
 from fusion import STATE_DIM, Measurement, S
 from fusion import _ekf_kernels as kernels
 from fusion.config import SourceConfig

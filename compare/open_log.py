@@ -1,4 +1,4 @@
-"""Open any log by a short spec: the built-in simulator or a bag path.
+"""Open any log by a short spec: the built-in simulator, a bag, a text/CSV log or an MRCLAM robot.
 
     open_log("sim")               # the simulated Yape, main run, seed 0, in memory
     open_log("sim:3")             # seed 3
@@ -9,15 +9,23 @@
     open_log("data/mrclam/D6_R1")          # an MRCLAM text dataset (stem or either file; no topic map)
     open_log("data/tuc_slam/Lecture_Hall", robot_config=cfg,
              topic_map="configs/sources/tuc_lecture_hall.yaml")   # text/CSV files through a column map
+
+It sits above both the readers (``compare.io``) and the simulator
+(``compare.sim``), so that the readers never import the simulator.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from compare.io.csvlog import CsvLogMap
-from compare.io.topicmap import TopicMap
+from compare.io.bags import read_log
+from compare.io.csvlog import CsvLogMap, read_csv_log
+from compare.io.textlog import is_mrclam, read_mrclam
+from compare.io.topicmap import TopicMap, resolve_topic_map
 from compare.log import Log
+from compare.sim.config import PRESETS
+from compare.sim.route import RUNS
+from compare.sim.simulator import simulated_log
 from fusion.config import RobotConfig
 from fusion.errors import LogError
 
@@ -26,8 +34,6 @@ SIM_PREFIX = "sim"
 
 def parse_sim_spec(spec: str) -> tuple[int, str] | None:
     """(seed, run) for "sim", "sim:SEED", "sim:SEED:RUN", "sim:SEED:RUN:PRESET"; None if spec is not a sim spec."""
-    from compare.sim.route import RUNS
-
     parts = spec.split(":")
     if parts[0] != SIM_PREFIX:
         return None
@@ -51,8 +57,6 @@ def parse_sim_spec(spec: str) -> tuple[int, str] | None:
 
 def sim_preset(spec: str) -> str:
     """The simulator preset of a sim spec: its fourth part ("sim:3:main:realistic"), else "ideal"."""
-    from compare.sim.config import PRESETS
-
     parts = spec.split(":")
     preset = parts[3] if len(parts) == 4 else "ideal"
     if preset not in PRESETS:
@@ -72,17 +76,10 @@ def open_log(spec: str | Path, robot_config: RobotConfig | None = None,
     if isinstance(spec, str):
         parsed = parse_sim_spec(spec)
         if parsed is not None and not Path(spec).exists():
-            from compare.sim.simulator import simulated_log
-
             seed, run = parsed
             preset = sim_preset(spec)
             return simulated_log(seed, run, robot_config=robot_config, topic_map=topic_map,
                                  preset=None if preset == "ideal" else preset)
-    from compare.io.bags import read_log
-    from compare.io.csvlog import read_csv_log
-    from compare.io.textlog import is_mrclam, read_mrclam
-    from compare.io.topicmap import resolve_topic_map
-
     if topic_map is not None:
         topic_map = resolve_topic_map(topic_map)
         if isinstance(topic_map, CsvLogMap):
