@@ -59,7 +59,7 @@ class RunSpec:
 class GroupSpec:
     """One (log, scenario) and the runs to do on it.
 
-    log: a log spec for ``compare.io.open_log.open_log`` ("sim", "sim:3", a
+    log: a log spec for ``compare.open_log.open_log`` ("sim", "sim:3", a
     bag path) or an in-memory Log; experiment: the paper's experiment
     (E1..E4) or None.
     """

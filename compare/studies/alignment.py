@@ -105,6 +105,6 @@ def align_log(log: Log, source: str = "gnss", target: str = "map_pose", robot: R
 
 
 def open_raw_enu_log(spec: str, robot: RobotConfig, topics: str | None):
-    """Open a log through ``compare.io.open_log.open_log`` with T_work_enu = identity (GNSS stays in raw ENU)."""
+    """Open a log through ``compare.open_log.open_log`` with T_work_enu = identity (GNSS stays in raw ENU)."""
     raw_robot = dataclasses.replace(robot, T_work_enu=Transform2D())
     return open_log(spec, raw_robot, topics)
