@@ -29,7 +29,7 @@ from compare.harness.runner import Progress
 from compare.io.topicmap import TopicMap
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
-from compare.metrics.calibration_health import calibration_health
+from compare.metrics.calibration_health import calibration_health, with_verdict
 from compare.metrics.result import RunMetrics
 from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
@@ -196,8 +196,10 @@ def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: 
     return open_log(log, robot_config=robot_config, topic_map=topic_map)
 
 
-def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConfig, warmup_s: float) -> CaseResult:
-    """One run of the group (a failing estimator becomes a failed case, not a stopped comparison)."""
+def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConfig, warmup_s: float
+                 ) -> tuple[CaseResult, Any]:
+    """One run of the group and its innovations (a failing estimator becomes a failed case, not a stopped
+    comparison)."""
     label = f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={calibration_label(r.calibration)}"
     try:
         done = run_case(r.estimator, case, robot, calibration=_resolved(r.calibration, robot),
@@ -210,7 +212,7 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, done.metrics, run.t, run.x, sigma,
                           run.step_ns, done.errors, calibrate=done.calibration, health=health,
-                          options=dict(r.options))
+                          options=dict(r.options)), run.innovations
     except Exception as exc:  # one failing estimator must not stop the comparison
         if not isinstance(exc, LocbenchError):
             logger.exception("%s failed", label)
@@ -220,7 +222,7 @@ def _case_result(spec: GroupSpec, case: CaseInputs, r: RunSpec, robot: RobotConf
         return CaseResult(spec.log_label, case.original.name, spec.scenario.name, r.estimator, r.calibration,
                           spec.experiment, case.fused, case.ticks_sha1, None, np.zeros(0), np.zeros((0, n)),
                           np.zeros((0, n)), np.zeros(0, dtype=np.int64), {}, f"{type(exc).__name__}: {exc}",
-                          options=dict(r.options))
+                          options=dict(r.options)), None
 
 
 def _resolved(calibration: bool | tuple[str, ...], robot: RobotConfig) -> bool | tuple[str, ...]:
@@ -237,14 +239,30 @@ def run_group(job: _Job, on_run: Callable[[str], None] | None = None) -> GroupRe
     case = prepare_case(original, job.robot_config, spec.scenario,
                         float(job.rate_hz or job.robot_config.estimator.rate_hz))
     cases: list[CaseResult] = []
+    innovations = []
     for r in spec.runs:
-        cases.append(_case_result(spec, case, r, job.robot_config, job.warmup_s))
+        result, recorded = _case_result(spec, case, r, job.robot_config, job.warmup_s)
+        cases.append(result)
+        innovations.append(recorded)
         if on_run is not None:
             on_run(f"{spec.log_label} / {spec.scenario.name} / {r.estimator} cal={'on' if r.calibration else 'off'}")
+    _judge_against_uncalibrated(cases, innovations, job.robot_config)
     original = case.original  # with the source time offsets applied
     return GroupResult(spec, original.name, spec.scenario, original.reference, original.calibration_truth,
                        case.absolute_sources, case.outage_windows, original.t_start, original.duration_s,
                        len(case.ticks), case.ticks_sha1, cases)
+
+
+def _judge_against_uncalibrated(cases: list[CaseResult], innovations: list, robot: RobotConfig) -> None:
+    """Each calibrated case's verdict decided against the same estimator's uncalibrated case of the group (same
+    ticks and options), when the group has one (``compare.metrics.calibration_verdict``)."""
+    off = {(c.estimator, repr(sorted(c.options.items()))): inn for c, inn in zip(cases, innovations, strict=True)
+           if c.error is None and not c.calibrate and inn is not None}
+    for c, inn in zip(cases, innovations, strict=True):
+        sibling = off.get((c.estimator, repr(sorted(c.options.items()))))
+        if c.health is None or sibling is None:
+            continue
+        c.health = with_verdict(c.health, robot.with_calibration(c.calibrate), inn, sibling)
 
 
 def _run_job(job: _Job) -> GroupResult:

@@ -16,9 +16,15 @@ Per run (issue 13 item 6):
   filter's covariance matches its innovations) and the fraction of records
   outside the two-sided 95 % chi-square band (0.05 when consistent).
 
-``warnings`` says in words why calibration is likely harming: an estimate at
-or outside its bounds, an inconsistent NIS, or sigma-jumps. Only calibrated
-groups are judged.
+- the move of each settled estimate between the run's two halves, in its
+  final sigma (``half_shift_sigma``).
+
+These are information (``diagnostics``, in words): they fire on runs where
+calibration helps as on runs where it harms. The verdict, ``likely_harming``
+with its ``warnings``, is ``compare.metrics.calibration_verdict``'s: from the
+position error at the return of the absolute sources compared with the
+uncalibrated run when one is given (``uncalibrated_innovations``), else from
+the half shift. Only calibrated groups are judged.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from compare.metrics.calibration_verdict import VerdictThresholds, calibration_verdict, half_shift_sigma
 from fusion.config import RobotConfig
 from fusion.ekf import InnovationArrays
 from fusion.state import S
@@ -99,21 +106,54 @@ def nis_consistency(innovations, t_min: float | None = None) -> dict[str, dict[s
 
 def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: RobotConfig, innovations=(),
                        outage_windows: Sequence[tuple[float, float]] = (), bounds: HealthBounds | None = None,
-                       warmup_s: float = 30.0) -> dict[str, Any]:
+                       warmup_s: float = 30.0, uncalibrated_innovations=None,
+                       thresholds: VerdictThresholds | None = None) -> dict[str, Any]:
     """Health of one run: t (K,) [s], x (K, n), sigma (K, n) the estimate's standard deviations, the
     robot config it ran with (its calibrated groups), its innovations (list of Innovation or an
-    InnovationArrays), outage windows (absolute [s]). See the module docstring for the keys."""
+    InnovationArrays), outage windows (absolute [s]), and the innovations of the same estimator's run without
+    calibration on the same ticks, when there is one. See the module docstring for the keys."""
     bounds = bounds or HealthBounds()
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     sigma = np.asarray(sigma, dtype=float)
-    limits = bounds.limits(robot)
     groups = robot.calibrate
     t_min = (t[0] + warmup_s) if t.size else None
-    states: dict[str, Any] = {}
-    warnings: list[str] = []
     settled = t >= t_min if t.size else np.zeros(0, dtype=bool)
-    for group in groups:
+    states, diagnostics = _state_health(t, x, sigma, settled, robot, bounds, outage_windows)
+    nis = nis_consistency(innovations, t_min) if innovations is not None else {}
+    inconsistent = [src for src, d in nis.items()
+                    if not (NIS_BAND[0] <= d["mean_per_dof"] <= NIS_BAND[1]) or d["outside_95"] > MAX_OUTSIDE_95]
+    if groups and inconsistent:
+        diagnostics.append("NIS inconsistent for " + ", ".join(
+            f"{s} (mean/dof {nis[s]['mean_per_dof']:.2f}, {100 * nis[s]['outside_95']:.0f} % outside the 95 % band)"
+            for s in inconsistent) + ": the noise model does not fit, calibration may absorb the misfit")
+    health: dict[str, Any] = {"calibrate": list(groups), "states": states, "nis": nis, "diagnostics": diagnostics,
+                              "bounds": {"radius_fraction": bounds.radius_fraction,
+                                         "track_factor": bounds.track_factor, "bias_rad_s": bounds.bias_rad_s}}
+    return with_verdict(health, robot, innovations, uncalibrated_innovations, thresholds)
+
+
+def with_verdict(health: dict[str, Any], robot: RobotConfig, innovations, uncalibrated_innovations=None,
+                 thresholds: VerdictThresholds | None = None) -> dict[str, Any]:
+    """``health`` with its verdict (``verdict``, ``likely_harming``, ``warnings``) decided afresh, e.g. once the
+    uncalibrated run of the same ticks is known."""
+    if not robot.calibrate:
+        verdict: dict[str, Any] = {"likely_harming": False, "basis": "none", "reasons": [], "return_ratio": None,
+                                   "returns": 0}
+    else:
+        verdict = calibration_verdict(health, robot, innovations, uncalibrated_innovations, thresholds)
+    return health | {"verdict": verdict, "likely_harming": bool(verdict["likely_harming"]),
+                     "warnings": list(verdict["reasons"])}
+
+
+def _state_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, settled: np.ndarray, robot: RobotConfig,
+                  bounds: HealthBounds, outage_windows: Sequence[tuple[float, float]]
+                  ) -> tuple[dict[str, Any], list[str]]:
+    """Per calibrated state its final value, bounds and moves, and the diagnostics they raise."""
+    limits = bounds.limits(robot)
+    states: dict[str, Any] = {}
+    diagnostics: list[str] = []
+    for group in robot.calibrate:
         for name in _GROUP_STATES[group]:
             i = _INDEX[name]
             if x.ndim != 2 or i >= x.shape[1] or not t.size:
@@ -127,25 +167,17 @@ def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: R
                 k = int(np.searchsorted(t, a, side="right")) - 1
                 if 0 <= k < t.size:
                     at_outage.append({"t": float(a - t[0]), "value": float(v[k]), "three_sigma": float(3 * s[k])})
+            settled_range = [float(np.min(v[settled])), float(np.max(v[settled]))] if np.any(settled) else None
             states[name] = {"final": float(v[-1]), "three_sigma": float(3 * s[-1]), "bounds": [lo, hi],
-                            "stayed_inside": inside, "max_step_sigma": step, "at_outage_start": at_outage}
-            if not inside:
-                warnings.append(f"{name} left its physical bounds [{lo:.4g}, {hi:.4g}] "
-                                f"(range {np.min(v[settled]):.4g} to {np.max(v[settled]):.4g})")
+                            "settled_range": settled_range, "stayed_inside": inside, "max_step_sigma": step,
+                            "half_shift_sigma": half_shift_sigma(t, v, s, settled), "at_outage_start": at_outage}
+            if not inside and settled_range is not None:
+                diagnostics.append(f"{name} left its physical bounds [{lo:.4g}, {hi:.4g}] "
+                                   f"(range {settled_range[0]:.4g} to {settled_range[1]:.4g})")
             if step is not None and step > MAX_STEP_SIGMA:
-                warnings.append(f"{name} moved by {step:.0f} sigma within {STEP_S:g} s: something unmodelled drives "
-                                "it and the filter believes each new value")
-    nis = nis_consistency(innovations, t_min) if innovations is not None else {}
-    inconsistent = [src for src, d in nis.items()
-                    if not (NIS_BAND[0] <= d["mean_per_dof"] <= NIS_BAND[1]) or d["outside_95"] > MAX_OUTSIDE_95]
-    if groups and inconsistent:
-        warnings.append("NIS inconsistent for " + ", ".join(
-            f"{s} (mean/dof {nis[s]['mean_per_dof']:.2f}, {100 * nis[s]['outside_95']:.0f} % outside the 95 % band)"
-            for s in inconsistent) + ": the noise model does not fit, calibration absorbs the misfit")
-    return {"calibrate": list(groups), "states": states, "nis": nis, "warnings": warnings,
-            "likely_harming": bool(groups) and bool(warnings), "bounds": {
-                "radius_fraction": bounds.radius_fraction, "track_factor": bounds.track_factor,
-                "bias_rad_s": bounds.bias_rad_s}}
+                diagnostics.append(f"{name} moved by {step:.0f} sigma within {STEP_S:g} s: something unmodelled "
+                                   "may drive it")
+    return states, diagnostics
 
 
 def _max_step_sigma(t: np.ndarray, v: np.ndarray, s: np.ndarray, settled: np.ndarray) -> float | None:

@@ -119,9 +119,11 @@ class WindowDrift:
                 "calibration": self.calibration, "drift_m": self.drift_m, "distance_m": self.distance_m}
 
 
-def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
-                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
-    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
+def sliding_window_groups(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
+                          spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None
+                          ) -> tuple[list[float], list[Any]]:
+    """The window starts [s from the log start] of ``log`` and, per start, the comparison harness's
+    ``GroupResult`` of every estimator x calibration on that window."""
     from compare.harness.comparison import GroupSpec, RunSpec, open_group_log, run_groups
     from compare.harness.time_offsets import apply_time_offsets
 
@@ -130,17 +132,28 @@ def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequenc
     sources = absolute_source_names(opened)
     runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
     groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
-    results = run_groups(groups, robot, topic_map, workers=workers, progress=progress)
+    return starts, run_groups(groups, robot, topic_map, workers=workers, progress=progress)
+
+
+def window_drift(case: Any) -> tuple[float | None, float | None]:
+    """(drift [m], distance [m]) of a case's first outage window, None when it failed or was not scored."""
+    if case.metrics is None or not case.metrics.outage:
+        return None, None
+    w = case.metrics.outage[0]
+    return (None if w.drift_m is None else float(w.drift_m)), (None if w.distance_m is None else float(w.distance_m))
+
+
+def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
+                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
+    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
+    starts, results = sliding_window_groups(log, robot, estimators, calibration, spec, topic_map=topic_map,
+                                            workers=workers, progress=progress)
     out = []
     for start, group in zip(starts, results, strict=True):
         for case in group.cases:
-            drift = distance = None
-            if case.metrics is not None and case.metrics.outage:
-                w = case.metrics.outage[0]
-                drift, distance = w.drift_m, w.distance_m
+            drift, distance = window_drift(case)
             out.append(WindowDrift(group.log_name, start, case.estimator, calibration_label(case.calibration),
-                                   None if drift is None else float(drift),
-                                   None if distance is None else float(distance)))
+                                   drift, distance))
     return out
 
 
