@@ -230,6 +230,10 @@ def robust_weight(kind: str, k: float, whitened_norm: float) -> float:
     return float(_m_estimator(kind, k).weight(float(whitened_norm)))
 
 
+#: how gtsam factors the linearized window (``FixedLagGraph``)
+FACTORIZATIONS = ("cholesky", "qr")
+
+
 class FixedLagGraph:
     """A fixed-lag smoother over vector states (iSAM2 by default, or batch LM).
 
@@ -237,6 +241,10 @@ class FixedLagGraph:
     thresholds in state units (iSAM2 only). relinearize_skip: relinearize
     every this many updates (iSAM2 only). keep_all: also keep every factor
     and every state's first value, for ``solve_all`` (the whole problem).
+    factorization: "cholesky" (gtsam's default) or "qr", slower but stable
+    when one direction of the problem has almost no information next to
+    very confident ones (an unobservable heading beside the calibration
+    random walks).
     """
 
     def __init__(
@@ -247,14 +255,20 @@ class FixedLagGraph:
         relinearize_threshold: np.ndarray | None = None,
         relinearize_skip: int = 1,
         keep_all: bool = False,
+        factorization: str = "cholesky",
     ) -> None:
+        if factorization not in FACTORIZATIONS:
+            raise ValueError(f"factorization must be one of {', '.join(FACTORIZATIONS)}, got {factorization!r}")
         self.lag_s = float(lag_s)
+        self.factorization = factorization
         self.batch = bool(batch)
         self.state_dim = int(state_dim)
         self._noise = _NoiseCache()
         if self.batch:
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
+            if factorization == "qr":
+                params.setLinearSolverType("MULTIFRONTAL_QR")
             self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, params)
         else:
             params = gtsam.ISAM2Params()
@@ -264,6 +278,8 @@ class FixedLagGraph:
                 params.setRelinearizeThreshold(thresholds)
             params.relinearizeSkip = int(relinearize_skip)
             params.findUnusedFactorSlots = True  # the smoother removes factors as keys leave the window
+            if factorization == "qr":
+                params.setFactorization("QR")
             self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
         self._live: deque[tuple[int, float]] = deque()  # live states (index, t), oldest first
         self._t_newest = -np.inf
@@ -382,8 +398,13 @@ class FixedLagGraph:
                 for i in range(factors.size()):
                     if factors.exists(i):
                         graph.add(factors.at(i))
-                marginals = gtsam.Marginals(graph, self._smoother.calculateEstimate())
-                out = [marginals.marginalCovariance(state_key(i)) for i in indices]
+                values = self._smoother.calculateEstimate()
+                if self.factorization == "qr":  # gtsam.Marginals always factors by Cholesky
+                    tree = graph.linearize(values).eliminateMultifrontal(None, gtsam.EliminateQR)
+                    out = [tree.marginalCovariance(state_key(i)) for i in indices]
+                else:
+                    marginals = gtsam.Marginals(graph, values)
+                    out = [marginals.marginalCovariance(state_key(i)) for i in indices]
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) "
                                  f"{', '.join(map(str, indices))} at t={self._t_newest:.3f} s "

@@ -594,6 +594,25 @@ def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, Interv
     return StackedError(1, [MeasurementItem(0, meas, z, None, prop, steps) for meas, z, prop, steps in items])
 
 
+#: a first-state heading sigma above this [rad] leaves the heading almost without information next to the
+#: calibration random walks: gtsam's Cholesky then finds the window indeterminate (measured on the unknown_heading
+#: start at a standstill: 0.3 rad solves, 0.6 rad and the configured pi do not), so the window is factored by QR
+WEAK_HEADING_SIGMA_RAD = 0.3
+
+
+def _start_prior_info(name: str, t: float, x0: np.ndarray, P0: np.ndarray, heading_from: str) -> dict[str, object]:
+    """The first state's heading prior (mean, sigma, where it came from) and the factorization it calls for;
+    logged, as the run's info."""
+    sigma = float(math.sqrt(P0[_PSI, _PSI]))
+    factorization = "qr" if sigma > WEAK_HEADING_SIGMA_RAD else "cholesky"
+    info: dict[str, object] = {"heading_prior_rad": float(x0[_PSI]), "heading_prior_sigma_rad": sigma,
+                               "heading_from": heading_from, "factorization": factorization}
+    logger.info("%s: first state at t=%.3f s with heading prior %.3f rad, sigma %.3f rad (from %s); %s "
+                "factorization%s", name, t, info["heading_prior_rad"], sigma, heading_from, factorization,
+                " (the heading is almost unobservable at the start)" if factorization == "qr" else "")
+    return info
+
+
 def prior_error(x0: np.ndarray):
     """e(x) = x - x0 (psi wrapped), Jacobian I; x0 (n,) of either layout."""
     x0 = np.array(x0, dtype=float)
@@ -797,6 +816,7 @@ class FixedLagSmoother:
         self._smoothed_x: list[np.ndarray] = []
         self._smoothed_P: list[np.ndarray] = []
         self._innovations: list[Innovation] = []
+        self._start_info: dict[str, object] = {}
         self.dropped: dict[str, int] = {}
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
@@ -845,6 +865,12 @@ class FixedLagSmoother:
         record_innovations), one record per sample, gated ones flagged: nu = residual(z, h(x_pred)),
         S = H P_pred H' + R, at the tick time."""
         return self._innovations
+
+    @property
+    def run_info(self) -> dict[str, object]:
+        """What the run started from (``_start_prior_info``: the heading prior and the factorization it chose);
+        empty before the first state."""
+        return dict(self._start_info)
 
     @property
     def graph_stats(self):
@@ -1030,10 +1056,11 @@ class FixedLagSmoother:
         x0, P0 = self._x_prior.copy(), self._P_prior.copy()
         found.apply_to(x0, P0)
         x0[self._frozen] = self._nominal
+        self._start_info = _start_prior_info(self.name, t, x0, P0, self.config.estimator.initial_heading)
         self._graph = FixedLagGraph(
             self.lag_s, self.layout.dim, batch=self.batch,
             relinearize_threshold=self.relinearize_threshold, relinearize_skip=self.relinearize_skip,
-            keep_all=self._keep_all_factors,
+            keep_all=self._keep_all_factors, factorization=self._start_info["factorization"],
         )
         # absolute measurements of this tick gave the initial pose: not fused again (as the EKF does)
         relative = [m for m in usable if not self._models[m.source].absolute]

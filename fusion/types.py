@@ -10,8 +10,9 @@ Optional abilities are small protocols an estimator satisfies with public
 members, so a harness can ask for them with ``isinstance`` (they are
 ``runtime_checkable``) instead of reading private attributes:
 ``HasInnovations`` (what each source's measurements did at the last tick),
-``Smooths`` (a smoothed trajectory, ``SmoothedTrajectory``) and
-``HasGraphStats`` (a factor-graph estimator's window and time split).
+``Smooths`` (a smoothed trajectory, ``SmoothedTrajectory``),
+``HasGraphStats`` (a factor-graph estimator's window and time split) and
+``HasRunInfo`` (how a run went: e.g. the prior it started from).
 """
 
 from __future__ import annotations
@@ -176,6 +177,15 @@ class HasDropCounts(Protocol):
     @property
     def dropped(self) -> Mapping[str, int]:
         """{reason: count} since the last reset (empty when every measurement was fused)."""
+
+
+@runtime_checkable
+class HasRunInfo(Protocol):
+    """An estimator that says how its run went beyond the estimates (e.g. the prior it started from)."""
+
+    @property
+    def run_info(self) -> dict[str, object]:
+        """Plain values, for results files and logs."""
 
 
 @runtime_checkable

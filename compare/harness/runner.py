@@ -30,7 +30,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -38,7 +38,8 @@ from compare.log import Log
 from fusion.config import DEFAULT_LIMITS, InputLimits
 from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.state import StateLayout
-from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
+from fusion.types import (Estimate, Estimator, HasInnovations, HasRunInfo, Innovation, Measurement, SmoothedTrajectory,
+                          Smooths)
 
 logger = logging.getLogger(__name__)
 
@@ -139,7 +140,8 @@ class RunResult:
     the estimator reports them (``fusion.types.HasInnovations``); smoothed:
     its smoothed trajectory when it keeps one (``fusion.types.Smooths``);
     warmup_s: wall time of the warm-up pass before the timed run [s] (None:
-    no pass), never part of step_ns.
+    no pass), never part of step_ns. info: what the estimator says about
+    how it ran (``fusion.types.HasRunInfo``, e.g. the smoother's start prior).
     """
 
     estimator: str
@@ -153,6 +155,7 @@ class RunResult:
     innovations: list[Innovation] = field(default_factory=list)
     smoothed: SmoothedTrajectory | None = None
     warmup_s: float | None = None
+    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -263,7 +266,8 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
-    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s)
+    info = estimator.run_info if isinstance(estimator, HasRunInfo) else {}
+    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s, info)
     check_finite_run(run)
     return run
 

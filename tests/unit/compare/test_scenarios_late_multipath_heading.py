@@ -196,16 +196,7 @@ def unknown_heading_case():
     return log, inputs, robot.with_sources(present), tick_schedule(inputs, robot.estimator.rate_hz)
 
 
-# The smoother (iSAM2 and batch) cannot yet start while the robot stands still on GNSS alone: gtsam finds
-# the first window indeterminate, with the heading from the prior as with the one from two noisy fixes
-# (estimator.initial_heading: fixes fails the same way). Left to the smoother owner; strict, so the
-# fix shows here.
-SMOOTHER_STANDSTILL = pytest.mark.xfail(strict=True, reason="smoother: indeterminate system when started "
-                                        "at standstill on GNSS only (see test comment)")
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=SMOOTHER_STANDSTILL) if n.startswith("smoother") else n
-                                  for n in ESTIMATOR_NAMES])
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_unknown_heading_is_honoured_by_every_estimator(unknown_heading_case, name):
     """Every estimator starts from the prior heading (0 rad, sigma pi) at the first fix, not from the fixes:
     the true start heading is 0.4 rad, which two 0.5 m-noisy fixes 1 m apart would give only roughly."""
@@ -218,6 +209,9 @@ def test_unknown_heading_is_honoured_by_every_estimator(unknown_heading_case, na
         robot, estimator=dataclasses.replace(robot.estimator, initial_heading="fixes"))), inputs, ticks)
     first_fixes = int(np.argmax(with_fixes.P[:, 0, 0] < 1.0))
     assert with_fixes.t[first_fixes] > run.t[first]  # waits for a baseline
+    if name.startswith("smoother"):  # it says which prior it started from, and factors the weak start stably
+        assert run.info["heading_from"] == "prior" and run.info["heading_prior_sigma_rad"] > 3.0
+        assert run.info["factorization"] == "qr"
 
 
 def test_compare_and_run_lay_the_scenario_settings_over_the_robot(unknown_heading_case):
