@@ -264,23 +264,24 @@ class FixedLagGraph:
         self.batch = bool(batch)
         self.state_dim = int(state_dim)
         self._noise = _NoiseCache()
+        self._smoother: gtsam.BatchFixedLagSmoother | gtsam.IncrementalFixedLagSmoother
         if self.batch:
-            params = gtsam.LevenbergMarquardtParams()
-            params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
+            lm = gtsam.LevenbergMarquardtParams()
+            lm.setMaxIterations(BATCH_WINDOW_ITERATIONS)
             if factorization == "qr":
-                params.setLinearSolverType("MULTIFRONTAL_QR")
-            self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, params)
+                lm.setLinearSolverType("MULTIFRONTAL_QR")
+            self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, lm)
         else:
-            params = gtsam.ISAM2Params()
+            isam = gtsam.ISAM2Params()
             if relinearize_threshold is not None:
                 thresholds = gtsam.ISAM2ThresholdMap()
                 thresholds.insert((STATE_SYMBOL, np.asarray(relinearize_threshold, dtype=float)))
-                params.setRelinearizeThreshold(thresholds)
-            params.relinearizeSkip = int(relinearize_skip)
-            params.findUnusedFactorSlots = True  # the smoother removes factors as keys leave the window
+                isam.setRelinearizeThreshold(thresholds)
+            isam.relinearizeSkip = int(relinearize_skip)
+            isam.findUnusedFactorSlots = True  # the smoother removes factors as keys leave the window
             if factorization == "qr":
-                params.setFactorization("QR")
-            self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
+                isam.setFactorization("QR")
+            self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, isam)
         self._live: deque[tuple[int, float]] = deque()  # live states (index, t), oldest first
         self._t_newest = -np.inf
         self.keep_all = bool(keep_all)

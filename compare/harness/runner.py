@@ -38,8 +38,7 @@ from compare.log import Log
 from fusion.config import DEFAULT_LIMITS, InputLimits
 from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.state import StateLayout
-from fusion.types import (Estimate, Estimator, HasInnovations, HasRunInfo, Innovation, Measurement, SmoothedTrajectory,
-                          Smooths)
+from fusion.types import Estimate, Estimator, HasInnovations, HasRunInfo, Innovation, Measurement, SmoothedTrajectory, Smooths
 
 logger = logging.getLogger(__name__)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-
 _UNITS = {"RR": (1e3, "mm"), "RL": (1e3, "mm"), "b": (1e3, "mrad/s"), "T": (1.0, "m")}
 
 

@@ -1,4 +1,5 @@
-"""Calibration health: bounds, sigma-jumps and NIS consistency flag a calibration that is likely harming."""
+"""Calibration health: bounds, sigma-jumps and NIS are diagnostics; the verdict is the half shift without an
+uncalibrated run (``compare.metrics.calibration_verdict`` is tested in test_calibration_verdict.py)."""
 
 from __future__ import annotations
 
@@ -41,19 +42,34 @@ def test_a_steady_calibration_is_healthy():
     assert h["nis"]["gnss"]["outside_95"] == pytest.approx(0.05, abs=0.02)
 
 
-def test_a_jumping_bias_out_of_bounds_with_bad_nis_is_flagged():
+def test_a_jumping_bias_out_of_bounds_with_bad_nis_is_diagnosed_and_judged_by_its_half_shift():
     robot = load_robot_config()
     # +-3 mrad/s square wave every 50 s with sigma 0.8 mrad/s (the Husky's first look), then out of bounds
     t, x, sigma = _trace(robot, lambda t: np.where((t // 50) % 2, 3e-3, -3e-3) + np.where(t > 500, 0.02, 0.0),
                          sigma_b=8e-4)
     h = calibration_health(t, x, sigma, robot, _consistent_innovations(scale=2.0))
-    assert h["likely_harming"] is True
-    text = " ".join(h["warnings"])
+    text = " ".join(h["diagnostics"])
     assert "b left its physical bounds" in text
     assert "sigma within 10 s" in text
     assert "NIS inconsistent for gnss" in text
     assert h["states"]["b"]["max_step_sigma"] > 5
     assert h["states"]["RR"]["stayed_inside"] is True
+    assert h["states"]["b"]["settled_range"] == pytest.approx([-3e-3, 0.023])
+    # settled halves [30, 314.5) and [314.5, 600): the square wave averages alike in both, the second holds 100 s
+    # of the +20 mrad/s excursion: 20 * 100 / 285 = 7.0 mrad/s apart, 8.7 final sigmas of 0.8 mrad/s (> 3)
+    assert h["states"]["b"]["half_shift_sigma"] == pytest.approx(8.7, abs=0.2)
+    assert h["likely_harming"] is True and h["verdict"]["basis"] == "half_shift"
+    assert "b moved" in h["warnings"][0] and len(h["warnings"]) == 1
+
+
+def test_diagnostics_alone_are_not_the_verdict():
+    """Sigma-jumps and an inconsistent NIS around a steady mean (the helpful runs of the real logs show them
+    too) do not say "likely harming"."""
+    robot = load_robot_config()
+    t, x, sigma = _trace(robot, lambda t: np.where((t // 50) % 2, 1e-3, -1e-3), sigma_b=1e-4)
+    h = calibration_health(t, x, sigma, robot, _consistent_innovations(scale=2.0))
+    assert h["diagnostics"] and h["states"]["b"]["max_step_sigma"] > 5
+    assert h["states"]["b"]["half_shift_sigma"] < 3.0 and h["likely_harming"] is False and h["warnings"] == []
 
 
 def test_only_calibrated_groups_are_judged():
