@@ -119,7 +119,8 @@ def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: R
     groups = robot.calibrate
     t_min = (t[0] + warmup_s) if t.size else None
     settled = t >= t_min if t.size else np.zeros(0, dtype=bool)
-    states, diagnostics = _state_health(t, x, sigma, settled, robot, bounds, outage_windows)
+    th = thresholds or VerdictThresholds()
+    states, diagnostics = _state_health(t, x, sigma, settled, robot, bounds, outage_windows, th.shift_sigma)
     nis = nis_consistency(innovations, t_min) if innovations is not None else {}
     inconsistent = [src for src, d in nis.items()
                     if not (NIS_BAND[0] <= d["mean_per_dof"] <= NIS_BAND[1]) or d["outside_95"] > MAX_OUTSIDE_95]
@@ -130,7 +131,7 @@ def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: R
     health: dict[str, Any] = {"calibrate": list(groups), "states": states, "nis": nis, "diagnostics": diagnostics,
                               "bounds": {"radius_fraction": bounds.radius_fraction,
                                          "track_factor": bounds.track_factor, "bias_rad_s": bounds.bias_rad_s}}
-    return with_verdict(health, robot, innovations, uncalibrated_innovations, thresholds)
+    return with_verdict(health, robot, innovations, uncalibrated_innovations, th)
 
 
 def with_verdict(health: dict[str, Any], robot: RobotConfig, innovations, uncalibrated_innovations=None,
@@ -141,13 +142,13 @@ def with_verdict(health: dict[str, Any], robot: RobotConfig, innovations, uncali
         verdict: dict[str, Any] = {"likely_harming": False, "basis": "none", "reasons": [], "return_ratio": None,
                                    "returns": 0}
     else:
-        verdict = calibration_verdict(health, robot, innovations, uncalibrated_innovations, thresholds)
+        verdict = calibration_verdict(robot, innovations, uncalibrated_innovations, thresholds)
     return health | {"verdict": verdict, "likely_harming": bool(verdict["likely_harming"]),
                      "warnings": list(verdict["reasons"])}
 
 
 def _state_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, settled: np.ndarray, robot: RobotConfig,
-                  bounds: HealthBounds, outage_windows: Sequence[tuple[float, float]]
+                  bounds: HealthBounds, outage_windows: Sequence[tuple[float, float]], shift_sigma: float
                   ) -> tuple[dict[str, Any], list[str]]:
     """Per calibrated state its final value, bounds and moves, and the diagnostics they raise."""
     limits = bounds.limits(robot)
@@ -168,15 +169,18 @@ def _state_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, settled: np.n
                 if 0 <= k < t.size:
                     at_outage.append({"t": float(a - t[0]), "value": float(v[k]), "three_sigma": float(3 * s[k])})
             settled_range = [float(np.min(v[settled])), float(np.max(v[settled]))] if np.any(settled) else None
+            shift = half_shift_sigma(t, v, s, settled)
             states[name] = {"final": float(v[-1]), "three_sigma": float(3 * s[-1]), "bounds": [lo, hi],
                             "settled_range": settled_range, "stayed_inside": inside, "max_step_sigma": step,
-                            "half_shift_sigma": half_shift_sigma(t, v, s, settled), "at_outage_start": at_outage}
+                            "half_shift_sigma": shift, "at_outage_start": at_outage}
             if not inside and settled_range is not None:
                 diagnostics.append(f"{name} left its physical bounds [{lo:.4g}, {hi:.4g}] "
                                    f"(range {settled_range[0]:.4g} to {settled_range[1]:.4g})")
             if step is not None and step > MAX_STEP_SIGMA:
                 diagnostics.append(f"{name} moved by {step:.0f} sigma within {STEP_S:g} s: something unmodelled "
                                    "may drive it")
+            if shift is not None and shift > shift_sigma:
+                diagnostics.append(f"{name} moved {shift:.1f} sigma between the run's halves: not a constant")
     return states, diagnostics
 
 

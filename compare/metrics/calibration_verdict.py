@@ -11,11 +11,12 @@ with the uncalibrated run of the same estimator on the same ticks:
   part of its first innovation is how far the estimate dead-reckoned off.
   Calibration is likely harming when the RMS of those errors, calibrated,
   exceeds ``worse_ratio`` times the uncalibrated run's on the same returns.
-- *half shift* (reported, and the verdict only without any return to test):
-  a calibrated constant whose settled estimate moves between the run's two
-  halves by more than ``shift_sigma`` of its final sigma is chasing
-  something the model lacks, and freezes a value that was right only
-  recently.
+- without such a return (no gap, or no uncalibrated run) the run is not
+  judged (basis "none"): nothing in one run without a gap tells helping from
+  harming. The half shift (``half_shift_sigma``: a settled estimate moving
+  between the run's halves by more than ``shift_sigma`` of its final sigma)
+  was tried as that fallback and fired on 21 of 21 TUC windows where
+  calibration helped; it stays a diagnostic.
 
 The thresholds are set a priori, not fitted to a log: ``worse_ratio`` 1.1 is
 the ratio that already counts as harm when a study scores drift ratios, and
@@ -24,7 +25,7 @@ the ratio that already counts as harm when a study scores drift ratios, and
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,7 +39,7 @@ from fusion.ekf import InnovationArrays
 class VerdictThresholds:
     """gap_s: a fix after this long without one tests dead reckoning [s]; worse_ratio: calibrated / uncalibrated
     RMS return error above which calibration is likely harming; shift_sigma: a settled estimate moving more
-    than this many final sigmas between the run's halves is not a constant."""
+    than this many final sigmas between the run's halves is reported as not a constant (a diagnostic)."""
 
     gap_s: float = 10.0
     worse_ratio: float = 1.1
@@ -103,30 +104,20 @@ def absolute_source_names(robot: RobotConfig) -> tuple[str, ...]:
     return tuple(name for name, src in robot.sources.items() if src.model.absolute)
 
 
-def calibration_verdict(health: Mapping[str, Any], robot: RobotConfig, calibrated_innovations,
-                        uncalibrated_innovations=None, thresholds: VerdictThresholds | None = None
-                        ) -> dict[str, Any]:
-    """The verdict of the module docstring for a run whose diagnostics are ``health`` (its "states" carry
-    "half_shift_sigma"); uncalibrated_innovations: those of the same estimator without calibration on the
-    same ticks, or None. Returns {likely_harming, basis ("outage_returns", "half_shift" or "none"), reasons,
-    return_ratio, returns}."""
+def calibration_verdict(robot: RobotConfig, calibrated_innovations, uncalibrated_innovations=None,
+                        thresholds: VerdictThresholds | None = None) -> dict[str, Any]:
+    """The verdict of the module docstring; uncalibrated_innovations: those of the same estimator without
+    calibration on the same ticks, or None. Returns {likely_harming, basis ("outage_returns" or "none"),
+    reasons, return_ratio, returns, and the thresholds}."""
     th = thresholds or VerdictThresholds()
     ratio, n = (None, 0)
     if uncalibrated_innovations is not None:
         ratio, n = return_ratio(calibrated_innovations, uncalibrated_innovations, absolute_source_names(robot),
                                 th.gap_s)
-    out: dict[str, Any] = {"return_ratio": ratio, "returns": n, "gap_s": th.gap_s,
-                           "worse_ratio": th.worse_ratio, "shift_sigma": th.shift_sigma}
-    if ratio is not None:
-        harming = ratio > th.worse_ratio
-        reasons = [f"after {n} gap(s) of the absolute sources (>= {th.gap_s:g} s) the position error at their "
-                   f"return is {ratio:.2f}x the uncalibrated run's"] if harming else []
-        return out | {"likely_harming": harming, "basis": "outage_returns", "reasons": reasons}
-    shifted = {name: st["half_shift_sigma"] for name, st in health["states"].items()
-               if st["half_shift_sigma"] is not None}
-    if not shifted:
+    out: dict[str, Any] = {"return_ratio": ratio, "returns": n, "gap_s": th.gap_s, "worse_ratio": th.worse_ratio}
+    if ratio is None:
         return out | {"likely_harming": False, "basis": "none", "reasons": []}
-    moving = {k: v for k, v in shifted.items() if v > th.shift_sigma}
-    reasons = [f"{name} moved {v:.1f} sigma between the run's halves: not a constant, and an outage freezes "
-               "a value right only recently" for name, v in moving.items()]
-    return out | {"likely_harming": bool(moving), "basis": "half_shift", "reasons": reasons}
+    harming = ratio > th.worse_ratio
+    reasons = [f"after {n} gap(s) of the absolute sources (>= {th.gap_s:g} s) the position error at their "
+               f"return is {ratio:.2f}x the uncalibrated run's"] if harming else []
+    return out | {"likely_harming": harming, "basis": "outage_returns", "reasons": reasons}

@@ -51,9 +51,7 @@ def health_markdown(rows: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
 
 _BASIS = {"outage_returns": "the position error where the absolute sources return after a gap, against the "
                             "uncalibrated run",
-          "half_shift": "the move of the estimates between the run's halves (no uncalibrated run with a gap to "
-                        "compare against)",
-          "none": "no evidence (no gap of the absolute sources and no settled estimate)"}
+          "none": ""}
 
 
 def _verdict_lines(rows: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
@@ -63,6 +61,9 @@ def _verdict_lines(rows: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
         if h["likely_harming"]:
             lines.append(f"- **Warning, {label}: calibration is likely harming here** (from {basis}): "
                          + "; ".join(h["warnings"]))
+        elif h["verdict"]["basis"] == "none":
+            lines.append(f"- {label}: not judged: no gap of the absolute sources with an uncalibrated run to compare "
+                         "against (`--sliding-windows` gives one per window).")
         else:
             lines.append(f"- {label}: no sign that calibration harms (from {basis}).")
         if h["diagnostics"]:

@@ -7,8 +7,9 @@ measured against the log's reference or withheld source. The verdict of the
 calibrated run (``compare.metrics.calibration_verdict``) never sees that
 reference; this study counts how often it says "likely harming" in each
 class: the verdict as a comparison gives it (against the uncalibrated run of
-the same window), and the half-shift verdict alone (what a run with no
-uncalibrated twin and no outage would get).
+the same window), and, to show why it is not the verdict, the half-shift
+diagnostic (any calibrated estimate moving more than ``shift_sigma`` between
+the run's halves).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from compare.log import Log
-from compare.metrics.calibration_verdict import calibration_verdict
+from compare.metrics.calibration_verdict import VerdictThresholds
 from compare.studies.windows import WindowSpec, sliding_window_groups, window_drift
 from fusion.config import RobotConfig
 
@@ -31,8 +32,8 @@ CLASSES = ("helped", "neutral", "harmed")
 @dataclass(frozen=True)
 class WindowVerdict:
     """One calibrated run on one window: drift_ratio cal / off (None when either was not scored), the
-    verdict against the uncalibrated run (likely_harming, its basis and return_ratio), and the half-shift
-    verdict alone."""
+    verdict against the uncalibrated run (likely_harming, its basis and return_ratio), and whether the half-shift
+    diagnostic fired."""
 
     log: str
     estimator: str
@@ -41,16 +42,17 @@ class WindowVerdict:
     likely_harming: bool
     basis: str
     return_ratio: float | None
-    half_shift_harming: bool
+    half_shift_fired: bool
 
     def to_dict(self) -> dict[str, Any]:
         return {"log": self.log, "estimator": self.estimator, "start_s": self.start_s,
                 "drift_ratio": self.drift_ratio, "likely_harming": self.likely_harming, "basis": self.basis,
-                "return_ratio": self.return_ratio, "half_shift_harming": self.half_shift_harming}
+                "return_ratio": self.return_ratio, "half_shift_fired": self.half_shift_fired}
 
 
 def window_verdicts(log: str | Log, robot: RobotConfig, spec: WindowSpec, estimators: Sequence[str] = ("ekf",), *,
-                    topic_map=None, workers: int = 1, progress=None) -> list[WindowVerdict]:
+                    topic_map=None, workers: int = 1, progress=None,
+                    shift_sigma: float = VerdictThresholds().shift_sigma) -> list[WindowVerdict]:
     """Every estimator with the robot's calibration ("cal on", as ``locbench compare`` runs it) and without, on
     every window of ``log``; one ``WindowVerdict`` per calibrated run."""
     starts, groups = sliding_window_groups(log, robot, estimators, (True, False), spec, topic_map=topic_map,
@@ -64,10 +66,10 @@ def window_verdicts(log: str | Log, robot: RobotConfig, spec: WindowSpec, estima
             drift, base = window_drift(case)[0], off.get(case.estimator)
             ratio = drift / base if drift is not None and base else None
             verdict = case.health["verdict"]
-            alone = calibration_verdict(case.health, robot.with_calibration(case.calibrate), ())
+            shifts = [st["half_shift_sigma"] for st in case.health["states"].values()]
             out.append(WindowVerdict(group.log_name, case.estimator, start, ratio, bool(verdict["likely_harming"]),
                                      str(verdict["basis"]), verdict["return_ratio"],
-                                     bool(alone["likely_harming"])))
+                                     any(v is not None and v > shift_sigma for v in shifts)))
     return out
 
 
@@ -80,7 +82,7 @@ def ratio_class(ratio: float | None, helped_below: float = HELPED_BELOW, harmed_
 
 @dataclass(frozen=True)
 class VerdictCounts:
-    """Per log and estimator, per class of ``CLASSES``: (windows, verdict fired, half-shift alone fired)."""
+    """Per log and estimator, per class of ``CLASSES``: (windows, verdict fired, half-shift diagnostic fired)."""
 
     log: str
     estimator: str
@@ -107,5 +109,5 @@ def _count(log: str, estimator: str, verdicts: Sequence[WindowVerdict], helped_b
     counts = {}
     for cls in CLASSES:
         chosen = [v for v in verdicts if ratio_class(v.drift_ratio, helped_below, harmed_above) == cls]
-        counts[cls] = (len(chosen), sum(v.likely_harming for v in chosen), sum(v.half_shift_harming for v in chosen))
+        counts[cls] = (len(chosen), sum(v.likely_harming for v in chosen), sum(v.half_shift_fired for v in chosen))
     return VerdictCounts(log, estimator, counts)

@@ -1,5 +1,5 @@
-"""Calibration health: bounds, sigma-jumps and NIS are diagnostics; the verdict is the half shift without an
-uncalibrated run (``compare.metrics.calibration_verdict`` is tested in test_calibration_verdict.py)."""
+"""Calibration health: bounds, sigma-jumps, NIS and the half shift are diagnostics, not the verdict (which needs
+an uncalibrated run with a gap: test_calibration_verdict.py)."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_a_steady_calibration_is_healthy():
     assert h["nis"]["gnss"]["outside_95"] == pytest.approx(0.05, abs=0.02)
 
 
-def test_a_jumping_bias_out_of_bounds_with_bad_nis_is_diagnosed_and_judged_by_its_half_shift():
+def test_a_jumping_bias_out_of_bounds_with_bad_nis_is_diagnosed_but_not_judged_alone():
     robot = load_robot_config()
     # +-3 mrad/s square wave every 50 s with sigma 0.8 mrad/s (the Husky's first look), then out of bounds
     t, x, sigma = _trace(robot, lambda t: np.where((t // 50) % 2, 3e-3, -3e-3) + np.where(t > 500, 0.02, 0.0),
@@ -58,8 +58,8 @@ def test_a_jumping_bias_out_of_bounds_with_bad_nis_is_diagnosed_and_judged_by_it
     # settled halves [30, 314.5) and [314.5, 600): the square wave averages alike in both, the second holds 100 s
     # of the +20 mrad/s excursion: 20 * 100 / 285 = 7.0 mrad/s apart, 8.7 final sigmas of 0.8 mrad/s (> 3)
     assert h["states"]["b"]["half_shift_sigma"] == pytest.approx(8.7, abs=0.2)
-    assert h["likely_harming"] is True and h["verdict"]["basis"] == "half_shift"
-    assert "b moved" in h["warnings"][0] and len(h["warnings"]) == 1
+    assert "b moved 8.7 sigma between the run's halves" in text
+    assert h["likely_harming"] is False and h["verdict"]["basis"] == "none" and h["warnings"] == []
 
 
 def test_diagnostics_alone_are_not_the_verdict():
@@ -70,6 +70,7 @@ def test_diagnostics_alone_are_not_the_verdict():
     h = calibration_health(t, x, sigma, robot, _consistent_innovations(scale=2.0))
     assert h["diagnostics"] and h["states"]["b"]["max_step_sigma"] > 5
     assert h["states"]["b"]["half_shift_sigma"] < 3.0 and h["likely_harming"] is False and h["warnings"] == []
+    assert "between the run's halves" not in " ".join(h["diagnostics"])
 
 
 def test_only_calibrated_groups_are_judged():

@@ -51,28 +51,22 @@ def test_return_ratio_over_common_returns():
 
 def test_the_verdict_fires_when_the_calibrated_return_is_worse_and_not_when_it_is_better():
     robot = load_robot_config()  # yape: gnss and map_pose are absolute; calibrates radii and bias
-    health = {"states": {"b": {"half_shift_sigma": 9.0}}}  # the half shift is only the fallback
-    worse = calibration_verdict(health, robot, _fixes(1.2), _fixes(1.0))
+    worse = calibration_verdict(robot, _fixes(1.2), _fixes(1.0))
     assert worse["basis"] == "outage_returns" and worse["likely_harming"] is True
     assert worse["return_ratio"] == pytest.approx(1.2) and worse["returns"] == 1 and "1.20x" in worse["reasons"][0]
-    better = calibration_verdict(health, robot, _fixes(0.3), _fixes(1.0))
+    better = calibration_verdict(robot, _fixes(0.3), _fixes(1.0))
     assert better["likely_harming"] is False and better["reasons"] == []
-    tie = calibration_verdict(health, robot, _fixes(1.05), _fixes(1.0))  # within worse_ratio 1.1
+    tie = calibration_verdict(robot, _fixes(1.05), _fixes(1.0))  # within worse_ratio 1.1
     assert tie["likely_harming"] is False
-    strict = calibration_verdict(health, robot, _fixes(1.05), _fixes(1.0), VerdictThresholds(worse_ratio=1.01))
+    strict = calibration_verdict(robot, _fixes(1.05), _fixes(1.0), VerdictThresholds(worse_ratio=1.01))
     assert strict["likely_harming"] is True
 
 
-def test_without_a_return_the_half_shift_decides():
+def test_without_a_return_or_an_uncalibrated_run_nothing_is_judged():
     robot = load_robot_config()
     no_gap = _fixes(1.0, gap=(0.0, 0.0))
-    moving = calibration_verdict({"states": {"b": {"half_shift_sigma": 4.0}}}, robot, no_gap, no_gap)
-    assert moving["basis"] == "half_shift" and moving["likely_harming"] is True and "b moved 4.0 sigma" in \
-        moving["reasons"][0]
-    steady = calibration_verdict({"states": {"b": {"half_shift_sigma": 2.0}}}, robot, no_gap, None)
-    assert steady["basis"] == "half_shift" and steady["likely_harming"] is False
-    nothing = calibration_verdict({"states": {"b": {"half_shift_sigma": None}}}, robot, no_gap, None)
-    assert nothing["basis"] == "none" and nothing["likely_harming"] is False
+    for verdict in (calibration_verdict(robot, no_gap, no_gap), calibration_verdict(robot, _fixes(9.0), None)):
+        assert verdict["basis"] == "none" and verdict["likely_harming"] is False and verdict["reasons"] == []
 
 
 def test_innovation_arrays_give_the_same_returns_as_records():
@@ -106,6 +100,8 @@ def test_health_takes_the_uncalibrated_run_and_the_report_says_what_its_columns_
     assert "calibration is likely harming here** (from the position error where the absolute sources return" in lines
     healthy = calibration_health(t, x, sigma, robot, _fixes(0.5), uncalibrated_innovations=_fixes(1.0))
     assert "no sign that calibration harms" in "\n".join(health_markdown([("ekf (cal on)", healthy)]))
+    alone = calibration_health(t, x, sigma, robot, _fixes(9.0))
+    assert "ekf (cal on): not judged" in "\n".join(health_markdown([("ekf (cal on)", alone)]))
 
 
 def test_verdict_counts_per_class():
