@@ -10,22 +10,32 @@ windows (``compare.studies.windows``), the EKF runs with every subset of the
 calibration groups, and each subset is scored by the median over windows of
 drift(subset) / drift(nothing calibrated).
 
-Rule: the subset with the lowest median ratio, if that is below
-1 - ``margin`` (calibration must show a gain, not a tie); a subset with fewer
-groups within ``tie`` of the best wins (simpler model). Otherwise nothing is
-calibrated, and the report says so: on that robot the data do not support
-the calibration states.
+Rule, as a model selection: the windows are split in time into ``folds``
+contiguous folds; each subset's score is the mean over folds of its median
+ratio in the fold, its spread the standard deviation of those fold medians.
+"Nothing calibrated" takes part with score 1 and no spread. Every subset
+whose score is within max(spread of the best, ``margin``) of the best one
+ties with it, and the tie with the fewest groups wins (then the lower score):
+a subset is calibrated only when its gain over a simpler one exceeds what
+the ratios vary from fold to fold (the one-standard-error rule of
+cross-validation, with the spread over folds). When "nothing" wins the
+report says so: on that robot the data do not support the calibration
+states. ``choose_groups`` is the earlier rule on all windows at once (the
+lowest median below 1 - margin; fewer groups within ``tie`` of it win).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from compare.log import Log, Trajectory
-from compare.studies.windows import Spread, WindowSpec, sliding_window_drift, summarize_windows
+from compare.studies.windows import Spread, WindowDrift, WindowSpec, sliding_window_drift, summarize_windows
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.state import ablation, calibration_label
@@ -36,6 +46,65 @@ logger = logging.getLogger(__name__)
 DEFAULT_MARGIN = 0.05
 #: a subset with fewer groups whose median ratio is within this of the best one is preferred
 DEFAULT_TIE = 0.02
+#: contiguous folds of the tuning windows the selection is scored on
+DEFAULT_FOLDS = 3
+
+
+@dataclass(frozen=True)
+class SubsetScore:
+    """One subset over the folds: its median ratio drift(subset) / drift(off) per fold (None for a fold without a
+    scored window), score (their mean) and spread (their standard deviation; None below two scored folds)."""
+
+    groups: tuple[str, ...]
+    fold_medians: tuple[float | None, ...]
+
+    @property
+    def _scored(self) -> list[float]:
+        return [m for m in self.fold_medians if m is not None]
+
+    @property
+    def score(self) -> float | None:
+        return float(np.mean(self._scored)) if self._scored else None
+
+    @property
+    def spread(self) -> float | None:
+        return float(np.std(self._scored, ddof=1)) if len(self._scored) >= 2 else None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"groups": list(self.groups), "fold_medians": list(self.fold_medians), "score": self.score,
+                "spread": self.spread}
+
+
+def fold_scores(drifts: Sequence[WindowDrift], folds: int = DEFAULT_FOLDS) -> dict[str, SubsetScore]:
+    """{subset label: SubsetScore} of one log and estimator's window drifts, the windows split by start into
+    ``folds`` contiguous folds (as equal as they divide)."""
+    if folds < 1:
+        raise ConfigError(f"calibration selection: folds must be at least 1, got {folds!r}")
+    by = {(d.calibration, d.start_s): d.drift_m for d in drifts}
+    starts = sorted({d.start_s for d in drifts})
+    blocks = [list(b) for b in np.array_split(np.array(starts, dtype=float), min(folds, max(len(starts), 1)))]
+    out = {}
+    for label in sorted({d.calibration for d in drifts} - {"off"}):
+        medians = []
+        for block in blocks:
+            r = Spread.of([by[(label, s)] / by[("off", s)] for s in block
+                           if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)])
+            medians.append(r.median)
+        out[label] = SubsetScore(tuple(label.split("+")), tuple(medians))
+    return out
+
+
+def choose_groups_by_folds(scores: dict[str, SubsetScore], margin: float = DEFAULT_MARGIN) -> tuple[str, ...]:
+    """The rule of the module docstring on {subset label: SubsetScore}; () when nothing calibrated wins."""
+    scored = [(sc.score, sc.spread, sc.groups) for sc in scores.values() if sc.score is not None]
+    if not scored:
+        return ()
+    best_score, best_spread, _ = min(scored + [(1.0, 0.0, ())], key=lambda c: (c[0], len(c[2])))
+    # an unmeasurable spread (fewer than two scored folds) ties everything: no evidence for a richer model
+    band = math.inf if best_spread is None else max(best_spread, margin)
+    ties = [(len(groups), score, groups) for score, _, groups in scored + [(1.0, 0.0, ())]
+            if score <= best_score + band]
+    return min(ties)[2]
 
 
 @dataclass(frozen=True)
@@ -45,7 +114,8 @@ class CalibrationSelection:
     window_s: the tuning window [s from the log start]; windows: the sliding
     outages inside it (``WindowSpec``) and how many there were; ratios:
     {label: Spread} of drift(subset) / drift(off); drift_off_median_m: the
-    median drift with nothing calibrated.
+    median drift with nothing calibrated; scores: {label: SubsetScore} over the
+    folds the choice was made on; drifts: every run on every window.
     """
 
     chosen: tuple[str, ...]
@@ -56,6 +126,9 @@ class CalibrationSelection:
     drift_off_median_m: float | None
     margin: float
     estimator: str
+    folds: int = DEFAULT_FOLDS
+    scores: dict[str, SubsetScore] = field(default_factory=dict)
+    drifts: tuple[WindowDrift, ...] = ()
 
     @property
     def chosen_label(self) -> str:
@@ -65,7 +138,8 @@ class CalibrationSelection:
         return {"chosen": list(self.chosen), "window_s": list(self.window_s), "estimator": self.estimator,
                 "outage_s": self.spec.duration_s, "step_s": self.spec.step_s, "windows": self.windows,
                 "margin": self.margin, "drift_off_median_m": self.drift_off_median_m,
-                "ratio_to_off": {k: v.to_dict() for k, v in self.ratios.items()}}
+                "ratio_to_off": {k: v.to_dict() for k, v in self.ratios.items()}, "folds": self.folds,
+                "fold_scores": {k: v.to_dict() for k, v in self.scores.items()}}
 
 
 def choose_groups(ratios: dict[str, Spread], margin: float = DEFAULT_MARGIN,
@@ -84,7 +158,8 @@ def choose_groups(ratios: dict[str, Spread], margin: float = DEFAULT_MARGIN,
 
 def select_calibration(log: Log, robot: RobotConfig, window_s: tuple[float, float], spec: WindowSpec, *,
                        topic_map=None, estimator: str = "ekf", groups: Sequence[str] | None = None,
-                       margin: float = DEFAULT_MARGIN, workers: int = 1, progress=None) -> CalibrationSelection:
+                       margin: float = DEFAULT_MARGIN, folds: int = DEFAULT_FOLDS, workers: int = 1,
+                       progress=None) -> CalibrationSelection:
     """Run the held-out outages of the module docstring on ``window_s`` of ``log`` (as read: the robot's
     time offsets are applied here) and choose the calibration groups."""
     from compare.studies.tune import window_log
@@ -107,8 +182,9 @@ def select_calibration(log: Log, robot: RobotConfig, window_s: tuple[float, floa
     (summary,) = summarize_windows(drifts, tuning_end_s=float("inf"))
     block = summary.subsets["all"]
     ratios = dict(block.ratio_to_off)
-    chosen = choose_groups(ratios, margin)
-    logger.info("calibration selection on %s [%g, %g) s: %d windows, chose %s", log.name, *window_s,
-                block.windows, calibration_label(chosen))
+    scores = fold_scores(drifts, folds)
+    chosen = choose_groups_by_folds(scores, margin)
+    logger.info("calibration selection on %s [%g, %g) s: %d windows in %d folds, chose %s", log.name, *window_s,
+                block.windows, folds, calibration_label(chosen))
     return CalibrationSelection(chosen, (float(window_s[0]), float(window_s[1])), spec, block.windows, ratios,
-                                block.drift_m["off"].median, margin, estimator)
+                                block.drift_m["off"].median, margin, estimator, folds, scores, tuple(drifts))
