@@ -121,6 +121,15 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fold_text(score) -> str:
+    """", folds 0.80/0.90/1.00, score + spread 1.00" of a ``SubsetScore`` (empty for None)."""
+    if score is None:
+        return ""
+    folds = "/".join("-" if m is None else f"{m:.2f}" for m in score.fold_medians)
+    rank = "-" if score.score is None or score.spread is None else f"{score.score + score.spread:.2f}"
+    return f", folds {folds}, score + spread {rank}"
+
+
 def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[float, float], command: str) -> None:
     """--select-calibration: choose the groups on held-out outages of the window, print the table, write the YAML."""
     from compare.studies.calibration_selection import select_calibration
@@ -136,15 +145,17 @@ def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[floa
                             else float("inf")):
         line = (f"{label:<18} median ratio {st.median:.2f} (quartiles {st.p25:.2f}-{st.p75:.2f})"
                 if st.median is not None else f"{label:<18} no scored window")
+        line += _fold_text(sel.scores.get(label))
         print("  " + line, file=sys.stderr)
         lines.append(line)
     verdict = (f"chose {sel.chosen_label}" if sel.chosen else
-               f"chose none: no subset beats calibration off by {100 * sel.margin:.0f} % on these windows")
+               f"chose none: no subset's fold score + spread beats calibration off by {100 * sel.margin:.0f} %")
     print("  " + verdict, file=sys.stderr)
     header = (f"# Produced by: {command}\n"
               f"# Calibration groups chosen on {sel.windows} held-out {spec.duration_s:g} s outages of every absolute\n"
               f"# source (one every {spec.step_s:g} s) inside [{window[0]:g}, {window[1]:g}) s of {log.name}, EKF with every\n"
-              f"# subset; median drift ratio to none calibrated (compare.studies.calibration_selection):\n"
+              f"# subset; median drift ratio to none calibrated, and per fold of the windows in time\n"
+              f"# (compare.studies.calibration_selection):\n"
               + "".join(f"#   {line}\n" for line in lines) + f"# {verdict}.\n"
               "# Include it from the robot config (whose estimator section must not set calibration or calibrate).\n")
     text = header + yaml.safe_dump({"estimator": {"calibrate": list(sel.chosen)}}, sort_keys=False,

@@ -12,22 +12,22 @@ drift(subset) / drift(nothing calibrated).
 
 Rule, as a model selection: the windows are split in time into ``folds``
 contiguous folds; each subset's score is the mean over folds of its median
-ratio in the fold, its spread the standard deviation of those fold medians.
-"Nothing calibrated" takes part with score 1 and no spread. Every subset
-whose score is within max(spread of the best, ``margin``) of the best one
-ties with it, and the tie with the fewest groups wins (then the lower score):
-a subset is calibrated only when its gain over a simpler one exceeds what
-the ratios vary from fold to fold (the one-standard-error rule of
-cross-validation, with the spread over folds). When "nothing" wins the
-report says so: on that robot the data do not support the calibration
-states. ``choose_groups`` is the earlier rule on all windows at once (the
-lowest median below 1 - margin; fewer groups within ``tie`` of it win).
+ratio in the fold, its spread the standard deviation of those fold medians,
+and it is ranked by the pessimistic score + spread (a subset whose gain
+shows in one fold only ranks behind a steady one). "Nothing calibrated"
+takes part at 1 with no spread. Every subset ranked within ``margin`` of the
+best ties with it, and the tie with the fewest groups wins (then the lower
+rank): more groups are calibrated only when their gain over fewer exceeds
+the spread of the ratios from fold to fold, plus the margin. When "nothing"
+wins the report says so: on that robot the data do not support the
+calibration states. ``choose_groups`` is the earlier rule on all windows at
+once (the lowest median below 1 - margin; fewer groups within ``tie`` of it
+win).
 """
 
 from __future__ import annotations
 
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -96,15 +96,10 @@ def fold_scores(drifts: Sequence[WindowDrift], folds: int = DEFAULT_FOLDS) -> di
 
 def choose_groups_by_folds(scores: dict[str, SubsetScore], margin: float = DEFAULT_MARGIN) -> tuple[str, ...]:
     """The rule of the module docstring on {subset label: SubsetScore}; () when nothing calibrated wins."""
-    scored = [(sc.score, sc.spread, sc.groups) for sc in scores.values() if sc.score is not None]
-    if not scored:
-        return ()
-    best_score, best_spread, _ = min(scored + [(1.0, 0.0, ())], key=lambda c: (c[0], len(c[2])))
-    # an unmeasurable spread (fewer than two scored folds) ties everything: no evidence for a richer model
-    band = math.inf if best_spread is None else max(best_spread, margin)
-    ties = [(len(groups), score, groups) for score, _, groups in scored + [(1.0, 0.0, ())]
-            if score <= best_score + band]
-    return min(ties)[2]
+    ranked = [(1.0, ())] + [(sc.score + sc.spread, sc.groups) for sc in scores.values()
+                            if sc.score is not None and sc.spread is not None]  # no spread measured: no evidence
+    best = min(rank for rank, _ in ranked)
+    return min((len(groups), rank, groups) for rank, groups in ranked if rank <= best + margin)[2]
 
 
 @dataclass(frozen=True)
