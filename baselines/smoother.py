@@ -594,22 +594,27 @@ def measurement_error(items: Sequence[tuple[MeasurementModel, np.ndarray, Interv
     return StackedError(1, [MeasurementItem(0, meas, z, None, prop, steps) for meas, z, prop, steps in items])
 
 
-#: a first-state heading sigma above this [rad] leaves the heading almost without information next to the
-#: calibration random walks: gtsam's Cholesky then finds the window indeterminate (measured on the unknown_heading
-#: start at a standstill: 0.3 rad solves, 0.6 rad and the configured pi do not), so the window is factored by QR
+#: a first-state heading sigma above this [rad] at a standstill leaves the heading almost without information next
+#: to the calibration random walks, and nothing in the motion to find it: gtsam's Cholesky then finds the window
+#: indeterminate (measured on the unknown_heading start: 0.3 rad solves, 0.6 rad and the configured pi do not), so
+#: such a window is factored by QR. A moving start (the Husky's heading from two 1-m fixes) keeps Cholesky.
 WEAK_HEADING_SIGMA_RAD = 0.3
+#: wheel speeds below this at the first state [rad/s] (1.25 cm/s at a 0.125 m radius): a standstill
+STANDSTILL_RAD_S = 0.1
 
 
-def _start_prior_info(name: str, t: float, x0: np.ndarray, P0: np.ndarray, heading_from: str) -> dict[str, object]:
-    """The first state's heading prior (mean, sigma, where it came from) and the factorization it calls for;
-    logged, as the run's info."""
+def _start_prior_info(name: str, t: float, x0: np.ndarray, P0: np.ndarray, heading_from: str,
+                      standstill: bool) -> dict[str, object]:
+    """The first state's heading prior (mean, sigma, where it came from), whether the encoders of its tick say
+    the robot stands still, and the factorization that calls for; logged, as the run's info."""
     sigma = float(math.sqrt(P0[_PSI, _PSI]))
-    factorization = "qr" if sigma > WEAK_HEADING_SIGMA_RAD else "cholesky"
+    factorization = "qr" if standstill and sigma > WEAK_HEADING_SIGMA_RAD else "cholesky"
     info: dict[str, object] = {"heading_prior_rad": float(x0[_PSI]), "heading_prior_sigma_rad": sigma,
-                               "heading_from": heading_from, "factorization": factorization}
-    logger.info("%s: first state at t=%.3f s with heading prior %.3f rad, sigma %.3f rad (from %s); %s "
-                "factorization%s", name, t, info["heading_prior_rad"], sigma, heading_from, factorization,
-                " (the heading is almost unobservable at the start)" if factorization == "qr" else "")
+                               "heading_from": heading_from, "standstill": standstill,
+                               "factorization": factorization}
+    logger.info("%s: first state at t=%.3f s with heading prior %.3f rad, sigma %.3f rad (from %s)%s; %s "
+                "factorization", name, t, info["heading_prior_rad"], sigma, heading_from,
+                " at a standstill" if standstill else "", factorization)
     return info
 
 
@@ -1056,7 +1061,10 @@ class FixedLagSmoother:
         x0, P0 = self._x_prior.copy(), self._P_prior.copy()
         found.apply_to(x0, P0)
         x0[self._frozen] = self._nominal
-        self._start_info = _start_prior_info(self.name, t, x0, P0, self.config.estimator.initial_heading)
+        standstill = any(self._models[m.source].kind == "encoders" and np.all(np.abs(m.value) < STANDSTILL_RAD_S)
+                         for m in usable)
+        self._start_info = _start_prior_info(self.name, t, x0, P0, self.config.estimator.initial_heading,
+                                             standstill)
         self._graph = FixedLagGraph(
             self.lag_s, self.layout.dim, batch=self.batch,
             relinearize_threshold=self.relinearize_threshold, relinearize_skip=self.relinearize_skip,

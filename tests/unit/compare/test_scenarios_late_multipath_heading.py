@@ -211,7 +211,7 @@ def test_unknown_heading_is_honoured_by_every_estimator(unknown_heading_case, na
     assert with_fixes.t[first_fixes] > run.t[first]  # waits for a baseline
     if name.startswith("smoother"):  # it says which prior it started from, and factors the weak start stably
         assert run.info["heading_from"] == "prior" and run.info["heading_prior_sigma_rad"] > 3.0
-        assert run.info["factorization"] == "qr"
+        assert run.info["standstill"] is True and run.info["factorization"] == "qr"
 
 
 def test_compare_and_run_lay_the_scenario_settings_over_the_robot(unknown_heading_case):
