@@ -23,8 +23,8 @@ These are information (``diagnostics``, in words): they fire on runs where
 calibration helps as on runs where it harms. The verdict, ``likely_harming``
 with its ``warnings``, is ``compare.metrics.calibration_verdict``'s: from the
 position error at the return of the absolute sources compared with the
-uncalibrated run when one is given (``uncalibrated_innovations``), else from
-the half shift. Only calibrated groups are judged.
+uncalibrated run when one is given (``uncalibrated_innovations``); without
+one the run is not judged. Only calibrated groups are judged.
 """
 
 from __future__ import annotations

@@ -118,3 +118,30 @@ def test_verdict_counts_per_class():
     assert rows[2].counts["harmed"] == (3, 2, 1)
     table = "\n".join(verdict_table_markdown(rows))
     assert "| a | ekf | 1/2 (1/2) | 0/1 (0/1) | 2/2 (1/2) |" in table and "| b | ekf | – (–) | – (–) | 0/1 (0/1) |" in table
+
+
+def _case(estimator, calibrate, robot, innovations, options=None):
+    from compare.harness.comparison import CaseResult
+
+    t, x, sigma = _trace(robot)
+    health = calibration_health(t, x, sigma, robot.with_calibration(calibrate), innovations) if calibrate else None
+    return CaseResult("log", "log", "slide_100s", estimator, bool(calibrate), None, (), "sha", None, t, x, sigma,
+                      np.zeros(t.size, dtype=np.int64), calibrate=calibrate, health=health, options=options or {})
+
+
+def test_the_harness_judges_each_calibrated_case_against_its_uncalibrated_sibling():
+    from compare.harness.comparison import _judge_against_uncalibrated
+
+    robot = load_robot_config()
+    cal, off = _fixes(2.0), _fixes(1.0)
+    cases = [_case("ekf", ("radii", "bias"), robot, cal), _case("ekf", (), robot, off),
+             _case("smoother", ("radii", "bias"), robot, cal),  # no uncalibrated smoother: not judged
+             _case("ekf", ("radii", "bias"), robot, cal, {"lag_s": 2.0})]  # other options: not its sibling
+    assert all(c.health["verdict"]["basis"] == "none" for c in cases if c.health is not None)
+    _judge_against_uncalibrated(cases, [cal, off, cal, cal], robot)
+    judged, _, lonely, other = cases
+    assert judged.health["verdict"]["basis"] == "outage_returns"
+    assert judged.health["verdict"]["return_ratio"] == pytest.approx(2.0)
+    assert judged.health["likely_harming"] is True and "2.00x" in judged.health["warnings"][0]
+    assert lonely.health["verdict"]["basis"] == "none" and lonely.health["likely_harming"] is False
+    assert other.health["verdict"]["basis"] == "none"
