@@ -145,3 +145,25 @@ def test_the_harness_judges_each_calibrated_case_against_its_uncalibrated_siblin
     assert judged.health["likely_harming"] is True and "2.00x" in judged.health["warnings"][0]
     assert lonely.health["verdict"]["basis"] == "none" and lonely.health["likely_harming"] is False
     assert other.health["verdict"]["basis"] == "none"
+
+
+def test_window_verdicts_pair_each_calibrated_run_with_the_uncalibrated_drift(monkeypatch):
+    from types import SimpleNamespace
+
+    import compare.studies.health_check as study
+
+    def case(estimator, calibrate, drift_m, fired=False, shift=None):
+        metrics = SimpleNamespace(outage=[SimpleNamespace(drift_m=drift_m, distance_m=50.0)])
+        health = {"verdict": {"likely_harming": fired, "basis": "outage_returns", "return_ratio": 1.5 if fired
+                              else 0.5}, "states": {"RR": {"half_shift_sigma": shift}}} if calibrate else None
+        return SimpleNamespace(estimator=estimator, calibrate=calibrate, metrics=metrics, health=health)
+
+    groups = [SimpleNamespace(log_name="a", cases=[case("ekf", True, 1.0, shift=4.0), case("ekf", False, 4.0)]),
+              SimpleNamespace(log_name="a", cases=[case("ekf", True, 6.0, fired=True), case("ekf", False, 3.0)]),
+              SimpleNamespace(log_name="a", cases=[case("ekf", True, 2.0), case("ekf", False, None)])]
+    monkeypatch.setattr(study, "sliding_window_groups", lambda *a, **k: ([100.0, 120.0, 140.0], groups))
+    verdicts = study.window_verdicts("log", load_robot_config(), None)
+    assert [(v.start_s, v.drift_ratio, v.likely_harming, v.half_shift_fired) for v in verdicts] == [
+        (100.0, pytest.approx(0.25), False, True), (120.0, pytest.approx(2.0), True, False), (140.0, None, False, False)]
+    (row,) = study.verdict_counts(verdicts)
+    assert row.counts == {"helped": (1, 0, 1), "neutral": (0, 0, 0), "harmed": (1, 1, 0)}  # the unscored one: none
