@@ -1068,7 +1068,7 @@ class FixedLagSmoother:
         self._graph = FixedLagGraph(
             self.lag_s, self.layout.dim, batch=self.batch,
             relinearize_threshold=self.relinearize_threshold, relinearize_skip=self.relinearize_skip,
-            keep_all=self._keep_all_factors, factorization=self._start_info["factorization"],
+            keep_all=self._keep_all_factors, factorization=str(self._start_info["factorization"]),
         )
         # absolute measurements of this tick gave the initial pose: not fused again (as the EKF does)
         relative = [m for m in usable if not self._models[m.source].absolute]

@@ -87,9 +87,12 @@ def fold_scores(drifts: Sequence[WindowDrift], folds: int = DEFAULT_FOLDS) -> di
     for label in sorted({d.calibration for d in drifts} - {"off"}):
         medians = []
         for block in blocks:
-            r = Spread.of([by[(label, s)] / by[("off", s)] for s in block
-                           if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)])
-            medians.append(r.median)
+            ratios = []
+            for s in block:
+                cal, off = by.get((label, s)), by.get(("off", s))
+                if cal is not None and off:  # an unscored run or a zero drift off: no ratio
+                    ratios.append(cal / off)
+            medians.append(Spread.of(ratios).median)
         out[label] = SubsetScore(tuple(label.split("+")), tuple(medians))
     return out
 
