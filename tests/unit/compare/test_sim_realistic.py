@@ -2,14 +2,15 @@
 
 Each effect is checked on a world where it is the only one switched on, with
 numbers that fail when the effect is missing, wrong in size, or leaks into
-another sensor; the ideal preset is checked bit for bit against the
-simulator as it was before the realistic world existed.
+another sensor; the ideal preset is checked against the numbers the
+simulator gave before the realistic world existed (with tolerances, since
+float bits differ between machines) and bit for bit against the default
+config in the same process.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 
 import numpy as np
@@ -24,6 +25,17 @@ from compare.sim.simulator import effective_track_m, simulate, simulated_log
 from fusion.errors import ConfigError, LogError
 from fusion.measurements import GnssModel
 from fusion.state import S
+from tests.sim_reference import (
+    TUM_TOLERANCE,
+    calibration_summary,
+    load_reference,
+    log_summary,
+    mismatches,
+    rows_summary,
+    run_key,
+    sim_summary,
+    trajectory_summary,
+)
 
 REAL = preset_config("realistic")
 
@@ -33,83 +45,97 @@ def world(**realism) -> SimConfig:
     return dataclasses.replace(load_sim_config(), realism=RealismConfig(**realism))
 
 
-def _digest(h, a) -> None:
-    a = np.ascontiguousarray(np.asarray(a))
-    h.update(str(a.dtype).encode())
-    h.update(str(a.shape).encode())
-    h.update(a.tobytes())
-
-
-def log_fingerprint(log) -> str:
-    h = hashlib.sha256()
-    for name in sorted(log.sources):
-        s = log.sources[name]
-        h.update(name.encode())
-        _digest(h, s.t)
-        _digest(h, s.z)
-        if s.cov is not None:
-            _digest(h, s.cov)
-    for a in (log.reference.t, log.reference.xy, log.reference.yaw):
-        _digest(h, a)
-    c = log.calibration_truth
-    for a in (c.t, c.RR, c.RL, c.b):
-        _digest(h, a)
-    return h.hexdigest()[:16]
-
-
-def rows_fingerprint(sim) -> str:
-    h = hashlib.sha256()
-    for topic in sorted(sim.topics):
-        r = sim.topics[topic]
-        h.update(topic.encode())
-        _digest(h, r.header_ns)
-        _digest(h, r.receive_ns)
-        for key in sorted(r.columns):
-            if isinstance(r.columns[key], np.ndarray):
-                h.update(key.encode())
-                _digest(h, r.columns[key])
-    _digest(h, sim.truth_ns)
-    _digest(h, sim.truth)
-    return h.hexdigest()[:16]
-
-
 # --------------------------------------------------------------------------- the ideal preset is unchanged
 
-# Recorded with the simulator of commit 0997498 (before the realistic world and transport delays).
-IDEAL_FINGERPRINTS = {
-    (0, "main"): ("57e8cf57cdd7f3ff", "984edd8c7b0b9393"),
-    (3, "mapping"): ("c04f4a415ad390fe", "d67d630c096d5e13"),
-}
-IDEAL_ROS1_BAG_MAPPING_SEED1 = {"yape_mapping_seed1.bag": "67b343bbe3576b9b",
-                                "yape_mapping_seed1.calibration.csv": "f15eb11f4693ee6a",
-                                "yape_mapping_seed1.tum": "a9b76e42a1384fba"}
+REFERENCE = load_reference()
 
 
-@pytest.mark.parametrize("seed, run", list(IDEAL_FINGERPRINTS))
-def test_ideal_preset_log_is_bit_identical_to_before(seed, run):
-    log_fp, rows_fp = IDEAL_FINGERPRINTS[(seed, run)]
-    assert rows_fingerprint(simulate(seed, run)) == rows_fp
-    assert rows_fingerprint(simulate(seed, run, preset="ideal")) == rows_fp
-    assert log_fingerprint(simulated_log(seed, run)) == log_fp
-    log = simulated_log(seed, run, preset="ideal")
-    assert log_fingerprint(log) == log_fp
-    assert log.name == f"yape_{run}_seed{seed}" and "realism" not in log.metadata
-    assert all(s.t_arrival_s is None for s in log.sources.values())
+def _rows_equal(a, b) -> None:
+    """Two simulated runs' topics and truth, bit for bit (computed in this process)."""
+    assert sorted(a.topics) == sorted(b.topics)
+    for topic, rows in a.topics.items():
+        other = b.topics[topic]
+        np.testing.assert_array_equal(rows.header_ns, other.header_ns, err_msg=topic)
+        np.testing.assert_array_equal(rows.receive_ns, other.receive_ns, err_msg=topic)
+        assert sorted(rows.columns) == sorted(other.columns), topic
+        for key, value in rows.columns.items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(value, other.columns[key], err_msg=f"{topic} {key}")
+            else:
+                assert list(value) == list(other.columns[key]), f"{topic} {key}"
+    np.testing.assert_array_equal(a.truth_ns, b.truth_ns)
+    np.testing.assert_array_equal(a.truth, b.truth)
 
 
-def test_ideal_preset_bags_are_bit_identical_to_before(tmp_path):
+def _logs_equal(a, b) -> None:
+    assert sorted(a.sources) == sorted(b.sources)
+    for name, s in a.sources.items():
+        for field in ("t", "z", "cov"):
+            np.testing.assert_array_equal(getattr(s, field), getattr(b.sources[name], field), err_msg=f"{name} {field}")
+    for field in ("t", "xy", "yaw"):
+        np.testing.assert_array_equal(getattr(a.reference, field), getattr(b.reference, field))
+    for field in ("t", "RR", "RL", "b"):
+        np.testing.assert_array_equal(getattr(a.calibration_truth, field), getattr(b.calibration_truth, field))
+
+
+@pytest.mark.portable
+@pytest.mark.parametrize("seed, run", [(0, "main"), (3, "mapping")])
+def test_ideal_preset_is_the_default_config_bit_for_bit(seed, run):
+    """Two paths in one process: the named ideal preset and the default sim config give the same bits."""
+    _rows_equal(simulate(seed, run), simulate(seed, run, preset="ideal"))
+    default, ideal = simulated_log(seed, run), simulated_log(seed, run, preset="ideal")
+    _logs_equal(default, ideal)
+    assert ideal.name == f"yape_{run}_seed{seed}" and "realism" not in ideal.metadata
+    assert all(s.t_arrival_s is None for s in ideal.sources.values())
+
+
+@pytest.mark.portable
+@pytest.mark.parametrize("seed, run", [(0, "main"), (3, "mapping")])
+def test_ideal_preset_matches_the_numbers_recorded_before(seed, run):
+    """The topics, truth and log of the ideal preset hold the numbers the simulator gave before the realistic
+    world existed (tests/regression/sim_ideal.yaml; tolerances of each unit in tests/sim_reference.py)."""
+    recorded = REFERENCE[run_key(seed, run)]
+    assert mismatches(sim_summary(simulate(seed, run, preset="ideal")), recorded["rows"], "rows") == []
+    assert mismatches(log_summary(simulated_log(seed, run, preset="ideal")), recorded["log"], "log") == []
+
+
+@pytest.mark.portable
+def test_ideal_preset_bags_read_back_the_numbers_recorded_before(tmp_path):
+    """The ROS 1 bag and its truth files, read back: the recorded numbers (the bag's doubles exactly as the
+    simulator made them, the TUM file to its printed precision), and the in-memory run bit for bit."""
+    from compare.io.bags import read_topic_rows
+    from compare.io.tum import read_calibration_csv, read_tum
     from compare.sim.bags import write_simulated_bags
 
-    write_simulated_bags(tmp_path, seed=1, fmt="ros1", runs=("mapping",), sim_config=preset_config("ideal"))
-    got = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for p in sorted(tmp_path.iterdir())}
-    assert got == IDEAL_ROS1_BAG_MAPPING_SEED1
+    (written,) = write_simulated_bags(tmp_path, seed=1, fmt="ros1", runs=("mapping",),
+                                      sim_config=preset_config("ideal"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "yape_mapping_seed1.bag", "yape_mapping_seed1.calibration.csv", "yape_mapping_seed1.tum"]
+    recorded = REFERENCE[run_key(1, "mapping")]
+    topics = read_topic_rows(written.bag)
+    assert mismatches(rows_summary(topics), recorded["rows"]["topics"], "bag") == []
+    assert mismatches(trajectory_summary(read_tum(written.tum)), recorded["log"]["reference"], "reference",
+                      TUM_TOLERANCE) == []
+    assert mismatches(calibration_summary(read_calibration_csv(written.calibration)), recorded["log"]["calibration"],
+                      "calibration") == []
+    sim = simulate(1, "mapping", preset="ideal")
+    for topic, rows in sim.topics.items():  # what the bag holds is what was simulated, bit for bit
+        back = topics[topic]
+        np.testing.assert_array_equal(back.header_ns, rows.header_ns, err_msg=topic)
+        np.testing.assert_array_equal(back.receive_ns, rows.receive_ns, err_msg=topic)
+        for key, value in rows.columns.items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(back.columns[key], value, err_msg=f"{topic} {key}")
 
 
-def test_the_fingerprints_see_a_change():
-    """A realistic world (here: only a 1 % gyro scale factor) changes the fingerprint of the log."""
-    log_fp, rows_fp = IDEAL_FINGERPRINTS[(3, "mapping")]
+@pytest.mark.portable
+def test_the_recorded_numbers_see_a_one_percent_gyro_scale_factor():
+    """A realistic world with only a 1 % gyro scale factor misses the recorded numbers, in the gyro's yaw rate
+    alone: its mean and spread, and samples taken in turns."""
     changed = simulate(3, "mapping", sim_config=world(gyro_scale_factor_error=0.01))
-    assert rows_fingerprint(changed) != rows_fp
+    missed = mismatches(sim_summary(changed), REFERENCE[run_key(3, "mapping")]["rows"], "rows")
+    assert missed and all(m.startswith("rows.topics./imu/data.angular_velocity[2] ") for m in missed), missed
+    assert any(" mean: " in m for m in missed) and any(" std: " in m for m in missed)
 
 
 # --------------------------------------------------------------------------- config
