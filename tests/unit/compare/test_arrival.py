@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -122,19 +124,62 @@ def test_explicit_on_time_arrival_gives_the_same_ticks_and_fingerprint():
     assert tick_fingerprint(tick_schedule(late, RATE_HZ)) != tick_fingerprint(a)
 
 
-#: tick_schedule(open_log(spec), 60 Hz) fingerprints before arrival times existed (commit 0997498)
-SIM_FINGERPRINTS = {
-    "sim:0": "656f4094ab4f358b07515685404df819dd585b03",
-    "sim:0:mapping": "a7db8f2c3ebe8be71d91d55c57f0ff2df699a368",
+def delivery_signature(ticks) -> dict:
+    """Integers only (portable): the tick count and, per source, how many measurements, the sums of the tick
+    indices they are delivered at and of their squares, and the sum of their places in the delivery order."""
+    per_source: dict[str, list[int]] = {}
+    place = 0
+    for k, tick in enumerate(ticks):
+        for m in tick.measurements:
+            c = per_source.setdefault(m.source, [0, 0, 0, 0])
+            c[0], c[1], c[2], c[3] = c[0] + 1, c[1] + k, c[2] + k * k, c[3] + place
+            place += 1
+    return {"ticks": len(ticks), "sources": {name: tuple(c) for name, c in sorted(per_source.items())}}
+
+
+#: delivery_signature(tick_schedule(open_log(spec), 60 Hz)) and the first and last tick [s] before arrival times
+#: existed (commit 0997498; the same schedule as its tick_fingerprint then)
+SIM_DELIVERIES = {
+    "sim:0": ({"ticks": 25215, "sources": {"encoders": (42025, 529796748, 8905602083670, 2030923538),
+                                           "gnss": (4197, 52858635, 887648547837, 202631184),
+                                           "gyro": (42025, 529801798, 8905728744170, 2030954053),
+                                           "map_pose": (8404, 105951432, 1780920262158, 406150800)}},
+              (1700000000.0285914, 1700000420.2619247)),
+    "sim:0:mapping": ({"ticks": 7371, "sources": {"encoders": (12285, 45267563, 222423209599, 173535325),
+                                                  "gnss": (1228, 4526418, 22239815514, 17353391),
+                                                  "gyro": (12284, 45261665, 222379667835, 173516026),
+                                                  "map_pose": (2456, 9051462, 44469628860, 34697136)}},
+                      (1699998200.0272782, 1699998322.8606114)),
 }
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("spec", sorted(SIM_FINGERPRINTS))
+@pytest.mark.portable
+@pytest.mark.parametrize("spec", sorted(SIM_DELIVERIES))
 def test_simulated_ticks_are_unchanged(spec):
     log = open_log(spec)
     assert not log.has_arrival  # the in-memory simulator delivers at the stamp
-    assert tick_fingerprint(tick_schedule(log, RATE_HZ)) == SIM_FINGERPRINTS[spec]
+    ticks = tick_schedule(log, RATE_HZ)
+    signature, (first_s, last_s) = SIM_DELIVERIES[spec]
+    assert delivery_signature(ticks) == signature
+    assert (ticks[0].t, ticks[-1].t) == pytest.approx((first_s, last_s), abs=1e-6)  # float stamps: ulp 2.4e-7 s
+
+
+def test_the_delivery_signature_sees_one_measurement_a_tick_late_or_reordered():
+    ticks = tick_schedule(crop_log(open_log("sim:0"), 10.0), RATE_HZ)
+    base = delivery_signature(ticks)
+    k = next(i for i, tk in enumerate(ticks) if len({m.source for m in tk.measurements}) >= 2)
+    first, *rest = ticks[k].measurements
+    late = list(ticks)  # the tick's first measurement delivered one tick later
+    late[k] = dataclasses.replace(ticks[k], measurements=tuple(rest))
+    late[k + 1] = dataclasses.replace(ticks[k + 1], measurements=(first, *ticks[k + 1].measurements))
+    assert delivery_signature(late) != base
+    order = list(ticks[k].measurements)  # two sources' measurements swapped inside the tick
+    j = next(i for i, m in enumerate(order) if m.source != first.source)
+    order[0], order[j] = order[j], order[0]
+    swapped = list(ticks)
+    swapped[k] = dataclasses.replace(ticks[k], measurements=tuple(order))
+    assert delivery_signature(swapped) != base
 
 
 @pytest.mark.parametrize("make, seconds", [(Ekf, 60.0), pytest.param(FixedLagSmoother, 12.0, marks=pytest.mark.slow)])
