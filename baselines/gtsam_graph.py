@@ -153,11 +153,10 @@ def _m_estimator(kind: str, k: float):
     raise ValueError(f"unknown robust loss {kind!r}; known: {', '.join(ROBUST_LOSSES)}")
 
 
-def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphStats | None = None
-                   ) -> gtsam.CustomFactor:
+def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphStats | None = None,
+                   clock: Callable[[], int] = time.perf_counter_ns) -> gtsam.CustomFactor:
     keys = [state_key(i) for i in spec.indices]
     error = spec.error
-    clock = time.perf_counter_ns
     if len(keys) == 1:
         (k0,) = keys
 
@@ -237,6 +236,7 @@ class FixedLagGraph:
     thresholds in state units (iSAM2 only). relinearize_skip: relinearize
     every this many updates (iSAM2 only). keep_all: also keep every factor
     and every state's first value, for ``solve_all`` (the whole problem).
+    clock_ns: the clock of ``stats``' times [ns] (a test injects a fake one).
     """
 
     def __init__(
@@ -247,6 +247,7 @@ class FixedLagGraph:
         relinearize_threshold: np.ndarray | None = None,
         relinearize_skip: int = 1,
         keep_all: bool = False,
+        clock_ns: Callable[[], int] = time.perf_counter_ns,
     ) -> None:
         self.lag_s = float(lag_s)
         self.batch = bool(batch)
@@ -271,6 +272,7 @@ class FixedLagGraph:
         self._all_factors: list[gtsam.NonlinearFactor] = []
         self._all_first_values: dict[int, np.ndarray] = {}
         self.stats = GraphStats()
+        self._clock_ns = clock_ns
 
     @property
     def live_indices(self) -> list[int]:
@@ -298,7 +300,7 @@ class FixedLagGraph:
         graph = gtsam.NonlinearFactorGraph()
         noise, stats = self._noise.get, self.stats
         for spec in factors:
-            factor = _custom_factor(spec, noise(spec.covariance, spec.robust), stats)
+            factor = _custom_factor(spec, noise(spec.covariance, spec.robust), stats, self._clock_ns)
             graph.add(factor)
             if self.keep_all:
                 self._all_factors.append(factor)
@@ -313,13 +315,13 @@ class FixedLagGraph:
                 self._t_newest = t
             if self.keep_all:
                 self._all_first_values[index] = np.array(x, dtype=float)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
             self._smoother.update(graph, values, stamps)
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
             raise EstimatorError(f"gtsam could not solve the fixed-lag window at t={self._t_newest:.3f} s "
                                  f"({_first_line(exc)})") from exc
-        stats.update_ns += time.perf_counter_ns() - start
+        stats.update_ns += self._clock_ns() - start
         stats.updates += 1
         horizon = self._t_newest - self.lag_s
         live = self._live
@@ -337,13 +339,13 @@ class FixedLagGraph:
     def estimate(self, index: int) -> np.ndarray:
         """Current estimate of a live state, (n,)."""
         self._check_live(index)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
             x = self._smoother.calculateEstimateVector(state_key(index))
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not read state {index} of the window at t={self._t_newest:.3f} s "
                                  f"({_first_line(exc)})") from exc
-        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.query_ns += self._clock_ns() - start
         self.stats.queries += 1
         return x
 
@@ -352,13 +354,13 @@ class FixedLagGraph:
         if self.batch:
             return self.marginal_covariances([index])[0]
         self._check_live(index)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
             P = self._smoother.marginalCovariance(_KEY_BASE + index)
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) {index} at "
                                  f"t={self._t_newest:.3f} s ({_first_line(exc)})") from exc
-        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.query_ns += self._clock_ns() - start
         self.stats.queries += 1
         return P
 
@@ -372,7 +374,7 @@ class FixedLagGraph:
         """
         for index in indices:
             self._check_live(index)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
             if not self.batch:
                 out = [self._smoother.marginalCovariance(state_key(i)) for i in indices]
@@ -388,7 +390,7 @@ class FixedLagGraph:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) "
                                  f"{', '.join(map(str, indices))} at t={self._t_newest:.3f} s "
                                  f"({_first_line(exc)})") from exc
-        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.query_ns += self._clock_ns() - start
         self.stats.queries += len(indices)
         return out
 

@@ -128,7 +128,7 @@ import logging
 import math
 import struct
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,14 +181,14 @@ def _load_kernels():
     return _ekf_kernels
 
 
-def load_kernels() -> float:
+def load_kernels(clock: Callable[[], float] = time.perf_counter) -> float:
     """Load (or, the first time on a machine, compile) every compiled EKF kernel; the seconds it took.
 
     The first call in a process pays numba's import and cache load (or JIT
     compile); later calls return about 0. Report it as the warm-up, apart
-    from step times.
+    from step times. clock: seconds, ``time.perf_counter`` (a test injects a fake one).
     """
-    start = time.perf_counter()
+    start = clock()
     from .config import RobotConfig as _RobotConfig
 
     for groups in (["radii", "bias"], ["radii", "bias", "track"]):
@@ -212,7 +212,7 @@ def load_kernels() -> float:
             ekf.step(t, ms)
         ekf.last_innovations  # noqa: B018 (builds the records)
         ekf.run_ticks(ticks)
-    return time.perf_counter() - start
+    return clock() - start
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import estimator_entry
-from compare.harness.runner import Progress, RunResult, Tick, TickObserver, run_estimator, tick_schedule
+from compare.harness.runner import ClockNs, Progress, RunResult, Tick, TickObserver, run_estimator, tick_schedule
 from compare.harness.time_offsets import apply_time_offsets
 from compare.log import Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S, PoseErrors, estimate_trajectory, gnss_lever_arm, pose_errors
@@ -227,19 +228,20 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
 def run_case(estimator: str, case: CaseInputs, robot: RobotConfig, *, calibration: Calibration = None,
              options: Mapping[str, Any] | None = None, warmup_s: float = DEFAULT_WARMUP_S, score: bool = True,
              ticks: Sequence[Tick] | None = None, observer: TickObserver | None = None, record: bool = True,
-             innovations: bool = True, progress: Progress | None = None) -> CaseRun:
+             innovations: bool = True, progress: Progress | None = None,
+             clock_ns: ClockNs = time.perf_counter_ns) -> CaseRun:
     """Run one registered estimator on a prepared case and score it (see the module docstring).
 
     options: constructor options (e.g. the smoother's lag_s); ticks: a
     prefix of ``case.ticks`` to run instead (bench's cropped batch
     smoother); score: False for runs that only time or watch (soak);
-    observer, record, innovations, progress: passed to ``run_estimator``.
+    observer, record, innovations, progress, clock_ns: passed to ``run_estimator``.
     """
     # the settings the scenario needs (a start with no heading prior, gates on) reach every estimator
     config, estimator_config = case_config(estimator, case.scenario.configure(robot), case.inputs, calibration)
     built = estimator_entry(estimator).make(estimator_config, **dict(options or {}))
     run = run_estimator(built, case.inputs, case.ticks if ticks is None else ticks, case.rate_hz, progress,
-                        observer=observer, record=record, innovations=innovations)
+                        observer=observer, record=record, innovations=innovations, clock_ns=clock_ns)
     metrics, series = score_case(run, case, config, warmup_s) if score else (None, {})
     return CaseRun(estimator, tuple(config.estimator.calibrate), config, estimator_config, built, run, metrics,
                    series)

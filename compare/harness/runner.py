@@ -10,9 +10,9 @@ earlier. Measurements arriving at or before t_start go to tick 1; the last
 tick is the first at or after the last arrival. With every arrival equal to
 its stamp this is exactly the stamp schedule. Every estimator sees this same
 sequence (``tick_schedule``), and the wall time of every ``step`` is recorded
-with ``time.perf_counter_ns`` around the call alone: not the loop's lookups,
-nor the freeing of the previous tick's estimate (the loop drops it after the
-tick, outside the next interval).
+with ``time.perf_counter_ns`` (or an injected clock) around the call alone:
+not the loop's lookups, nor the freeing of the previous tick's estimate (the
+loop drops it after the tick, outside the next interval).
 
 Warm-up: a first call pays for compiling (numba JIT or loading its cache) and
 for first-use allocations, which is not the cost of a tick. So the loop
@@ -116,6 +116,8 @@ def delivery_times(measurements: Sequence[Measurement]) -> np.ndarray:
 
 #: The one progress-callback signature of the harness: progress(done, total, label).
 Progress = Callable[[int, int, str], None]
+#: A monotonic clock in integer nanoseconds (``time.perf_counter_ns``; a test injects a fake one).
+ClockNs = Callable[[], int]
 
 
 class TickObserver(Protocol):
@@ -175,6 +177,7 @@ def run_estimator(
     record: bool = True,
     innovations: bool = True,
     warmup_ticks: int = WARMUP_TICKS,
+    clock_ns: ClockNs = time.perf_counter_ns,
 ) -> RunResult:
     """Reset the estimator and step it over every tick of the log: the one tick loop.
 
@@ -186,7 +189,7 @@ def run_estimator(
     record, also keep the innovation records (off for a run that needs only
     the trajectory: building them between steps evicts the step's data from
     the caches, which the next step pays for); warmup_ticks: length of the warm-up pass (0: none; see
-    the module docstring).
+    the module docstring); clock_ns: the clock of step_ns, warmup_s and wall_s.
     """
     if ticks is None:
         ticks = tick_schedule(log, rate_hz)
@@ -195,13 +198,13 @@ def run_estimator(
     warmup_s = None
     if warmup_ticks > 0:
         estimator.reset()
-        w0 = time.perf_counter()
+        w0 = clock_ns()
         for tick in ticks[:warmup_ticks]:
             try:
                 estimator.step(tick.t, tick.measurements)
             except Exception:  # the timed run below meets the same failure and reports it with its tick
                 break
-        warmup_s = time.perf_counter() - w0
+        warmup_s = (clock_ns() - w0) / 1e9
     estimator.reset()
     if observer is not None:
         observer.start(estimator, len(ticks))
@@ -210,14 +213,14 @@ def run_estimator(
     gc.collect()
     gc.freeze()
     try:
-        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s, innovations)
+        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s, innovations, clock_ns)
     finally:
         gc.unfreeze()
 
 
 def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress: Progress | None,
                 observer: TickObserver | None, record: bool, warmup_s: float | None,
-                keep_innovations: bool) -> RunResult:
+                keep_innovations: bool, clock_ns: ClockNs) -> RunResult:
     """The timed pass of ``run_estimator`` (the estimator reset, the observer not started)."""
     name = estimator.name
     K = len(ticks)
@@ -228,8 +231,8 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
     reports_innovations = record and keep_innovations and isinstance(estimator, HasInnovations)
     # the clock brackets the call alone: the method and the tick's fields are looked up before it, and the
     # previous estimate is freed after the tick (rebinding est would free it inside the next tick's interval)
-    step, clock_ns = estimator.step, time.perf_counter_ns
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    step = estimator.step
+    cpu0, wall0 = time.process_time(), clock_ns()
     for k, tick in enumerate(ticks):
         t_tick, measurements = tick.t, tick.measurements
         start = clock_ns()
@@ -258,7 +261,7 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         if progress is not None and k % 1000 == 0:
             progress(k, K, name)
         del est
-    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
+    cpu_s, wall_s = time.process_time() - cpu0, (clock_ns() - wall0) / 1e9
     if progress is not None:
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None

@@ -58,7 +58,7 @@ import numpy as np
 from baselines.filterpy_ekf import load_filterpy
 from compare.estimators import make_estimator
 from compare.harness.case import case_config, prepare_case, run_case
-from compare.harness.runner import Progress, RunResult, Tick
+from compare.harness.runner import ClockNs, Progress, RunResult, Tick
 from compare.io.config import load_robot_config
 from compare.log import Log, crop_log
 from compare.metrics.accuracy import RunArrays, ape, estimate_trajectory
@@ -176,7 +176,8 @@ def _smoother_what(smoother) -> str:
 
 def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = None,
               batch_duration_s: float | None = DEFAULT_BATCH_DURATION_S, repeats: int = 3,
-              log_name: str | None = None, progress: Progress | None = None) -> BenchResult:
+              log_name: str | None = None, progress: Progress | None = None,
+              clock_ns: ClockNs = time.perf_counter_ns) -> BenchResult:
     """Time every configuration in ``estimators`` (default all of ``BENCH_CONFIGURATIONS``) on ``log``.
 
     Every configuration but the offline ``ekf`` path runs through
@@ -185,6 +186,7 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
     (None: the whole log). repeats: runs of every configuration but
     smoother-batch (the median is reported: the offline path's median total,
     a per-tick configuration's run of median mean step time). progress(done, total, label) as configurations finish.
+    clock_ns: the clock of every timing [ns] (a test injects a fake one to check the arithmetic).
     """
     from baselines.smoother import FixedLagSmoother
     from fusion.ekf import Ekf
@@ -205,13 +207,13 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
 
     offline_warmup_s = None
     if any(BENCH_CONFIGURATIONS[n].estimator == "ekf" for n in names):
-        t0 = time.perf_counter()
+        t0 = clock_ns()
         warm_ticks = ticks[: min(len(ticks), 200)]
         _config, ekf_config = case_config("ekf", config, case.inputs)
         make_estimator("ekf", ekf_config).run_ticks(warm_ticks)
-        offline_warmup_s = time.perf_counter() - t0
-        run_case("ekf", case, config, score=False, ticks=warm_ticks)
-        notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({time.perf_counter() - t0:.1f} s, "
+        offline_warmup_s = (clock_ns() - t0) / 1e9
+        run_case("ekf", case, config, score=False, ticks=warm_ticks, clock_ns=clock_ns)
+        notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({(clock_ns() - t0) / 1e9:.1f} s, "
                      "numba JIT compile or cache load excluded from every timing); every per-tick run also makes "
                      "its own warm-up pass (its warmup_s), never inside step_time_us")
     notes.append("between timed steps the runner keeps each estimate (for the RMSE) but builds no innovation records "
@@ -224,9 +226,9 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
             ekf = make_estimator(bc.estimator, ekf_config, **bc.options)
             totals = []
             for _ in range(max(1, int(repeats))):
-                start = time.perf_counter_ns()
+                start = clock_ns()
                 off = ekf.run_ticks(ticks)
-                totals.append(time.perf_counter_ns() - start)
+                totals.append(clock_ns() - start)
             total_ns = statistics.median(totals)
             mean_us = total_ns / 1e3 / len(ticks)
             entries[name] = BenchEntry(
@@ -247,7 +249,7 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
             # median of N runs (by mean step time); the batch smoother once (slow)
             n_runs = 1 if bc.estimator == "smoother-batch" else max(1, int(repeats))
             runs = [run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use,
-                             innovations=False)
+                             innovations=False, clock_ns=clock_ns)
                     for _ in range(n_runs)]
             means = [float(np.mean(r.run.step_ns)) / 1e3 for r in runs]
             done = runs[int(np.argsort(means)[(n_runs - 1) // 2])]

@@ -25,6 +25,7 @@ from compare.open_log import open_log
 from compare.scenarios.scenario import NOMINAL, builtin_scenario
 from fusion.errors import ConfigError
 from fusion.types import HasGraphStats, HasInnovations, SmoothedTrajectory, Smooths
+from tests.clocks import FakeClock
 
 SHORT_S = 20.0
 
@@ -163,23 +164,20 @@ def test_the_warm_up_pass_is_timed_apart_and_changes_no_estimate(robot, short_lo
 
 def test_a_step_time_is_the_call_alone_not_the_freeing_of_the_last_estimate(robot, short_log):
     """The clock brackets ``step``: its own work is in the time, the freeing of the previous tick's estimate
-    (which rebinding the loop's variable would do inside the next interval) is not."""
-    import time
-
+    (which rebinding the loop's variable would do inside the next interval) is not. A fake clock: each step
+    "takes" 1 us (every 10th 1 ms), the freeing of each estimate 2 ms."""
     from compare.harness.runner import run_estimator, tick_schedule
+    from compare.metrics.runtime import runtime_stats
     from fusion.types import Estimate
 
-    def busy(seconds):
-        end = time.perf_counter() + seconds
-        while time.perf_counter() < end:
-            pass
+    clock = FakeClock()
 
     class SlowToFree(Estimate):
         def __del__(self):
-            busy(0.002)
+            clock.advance(2_000_000)
 
     class Wrapped:
-        """The EKF, each estimate returned as one whose freeing takes 2 ms, every 10th step itself 1 ms longer."""
+        """The EKF, each estimate returned as one whose freeing takes 2 ms, every 10th step itself 1 ms."""
 
         def __init__(self, inner):
             self.inner, self.name, self.k = inner, "slow-to-free", 0
@@ -191,15 +189,19 @@ def test_a_step_time_is_the_call_alone_not_the_freeing_of_the_last_estimate(robo
         def step(self, t, measurements):
             est = self.inner.step(t, measurements)
             self.k += 1
-            if self.k % 10 == 0:
-                busy(0.001)
+            clock.advance(1_000_000 if self.k % 10 == 0 else 1_000)
             return SlowToFree(est.t, est.x, est.P)
 
     ticks = tick_schedule(short_log, robot.estimator.rate_hz)[:60]
-    run = run_estimator(Wrapped(make_estimator("ekf", robot)), short_log, ticks)  # warmed up: no first-call cost
+    run = run_estimator(Wrapped(make_estimator("ekf", robot)), short_log, ticks, clock_ns=clock)
     slow = np.arange(len(ticks)) % 10 == 9
-    assert np.all(run.step_ns[slow] >= 1_000_000)  # the step's own time is measured
-    assert np.all(run.step_ns[~slow] < 1_000_000), np.max(run.step_ns[~slow])  # the 2 ms freeing is not
+    np.testing.assert_array_equal(run.step_ns[slow], 1_000_000)  # the step's own time is measured
+    np.testing.assert_array_equal(run.step_ns[~slow], 1_000)  # the 2 ms freeing is not
+    every_tick_s = (6 * 1e-3 + 54 * 1e-6) + 60 * 2e-3  # the steps and the freeing of all 60 estimates
+    assert run.warmup_s == pytest.approx(every_tick_s, rel=1e-12)  # the warm-up pass: 60 ticks, freed as it goes
+    assert run.wall_s == pytest.approx(every_tick_s, rel=1e-12)
+    stats = runtime_stats(run.step_ns, run.duration_s)
+    assert (stats.p50_us, stats.max_us, stats.total_step_s) == pytest.approx((1.0, 1000.0, 6.054e-3), rel=1e-12)
 
 
 def test_warmup_s_is_reported_beside_the_step_times(robot, short_log):

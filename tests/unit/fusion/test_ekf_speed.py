@@ -4,7 +4,7 @@ estimates the filter's own (copies, equal to the offline path); the EKF's declar
 
 from __future__ import annotations
 
-import time
+import sys
 import tracemalloc
 
 import numpy as np
@@ -17,6 +17,7 @@ from fusion.config import LATE_POLICIES, ROBUST_KERNELS
 from fusion.ekf import CAPABILITIES, Ekf, load_kernels
 from fusion.errors import ConfigError
 from fusion.state import GROUP_NAMES
+from tests.clocks import FakeClock
 
 CONFIG = load_robot_config()
 
@@ -27,11 +28,22 @@ def ticks():
     return [(tk.t, list(tk.measurements)) for tk in tick_schedule(log, 60.0)][: 60 * 60]
 
 
-def test_load_kernels_reports_the_warm_up_in_seconds():
-    first = load_kernels()
-    again = load_kernels()
-    assert 0.0 <= again <= max(first, 0.5)
-    assert again < 0.5  # loaded: a second call compiles nothing
+def _compiled_signatures() -> dict[str, int]:
+    """How many machine-code specializations every numba kernel of fusion holds."""
+    from numba.core.dispatcher import Dispatcher
+
+    return {f"{name}.{attr}": len(obj.signatures) for name, module in list(sys.modules.items())
+            if name.split(".")[0] == "fusion" for attr, obj in vars(module).items() if isinstance(obj, Dispatcher)}
+
+
+def test_load_kernels_loads_every_kernel_once_and_reports_seconds():
+    load_kernels()
+    loaded = _compiled_signatures()
+    assert sum(loaded.values()) > 0  # the EKF's kernels, compiled or loaded from the cache
+    clock = FakeClock(read_cost_ns=250_000_000)
+    assert load_kernels(clock.seconds) == 0.25  # the clock's two reads, in seconds
+    assert clock.reads == 2
+    assert _compiled_signatures() == loaded  # loaded: a second call compiles nothing
 
 
 def test_the_step_returns_copies_and_equals_the_offline_path(ticks):
@@ -67,27 +79,29 @@ def test_the_online_step_retains_no_memory(ticks):
     assert sum(grown.values()) < 4096, grown
 
 
-@pytest.mark.slow
-def test_online_step_p50_is_a_few_microseconds(ticks):
-    """p50 of the public step at 60 Hz with all four sources, best of three passes: below the old step's
-    15 us (issue 15, measured loaded) even on a loaded machine, so a return of the old per-call costs
-    (dispatch on many arguments, per-call allocation, eager innovation records) fails. The issue's
-    5 us target on a quiet machine is what ``locbench bench`` reports."""
-    load_kernels()
+def test_the_online_step_stays_on_its_fast_path(ticks, monkeypatch):
+    """Every tick of a log with all four sources is one compiled call: no general (Python) packing or step, no
+    innovation records unless they are read. A return of the old per-call costs fails here on any machine; the
+    step's time itself is what ``locbench bench`` reports (a timed assertion fails on a loaded machine)."""
+    calls = dict.fromkeys(("_pack_general", "_step_general", "_online", "_compiled_records"), 0)
+    for name in calls:
+        original = getattr(Ekf, name)
+
+        def counted(self, *args, _name=name, _original=original, **kwargs):
+            calls[_name] += 1
+            return _original(self, *args, **kwargs)
+        monkeypatch.setattr(Ekf, name, counted)
     ekf = Ekf(CONFIG, backend="compiled")
-    clock = time.perf_counter_ns
-    best = np.inf
-    for _ in range(3):
-        ekf.reset()
-        for t, ms in ticks[:10]:
-            ekf.step(t, ms)
-        spent = np.empty(len(ticks) - 10)
-        for i, (t, ms) in enumerate(ticks[10:]):
-            start = clock()
-            ekf.step(t, ms)
-            spent[i] = clock() - start
-        best = min(best, float(np.median(spent)) / 1e3)
-    assert best <= 15.0, f"online step p50 {best:.2f} us"
+    for t, ms in ticks[:10]:  # the first ticks initialize the filter (the general path)
+        ekf.step(t, ms)
+    calls.update(dict.fromkeys(calls, 0))
+    sources = set()
+    for t, ms in ticks[10:1210]:
+        ekf.step(t, ms)
+        sources.update(m.source for m in ms)
+    assert sources == {"encoders", "gyro", "gnss", "map_pose"}
+    assert calls == dict.fromkeys(calls, 0)
+    assert ekf.last_innovations and calls["_compiled_records"] == 1  # built when read, once
 
 
 # -- capabilities ------------------------------------------------------------------------------------------
