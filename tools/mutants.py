@@ -382,8 +382,8 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("graph-stats-queries-not-counted", G, "        self.stats.queries += len(indices)\n", "", GRAPH,
        "marginal covariance queries not counted in GraphStats"),
     _m("graph-stats-query-time-wrong", G,
-       "        self.stats.query_ns += time.perf_counter_ns() - start\n        self.stats.queries += 1\n        return x",
-       "        self.stats.query_ns += time.perf_counter_ns() + start\n        self.stats.queries += 1\n        return x",
+       "        self.stats.query_ns += self._clock_ns() - start\n        self.stats.queries += 1\n        return x",
+       "        self.stats.query_ns += self._clock_ns() + start\n        self.stats.queries += 1\n        return x",
        GRAPH, "an estimate query's time added as a clock reading"),
     # -- the references ---------------------------------------------------------------------------------
     _m("dead-reckoning-heading-from-wheels", "baselines/dead_reckoning.py", "if self._has_gyro and self._gyro_rate is not None:",
