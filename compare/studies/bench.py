@@ -57,7 +57,7 @@ import numpy as np
 
 from baselines.filterpy_ekf import load_filterpy
 from compare.estimators import make_estimator
-from compare.harness.case import case_config, prepare_case, run_case
+from compare.harness.case import CaseInputs, case_config, prepare_case, run_case
 from compare.harness.runner import ClockNs, Progress, RunResult, Tick
 from compare.io.config import load_robot_config
 from compare.log import Log, crop_log
@@ -188,9 +188,6 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
     a per-tick configuration's run of median mean step time). progress(done, total, label) as configurations finish.
     clock_ns: the clock of every timing [ns] (a test injects a fake one to check the arithmetic).
     """
-    from baselines.smoother import FixedLagSmoother
-    from fusion.ekf import Ekf
-
     names = list(BENCH_CONFIGURATIONS if estimators is None else estimators)
     unknown = [n for n in names if n not in BENCH_CONFIGURATIONS]
     if unknown:
@@ -198,115 +195,155 @@ def run_bench(log: Log, config: RobotConfig, estimators: Sequence[str] | None = 
                           f"{', '.join(BENCH_CONFIGURATIONS)}")
     if "filterpy-ekf" in names:
         load_filterpy()  # fail early with a clear message
-    rate = config.estimator.rate_hz
-    case = prepare_case(log, config, NOMINAL, rate)
-    ticks = case.ticks
-    duration = _duration(ticks, log)
+    case = prepare_case(log, config, NOMINAL, config.estimator.rate_hz)
+    runs = _BenchRuns(case, config, log, max(1, int(repeats)), clock_ns)
     entries: dict[str, BenchEntry] = {}
     notes: list[str] = []
-
     offline_warmup_s = None
     if any(BENCH_CONFIGURATIONS[n].estimator == "ekf" for n in names):
-        t0 = clock_ns()
-        warm_ticks = ticks[: min(len(ticks), 200)]
-        _config, ekf_config = case_config("ekf", config, case.inputs)
-        make_estimator("ekf", ekf_config).run_ticks(warm_ticks)
-        offline_warmup_s = (clock_ns() - t0) / 1e9
-        run_case("ekf", case, config, score=False, ticks=warm_ticks, clock_ns=clock_ns)
-        notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({(clock_ns() - t0) / 1e9:.1f} s, "
-                     "numba JIT compile or cache load excluded from every timing); every per-tick run also makes "
-                     "its own warm-up pass (its warmup_s), never inside step_time_us")
+        offline_warmup_s = runs.warm_up_ekf(notes)
     notes.append("between timed steps the runner keeps each estimate (for the RMSE) but builds no innovation records "
                  "(the bench reports none; compare and paper build them, and their step times include the cache cost)")
     for i, name in enumerate(names):
         logger.info("bench: %s", name)
         bc = BENCH_CONFIGURATIONS[name]
-        if bc.offline:  # the EKF's whole-log path: one compiled loop, no per-tick clock
-            _config, ekf_config = case_config(bc.estimator, config, case.inputs)
-            ekf = make_estimator(bc.estimator, ekf_config, **bc.options)
-            totals = []
-            for _ in range(max(1, int(repeats))):
-                start = clock_ns()
-                off = ekf.run_ticks(ticks)
-                totals.append(clock_ns() - start)
-            total_ns = statistics.median(totals)
-            mean_us = total_ns / 1e3 / len(ticks)
-            entries[name] = BenchEntry(
-                name, f"offline whole-log path Ekf.run_ticks ({ekf.backend} backend): total wall time incl. packing "
-                      f"/ ticks, median of {len(totals)} runs; no per-tick clock, so no percentiles",
-                len(ticks), duration, {"mean": mean_us, "p50": None, "p99": None, "max": None},
-                duration / (total_ns / 1e9), _rmse(off, log),
-                {"runs_total_s": [t / 1e9 for t in totals], "backend": ekf.backend, "warmup_s": offline_warmup_s})
+        if bc.offline:
+            entries[name] = runs.offline_entry(name, bc, offline_warmup_s)
         else:
-            use = ticks
-            extra: dict[str, Any] = {}
-            what = bc.what
-            if bc.estimator == "smoother-batch" and batch_duration_s is not None and duration > batch_duration_s:
-                use = [tk for tk in ticks if tk.t <= log.t_start + batch_duration_s]
-                what += f" (CROPPED to the first {batch_duration_s:g} s: slow)"
-                extra["cropped_s"] = batch_duration_s
-                notes.append(f"smoother-batch ran on the first {batch_duration_s:g} s of the log only (slow)")
-            # median of N runs (by mean step time); the batch smoother once (slow)
-            n_runs = 1 if bc.estimator == "smoother-batch" else max(1, int(repeats))
-            runs = [run_case(bc.estimator, case, config, options=bc.options, score=False, ticks=use,
-                             innovations=False, clock_ns=clock_ns)
-                    for _ in range(n_runs)]
-            means = [float(np.mean(r.run.step_ns)) / 1e3 for r in runs]
-            done = runs[int(np.argsort(means)[(n_runs - 1) // 2])]
-            extra["runs_mean_us"] = means
-            extra["warmup_s"] = done.run.warmup_s
-            if n_runs > 1:
-                what += f", median of {n_runs} runs"
-            estimator = done.built
-            if isinstance(estimator, Ekf):
-                what = what.format(backend=estimator.backend)
-                extra["backend"] = estimator.backend
-            elif isinstance(estimator, FixedLagSmoother):
-                what = _smoother_what(estimator) + what[len(bc.what):]
-            if isinstance(estimator, HasGraphStats) and estimator.graph_stats is not None:
-                total_s = float(np.sum(done.run.step_ns)) / 1e9
-                d = estimator.graph_stats.to_dict()
-                d["step_total_s"] = total_s
-                d["callback_share"] = d["callback_s"] / total_s if total_s > 0 else None
-                d["gtsam_in_update_share"] = d["gtsam_in_update_s"] / total_s if total_s > 0 else None
-                d["python_other_share"] = (
-                    1.0 - (d["callback_s"] + d["gtsam_in_update_s"] + d["query_s"]) / total_s if total_s > 0 else None)
-                extra["callbacks"] = d
-            entries[name] = _entry(name, what, done.run, log, _duration(use, log), **extra)
+            entries[name] = runs.per_tick_entry(name, bc, batch_duration_s, notes)
         if progress is not None:
             progress(i + 1, len(names), name)
-
-    def ratio(a: str, b: str) -> float | None:
-        if a in entries and b in entries:
-            ma, mb = entries[a].step_time_us["mean"], entries[b].step_time_us["mean"]
-            if ma and mb and math.isfinite(ma) and math.isfinite(mb):
-                return float(ma / mb)
-        return None
-
-    def ratio_at(a: str, b: str, stat: str) -> float | None:
-        if a in entries and b in entries:
-            sa, sb = entries[a].step_time_us[stat], entries[b].step_time_us[stat]
-            if sa and sb and math.isfinite(sa) and math.isfinite(sb):
-                return float(sa / sb)
-        return None
-
-    ratios = {
-        "ekf_vs_filterpy": ratio("filterpy-ekf", "ekf"),
-        "ekf_online_vs_filterpy": ratio("filterpy-ekf", "ekf-online"),
-        # like paths: both per tick, online, at the median tick and at the mean
-        "ekf_online_vs_filterpy_p50": ratio_at("filterpy-ekf", "ekf-online", "p50"),
-        "ekf_online_vs_filterpy_mean": ratio_at("filterpy-ekf", "ekf-online", "mean"),
-        "ekf_vs_ekf_numpy": ratio("ekf-numpy", "ekf"),
-    }
-    if "filterpy-ekf" in entries and "ekf" in entries:
-        # filterpy's mean is dominated by a long tail of slow ticks: also its median tick / our mean
-        p50 = entries["filterpy-ekf"].step_time_us["p50"]
-        ratios["ekf_vs_filterpy_median_tick"] = float(p50 / entries["ekf"].step_time_us["mean"])
+    ratios = bench_ratios(entries)
     notes.append("ratios: mean per-tick time of the first named configuration / the second "
                  "(ekf_vs_filterpy = filterpy-ekf / ekf, > 1 means ours is faster)")
     machine = {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor(),
                "single_thread": True}
-    return BenchResult(log_name or log.name, rate, duration, len(ticks), entries, ratios, notes, machine)
+    return BenchResult(log_name or log.name, case.rate_hz, runs.duration_s, len(case.ticks), entries, ratios, notes,
+                       machine)
+
+
+@dataclass
+class _BenchRuns:
+    """The timed runs of one benchmark: one prepared case, its tick list, the repeats and the clock."""
+
+    case: CaseInputs
+    config: RobotConfig
+    log: Log
+    repeats: int
+    clock_ns: ClockNs
+
+    @property
+    def duration_s(self) -> float:
+        return _duration(self.case.ticks, self.log)
+
+    def warm_up_ekf(self, notes: list[str]) -> float:
+        """Run the EKF on 200 ticks on both paths (numba's compile or cache load); the offline path's seconds."""
+        clock_ns, case = self.clock_ns, self.case
+        t0 = clock_ns()
+        warm_ticks = case.ticks[: min(len(case.ticks), 200)]
+        _config, ekf_config = case_config("ekf", self.config, case.inputs)
+        make_estimator("ekf", ekf_config).run_ticks(warm_ticks)
+        offline_warmup_s = (clock_ns() - t0) / 1e9
+        run_case("ekf", case, self.config, score=False, ticks=warm_ticks, clock_ns=clock_ns)
+        notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({(clock_ns() - t0) / 1e9:.1f} s, "
+                     "numba JIT compile or cache load excluded from every timing); every per-tick run also makes "
+                     "its own warm-up pass (its warmup_s), never inside step_time_us")
+        return offline_warmup_s
+
+    def offline_entry(self, name: str, bc: BenchConfiguration, warmup_s: float | None) -> BenchEntry:
+        """The EKF's whole-log path: one compiled loop, no per-tick clock, so the mean of the median total."""
+        from fusion.ekf import Ekf
+
+        ticks = self.case.ticks
+        _config, ekf_config = case_config(bc.estimator, self.config, self.case.inputs)
+        ekf = make_estimator(bc.estimator, ekf_config, **bc.options)
+        if not isinstance(ekf, Ekf):
+            raise ConfigError(f"bench: configuration {name!r} runs the offline path, which only the EKF has")
+        totals = []
+        for _ in range(self.repeats):
+            start = self.clock_ns()
+            off = ekf.run_ticks(ticks)
+            totals.append(self.clock_ns() - start)
+        total_ns = statistics.median(totals)
+        duration = self.duration_s
+        return BenchEntry(
+            name, f"offline whole-log path Ekf.run_ticks ({ekf.backend} backend): total wall time incl. packing "
+                  f"/ ticks, median of {len(totals)} runs; no per-tick clock, so no percentiles",
+            len(ticks), duration, {"mean": total_ns / 1e3 / len(ticks), "p50": None, "p99": None, "max": None},
+            duration / (total_ns / 1e9), _rmse(off, self.log),
+            {"runs_total_s": [t / 1e9 for t in totals], "backend": ekf.backend, "warmup_s": warmup_s})
+
+    def per_tick_entry(self, name: str, bc: BenchConfiguration, batch_duration_s: float | None,
+                       notes: list[str]) -> BenchEntry:
+        """A configuration timed per tick by the runner: the run of median mean step time of its repeats."""
+        from baselines.smoother import FixedLagSmoother
+        from fusion.ekf import Ekf
+
+        log, use = self.log, self.case.ticks
+        extra: dict[str, Any] = {}
+        what = bc.what
+        if bc.estimator == "smoother-batch" and batch_duration_s is not None and self.duration_s > batch_duration_s:
+            use = [tk for tk in use if tk.t <= log.t_start + batch_duration_s]
+            what += f" (CROPPED to the first {batch_duration_s:g} s: slow)"
+            extra["cropped_s"] = batch_duration_s
+            notes.append(f"smoother-batch ran on the first {batch_duration_s:g} s of the log only (slow)")
+        # median of N runs (by mean step time); the batch smoother once (slow)
+        n_runs = 1 if bc.estimator == "smoother-batch" else self.repeats
+        runs = [run_case(bc.estimator, self.case, self.config, options=bc.options, score=False, ticks=use,
+                         innovations=False, clock_ns=self.clock_ns)
+                for _ in range(n_runs)]
+        means = [float(np.mean(r.run.step_ns)) / 1e3 for r in runs]
+        done = runs[int(np.argsort(means)[(n_runs - 1) // 2])]
+        extra["runs_mean_us"] = means
+        extra["warmup_s"] = done.run.warmup_s
+        if n_runs > 1:
+            what += f", median of {n_runs} runs"
+        estimator = done.built
+        if isinstance(estimator, Ekf):
+            what = what.format(backend=estimator.backend)
+            extra["backend"] = estimator.backend
+        elif isinstance(estimator, FixedLagSmoother):
+            what = _smoother_what(estimator) + what[len(bc.what):]
+        if isinstance(estimator, HasGraphStats) and estimator.graph_stats is not None:
+            extra["callbacks"] = _callback_shares(estimator.graph_stats.to_dict(), done.run.step_ns)
+        return _entry(name, what, done.run, log, _duration(use, log), **extra)
+
+
+def _callback_shares(stats: dict[str, Any], step_ns: np.ndarray) -> dict[str, Any]:
+    """A smoother's graph statistics with the shares of its total step time: callbacks, gtsam, the rest."""
+    total_s = float(np.sum(step_ns)) / 1e9
+    d = dict(stats, step_total_s=total_s)
+    d["callback_share"] = d["callback_s"] / total_s if total_s > 0 else None
+    d["gtsam_in_update_share"] = d["gtsam_in_update_s"] / total_s if total_s > 0 else None
+    d["python_other_share"] = (
+        1.0 - (d["callback_s"] + d["gtsam_in_update_s"] + d["query_s"]) / total_s if total_s > 0 else None)
+    return d
+
+
+def _stat_ratio(entries: Mapping[str, BenchEntry], a: str, b: str, stat: str) -> float | None:
+    """entries[a]'s step-time statistic / entries[b]'s (None: either missing, zero or not finite)."""
+    if a in entries and b in entries:
+        sa, sb = entries[a].step_time_us[stat], entries[b].step_time_us[stat]
+        if sa and sb and math.isfinite(sa) and math.isfinite(sb):
+            return float(sa / sb)
+    return None
+
+
+def bench_ratios(entries: Mapping[str, BenchEntry]) -> dict[str, float | None]:
+    """The speed ratios between configurations: the first named one's time / the second's."""
+    ratios = {
+        "ekf_vs_filterpy": _stat_ratio(entries, "filterpy-ekf", "ekf", "mean"),
+        "ekf_online_vs_filterpy": _stat_ratio(entries, "filterpy-ekf", "ekf-online", "mean"),
+        # like paths: both per tick, online, at the median tick and at the mean
+        "ekf_online_vs_filterpy_p50": _stat_ratio(entries, "filterpy-ekf", "ekf-online", "p50"),
+        "ekf_online_vs_filterpy_mean": _stat_ratio(entries, "filterpy-ekf", "ekf-online", "mean"),
+        "ekf_vs_ekf_numpy": _stat_ratio(entries, "ekf-numpy", "ekf", "mean"),
+    }
+    if "filterpy-ekf" in entries and "ekf" in entries:
+        # filterpy's mean is dominated by a long tail of slow ticks: also its median tick / our mean
+        p50, mean = entries["filterpy-ekf"].step_time_us["p50"], entries["ekf"].step_time_us["mean"]
+        ratios["ekf_vs_filterpy_median_tick"] = float(p50 / mean) if p50 and mean else None
+    return ratios
 
 
 def bench(log_spec: str = "sim", duration_s: float | None = None, estimators: Sequence[str] | None = None,

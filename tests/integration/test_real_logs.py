@@ -45,6 +45,7 @@ def computed():
 # --------------------------------------------------------------------------- regression figures vs the baseline
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("name", sorted(BASELINE))
 def test_figure_within_its_baseline(computed, name):
     entry = BASELINE[name]
@@ -57,6 +58,7 @@ def test_figure_within_its_baseline(computed, name):
     assert verdict.ok, verdict.message
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("group", sorted(figures.GROUPS))
 def test_baseline_lists_every_figure(computed, group):
     listed = {n for n, e in BASELINE.items() if e.group == group}

@@ -193,6 +193,7 @@ def test_ekf_holds_exactly_the_frozen_groups(sim, groups):
     assert np.all(np.linalg.eigvalsh(run.P)[:, 0] > 0)
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("groups", [("radii",), ("bias",), ("track",), ("radii", "track"), ALL])
 def test_compiled_equals_numpy_backend_per_group(sim, groups):
     log, ticks = sim
@@ -209,6 +210,7 @@ def test_compiled_equals_numpy_backend_per_group(sim, groups):
     np.testing.assert_allclose(fast.innovations.nis, ref.innovations.nis, rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("groups, short", [(("radii", "bias"), True), ((), False)])
 def test_calibrate_list_is_the_short_form_bit_for_bit(sim, groups, short):
     log, ticks = sim

@@ -84,6 +84,7 @@ def pending(moved, K):
 # -- on time, every policy is today's filter, bit for bit ---------------------------------------------------
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_on_time_measurements_give_the_same_bits_under_every_policy(on_time, backend):
     ticks = on_time[:900]
@@ -158,6 +159,7 @@ def test_apply_fuses_them_now_and_is_worse_than_replay(on_time, backend):
 # -- run_ticks equals step, and the backends agree, under every policy -------------------------------------
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("policy", LATE_POLICIES)
 def test_run_ticks_equals_step_and_the_backends_agree_with_late_measurements(on_time, policy):
     late, moved = delayed(on_time, every=5, delay_s=0.3)

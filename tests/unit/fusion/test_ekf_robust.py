@@ -98,6 +98,7 @@ def test_without_outliers_the_kernel_changes_the_estimate_little(clean, kernel):
     assert rmse_robust < 1.2 * rmse_plain + 0.005
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("kernel", ["gate", "huber", "cauchy"])
 def test_both_backends_and_both_paths_agree_under_each_kernel(jumped, kernel):
     ticks = jumped[: 60 * 40]

@@ -71,6 +71,7 @@ def _assert_same(a_x, a_P, b_x, b_P, what):
     assert np.max(np.abs(a_P - b_P)) <= TOL, what
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("case", list(_configs()))
 def test_online_step_and_offline_path_agree(sim_ticks, case):
     log, ticks = sim_ticks
@@ -102,6 +103,7 @@ def test_online_step_and_offline_path_agree(sim_ticks, case):
     assert [i.source for i in offline.last_innovations] == [i.source for i in online.last_innovations]
 
 
+@pytest.mark.portable
 @pytest.mark.parametrize("case", list(_configs()))
 def test_compiled_equals_reference_numpy_backend(sim_ticks, case):
     """The compiled kernels against the implementation on the shared model's classes (first 60 s)."""
@@ -116,6 +118,7 @@ def test_compiled_equals_reference_numpy_backend(sim_ticks, case):
         (fast.innovations.sources[s], bool(g)) for s, g in zip(fast.innovations.source, fast.innovations.gated)]
 
 
+@pytest.mark.portable
 def test_streaming_tick_matches_offline_path():
     log = open_log("sim")
     ticks = tick_schedule(log, 60.0)[:600]
