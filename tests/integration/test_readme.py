@@ -24,6 +24,13 @@ def test_quick_start_has_exactly_two_commands():
     assert "pytest" in commands[1]
 
 
+def test_the_quick_start_test_command_is_what_ci_runs():
+    section = README.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    readme_command = re.findall(r"```sh\n(.*?)```", section, flags=re.S)[0].splitlines()[1]
+    ci_commands = [line for line in (REPO / ".ci" / "run").read_text().splitlines() if line.startswith("python -m pytest")]
+    assert readme_command.split("-m pytest", 1)[1] == ci_commands[0].split("-m pytest", 1)[1]
+
+
 @pytest.mark.slow
 def test_python_examples_run(capsys):
     blocks = python_blocks()
