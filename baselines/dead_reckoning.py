@@ -44,7 +44,7 @@ from fusion.state import CALIBRATION, S
 from fusion.types import Estimate, Measurement, tick_interval
 
 # it integrates the encoders and the gyro; absolute sources only give the initial pose
-CAPABILITIES = Capabilities(late_policies={"apply", "drop"}, fused_kinds={"encoders", "gyro"})
+CAPABILITIES = Capabilities(late_policies=frozenset({"apply", "drop"}), fused_kinds=frozenset({"encoders", "gyro"}))
 
 
 class DeadReckoning:

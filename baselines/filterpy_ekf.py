@@ -43,7 +43,7 @@ class FilterpyEkf:
 
     name = "filterpy-ekf"
     #: the paper's 8 states only (no track state); no gates or robust losses, no late-measurement policy
-    capabilities = Capabilities(calibration_groups={"radii", "bias"})
+    capabilities = Capabilities(calibration_groups=frozenset({"radii", "bias"}))
 
     def __init__(self, config: RobotConfig) -> None:
         self.capabilities.check(self.name, config)

@@ -70,6 +70,7 @@ from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.initialization import PoseInitializer, prior_state
+from fusion.measurements import GnssModel
 from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
@@ -81,8 +82,8 @@ GENERIC_DIM = 6
 RL_PROCESS_NOISE = np.array([0.05, 0.05, 0.06, 0.025, 0.025, 0.02])
 # the axes each built-in source kind is fused on (the gate's degrees of freedom)
 FUSED_AXES = {"encoders": 2, "gyro": 1, "gnss": 2, "pose": 3}
-CAPABILITIES = Capabilities(robust_kernels={"gate"}, late_policies={"apply", "drop"},
-                            fused_kinds=set(FUSED_AXES), options={"process_noise"})
+CAPABILITIES = Capabilities(robust_kernels=frozenset({"gate"}), late_policies=frozenset({"apply", "drop"}),
+                            fused_kinds=frozenset(FUSED_AXES), options=frozenset({"process_noise"}))
 
 
 def cv_transition(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -187,6 +188,7 @@ class GenericEkf:
         model = self._models[m.source]
         z = np.asarray(m.value, dtype=float)
         R_meas = model.R if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        update: tuple[np.ndarray, list[int], np.ndarray, tuple[int, ...]]  # z, axes, R, angle components of z
         if model.kind == "encoders":
             x8 = np.zeros(STATE_DIM)
             x8[[S.WR, S.WL]] = z
@@ -195,14 +197,15 @@ class GenericEkf:
             update = (np.array([v, r]), [GVX, GR], self._B @ R_meas @ self._B.T, ())
         elif model.kind == "gyro":
             update = (z[:1], [GR], R_meas[:1, :1], ())
-        elif model.kind == "gnss":
+        elif isinstance(model, GnssModel):  # (kind "gnss") the one model with an antenna offset
             p = z - model.antenna_offset(self.s[GYAW])  # navsat_transform's offset removal
             update = (p, [GX, GY], R_meas, ())
         elif model.kind == "pose":
             update = (z, [GX, GY, GYAW], R_meas, (2,))
         else:  # other kinds: not configured for this filter (r_l fuses only configured axes)
             return
-        if not self._update(*update, self._gate.get(m.source)):
+        z_fused, axes, R_fused, angle_rows = update
+        if not self._update(z_fused, axes, R_fused, angle_rows, self._gate.get(m.source)):
             self._drop(f"gated:{m.source}")
 
     def _update(self, z: np.ndarray, axes: list[int], R: np.ndarray, angle_rows: tuple[int, ...],

@@ -153,6 +153,13 @@ def _m_estimator(kind: str, k: float):
     raise ValueError(f"unknown robust loss {kind!r}; known: {', '.join(ROBUST_LOSSES)}")
 
 
+def _asked(jacobians: list[np.ndarray] | None) -> list[np.ndarray]:
+    """The Jacobians an error function returned when gtsam asked for them (its contract: never None then)."""
+    if jacobians is None:
+        raise EstimatorError("a factor's error function returned no Jacobians although gtsam asked for them")
+    return jacobians
+
+
 def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphStats | None = None,
                    clock: Callable[[], int] = time.perf_counter_ns) -> gtsam.CustomFactor:
     keys = [state_key(i) for i in spec.indices]
@@ -164,7 +171,7 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             start = clock()
             e, Js = error([values.atVector(k0)], jacobians is not None)
             if jacobians is not None:
-                jacobians[0] = Js[0]
+                jacobians[0] = _asked(Js)[0]
             if stats is not None:
                 stats.callback_ns += clock() - start
                 stats.callbacks += 1
@@ -176,8 +183,9 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             start = clock()
             e, Js = error([values.atVector(k0), values.atVector(k1)], jacobians is not None)
             if jacobians is not None:
-                jacobians[0] = Js[0]
-                jacobians[1] = Js[1]
+                J0, J1 = _asked(Js)
+                jacobians[0] = J0
+                jacobians[1] = J1
             if stats is not None:
                 stats.callback_ns += clock() - start
                 stats.callbacks += 1
@@ -187,7 +195,7 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             start = clock()
             e, Js = error([values.atVector(k) for k in keys], jacobians is not None)
             if jacobians is not None:
-                for i, J in enumerate(Js):
+                for i, J in enumerate(_asked(Js)):
                     jacobians[i] = J
             if stats is not None:
                 stats.callback_ns += clock() - start
@@ -221,7 +229,10 @@ def linearize_factor(spec: FactorSpec, xs: Sequence[np.ndarray]) -> tuple[list[n
 
 def whitening(covariance: np.ndarray) -> np.ndarray:
     """The square-root information W (W' W = covariance^-1) gtsam's noise model applies."""
-    return _NoiseCache().get(covariance).R()
+    model = _NoiseCache().get(covariance)
+    if not isinstance(model, gtsam.noiseModel.Gaussian):  # without a robust loss it is Gaussian or Diagonal
+        raise TypeError(f"expected a Gaussian noise model, got {type(model).__name__}")
+    return model.R()
 
 
 def robust_weight(kind: str, k: float, whitened_norm: float) -> float:
@@ -253,10 +264,11 @@ class FixedLagGraph:
         self.batch = bool(batch)
         self.state_dim = int(state_dim)
         self._noise = _NoiseCache()
+        self._smoother: gtsam.BatchFixedLagSmoother | gtsam.IncrementalFixedLagSmoother
         if self.batch:
-            params = gtsam.LevenbergMarquardtParams()
-            params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
-            self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, params)
+            lm_params = gtsam.LevenbergMarquardtParams()
+            lm_params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
+            self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, lm_params)
         else:
             params = gtsam.ISAM2Params()
             if relinearize_threshold is not None:
@@ -351,12 +363,13 @@ class FixedLagGraph:
 
     def marginal_covariance(self, index: int) -> np.ndarray:
         """Marginal covariance (n, n) of a live state (see ``marginal_covariances``)."""
-        if self.batch:
+        smoother = self._smoother
+        if not isinstance(smoother, gtsam.IncrementalFixedLagSmoother):  # batch: no marginals of its own
             return self.marginal_covariances([index])[0]
         self._check_live(index)
         start = self._clock_ns()
         try:
-            P = self._smoother.marginalCovariance(_KEY_BASE + index)
+            P = smoother.marginalCovariance(_KEY_BASE + index)
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) {index} at "
                                  f"t={self._t_newest:.3f} s ({_first_line(exc)})") from exc
@@ -376,8 +389,9 @@ class FixedLagGraph:
             self._check_live(index)
         start = self._clock_ns()
         try:
-            if not self.batch:
-                out = [self._smoother.marginalCovariance(state_key(i)) for i in indices]
+            smoother = self._smoother
+            if isinstance(smoother, gtsam.IncrementalFixedLagSmoother):
+                out = [smoother.marginalCovariance(state_key(i)) for i in indices]
             else:
                 graph = gtsam.NonlinearFactorGraph()
                 factors = self._smoother.getFactors()

@@ -438,9 +438,19 @@ class StackedError:
     def covariance(self, n: int) -> np.ndarray | None:
         """The stack's noise for states of dimension n: (m,) variances (its blocks are diagonal, the samples
         with a full covariance whitened in the error), or None when a part's covariance was not given."""
-        if any(b is None for b in self._blocks):
-            return None
-        return np.concatenate([b if b.ndim == 1 else np.diag(b) for b in self._blocks])
+        parts = []
+        for b in self._blocks:
+            if b is None:
+                return None
+            parts.append(b if b.ndim == 1 else np.diag(b))
+        return np.concatenate(parts)
+
+    def factor_covariance(self, n: int) -> np.ndarray:
+        """``covariance(n)`` of a stack every part of which has its covariance (what a factor needs)."""
+        cov = self.covariance(n)
+        if cov is None:
+            raise ValueError("a stacked factor needs the covariance of every part (a pin without pin_variances)")
+        return cov
 
     def _template(self, n: int):
         """Constant Jacobian blocks (I of the motion part on x_j, the pin's selection rows) for dimension n."""
@@ -464,10 +474,13 @@ class StackedError:
         return self._numpy(xs, want_jacobians)
 
     def _numpy(self, xs, want_jacobians):
+        groups = self._groups
+        if groups is None:  # a compiled stack evaluates its packed arrays (__call__)
+            raise ValueError("a compiled stack has no numpy groups")
         n = xs[0].size
         base, templates = self._template(n)
         e = np.empty(base + self._rows_after_motion)
-        Js = [J.copy() for J in templates] if want_jacobians else None
+        Js = [J.copy() for J in templates] if want_jacobians else []
         if self._motion is not None:
             propagator, steps = self._motion
             x_pred, F = propagator(xs[0], steps, want_jacobians)
@@ -476,7 +489,7 @@ class StackedError:
             e[:n] = d
             if want_jacobians:
                 np.negative(F, out=Js[0][:n])
-        for slot, h_and_H, propagator, steps, a, b, Z, k, m, angles, residual, whiten in self._groups:
+        for slot, h_and_H, propagator, steps, a, b, Z, k, m, angles, residual, whiten in groups:
             x = xs[slot]
             F = None
             if steps:
@@ -500,7 +513,7 @@ class StackedError:
         if self._pin is not None:
             slot, indices, nominal, a, b = self._pin
             e[base + a : base + b] = xs[slot][indices] - nominal
-        return e, Js
+        return e, (Js if want_jacobians else None)
 
 
 class PackedStateStack:
@@ -561,7 +574,10 @@ class _KernelSource:
             variances, whitening = np.ones(dim), _padded_whitening(np.linalg.inv(np.linalg.cholesky(R_noise)))
         else:
             variances, whitening = R_noise, _NINE_ZEROS
-        return _KernelSource(model, int(model.kernel_kind), dim, _angle_bits(model), tuple(model.kernel_params),
+        if model.kernel_kind is None:
+            raise ValueError(f"{type(model).__name__} has no compiled kernel")
+        p0, p1 = model.kernel_params
+        return _KernelSource(model, int(model.kernel_kind), dim, _angle_bits(model), (float(p0), float(p1)),
                              [0.0] * (kernels.MAX_ITEM_DIM - dim), variances, whitened, whitening)
 
 
@@ -637,8 +653,9 @@ def _diagonal_or_full(R: np.ndarray) -> np.ndarray:
 
 SMOOTHER_OPTIONS = ("batch", "lag_s", "every_n_ticks", "covariance_every_n", "relinearize_threshold",
                     "relinearize_skip", "pin_sigma", "smoothed_covariance", "record_innovations", "initializer")
-SMOOTHER_CAPABILITIES = Capabilities(robust_kernels={"gate", "huber", "cauchy"}, late_policies=set(LATE_POLICIES),
-                                     calibration_groups=set(GROUP_NAMES), options=SMOOTHER_OPTIONS)
+SMOOTHER_CAPABILITIES = Capabilities(robust_kernels=frozenset({"gate", "huber", "cauchy"}),
+                                     late_policies=frozenset(LATE_POLICIES), calibration_groups=frozenset(GROUP_NAMES),
+                                     options=frozenset(SMOOTHER_OPTIONS))
 
 
 @dataclass
@@ -757,15 +774,15 @@ class FixedLagSmoother:
         for name, src in config.sources.items():
             loss = src.loss
             if loss.kernel in ("huber", "cauchy"):
-                self._robust[name] = (loss.kernel, float(loss.k))
+                self._robust[name] = (loss.kernel, loss.width)
             elif loss.kernel == "gate":
                 self._gate[name] = float(chi2.ppf(loss.probability, src.model.dim))
         # the frozen groups' states, their nominal values and pin variances (T is never frozen: see the docstring)
         self._frozen = config.frozen_states
         nominal = dict(zip(self.layout.calibration.tolist(), config.geometry.nominal_state_values(self.layout)))
-        pin_sigma = dict(zip(CALIBRATION.tolist(), self.pin_sigma))
+        pin_sigma_of = dict(zip(CALIBRATION.tolist(), self.pin_sigma.tolist()))
         self._nominal = np.array([nominal[i] for i in self._frozen.tolist()], dtype=float)
-        self._pin_variances = np.array([pin_sigma[i] for i in self._frozen.tolist()], dtype=float) ** 2
+        self._pin_variances = np.array([pin_sigma_of[i] for i in self._frozen.tolist()], dtype=float) ** 2
         self._initializer = PoseInitializer(config) if initializer is None else initializer
         self.reset()
 
@@ -943,7 +960,7 @@ class FixedLagSmoother:
                 to_states.setdefault(pos, []).append(self._item(m, 0, pos, k_m - k_s))
         for pos, items in to_states.items():
             stacked = StackedError(1, items)
-            self._late_factors.append(FactorSpec((self._live_index[pos],), stacked, stacked.covariance(self.layout.dim),
+            self._late_factors.append(FactorSpec((self._live_index[pos],), stacked, stacked.factor_covariance(self.layout.dim),
                                                  "late"))
         self._late_factors += robust
         return []
@@ -976,7 +993,8 @@ class FixedLagSmoother:
             x, P = self._x_state, self._P_state
         else:
             index = self._live_index[pos]
-            x, P = self._graph.estimate(index), self._graph.marginal_covariance(index)
+            graph = self._window()
+            x, P = graph.estimate(index), graph.marginal_covariance(index)
         k0 = self._live_k[pos]
         times = self._tick_times
         model = self.model
@@ -984,7 +1002,10 @@ class FixedLagSmoother:
             dt = times[k + 1 - self._tick_base] - times[k - self._tick_base]
             P = model.propagate_covariance(x, P, dt)
             x = model.f(x, dt)
-        return self._test(m, self._t_last, x, symmetrized(P))
+        t_last = self._t_last
+        if t_last is None:  # a late sample is placed during a step, after its tick time is kept
+            raise EstimatorError(f"{self.name}: a late sample placed before the first tick")
+        return self._test(m, t_last, x, symmetrized(P))
 
     def _test(self, m: Measurement, t: float, x_pred: np.ndarray, P_pred: np.ndarray) -> bool:
         """The insertion test of sample m against the prediction (x_pred, P_pred); records its innovation.
@@ -1022,7 +1043,7 @@ class FixedLagSmoother:
         """A sample with a robust loss: its own factor on state ``index`` (the kernel weighs its residual alone)."""
         item = MeasurementItem(0, item.model, item.z, item.R, item.propagator, item.steps)
         stacked = StackedError(1, [item])
-        return FactorSpec((index,), stacked, stacked.covariance(self.layout.dim), f"robust:{m.source}",
+        return FactorSpec((index,), stacked, stacked.factor_covariance(self.layout.dim), f"robust:{m.source}",
                           self._robust[m.source])
 
     def _start(self, t: float, found, usable: list[Measurement]) -> None:
@@ -1048,7 +1069,7 @@ class FixedLagSmoother:
         pin = (0, self._frozen, self._nominal) if self._frozen.size else None
         if plain or pin is not None:
             stacked = StackedError(1, plain, pin=pin, pin_variances=self._pin_variances)
-            factors.append(FactorSpec((0,), stacked, stacked.covariance(self.layout.dim), "measurements"))
+            factors.append(FactorSpec((0,), stacked, stacked.factor_covariance(self.layout.dim), "measurements"))
         factors += [self._robust_factor(m, item, 0) for m, item in robust]
         self._commit(0, t, x_init, factors, P0)
 
@@ -1070,7 +1091,7 @@ class FixedLagSmoother:
             pin = (1, self._frozen, self._nominal) if self._frozen.size else None
             stacked = StackedError(2, pending_plain + current_plain, motion=(propagator, steps), pin=pin,
                                    motion_covariance=self._q * Ts, pin_variances=self._pin_variances)
-            factors = [FactorSpec((i, j), stacked, stacked.covariance(self.layout.dim), "state")]
+            factors = [FactorSpec((i, j), stacked, stacked.factor_covariance(self.layout.dim), "state")]
             factors += [self._robust_factor(m, item, i) for m, item in pending_robust]
             factors += [self._robust_factor(m, item, j) for m, item in current_robust]
         if self._late_factors:
@@ -1150,8 +1171,14 @@ class FixedLagSmoother:
             self._sample_noises[key] = noise
         return noise
 
+    def _window(self) -> FixedLagGraph:
+        """The graph of a smoother that holds states (built with the first one)."""
+        if self._graph is None:
+            raise EstimatorError(f"{self.name}: no state in the window yet")
+        return self._graph
+
     def _commit(self, index: int, t: float, x_init: np.ndarray, factors: list[FactorSpec], P_pred):
-        graph = self._graph
+        graph = self._window()
         leaving = graph.keys_leaving(t)
         if leaving:  # read them while gtsam still can
             self._smoothed_t += self._live_t[: len(leaving)]
@@ -1182,7 +1209,8 @@ class FixedLagSmoother:
         check_estimate(self.name, t, x, P)
         self._x_state, self._P_state = x, P
         self._run_x, self._run_t = x, t
-        self._run_P, self._run_from = P, None
+        self._run_P: np.ndarray | None = P
+        self._run_from: tuple[np.ndarray, np.ndarray, float] | None = None
 
     def _estimate(self, t: float) -> Estimate:
         x = self._x_state.copy()
@@ -1200,6 +1228,8 @@ class FixedLagSmoother:
     def _run_covariance(self) -> np.ndarray:
         """The causal prediction's covariance at the current tick: F P F' + Q(dt) from the last tick's."""
         if self._run_P is None:
+            if self._run_from is None:  # _commit sets a covariance, _advance_prediction where it came from
+                raise EstimatorError(f"{self.name}: no causal prediction to propagate")
             x, P, dt = self._run_from
             P = self.model.propagate_covariance(x, P, dt)
             self._run_P = symmetrized(P)
@@ -1231,7 +1261,7 @@ class OfflineSmoother(FixedLagSmoother):
 
     def reset(self) -> None:
         super().reset()
-        self._solved: tuple[int, SmoothedTrajectory] | None = None
+        self._solved: tuple[int, FixedLagTrajectory] | None = None
 
     def smoothed_trajectory(self) -> FixedLagTrajectory:
         """The optimum of the whole problem over every state so far, in time order (solved once per run end)."""

@@ -133,6 +133,13 @@ class RobustLoss:
         elif self.k is not None:
             raise ConfigError(f"robust.k applies to kernels huber and cauchy only, not {self.kernel!r}")
 
+    @property
+    def width(self) -> float:
+        """k of a huber or cauchy loss [sigmas] (``__post_init__`` sets it, its default when not given)."""
+        if self.k is None:
+            raise ConfigError(f"robust.k applies to kernels huber and cauchy only, not {self.kernel!r}")
+        return float(self.k)
+
     def to_mapping(self) -> dict[str, Any]:
         out: dict[str, Any] = {"kernel": self.kernel}
         if self.probability is not None:
