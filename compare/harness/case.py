@@ -155,6 +155,13 @@ class CaseRun:
     def calibrated(self) -> bool:
         return bool(self.calibration)
 
+    @property
+    def scored(self) -> RunMetrics:
+        """The metrics of a run made with ``score=True``."""
+        if self.metrics is None:
+            raise ValueError(f"the {self.estimator} run was not scored (run_case(..., score=False))")
+        return self.metrics
+
 
 def case_config(estimator: str, robot: RobotConfig, inputs: Log, calibration: Calibration = None
                 ) -> tuple[RobotConfig, RobotConfig]:

@@ -225,10 +225,11 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
     name = estimator.name
     K = len(ticks)
     t = np.empty(K)
-    x = P = None
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
     step_ns = np.empty(K, dtype=np.int64)
     innovations: list[Innovation] = []
-    reports_innovations = record and keep_innovations and isinstance(estimator, HasInnovations)
+    reporter = estimator if record and keep_innovations and isinstance(estimator, HasInnovations) else None
     # the clock brackets the call alone: the method and the tick's fields are looked up before it, and the
     # previous estimate is freed after the tick (rebinding est would free it inside the next tick's interval)
     step = estimator.step
@@ -247,13 +248,13 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         elapsed = clock_ns() - start
         step_ns[k] = elapsed
         t[k] = est.t
-        if x is None:  # the layout's dimension is the first estimate's
+        if x is None or P is None:  # the layout's dimension is the first estimate's
             n = est.x.shape[0]
             x, P = np.empty((K if record else 0, n)), np.empty((K if record else 0, n, n))
         if record:
             x[k], P[k] = est.x, est.P
-        if reports_innovations:
-            last = estimator.last_innovations
+        if reporter is not None:
+            last = reporter.last_innovations
             if last:
                 innovations.extend(last)
         if observer is not None:
@@ -266,6 +267,8 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
+    if x is None or P is None:  # no tick: no estimate to take the dimension from
+        x, P = np.empty((0, 0)), np.empty((0, 0, 0))
     run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s)
     check_finite_run(run)
     return run

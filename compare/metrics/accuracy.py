@@ -59,9 +59,14 @@ class RunArrays(Protocol):
     """What the metrics read of a run (``compare.harness.runner.RunResult``): per tick t (K,) [s],
     x (K, n) and P (K, n, n) in a ``fusion.state`` layout."""
 
-    t: np.ndarray
-    x: np.ndarray
-    P: np.ndarray
+    @property
+    def t(self) -> np.ndarray: ...
+
+    @property
+    def x(self) -> np.ndarray: ...
+
+    @property
+    def P(self) -> np.ndarray: ...
 
 
 LeverArm = Callable[[np.ndarray, np.ndarray], np.ndarray] | tuple[float, float] | None

@@ -15,7 +15,8 @@ in ``score_run`` here.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -39,9 +40,33 @@ from compare.metrics.runtime import runtime_stats
 from compare.metrics.stats import json_float
 from fusion.config import RobotConfig
 from fusion.errors import EstimatorError, LogError
+from fusion.types import Innovation
 
 
-def runtime_only(run: RunArrays, log: Log) -> RunMetrics:
+class ScoredRun(RunArrays, Protocol):
+    """What scoring reads of a run (``compare.harness.runner.RunResult``): its arrays, step times [ns],
+    CPU time [s], names, innovation records and warm-up time [s] (None: no warm-up pass)."""
+
+    @property
+    def estimator(self) -> str: ...
+
+    @property
+    def log(self) -> str: ...
+
+    @property
+    def step_ns(self) -> np.ndarray: ...
+
+    @property
+    def cpu_s(self) -> float: ...
+
+    @property
+    def innovations(self) -> Sequence[Innovation]: ...
+
+    @property
+    def warmup_s(self) -> float | None: ...
+
+
+def runtime_only(run: ScoredRun, log: Log) -> RunMetrics:
     """The metrics of a run with no reference: runtime only (every accuracy figure None)."""
     rt = runtime_stats(run.step_ns, log.duration_s, run.cpu_s)
     return RunMetrics(run.estimator, run.log, None, StepTimes.from_runtime(rt), json_float(rt.realtime_factor),
@@ -63,7 +88,7 @@ def require_finite(run: RunArrays, log_name: str) -> None:
                              f"{int(np.count_nonzero(~ok))} such ticks); it cannot be scored")
 
 
-def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
+def score_run(run: ScoredRun, log: Log, reference: ReferenceLike | None = None,
               outage_windows: Iterable[tuple[float, float]] = (), robot_config: RobotConfig | None = None, *,
               warmup_s: float = DEFAULT_WARMUP_S, align: bool = False, rpe_delta_m: float = 10.0,
               confidence: float = 0.95, t_origin: float | None = None) -> RunMetrics:
@@ -131,7 +156,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
     )
 
 
-def score_against_source(run: RunArrays, reference: SourceSeries, robot_config: RobotConfig | None, t_min: float,
+def score_against_source(run: ScoredRun, reference: SourceSeries, robot_config: RobotConfig | None, t_min: float,
                          windows: Iterable[tuple[float, float]], t_origin: float) -> tuple[SourceScores, PoseErrors]:
     """Accuracy against one absolute source (from t_min [s]) and the error series it comes from."""
     lever = gnss_lever_arm(reference, robot_config)

@@ -51,7 +51,7 @@ import statistics
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -68,6 +68,9 @@ from compare.scenarios.scenario import NOMINAL
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LocbenchError
 from fusion.types import HasGraphStats
+
+if TYPE_CHECKING:
+    from fusion.ekf import Ekf
 
 logger = logging.getLogger(__name__)
 
@@ -241,8 +244,7 @@ class _BenchRuns:
         clock_ns, case = self.clock_ns, self.case
         t0 = clock_ns()
         warm_ticks = case.ticks[: min(len(case.ticks), 200)]
-        _config, ekf_config = case_config("ekf", self.config, case.inputs)
-        make_estimator("ekf", ekf_config).run_ticks(warm_ticks)
+        _offline_ekf(name="ekf", bc=BENCH_CONFIGURATIONS["ekf"], runs=self).run_ticks(warm_ticks)
         offline_warmup_s = (clock_ns() - t0) / 1e9
         run_case("ekf", case, self.config, score=False, ticks=warm_ticks, clock_ns=clock_ns)
         notes.append(f"warm-up: the EKF ran 200 ticks on both paths before timing ({(clock_ns() - t0) / 1e9:.1f} s, "
@@ -252,13 +254,8 @@ class _BenchRuns:
 
     def offline_entry(self, name: str, bc: BenchConfiguration, warmup_s: float | None) -> BenchEntry:
         """The EKF's whole-log path: one compiled loop, no per-tick clock, so the mean of the median total."""
-        from fusion.ekf import Ekf
-
         ticks = self.case.ticks
-        _config, ekf_config = case_config(bc.estimator, self.config, self.case.inputs)
-        ekf = make_estimator(bc.estimator, ekf_config, **bc.options)
-        if not isinstance(ekf, Ekf):
-            raise ConfigError(f"bench: configuration {name!r} runs the offline path, which only the EKF has")
+        ekf = _offline_ekf(name, bc, self)
         totals = []
         for _ in range(self.repeats):
             start = self.clock_ns()
@@ -307,6 +304,17 @@ class _BenchRuns:
         if isinstance(estimator, HasGraphStats) and estimator.graph_stats is not None:
             extra["callbacks"] = _callback_shares(estimator.graph_stats.to_dict(), done.run.step_ns)
         return _entry(name, what, done.run, log, _duration(use, log), **extra)
+
+
+def _offline_ekf(name: str, bc: BenchConfiguration, runs: _BenchRuns) -> Ekf:
+    """The EKF of an offline configuration, built for the case's sources."""
+    from fusion.ekf import Ekf
+
+    _config, ekf_config = case_config(bc.estimator, runs.config, runs.case.inputs)
+    ekf = make_estimator(bc.estimator, ekf_config, **bc.options)
+    if not isinstance(ekf, Ekf):
+        raise ConfigError(f"bench: configuration {name!r} runs the offline path, which only the EKF has")
+    return ekf
 
 
 def _callback_shares(stats: dict[str, Any], step_ns: np.ndarray) -> dict[str, Any]:

@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 from compare.harness.case import CaseInputs, CaseRun, prepare_case, run_case
 from compare.log import Log, Trajectory
@@ -108,7 +109,7 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
     rows: list[LateRow] = []
     for name in estimators:
         base, base_error = _run(name, on_time, robot, calibration)
-        rmse_on = None if base is None else base.metrics.position_rmse_m
+        rmse_on = None if base is None else base.scored.position_rmse_m
         policies = LATE_POLICIES if name == "ekf" else (None,)
         for policy in policies:
             done, error = _run(name, late, with_late_policy(robot, policy), calibration)
@@ -118,7 +119,7 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
                 continue
             d = _dropped(done)
             dropped = sum(v for k, v in d.items() if k == "late" or k.startswith(("late:", "too-old")))
-            rows.append(LateRow(name, label, done.metrics.position_rmse_m, rmse_on, dropped))
+            rows.append(LateRow(name, label, done.scored.position_rmse_m, rmse_on, dropped))
     return rows
 
 
@@ -147,7 +148,7 @@ def multipath_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenario = "
         if done is None:
             rows.append(MultipathRow(name, None, None, {}, error))
             continue
-        m = done.metrics
+        m = done.scored
         gated = {k.split(":", 1)[1]: v for k, v in _dropped(done).items() if k.startswith("gated:")}
         rows.append(MultipathRow(name, m.position_rmse_m, None if m.position is None else m.position.max, gated))
     return rows
@@ -182,6 +183,8 @@ def _heading_row(name: str, kind: str, est: Trajectory, case: CaseInputs, robot:
         raise ConfigError(f"log {case.original.name!r}: unknown-heading scoring needs ground truth")
     t0 = case.original.t_start
     errors = pose_errors(est, reference, lever_arm=gnss_lever_arm(reference, robot), t_min=t0)
+    if errors.yaw_rad is None:
+        raise ConfigError(f"log {case.original.name!r}: unknown-heading scoring needs ground truth with a heading")
     yaw_rmse, yaw_max = early_error(errors.t, errors.yaw_rad * 180.0 / math.pi, t0, EARLY_WINDOW_S)
     pos_rmse, _ = early_error(errors.t, errors.position_m, t0, EARLY_WINDOW_S)
     return HeadingRow(name, kind, yaw_convergence(errors, t0), yaw_rmse, yaw_max, pos_rmse)
@@ -199,7 +202,8 @@ def unknown_heading_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenar
         if done is None:
             rows.append(HeadingRow(name, "causal", None, None, None, None, error))
             continue
-        offline = done.metrics.smoothed is not None and done.metrics.smoothed.offline
+        smoothed = done.scored.smoothed
+        offline = smoothed is not None and smoothed.offline
         if not offline:
             rows.append(_heading_row(name, "causal", estimate_trajectory(done.run), case, done.config))
         if done.run.smoothed is not None and len(done.run.smoothed):
@@ -273,5 +277,6 @@ def difference_tables(log: Log, robot: RobotConfig, which: Sequence[str] = TABLE
     """The requested tables (``TABLES``) on one whole log: {"late": [LateRow], "multipath": [MultipathRow],
     "heading": [HeadingRow]} (only those asked for)."""
     check_tables(which)
-    makers = {"late": late_measurement_rows, "multipath": multipath_rows, "heading": unknown_heading_rows}
+    makers: dict[str, Callable[[Log, RobotConfig], list[Any]]] = {
+        "late": late_measurement_rows, "multipath": multipath_rows, "heading": unknown_heading_rows}
     return {w: makers[w](log, robot) for w in which}

@@ -125,7 +125,7 @@ def integrate_odometry(t: np.ndarray, wR: np.ndarray, wL: np.ndarray, RR, RL, tr
     states[S.WR], states[S.WL], states[S.RR], states[S.RL] = wR, wL, RR, RL
     # body_velocity uses the radii of the states and only the track width of the geometry
     model = DiffDriveModel(RobotGeometry(track_width_m, float(np.mean(RR)), float(np.mean(RL))))
-    v, r_wheels = model.body_velocity(states)
+    v, r_wheels = (np.asarray(a, dtype=float) for a in model.body_velocity(states))  # per column
     r = r_wheels if yaw_rate is None else np.asarray(yaw_rate, dtype=float)
     dt = np.diff(t)
     yaw = start[2] + np.concatenate([[0.0], np.cumsum(r[:-1] * dt)])
@@ -301,11 +301,12 @@ def e3_summary(groups: Sequence[GroupResult]) -> dict[str, Any]:
         for est in dict.fromkeys(c.estimator for c in g.cases):
             on = next((c for c in g.cases if c.estimator == est and c.calibration and c.metrics), None)
             off = next((c for c in g.cases if c.estimator == est and not c.calibration and c.metrics), None)
-            if on is None or off is None or on.metrics.last_outage is None or off.metrics.last_outage is None:
+            m_on, m_off = (None, None) if on is None or off is None else (on.metrics, off.metrics)
+            if m_on is None or m_off is None or m_on.last_outage is None or m_off.last_outage is None:
                 continue
-            w_on, w_off = on.metrics.last_outage, off.metrics.last_outage
-            d_on, d_off = on.metrics.last_outage_drift_m, off.metrics.last_outage_drift_m
-            red = None if not d_off else 100.0 * (1.0 - d_on / d_off)
+            w_on, w_off = m_on.last_outage, m_off.last_outage
+            d_on, d_off = m_on.last_outage_drift_m, m_off.last_outage_drift_m
+            red = None if not d_off or d_on is None else 100.0 * (1.0 - d_on / d_off)
             out[f"{est}@{g.spec.log_label}"] = {
                 "estimator": est, "log": g.spec.log_label, "distance_m": json_float(w_on.distance_m),
                 "t0": json_float(w_on.t0), "t1": json_float(w_on.t1), "drift_with_m": d_on, "drift_without_m": d_off,
@@ -322,8 +323,9 @@ def e3_ablation_summary(groups: Sequence[GroupResult], experiment: str = E3_REAL
         off = {c.estimator: c.metrics.last_outage_drift_m for c in g.cases
                if c.metrics is not None and not c.calibration and c.metrics.last_outage is not None}
         for c in g.cases:
-            window = None if c.metrics is None else c.metrics.last_outage
-            drift = None if window is None else c.metrics.last_outage_drift_m
+            metrics = c.metrics
+            window = None if metrics is None else metrics.last_outage
+            drift = None if metrics is None or window is None else metrics.last_outage_drift_m
             base = off.get(c.estimator)
             rows.append({"estimator": c.estimator, "log": g.spec.log_label, "calibration": calibration_label(c.calibrate),
                          "drift_m": drift, "yaw_drift_deg": None if window is None else json_float(window.yaw_drift_deg),

@@ -44,7 +44,7 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -56,7 +56,7 @@ from compare.io.config import load_robot_config
 from compare.io.files import read_text
 from compare.log import crop_log
 from compare.scenarios.scenario import NOMINAL
-from fusion.errors import ConfigError, LogError
+from fusion.errors import ConfigError, EstimatorError, LogError
 from fusion.types import Estimator, HasGraphStats, Smooths
 
 logger = logging.getLogger(__name__)
@@ -195,7 +195,9 @@ class SoakMonitor:
         self.first_spd: float | None = None
         self.max_asym = 0.0
         self.samples: list[tuple[float, int]] = []
-        self.rss_first = self.live_first = self.retained_first = None
+        self.rss_first: int | None = None
+        self.live_first: int | None = None
+        self.retained_first: int | None = None
         self.rss_baseline = 0
         self.estimator: Estimator | None = None
         self.ticks = 0
@@ -232,9 +234,12 @@ class SoakMonitor:
             rss = current_rss_bytes()
             self.samples.append((round(tick.t - self.t0_log, 3), rss))
             if end_of_window:
+                estimator = self.estimator
+                if estimator is None:
+                    raise EstimatorError("soak: a tick observed before the run started")
                 self.rss_first = rss
-                self.live_first = live_states(self.estimator)
-                self.retained_first = retained_output_bytes(self.estimator)
+                self.live_first = live_states(estimator)
+                self.retained_first = retained_output_bytes(estimator)
 
 
 def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.0, *, seed: int = 0,
@@ -266,7 +271,7 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     done = run_case(name, case, robot, options=options, score=False, ticks=case.ticks[:n_ticks], observer=monitor,
                     record=False, progress=progress)
     wall = time.perf_counter() - wall0
-    estimator = monitor.estimator
+    estimator = done.built  # the one the monitor watched
     step_ns = done.run.step_ns
     rss_end = current_rss_bytes()
     first = _window_stats(step_ns[:window_ticks])
@@ -286,7 +291,17 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
         rss_samples=m.samples, time_tolerance=time_tolerance, memory_tolerance_bytes=memory_tolerance_bytes)
 
 
-def _soak_in_process(kwargs: dict[str, Any]) -> dict[str, Any]:
+class SoakJob(TypedDict):
+    """The arguments of one ``soak_estimator`` call of ``soak``."""
+
+    name: str
+    duration_s: float
+    window_s: float
+    seed: int
+    options: dict[str, Any]
+
+
+def _soak_in_process(kwargs: SoakJob) -> dict[str, Any]:
     return soak_estimator(**kwargs).to_dict()
 
 
@@ -309,7 +324,7 @@ def soak(estimators: Sequence[str] = SOAK_ESTIMATORS, duration_s: float = 3600.0
     progress(done, total, label) as estimators finish (label: ``soak_status``).
     """
     check_estimator_names(estimators, SOAK_ESTIMATORS)
-    jobs = []
+    jobs: list[SoakJob] = []
     for name in estimators:
         d, w = duration_s, window_s
         if name == "smoother-batch" and batch_duration_s is not None and batch_duration_s < duration_s:

@@ -248,7 +248,7 @@ def _estimators(value: Any, where: str, known: Sequence[str]) -> tuple[Estimator
         if not isinstance(options, Mapping) or not all(isinstance(k, str) for k in options):
             raise ConfigError(f"{w}.options must be a mapping of option names to values")
         _json_value(dict(options), f"{w}.options")
-        out.append(EstimatorSpec(name, dict(options)))
+        out.append(EstimatorSpec(str(name), dict(options)))  # one of the known names
     names = [e.name for e in out]
     if len(set(names)) != len(names):
         raise ConfigError(f"{where} lists an estimator twice: {names!r} (vary its options with parameters)")
@@ -324,7 +324,7 @@ def cell_id(description: Mapping[str, Any]) -> str:
 
 def expand_logs(spec: SweepSpec) -> list[tuple[str, str, int | None]]:
     """(log spec, template, seed or None) for every log of the sweep, seeds expanded."""
-    out = []
+    out: list[tuple[str, str, int | None]] = []
     for template in spec.logs:
         if template == "sim" or "{seed}" in template:
             t = "sim:{seed}" if template == "sim" else template
@@ -509,7 +509,7 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     done = run_case(d["estimator"], case, robot, calibration=bool(d["calibration"]), options=dict(d["options"]),
                     warmup_s=float(d["warmup_s"]))
     return {"log_name": original.name, "fused": list(case.fused), "ticks_sha1": case.ticks_sha1,
-            "metrics": done.metrics.to_dict()}
+            "metrics": done.scored.to_dict()}
 
 
 def _run_cell_task(description: Mapping[str, Any]) -> dict[str, Any]:
