@@ -181,6 +181,10 @@ def _flat_c(a):
     return isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
 
 
+# a call of an intrinsic leaves out typingctx, which numba passes; numba's stub types the call as the definition,
+# hence the call-arg ignores at the calls
+
+
 @intrinsic
 def _borrow(typingctx, flat):
     """A borrowed view of the 1D C-contiguous array flat (see above)."""
@@ -208,7 +212,7 @@ def _as2d(flat, rows, cols):
     """flat.reshape(rows, cols), borrowed, for a 1D C-contiguous flat (a slice of a buffer) of rows * cols items."""
     if rows < 0 or cols < 0 or flat.size != rows * cols:
         raise ValueError("view: size does not match the shape")
-    return _view2d_unchecked(flat, rows, cols)
+    return _view2d_unchecked(flat, rows, cols)  # type: ignore[call-arg]
 
 
 @njit(cache=True)
@@ -216,7 +220,7 @@ def _as3d(flat, a, b, c):
     """flat.reshape(a, b, c), borrowed, for a 1D C-contiguous flat of a * b * c items."""
     if a < 0 or b < 0 or c < 0 or flat.size != a * b * c:
         raise ValueError("view: size does not match the shape")
-    return _view3d_unchecked(flat, a, b, c)
+    return _view3d_unchecked(flat, a, b, c)  # type: ignore[call-arg]
 
 
 # -- small dense linear algebra (SPD solves by Cholesky, no LAPACK calls) -------------------------------
@@ -1300,7 +1304,7 @@ def _layout_kernels(n_x):
         covariance (dim x dim, when it has one)]. Records go to the last-tick record region. Returns
         tick_n's status (ERR_PACKING when the rows do not parse).
         """
-        fbuf = _borrow(fbuf)  # no reference counting below (the views section)
+        fbuf = _borrow(fbuf)  # type: ignore[call-arg]  # no reference counting below (the views section)
         ibuf = _borrow(ibuf)
         if n_raw < 0 or n_raw > ibuf[I_RAW_CAP]:
             return ERR_PACKING
@@ -1364,7 +1368,7 @@ def _layout_kernels(n_x):
         resumes from it after growing a capacity). Returns the first status that is not OK (the
         tick it stopped at is progress[0]), or OK when every tick ran.
         """
-        fbuf, ibuf, tick_t, tick_lo = _borrow(fbuf), _borrow(ibuf), _borrow(tick_t), _borrow(tick_lo)
+        fbuf, ibuf, tick_t, tick_lo = _borrow(fbuf), _borrow(ibuf), _borrow(tick_t), _borrow(tick_lo)  # type: ignore[call-arg]
         meas_src, rec_nu, rec_S, rec_tick, progress = (_borrow(meas_src), _borrow(rec_nu), _borrow(rec_S),
                                                        _borrow(rec_tick), _borrow(progress))
         x = fbuf[ibuf[I_F_X] : ibuf[I_F_X] + n_x]

@@ -130,6 +130,7 @@ import struct
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -167,10 +168,10 @@ _object_new = object.__new__
 _EVENTS = 32  # the compiled tick's status "fine, and a counter left zero" (_ekf_kernels.EVENTS)
 
 CAPABILITIES = Capabilities(
-    robust_kernels={"gate", "huber", "cauchy"},
-    late_policies=set(LATE_POLICIES),
-    calibration_groups=set(GROUP_NAMES),
-    options={"corrected_without_absolute", "backend", "late_measurements", "history_s", "input_limits"},
+    robust_kernels=frozenset({"gate", "huber", "cauchy"}),
+    late_policies=frozenset(LATE_POLICIES),
+    calibration_groups=frozenset(GROUP_NAMES),
+    options=frozenset({"corrected_without_absolute", "backend", "late_measurements", "history_s", "input_limits"}),
 )
 
 
@@ -347,7 +348,7 @@ class Ekf:
         self._initializer = PoseInitializer(config)
         self._pending: list[Measurement] = []
         self._warned: set[str] = set()
-        self._kernels = None
+        self._kernels: ModuleType | None = None  # fusion._ekf_kernels on the compiled backend
         if backend != "numpy":
             unsupported = [n for n, m in self._models.items() if type(m) not in _KERNEL_MODELS]
             kernels = _load_kernels() if not unsupported else None
@@ -373,7 +374,7 @@ class Ekf:
         self._initializer.reset()
         self._pending.clear()
         self._innovations: list[Innovation] | None = []
-        self._offline_last = None
+        self._offline_last: tuple[InnovationArrays, np.ndarray] | None = None
         self._dropped_py: dict[str, int] = {}
         self._late_pre = {"applied": 0, "dropped": 0}
         if self._kernels is not None:
@@ -388,7 +389,7 @@ class Ekf:
         # the online fast path (compiled, initialized): pack, one compiled call, the estimate
         t = float(t)
         spec, raw, raw_nbytes, online, fbuf, ibuf, x, P = self._fast_path
-        parts = []
+        parts: list[bytes] = []
         add = parts.append
         ndarray, f8, head = np.ndarray, _F8, _PACK_HEAD
         try:
@@ -534,7 +535,13 @@ class Ekf:
 
     # -- set-up of the compiled backend ------------------------------------------------------
 
-    def _setup_kernels(self, kernels) -> None:
+    def _compiled(self) -> ModuleType:
+        """The kernels module, for the methods of the compiled backend."""
+        if self._kernels is None:
+            raise EstimatorError("ekf: internal error: a compiled-backend method called on the numpy backend")
+        return self._kernels
+
+    def _setup_kernels(self, kernels: ModuleType) -> None:
         from .ekf_packed import PackedState
 
         self._kernels = kernels
@@ -614,7 +621,7 @@ class Ekf:
             return Estimate(t, core.x.copy(), core.P.copy())
         return self._step_before_initialization(t, rows)
 
-    def _step_before_initialization(self, t: float, rows: list[Row]) -> Estimate:
+    def _step_before_initialization(self, t: float, rows: list[_InRow]) -> Estimate:
         """A tick before the pose is known: predict, offer the tick to the initializer, fuse the relative rows."""
         Ts = 0.0 if self.t is None else t - self.t
         if self.t is not None:
@@ -626,17 +633,16 @@ class Ekf:
             else:
                 self._late_pre["applied"] += len(late)
         compiled = self._kernels is not None
-        x, P = (self._pk.x, self._pk.P) if compiled else (None, None)
         if Ts > 0:
             if compiled:
-                self._k_predict(x, P, Ts, self._pk.model_params, self._pk.xn, self._pk.F, self._pk.tmp)
+                self._k_predict(self._pk.x, self._pk.P, Ts, self._pk.model_params, self._pk.xn, self._pk.F, self._pk.tmp)
             else:
                 self._core.predict(Ts)
         self.t = t
         found = self._initializer.offer(t, [Measurement(r.t, r.source, r.z, r.R_given) for r in rows])
         if found is not None:
             if compiled:
-                found.apply_to(x, P)
+                found.apply_to(self._pk.x, self._pk.P)
             else:
                 found.apply_to(self._core.x, self._core.P)
             self.initialized = True
@@ -644,7 +650,7 @@ class Ekf:
         relative = [r for r in rows if not self._models[r.source].absolute]
         if compiled:
             self._correct_rows_compiled(t, relative)
-            ibuf, k = self._pk.ibuf, self._kernels
+            ibuf, k = self._pk.ibuf, self._compiled()
             self._guard(t, self._pk.x, self._pk.P)
             self._pk.fbuf[k.F_T_PREV] = t
             ibuf[k.I_HAS_PREV] = 1
@@ -665,9 +671,9 @@ class Ekf:
         self._log_counters()
         return Estimate(t, core.x.copy(), core.P.copy())
 
-    def _correct_rows_compiled(self, t: float, rows: list) -> None:
+    def _correct_rows_compiled(self, t: float, rows: list[_InRow]) -> None:
         """Correct the packed state with validated rows (the kernel of the initialized ticks)."""
-        pk, k = self._pk, self._kernels
+        pk, k = self._pk, self._compiled()
         n = len(rows)
         if n == 0:
             k.wrap_heading(pk.x)
@@ -685,7 +691,7 @@ class Ekf:
         self._innovations = None
 
     def _fill_row(self, src, f, q, r) -> None:
-        k = self._kernels
+        k = self._compiled()
         d = r.z.size
         src[q] = self._index[r.source]
         f[q, :] = 0.0
@@ -697,7 +703,7 @@ class Ekf:
             f[q, k.MEAS_HAS_COV] = 1.0
         f[q, k.MEAS_T] = r.t
 
-    def _validated_rows(self, t: float, measurements: Iterable[Measurement]) -> list:
+    def _validated_rows(self, t: float, measurements: Iterable[Measurement]) -> list[_InRow]:
         """The usable measurements as rows, by ``plausibility.InputGuard``'s rules: unknown source, wrong
         shape, non-finite stamp, absurd value or bad covariance raise (before anything is counted); non-finite
         values are dropped and counted."""
@@ -798,7 +804,7 @@ class Ekf:
 
     def _after_status(self, status: int, t: float, blob: bytes, measurements: Sequence[Measurement]) -> None:
         """Grow and retry on NEED_CAPACITY, log events, raise for errors (the online path)."""
-        k, pk = self._kernels, self._pk
+        k, pk = self._compiled(), self._pk
         while status == k.NEED_CAPACITY:
             pk.grow_from_needs()
             self._bind_buffers()
@@ -813,7 +819,7 @@ class Ekf:
     def _error(self, status: int, t: float, src: np.ndarray, f: np.ndarray, measurements: Sequence[Measurement],
                t_prev: float | None = None):
         """The EstimatorError of a compiled tick's error status (rows src, f packed from ``measurements``)."""
-        k, i = self._kernels, self._pk.ibuf
+        k, i = self._compiled(), self._pk.ibuf
         if status == k.ERR_BACKWARDS:
             prev = self._pk.fbuf[k.F_T_PREV] if t_prev is None else t_prev
             return EstimatorError(f"ekf: tick time went backwards ({t:.6f} after {prev:.6f})")
@@ -841,22 +847,22 @@ class Ekf:
         return EstimatorError(f"ekf: internal error {status} at t={t:.6f} s (packing)")
 
     def _compiled_records(self) -> list[Innovation]:
-        pk, k = self._pk, self._kernels
+        pk, k = self._pk, self._compiled()
         if self._offline_last is not None:
             arrays, rows = self._offline_last
             return [arrays.record(int(r)) for r in rows]
         n = int(pk.ibuf[k.I_REC_N])
         out = []
         for r in range(n):
-            si, rows, gated, o, so, _fresh = (int(v) for v in pk.rec_i[r])
-            out.append(Innovation(float(pk.rec_f[r, 1]), self._names[si], pk.rec_nu[o : o + rows].copy(),
-                                  pk.rec_S[so : so + rows * rows].reshape(rows, rows).copy(), float(pk.rec_f[r, 0]),
+            si, m, gated, o, so, _fresh = (int(v) for v in pk.rec_i[r])  # m: the record's rows
+            out.append(Innovation(float(pk.rec_f[r, 1]), self._names[si], pk.rec_nu[o : o + m].copy(),
+                                  pk.rec_S[so : so + m * m].reshape(m, m).copy(), float(pk.rec_f[r, 0]),
                                   bool(gated)))
         return out
 
     def _run_compiled(self, t: np.ndarray, pairs, k0: int, out_x: np.ndarray, out_P: np.ndarray) -> InnovationArrays:
         """Ticks k0.. of run_ticks in the compiled loop; their innovation records."""
-        k = self._kernels
+        k = self._compiled()
         tick_lo, meas_src, meas_f, flat = self._pack_ticks([p[1] for p in pairs[k0:]])
         counts = np.diff(tick_lo)
         n_meas = int(meas_src.size)
@@ -906,7 +912,7 @@ class Ekf:
     def _pack_ticks(self, tick_measurements: Sequence[Sequence[Measurement]]):
         """Flat measurement rows of many ticks for the compiled loop, and the flat list of measurements they came
         from (shapes, sources and arrival times checked here; stamps and values by the kernel)."""
-        ker = self._kernels
+        ker = self._compiled()
         counts = np.fromiter((len(ms) for ms in tick_measurements), dtype=np.int64, count=len(tick_measurements))
         tick_lo = np.zeros(counts.size + 1, dtype=np.int64)
         np.cumsum(counts, out=tick_lo[1:])

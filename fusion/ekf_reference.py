@@ -16,12 +16,17 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import block_diag
 
+from .errors import ConfigError
 from .state import S
 from .types import Innovation
+
+if TYPE_CHECKING:
+    from .measurements import MeasurementModel
 
 # the kernels' constants, repeated here so that importing this module needs no numba
 CHUNK_MEASUREMENTS = 32
@@ -57,7 +62,7 @@ class Entry:
 class SourceSpec:
     """What the reference tick needs of a source: model, gate threshold (None: no gate), loss and width."""
 
-    model: object
+    model: MeasurementModel
     gate: float | None
     loss: str
     k: float | None
@@ -72,7 +77,7 @@ def robust_weight(loss: str, k: float, u: float) -> float:
     return 1.0
 
 
-def _records(t, sources_of_rows, fresh_of_rows, nu, S_rows, rows_offset=0) -> list[Innovation]:
+def _records(t, sources_of_rows, fresh_of_rows, nu, S_rows, rows_offset=0) -> list[tuple[Innovation, bool]]:
     """Per-source records of stacked rows (sources in order of first appearance); S_rows their S."""
     spans: dict[str, list[int]] = {}
     fresh: dict[str, bool] = {}
@@ -143,7 +148,8 @@ def correct(x, P, rows: Sequence[Row], specs: dict[str, SourceSpec], masks, t, g
     """One tick's correction (see ``_ekf_kernels.correct_n``). Returns (x, P, records [(Innovation, fresh)],
     updates made). gated_counts[source] counts the gated rows not yet counted."""
     records = []
-    H_rows, nus, blocks, row_sources, row_fresh, losses = [], [], [], [], [], []
+    H_rows, nus, blocks, row_sources, row_fresh = [], [], [], [], []
+    losses: list[str | None] = []
     m = 0
     any_absolute = False
     for row in rows:
@@ -187,14 +193,17 @@ def correct(x, P, rows: Sequence[Row], specs: dict[str, SourceSpec], masks, t, g
             break
         new = []
         for b, (b0, Rb) in enumerate(blocks):
-            if losses[b] is None:
+            loss = losses[b]
+            if loss is None:
                 new.append(1.0)
                 continue
             d = Rb.shape[0]
             r = nu[b0 : b0 + d] - H[b0 : b0 + d] @ dx
             u = math.sqrt(max(float(r @ np.linalg.solve(Rb, r)), 0.0))
-            spec = specs[row_sources[b0]]
-            new.append(robust_weight(losses[b], spec.k, u))
+            width = specs[row_sources[b0]].k
+            if width is None:
+                raise ConfigError(f"robust.k of source {row_sources[b0]!r}: a {loss} loss needs its width")
+            new.append(robust_weight(loss, width, u))
         delta = max(abs(a - b) for a, b in zip(new, weights, strict=True))
         if delta <= IRLS_WEIGHT_TOL or it == IRLS_MAX_ITERATIONS - 1:
             break
