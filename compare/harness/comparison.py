@@ -26,6 +26,7 @@ from compare.estimators import estimator_entry
 from compare.harness.case import CaseInputs, ErrorSeries, prepare_case, run_case
 from compare.harness.executors import run_in_processes
 from compare.harness.runner import Progress
+from compare.io.csvlog import CsvLogMap
 from compare.io.topicmap import TopicMap
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
@@ -94,7 +95,7 @@ class CaseResult:
     log_name: str
     scenario: str
     estimator: str
-    calibration: bool
+    calibration: bool | tuple[str, ...]  # on/off, or the groups of a per-group run
     experiment: str | None
     fused: tuple[str, ...]
     ticks_sha1: str
@@ -183,12 +184,13 @@ class _Job:
     index: int
     spec: GroupSpec
     robot_config: RobotConfig
-    topic_map: Any
+    topic_map: TopicMap | CsvLogMap | str | Path | None
     rate_hz: float | None
     warmup_s: float
 
 
-def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: TopicMap | str | Path | None) -> Log:
+def open_group_log(log: str | Log, robot_config: RobotConfig | None,
+                   topic_map: TopicMap | CsvLogMap | str | Path | None) -> Log:
     if isinstance(log, Log):
         return log
     from compare.open_log import open_log
@@ -252,7 +254,7 @@ def _run_job(job: _Job) -> GroupResult:
 
 
 def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = None,
-               topic_map: TopicMap | str | Path | None = None, *, rate_hz: float | None = None,
+               topic_map: TopicMap | CsvLogMap | str | Path | None = None, *, rate_hz: float | None = None,
                warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1,
                progress: Progress | None = None) -> list[GroupResult]:
     """Run every group (in the given order in the output, whatever the worker count)."""

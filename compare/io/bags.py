@@ -26,7 +26,8 @@ import numpy as np
 from compare.io.assemble import log_from_rows
 from compare.io.config import load_robot_config
 from compare.io.converters import CONVERTERS, TopicRows, normalize_msgtype, rows_from_messages
-from compare.io.topicmap import TopicMap, check_topic_map, resolve_topic_map
+from compare.io.csvlog import CsvLogMap
+from compare.io.topicmap import TopicMap, check_topic_map, resolve_bag_topic_map
 from compare.io.tum import read_calibration_csv, read_tum
 from compare.log import Log
 from fusion.config import RobotConfig
@@ -167,6 +168,7 @@ def write_bag(path: str | Path, topics: Iterable[TopicRows], fmt: str = "ros2") 
     ros1 = fmt == "ros1"
     store = _typestore(ros1)
     serialize = store.serialize_ros1 if ros1 else store.serialize_cdr
+    writer: Writer1 | Writer2
     if ros1:
         writer = Writer1(path)
     else:
@@ -260,11 +262,12 @@ def read_topic_rows(path: str | Path, wanted: Mapping[str, str] | None = None,
         if not msgs:
             src = f" (source {names[topic]})" if topic in names else ""
             raise LogError(f"{root}: topic {topic}{src} has no messages")
-        out[topic] = rows_from_messages(topic, normalize_msgtype(available[topic]), msgs)
+        # the bag's type of the topic, checked above to be the wanted one
+        out[topic] = rows_from_messages(topic, normalize_msgtype(wanted[topic]), msgs)
     return out
 
 
-def read_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
+def read_log(path: str | Path, topic_map: TopicMap | CsvLogMap | str | Path | None = None,
              robot_config: RobotConfig | None = None) -> Log:
     """Read a ROS 1 or ROS 2 (sqlite3/mcap) bag into a Log through a topic map.
 
@@ -273,7 +276,7 @@ def read_log(path: str | Path, topic_map: TopicMap | str | Path | None = None,
     truth (<bag>.calibration.csv) beside the bag are read when present.
     """
     root = bag_root(path)
-    tmap = resolve_topic_map(topic_map)
+    tmap = resolve_bag_topic_map(topic_map, str(root))
     robot = robot_config if robot_config is not None else load_robot_config()
     specs = check_topic_map(tmap, robot, str(root))
     rows = read_topic_rows(root, {s.topic: s.msgtype for s in specs}, {s.topic: s.name for s in specs})

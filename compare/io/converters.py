@@ -186,7 +186,8 @@ def _parse_imu(data: Mapping[str, Any], where: str) -> ImuOptions:
     if "mounting" in data:
         m = as_mapping(data["mounting"], f"{where}.mounting")
         check_keys(m, {"roll_rad", "pitch_rad", "yaw_rad"}, set(), f"{where}.mounting")
-        rpy = tuple(as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        roll, pitch, yaw = (as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        rpy = (roll, pitch, yaw)
         for k, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), rpy):
             if not math.isfinite(v):
                 raise ConfigError(f"{where}.mounting.{k} must be finite, got {v!r}")
@@ -502,7 +503,7 @@ def _convert_odometry(rows: TopicRows, opts: OdometryOptions, spec: SourceSpec, 
     # the nominal geometry with the option's track: the shared model's inverse of its body velocity
     z = np.column_stack(DiffDriveModel(replace(g, track_width_m=T)).wheel_speeds_from_body(vx, wz))
     cov = None
-    notes: dict[str, int] = {}
+    notes = {}
     if opts.use_covariance:
         tc = np.asarray(rows.columns["twist_covariance"], dtype=float).reshape(-1, 36)
         var_v, var_w = tc[:, 0], tc[:, 35]

@@ -296,7 +296,7 @@ def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str)
             raise ConfigError(f"{where}: from_reference takes no other keys (got {', '.join(others)})")
         fr = as_mapping(data["from_reference"], f"{where}.from_reference")
         check_keys(fr, {"rate_hz", "sigma_xy_m", "sigma_yaw_rad", "seed"}, set(), f"{where}.from_reference")
-        values = {}
+        values: dict[str, float] = {}
         for key in ("rate_hz", "sigma_xy_m", "sigma_yaw_rad"):
             if key in fr:
                 v = as_float(fr[key], f"{where}.from_reference.{key}")
@@ -304,11 +304,12 @@ def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str)
                     raise ConfigError(f"{where}.from_reference.{key} must be a {'positive' if key == 'rate_hz' else 'non-negative'} "
                                       f"number, got {v!r}")
                 values[key] = v
-        if "seed" in fr:
-            if isinstance(fr["seed"], bool) or not isinstance(fr["seed"], int) or fr["seed"] < 0:
-                raise ConfigError(f"{where}.from_reference.seed must be a non-negative integer, got {fr['seed']!r}")
-            values["seed"] = fr["seed"]
-        return CsvSource(name, from_reference=FromReference(**values))
+        seed = fr.get("seed", FromReference.seed)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError(f"{where}.from_reference.seed must be a non-negative integer, got {seed!r}")
+        return CsvSource(name, from_reference=FromReference(
+            values.get("rate_hz", FromReference.rate_hz), values.get("sigma_xy_m", FromReference.sigma_xy_m),
+            values.get("sigma_yaw_rad", FromReference.sigma_yaw_rad), seed))
     own = {k: v for k, v in data.items() if k in _PART_KEYS}
     base = dict(defaults) | own
     if "parts" in data:

@@ -173,7 +173,7 @@ def _signals_held() -> Iterator[None]:
         for s in held:
             signal.signal(s, original[s])
         for signum in dict.fromkeys(received):
-            handler = original[signum]
+            handler = original[signal.Signals(signum)]
             if callable(handler):
                 handler(signum, None)  # e.g. signal.default_int_handler: KeyboardInterrupt
             elif handler == signal.SIG_DFL:

@@ -136,6 +136,15 @@ def resolve_topic_map(topic_map: TopicMap | CsvLogMap | str | Path | None) -> To
     return load_topic_map(topic_map)
 
 
+def resolve_bag_topic_map(topic_map: TopicMap | CsvLogMap | str | Path | None, where: str) -> TopicMap:
+    """The topic map of a bag or a simulated run (a column map of text files has no topics)."""
+    tmap = resolve_topic_map(topic_map)
+    if isinstance(tmap, CsvLogMap):
+        raise ConfigError(f"{where}: {tmap.path or 'the given map'} is a column map of text files (format: csv), "
+                          "not a bag's topic map")
+    return tmap
+
+
 def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") -> list[SourceSpec]:
     """The topic-map sources the robot config knows (others are skipped), kinds checked."""
     used = []

@@ -89,10 +89,10 @@ def nis_consistency(innovations, t_min: float | None = None) -> dict[str, dict[s
         rows.setdefault(src, []).append((n, nis))
     out = {}
     for src, recs in rows.items():
-        n = np.array([r[0] for r in recs])
-        nis = np.array([r[1] for r in recs])
-        outside = (nis < chi2.ppf(0.025, n)) | (nis > chi2.ppf(0.975, n))
-        out[src] = {"records": int(n.size), "mean_per_dof": float(np.mean(nis / n)),
+        dof = np.array([r[0] for r in recs])
+        nis_all = np.array([r[1] for r in recs])
+        outside = (nis_all < chi2.ppf(0.025, dof)) | (nis_all > chi2.ppf(0.975, dof))
+        out[src] = {"records": int(dof.size), "mean_per_dof": float(np.mean(nis_all / dof)),
                     "outside_95": float(np.mean(outside))}
     return out
 

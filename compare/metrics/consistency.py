@@ -94,8 +94,8 @@ def coherency_check(run: RunArrays | tuple[np.ndarray, np.ndarray],
     if t.size == 0:
         e = np.zeros(0)
         return CoherencyCheck(e, e, e, e, e, e, e)
-    v, r = _model(model).body_velocity(x.T)
-    v, r = np.asarray(v, dtype=float), np.asarray(r, dtype=float)
+    v_ticks, r_ticks = _model(model).body_velocity(x.T)  # speed [m/s] and yaw rate [rad/s] per tick
+    v, r = np.asarray(v_ticks, dtype=float), np.asarray(r_ticks, dtype=float)
     dt = np.diff(t)
     s_pose = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x[:, [S.X, S.Y]], axis=0), axis=1))])
     s_vel = np.concatenate([[0.0], np.cumsum(np.abs(v[:-1]) * dt)])

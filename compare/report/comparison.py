@@ -9,9 +9,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from compare.harness.comparison import parallel_note
 from compare.io.files import make_dir, write_json, write_text
@@ -94,9 +95,11 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
 def _difference_lines(comparison: Comparison) -> list[str]:
     from compare.report.differences import heading_table, late_table, multipath_table
 
-    titles = {"late": ("Late measurements (`late_absolute`)", late_table),
-              "multipath": ("Multipath at RTK sigma (`multipath_rtk`, gates on)", multipath_table),
-              "heading": ("Unknown heading (`unknown_heading`)", heading_table)}
+    # per table: its title and its markdown (the rows are the studies' LateRow, MultipathRow, HeadingRow)
+    titles: dict[str, tuple[str, Callable[[list[Any]], str]]] = {
+        "late": ("Late measurements (`late_absolute`)", late_table),
+        "multipath": ("Multipath at RTK sigma (`multipath_rtk`, gates on)", multipath_table),
+        "heading": ("Unknown heading (`unknown_heading`)", heading_table)}
     lines: list[str] = []
     for log, tables in comparison.differences.items():
         for name, rows in tables.items():

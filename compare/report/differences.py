@@ -109,8 +109,9 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
         windowed = [r for r in rows if r.lag_s is not None and r.smoothed_rmse_m is not None]
         ekf = next((r for r in rows if r.lag_s is None and r.estimator == "ekf"), None)
         if windowed and ekf is not None:
-            best = min(windowed, key=lambda r: r.smoothed_rmse_m)
-            longest = max(windowed, key=lambda r: r.lag_s)
+            # both are set in every windowed row (filtered above); inf only satisfies the type
+            best = min(windowed, key=lambda r: math.inf if r.smoothed_rmse_m is None else r.smoothed_rmse_m)
+            longest = max(windowed, key=lambda r: -math.inf if r.lag_s is None else r.lag_s)
             lines += [f"The smoothed estimate is best at a {best.lag_s:g} s lag ({fmt(best.smoothed_rmse_m, 4)} m "
                       f"against the EKF's causal {fmt(ekf.causal_rmse_m, 4)} m, {_cmp(best.smoothed_rmse_m, ekf.causal_rmse_m)}); "
                       f"the smoother's causal estimate is {fmt(windowed[0].causal_rmse_m, 4)} m whatever the lag. "

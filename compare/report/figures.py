@@ -21,6 +21,7 @@ import numpy as np  # noqa: E402
 from compare.estimators import estimator_entry  # noqa: E402
 from compare.harness.comparison import CaseResult, GroupResult  # noqa: E402
 from compare.io.files import make_dir  # noqa: E402
+from compare.metrics.consistency import CoherencyCheck  # noqa: E402
 from fusion.state import S  # noqa: E402
 
 logger = logging.getLogger(__name__)
@@ -30,7 +31,7 @@ DPI = 110
 
 def case_color(case: CaseResult) -> str:
     """Green-ish with calibration, red-ish without (the paper's colours), one hue per estimator (the registry's)."""
-    return estimator_entry(case.estimator).colour_for(case.calibration)
+    return estimator_entry(case.estimator).colour_for(bool(case.calibration))
 
 
 def case_style(case: CaseResult) -> str:
@@ -257,7 +258,7 @@ def plot_runtime(cases: Sequence[CaseResult], path: str | Path, title: str = "St
     return _save(fig, path)
 
 
-def plot_coherency(series: Sequence[tuple[str, str, object]], path: str | Path, t_origin: float = 0.0,
+def plot_coherency(series: Sequence[tuple[str, str, CoherencyCheck]], path: str | Path, t_origin: float = 0.0,
                    title: str = "E2: coherency of position and velocity states") -> Path:
     """The paper's Fig. 6: s_pose - s_vel (top) and yaw_pose - yaw_vel (bottom) against time.
 
@@ -333,13 +334,13 @@ def plot_lag_tradeoff(cases: Sequence[CaseResult], path: str | Path, title: str 
     if not rows:
         return None
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    series: dict[tuple[str, bool], list] = {}
+    series: dict[tuple[str, bool | tuple[str, ...]], list] = {}
     for r in rows:
         if r.lag_s is not None:
             series.setdefault((r.estimator, r.calibration), []).append(r)
     for (name, cal), rs in series.items():
         entry = estimator_entry(name)
-        colour = entry.colour_for(cal)
+        colour = entry.colour_for(bool(cal))
         lags = [r.lag_s for r in rs]
         tag = f"{name} ({'cal on' if cal else 'cal off'})"
         ax1.plot(lags, [np.nan if r.causal_rmse_m is None else r.causal_rmse_m for r in rs], "o--", color=colour,
@@ -350,7 +351,7 @@ def plot_lag_tradeoff(cases: Sequence[CaseResult], path: str | Path, title: str 
                  label=tag)
     for r in rows:
         if r.lag_s is None:
-            colour = estimator_entry(r.estimator).colour_for(r.calibration)
+            colour = estimator_entry(r.estimator).colour_for(bool(r.calibration))
             tag = f"{r.estimator} ({'cal on' if r.calibration else 'cal off'})"
             if r.causal_rmse_m is not None:
                 ax1.axhline(r.causal_rmse_m, color=colour, ls=":", label=f"{tag}: causal")

@@ -25,7 +25,7 @@ class LagRow:
     """
 
     estimator: str
-    calibration: bool
+    calibration: bool | tuple[str, ...]  # as CaseResult.calibration
     lag_s: float | None
     causal_rmse_m: float | None
     smoothed_rmse_m: float | None

@@ -9,13 +9,14 @@ from typing import Any
 import yaml
 
 from compare.io.config import plain, robot_config_mapping
+from compare.io.csvlog import CsvLogMap
 from compare.io.files import make_dir, write_text
 from compare.io.topicmap import TopicMap
 from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 
 
-def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_map: TopicMap | None,
+def write_resolved_config(out_dir: str | Path, robot_config: RobotConfig, topic_map: TopicMap | CsvLogMap | None,
                           scenarios: Iterable[Scenario], extra: dict[str, Any] | None = None) -> list[Path]:
     """Write out_dir/robot.yaml, topic_map.yaml (when known), scenarios/<name>.yaml, run.yaml (extra settings)."""
     out = Path(out_dir)

@@ -63,6 +63,15 @@ from fusion.errors import ConfigError
 EXPERIMENTS: tuple[str, ...] = ("E1", "E2", "E3", "E4")
 
 
+def _is_instance(v: Any) -> bool:
+    """v is a dataclass instance (an operation's parameter of several fields), not a dataclass."""
+    return dataclasses.is_dataclass(v) and not isinstance(v, type)
+
+
+def _as_dict(v: Any) -> dict[str, Any]:
+    return dataclasses.asdict(v)
+
+
 def _merge(windows: Iterable[Window]) -> list[Window]:
     """Sorted union of windows (empty ones dropped)."""
     out: list[list[float]] = []
@@ -180,9 +189,8 @@ class Scenario:
         ops = []
         for op in self.operations:
             params = {f.name: getattr(op, f.name) for f in dataclasses.fields(op)}
-            params = {k: (dataclasses.asdict(v) if dataclasses.is_dataclass(v) else
-                          [dataclasses.asdict(j) if dataclasses.is_dataclass(j) else j for j in v]
-                          if isinstance(v, tuple) and v and dataclasses.is_dataclass(v[0]) else v)
+            params = {k: (_as_dict(v) if _is_instance(v) else [_as_dict(j) if _is_instance(j) else j for j in v]
+                          if isinstance(v, tuple) and v and _is_instance(v[0]) else v)
                       for k, v in params.items()}
             if params.get("jumps") == ():
                 params.pop("jumps")

@@ -161,7 +161,7 @@ class CorrelatedGnssError:
 
     sigma_m: float
     tau_s: float
-    rng: np.random.Generator | None
+    rng: np.random.Generator
     latency_steps: int = 0
 
 

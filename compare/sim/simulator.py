@@ -34,7 +34,8 @@ import numpy as np
 
 from compare.io.assemble import log_from_rows
 from compare.io.converters import Datum, TopicRows, ns_to_s
-from compare.io.topicmap import TopicMap, resolve_topic_map
+from compare.io.csvlog import CsvLogMap
+from compare.io.topicmap import TopicMap, resolve_bag_topic_map
 from compare.log import CalibrationTruth, Log, Trajectory
 from compare.sim.config import IDEAL, SENSORS, RealismConfig, SimConfig, TruthConfig, load_sim_config, preset_config
 from compare.sim.noise import gauss_markov
@@ -182,9 +183,9 @@ def simulate(seed: int = 0, run: str = "main", sim_config: SimConfig | None = No
         return _simulate(int(seed), run, cfg, robot_config or _default_robot(),
                          LONG_RUN_DEFAULT_S if duration_s is None else float(duration_s),
                          LONG_RUN_LAP_S if lap_s is None else float(lap_s))
-    if sim_config is None and robot_config is None:
-        return _simulate_preset(int(seed), run, preset or "ideal")
     if sim_config is None:
+        if robot_config is None:
+            return _simulate_preset(int(seed), run, preset or "ideal")
         return _simulate_for_robot(int(seed), run, robot_config, preset or "ideal")
     return _simulate(int(seed), run, sim_config, robot_config or _default_robot())
 
@@ -361,7 +362,7 @@ def _simulate(seed: int, run: str, cfg: SimConfig, robot: RobotConfig, duration_
 
 def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None = None,
                   robot_config: RobotConfig | None = None,
-                  topic_map: TopicMap | str | Path | None = None, duration_s: float | None = None,
+                  topic_map: TopicMap | CsvLogMap | str | Path | None = None, duration_s: float | None = None,
                   lap_s: float | None = None, preset: str | None = None) -> Log:
     """The simulated run as a Log, in memory, through the same conversion as a bag read.
 
@@ -382,8 +383,8 @@ def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None
     """
     sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s, preset=preset)
     robot = robot_config or _default_robot()
-    tmap = resolve_topic_map(topic_map)
     where = f"sim:{seed}:{run}"
+    tmap = resolve_bag_topic_map(topic_map, where)
     log = log_from_rows(sim.name, sim.topics, tmap, robot, where=where,
                         reference=sim.reference, calibration_truth=sim.calibration_truth, metadata=sim.metadata(),
                         record_time_is_arrival=False)

@@ -125,8 +125,8 @@ class CalibrationBound:
 
     @property
     def best(self) -> BoundPoint | None:
-        scored = [p for p in self.points if p.ratio_median is not None]
-        return min(scored, key=lambda p: p.ratio_median) if scored else None
+        scored = [(p.ratio_median, p) for p in self.points if p.ratio_median is not None]
+        return min(scored, key=lambda s: s[0])[1] if scored else None
 
     def to_dict(self) -> dict[str, Any]:
         best = self.best
@@ -166,18 +166,22 @@ def calibration_bound(log: str | Log, robot: RobotConfig, spec: WindowSpec, grid
     opened = open_group_log(log, robot, topic_map)
     points = grid.for_robot(robot).points()
     _SHARED.update(log=opened, robot=robot, spec=spec, estimator=estimator, topic_map=topic_map)
-    results: list[dict[float, float | None] | None] = [None] * len(points)
+    found: list[dict[float, float | None] | None] = [None] * len(points)
     try:
         if workers > 1 and len(points) > 1 and "fork" in multiprocessing.get_all_start_methods():
             done = run_in_processes(_point_drifts, points, workers, start="fork", single_threaded=False)
         else:
             done = ((i, _point_drifts(p)) for i, p in enumerate(points))
         for k, (i, by_start) in enumerate(done, start=1):
-            results[i] = by_start
+            found[i] = by_start
             if progress is not None:
                 progress(k, len(points), f"calibration bound {opened.name}")
     finally:
         _SHARED.clear()
+    results = [r for r in found if r is not None]
+    if len(results) != len(points):
+        raise RuntimeError(f"calibration bound: {len(points) - len(results)} of {len(points)} grid points gave "
+                           "no drifts")
     starts = sorted(results[0])
     if not starts:
         raise ConfigError(f"calibration bound: no {spec.duration_s:g} s outage window (one every {spec.step_s:g} s) "

@@ -24,6 +24,7 @@ from compare.harness.comparison import (
     runs_in_parallel,
 )
 from compare.harness.runner import Progress
+from compare.io.csvlog import CsvLogMap
 from compare.io.topicmap import TopicMap, resolve_topic_map
 from compare.log import Log
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
@@ -40,7 +41,7 @@ class Comparison:
 
     groups: list[GroupResult]
     robot_config: RobotConfig
-    topic_map: TopicMap | None
+    topic_map: TopicMap | CsvLogMap | None
     metadata: dict[str, Any]
     #: the sliding outage windows when asked for
     sliding_windows: SlidingWindows | None = None

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -201,6 +201,16 @@ class WindowSummary:
         return {"starts_s": list(self.starts_s)} | {k: v.to_dict() for k, v in self.subsets.items()}
 
 
+def _drift_ratios(by: Mapping[tuple[str, float], float | None], label: str, starts: Sequence[float]) -> list[float]:
+    """drift(label) / drift(off) on the windows starting at ``starts`` where both drifts are known (off not 0)."""
+    out = []
+    for s in starts:
+        drift, off = by.get((label, s)), by.get(("off", s))
+        if drift is not None and off is not None and off != 0.0:
+            out.append(drift / off)
+    return out
+
+
 def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAULT_TUNING_END_S
                       ) -> list[WindowSummary]:
     """Per log and estimator (in sorted order): for each calibration label the drift statistics, and for each
@@ -222,8 +232,7 @@ def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAU
             ratio = {}
             if "off" in labels:
                 for label in labels[1:]:
-                    ratio[label] = Spread.of([by[(label, s)] / by[("off", s)] for s in chosen
-                                              if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)])
+                    ratio[label] = Spread.of(_drift_ratios(by, label, chosen))
             subsets[subset] = WindowSubset(len(chosen), drift, ratio)
         out.append(WindowSummary(log, est, tuple(starts), subsets))
     return out
