@@ -7,7 +7,7 @@ import math
 import sys
 import time
 
-from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.options import add_estimators, add_force, add_output, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES
 
@@ -49,6 +49,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "time to converge, first 30 s)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
     add_output(p, metavar="DIR", help="output folder", required=True)
+    add_force(p)
     p.add_argument("--no-figures", action="store_true", help="do not draw figures")
     p.set_defaults(func=run)
     return p
@@ -72,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from compare.harness.executors import default_workers
-    from compare.io.files import output_set
+    from compare.io.files import check_output_set, output_set
     from compare.report.comparison import write_comparison
     from compare.studies.compare_logs import run_comparison
     from compare.studies.windows import WindowSpec
@@ -88,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     elif groups is not None and calibration == "ablation":
         raise ConfigError("--calibration ablation runs every subset of the groups: drop --calibrate")
     sliding = WindowSpec.parse(args.sliding_windows, args.tuning_end) if args.sliding_windows else None
+    check_output_set(args.output, "compare", ["results.json", "report.md"], args.force)  # before the runs
     t0 = time.perf_counter()
     with progress_bar("compare", quiet=args.quiet) as progress:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], calibration,
@@ -96,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
                                     calibrate=groups, sliding_windows=sliding,
                                     lags=args.lags, differences=args.differences)
     # results.json, report.md, figures/ and config/ are one output set: all in place together, or none
-    with output_set(args.output, "compare") as out:
+    with output_set(args.output, "compare", force=args.force) as out:
         staged = write_comparison(comparison, out.staging, figures=not args.no_figures)
     written = replace(staged, results=out.final(staged.results), report=out.final(staged.report),
                       figures=[out.final(f) for f in staged.figures], config=[out.final(c) for c in staged.config])

@@ -15,7 +15,9 @@ Only this layer prints and chooses exit codes:
 - 2: an error stopped the command: a library error (``LocbenchError``: bad
   config, log or option), printed as one line ``locbench CMD: error: ...``,
   or a usage error from argparse;
-- 130: interrupted (Ctrl-C).
+- 130: interrupted (Ctrl-C, SIGINT); 143: terminated (SIGTERM, as sent by
+  ``timeout``, schedulers and systemd). Both unwind the same way: staged
+  outputs are discarded, worker processes stopped, the folder left as it was.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import signal
 import sys
+import threading
 
 from fusion.errors import LocbenchError
 
@@ -46,6 +50,14 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMANDS:
         importlib.import_module(module_of(name)).add_parser(sub)
     return parser
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C raises KeyboardInterrupt, so the same clean-up runs."""
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated()
 
 
 class _OncePerMessage(logging.Filter):
@@ -73,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
             handler.addFilter(_OncePerMessage())
     for message in args.deprecations:
         logger.warning(message)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         return int(args.func(args) or 0)
     except LocbenchError as exc:
@@ -80,9 +94,13 @@ def main(argv: list[str] | None = None) -> int:
         message = "; ".join(line.strip() for line in str(exc).splitlines() if line.strip())
         print(f"locbench {args.command}: error: {message or type(exc).__name__}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        terminated = isinstance(exc, Terminated)
+        print("terminated" if terminated else "interrupted", file=sys.stderr)
+        return 128 + int(signal.SIGTERM if terminated else signal.SIGINT)
+    finally:
+        if in_main_thread and previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

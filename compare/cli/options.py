@@ -122,6 +122,15 @@ def add_output(p: argparse.ArgumentParser, *, metavar: str, help: str, required:
                            replacement="-o/--output", help=argparse.SUPPRESS)
 
 
+FORCE_HELP = ("replace files in the output folder that no earlier run of this command wrote (by default such a "
+              "file is an error, and the outputs of earlier runs are replaced as a set)")
+
+
+def add_force(p: argparse.ArgumentParser, help: str = FORCE_HELP) -> None:
+    """``--force``: the permission to replace files locbench did not write (dest ``force``)."""
+    p.add_argument("--force", action="store_true", help=help)
+
+
 def add_estimators(p: argparse.ArgumentParser, choices: Sequence[str], default: Sequence[str], *,
                    old_repeated: str | None = None, old_spaced: bool = False, help: str | None = None) -> None:
     """``--estimators a,b`` (dest ``estimators``, a tuple) from ``choices``; old_repeated: a deprecated

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_force, add_output, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES, estimator_entry
 from fusion.config import LATE_POLICIES
@@ -42,6 +42,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--lag", type=float, help="smoother lag [s]")
     p.add_argument("--every", type=int, help="smoother: one state every N ticks")
     add_output(p, metavar="DIR", help="output folder", required=True, old=("--out",))
+    add_force(p)
     p.set_defaults(func=main)
 
 
@@ -49,12 +50,13 @@ def main(args: argparse.Namespace) -> int:
     from compare.harness.case import run_log
     from compare.io.config import load_robot_config
     from compare.open_log import open_log
-    from compare.report.run_outputs import write_run_outputs
+    from compare.report.run_outputs import check_run_outputs, write_run_outputs
     from compare.scenarios.scenario import OutageSpec, outage_scenario, resolve_scenario
     from compare.studies.differences import with_late_policy
     from fusion.errors import ConfigError
     from fusion.state import parse_calibrate
 
+    check_run_outputs(Path(args.output), args.estimator, args.force)  # before the run, not after it
     robot = load_robot_config(args.robot)
     if args.late is not None:
         robot = with_late_policy(robot, args.late)
@@ -84,7 +86,7 @@ def main(args: argparse.Namespace) -> int:
         done = run_log(log, args.estimator, robot, scenario, calibration=calibration, options=options,
                        progress=progress)
     run, m = done.run, done.metrics
-    paths = write_run_outputs(Path(args.output), run)
+    paths = write_run_outputs(Path(args.output), run, force=args.force)
     print(f"{run.estimator} on {log.name}: {run.t.size} ticks, {run.duration_s:.1f} s of log "
           f"in {run.wall_s:.2f} s ({run.duration_s / max(run.wall_s, 1e-9):.0f}x real time)")
     for kind, path in paths.items():

@@ -11,6 +11,13 @@ put back in job order by the caller). How the workers start:
   this process come along; POSIX only, spawn elsewhere);
 - ``fresh_process_per_task``: one process per job (a job's peak RSS is its own).
 
+No worker outlives the run: an interrupt (Ctrl-C, SIGTERM through the CLI),
+a job's exception or a caller that stops iterating terminates the workers at
+once (pending jobs are cancelled), and each worker dies with its parent, a
+kill -9 of the parent included (Linux's parent-death signal, and a thread
+polling the parent's pid elsewhere). Workers ignore SIGINT: Ctrl-C reaches
+the whole process group, and the parent stops them.
+
 ``LocalExecutor`` (local processes) and ``DaskExecutor`` (a Dask cluster)
 share one interface, ``map_unordered(fn, jobs)``, for ``compare.studies.sweep``.
 """
@@ -20,6 +27,11 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import re
+import signal
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
@@ -74,6 +86,57 @@ def limit_threads() -> None:
         pass
 
 
+#: How often a worker checks that its parent still lives [s] (the portable fallback to the parent-death signal).
+PARENT_POLL_S = 0.5
+#: How long stopped workers get to exit on SIGTERM before they are killed [s].
+STOP_GRACE_S = 5.0
+
+
+def _die_with_parent() -> bool:
+    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG); False elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        return ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent_pid: int, poll_s: float) -> None:
+    """Exit this process as soon as its parent is gone (it was re-parented: getppid changed)."""
+    while os.getppid() == parent_pid:
+        time.sleep(poll_s)
+    os._exit(1)
+
+
+def worker_init(parent_pid: int) -> None:
+    """Set up a worker process: it dies with its parent and leaves interrupts to it (see the module docstring)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the whole group: the parent stops the workers
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker inherits the CLI's handler: terminate() must kill
+    _die_with_parent()
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid, PARENT_POLL_S), name="locbench-parent-watch",
+                     daemon=True).start()
+
+
+def _stop_workers(pool: ProcessPoolExecutor, before: set) -> None:
+    """Cancel the pending jobs and terminate the pool's processes (those started after ``before``), now."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    ours = [p for p in multiprocessing.active_children() if p not in before]
+    for p in ours:
+        p.terminate()
+    deadline = time.monotonic() + STOP_GRACE_S
+    for p in ours:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+
+
 def run_in_processes(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int, *, start: str = "spawn",
                      single_threaded: bool = True, fresh_process_per_task: bool = False,
                      return_exceptions: bool = False) -> Iterator[tuple[int, Any]]:
@@ -89,18 +152,26 @@ def run_in_processes(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int
     method = start if start in multiprocessing.get_all_start_methods() else "spawn"
     ctx = multiprocessing.get_context(method)
     env = environment(WORKER_ENV) if single_threaded else contextlib.nullcontext()
-    with env, ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                                  max_tasks_per_child=1 if fresh_process_per_task else None) as pool:
-        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-        for fut in as_completed(futures):
-            if return_exceptions:
-                try:
+    before = set(multiprocessing.active_children())
+    with env:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                                   max_tasks_per_child=1 if fresh_process_per_task else None,
+                                   initializer=worker_init, initargs=(os.getpid(),))
+        try:
+            futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+            for fut in as_completed(futures):
+                if return_exceptions:
+                    try:
+                        result = fut.result()
+                    except Exception as exc:  # the worker died or the job raised
+                        result = exc
+                else:
                     result = fut.result()
-                except Exception as exc:  # the worker died or the job raised
-                    result = exc
-            else:
-                result = fut.result()
-            yield futures[fut], result
+                yield futures[fut], result
+        except BaseException:  # an interrupt, a job's exception, or the caller stopped iterating
+            _stop_workers(pool, before)
+            raise
+        pool.shutdown(wait=True)
 
 
 class LocalExecutor:
@@ -119,6 +190,20 @@ class LocalExecutor:
         return {"executor": self.name, "workers": self.workers}
 
 
+#: How long to wait for a Dask scheduler to answer [s] (Dask's own default is 30 s).
+DASK_CONNECT_TIMEOUT_S = 10.0
+_SCHEDULER_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
+
+
+def check_scheduler_address(address: Any) -> str:
+    """A Dask scheduler address [PROTOCOL://]HOST:PORT (ConfigError naming --scheduler otherwise)."""
+    match = _SCHEDULER_ADDRESS.fullmatch(address) if isinstance(address, str) else None
+    if match is None or not 1 <= int(match.group(1)) <= 65535:
+        raise ConfigError(f"--scheduler {address!r}: not a Dask scheduler address; give tcp://HOST:PORT "
+                          f"(e.g. tcp://127.0.0.1:8786)")
+    return address
+
+
 class DaskExecutor:
     """Jobs as tasks on a Dask cluster: ``distributed.Client(address)``, or a LocalCluster.
 
@@ -126,13 +211,17 @@ class DaskExecutor:
     ``LocalCluster(n_workers=workers, threads_per_worker=1, processes=True)``
     closed again at the end. Its workers need locbench installed; jobs
     carry everything they need, and only the driver writes files.
+    connect_timeout_s: how long a scheduler at ``address`` has to answer
+    (then a ConfigError naming --scheduler).
     """
 
     name = "dask"
 
-    def __init__(self, address: str | None = None, workers: int = 2) -> None:
-        self.address = address
+    def __init__(self, address: str | None = None, workers: int = 2,
+                 connect_timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> None:
+        self.address = None if address is None else check_scheduler_address(address)
         self.workers = check_workers(workers)
+        self.connect_timeout_s = connect_timeout_s
 
     def map_unordered(self, fn: Callable[[Any], Any], jobs: Sequence[Any],
                       keys: Sequence[str] | None = None) -> Iterator[tuple[int, Any]]:
@@ -150,7 +239,11 @@ class DaskExecutor:
                                    dashboard_address=None, env=dict(WORKER_ENV))
             client = Client(cluster)
         else:
-            client = Client(self.address)
+            try:
+                client = Client(self.address, timeout=self.connect_timeout_s)
+            except (OSError, ValueError) as exc:  # OSError includes TimeoutError
+                raise ConfigError(f"--scheduler {self.address}: no Dask scheduler answered within "
+                                  f"{self.connect_timeout_s:g} s ({exc})") from None
         try:
             futures = {}
             for i, job in enumerate(jobs):

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from compare.harness.runner import RunResult
-from compare.io.files import output_set, write_text
+from compare.io.files import check_output_set, output_set, write_text
 from compare.io.tum import write_tum
 from compare.log import Trajectory
 from compare.metrics.accuracy import estimate_trajectory
@@ -29,15 +29,22 @@ def write_estimate_csv(path: str | Path, run: RunResult) -> Path:
     return write_text(path, text.getvalue())
 
 
-def write_run_outputs(out_dir: str | Path, run: RunResult, stem: str | None = None) -> dict[str, Path]:
+def check_run_outputs(out_dir: str | Path, stem: str, force: bool = False) -> None:
+    """Before a run: LogError when its ``<stem>.tum``/``<stem>.csv`` may not go into out_dir (a file of the
+    user's there, without force; see ``compare.io.files.check_output_set``)."""
+    check_output_set(out_dir, stem, [f"{stem}.tum", f"{stem}.csv"], force)
+
+
+def write_run_outputs(out_dir: str | Path, run: RunResult, stem: str | None = None, *,
+                      force: bool = False) -> dict[str, Path]:
     """Write ``<stem>.tum``, ``<stem>.csv`` (and ``<stem>.smoothed.tum`` for a smoother) into out_dir, all or none.
 
     The files are one output set named ``stem`` (``compare.io.files.output_set``): a rerun with the
-    same stem replaces the earlier run's files together, an interrupted one leaves them intact.
-    Returns the final paths.
+    same stem replaces the earlier run's files together, an interrupted one leaves them intact; a
+    file of the same name that no such run wrote is a LogError unless ``force``. Returns the final paths.
     """
     stem = stem or run.estimator
-    with output_set(out_dir, stem) as out:
+    with output_set(out_dir, stem, force=force) as out:
         staged = {"tum": write_tum(out.path(f"{stem}.tum"), estimate_trajectory(run)),
                   "csv": write_estimate_csv(out.path(f"{stem}.csv"), run)}
         if run.smoothed is not None:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import shutil
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from compare.io.bags import bag_path, check_format, sidecar_paths, write_bag
 from compare.io.converters import TopicRows, normalize_msgtype
-from compare.io.files import make_dir
+from compare.io.files import make_dir, output_set
 from compare.io.tum import write_calibration_csv, write_tum
 from compare.sim.simulator import simulate
 from fusion.config import RobotConfig
@@ -73,14 +73,15 @@ def write_simulated_bags(
         sim = simulate(seed, run, sim_config, robot_config)
         bag = bag_path(out_dir, sim.name, fmt)
         tum, calib = sidecar_paths(bag)
-        for p in (bag, tum, calib):
-            if p.exists():
-                if not overwrite:
+        if not overwrite:
+            for p in (bag, tum, calib):
+                if os.path.lexists(p):
                     raise LogError(f"{p}: exists already (use overwrite / --force to replace it)")
-                _remove_output(p)
-        write_bag(bag, sim.topics.values(), fmt)
-        write_tum(tum, sim.reference)
-        write_calibration_csv(calib, sim.calibration_truth)
+        # the bag and its truth are one output set: the previous ones stay until the new ones are complete
+        with output_set(out_dir, sim.name, force=overwrite) as out:
+            write_bag(out.path(bag.name), sim.topics.values(), fmt)
+            write_tum(out.path(tum.name), sim.reference)
+            write_calibration_csv(out.path(calib.name), sim.calibration_truth)
         written.append(WrittenRun(
             run=run, name=sim.name, bag=bag, tum=tum, calibration=calib, fmt=fmt,
             topics=tuple(summarize_rows(r) for r in sim.topics.values()), duration_s=sim.duration_s,
@@ -90,12 +91,3 @@ def write_simulated_bags(
             transport={k: (v.delay_s, v.jitter_s) for k, v in sim.config.transport.items() if not v.on_time}))
     return written
 
-
-def _remove_output(path: Path) -> None:
-    """Remove one of our own previous outputs (a bag file, a rosbag2 folder, a truth file)."""
-    if path.is_dir():
-        if not (path / "metadata.yaml").is_file():
-            raise LogError(f"{path}: exists and is not a rosbag2 folder; not removing it")
-        shutil.rmtree(path)
-    else:
-        path.unlink()

@@ -54,6 +54,9 @@ run to run and are kept only in ``results.json``.
 
 Resume: a rerun loads every valid ``cells/<id>.json`` of a finished cell and
 runs only the others (failed cells are retried unless ``retry_failed=False``).
+A stored file that cannot be read as this cell's record (cut short, garbage,
+a string or a list, a metric that is not a number: ``record_problem``) is
+recomputed, with a warning naming it.
 A failing cell yields an error record ``{"type", "message"}`` and the sweep
 goes on; ``SweepResult.failures`` lists them.
 
@@ -88,6 +91,7 @@ from compare.harness.runner import Progress
 from compare.io.files import make_dir, read_json, write_json
 from compare.io.topicmap import topic_map_from_mapping
 from compare.log import crop_log
+from compare.metrics.result import RunMetrics
 from compare.open_log import open_log
 from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
@@ -479,12 +483,7 @@ def run_cell(description: Mapping[str, Any]) -> dict[str, Any]:
     """
     d = description
     cid = cell_id(d)
-    record: dict[str, Any] = {
-        "cell_id": cid, "log": d["log"], "log_template": d["log_template"], "seed": d["seed"],
-        "scenario": d["scenario"]["name"], "estimator": d["estimator"], "calibration": d["calibration"],
-        "experiment": d["scenario"].get("experiment"), "parameters": d["parameters"], "options": d["options"],
-        "log_name": None, "fused": None, "ticks_sha1": None, "metrics": None, "error": None,
-    }
+    record = _empty_record(d)
     t0 = time.perf_counter()
     try:
         record.update(_run_cell(d))
@@ -494,6 +493,19 @@ def run_cell(description: Mapping[str, Any]) -> dict[str, Any]:
         record["error"] = {"type": type(exc).__name__, "message": str(exc)}
     record["wall_s"] = time.perf_counter() - t0
     return record
+
+
+#: The keys of a cell's record that its description fixes (a stored record must agree on every one).
+IDENTITY_KEYS = ("cell_id", "log", "log_template", "seed", "scenario", "estimator", "calibration", "experiment",
+                 "parameters", "options")
+
+
+def _empty_record(d: Mapping[str, Any]) -> dict[str, Any]:
+    """The record of a cell before it ran: its identity from the description, no results, no error."""
+    return {"cell_id": cell_id(d), "log": d["log"], "log_template": d["log_template"], "seed": d["seed"],
+            "scenario": d["scenario"]["name"], "estimator": d["estimator"], "calibration": d["calibration"],
+            "experiment": d["scenario"].get("experiment"), "parameters": d["parameters"], "options": d["options"],
+            "log_name": None, "fused": None, "ticks_sha1": None, "metrics": None, "error": None}
 
 
 def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
@@ -531,18 +543,64 @@ def write_cell(out_dir: str | Path, cell: Cell, record: Mapping[str, Any]) -> Pa
     return write_json(cells_dir(out_dir) / f"{cell.id}.json", doc, atomic=True)
 
 
+def record_problem(cell: Cell, record: Any) -> str | None:
+    """Why a stored record is not a record of this cell that the summaries can use (None when it is one)."""
+    if not isinstance(record, dict):
+        return f"the record is {type(record).__name__}, not a mapping"
+    expected = _empty_record(cell.description)
+    for key in IDENTITY_KEYS:
+        if key not in record or record[key] != expected[key]:
+            return f"record.{key} is {record.get(key)!r}, not this cell's {expected[key]!r}"
+    error = record.get("error")
+    if error is not None:
+        if not isinstance(error, dict) or not all(isinstance(error.get(k), str) for k in ("type", "message")):
+            return f"record.error is {error!r}, not null or {{type, message}}"
+        return None if record.get("metrics") is None else "record.metrics is set beside an error"
+    for key in ("log_name", "ticks_sha1"):
+        if not isinstance(record.get(key), str):
+            return f"record.{key} is {record.get(key)!r}, not a string"
+    fused = record.get("fused")
+    if not isinstance(fused, list) or not all(isinstance(f, str) for f in fused):
+        return f"record.fused is {fused!r}, not a list of source names"
+    wall = record.get("wall_s")
+    if isinstance(wall, bool) or not isinstance(wall, (int, float)):
+        return f"record.wall_s is {wall!r}, not a number"
+    metrics = record.get("metrics")
+    if not isinstance(metrics, dict):
+        return f"record.metrics is {type(metrics).__name__}, not a mapping"
+    try:
+        again = RunMetrics.from_dict(metrics).to_dict()
+    except (TypeError, ValueError, KeyError, AttributeError) as exc:
+        return f"record.metrics do not read back ({type(exc).__name__}: {exc})"
+    differing = sorted(str(k) for k in set(again) | set(metrics) if again.get(k) != metrics.get(k))
+    if differing:
+        return f"record.metrics.{differing[0]} is {metrics.get(differing[0])!r}, not what the metrics hold"
+    return None
+
+
 def read_cell(out_dir: str | Path, cell: Cell) -> dict[str, Any] | None:
-    """The stored record of a cell, or None when missing, unreadable or not this cell's."""
+    """The stored record of a cell, or None when it is missing or cannot be read as this cell's record.
+
+    A file that is there but unusable (cut short, garbage, another cell's, a record of the wrong
+    shape or with a metric that is not a number) is logged as a warning naming it: the cell is recomputed.
+    """
     path = cells_dir(out_dir) / f"{cell.id}.json"
-    if not path.is_file():
+    if not path.exists():
         return None
     try:
         doc = read_json(path)
-    except LocbenchError:
+    except LocbenchError as exc:
+        logger.warning("%s; recomputing the cell", exc)
         return None
     if not isinstance(doc, dict) or doc.get("cell_id") != cell.id or doc.get("description") != cell.description:
+        logger.warning("%s: not the stored record of cell %s (its id or description differs); recomputing the cell",
+                       path, cell.id)
         return None
-    return doc.get("record")
+    problem = record_problem(cell, doc.get("record"))
+    if problem:
+        logger.warning("%s: not a usable cell record (%s); recomputing the cell", path, problem)
+        return None
+    return doc["record"]
 
 
 # --------------------------------------------------------------------------- the sweep
@@ -612,13 +670,7 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
     for i, result in executor.map_unordered(_run_cell_task, [dict(c.description) for c in todo]):
         cell = todo[i]
         if isinstance(result, BaseException):
-            result = {"cell_id": cell.id, "log": cell.description["log"], "seed": cell.description["seed"],
-                      "log_template": cell.description["log_template"],
-                      "scenario": cell.description["scenario"]["name"], "estimator": cell.description["estimator"],
-                      "calibration": cell.description["calibration"],
-                      "experiment": cell.description["scenario"].get("experiment"),
-                      "parameters": cell.description["parameters"], "options": cell.description["options"],
-                      "log_name": None, "fused": None, "ticks_sha1": None, "metrics": None,
+            result = {**_empty_record(cell.description),
                       "error": {"type": type(result).__name__, "message": str(result)}}
         result = _sanitize(result)
         write_cell(out, cell, result)

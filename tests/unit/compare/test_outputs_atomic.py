@@ -1,7 +1,8 @@
-"""Atomic outputs (issue 14): one file is replaced whole or not at all; a run's files are a set.
+"""Atomic outputs: one file is replaced whole or not at all; a run's files are a set.
 
 Interrupts and a full disk are simulated where they would strike: an OSError(ENOSPC) from the
-write, a KeyboardInterrupt between two output files, a real SIGINT during the final renames.
+write, a KeyboardInterrupt between two output files, a real SIGINT during the commit.
+(Kills at every step of the commit: test_output_kills.py; hostile folders: test_output_sets.py.)
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from compare.io.files import output_set, write_text
 from compare.io.tum import read_tum
 from compare.report.run_outputs import write_run_outputs
 from fusion.errors import LogError
+from tests.output_folders import bookkeeping, dangling_links, visible_files
 
 
 def _run(name="ekf", offset=0.0, k=50, smoothed=False) -> RunResult:
@@ -32,7 +34,8 @@ def _run(name="ekf", offset=0.0, k=50, smoothed=False) -> RunResult:
 
 
 def _contents(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+    """Everything a user sees in the folder, and locbench's bookkeeping entries."""
+    return visible_files(folder), bookkeeping(folder)
 
 
 def _full_disk(monkeypatch, after_calls=0):
@@ -89,19 +92,19 @@ def test_run_outputs_on_a_full_disk_keep_the_previous_set(tmp_path, monkeypatch)
     assert _contents(out) == before
 
 
-def test_sigint_during_the_renames_is_held_until_the_set_is_in_place(tmp_path, monkeypatch):
+def test_sigint_during_the_commit_is_held_until_the_set_is_in_place(tmp_path, monkeypatch):
     out = tmp_path / "out"
     write_run_outputs(out, _run(offset=0.0, smoothed=True))
-    real_replace = os.replace
+    real_rename = os.rename
     sent = {"done": False}
 
-    def replace(src, dst):
-        if not sent["done"] and files.STAGING_PREFIX not in str(dst):  # the commit's first rename into place
+    def rename(src, dst, **kwargs):
+        if not sent["done"] and str(src).startswith(files.STAGING_PREFIX):  # the staged set becomes a generation
             sent["done"] = True
-            os.kill(os.getpid(), signal.SIGINT)  # arrives between the first and the second rename
-        return real_replace(src, dst)
+            os.kill(os.getpid(), signal.SIGINT)  # arrives before the links and the swap
+        return real_rename(src, dst, **kwargs)
 
-    monkeypatch.setattr(files.os, "replace", replace)
+    monkeypatch.setattr(files.os, "rename", rename)
     with pytest.raises(KeyboardInterrupt):
         write_run_outputs(out, _run(offset=1.0, smoothed=True))
     assert sent["done"]
@@ -109,20 +112,26 @@ def test_sigint_during_the_renames_is_held_until_the_set_is_in_place(tmp_path, m
     assert np.allclose(new_x, 2.0)  # the whole new set is in place: X = 1 + offset 1
     assert np.allclose(read_tum(out / "ekf.tum").xy[:, 0], 2.0)
     assert np.allclose(read_tum(out / "ekf.smoothed.tum").xy[:, 0], 2.0)
-    assert not [p for p in out.iterdir() if p.name.startswith(files.STAGING_PREFIX)]
+    assert [b for b in bookkeeping(out) if not b.startswith(".locbench-ekf.g")] == [".locbench-ekf"]
+    assert len(bookkeeping(out)) == 2  # the current link and one generation: no staging left
 
 
 def test_a_rerun_replaces_the_previous_set_and_says_so(tmp_path, caplog):
     out = tmp_path / "out"
     write_run_outputs(out, _run("smoother", smoothed=True))
     write_run_outputs(out, _run("ekf"))  # another set beside it: untouched
+    ekf_before = {k: v for k, v in visible_files(out).items() if k.startswith("ekf")}
     (out / "notes.txt").write_text("the user's own file")
     with caplog.at_level(logging.WARNING):
         paths = write_run_outputs(out, _run("smoother", offset=1.0))  # this time without a smoothed trajectory
     assert sorted(paths) == ["csv", "tum"] and paths["csv"] == out / "smoother.csv"
-    names = sorted(p.name for p in out.iterdir())
-    assert names == [".locbench-ekf.json", ".locbench-smoother.json", "ekf.csv", "ekf.tum", "notes.txt",
-                     "smoother.csv", "smoother.tum"]  # the stale smoother.smoothed.tum went with its set
+    seen = visible_files(out)
+    assert sorted(seen) == ["ekf.csv", "ekf.tum", "notes.txt", "smoother.csv",
+                            "smoother.tum"]  # the stale smoother.smoothed.tum went with its set
+    assert {k: v for k, v in seen.items() if k.startswith("ekf")} == ekf_before
+    assert seen["notes.txt"] == b"the user's own file"
+    assert not dangling_links(out)
+    assert [b.split(".g")[0] for b in bookkeeping(out)] == [".locbench-ekf"] * 2 + [".locbench-smoother"] * 2
     message = caplog.text
     assert "replaced the files of an earlier smoother run (smoother.csv, smoother.tum)" in message
     assert "removed its files this run does not write (smoother.smoothed.tum)" in message
@@ -140,7 +149,7 @@ def test_an_exception_inside_an_output_set_writes_nothing(tmp_path):
         write_text(stage.path("results.json"), "{}")
         write_text(stage.path("figures/a.png"), "png")
         raise RuntimeError("the run failed after writing two files")
-    assert list(out.iterdir()) == []
+    assert list(out.iterdir()) == []  # no staging folder either
 
 
 def test_output_set_nested_files_and_final_paths(tmp_path):

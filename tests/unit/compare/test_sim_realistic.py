@@ -101,7 +101,8 @@ def test_ideal_preset_bags_are_bit_identical_to_before(tmp_path):
     from compare.sim.bags import write_simulated_bags
 
     write_simulated_bags(tmp_path, seed=1, fmt="ros1", runs=("mapping",), sim_config=preset_config("ideal"))
-    got = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for p in sorted(tmp_path.iterdir())}
+    got = {p.name: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for p in sorted(tmp_path.iterdir())
+           if not p.name.startswith(".locbench-")}  # the files, not the output set's bookkeeping
     assert got == IDEAL_ROS1_BAG_MAPPING_SEED1
 
 
