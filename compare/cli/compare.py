@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from compare.harness.executors import default_workers
-    from compare.io.files import check_output_set, output_set
+    from compare.io.output_sets import check_output_set, output_set
     from compare.report.comparison import write_comparison
     from compare.studies.compare_logs import run_comparison
     from compare.studies.windows import WindowSpec

@@ -159,11 +159,3 @@ def read_json(path: str | Path, error: type[LocbenchError] = LogError) -> Any:
         return json.loads(text)
     except ValueError as exc:
         raise error(f"{path}: not valid JSON ({exc})") from None
-
-
-# --------------------------------------------------------------------------- output sets (re-exported)
-
-from compare.io.output_sets import STAGING_PREFIX, OutputSet, check_output_set, output_set  # noqa: E402
-
-__all__ = ["STAGING_PREFIX", "OutputSet", "check_output_set", "make_dir", "output_set", "read_json", "read_text",
-           "write_bytes", "write_json", "write_text"]

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from compare.io import nofollow
+from compare.io.files import make_dir
 from compare.io.manifest import MAX_MANIFEST_BYTES, RESERVED_PREFIX, FileRecord, Manifest, parse_manifest, relpath_problem
 from fusion.errors import LocbenchError, LogError
 
@@ -441,8 +442,6 @@ class OutputSet:
     """
 
     def __init__(self, folder: str | Path, name: str, *, force: bool = False) -> None:
-        from compare.io.files import make_dir
-
         self.folder = make_dir(folder)
         self.name = check_name(name)
         self.names = SetNames(name)

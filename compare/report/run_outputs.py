@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from compare.harness.runner import RunResult
-from compare.io.files import check_output_set, output_set, write_text
+from compare.io.files import write_text
+from compare.io.output_sets import check_output_set, output_set
 from compare.io.tum import write_tum
 from compare.log import Trajectory
 from compare.metrics.accuracy import estimate_trajectory

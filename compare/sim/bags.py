@@ -9,7 +9,8 @@ from pathlib import Path
 
 from compare.io.bags import bag_path, check_format, sidecar_paths, write_bag
 from compare.io.converters import TopicRows, normalize_msgtype
-from compare.io.files import make_dir, output_set
+from compare.io.files import make_dir
+from compare.io.output_sets import output_set
 from compare.io.tum import write_calibration_csv, write_tum
 from compare.sim.simulator import simulate
 from fusion.config import RobotConfig

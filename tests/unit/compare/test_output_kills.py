@@ -14,7 +14,8 @@ import signal
 
 import pytest
 
-from compare.io.files import output_set, write_bytes
+from compare.io.files import write_bytes
+from compare.io.output_sets import output_set
 from tests.output_folders import bookkeeping, dangling_links, visible_files
 
 USER = {"notes.txt": b"the user's own notes"}

@@ -16,9 +16,9 @@ import os
 import pytest
 
 from compare.cli.main import main
-from compare.io.files import check_output_set, output_set, write_bytes
+from compare.io.files import write_bytes
 from compare.io.manifest import parse_manifest
-from compare.io.output_sets import SetNames
+from compare.io.output_sets import SetNames, check_output_set, output_set
 from fusion.errors import LogError
 from tests.output_folders import bookkeeping, dangling_links, tree_digest, visible_files
 
@@ -168,7 +168,7 @@ def test_cli_run_refuses_the_users_file_before_running(tmp_path, monkeypatch, ca
 
 def test_cli_compare_refuses_the_users_results_before_running(tmp_path, monkeypatch, capsys):
     (tmp_path / "results.json").write_bytes(b"{}")
-    import compare.harness.comparison as comparison
+    import compare.studies.compare_logs as comparison
 
     monkeypatch.setattr(comparison, "run_comparison", lambda *a, **k: pytest.fail("ran before checking"))
     assert main(["compare", "sim:0:mapping", "--estimators", "ekf", "--quiet", "-o", str(tmp_path)]) == 2

@@ -17,8 +17,9 @@ import pytest
 
 from compare.cli.main import main
 from compare.harness.runner import RunResult
-from compare.io import files
-from compare.io.files import output_set, write_text
+from compare.io import files, output_sets
+from compare.io.files import write_text
+from compare.io.output_sets import output_set
 from compare.io.tum import read_tum
 from compare.report.run_outputs import write_run_outputs
 from fusion.errors import LogError
@@ -99,7 +100,7 @@ def test_sigint_during_the_commit_is_held_until_the_set_is_in_place(tmp_path, mo
     sent = {"done": False}
 
     def rename(src, dst, **kwargs):
-        if not sent["done"] and str(src).startswith(files.STAGING_PREFIX):  # the staged set becomes a generation
+        if not sent["done"] and str(src).startswith(output_sets.STAGING_PREFIX):  # the staged set becomes a generation
             sent["done"] = True
             os.kill(os.getpid(), signal.SIGINT)  # arrives before the links and the swap
         return real_rename(src, dst, **kwargs)
