@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from compare.cli.options import add_duration, add_estimators, add_output, command_parser
+from compare.cli.options import add_duration, add_estimators, add_force, add_output, command_parser
 from compare.cli.progress import progress_bar
 from compare.studies.bench import BENCH_CONFIGURATIONS, DEFAULT_BATCH_DURATION_S
 
@@ -17,6 +17,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "machine, next to the same EKF written with filterpy; writes DIR/bench.json and DIR/bench.txt. "
         "'ekf' is the offline whole-log path (mean only), 'ekf-online' the per-tick step path.")
     add_output(p, metavar="DIR", help="write bench.json and bench.txt here")
+    add_force(p)
     p.add_argument("--log", default="sim", help="log spec (default sim: the simulated log)")
     add_duration(p)
     add_estimators(p, tuple(BENCH_CONFIGURATIONS), tuple(BENCH_CONFIGURATIONS), old_spaced=True,
@@ -33,9 +34,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
-    from compare.report.runtime import bench_table, write_bench
+    from compare.report.runtime import bench_table, check_bench_outputs, write_bench
     from compare.studies.bench import bench
 
+    if args.output:
+        check_bench_outputs(args.output, args.force)  # before the runs, not after them
     robot = load_robot_config(args.robot) if args.robot else None
     with progress_bar("bench", args.quiet, unit="configuration") as progress:
         result = bench(args.log, duration_s=args.duration, estimators=args.estimators, robot_config=robot,
@@ -52,6 +55,6 @@ def run(args: argparse.Namespace) -> int:
                   f"({cb['callbacks']} calls), inside gtsam update {100 * cb['gtsam_in_update_share']:.0f} %, "
                   f"other Python {100 * cb['python_other_share']:.0f} %")
     if args.output:
-        json_path, txt_path = write_bench(result, args.output)
+        json_path, txt_path = write_bench(result, args.output, force=args.force)
         print(f"wrote {json_path} and {txt_path.name}")
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.options import add_estimators, add_force, add_output, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import ESTIMATOR_NAMES
 
@@ -18,6 +18,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "model-uncertainty estimation; write DIR/results.json, DIR/report.md (our numbers next to the "
         "paper's), DIR/figures/*.png and DIR/config/.")
     add_output(p, metavar="DIR", help="output folder", required=True)
+    add_force(p)
     add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
     p.add_argument("--seeds", default="0", help="comma list of simulator seeds (default 0)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
@@ -37,7 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.report.paper import write_paper
+    from compare.report.paper import check_paper_outputs, write_paper
     from compare.studies.paper import run_paper
     from fusion.errors import ConfigError
 
@@ -45,12 +46,13 @@ def run(args: argparse.Namespace) -> int:
         seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
     except ValueError:
         raise ConfigError(f"--seeds must be a comma list of integers, got {args.seeds!r}") from None
+    check_paper_outputs(args.output, args.force)  # before the runs, not after them
     t0 = time.perf_counter()
     with progress_bar("paper", quiet=args.quiet) as progress:
         result = run_paper(seeds=seeds, estimators=args.estimators, progress=progress, quick=args.quick,
                            workers=args.workers, ekf_vs_smoother=args.ekf_vs_smoother,
                            presets=("ideal", args.preset))
-    written = write_paper(result, args.output, figures=not args.no_figures)
+    written = write_paper(result, args.output, figures=not args.no_figures, force=args.force)
     print("E3, loss of all absolute sources for 130 s from t = 220 s (paper: 0.35 m with vs 5.3 m without):")
     for v in result.summary["E3"].values():
         red = v["reduction_pct"]

@@ -31,15 +31,20 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from compare.io.files import write_json
+    from compare.io.output_files import check_output_file, output_file
     from compare.report.runtime import soak_table
     from compare.studies.soak import soak
 
     def status(done: int, total: int, label: str) -> None:
         print(label, file=sys.stderr, flush=True)
 
+    if args.output:
+        check_output_file(args.output)  # before the hour of soaking, not after it
     results = soak(tuple(args.estimators), args.duration, args.window, seed=args.seed, workers=args.workers,
                    batch_duration_s=args.batch_duration or None, progress=None if args.quiet else status)
     print(soak_table(results))
     if args.output:
-        print(f"wrote {write_json(args.output, results)}")
+        with output_file(args.output) as staged:
+            write_json(staged, results)
+        print(f"wrote {args.output}")
     return 0 if all(r["ok"] for r in results) else 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_force, add_output, command_parser
 from compare.cli.progress import progress_bar
 
 
@@ -19,6 +19,7 @@ def add_parser(subparsers) -> None:
                        __doc__.splitlines()[0])
     p.add_argument("file", type=Path, help="sweep YAML (see compare/studies/sweep.py; examples in configs/sweeps/)")
     add_output(p, metavar="DIR", help="output folder (default: sweeps/<name>)", old=("--out",))
+    add_force(p)
     p.add_argument("--workers", type=int, default=1, help="worker processes (local) or LocalCluster workers (dask)")
     p.add_argument("--executor", choices=("local", "dask"), default="local")
     p.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster)")
@@ -30,7 +31,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from compare.harness.executors import make_executor
-    from compare.report.sweep import write_sweep_results
+    from compare.report.sweep import check_sweep_outputs, write_sweep_results
     from compare.studies.sweep import expand, load_sweep, run_sweep
 
     spec = load_sweep(args.file)
@@ -40,9 +41,10 @@ def run(args) -> int:
         return 0
     executor = make_executor(args.executor, args.workers, args.scheduler)
     out = Path(args.output) if args.output else Path("sweeps") / spec.name
+    check_sweep_outputs(out, args.force)  # before the cells run, not after them
     with progress_bar(f"sweep {spec.name}", args.quiet) as progress:
         result = run_sweep(spec, out, executor, retry_failed=not args.no_retry_failed, progress=progress)
-    write_sweep_results(result, figures=not args.no_figures)
+    write_sweep_results(result, figures=not args.no_figures, force=args.force)
     print(f"{len(result.cells)} cells ({len(result.computed)} computed, "
           f"{len(result.cells) - len(result.computed)} resumed) in {result.metadata['elapsed_s']:.1f} s; "
           f"results in {out}/results.json, summary in {out}/summary.md")

@@ -66,6 +66,7 @@ def tune_command(args: argparse.Namespace) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
+    from compare.io.output_files import check_output_file
     from compare.open_log import open_log
     from compare.studies.tune import parse_window, tune
     from fusion.errors import ConfigError
@@ -82,6 +83,9 @@ def main(args: argparse.Namespace) -> int:
         params = []
     if args.calibration_output and not args.select_calibration:
         raise ConfigError("--calibration-output needs --select-calibration DURATION:STEP")
+    for path in (args.output, args.report, args.calibration_output):
+        if path:
+            check_output_file(path)  # before tuning, not after it
     result = tune(log, robot, window, parameters=params, estimate_offsets=not args.no_offsets,
                   max_lag_s=args.max_lag, max_evaluations=args.evaluations)
     command = tune_command(args)
@@ -110,14 +114,12 @@ def main(args: argparse.Namespace) -> int:
               f"apply when the topic map sets use_covariance: false", file=sys.stderr)
     if args.output:
         args.output = Path(args.output)
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(text)
+        write_output_text(args.output, text)
         print(f"wrote {args.output}", file=sys.stderr)
     else:
         print(text, end="")
     if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(result.summary(), indent=1, default=float))
+        write_output_text(args.report, json.dumps(result.summary(), indent=1, default=float))
     return 0
 
 
@@ -151,8 +153,16 @@ def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[floa
                                    default_flow_style=None)
     if args.calibration_output:
         out = Path(args.calibration_output)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
+        write_output_text(out, text)
         print(f"wrote {out}", file=sys.stderr)
     else:
         print(text, end="")
+
+
+def write_output_text(path: Path, text: str) -> None:
+    """Write one output file the user named (staged, then renamed into place: the old file or the new one)."""
+    from compare.io.files import write_text
+    from compare.io.output_files import output_file
+
+    with output_file(path) as staged:
+        write_text(staged, text)

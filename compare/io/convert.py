@@ -12,10 +12,12 @@ ROS 2 folder with mcap storage, anything else a ROS 2 sqlite3 folder.
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from compare.io.bags import FORMATS, _typestore, bag_format, bag_root
+from compare.io.output_files import output_file
 from fusion.errors import LogError
 
 logger = logging.getLogger(__name__)
@@ -57,7 +59,7 @@ def convert_bag(src: str | Path, dst: str | Path, fmt: str | None = None, *,
         raise LogError(f"{dst}: a ROS 1 bag's name must end in .bag")
     if fmt != "ros1" and dst.suffix == ".bag":
         raise LogError(f"{dst}: a ROS 2 bag is a folder; its name must not end in .bag")
-    if dst.exists():
+    if os.path.lexists(dst):
         raise LogError(f"{dst}: exists already, not overwriting")
     try:
         with AnyReader([src_root], default_typestore=_typestore(kind == "ros1")) as reader:
@@ -71,14 +73,23 @@ def convert_bag(src: str | Path, dst: str | Path, fmt: str | None = None, *,
     dst_ros1 = fmt == "ros1"
     same_family = (kind == "ros1") == dst_ros1
     try:
-        convert(srcs=[src_root], dst=dst, dst_storage="mcap" if fmt == "mcap" else "sqlite3", dst_version=9,
-                compress=None, compress_mode="file", default_typestore=_typestore(kind == "ros1"),
-                typestore=None if same_family else _typestore(dst_ros1), exclude_topics=[],
-                include_topics=list(topics or []), exclude_msgtypes=[], include_msgtypes=[])
+        with output_file(dst, replace=False) as staged:  # a cut-short conversion leaves no partial bag
+            _convert(convert, src_root, staged, fmt, kind, same_family, dst_ros1, topics)
     except ConverterError as exc:
         raise LogError(f"{src_root} -> {dst}: cannot convert ({exc})") from exc
+    except LogError:
+        raise
     except Exception as exc:  # unexpected reader/writer errors, OSError
         raise LogError(f"{src_root} -> {dst}: cannot convert ({type(exc).__name__}: {exc})") from exc
     written = {t: n for t, n in available.items() if not topics or t in topics}
     logger.debug("converted %s (%s %s) to %s (%s)", src_root, kind, storage, dst, fmt)
     return ConvertResult(src_root, dst, f"{kind} ({storage})", fmt, written)
+
+
+def _convert(convert, src_root: Path, dst: Path, fmt: str, kind: str, same_family: bool, dst_ros1: bool,
+             topics: list[str] | None) -> None:
+    """rosbags' convert of the bag src_root into dst (the staged path of the output)."""
+    convert(srcs=[src_root], dst=dst, dst_storage="mcap" if fmt == "mcap" else "sqlite3", dst_version=9,
+            compress=None, compress_mode="file", default_typestore=_typestore(kind == "ros1"),
+            typestore=None if same_family else _typestore(dst_ros1), exclude_topics=[],
+            include_topics=list(topics or []), exclude_msgtypes=[], include_msgtypes=[])

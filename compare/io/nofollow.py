@@ -175,6 +175,25 @@ def fsync_folder(fd: int) -> None:
         os.fsync(fd)
 
 
+def sync_tree(dir_fd: int, name: str) -> None:
+    """Flush the file ``name``, or the folder ``name`` and everything below it, to disk (links not followed)."""
+    what = kind(dir_fd, name)
+    if what not in ("file", "dir"):
+        return
+    fd = os.open(name, DIR_FLAGS if what == "dir" else FILE_FLAGS, dir_fd=dir_fd)
+    try:
+        if what == "dir":
+            with os.scandir(fd) as it:
+                entries = [e.name for e in it]
+            for entry in entries:
+                sync_tree(fd, entry)
+            fsync_folder(fd)
+        else:
+            os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def tree(dir_fd: int, prefix: str = "") -> Iterator[tuple[str, str]]:
     """(relative path, kind) of every entry below the folder, folders before their contents; links not followed."""
     with os.scandir(dir_fd) as it:

@@ -123,7 +123,7 @@ def signals_held() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _locked(folder: Path) -> Iterator[int]:
+def locked_folder(folder: Path) -> Iterator[int]:
     """The output folder's descriptor, holding its lock (one commit or clean-up at a time in a folder)."""
     fd = nofollow.open_folder(folder)
     try:
@@ -450,7 +450,7 @@ class OutputSet:
         self.removed: list[str] = []
         self._staging_fd: int | None = None
         try:
-            with _locked(self.folder) as root:
+            with locked_folder(self.folder) as root:
                 _Folder(self.folder, root, self.names).recover()
             self.staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{name}.", dir=self.folder))
             self._staging_fd = os.open(self.staging, nofollow.DIR_FLAGS)
@@ -459,6 +459,13 @@ class OutputSet:
         except OSError as exc:
             self.discard()
             raise LogError(f"{self.folder}: cannot write outputs ({exc.strerror or exc})") from None
+
+    @property
+    def staging_fd(self) -> int:
+        """The staging folder's descriptor (it holds the staging lock); RuntimeError once committed or discarded."""
+        if self._staging_fd is None:
+            raise RuntimeError("this output set was committed or discarded already")
+        return self._staging_fd
 
     @property
     def manifest_path(self) -> Path:
@@ -511,7 +518,7 @@ class OutputSet:
         names = self.names
         try:
             rel, manifest = self._seal()
-            with _locked(self.folder) as root, signals_held():
+            with locked_folder(self.folder) as root, signals_held():
                 place = _Folder(self.folder, root, names)
                 place.recover()
                 old = place.current(strict=True)

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from compare.harness.comparison import GroupResult, parallel_note
-from compare.io.files import make_dir, write_json, write_text
+from compare.io.files import write_json, write_text
+from compare.io.output_sets import check_output_set, output_set
 from compare.io.topicmap import load_topic_map
 from compare.log import Log
 from compare.metrics.result import SourceScores
@@ -50,10 +51,30 @@ class WrittenPaper:
     config: list[Path] = field(default_factory=list)
 
 
-def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True) -> WrittenPaper:
-    """Write results.json, report.md, figures/ and config/ of a ``run_paper`` result into out_dir."""
+#: The files every ``locbench paper`` writes (checked before the runs: ``check_paper_outputs``).
+PAPER_FILES = ("results.json", "report.md")
+
+
+def check_paper_outputs(out_dir: str | Path, force: bool = False) -> None:
+    """Before the runs: LogError when the paper's outputs may not go into out_dir (``check_output_set``)."""
+    check_output_set(out_dir, "paper", PAPER_FILES, force)
+
+
+def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True, *,
+                force: bool = False) -> WrittenPaper:
+    """Write results.json, report.md, figures/ and config/ of a ``run_paper`` result into out_dir.
+
+    They are one output set named ``paper`` (``compare.io.output_sets``): all in place together or
+    none; force: replace files of those names that no paper run wrote.
+    """
+    with output_set(out_dir, "paper", force=force) as out:
+        staged = _write_paper_files(result, out.staging, figures)
+    return WrittenPaper(out.final(staged.results), out.final(staged.report),
+                        [out.final(f) for f in staged.figures], [out.final(c) for c in staged.config])
+
+
+def _write_paper_files(result: PaperResult, out: Path, figures: bool) -> WrittenPaper:
     t0 = time.perf_counter()
-    out = make_dir(out_dir)
     figs = paper_figures(result, out / "figures") if figures else []
     meta = dict(result.metadata)
     meta["elapsed_s"] = result.elapsed_s + (time.perf_counter() - t0)

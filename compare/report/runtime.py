@@ -7,7 +7,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from compare.io.files import make_dir, write_json, write_text
+from compare.io.files import write_json, write_text
+from compare.io.output_sets import check_output_set, output_set
 from compare.report.markdown import markdown_table
 from compare.studies.bench import BenchResult
 
@@ -30,10 +31,22 @@ def bench_table(result: BenchResult) -> str:
     return "\n".join(lines)
 
 
-def write_bench(result: BenchResult, out_dir: str | Path) -> tuple[Path, Path]:
-    """Write out_dir/bench.json (``BenchResult.to_dict``) and out_dir/bench.txt (the table)."""
-    out = make_dir(out_dir)
-    return write_json(out / "bench.json", result.to_dict()), write_text(out / "bench.txt", bench_table(result) + "\n")
+#: The files of ``write_bench`` (one output set named ``bench``).
+BENCH_FILES = ("bench.json", "bench.txt")
+
+
+def check_bench_outputs(out_dir: str | Path, force: bool = False) -> None:
+    """Before the runs: LogError when bench.json/bench.txt may not go into out_dir (``check_output_set``)."""
+    check_output_set(out_dir, "bench", BENCH_FILES, force)
+
+
+def write_bench(result: BenchResult, out_dir: str | Path, *, force: bool = False) -> tuple[Path, Path]:
+    """Write out_dir/bench.json (``BenchResult.to_dict``) and out_dir/bench.txt (the table), together or neither
+    (an output set named ``bench``; force: replace files of those names that no bench wrote)."""
+    with output_set(out_dir, "bench", force=force) as out:
+        write_json(out.path("bench.json"), result.to_dict())
+        write_text(out.path("bench.txt"), bench_table(result) + "\n")
+    return out.folder / "bench.json", out.folder / "bench.txt"
 
 
 def soak_table(results: Sequence[Mapping[str, Any]]) -> str:

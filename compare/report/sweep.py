@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from compare.io.files import make_dir, write_json, write_text
+from compare.io.output_sets import check_output_set, output_set
 from compare.metrics.result import RunMetrics
 from compare.report.markdown import fmt, markdown_table
 from compare.studies.sweep import TIMING_KEYS, SweepResult, canonical_json
@@ -41,15 +42,27 @@ def results_documents(result: SweepResult) -> tuple[dict[str, Any], dict[str, An
     return full, det
 
 
-def write_sweep_results(result: SweepResult, figures: bool = True) -> list[Path]:
-    """Write results.json, results.deterministic.json, summary.md and figures/ under the sweep folder."""
-    out = result.out_dir
-    full, det = results_documents(result)
-    paths = [write_json(out / "results.json", full, atomic=True),
-             write_json(out / "results.deterministic.json", det, atomic=True)]
-    figure_paths = plot_sweep(result, out / "figures") if figures else []
-    paths.append(write_text(out / "summary.md", summary_markdown(result, figure_paths)))
-    return paths + figure_paths
+#: The files every sweep writes at its end (checked before its cells run: ``check_sweep_outputs``).
+SWEEP_FILES = ("results.json", "results.deterministic.json", "summary.md")
+
+
+def check_sweep_outputs(out_dir: str | Path, force: bool = False) -> None:
+    """Before the cells run: LogError when the sweep's results may not go into out_dir (``check_output_set``)."""
+    check_output_set(out_dir, "sweep", SWEEP_FILES, force)
+
+
+def write_sweep_results(result: SweepResult, figures: bool = True, *, force: bool = False) -> list[Path]:
+    """Write results.json, results.deterministic.json, summary.md and figures/ under the sweep folder.
+
+    They are one output set named ``sweep`` (all in place together or none; force: replace files of
+    those names that no sweep wrote); ``cells/`` is the sweep's resume store, written cell by cell.
+    """
+    with output_set(result.out_dir, "sweep", force=force) as out:
+        full, det = results_documents(result)
+        paths = [write_json(out.path("results.json"), full), write_json(out.path("results.deterministic.json"), det)]
+        figure_paths = plot_sweep(result, out.staging / "figures") if figures else []
+        paths.append(write_text(out.path("summary.md"), summary_markdown(result, figure_paths)))
+    return [out.final(p) for p in paths + figure_paths]
 
 
 def _drift(m: Mapping[str, Any] | None) -> float | None:

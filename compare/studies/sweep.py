@@ -89,6 +89,7 @@ from compare.harness.comparison import run_metadata
 from compare.harness.executors import LocalExecutor, limit_threads
 from compare.harness.runner import Progress
 from compare.io.files import make_dir, read_json, write_json
+from compare.io.output_files import real_folder
 from compare.io.topicmap import topic_map_from_mapping
 from compare.log import crop_log
 from compare.metrics.result import RunMetrics
@@ -653,6 +654,7 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
         spec = load_sweep(spec)
     executor = executor or LocalExecutor(1)
     out = make_dir(out_dir)
+    real_folder(out, "cells")  # the cells are written one by one: never through a link out of the folder
     cells = expand(spec)
     records: list[dict[str, Any] | None] = [None] * len(cells)
     todo = []
