@@ -29,6 +29,7 @@ import multiprocessing
 import os
 import re
 import signal
+import socket
 import sys
 import threading
 import time
@@ -239,11 +240,7 @@ class DaskExecutor:
                                    dashboard_address=None, env=dict(WORKER_ENV))
             client = Client(cluster)
         else:
-            try:
-                client = Client(self.address, timeout=self.connect_timeout_s)
-            except (OSError, ValueError) as exc:  # OSError includes TimeoutError
-                raise ConfigError(f"--scheduler {self.address}: no Dask scheduler answered within "
-                                  f"{self.connect_timeout_s:g} s ({exc})") from None
+            client = self._connect(Client)
         try:
             futures = {}
             for i, job in enumerate(jobs):
@@ -259,6 +256,23 @@ class DaskExecutor:
             client.close()
             if cluster is not None:
                 cluster.close()
+
+    def _connect(self, client_type: Any) -> Any:
+        """A Client of the scheduler at ``address``; ConfigError naming --scheduler when none answers in time.
+
+        A plain TCP address is probed first, so a refused connection fails at once instead of after
+        Dask's retries for the whole timeout.
+        """
+        address = str(self.address)
+        try:
+            if address.startswith("tcp://") or "://" not in address:
+                host, _, port = address.removeprefix("tcp://").rpartition(":")
+                socket.create_connection((host.strip("[]"), int(port)), timeout=self.connect_timeout_s).close()
+            return client_type(address, timeout=self.connect_timeout_s)
+        except (OSError, ValueError) as exc:  # OSError includes TimeoutError and a refused connection
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise ConfigError(f"--scheduler {address}: no Dask scheduler answered within "
+                              f"{self.connect_timeout_s:g} s ({reason})") from None
 
     def describe(self) -> dict[str, Any]:
         return {"executor": self.name, "scheduler": self.address or "LocalCluster", "workers": self.workers}

@@ -82,14 +82,16 @@ def start(args: list[str], cwd: Path) -> tuple[subprocess.Popen, set[int]]:
 
 
 def wait_gone(pids: set[int]) -> set[int]:
-    """The pids still running after EXIT_TIMEOUT_S (polled)."""
+    """The pids still running after EXIT_TIMEOUT_S (polled); those are killed, so a failing test leaves none."""
     deadline = time.monotonic() + EXIT_TIMEOUT_S
     while time.monotonic() < deadline:
-        left = {p for p in pids if alive(p)}
-        if not left:
-            return left
+        if not any(alive(p) for p in pids):
+            return set()
         time.sleep(0.2)
-    return {p for p in pids if alive(p)}
+    left = {p for p in pids if alive(p)}
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    return left
 
 
 def finish(proc: subprocess.Popen) -> tuple[int, str]:
