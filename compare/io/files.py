@@ -7,39 +7,9 @@ write one file atomically: the data goes to a temporary name in the same
 folder, is flushed to disk and renamed over the target, so a reader sees the
 old file or the new one, never a file cut mid-line.
 
-The files of one run (``locbench run``'s .tum/.csv, ``compare``'s results,
-``simulate``'s bag and truth) are an *output set*, ``output_set(folder,
-name)`` (``compare.io.output_sets``). An output folder is shared and
-untrusted, so a set is put in place by this protocol:
-
-1. stage: every file is written into ``DIR/.locbench-staging-NAME.XXXXXXXX/``
-   (ours: created with mode 0700, marked with an empty manifest, locked with
-   ``flock`` while the run lives);
-2. seal: each staged file is flushed to disk and hashed; the manifest
-   ``.locbench-NAME.json`` (path, SHA-256 and size per file) replaces the
-   marker; the folders are flushed;
-3. rename the staging folder to a generation ``DIR/.locbench-NAME.gXXXXXXXX/``;
-4. link: for each file, ``DIR/<path>`` becomes the fixed relative link
-   ``.locbench-NAME/<path>`` (new links are created; our own links are kept;
-   a file no set of this name wrote is an error naming it unless ``force``);
-5. swap, the commit point: a link ``.locbench-NAME.swap -> <generation>`` is
-   renamed over ``DIR/.locbench-NAME``, in one ``rename``;
-6. clean: the previous generation's links to files the new set lacks are
-   removed, then each of its files whose content still matches its manifest,
-   then its manifest and folders.
-
-Users open ``DIR/ekf.csv`` as before: it is a link through ``.locbench-NAME``,
-so what every path shows switches from the old set to the new one at step 5
-and at no other instant. A kill (or a power loss: every step is flushed
-before the next) leaves: in 1-3, the old set, and a staging folder or an
-unused generation that the next run of that name removes; in 4, the old set
-(a new name's link points at nothing, so it reads as absent); after 5, the
-new set, with leftovers of the old generation (its links point at nothing)
-that the next run removes. Every run first finishes that clean-up, under a
-lock on the folder. Nothing is replaced or removed unless checked to be ours
-(a link whose text is ours, a real folder, a file matching its hash), every
-path is walked without following links, and a manifest is validated like a
-config (``compare.io.manifest``); anything else is left with a warning.
+Files that belong together (the outputs of one run) are written as an output
+set (``compare.io.output_sets``), a file the user names on its own through
+``compare.io.output_files``.
 """
 
 from __future__ import annotations

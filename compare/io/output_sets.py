@@ -1,14 +1,40 @@
 """Output sets: the files of one run, put into an output folder all together or not at all.
 
-The commit protocol and what a kill at each step leaves are described in
-``compare.io.files``. In short: a set is staged in its own folder, sealed with
-a manifest (SHA-256 and size per file), renamed to a generation folder, and
-made current by swapping one symbolic link; the files the user opens
-(``DIR/ekf.csv``) are fixed relative links through that one link. Nothing in
-the folder is replaced or removed unless it is checked to be ours: a link
-whose text is the one we write, or a generation file whose content still
-matches its manifest. Every path is walked without following links
-(``compare.io.nofollow``).
+The files of one run (``locbench run``'s .tum/.csv, the results of ``compare``,
+``paper``, ``bench`` and a sweep, ``simulate``'s bag and truth) are an
+*output set*, ``output_set(folder, name)``. An output folder is shared and
+untrusted, so a set is put in place by this protocol:
+
+1. stage: every file is written into ``DIR/.locbench-staging-NAME.XXXXXXXX/``
+   (ours: created with mode 0700, marked with an empty manifest, locked with
+   ``flock`` while the run lives);
+2. seal: each staged file is flushed to disk and hashed; the manifest
+   ``.locbench-NAME.json`` (path, SHA-256 and size per file) replaces the
+   marker; the folders are flushed;
+3. rename the staging folder to a generation ``DIR/.locbench-NAME.gXXXXXXXX/``;
+4. link: for each file, ``DIR/<path>`` becomes the fixed relative link
+   ``.locbench-NAME/<path>`` (new links are created; our own links are kept;
+   a file no set of this name wrote is an error naming it unless ``force``);
+5. swap, the commit point: a link ``.locbench-NAME.swap -> <generation>`` is
+   renamed over ``DIR/.locbench-NAME``, in one ``rename``;
+6. clean: the previous generation's links to files the new set lacks are
+   removed, then each of its files whose content still matches its manifest,
+   then its manifest and folders.
+
+Users open ``DIR/ekf.csv`` as before: it is a link through ``.locbench-NAME``,
+so what every path shows switches from the old set to the new one at step 5
+and at no other instant. A kill (or a power loss: every step is flushed
+before the next) leaves: in 1-3, the old set, and a staging folder or an
+unused generation that the next run of that name removes; in 4, the old set
+(a new name's link points at nothing, so it reads as absent; with ``force``, a
+replaced file of the user's is gone from here on); after 5, the
+new set, with leftovers of the old generation (its links point at nothing)
+that the next run removes. Every run first finishes that clean-up, under a
+lock on the folder. Nothing is replaced or removed unless checked to be ours
+(a link whose text is ours, a real folder, a file matching its hash), every
+path is walked without following links (``compare.io.nofollow``), and a
+manifest is validated like a config (``compare.io.manifest``); anything else
+is left with a warning.
 """
 
 from __future__ import annotations
@@ -434,7 +460,7 @@ def check_output_set(folder: str | Path, name: str, relpaths: Sequence[str], for
 
 
 class OutputSet:
-    """The files of one run, staged and then put in ``folder`` together (see ``compare.io.files``).
+    """The files of one run, staged and then put in ``folder`` together (see the module docstring).
 
     Write into ``staging`` (or ``path(relpath)``); ``commit()`` seals them and makes them the folder's
     current set of this name, returning the final paths; ``discard()`` drops them. ``force``: replace

@@ -32,7 +32,7 @@ def write_estimate_csv(path: str | Path, run: RunResult) -> Path:
 
 def check_run_outputs(out_dir: str | Path, stem: str, force: bool = False) -> None:
     """Before a run: LogError when its ``<stem>.tum``/``<stem>.csv`` may not go into out_dir (a file of the
-    user's there, without force; see ``compare.io.files.check_output_set``)."""
+    user's there, without force; see ``compare.io.output_sets.check_output_set``)."""
     check_output_set(out_dir, stem, [f"{stem}.tum", f"{stem}.csv"], force)
 
 
@@ -40,7 +40,7 @@ def write_run_outputs(out_dir: str | Path, run: RunResult, stem: str | None = No
                       force: bool = False) -> dict[str, Path]:
     """Write ``<stem>.tum``, ``<stem>.csv`` (and ``<stem>.smoothed.tum`` for a smoother) into out_dir, all or none.
 
-    The files are one output set named ``stem`` (``compare.io.files.output_set``): a rerun with the
+    The files are one output set named ``stem`` (``compare.io.output_sets.output_set``): a rerun with the
     same stem replaces the earlier run's files together, an interrupted one leaves them intact; a
     file of the same name that no such run wrote is a LogError unless ``force``. Returns the final paths.
     """
