@@ -404,14 +404,18 @@ class _Folder:
             except BlockingIOError:
                 return  # a live run is writing into it
             marker = nofollow.read_regular(fd, self.names.manifest, MAX_MANIFEST_BYTES)
-            if marker is None or parse_manifest(marker, str(where / self.names.manifest), self.names.name) is None:
+            entries = list(nofollow.tree(fd))
+            # a run killed while it made or removed its staging folder leaves nothing in it to lose
+            empty = all(kind == "dir" or (rel == self.names.manifest and marker == b"") for rel, kind in entries)
+            if not empty and (marker is None or
+                              parse_manifest(marker, str(where / self.names.manifest), self.names.name) is None):
                 logger.warning("%s: holds no staging marker of the %s outputs; left alone", where, self.names.name)
                 return
-            foreign = [rel for rel, kind in nofollow.tree(fd) if kind not in ("file", "dir")]
+            foreign = [rel for rel, kind in entries if kind not in ("file", "dir")]
             if foreign:
                 logger.warning("%s: holds %s, which locbench does not write; left alone", where, ", ".join(foreign))
                 return
-            shutil.rmtree(entry, dir_fd=self.root)
+            remove_staging_folder(self.root, entry, self.names.manifest)
             logger.info("%s: removed the staging folder of an interrupted %s run", where, self.names.name)
         finally:
             os.close(fd)
@@ -431,6 +435,25 @@ class _Folder:
             elif entry == self.names.swap and nofollow.kind(self.root, entry) == "link":
                 os.unlink(entry, dir_fd=self.root)
         nofollow.fsync_folder(self.root)
+
+
+def remove_staging_folder(root: int, entry: str, marker: str) -> None:
+    """Remove the staging folder ``entry``: its contents, then its marker, then itself, so that a kill at any
+    instant leaves a folder that still has its marker or holds nothing (the next run removes either)."""
+    fd = nofollow.open_subfolder(root, entry)
+    try:
+        with os.scandir(fd) as it:
+            names = sorted(e.name for e in it if e.name != marker)
+        for name in names:
+            if nofollow.kind(fd, name) == "dir":
+                shutil.rmtree(name, dir_fd=fd)  # fd-based: never follows a link out
+            else:
+                os.unlink(name, dir_fd=fd)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(marker, dir_fd=fd)
+    finally:
+        os.close(fd)
+    os.rmdir(entry, dir_fd=root)
 
 
 def _staging_marker(name: str) -> bytes:
@@ -593,10 +616,21 @@ class OutputSet:
             self._staging_fd = None
 
     def discard(self) -> None:
-        """Drop the staged files (nothing in the folder changes)."""
-        if self._staging_fd is not None:
-            self._close_staging()
-            shutil.rmtree(self.staging, ignore_errors=True)
+        """Drop the staged files (nothing else in the folder changes); what cannot be removed is left, with a
+        warning, for the next run of this set."""
+        if self._staging_fd is None:
+            return
+        try:
+            root = nofollow.open_folder(self.folder)
+            try:
+                remove_staging_folder(root, self.staging.name, self.names.manifest)
+            finally:
+                os.close(root)
+        except OSError as exc:
+            logger.warning("%s: could not remove the staged outputs (%s); the next %s run retries", self.staging,
+                           exc.strerror or exc, self.name)
+        finally:
+            self._close_staging()  # the lock goes last: no other run removes the folder while this one does
 
 
 @contextlib.contextmanager
