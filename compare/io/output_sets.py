@@ -54,6 +54,7 @@ import time
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from compare.io import nofollow
 from compare.io.files import make_dir
@@ -132,7 +133,7 @@ def signals_held() -> Iterator[None]:
         yield
         return
     received: list[int] = []
-    original = {s: signal.getsignal(s) for s in held}
+    original: dict[int, Any] = {s: signal.getsignal(s) for s in held}
     for s in held:
         signal.signal(s, lambda signum, frame: received.append(signum))
     try:
@@ -541,7 +542,7 @@ class OutputSet:
 
     def _seal(self) -> tuple[list[str], Manifest]:
         """The staged files (relative paths, sorted), flushed to disk, and their manifest."""
-        fd = self._staging_fd
+        fd = self.staging_fd
         records = []
         for rel, kind in nofollow.tree(fd):
             if rel == self.names.manifest:
@@ -556,8 +557,10 @@ class OutputSet:
             if kind != "file" or relpath_problem(rel):
                 raise LogError(f"{self.staging / rel}: a staged output that is not a plain regular file")
             with nofollow.parent_of(fd, rel) as (parent, leaf):
-                sha, size = nofollow.digest(parent, leaf, sync=True)
-            records.append(FileRecord(rel, sha, size))
+                sealed = nofollow.digest(parent, leaf, sync=True)
+            if sealed is None:
+                raise LogError(f"{self.staging / rel}: a staged output went missing before the commit")
+            records.append(FileRecord(rel, *sealed))
         return [r.path for r in records], Manifest(self.name, tuple(records))
 
     def commit(self) -> list[Path]:
