@@ -55,11 +55,14 @@ def strace_works() -> bool:
 
 
 def killed_by_strace(syscall: str, n: int, folder) -> bool:
-    """Write NEW into folder in a python run under strace, SIGKILLed at the n-th ``syscall``; True when killed."""
+    """Write NEW into folder in a python run under strace, SIGKILLed at the n-th ``syscall``; True when killed.
+
+    No bytecode is written, so the interpreter's own mkdir calls for ``__pycache__`` do not count.
+    """
     files = json.dumps({k: v.decode() for k, v in NEW.items()})
     proc = subprocess.run(["strace", "-f", "-o", os.devnull, "-e", f"trace={syscall}", "-e",
                            f"inject={syscall}:signal=KILL:when={n}", sys.executable, "-c", WRITER, str(folder), files],
-                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True,
+                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO), "PYTHONDONTWRITEBYTECODE": "1"}, capture_output=True, text=True,
                           timeout=300)
     if proc.returncode == 0:
         return False
