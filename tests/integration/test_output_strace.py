@@ -62,8 +62,8 @@ def killed_by_strace(syscall: str, n: int, folder) -> bool:
     files = json.dumps({k: v.decode() for k, v in NEW.items()})
     proc = subprocess.run(["strace", "-f", "-o", os.devnull, "-e", f"trace={syscall}", "-e",
                            f"inject={syscall}:signal=KILL:when={n}", sys.executable, "-c", WRITER, str(folder), files],
-                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO), "PYTHONDONTWRITEBYTECODE": "1"}, capture_output=True, text=True,
-                          timeout=300)
+                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO), "PYTHONDONTWRITEBYTECODE": "1"},
+                          capture_output=True, text=True, timeout=300)
     if proc.returncode == 0:
         return False
     assert proc.returncode in (137, -9), proc.stderr  # strace passes the tracee's SIGKILL on
