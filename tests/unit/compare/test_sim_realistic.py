@@ -109,7 +109,7 @@ def test_ideal_preset_bags_read_back_the_numbers_recorded_before(tmp_path):
 
     (written,) = write_simulated_bags(tmp_path, seed=1, fmt="ros1", runs=("mapping",),
                                       sim_config=preset_config("ideal"))
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".locbench-")) == [
         "yape_mapping_seed1.bag", "yape_mapping_seed1.calibration.csv", "yape_mapping_seed1.tum"]
     recorded = REFERENCE[run_key(1, "mapping")]
     topics = read_topic_rows(written.bag)
