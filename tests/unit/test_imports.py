@@ -1,5 +1,6 @@
-"""Import rules: `import fusion` works without gtsam; gtsam stays inside baselines/; compare/io imports
-only downwards, in the order its package docstring states, and nothing of compare above it."""
+"""Import rules: `import fusion` works without gtsam; gtsam stays inside baselines/; compare/ in layers, each
+importing only the layers below it (README.md's table); compare/io imports only downwards, in the order its
+package docstring states; no import cycle in fusion/, baselines/ or compare/."""
 
 import ast
 import graphlib
@@ -66,20 +67,7 @@ def imported_names(path: Path, package: str) -> set[str]:
     """Every module an import statement of the file names, wherever the statement stands (module level,
     inside a function, under ``if TYPE_CHECKING``); ``from a.b import c`` gives ``a.b`` and ``a.b.c``
     (c may be a module), relative imports resolved against ``package``."""
-    names: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                parts = package.split(".")
-                base = parts[: len(parts) - node.level + 1]
-                module = ".".join(base + ([node.module] if node.module else []))
-            else:
-                module = node.module or ""
-            names.add(module)
-            names.update(f"{module}.{alias.name}" for alias in node.names)
-    return names
+    return {name for _, name in import_lines(path, package)}
 
 
 def io_modules() -> list[str]:
@@ -111,10 +99,11 @@ def order_violations(graph: dict[str, set[str]], order: list[str]) -> list[str]:
 
 
 def import_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of {module: the modules it imports}, each module importing the next, or None."""
     try:
         graphlib.TopologicalSorter(graph).prepare()
     except graphlib.CycleError as exc:
-        return exc.args[1]
+        return exc.args[1][::-1]  # graphlib lists each dependency before its importer
     return None
 
 
@@ -168,3 +157,175 @@ def test_relative_imports_resolve_against_the_package(tmp_path, package, level, 
     path = tmp_path / "m.py"
     path.write_text(f"from {'.' * level}{module or ''} import name\n")
     assert expected in imported_names(path, package)
+
+
+# --------------------------------------------------------------------------- compare/ in layers, no cycles
+
+#: compare's layers, top to bottom: each may import only the layers after it (README.md's layer table states
+#: the same order). A layer is a subpackage (compare/cli/) or a module (compare/open_log.py).
+COMPARE_LAYERS = ["cli", "report", "studies", "harness", "estimators", "metrics", "scenarios", "open_log", "sim",
+                  "io", "log"]
+#: the roots whose module import graph must have no cycle
+ACYCLIC_ROOTS = ("fusion", "baselines", "compare")
+
+
+def package_modules(repo: Path, roots: tuple[str, ...]) -> dict[str, Path]:
+    """{dotted module name: its file} for every module under the roots (a package is its __init__.py)."""
+    modules = {}
+    for root in roots:
+        for path in sorted((repo / root).rglob("*.py")):
+            parts = path.relative_to(repo).with_suffix("").parts
+            modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return modules
+
+
+def own_package(module: str, path: Path) -> str:
+    """The package a module's relative imports resolve against."""
+    return module if path.name == "__init__.py" else module.rpartition(".")[0]
+
+
+def import_statements(path: Path) -> list[ast.Import | ast.ImportFrom]:
+    """Every import statement of the file, wherever it stands (module level, in a function, under
+    ``if TYPE_CHECKING``)."""
+    return [node for node in ast.walk(ast.parse(path.read_text(), str(path)))
+            if isinstance(node, (ast.Import, ast.ImportFrom))]
+
+
+def import_lines(path: Path, package: str) -> list[tuple[int, str]]:
+    """(line, module named) of every import statement of the file, as ``imported_names`` counts them."""
+    return [(node.lineno, name) for node in import_statements(path) for name in _names_of(node, package)]
+
+
+def _names_of(node: ast.Import | ast.ImportFrom, package: str) -> list[str]:
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names]
+    if node.level:
+        parts = package.split(".")
+        module = ".".join(parts[: len(parts) - node.level + 1] + ([node.module] if node.module else []))
+    else:
+        module = node.module or ""
+    return [module] + [f"{module}.{alias.name}" for alias in node.names]
+
+
+def layer_of(module: str, package: str = "compare") -> str | None:
+    """The layer a dotted name belongs to (``compare.harness.case`` -> harness), None outside the package's
+    layers (the package itself, another package)."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[0] == package else None
+
+
+def layer_violations(repo: Path, layers: list[str], package: str = "compare") -> list[str]:
+    """'file:line: A imports B' for every import (module level, lazy or under TYPE_CHECKING: each one is a
+    dependency) of a layer at or above the importer's own, and for every module of the package in no layer."""
+    position = {layer: i for i, layer in enumerate(layers)}
+    problems = []
+    for module, path in package_modules(repo, (package,)).items():
+        own = layer_of(module, package)
+        if own is None:
+            continue
+        if own not in position:
+            problems.append(f"{path.relative_to(repo)}: layer {own!r} is not in the stated order")
+            continue
+        seen = set()
+        for line, name in import_lines(path, own_package(module, path)):
+            other = layer_of(name, package)
+            if other in position and other != own and position[other] < position[own] and line not in seen:
+                seen.add(line)  # one message per statement
+                problems.append(f"{path.relative_to(repo)}:{line}: {own} imports {name} ({other} sits above {own})")
+    return sorted(problems)
+
+
+def module_import_graph(repo: Path, roots: tuple[str, ...]) -> dict[str, set[str]]:
+    """{module: the modules of the roots it imports}: every import counts, module-level, lazy (inside a
+    function) and under TYPE_CHECKING alike, so a lazy import cannot hide a cycle; ``from a.b import c`` is an
+    edge to a.b.c when that is a module, else to the package a.b."""
+    modules = package_modules(repo, roots)
+
+    def resolve(name: str) -> str | None:
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    def targets(node: ast.Import | ast.ImportFrom, package: str) -> set[str | None]:
+        names = _names_of(node, package)
+        if isinstance(node, ast.Import):
+            return {resolve(name) for name in names}
+        # from a.b import c: the module a.b.c, else what a.b defines
+        return {resolve(name) for name in names[1:]}
+
+    graph = {}
+    for module, path in modules.items():
+        found = set().union(*(targets(node, own_package(module, path)) for node in import_statements(path)))
+        graph[module] = {t for t in found if t is not None and t != module}
+    return graph
+
+
+def documented_layers(readme: Path) -> list[str]:
+    """The first column of the README's ``| layer | holds |`` table, top to bottom, as layer names
+    (`compare/cli/` -> cli, `compare/open_log.py` -> open_log)."""
+    lines = readme.read_text().splitlines()
+    start = lines.index("| layer | holds |") + 2
+    layers = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        cell = line.split("|")[1].strip().strip("`")
+        layers.append(cell.split("/")[1].removesuffix(".py"))
+    return layers
+
+
+def compare_layers_present(repo: Path, package: str = "compare") -> set[str]:
+    return {p.stem for p in (repo / package).glob("*.py") if p.stem != "__init__"} | {
+        p.parent.name for p in (repo / package).glob("*/__init__.py")}
+
+
+def test_readme_states_the_layer_order_the_test_checks():
+    assert documented_layers(REPO / "README.md") == COMPARE_LAYERS
+
+
+def test_every_module_of_compare_is_in_a_layer():
+    assert compare_layers_present(REPO) == set(COMPARE_LAYERS)
+
+
+def test_compare_layers_import_only_the_layers_below_them():
+    violations = layer_violations(REPO, COMPARE_LAYERS)
+    assert violations == [], "\n".join(violations)
+
+
+def test_fusion_baselines_compare_have_no_import_cycle():
+    cycle = import_cycle(module_import_graph(REPO, ACYCLIC_ROOTS))
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_the_layer_checks_on_a_made_up_package(tmp_path):
+    """The checks above on a made-up package ``pkg`` (layers top, mid, low): an upward import is found
+    wherever it stands (module level, lazy, TYPE_CHECKING, relative), an unlisted layer is reported, a cycle
+    through a lazy import is found, and the README's table is read in order."""
+    pkg = tmp_path / "pkg"
+    (pkg / "top").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "top" / "__init__.py").write_text("from pkg.top.view import show\n")
+    (pkg / "top" / "view.py").write_text("from pkg import mid\nfrom ..low import base\n\ndef show():\n    pass\n")
+    (pkg / "mid.py").write_text("from pkg.low import base\n\ndef f():\n    from .top import view\n")
+    (pkg / "low.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import pkg.mid\n")
+    (pkg / "extra.py").write_text("")
+    assert layer_violations(tmp_path, ["top", "mid", "low"], "pkg") == [
+        "pkg/extra.py: layer 'extra' is not in the stated order",
+        "pkg/low.py:3: low imports pkg.mid (mid sits above low)",
+        "pkg/mid.py:4: mid imports pkg.top (top sits above mid)",
+    ]
+    assert layer_violations(tmp_path, ["top", "mid", "low", "extra"], "pkg") != []
+    (pkg / "mid.py").write_text("from pkg.low import base\n")
+    (pkg / "low.py").write_text("base = 1\n")
+    assert layer_violations(tmp_path, ["top", "mid", "low", "extra"], "pkg") == []
+    graph = module_import_graph(tmp_path, ("pkg",))
+    assert graph["pkg.top.view"] == {"pkg.mid", "pkg.low"} and graph["pkg.top"] == {"pkg.top.view"}
+    assert import_cycle(graph) is None
+    (pkg / "low.py").write_text("def later():\n    from pkg.top import view\n")
+    cycle = import_cycle(module_import_graph(tmp_path, ("pkg",)))
+    assert cycle is not None and {"pkg.low", "pkg.top.view"} <= set(cycle)
+    readme = tmp_path / "README.md"
+    readme.write_text("x\n\n| layer | holds |\n| --- | --- |\n| `pkg/top/` | a |\n| `pkg/low.py` | b |\n| `pkg/mid.py` | c |"
+                      "\n\nmore | text |\n")
+    assert documented_layers(readme) == ["top", "low", "mid"]
+    assert compare_layers_present(tmp_path, "pkg") == {"top", "mid", "low", "extra"}
