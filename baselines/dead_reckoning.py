@@ -34,12 +34,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from baselines.admission import MeasurementAdmission
 from fusion.angles import wrap_angle
 from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.initialization import PoseInitializer, prior_state
 from fusion.model_kernels import symmetrized
-from fusion.plausibility import InputGuard, check_estimate
+from fusion.plausibility import check_estimate
 from fusion.state import CALIBRATION, S
 from fusion.types import Estimate, Measurement, tick_interval
 
@@ -56,14 +57,14 @@ class DeadReckoning:
     def __init__(self, config: RobotConfig, **options) -> None:
         self.capabilities.check_options(self.name, options)
         self.capabilities.check(self.name, config.with_calibration(False))  # never calibrates (see above)
-        self._drop_late = config.estimator.late_measurements == "drop"
         config = config.without_track_state()  # nominal everything: the track is the geometry's
         self.config = config
         self.model = config.model
         self._nominal = config.geometry.nominal_calibration()
         self._kinds = {name: src.model.kind for name, src in config.sources.items()}
         self._has_gyro = "gyro" in self._kinds.values()
-        self._guard = InputGuard(self.name, {name: src.model for name, src in config.sources.items()})
+        self._admission = MeasurementAdmission(self.name, {name: src.model for name, src in config.sources.items()},
+                                               drop_late=config.estimator.late_measurements == "drop")
         self._initializer = PoseInitializer(config)
         self.reset()
 
@@ -74,7 +75,7 @@ class DeadReckoning:
         self.initialized = False
         self._gyro_rate: float | None = None
         self._initializer.reset()
-        self.dropped: dict[str, int] = {}
+        self._admission.reset()
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
         t = float(t)
@@ -83,14 +84,7 @@ class DeadReckoning:
         if Ts > 0 and self.initialized:
             self._predict(Ts)
         self.t = t
-        usable = []
-        for m in measurements:
-            if not self._guard.check(m):
-                self._drop("non-finite")
-            elif self._drop_late and t_previous is not None and m.t <= t_previous:
-                self._drop(f"late:{m.source}")
-            else:
-                usable.append(m)
+        usable = self._admission.admit(measurements, t_previous)
         if not self.initialized:
             found = self._initializer.offer(t, usable)
             if found is not None:
@@ -107,8 +101,10 @@ class DeadReckoning:
         check_estimate(self.name, t, x, self.P)
         return Estimate(t, x, self.P.copy())
 
-    def _drop(self, reason: str) -> None:
-        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+    @property
+    def dropped(self) -> dict[str, int]:
+        """{reason: count} of the measurements not used since the last reset (``HasDropCounts``)."""
+        return self._admission.dropped
 
     def _predict(self, Ts: float) -> None:
         # the covariance over the model's F at the previous state (the shared prediction), then the mean

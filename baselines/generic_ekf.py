@@ -65,13 +65,15 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.stats import chi2
 
+from baselines.admission import MeasurementAdmission
 from fusion.angles import wrap_angle
 from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.initialization import PoseInitializer, prior_state
+from fusion.measurements import GnssModel
 from fusion.model_kernels import symmetrized
-from fusion.plausibility import InputGuard, check_estimate
+from fusion.plausibility import check_estimate
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
 from fusion.types import Estimate, Measurement, tick_interval
 
@@ -111,7 +113,6 @@ class GenericEkf:
     def __init__(self, config: RobotConfig, process_noise: Sequence[float] | None = None, **options) -> None:
         self.capabilities.check_options(self.name, options)
         self.capabilities.check(self.name, config.with_calibration(False))  # never calibrates (see above)
-        self._drop_late = config.estimator.late_measurements == "drop"
         config = config.without_track_state()  # it has no calibration states: the paper's 8-state output
         self.config = config
         self.model = config.model
@@ -121,7 +122,8 @@ class GenericEkf:
         if self._q.shape != (GENERIC_DIM,) or np.any(self._q <= 0):
             raise ConfigError("generic-ekf: process_noise must give 6 positive densities")
         self._models = {name: src.model for name, src in config.sources.items()}
-        self._guard = InputGuard(self.name, self._models)
+        self._admission = MeasurementAdmission(self.name, self._models,
+                                               drop_late=config.estimator.late_measurements == "drop")
         self._gate = {name: float(chi2.ppf(src.loss.probability, FUSED_AXES[src.kind]))
                       for name, src in config.sources.items() if src.loss.kernel == "gate"}
         # d(vx, yaw_rate)/d(wR, wL) with nominal radii, and its inverse for the output mapping
@@ -141,7 +143,7 @@ class GenericEkf:
         self.t: float | None = None
         self.initialized = False
         self._initializer.reset()
-        self.dropped: dict[str, int] = {}
+        self._admission.reset()
 
     # -- Estimator protocol ----------------------------------------------------------------------------
 
@@ -152,14 +154,7 @@ class GenericEkf:
         if dt > 0:
             self._predict(dt)
         self.t = t
-        usable = []
-        for m in measurements:
-            if not self._guard.check(m):  # a non-finite value or covariance would poison s and P
-                self._drop("non-finite")
-            elif self._drop_late and t_previous is not None and m.t <= t_previous:
-                self._drop(f"late:{m.source}")
-            else:
-                usable.append(m)
+        usable = self._admission.admit(measurements, t_previous)
         if not self.initialized:
             found = self._initializer.offer(t, usable)
             if found is not None:
@@ -173,8 +168,10 @@ class GenericEkf:
             self._fuse(m)
         return self._estimate(t)
 
-    def _drop(self, reason: str) -> None:
-        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+    @property
+    def dropped(self) -> dict[str, int]:
+        """{reason: count} of the measurements not used since the last reset (``HasDropCounts``)."""
+        return self._admission.dropped
 
     # -- internals ---------------------------------------------------------------------------------
 
@@ -187,6 +184,7 @@ class GenericEkf:
         model = self._models[m.source]
         z = np.asarray(m.value, dtype=float)
         R_meas = model.R if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        update: tuple[np.ndarray, list[int], np.ndarray, tuple[int, ...]]  # (z, fused axes, R, angle rows)
         if model.kind == "encoders":
             x8 = np.zeros(STATE_DIM)
             x8[[S.WR, S.WL]] = z
@@ -195,15 +193,16 @@ class GenericEkf:
             update = (np.array([v, r]), [GVX, GR], self._B @ R_meas @ self._B.T, ())
         elif model.kind == "gyro":
             update = (z[:1], [GR], R_meas[:1, :1], ())
-        elif model.kind == "gnss":
+        elif isinstance(model, GnssModel):  # the gnss kind
             p = z - model.antenna_offset(self.s[GYAW])  # navsat_transform's offset removal
             update = (p, [GX, GY], R_meas, ())
         elif model.kind == "pose":
             update = (z, [GX, GY, GYAW], R_meas, (2,))
         else:  # other kinds: not configured for this filter (r_l fuses only configured axes)
             return
-        if not self._update(*update, self._gate.get(m.source)):
-            self._drop(f"gated:{m.source}")
+        z_fused, axes, R_fused, angle_rows = update
+        if not self._update(z_fused, axes, R_fused, angle_rows, self._gate.get(m.source)):
+            self._admission.count(f"gated:{m.source}")
 
     def _update(self, z: np.ndarray, axes: list[int], R: np.ndarray, angle_rows: tuple[int, ...],
                 gate: float | None = None) -> bool:
