@@ -302,8 +302,8 @@ DEFAULT_MAX_SPEED_M_S = 10.0
 
 
 @dataclass(frozen=True)
-class InputLimits:
-    """Physical plausibility limits of a robot's inputs (the robot config's optional ``limits`` section).
+class LogLimits:
+    """What a robot's log may hold and a run may cover (the robot config's optional ``limits`` section).
 
     Log readers drop a sample beyond them, with a count in the warning and in
     ``Log.metadata["dropped"]`` (as they drop NaN), and reject a whole topic
@@ -378,7 +378,7 @@ class InputLimits:
         return {f.name: float(getattr(self, f.name)) for f in fields(self) if getattr(self, f.name) is not None}
 
 
-DEFAULT_LIMITS = InputLimits()
+DEFAULT_LOG_LIMITS = LogLimits()
 
 
 @dataclass(frozen=True)
@@ -422,7 +422,7 @@ class RobotConfig:
     estimator: EstimatorSettings
     sources: dict[str, SourceConfig]
     T_work_enu: Transform2D = field(default_factory=Transform2D)
-    limits: InputLimits = DEFAULT_LIMITS
+    limits: LogLimits = DEFAULT_LOG_LIMITS
 
     def __post_init__(self) -> None:
         self.limits.check_rate(self.estimator.rate_hz)
@@ -500,7 +500,7 @@ class RobotConfig:
         estimator = _estimator_from_mapping(data.get("estimator", {}), _where(where, "estimator"))
         process_noise = build_flat_dataclass(ProcessNoise, data["process_noise"], _where(where, "process_noise"),
                                              optional=OPTIONAL_KEYS["process_noise"])
-        limits = DEFAULT_LIMITS
+        limits = DEFAULT_LOG_LIMITS
         if "limits" in data:
             limits = _limits_from_mapping(data["limits"], _where(where, "limits"))
         sources_map = as_mapping(data["sources"], _where(where, "sources"))
@@ -530,7 +530,7 @@ def _replace(obj, **changes):
 #: documented where it is defined: the nominal gyro bias (0, the neutral start of its online
 #: estimate), the track's process noise (used only when the track is calibrated; its default is
 #: derived in ``fusion.model.ProcessNoise``), and every limit
-#: (bounds of the physically possible, ``InputLimits``). Everything else that describes the robot
+#: (bounds of the physically possible, ``LogLimits``). Everything else that describes the robot
 #: or its sensors' noise must be given: a silent default there is a silently wrong estimator.
 OPTIONAL_KEYS: dict[str, tuple[str, ...]] = {
     "geometry": ("gyro_bias_rad_s",),
@@ -539,13 +539,13 @@ OPTIONAL_KEYS: dict[str, tuple[str, ...]] = {
 }
 
 
-def _limits_from_mapping(data: Any, where: str) -> InputLimits:
+def _limits_from_mapping(data: Any, where: str) -> LogLimits:
     data = as_mapping(data, where)
-    names = [f.name for f in fields(InputLimits)]
+    names = [f.name for f in fields(LogLimits)]
     check_keys(data, set(names), set(), where)
     kwargs = {k: as_float(v, f"{where}.{k}") for k, v in data.items() if v is not None}
     try:
-        return InputLimits(**kwargs)
+        return LogLimits(**kwargs)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
 

@@ -84,7 +84,7 @@ previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
 Guards (issue 14; ``fusion.plausibility``, the rules every estimator
 shares). A non-finite value or covariance is dropped and counted
 (``dropped["non-finite"]``); a stamp or arrival time that is not finite, a
-finite but absurd value (beyond ``InputLimits``, by default 1e3 rad/s for a
+finite but absurd value (beyond ``MagnitudeLimits``, by default 1e3 rad/s for a
 wheel, 1e2 rad/s for the gyro, 1e7 m for a position, 1e4 rad for a yaw; the
 ``input_limits`` option changes them) or a covariance that is not symmetric
 positive definite raises ``EstimatorError`` naming the source and the time,
@@ -140,9 +140,9 @@ from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
 from .plausibility import (
-    DEFAULT_INPUT_LIMITS,
+    DEFAULT_MAGNITUDE_LIMITS,
     InputGuard,
-    InputLimits,
+    MagnitudeLimits,
     absurd_value_message,
     bad_covariance_message,
     bad_time_message,
@@ -292,7 +292,7 @@ class Ekf:
     (the reference implementation on the shared model's classes);
     late_measurements (apply | drop | replay; default the config's
     ``estimator.late_measurements``, else "replay") and history_s [s]
-    (default the config's); input_limits (``InputLimits``: the plausible
+    (default the config's); input_limits (``MagnitudeLimits``: the plausible
     ranges of measurement values); corrected_without_absolute (the states
     corrected on ticks without an absolute source; the paper's: the wheel
     speeds). Any other option, or a config setting the EKF cannot honour, is
@@ -304,7 +304,7 @@ class Ekf:
 
     def __init__(self, config: RobotConfig, corrected_without_absolute: Sequence[int] = tuple(WHEEL_SPEEDS),
                  backend: str = "auto", late_measurements: str | None = None, history_s: float | None = None,
-                 input_limits: InputLimits | None = None, **unknown) -> None:
+                 input_limits: MagnitudeLimits | None = None, **unknown) -> None:
         CAPABILITIES.check_options("ekf", unknown)
         CAPABILITIES.check("ekf", config)
         if backend not in BACKENDS:
@@ -317,8 +317,9 @@ class Ekf:
         if isinstance(history_s, bool) or not isinstance(history_s, (int, float)) or not (
                 math.isfinite(history_s) and history_s > 0):
             raise ConfigError(f"ekf: history_s must be a positive number of seconds, got {history_s!r}")
-        if input_limits is not None and not isinstance(input_limits, InputLimits):
-            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.InputLimits, got {input_limits!r}")
+        if input_limits is not None and not isinstance(input_limits, MagnitudeLimits):
+            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.MagnitudeLimits, "
+                              f"got {input_limits!r}")
         self.config = config
         self.model = config.model
         self.layout = config.layout
@@ -326,7 +327,7 @@ class Ekf:
         self.calibration = config.estimator.calibration
         self.late_measurements = policy
         self.history_s = float(history_s)
-        self.input_limits = input_limits or DEFAULT_INPUT_LIMITS
+        self.input_limits = input_limits or DEFAULT_MAGNITUDE_LIMITS
         self._n = self.layout.dim
         self._models = {name: src.model for name, src in config.sources.items()}
         self._names = tuple(self._models)
@@ -1068,4 +1069,4 @@ def run_offline(config: RobotConfig, ticks: Sequence, **options) -> OfflineRun:
 
 
 __all__ = ["BACKENDS", "CAPABILITIES", "DEFAULT_HISTORY_S", "DEFAULT_LATE_POLICY", "HISTORY_MAX_TICKS", "Ekf",
-           "InnovationArrays", "InputLimits", "OfflineRun", "load_kernels", "run_offline"]
+           "InnovationArrays", "MagnitudeLimits", "OfflineRun", "load_kernels", "run_offline"]

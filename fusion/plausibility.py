@@ -10,7 +10,7 @@ kernels check the very same rules with the very same bounds, see
   and counted (``dropped["non-finite"]``): a sensor that glitches once
   should not stop a robot;
 - a stamp (or an arrival time) that is not a finite time, a finite value
-  beyond any physical sensor (``InputLimits``: by default a wheel at 1e3
+  beyond any physical sensor (``MagnitudeLimits``: by default a wheel at 1e3
   rad/s, a gyro at 100 rad/s, a position 1e7 m from the working frame's
   origin) or a covariance that is not symmetric positive definite is an
   ``EstimatorError`` naming the estimator, the source, the stamp and the
@@ -23,7 +23,7 @@ The limits are far outside what any robot does (so a correct log never
 trips them) and far inside the range where the arithmetic breaks down. They
 do not depend on the robot config, so that every estimator applies the same
 bounds to the same sample; change them per estimator with
-``InputLimits(...)`` (``Ekf(config, input_limits=...)``,
+``MagnitudeLimits(...)`` (``Ekf(config, input_limits=...)``,
 ``InputGuard(name, sources, limits=...)``).
 
 Covariances: symmetric to ``COVARIANCE_SYMMETRY_RTOL`` of their largest
@@ -48,7 +48,7 @@ _SYMMETRY_TOLERANCE = COVARIANCE_SYMMETRY_RTOL  # the name the smoother's first 
 
 
 @dataclass(frozen=True)
-class InputLimits:
+class MagnitudeLimits:
     """The largest plausible |value| of each component of the built-in measurement kinds, in SI units.
 
     wheel_speed_rad_s: encoders (1e3 rad/s: 125 m/s on a 0.125 m wheel);
@@ -71,10 +71,10 @@ class InputLimits:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-                raise ConfigError(f"InputLimits.{f.name} must be a positive number, got {value!r}")
+                raise ConfigError(f"MagnitudeLimits.{f.name} must be a positive number, got {value!r}")
 
     def bounds(self, kind: str, dim: int) -> tuple[tuple[float, ...], tuple[str, ...]]:
-        """(bound per component (dim,), the InputLimits field behind each) for a measurement kind."""
+        """(bound per component (dim,), the MagnitudeLimits field behind each) for a measurement kind."""
         per_kind = {
             "encoders": ("wheel_speed_rad_s", "wheel_speed_rad_s"),
             "gyro": ("yaw_rate_rad_s",),
@@ -87,18 +87,18 @@ class InputLimits:
         return tuple(float(getattr(self, n)) for n in names), names
 
 
-DEFAULT_INPUT_LIMITS = InputLimits()
+DEFAULT_MAGNITUDE_LIMITS = MagnitudeLimits()
 # the default bound per component of each built-in kind (what InputGuard applies unless told otherwise)
 PLAUSIBLE_MAGNITUDE: dict[str, tuple[float, ...]] = {
-    kind: DEFAULT_INPUT_LIMITS.bounds(kind, dim)[0] for kind, dim in (("encoders", 2), ("gyro", 1), ("gnss", 2),
+    kind: DEFAULT_MAGNITUDE_LIMITS.bounds(kind, dim)[0] for kind, dim in (("encoders", 2), ("gyro", 1), ("gnss", 2),
                                                                        ("pose", 3))
 }
-PLAUSIBLE_MAGNITUDE_OTHER = DEFAULT_INPUT_LIMITS.other_kinds
+PLAUSIBLE_MAGNITUDE_OTHER = DEFAULT_MAGNITUDE_LIMITS.other_kinds
 
 
-def plausible_bounds(kind: str, dim: int, limits: InputLimits | None = None) -> tuple[float, ...]:
+def plausible_bounds(kind: str, dim: int, limits: MagnitudeLimits | None = None) -> tuple[float, ...]:
     """The per-component magnitude bound (dim,) for a measurement kind."""
-    return (limits or DEFAULT_INPUT_LIMITS).bounds(kind, dim)[0]
+    return (limits or DEFAULT_MAGNITUDE_LIMITS).bounds(kind, dim)[0]
 
 
 # -- the messages (one wording for every estimator) ---------------------------------------------------------
@@ -107,7 +107,7 @@ def plausible_bounds(kind: str, dim: int, limits: InputLimits | None = None) -> 
 def absurd_value_message(estimator: str, source: str, kind: str, t: float, component: int, value: float,
                          bound: float, field: str) -> str:
     return (f"{estimator}: source {source!r} at t={t:.6f} s: value[{component}] = {value!r} is beyond any physical "
-            f"{kind} measurement (|value| <= {bound:g}, InputLimits.{field})")
+            f"{kind} measurement (|value| <= {bound:g}, MagnitudeLimits.{field})")
 
 
 def bad_covariance_message(estimator: str, source: str, t: float, problem: str, cov=None) -> str:
@@ -136,18 +136,19 @@ class InputGuard:
     """Checks one estimator's measurements against the rules above.
 
     estimator: its name (for messages); sources: {source name: measurement
-    model}; limits: the bounds (default ``DEFAULT_INPUT_LIMITS``).
+    model}; limits: the bounds (default ``DEFAULT_MAGNITUDE_LIMITS``).
     ``check(m)`` returns True for a usable sample, False for a non-finite
     one (the caller drops and counts it), and raises ``EstimatorError`` for
     an unknown source, a wrong shape, a stamp that is not a finite time, an
     absurd value or a covariance that is not symmetric positive definite.
     """
 
-    def __init__(self, estimator: str, sources, limits: InputLimits | None = None) -> None:
-        if limits is not None and not isinstance(limits, InputLimits):
-            raise ConfigError(f"{estimator}: input limits must be a fusion.plausibility.InputLimits, got {limits!r}")
+    def __init__(self, estimator: str, sources, limits: MagnitudeLimits | None = None) -> None:
+        if limits is not None and not isinstance(limits, MagnitudeLimits):
+            raise ConfigError(f"{estimator}: input limits must be a fusion.plausibility.MagnitudeLimits, "
+                              f"got {limits!r}")
         self.estimator = estimator
-        self.limits = limits or DEFAULT_INPUT_LIMITS
+        self.limits = limits or DEFAULT_MAGNITUDE_LIMITS
         self._models = dict(sources)
         self._bounds = {name: self.limits.bounds(m.kind, m.dim) for name, m in self._models.items()}
         self._good_covariances: dict[bytes, bool] = {}

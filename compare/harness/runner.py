@@ -35,7 +35,7 @@ from typing import Protocol
 import numpy as np
 
 from compare.log import Log
-from fusion.config import DEFAULT_LIMITS, InputLimits
+from fusion.config import DEFAULT_LOG_LIMITS, LogLimits
 from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.state import StateLayout
 from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
@@ -55,7 +55,7 @@ class Tick:
 
 
 def schedule_size(log: Log, rate_hz: float, t_end: float | None = None,
-                  limits: InputLimits = DEFAULT_LIMITS) -> int:
+                  limits: LogLimits = DEFAULT_LOG_LIMITS) -> int:
     """The number of ticks of a log at rate_hz, after checking that the work is sane.
 
     The rate must lie in [limits.min_rate_hz, limits.max_rate_hz] (ConfigError), the
@@ -82,7 +82,7 @@ def schedule_size(log: Log, rate_hz: float, t_end: float | None = None,
 
 
 def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None,
-                  limits: InputLimits = DEFAULT_LIMITS) -> list[Tick]:
+                  limits: LogLimits = DEFAULT_LOG_LIMITS) -> list[Tick]:
     """The tick sequence for a log at rate_hz (see the module docstring; bounds: ``schedule_size``)."""
     if not rate_hz > 0:
         raise LogError(f"tick rate must be positive, got {rate_hz!r}")

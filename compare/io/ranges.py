@@ -1,4 +1,4 @@
-"""Physical range checks of a topic's messages, per message kind (limits: ``fusion.config.InputLimits``).
+"""Physical range checks of a topic's messages, per message kind (limits: ``fusion.config.LogLimits``).
 
 A value can be finite and still impossible: a latitude of 95 deg, a wheel
 turning at 1e6 rad/s, an all-zero quaternion, a header stamp of 0 in a bag
@@ -28,7 +28,7 @@ from scipy.ndimage import median_filter
 
 from compare.io.converters import TopicRows, normalize_msgtype, ns_to_s
 from compare.io.source_spec import SourceSpec
-from fusion.config import InputLimits, RobotConfig
+from fusion.config import LogLimits, RobotConfig
 from fusion.errors import LogError
 
 logger = logging.getLogger(__name__)
@@ -60,7 +60,7 @@ def _describe(rows: TopicRows, spec: SourceSpec, where: str) -> str:
     return f"{where}: topic {rows.topic} (source {spec.name})"
 
 
-def _reject_if_implausible(report: RangeReport, limits: InputLimits, rows: TopicRows, spec: SourceSpec,
+def _reject_if_implausible(report: RangeReport, limits: LogLimits, rows: TopicRows, spec: SourceSpec,
                            where: str) -> None:
     if report.messages and report.total > limits.max_dropped_fraction * report.messages:
         reasons = "; ".join(f"{k}: {v}" for k, v in report.dropped.items())
@@ -69,7 +69,7 @@ def _reject_if_implausible(report: RangeReport, limits: InputLimits, rows: Topic
                        f"noise but a wrong topic, unit or field (limits.max_dropped_fraction)")
 
 
-def _stamp_outliers(rows: TopicRows, limits: InputLimits) -> np.ndarray:
+def _stamp_outliers(rows: TopicRows, limits: LogLimits) -> np.ndarray:
     """(N,) bool: header stamps more than max_stamp_offset_s off the local median offset to the record time.
 
     Offsets (header - record time) are compared with the median of their
@@ -98,7 +98,7 @@ def _navsatfix_out_of_range(rows: TopicRows, spec: SourceSpec) -> tuple[np.ndarr
     return bad_lat, bad_lon
 
 
-def _quaternion_out_of_range(rows: TopicRows, limits: InputLimits) -> np.ndarray:
+def _quaternion_out_of_range(rows: TopicRows, limits: LogLimits) -> np.ndarray:
     q = np.asarray(rows.columns["orientation"], dtype=float).reshape(-1, 4)
     with np.errstate(invalid="ignore", over="ignore"):
         norm = np.sqrt(np.sum(q * q, axis=1))

@@ -30,7 +30,7 @@ estimator:
 # held-out 60 s outages inside [0, 220) s, the EKF with every subset of the groups, the subset whose
 # median drift ratio to none is lowest kept if it gains at least 5 % (its file lists the ratios).
 include: [tuned/mrclam.yaml, tuned/mrclam_calibration.yaml]
-# Plausibility limits of the inputs (fusion.config.InputLimits; every key optional, defaults
+# Plausibility limits of the inputs (fusion.config.LogLimits; every key optional, defaults
 # documented there): the log readers drop samples beyond them and count them.
 limits:
   max_wheel_speed_rad_s: 14.0   # 0.5 m/s at the nominal radius (the iRobot Create's top speed)

@@ -31,7 +31,7 @@ sources:
 # simulated mapping run. A test checks the two files agree.
 frames:
   T_work_enu: {x_m: -42.0, y_m: 17.5, yaw_rad: 0.6108652381980153}
-# Plausibility limits of the inputs (fusion.config.InputLimits; every key optional, defaults
+# Plausibility limits of the inputs (fusion.config.LogLimits; every key optional, defaults
 # documented there): the log readers drop samples beyond them and count them.
 limits:
   max_wheel_speed_rad_s: 12.0   # 1.5 m/s at the nominal radius (the robot drives at about 0.55 m/s)

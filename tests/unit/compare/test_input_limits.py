@@ -17,7 +17,7 @@ from compare.io.topicmap import load_topic_map
 from compare.log import Log, SourceSeries
 from compare.metrics.score import score_run
 from compare.sim.simulator import simulate
-from fusion.config import InputLimits, RobotConfig
+from fusion.config import LogLimits, RobotConfig
 from fusion.errors import ConfigError, EstimatorError, LogError
 from fusion.types import Estimate
 
@@ -52,11 +52,11 @@ NOT_DEFAULT = {"gyro_bias_rad_s": 0.002, "estimator": {"rate_hz": 50.0}, "limits
 
 def _default_taken(key: str, robot: RobotConfig) -> bool:
     """Whether ``robot`` holds the documented default of ``key`` (README: the keys that have defaults)."""
-    from fusion.config import DEFAULT_CALIBRATION, DEFAULT_LIMITS, Transform2D
+    from fusion.config import DEFAULT_CALIBRATION, DEFAULT_LOG_LIMITS, Transform2D
 
     return {"gyro_bias_rad_s": lambda: robot.geometry.gyro_bias_rad_s == 0.0,
             "estimator": lambda: robot.estimator.rate_hz == 60.0 and robot.estimator.calibrate == DEFAULT_CALIBRATION,
-            "limits": lambda: robot.limits == DEFAULT_LIMITS,
+            "limits": lambda: robot.limits == DEFAULT_LOG_LIMITS,
             "frames": lambda: robot.T_work_enu == Transform2D(),
             "rate_hz": lambda: robot.sources["gnss"].rate_hz is None}[key]()
 
@@ -123,15 +123,15 @@ def test_rate_outside_the_band_is_a_config_error(rate):
 
 
 def test_rate_band_is_configurable():
-    robot = replace(load_robot_config(), limits=InputLimits(min_rate_hz=0.05, max_rate_hz=2e4))
+    robot = replace(load_robot_config(), limits=LogLimits(min_rate_hz=0.05, max_rate_hz=2e4))
     assert robot.with_rate(0.1).estimator.rate_hz == 0.1
     assert robot.with_rate(1e4).estimator.rate_hz == 1e4
 
 
 def test_default_wheel_speed_limit_follows_the_radius():
     geometry = load_robot_config().geometry
-    assert InputLimits().wheel_speed_limit_rad_s(geometry) == pytest.approx(3.0 * 10.0 / 0.125)
-    assert InputLimits(max_wheel_speed_rad_s=12.0, wheel_speed_factor=2.0).wheel_speed_limit_rad_s(geometry) == 24.0
+    assert LogLimits().wheel_speed_limit_rad_s(geometry) == pytest.approx(3.0 * 10.0 / 0.125)
+    assert LogLimits(max_wheel_speed_rad_s=12.0, wheel_speed_factor=2.0).wheel_speed_limit_rad_s(geometry) == 24.0
 
 
 # ------------------------------------------------------------------ range checks on rows
@@ -291,7 +291,7 @@ def test_a_span_beyond_the_limit_is_a_clear_error_not_an_allocation():
 
 def test_too_many_ticks_is_a_clear_error():
     with pytest.raises(LogError, match=r"3600 s at 1000 Hz is 3600000 ticks, more than limits.max_ticks = 1e\+06"):
-        tick_schedule(_log_spanning(3600.0), 1000.0, limits=InputLimits(max_ticks=1e6))
+        tick_schedule(_log_spanning(3600.0), 1000.0, limits=LogLimits(max_ticks=1e6))
 
 
 @pytest.mark.parametrize("rate", [0.1, 1e7])

@@ -19,7 +19,7 @@ from compare.open_log import open_log
 from compare.report.resolved_config import write_resolved_config
 from compare.report.results import check_results_entry, results_document
 from compare.scenarios.scenario import Scenario, builtin_scenario, builtin_scenario_names, load_scenario, resolve_scenario
-from fusion.config import EstimatorSettings, InputLimits, RobotConfig, RobustLoss, SourceConfig, Transform2D
+from fusion.config import EstimatorSettings, LogLimits, RobotConfig, RobustLoss, SourceConfig, Transform2D
 from fusion.errors import ConfigError
 
 SHORT_S = 60.0
@@ -160,7 +160,7 @@ def changed_robot(robot: RobotConfig) -> RobotConfig:
                                   late_measurements="drop", history_s=robot.estimator.history_s + 0.5)
     return RobotConfig(robot.name + "_changed", geometry, changed_dataclass(robot.process_noise, "process_noise"),
                        estimator, sources, Transform2D(12.5, -3.25, 0.75),
-                       changed_dataclass(InputLimits(max_wheel_speed_rad_s=20.0), "limits"))
+                       changed_dataclass(LogLimits(max_wheel_speed_rad_s=20.0), "limits"))
 
 
 #: one source per converter, each option away from its default

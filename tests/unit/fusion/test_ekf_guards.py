@@ -20,7 +20,7 @@ from fusion import Measurement
 from fusion import _ekf_kernels as kernels
 from fusion.ekf import Ekf
 from fusion.errors import ConfigError, EstimatorError
-from fusion.plausibility import DEFAULT_INPUT_LIMITS, InputGuard, InputLimits
+from fusion.plausibility import DEFAULT_MAGNITUDE_LIMITS, InputGuard, MagnitudeLimits
 
 CONFIG = load_robot_config()
 BACKENDS = ("compiled", "numpy")
@@ -122,18 +122,18 @@ def test_non_finite_input_is_dropped_and_counted(backend, path, case):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_the_limits_are_configurable(backend):
-    slow = InputLimits(wheel_speed_rad_s=10.0)
+    slow = MagnitudeLimits(wheel_speed_rad_s=10.0)
     ticks = start_ticks() + [(T_BAD, [Measurement(T_BAD, "encoders", np.array([20.0, 1.0]))])]
     Ekf(CONFIG, backend=backend).run_ticks(ticks)  # 20 rad/s is fine by default
     with pytest.raises(EstimatorError, match="wheel_speed_rad_s"):
         Ekf(CONFIG, backend=backend, input_limits=slow).run_ticks(ticks)
     with pytest.raises(ConfigError, match="position_m"):
-        InputLimits(position_m=-1.0)
+        MagnitudeLimits(position_m=-1.0)
     with pytest.raises(ConfigError, match="angle_rad"):  # a zero bound would reject every value
-        InputLimits(angle_rad=0.0)
+        MagnitudeLimits(angle_rad=0.0)
     with pytest.raises(ConfigError, match="input_limits"):
         Ekf(CONFIG, input_limits={"position_m": 1.0})
-    assert DEFAULT_INPUT_LIMITS.bounds("encoders", 2)[0] == (1e3, 1e3)
+    assert DEFAULT_MAGNITUDE_LIMITS.bounds("encoders", 2)[0] == (1e3, 1e3)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
