@@ -127,7 +127,7 @@ import logging
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -638,7 +638,10 @@ def _diagonal_or_full(R: np.ndarray) -> np.ndarray:
 SMOOTHER_OPTIONS = ("batch", "lag_s", "every_n_ticks", "covariance_every_n", "relinearize_threshold",
                     "relinearize_skip", "pin_sigma", "smoothed_covariance", "record_innovations", "initializer")
 SMOOTHER_CAPABILITIES = Capabilities(robust_kernels={"gate", "huber", "cauchy"}, late_policies=set(LATE_POLICIES),
-                                     calibration_groups=set(GROUP_NAMES), options=SMOOTHER_OPTIONS)
+                                     calibration_groups=set(GROUP_NAMES), options=set(SMOOTHER_OPTIONS),
+                                     produces_smoothed=True, has_lag=True)
+# the whole-log optimum: its smoothed estimate has the whole log, whatever the window it runs online
+OFFLINE_CAPABILITIES = replace(SMOOTHER_CAPABILITIES, has_lag=False)
 
 
 @dataclass
@@ -1220,6 +1223,7 @@ class OfflineSmoother(FixedLagSmoother):
     old, gated) are not in it either.
     """
 
+    capabilities = OFFLINE_CAPABILITIES
     _keep_all_factors = True
 
     def __init__(self, config: RobotConfig, *, smoothed_covariance: bool = False, **options) -> None:

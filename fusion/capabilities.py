@@ -12,6 +12,7 @@ constructor options) when it is built: anything it cannot honour is a
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -38,14 +39,21 @@ class Capabilities:
     default", is always honoured). calibration_groups: the groups it can
     estimate online. fused_kinds: the measurement kinds it fuses (None: every
     kind); settings of sources of other kinds do not concern it. options: its
-    constructor's keyword options.
+    constructor's keyword options. produces_smoothed: besides the causal
+    estimate at each tick it returns a smoothed trajectory of past states (a
+    smoother). has_lag: that smoothing looks a fixed window ahead, the
+    ``lag_s`` option, so its result depends on the window (not the offline
+    optimum, which has the whole log whatever its window).
     """
 
-    robust_kernels: frozenset[str] = frozenset({"none"})
-    late_policies: frozenset[str] = frozenset()
-    calibration_groups: frozenset[str] = frozenset()
-    fused_kinds: frozenset[str] | None = None
-    options: frozenset[str] = frozenset()
+    # any set of names on input, frozensets once built
+    robust_kernels: AbstractSet[str] = frozenset({"none"})
+    late_policies: AbstractSet[str] = frozenset()
+    calibration_groups: AbstractSet[str] = frozenset()
+    fused_kinds: AbstractSet[str] | None = None
+    options: AbstractSet[str] = frozenset()
+    produces_smoothed: bool = False
+    has_lag: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "robust_kernels",
@@ -56,6 +64,8 @@ class Capabilities:
         if self.fused_kinds is not None:
             object.__setattr__(self, "fused_kinds", frozenset(self.fused_kinds))
         object.__setattr__(self, "options", frozenset(self.options))
+        if self.has_lag and not (self.produces_smoothed and "lag_s" in self.options):
+            raise ValueError("has_lag needs produces_smoothed and a lag_s option")
 
     def fuses(self, kind: str) -> bool:
         return self.fused_kinds is None or kind in self.fused_kinds

@@ -68,7 +68,7 @@ def main(args: argparse.Namespace) -> int:
         options["lag_s"] = args.lag
     if args.every is not None:
         options["every_n_ticks"] = args.every
-    if options and not args.estimator.startswith("smoother"):
+    if options and not set(options) <= estimator_entry(args.estimator).capabilities.options:
         raise ConfigError("--lag and --every apply to the smoother only")
     groups = parse_calibrate(args.calibrate)
     if args.no_calibration:

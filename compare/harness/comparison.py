@@ -275,7 +275,7 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
             results[job.index] = run_group(job, on_run)
     else:
         # heavy groups first so the workers finish together; forked workers share this process's caches
-        order = sorted(jobs, key=lambda j: -sum(2 if r.estimator.startswith("smoother") else 1 for r in j.spec.runs))
+        order = sorted(jobs, key=lambda j: -sum(2 if smooths(r.estimator) else 1 for r in j.spec.runs))
         for i, res in run_in_processes(_run_job, order, workers, start="fork", single_threaded=False):
             results[order[i].index] = res
             done += len(res.cases)
@@ -316,12 +316,15 @@ def calibration_modes(mode: str | bool | Sequence[bool | Sequence[str]]) -> tupl
     return tuple(m if isinstance(m, (bool, np.bool_)) else tuple(m) for m in mode)
 
 
+def smooths(estimator: str) -> bool:
+    """Whether a registered estimator returns a smoothed trajectory too (a smoother: the heavier runs)."""
+    return estimator_entry(estimator).capabilities.produces_smoothed
+
+
 def takes_lag(estimator: str) -> bool:
     """Whether a registered estimator has a window to vary (a fixed-lag smoother's ``lag_s``; not the offline
     optimum, whose smoothed estimate has the whole log whatever its window)."""
-    entry = estimator_entry(estimator)
-    caps = entry.capabilities
-    return not entry.offline and caps is not None and "lag_s" in caps.options
+    return estimator_entry(estimator).capabilities.has_lag
 
 
 def check_lags(lags: Sequence[float]) -> tuple[float, ...]:

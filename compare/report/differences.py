@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from compare.estimators import estimator_entry
 from compare.metrics.convergence import CONVERGED_YAW_DEG
 from compare.report.markdown import estimator_label, fmt, markdown_table
 from compare.studies.differences import EARLY_WINDOW_S, HeadingRow, LateRow, MultipathRow
@@ -61,6 +62,15 @@ def rows_document(rows: Sequence[Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _smooths(estimator: str) -> bool:
+    """A smoother (the tables' other side), not a filter such as the EKF."""
+    return estimator_entry(estimator).capabilities.produces_smoothed
+
+
+def _has_lag(estimator: str) -> bool:
+    return estimator_entry(estimator).capabilities.has_lag
+
+
 def _cmp(a: float | None, b: float | None) -> str:
     if a is None or b is None or not b:
         return "n/a"
@@ -80,7 +90,7 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
         lines += ["What a fixed-lag smoother is for, measured. Causal = the estimate at each tick (what a robot "
                   "uses); smoothed = each state as it left the smoother's window, with up to its lag of later "
                   "data. On the E3 runs:", "", table, ""]
-        sm = next((c for c in cases if c.estimator == "smoother" and c.calibration and c.metrics
+        sm = next((c for c in cases if _has_lag(c.estimator) and c.calibration and c.metrics
                    and c.metrics.smoothed), None)
         if sm is not None and sm.metrics.smoothed.outage:  # the statement is about the outage
             m, s = sm.metrics, sm.metrics.smoothed
@@ -107,7 +117,7 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
             lines += [f"![lag trade-off](figures/{Path(lag_fig).name})", ""]
         rows = lag_rows(d.lag_cases)
         windowed = [r for r in rows if r.lag_s is not None and r.smoothed_rmse_m is not None]
-        ekf = next((r for r in rows if r.lag_s is None and r.estimator == "ekf"), None)
+        ekf = next((r for r in rows if r.lag_s is None and not _smooths(r.estimator)), None)
         if windowed and ekf is not None:
             best = min(windowed, key=lambda r: r.smoothed_rmse_m)
             longest = max(windowed, key=lambda r: r.lag_s)
@@ -119,9 +129,9 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
     if d.late:
         lines += ["### Late measurements (`late_absolute`: GNSS and map pose 0.5 s late, 0.1 s jitter, stamps true)",
                   "", late_table(d.late), ""]
-        apply = next((r for r in d.late if r.estimator == "ekf" and r.policy == "apply"), None)
-        replay = next((r for r in d.late if r.estimator == "ekf" and r.policy == "replay"), None)
-        sm = next((r for r in d.late if r.estimator != "ekf"), None)
+        apply = next((r for r in d.late if not _smooths(r.estimator) and r.policy == "apply"), None)
+        replay = next((r for r in d.late if not _smooths(r.estimator) and r.policy == "replay"), None)
+        sm = next((r for r in d.late if _smooths(r.estimator)), None)
         if apply and replay and sm and not (apply.error or replay.error or sm.error):
             lines += [f"Fusing late fixes as if current (`apply`) costs {_cmp(apply.rmse_late_m, replay.rmse_late_m)} "
                       f"the RMSE of `replay`; `replay` ({fmt(replay.ratio, 2)}x its on-time RMSE) and the smoother "
@@ -143,12 +153,12 @@ def ekf_vs_smoother_lines(cases: Sequence[Any], differences: Any = None, figures
         lines += ["### Unknown heading (`unknown_heading`: no heading prior, noisy first fixes, no map pose)", "",
                   heading_table(d.heading), ""]
         failed = [r.estimator for r in d.heading if r.error]
-        ekf = next((r for r in d.heading if r.estimator == "ekf" and r.estimate == "causal"), None)
+        ekf = next((r for r in d.heading if not _smooths(r.estimator) and r.estimate == "causal"), None)
         text = []
         if ekf is not None and not ekf.error:
             text.append(f"The EKF's heading converges after {_seconds(ekf.converge_s)} s")
         for r in d.heading:
-            if r.estimator != "ekf" and not r.error:
+            if _smooths(r.estimator) and not r.error:
                 text.append(f"{r.estimator} ({r.estimate}) after {_seconds(r.converge_s)} s")
         if failed:
             text.append(f"{', '.join(failed)} failed (see the table): started at a standstill on GNSS alone, the "

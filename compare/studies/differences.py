@@ -25,6 +25,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+from compare.estimators import estimator_entry
 from compare.harness.case import CaseInputs, CaseRun, prepare_case, run_case
 from compare.log import Log, Trajectory
 from compare.metrics.accuracy import estimate_trajectory, gnss_lever_arm, pose_errors
@@ -98,9 +99,9 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
     """EKF apply / drop / replay and the smoother on the late scenario, each with its on-time RMSE.
 
     log: the log as read (on time); the late case is ``scenario`` applied to
-    it (it must change arrival only). The EKF runs once per policy; every
-    other estimator once, with its own default policy (the smoother's:
-    attach at the stamp). Rows in that order.
+    it (it must change arrival only). A filter (the EKF) runs once per late
+    policy it honours; a smoother (``produces_smoothed``) once, with its own
+    default policy (attach at the stamp). Rows in that order.
     """
     rate = robot.estimator.rate_hz
     on_time = prepare_case(log, robot, NOMINAL, rate)
@@ -109,7 +110,9 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
     for name in estimators:
         base, base_error = _run(name, on_time, robot, calibration)
         rmse_on = None if base is None else base.metrics.position_rmse_m
-        policies = LATE_POLICIES if name == "ekf" else (None,)
+        caps = estimator_entry(name).capabilities
+        # a filter's late policy decides what it does with a late fix; a smoother attaches it at its stamp
+        policies = (None,) if caps.produces_smoothed else tuple(p for p in LATE_POLICIES if p in caps.late_policies)
         for policy in policies:
             done, error = _run(name, late, with_late_policy(robot, policy), calibration)
             label = policy or (robot.estimator.late_measurements or "default (at the stamp)")
