@@ -53,12 +53,24 @@ def stacked_error(x0, x1, want, ints, floats, e, J0, J1):
     """
     n = x0.shape[0]
     n_items = ints[I_ITEMS]
-    motion_steps = ints[I_MOTION_STEPS]
     max_steps = ints[I_MAX_STEPS]
-    step_s = floats[F_STEP_S]
-    track = floats[F_TRACK]
     xs = np.empty((max_steps + 1, n))
     Jc = np.empty((max_steps + 1, n, n))
+    _propagate(x0, max_steps, floats[F_STEP_S], floats[F_TRACK], want, xs, Jc)
+    row = _motion_rows(x1, xs, Jc, ints[I_MOTION_STEPS], want, e, J0, J1)
+    z_hat = np.empty(MAX_ITEM_DIM)
+    H = np.empty((MAX_ITEM_DIM, n))
+    HJ = np.empty((MAX_ITEM_DIM, n))
+    tmp = np.empty(MAX_ITEM_DIM)
+    for r in range(n_items):
+        row += _item_rows(r, row, x0, x1, xs, Jc, want, ints, floats, e, J0, J1, z_hat, H, HJ, tmp)
+    _pin_rows(row, n_items, x0, x1, want, ints, floats, e, J0, J1)
+
+
+@njit(cache=True)
+def _propagate(x0, max_steps, step_s, track, want, xs, Jc):
+    """xs[s] = f^s(x0) for s = 0..max_steps (steps of step_s) and, when want, Jc[s] = dx_s/dx0."""
+    n = x0.shape[0]
     for c in range(n):
         xs[0, c] = x0[c]
     if want and max_steps > 0:
@@ -77,72 +89,85 @@ def stacked_error(x0, x1, want, ints, floats, e, J0, J1):
                     for k in range(n):
                         acc += F[a, k] * Jc[s - 1, k, b]
                     Jc[s, a, b] = acc
-    row = 0
-    if motion_steps > 0:
-        for c in range(n):
-            e[c] = x1[c] - xs[motion_steps, c]
-        e[2] = _wrap(e[2])
-        if want:
-            for a in range(n):
+
+
+@njit(cache=True)
+def _motion_rows(x1, xs, Jc, motion_steps, want, e, J0, J1):
+    """The motion rows (x1 - f^steps(x0), psi wrapped; J0 = -dx_steps/dx0, J1 = I); the rows written (0 or n)."""
+    n = x1.shape[0]
+    if motion_steps <= 0:
+        return 0
+    for c in range(n):
+        e[c] = x1[c] - xs[motion_steps, c]
+    e[2] = _wrap(e[2])
+    if want:
+        for a in range(n):
+            for b in range(n):
+                J0[a, b] = -Jc[motion_steps, a, b]
+            J1[a, a] = 1.0
+    return n
+
+
+@njit(cache=True)
+def _item_rows(r, row, x0, x1, xs, Jc, want, ints, floats, e, J0, J1, z_hat, H, HJ, tmp):
+    """Item r's rows from ``row`` on (h(x_m) - z and its Jacobian, optionally whitened); the rows written.
+    z_hat, H, HJ, tmp: scratch."""
+    n = x0.shape[0]
+    ib = I_HEADER + r * ITEM_INTS
+    fb = F_HEADER + r * ITEM_FLOATS
+    kind = ints[ib + ITEM_KIND]
+    slot = ints[ib + ITEM_SLOT]
+    steps = ints[ib + ITEM_STEPS]
+    dim = ints[ib + ITEM_DIM]
+    angles = ints[ib + ITEM_ANGLES]
+    if slot == 0:
+        x = xs[steps] if steps > 0 else x0
+    else:
+        x = x1
+    mk.measure(kind, floats[fb + ITEM_P0], floats[fb + ITEM_P1], x, z_hat, H)
+    for c in range(dim):
+        res = floats[fb + ITEM_Z + c] - z_hat[c]
+        if angles & (1 << c):
+            res = _wrap(res)
+        e[row + c] = -res
+    if want:
+        J = J0 if slot == 0 else J1
+        if slot == 0 and steps > 0:
+            for a in range(dim):
                 for b in range(n):
-                    J0[a, b] = -Jc[motion_steps, a, b]
-                J1[a, a] = 1.0
-        row = n
-    z_hat = np.empty(MAX_ITEM_DIM)
-    H = np.empty((MAX_ITEM_DIM, n))
-    HJ = np.empty((MAX_ITEM_DIM, n))
-    tmp = np.empty(MAX_ITEM_DIM)
-    for r in range(n_items):
-        ib = I_HEADER + r * ITEM_INTS
-        fb = F_HEADER + r * ITEM_FLOATS
-        kind = ints[ib + ITEM_KIND]
-        slot = ints[ib + ITEM_SLOT]
-        steps = ints[ib + ITEM_STEPS]
-        dim = ints[ib + ITEM_DIM]
-        angles = ints[ib + ITEM_ANGLES]
-        if slot == 0:
-            x = xs[steps] if steps > 0 else x0
+                    acc = 0.0
+                    for k in range(n):
+                        acc += H[a, k] * Jc[steps, k, b]
+                    HJ[a, b] = acc
         else:
-            x = x1
-        mk.measure(kind, floats[fb + ITEM_P0], floats[fb + ITEM_P1], x, z_hat, H)
-        for c in range(dim):
-            res = floats[fb + ITEM_Z + c] - z_hat[c]
-            if angles & (1 << c):
-                res = _wrap(res)
-            e[row + c] = -res
-        if want:
-            J = J0 if slot == 0 else J1
-            if slot == 0 and steps > 0:
-                for a in range(dim):
-                    for b in range(n):
-                        acc = 0.0
-                        for k in range(n):
-                            acc += H[a, k] * Jc[steps, k, b]
-                        HJ[a, b] = acc
-            else:
-                for a in range(dim):
-                    for b in range(n):
-                        HJ[a, b] = H[a, b]
-            if ints[ib + ITEM_WHITEN]:
-                for a in range(dim):
-                    for b in range(n):
-                        acc = 0.0
-                        for k in range(dim):
-                            acc += floats[fb + ITEM_W + 3 * a + k] * HJ[k, b]
-                        J[row + a, b] = acc
-            else:
-                for a in range(dim):
-                    for b in range(n):
-                        J[row + a, b] = HJ[a, b]
+            for a in range(dim):
+                for b in range(n):
+                    HJ[a, b] = H[a, b]
         if ints[ib + ITEM_WHITEN]:
             for a in range(dim):
-                acc = 0.0
-                for k in range(dim):
-                    acc += floats[fb + ITEM_W + 3 * a + k] * e[row + k]
-                tmp[a] = acc
+                for b in range(n):
+                    acc = 0.0
+                    for k in range(dim):
+                        acc += floats[fb + ITEM_W + 3 * a + k] * HJ[k, b]
+                    J[row + a, b] = acc
+        else:
             for a in range(dim):
-                e[row + a] = tmp[a]
-        row += dim
+                for b in range(n):
+                    J[row + a, b] = HJ[a, b]
+    if ints[ib + ITEM_WHITEN]:
+        for a in range(dim):
+            acc = 0.0
+            for k in range(dim):
+                acc += floats[fb + ITEM_W + 3 * a + k] * e[row + k]
+            tmp[a] = acc
+        for a in range(dim):
+            e[row + a] = tmp[a]
+    return dim
+
+
+@njit(cache=True)
+def _pin_rows(row, n_items, x0, x1, want, ints, floats, e, J0, J1):
+    """The pin's rows from ``row`` on (x_slot[idx] - nominal, J the selection rows)."""
     pin_n = ints[I_PIN_N]
     if pin_n > 0:
         pin_slot = ints[I_PIN_SLOT]

@@ -704,6 +704,30 @@ class FixedLagSmoother:
         if unknown:
             self.capabilities.check_options(self.name, unknown)
         self.capabilities.check(self.name, config)
+        self._check_window(config, lag_s, every_n_ticks, covariance_every_n, relinearize_skip)
+        self.config = config
+        self.lag_s = float(lag_s)
+        self.every_n_ticks = int(every_n_ticks)
+        self.covariance_every_n = int(covariance_every_n)
+        self.layout = config.layout
+        self.relinearize_threshold = self._relinearize_thresholds(relinearize_threshold)
+        self.relinearize_skip = int(relinearize_skip)
+        self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
+        if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
+            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
+        self.smoothed_covariance = bool(smoothed_covariance)
+        self.record_innovations = bool(record_innovations)
+        self.late_policy = config.estimator.late_measurements or "replay"
+        self.calibration = config.estimator.calibration
+        self.calibrate = config.calibrate
+        self.model = config.model
+        self._set_sources(config)
+        self._set_frozen_groups(config)
+        self._initializer = PoseInitializer(config) if initializer is None else initializer
+        self.reset()
+
+    def _check_window(self, config: RobotConfig, lag_s, every_n_ticks, covariance_every_n, relinearize_skip) -> None:
+        """ConfigError for a state period, covariance period, relinearization skip or lag that cannot be."""
         if int(every_n_ticks) < 1:
             raise ConfigError(f"{self.name}: every_n_ticks must be >= 1, got {every_n_ticks!r}")
         if int(covariance_every_n) < 1:
@@ -716,11 +740,9 @@ class FixedLagSmoother:
             hint = " (for the whole-log optimum use OfflineSmoother)" if lag_s == math.inf else ""
             raise ConfigError(f"{self.name}: lag_s must be a finite window longer than the state period "
                               f"{state_period:.3f} s, got {lag_s!r}{hint}")
-        self.config = config
-        self.lag_s = float(lag_s)
-        self.every_n_ticks = int(every_n_ticks)
-        self.covariance_every_n = int(covariance_every_n)
-        self.layout = config.layout
+
+    def _relinearize_thresholds(self, relinearize_threshold: Sequence[float] | None) -> np.ndarray:
+        """One positive threshold per state (n,), in state units; the track's default appended to 8 given."""
         n = self.layout.dim
         threshold = np.array(
             DEFAULT_RELINEARIZE_THRESHOLD if relinearize_threshold is None else relinearize_threshold, dtype=float
@@ -730,17 +752,10 @@ class FixedLagSmoother:
         if threshold.shape != (n,) or np.any(threshold <= 0):
             raise ConfigError(f"{self.name}: relinearize_threshold must give {n} positive thresholds in state units "
                               f"({', '.join(self.layout.names)})")
-        self.relinearize_threshold = threshold
-        self.relinearize_skip = int(relinearize_skip)
-        self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
-        if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
-            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
-        self.smoothed_covariance = bool(smoothed_covariance)
-        self.record_innovations = bool(record_innovations)
-        self.late_policy = config.estimator.late_measurements or "replay"
-        self.calibration = config.estimator.calibration
-        self.calibrate = config.calibrate
-        self.model = config.model
+        return threshold
+
+    def _set_sources(self, config: RobotConfig) -> None:
+        """Each source's model, guard, noise, compiled form, robust loss and gate."""
         self._models = {name: src.model for name, src in config.sources.items()}
         self._guard = InputGuard(self.name, self._models)
         self._h_and_H = {name: _h_and_H(m) for name, m in self._models.items()}
@@ -759,18 +774,19 @@ class FixedLagSmoother:
         self._gate: dict[str, float] = {}
         for name, src in config.sources.items():
             loss = src.loss
-            if loss.kernel in ("huber", "cauchy"):
+            if loss.kernel in ("huber", "cauchy") and loss.k is not None:  # RobustLoss gives both a width
                 self._robust[name] = (loss.kernel, float(loss.k))
             elif loss.kernel == "gate":
                 self._gate[name] = float(chi2.ppf(loss.probability, src.model.dim))
-        # the frozen groups' states, their nominal values and pin variances (T is never frozen: see the docstring)
+
+    def _set_frozen_groups(self, config: RobotConfig) -> None:
+        """The frozen groups' states, their nominal values and pin variances (T is never frozen: see the
+        docstring)."""
         self._frozen = config.frozen_states
         nominal = dict(zip(self.layout.calibration.tolist(), config.geometry.nominal_state_values(self.layout)))
         pin_sigma = dict(zip(CALIBRATION.tolist(), self.pin_sigma))
         self._nominal = np.array([nominal[i] for i in self._frozen.tolist()], dtype=float)
         self._pin_variances = np.array([pin_sigma[i] for i in self._frozen.tolist()], dtype=float) ** 2
-        self._initializer = PoseInitializer(config) if initializer is None else initializer
-        self.reset()
 
     @staticmethod
     def _name(batch: bool) -> str:

@@ -73,12 +73,8 @@ def _njit_per_layout(n_x):
     return decorate
 
 
-def _layout_model(n_x):
-    """transition, transition_jacobian and measure for states of n_x components (a compile-time constant).
-
-    Written once for both layouts; numba compiles each with its loop bounds
-    known (as fast as fixed-size loops; the 8-state code is the pre-track one).
-    """
+def _transition_kernel(n_x):
+    """out = f(x, Ts) for states of n_x components (a compile-time constant)."""
 
     @_njit_per_layout(n_x)
     def transition(x, Ts, T, out):
@@ -94,6 +90,11 @@ def _layout_model(n_x):
         out[1] = x[1] + v * math.sin(x[2]) * Ts
         out[2] = x[2] + (right - left) / T * Ts
 
+    return transition
+
+
+def _transition_jacobian_kernel(n_x):
+    """J = F(x, Ts) for states of n_x components (a compile-time constant)."""
 
     @_njit_per_layout(n_x)
     def transition_jacobian(x, Ts, T, J):
@@ -116,6 +117,11 @@ def _layout_model(n_x):
         if n_x > _BASE_DIM:
             J[2, _TRACK] = -(wR * RR - wL * RL) / (T * T) * Ts
 
+    return transition_jacobian
+
+
+def _measure_kernel(n_x):
+    """h(x) and H(x) of every built-in kind for states of n_x components (a compile-time constant)."""
 
     @_njit_per_layout(n_x)
     def measure(kind, p0, p1, x, z_hat, H):
@@ -157,6 +163,12 @@ def _layout_model(n_x):
             H[2, 2] = 1.0
         return dim
 
+    return measure
+
+
+def _propagate_covariance_kernel(n_x):
+    """The covariance prediction F P F' + Q for states of n_x components (a compile-time constant)."""
+
     @_njit_per_layout(n_x)
     def propagate_covariance(P, F, q, Ts, unit, tmp):
         """P <- F P F' + diag(q) Ts in place (the covariance prediction of paper eq. 2's model); P, F, tmp
@@ -189,7 +201,17 @@ def _layout_model(n_x):
                 P[i, j] = s
             P[i, i] += q[i] * Ts
 
-    return transition, transition_jacobian, measure, propagate_covariance
+    return propagate_covariance
+
+
+def _layout_model(n_x):
+    """transition, transition_jacobian, measure and propagate_covariance for states of n_x components (a
+    compile-time constant).
+
+    Written once for both layouts; numba compiles each with its loop bounds
+    known (as fast as fixed-size loops; the 8-state code is the pre-track one).
+    """
+    return _transition_kernel(n_x), _transition_jacobian_kernel(n_x), _measure_kernel(n_x), _propagate_covariance_kernel(n_x)
 
 
 MODEL_KERNELS = {layout.dim: _layout_model(layout.dim) for layout in (BASE_LAYOUT, TRACK_LAYOUT)}

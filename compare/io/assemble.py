@@ -89,18 +89,63 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
     if normalize_msgtype(rows.msgtype) != spec.msgtype:
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): expected {spec.msgtype}, "
                        f"found {rows.msgtype}")
-    field_name = "header.stamp" if spec.stamp == "header" else "receive time"
     n_msgs = len(rows)
     if n_msgs == 0:
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}) has no messages")
     rows, ranges = check_messages(rows, spec, robot, where)
+    rows, stamps, reordered = _sorted_by_stamp(rows, spec, where)
+    arrival_ns = (np.asarray(rows.receive_ns, dtype=np.int64)
+                  if record_time_is_arrival and spec.stamp == "header" else None)
+    out = converter_for(spec.msgtype).convert(rows, spec.options, spec, robot, where)
+    keep_idx = np.flatnonzero(out.keep)
+    samples = _Samples(keep_idx, stamps[keep_idx], np.asarray(out.z, dtype=float).reshape(keep_idx.size, -1),
+                       None if out.cov is None else np.asarray(out.cov, dtype=float),
+                       None if arrival_ns is None else arrival_ns[keep_idx])
+    in_range = check_values(samples.z, ns_to_s(samples.t_ns), rows, spec, robot, where, ranges)
+    if not np.all(in_range):
+        samples.keep(in_range)
+    dropped: dict[str, int] = {**ranges.dropped, **out.notes}
+    _drop_non_finite(samples, rows, spec, where, dropped)
+    _drop_duplicate_stamps(samples, rows, spec, where, dropped)
+    if samples.t_ns.size == 0:
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): none of its {n_msgs} messages is usable "
+                       f"({', '.join(f'{k}: {v}' for k, v in dropped.items()) or 'nothing converted'})")
+    kind = robot.sources[spec.name].kind
+    series = SourceSeries(spec.name, kind, ns_to_s(samples.t_ns), samples.z, samples.cov,
+                          None if samples.arrival_ns is None else ns_to_s(samples.arrival_ns))
+    return series, SeriesReport(spec.name, rows.topic, n_msgs, len(series), reordered, dropped)
+
+
+@dataclass
+class _Samples:
+    """A topic's converted samples while the reading rules drop some: the row each came from, stamp [ns],
+    value (k, dim), covariance (k, dim, dim) or None, arrival [ns] or None."""
+
+    row: np.ndarray
+    t_ns: np.ndarray
+    z: np.ndarray
+    cov: np.ndarray | None
+    arrival_ns: np.ndarray | None
+
+    def keep(self, mask: np.ndarray) -> None:
+        self.row, self.t_ns, self.z = self.row[mask], self.t_ns[mask], self.z[mask]
+        self.cov = None if self.cov is None else self.cov[mask]
+        self.arrival_ns = None if self.arrival_ns is None else self.arrival_ns[mask]
+
+
+def _stamp_field(spec: SourceSpec) -> str:
+    return "header.stamp" if spec.stamp == "header" else "receive time"
+
+
+def _sorted_by_stamp(rows: TopicRows, spec: SourceSpec, where: str) -> tuple[TopicRows, np.ndarray, int]:
+    """(rows in stamp order, their stamps [ns], how many moved); LogError on a time jump backwards."""
     stamps = np.asarray(rows.header_ns if spec.stamp == "header" else rows.receive_ns, dtype=np.int64)
     running_max = np.maximum.accumulate(stamps)
     back = (running_max - stamps) * 1e-9
     if np.any(back > MAX_BACKWARD_JUMP_S):
         i = int(np.argmax(back > MAX_BACKWARD_JUMP_S))
-        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field {field_name}: time jumps back "
-                       f"{back[i]:.3f} s at message {i} ({ns_to_s(stamps[i]):.6f} after "
+        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field {_stamp_field(spec)}: time jumps "
+                       f"back {back[i]:.3f} s at message {i} ({ns_to_s(stamps[i]):.6f} after "
                        f"{ns_to_s(running_max[i]):.6f}); more than {MAX_BACKWARD_JUMP_S} s is not out-of-order "
                        f"arrival (a clock reset or a replayed segment?)")
     order = np.argsort(stamps, kind="stable")
@@ -109,65 +154,56 @@ def series_from_rows_with_report(rows: TopicRows, spec: SourceSpec, robot: Robot
         logger.info("%s: topic %s: %d messages out of stamp order; sorted", where, rows.topic, reordered)
         rows = rows.take(order)
         stamps = stamps[order]
-    arrival_ns = (np.asarray(rows.receive_ns, dtype=np.int64)
-                  if record_time_is_arrival and spec.stamp == "header" else None)
-    out = converter_for(spec.msgtype).convert(rows, spec.options, spec, robot, where)
-    keep_idx = np.flatnonzero(out.keep)
-    t_ns = stamps[keep_idx]
-    arrival_ns = None if arrival_ns is None else arrival_ns[keep_idx]
-    z = np.asarray(out.z, dtype=float).reshape(keep_idx.size, -1)
-    cov = None if out.cov is None else np.asarray(out.cov, dtype=float)
-    in_range = check_values(z, ns_to_s(t_ns), rows, spec, robot, where, ranges)
-    if not np.all(in_range):
-        keep_idx, t_ns, z = keep_idx[in_range], t_ns[in_range], z[in_range]
-        cov = None if cov is None else cov[in_range]
-        arrival_ns = None if arrival_ns is None else arrival_ns[in_range]
-    dropped: dict[str, int] = {**ranges.dropped, **out.notes}
-    finite = np.all(np.isfinite(z), axis=1)
+    return rows, stamps, reordered
+
+
+def _drop_non_finite(samples: _Samples, rows: TopicRows, spec: SourceSpec, where: str,
+                     dropped: dict[str, int]) -> None:
+    """Drop the samples with a NaN or infinite value or covariance, counted and warned with the fields."""
+    finite = np.all(np.isfinite(samples.z), axis=1)
+    if samples.cov is not None:
+        finite &= np.all(np.isfinite(samples.cov.reshape(samples.cov.shape[0], -1)), axis=1)
+    if np.all(finite):
+        return
+    bad = np.flatnonzero(~finite)
+    fields_seen = sorted({f for b in bad[:100] for f in _bad_fields(rows, int(samples.row[b]))}) or ["value"]
+    logger.warning("%s: topic %s (source %s), field(s) %s: dropped %d of %d samples with NaN or infinite "
+                   "values (first at %.6f)", where, rows.topic, spec.name, ", ".join(fields_seen), bad.size,
+                   samples.row.size, ns_to_s(samples.t_ns[bad[0]]))
+    dropped["non-finite " + "/".join(fields_seen)] = int(bad.size)
+    samples.keep(finite)
+
+
+def _drop_duplicate_stamps(samples: _Samples, rows: TopicRows, spec: SourceSpec, where: str,
+                           dropped: dict[str, int]) -> None:
+    """Keep the first sample of each stamp; count exact duplicates and conflicting ones (warned) apart."""
+    t_ns, z, cov = samples.t_ns, samples.z, samples.cov
+    if t_ns.size <= 1:
+        return
+    same = np.concatenate([[False], np.diff(t_ns) == 0])
+    if not np.any(same):
+        return
+    first = np.flatnonzero(~same)
+    group = np.cumsum(~same) - 1  # index into first of each sample's stamp group
+    ref = first[group]
+    equal = np.all(z == z[ref], axis=1)
     if cov is not None:
-        finite &= np.all(np.isfinite(cov.reshape(cov.shape[0], -1)), axis=1)
-    if not np.all(finite):
-        bad = np.flatnonzero(~finite)
-        fields_seen = sorted({f for b in bad[:100] for f in _bad_fields(rows, int(keep_idx[b]))}) or ["value"]
-        logger.warning("%s: topic %s (source %s), field(s) %s: dropped %d of %d samples with NaN or infinite "
-                       "values (first at %.6f)", where, rows.topic, spec.name, ", ".join(fields_seen), bad.size,
-                       keep_idx.size, ns_to_s(t_ns[bad[0]]))
-        dropped["non-finite " + "/".join(fields_seen)] = int(bad.size)
-        t_ns, z = t_ns[finite], z[finite]
-        cov = None if cov is None else cov[finite]
-        arrival_ns = None if arrival_ns is None else arrival_ns[finite]
-    if t_ns.size > 1:
-        same = np.concatenate([[False], np.diff(t_ns) == 0])
-        if np.any(same):
-            first = np.flatnonzero(~same)
-            group = np.cumsum(~same) - 1  # index into first of each sample's stamp group
-            ref = first[group]
-            equal = np.all(z == z[ref], axis=1)
-            if cov is not None:
-                equal &= np.all((cov == cov[ref]).reshape(cov.shape[0], -1), axis=1)
-            exact = same & equal
-            conflict = same & ~equal
-            if np.any(exact):
-                dropped["duplicate message"] = int(np.count_nonzero(exact))
-                logger.warning("%s: topic %s (source %s), field %s: dropped %d exact duplicate messages",
-                               where, rows.topic, spec.name, field_name, int(np.count_nonzero(exact)))
-            if np.any(conflict):
-                dropped["conflicting duplicate stamp"] = int(np.count_nonzero(conflict))
-                i = int(np.argmax(conflict))
-                logger.warning("%s: topic %s (source %s), field %s: %d messages repeat an earlier stamp with a "
-                               "different value (first at %.6f); the first message of each stamp is kept",
-                               where, rows.topic, spec.name, field_name, int(np.count_nonzero(conflict)),
-                               ns_to_s(t_ns[i]))
-            t_ns, z = t_ns[~same], z[~same]
-            cov = None if cov is None else cov[~same]
-            arrival_ns = None if arrival_ns is None else arrival_ns[~same]
-    if t_ns.size == 0:
-        raise LogError(f"{where}: topic {rows.topic} (source {spec.name}): none of its {n_msgs} messages is usable "
-                       f"({', '.join(f'{k}: {v}' for k, v in dropped.items()) or 'nothing converted'})")
-    kind = robot.sources[spec.name].kind
-    series = SourceSeries(spec.name, kind, ns_to_s(t_ns), z, cov,
-                          None if arrival_ns is None else ns_to_s(arrival_ns))
-    return series, SeriesReport(spec.name, rows.topic, n_msgs, len(series), reordered, dropped)
+        equal &= np.all((cov == cov[ref]).reshape(cov.shape[0], -1), axis=1)
+    exact = same & equal
+    conflict = same & ~equal
+    field_name = _stamp_field(spec)
+    if np.any(exact):
+        dropped["duplicate message"] = int(np.count_nonzero(exact))
+        logger.warning("%s: topic %s (source %s), field %s: dropped %d exact duplicate messages",
+                       where, rows.topic, spec.name, field_name, int(np.count_nonzero(exact)))
+    if np.any(conflict):
+        dropped["conflicting duplicate stamp"] = int(np.count_nonzero(conflict))
+        i = int(np.argmax(conflict))
+        logger.warning("%s: topic %s (source %s), field %s: %d messages repeat an earlier stamp with a "
+                       "different value (first at %.6f); the first message of each stamp is kept",
+                       where, rows.topic, spec.name, field_name, int(np.count_nonzero(conflict)),
+                       ns_to_s(t_ns[i]))
+    samples.keep(~same)
 
 
 def series_from_rows(rows: TopicRows, spec: SourceSpec, robot: RobotConfig, where: str,
