@@ -1,33 +1,19 @@
 """Dead reckoning: what a robot without fusion does (a reference, not an estimator of the paper).
 
-From the ``PoseInitializer``'s initial pose, integrate the shared model
-(``DiffDriveModel.f``, paper eq. 2) with the wheel speeds of the latest
-encoder sample and the NOMINAL radii, but take the yaw rate from the gyro
-minus the nominal bias (the usual "wheels for distance, gyro for heading"
-odometry): psi+ = psi + (gyro - b_nominal) Ts. Without a gyro source the
-wheels give the yaw rate too (the shared model as it is). Inputs are held
-(zero-order) between samples: each tick integrates the previous tick's
-inputs over Ts, then takes this tick's samples, as the EKF predicts and then
-corrects. Absolute measurements are used only to initialize.
+From the ``PoseInitializer``'s pose, it integrates the shared model
+(``DiffDriveModel.f``, paper eq. 2) with the latest encoder sample and the
+NOMINAL radii, but takes the yaw rate from the gyro minus the nominal bias
+("wheels for distance, gyro for heading"; without a gyro the wheels give it).
+Inputs are held between samples: each tick integrates the previous tick's
+inputs over Ts, then takes this tick's samples. Absolute measurements only
+initialize. The covariance goes through the shared F and Q, so it grows
+without bound, as it should.
 
-Input guards (``fusion.plausibility``, as every estimator here): a sample
-with a non-finite value or covariance is skipped and counted in
-``dropped["non-finite"]``; an absurd finite value (or a covariance that is
-not SPD) is an ``EstimatorError`` naming the source and the stamp; so is a
-non-finite estimate, with the time. Late samples (stamp before the previous
-tick): used as they arrive (``estimator.late_measurements`` unset or
-``apply``; odometry holds the latest input), or dropped and counted
-(``drop``, ``dropped["late:SOURCE"]``); ``replay`` is refused.
-
-The covariance is propagated with the shared F and Q (P+ = F P F' + Q(Ts)),
-so it stays symmetric positive definite and grows without bound, as it should.
-
-It estimates no calibration, whatever ``estimator.calibrate`` says (as with
-``calibration: true``): it always works in, and returns, the paper's 8-state
-layout, with the configured track width. That is what this reference is
-for, so its capability check (``CAPABILITIES``) does not read
-``estimator.calibrate``; it refuses any robust loss on the encoders or the
-gyro (the only sources it integrates) and any constructor option.
+Inputs pass the reference front end (``baselines.admission``: guards,
+non-finite and late drops). It estimates no calibration, whatever
+``estimator.calibrate`` says, and always returns the paper's 8-state layout
+with the configured track; it refuses any robust loss on the encoders or the
+gyro and any constructor option (``CAPABILITIES``).
 """
 
 from __future__ import annotations

@@ -3,58 +3,23 @@
 State s = [x, y, yaw, vx, vy, yaw_rate] (m, m, rad, m/s, m/s, rad/s): planar
 omnidirectional constant-velocity kinematics, no nonholonomic constraint and
 no calibration states -- the "off-the-shelf" filter the paper argues against
-(Section I):
+(Section I). Process noise is robot_localization's default diagonal for these
+axes, times dt, as r_l does.
 
-    x+ = x + (vx cos(yaw) - vy sin(yaw)) dt,  y+ = y + (vx sin(yaw) + vy cos(yaw)) dt,
-    yaw+ = yaw + yaw_rate dt,  velocities constant (random walks).
+Fused axes, as r_l would be configured: wheel encoders -> (vx, yaw_rate)
+through the NOMINAL geometry; gyro -> yaw_rate, raw (no bias state); GNSS ->
+(x, y), moved from the antenna to the robot's origin with the lever arm and
+the filter's yaw first, as ``navsat_transform_node`` does; map pose -> (x, y,
+yaw). Yaw residuals are wrapped, the update is in Joseph form, and a gated
+source gets r_l's Mahalanobis test on the fused axes (``dropped["gated:SOURCE"]``);
+huber and cauchy losses are refused. Inputs pass the reference front end
+(``baselines.admission``); until the ``PoseInitializer`` gives a pose only
+velocities are fused.
 
-Process noise is robot_localization's default ``process_noise_covariance``
-diagonal for these axes, scaled by dt as r_l does: [0.05, 0.05, 0.06, 0.025,
-0.025, 0.02] * dt.
-
-Measurements, fused on the axes r_l would be configured to fuse:
-
-- wheel encoders -> body twist (vx, yaw_rate) through the NOMINAL geometry
-  (``DiffDriveModel.body_velocity`` with nominal radii), covariance
-  propagated from the encoder noise; vy is not fused (r_l's usual
-  differential-drive configuration fuses only vx and vyaw of wheel odometry);
-- gyro -> yaw_rate, raw (no bias state);
-- GNSS -> position (x, y). robot_localization's ``navsat_transform_node``
-  moves the fix from the antenna to the robot's origin with the
-  base_link->gps transform and the current heading before fusing it as a
-  position; we do the same with the configured lever arm (d, alpha) and the
-  filter's yaw, then fuse (x, y) with the GNSS R (the heading coupling is not
-  linearized, as in r_l);
-- map pose -> (x, y, yaw).
-
-Yaw residuals are wrapped; the covariance update is in Joseph form. A source
-with a gate (``robust: {kernel: gate}`` or ``gate_probability``) gets
-robot_localization's Mahalanobis test: a sample whose NIS on the fused axes,
-nu' (H P H' + R)^-1 nu, exceeds the chi-square quantile of that probability
-(degrees of freedom: the fused axes) is rejected and counted
-(``dropped["gated:SOURCE"]``); huber and cauchy losses are refused
-(``CAPABILITIES``). Input guards (``fusion.plausibility``, as every
-estimator here): a sample with a non-finite value or covariance is skipped
-and counted (``dropped["non-finite"]``), an absurd finite value is an
-``EstimatorError`` naming the source and the stamp, and so is a non-finite
-estimate, with the time. Late samples (stamp before the previous tick) are
-fused as they arrive (``estimator.late_measurements`` unset or ``apply``) or
-dropped and counted (``drop``, ``dropped["late:SOURCE"]``); ``replay`` is
-refused. The pose
-starts at the ``PoseInitializer``'s pose (as every estimator here does);
-until then the prior estimate is returned and only velocities are fused.
-
-``step`` returns the common 8-state ``Estimate``: pose into x[0:3], wheel
-speeds from (vx, yaw_rate) through the nominal geometry
-(``DiffDriveModel.wheel_speeds_from_body``), radii and bias at nominal. Its
-covariance is block diagonal: the pose block of the filter's P, the wheel
-speeds' block propagated from the (vx, yaw_rate) block through that linear
-map, and the prior variances (``initial_sigma**2``) for the calibration
-entries it does not estimate; symmetric positive definite by construction.
-It estimates no calibration, whatever ``estimator.calibrate`` says, so it
-always returns the 8-state layout (a calibrated track is not a state here):
-that is what this reference is for, so its capability check does not read
-``estimator.calibrate``.
+``step`` returns the common 8-state ``Estimate``: the pose, wheel speeds from
+(vx, yaw_rate) through the nominal geometry, radii and bias at nominal, with a
+block-diagonal covariance (the calibration entries at their prior variances).
+It estimates no calibration, whatever ``estimator.calibrate`` says.
 """
 
 from __future__ import annotations

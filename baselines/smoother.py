@@ -99,25 +99,20 @@ its NIS); ``record_innovations=True`` records every sample of every source.
 Outputs and cost
 ----------------
 ``step`` returns the causal estimate of the newest state (what a robot would
-use), with the marginal covariance of the newest state (symmetrized). That
-covariance costs a Bayes-tree query per state for iSAM2 (~15 us) and a
-``gtsam.Marginals`` over the window for the batch smoother (milliseconds);
-``covariance_every_n`` computes it only on every n-th state and otherwise
-propagates the last one with F and Q (the prediction covariance,
-conservative). ``smoothed_trajectory()`` returns every state's estimate at the
-moment it left the window, i.e. with up to ``lag_s`` of later data
-(fixed-lag smoothed; states still in the window at the end get their final
-estimate), kept here because gtsam cannot read marginalized keys. Its
-marginal covariance then is optional (``smoothed_covariance``, off by
-default): it is not cheap, because the oldest state of the window sits
-deepest in iSAM2's Bayes tree (on the bench log it costs ~1 ms per state,
-about twice the rest of the smoother's work at a state every tick). ``OfflineSmoother`` adds the whole-log optimum.
+use) with its marginal covariance, symmetrized: a Bayes-tree query per state
+for iSAM2, a ``gtsam.Marginals`` over the window for the batch smoother, so
+``covariance_every_n`` computes it only every n-th state and otherwise
+propagates the last one with F and Q (conservative). ``smoothed_trajectory()``
+returns every state's estimate as it left the window, with up to ``lag_s`` of
+later data (states still in the window get their final estimate), kept here
+because gtsam cannot read marginalized keys; its covariance is optional
+(``smoothed_covariance``, off: the window's oldest state sits deepest in the
+Bayes tree and costs about twice the rest of the work). ``OfflineSmoother``
+adds the whole-log optimum.
 
-Input guards (``fusion.plausibility``): a sample with a non-finite value or
-covariance is dropped and counted (``dropped["non-finite"]``); an absurd
-finite value, a covariance that is not SPD or a stamp that is not a finite
-time is an ``EstimatorError`` naming the source and the stamp; so is a
-non-finite estimate, with the time.
+Input guards are ``fusion.plausibility``'s, as for every estimator: a
+non-finite sample is dropped and counted (``dropped["non-finite"]``), an
+absurd one is an ``EstimatorError`` naming the source and the stamp.
 """
 
 from __future__ import annotations
@@ -1226,7 +1221,7 @@ class FixedLagSmoother:
 
 
 class OfflineSmoother(FixedLagSmoother):
-    """The whole-log optimum (issue 12: the offline reference row), on the fixed-lag smoother's graph.
+    """The whole-log optimum (the offline reference row), on the fixed-lag smoother's graph.
 
     Online it is the fixed-lag smoother it is built as (same options, same
     causal estimates per tick; ``batch`` chooses the window's solver), and it

@@ -103,7 +103,7 @@ DEFAULT_ROBUST_K = {"huber": 1.345, "cauchy": 2.3849}
 
 @dataclass(frozen=True)
 class RobustLoss:
-    """How a source's residuals are weighted (issue 12: one config, honoured by every estimator).
+    """How a source's residuals are weighted (one config, honoured by every estimator).
 
     kernel: "none" (plain least squares, the paper's choice), "gate" (reject a
     measurement whose NIS exceeds the chi-square quantile ``probability``),

@@ -34,7 +34,7 @@ discounts the gyro. The effective track T is a state (the 9-state layout)
 only when "track" is calibrated; otherwise the model uses the configured
 track width. Both backends run on either layout.
 
-Robust losses per source (``sources.<name>.robust``, issue 12):
+Robust losses per source (``sources.<name>.robust``):
 
 - ``gate`` (``gate_probability`` is its short form): a measurement whose own
   NIS nu' (H P H' + R)^-1 nu exceeds the chi-square quantile is rejected
@@ -51,7 +51,7 @@ Robust losses per source (``sources.<name>.robust``, issue 12):
   the inflated R, innovation records with the S it used) is the tick's. A
   huber source whose residuals stay within k sigmas gets the plain update.
 
-Late measurements (issue 12; ``estimator.late_measurements`` or the
+Late measurements (``estimator.late_measurements`` or the
 ``late_measurements`` option). A tick delivers what *arrived* in
 (t_{k-1}, t_k]; a measurement is late when its stamp is not after the
 previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
@@ -70,56 +70,40 @@ previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
   innovation records of a replayed measurement are reported with the tick
   it arrived on (after the replayed tick's time, ``Innovation.t``).
 
-  Why replay is the default: it is the only policy whose estimate does not
-  depend on transport delays (within the history), it changes nothing when
-  nothing is late (with ``t_arrival == t`` every policy gives the same
-  estimates, bit for bit), and it costs nothing then but copying the tick's
-  posterior into the history (inside the compiled step; the history's memory
-  is bounded by ``history_s`` and ``HISTORY_MAX_TICKS``).
+  Why replay is the default: its estimate alone does not depend on transport
+  delays (within the history), and when nothing is late it gives the other
+  policies' estimates bit for bit at the cost of copying each posterior into
+  the bounded history (``history_s``, ``HISTORY_MAX_TICKS``).
 
   Before the pose is initialized there is no history: late measurements are
   used as if current then (``drop`` still drops them), so that an
   initializing fix that arrives late still initializes.
 
-Guards (issue 14; ``fusion.plausibility``, the rules every estimator
-shares). A non-finite value or covariance is dropped and counted
-(``dropped["non-finite"]``); a stamp or arrival time that is not finite, a
-finite but absurd value (beyond ``MagnitudeLimits``, by default 1e3 rad/s for a
-wheel, 1e2 rad/s for the gyro, 1e7 m for a position, 1e4 rad for a yaw; the
-``input_limits`` option changes them) or a covariance that is not symmetric
-positive definite raises ``EstimatorError`` naming the source and the time,
-before the tick changes anything (the compiled kernel checks the same rules
-as ``plausibility.InputGuard``, which the numpy path calls). A non-finite tick time raises too.
-If x or P ever became non-finite, the step raises ``EstimatorError`` with the
-time, and the filter refuses further ticks until ``reset()``: it never
+Guards (``fusion.plausibility``, the rules every estimator shares; the
+compiled kernel checks the same ones). A non-finite sample is dropped and
+counted (``dropped["non-finite"]``); an absurd one (beyond the
+``input_limits`` option, a ``MagnitudeLimits``), a covariance that is not
+symmetric positive definite or a non-finite time raises ``EstimatorError``
+before the tick changes anything. If x or P became non-finite the step raises
+with the time and the filter refuses further ticks until ``reset()``: it never
 returns a NaN estimate.
 
 Memory. A tick of more than ``CHUNK_MEASUREMENTS`` (32) measurements is
 stacked in chunks: each chunk's optimal sequential gain makes up the same
 stacked gain (G <- G + K_c (E_c - H_c G)), masked and applied once, so the
 result is the stacked update (to rounding) with memory linear in the tick's
-size instead of quadratic; a tick of up to 32 measurements is computed as
-before, operation for operation. Innovation records of a chunked tick are per
+size instead of quadratic. Innovation records of a chunked tick are per
 source and chunk.
 
-Speed. The filter has two implementations of the same tick, chosen per
-instance (``backend``):
-
-- ``"compiled"`` (default when every source uses one of the four built-in
-  measurement models): the tick runs as numba kernels
-  (``fusion._ekf_kernels``) on preallocated buffers, with Cholesky solves
-  instead of general-purpose LAPACK calls. ``step`` (the online path) packs
-  the tick's measurements into one bytes object and makes one compiled call
-  on the filter's two state buffers (``fusion.ekf_packed``); ``run_ticks``
-  (the offline whole-log path) packs every tick and loops over the very same
-  per-tick kernel in compiled code, late measurements and replays included,
-  so both give the same estimates. ``load_kernels()`` loads (or compiles) the
-  kernels and returns the seconds it took: the warm-up to report apart from
-  step times.
-- ``"numpy"``: the reference implementation (``fusion.ekf_reference``) that
-  calls the shared model's classes. It is used for sources of any other
-  model class (adding a source needs no kernel), and as the test oracle the
-  compiled kernels are checked against.
+Speed. Two implementations of the same tick, chosen per instance
+(``backend``): ``"compiled"`` (default when every source uses a built-in
+measurement model) runs numba kernels (``fusion._ekf_kernels``) on
+preallocated buffers, one compiled call per ``step`` (``fusion.ekf_packed``)
+and one loop over the same per-tick kernel for the whole log in
+``run_ticks``, so both give the same estimates (``load_kernels()`` is the
+warm-up, to report apart); ``"numpy"`` (``fusion.ekf_reference``) calls the
+shared model's classes, serves sources of any other model class, and is the
+oracle the kernels are tested against.
 """
 
 from __future__ import annotations

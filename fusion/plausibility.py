@@ -1,35 +1,24 @@
-"""What an estimator accepts as input, and what it refuses to output (issue 14: estimators guard themselves).
+"""What an estimator accepts as input and refuses to output: one rule for every estimator.
 
-The converters check physical ranges with configurable limits before any
-estimator runs; these guards are the estimators' own, for the Python API
-where no converter runs. One rule for every estimator (the EKF's compiled
-kernels check the very same rules with the very same bounds, see
+The log readers check physical ranges before any estimator runs; these
+guards are the estimators' own, for the Python API where no reader runs (the
+EKF's compiled kernels apply the same rules and bounds,
 ``fusion._ekf_kernels.check_rows``):
 
-- a sample whose value or covariance is not finite (NaN, inf) is **dropped**
-  and counted (``dropped["non-finite"]``): a sensor that glitches once
-  should not stop a robot;
-- a stamp (or an arrival time) that is not a finite time, a finite value
-  beyond any physical sensor (``MagnitudeLimits``: by default a wheel at 1e3
-  rad/s, a gyro at 100 rad/s, a position 1e7 m from the working frame's
-  origin) or a covariance that is not symmetric positive definite is an
-  ``EstimatorError`` naming the estimator, the source, the stamp and the
-  field: such input means a unit or frame mistake upstream, and fusing it
-  would give a silently wrong answer (the estimator is left as it was before
-  the tick, so a caller may catch the error and go on);
+- a sample whose value or covariance is not finite is **dropped** and counted
+  (``dropped["non-finite"]``): a sensor that glitches once should not stop a robot;
+- a stamp or arrival that is not a finite time, a value beyond any physical
+  sensor (``MagnitudeLimits``) or a covariance that is not symmetric positive
+  definite is an ``EstimatorError`` naming the estimator, source, stamp and
+  field: it means a unit or frame mistake upstream (the estimator is left as
+  it was before the tick, so a caller may catch the error and go on);
 - an estimate that is not finite is an ``EstimatorError`` with the time.
 
-The limits are far outside what any robot does (so a correct log never
-trips them) and far inside the range where the arithmetic breaks down. They
-do not depend on the robot config, so that every estimator applies the same
-bounds to the same sample; change them per estimator with
-``MagnitudeLimits(...)`` (``Ekf(config, input_limits=...)``,
-``InputGuard(name, sources, limits=...)``).
-
-Covariances: symmetric to ``COVARIANCE_SYMMETRY_RTOL`` of their largest
-entry, and positive definite (a Cholesky factor exists). Positive definite,
-not merely semi-definite: a zero variance claims a perfect sensor, which a
-factor graph's noise model cannot invert and an EKF should not believe.
+The bounds are far outside what any robot does and far inside where the
+arithmetic breaks down; they do not depend on the robot config, so every
+estimator applies the same bounds to the same sample. Positive definite, not
+semi-definite: a zero variance claims a perfect sensor, which a factor graph
+cannot invert and an EKF should not believe.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Calibration health of one run: is online calibration believable here, or likely harming?
 
-Per run (issue 13 item 6):
+Per run:
 
 - the final radii, track and gyro bias with their 3-sigma bounds, and the
   values at the start of each outage window (what the outage freezes);
@@ -11,7 +11,7 @@ Per run (issue 13 item 6):
 - the largest move of each estimate over 10 s in units of its own sigma
   (``max_step_sigma``): a slowly varying parameter the filter believes moves
   by a fraction of a sigma; repeated 10-sigma jumps mean something
-  unmodelled drives it (issue 13's first look at the Husky);
+  unmodelled drives it (as on the Husky log);
 - per source, the NIS mean over the measurement dimension (1 when the
   filter's covariance matches its innovations) and the fraction of records
   outside the two-sided 95 % chi-square band (0.05 when consistent).

@@ -13,7 +13,7 @@ import numpy as np
 
 from compare.metrics.accuracy import PoseErrors
 
-#: issue 12: converged when the yaw error is below 2 deg and stays there
+#: converged when the yaw error is below 2 deg and stays there
 CONVERGED_YAW_DEG = 2.0
 
 

@@ -1,1 +1,1 @@
-
+"""Log -> Log operations (outage, delay, multipath, ...) and the scenario files that chain them."""

@@ -79,7 +79,7 @@ class MapPoseSimConfig:
 
 @dataclass(frozen=True)
 class TransportConfig:
-    """A source's transport delay (issue 12): arrival = header stamp + delay_s + U[0, jitter_s) [s].
+    """A source's transport delay: arrival = header stamp + delay_s + U[0, jitter_s) [s].
 
     The stamps stay true; the bag's record time is the arrival plus the clock's
     recorder latency. Default 0: on time.
@@ -99,7 +99,7 @@ SENSORS = ("encoders", "gyro", "gnss", "map_pose")
 
 @dataclass(frozen=True)
 class RealismConfig:
-    """Where the simulated world departs from the estimators' model (issue 13); every effect is off at 0.
+    """Where the simulated world departs from the estimators' model; every effect is off at 0.
 
     The truth stays the simulator's own: the body twist is integrated exactly
     (arcs, with a lateral velocity when icr_offset_m is set) and the sensors
