@@ -155,15 +155,16 @@ class InputGuard:
             shape = np.shape(m.value) if value is None else value.shape
             raise EstimatorError(f"{self.estimator}: source {m.source!r} gave a value of shape {shape}, "
                                  f"expected ({model.dim},)")
-        cov = m.covariance
-        if cov is not None:
+        raw_cov = m.covariance
+        cov = None
+        if raw_cov is not None:
             try:
-                cov = np.asarray(cov, dtype=float)
+                cov = np.asarray(raw_cov, dtype=float)
             except (TypeError, ValueError):
                 cov = None
             if cov is None or cov.shape != (model.dim, model.dim):
                 raise EstimatorError(f"{self.estimator}: source {m.source!r} gave a covariance of shape "
-                                     f"{np.shape(m.covariance)}, expected ({model.dim}, {model.dim})")
+                                     f"{np.shape(raw_cov)}, expected ({model.dim}, {model.dim})")
         values = value.tolist()
         if not all(map(math.isfinite, values)) or (cov is not None and not np.isfinite(cov).all()):
             return False
