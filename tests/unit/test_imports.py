@@ -1,4 +1,5 @@
-"""Import rules: `import fusion` works without gtsam; gtsam stays inside baselines/; compare/ in layers, each
+"""Import rules: `import fusion` works without gtsam; gtsam stays inside baselines/; fusion imports neither
+baselines nor compare, baselines not compare; compare/ in layers, each
 importing only the layers below it (README.md's table); compare/io imports only downwards, in the order its
 package docstring states; no import cycle in fusion/, baselines/ or compare/."""
 
@@ -290,6 +291,37 @@ def test_every_module_of_compare_is_in_a_layer():
 def test_compare_layers_import_only_the_layers_below_them():
     violations = layer_violations(REPO, COMPARE_LAYERS)
     assert violations == [], "\n".join(violations)
+
+
+#: the import roots, top to bottom (DESIGN.md): compare uses baselines and fusion, baselines uses fusion
+ROOT_LAYERS = ["compare", "baselines", "fusion"]
+
+
+def root_violations(repo: Path, roots: list[str]) -> list[str]:
+    """'file:line: A imports B' for every import (wherever it stands) of a root listed before the importer's."""
+    position = {root: i for i, root in enumerate(roots)}
+    problems = []
+    for module, path in package_modules(repo, tuple(roots)).items():
+        own = module.split(".")[0]
+        for line, name in import_lines(path, own_package(module, path)):
+            other = name.split(".")[0]
+            if other in position and position[other] < position[own]:
+                problems.append(f"{path.relative_to(repo)}:{line}: {own} imports {name}")
+    return sorted(set(problems))
+
+
+def test_fusion_imports_neither_baselines_nor_compare_and_baselines_not_compare():
+    violations = root_violations(REPO, ROOT_LAYERS)
+    assert violations == [], "\n".join(violations)
+
+
+def test_the_root_check_on_made_up_roots(tmp_path):
+    for root in ("top", "low"):
+        (tmp_path / root).mkdir()
+        (tmp_path / root / "__init__.py").write_text("")
+    (tmp_path / "top" / "a.py").write_text("import low.b\n")
+    (tmp_path / "low" / "b.py").write_text("def f():\n    from top import a\n")
+    assert root_violations(tmp_path, ["top", "low"]) == ["low/b.py:2: low imports top", "low/b.py:2: low imports top.a"]
 
 
 def test_fusion_baselines_compare_have_no_import_cycle():
