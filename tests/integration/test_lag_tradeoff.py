@@ -9,7 +9,6 @@ import pytest
 from compare.cli.compare import parse_lags
 from compare.cli.main import main
 from compare.harness.comparison import comparison_runs
-from compare.open_log import open_log
 from compare.log import crop_log
 from compare.open_log import open_log
 from compare.report.comparison import comparison_markdown, write_comparison
