@@ -23,6 +23,7 @@ from tests.data_paths import REPO
 
 START_TIMEOUT_S = 240.0  # imports and the first logs on a busy shared machine
 EXIT_TIMEOUT_S = 90.0
+POLL_S = 0.2
 
 # long enough that the workers are still busy when the signal comes (the test never waits for the end)
 LONG_SWEEP = {"name": "long", "duration_s": 400, "seeds": [0, 1, 2, 3], "logs": ["sim"],
@@ -68,14 +69,13 @@ def start(args: list[str], cwd: Path) -> tuple[subprocess.Popen, set[int]]:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "compare.cli", *args], cwd=cwd, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while time.monotonic() < deadline:
+    for _ in range(int(START_TIMEOUT_S / POLL_S)):  # a generous bound on polls, not a timing assertion
         workers = {c for c in children(proc.pid) if is_worker(c)}
         if len(workers) >= 2:
             return proc, workers | children(proc.pid)
         if proc.poll() is not None:
             pytest.fail(f"locbench ended before its workers started: {proc.returncode}\n{proc.stderr.read()}")
-        time.sleep(0.2)
+        time.sleep(POLL_S)
     proc.kill()
     proc.wait()
     pytest.fail("the workers did not start in time")
@@ -83,11 +83,10 @@ def start(args: list[str], cwd: Path) -> tuple[subprocess.Popen, set[int]]:
 
 def wait_gone(pids: set[int]) -> set[int]:
     """The pids still running after EXIT_TIMEOUT_S (polled); those are killed, so a failing test leaves none."""
-    deadline = time.monotonic() + EXIT_TIMEOUT_S
-    while time.monotonic() < deadline:
+    for _ in range(int(EXIT_TIMEOUT_S / POLL_S)):
         if not any(alive(p) for p in pids):
             return set()
-        time.sleep(0.2)
+        time.sleep(POLL_S)
     left = {p for p in pids if alive(p)}
     for p in left:
         os.kill(p, signal.SIGKILL)
