@@ -34,7 +34,7 @@ discounts the gyro. The effective track T is a state (the 9-state layout)
 only when "track" is calibrated; otherwise the model uses the configured
 track width. Both backends run on either layout.
 
-Robust losses per source (``sources.<name>.robust``, issue 12):
+Robust losses per source (``sources.<name>.robust``):
 
 - ``gate`` (``gate_probability`` is its short form): a measurement whose own
   NIS nu' (H P H' + R)^-1 nu exceeds the chi-square quantile is rejected
@@ -51,7 +51,7 @@ Robust losses per source (``sources.<name>.robust``, issue 12):
   the inflated R, innovation records with the S it used) is the tick's. A
   huber source whose residuals stay within k sigmas gets the plain update.
 
-Late measurements (issue 12; ``estimator.late_measurements`` or the
+Late measurements (``estimator.late_measurements`` or the
 ``late_measurements`` option). A tick delivers what *arrived* in
 (t_{k-1}, t_k]; a measurement is late when its stamp is not after the
 previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
@@ -70,56 +70,40 @@ previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
   innovation records of a replayed measurement are reported with the tick
   it arrived on (after the replayed tick's time, ``Innovation.t``).
 
-  Why replay is the default: it is the only policy whose estimate does not
-  depend on transport delays (within the history), it changes nothing when
-  nothing is late (with ``t_arrival == t`` every policy gives the same
-  estimates, bit for bit), and it costs nothing then but copying the tick's
-  posterior into the history (inside the compiled step; the history's memory
-  is bounded by ``history_s`` and ``HISTORY_MAX_TICKS``).
+  Why replay is the default: its estimate alone does not depend on transport
+  delays (within the history), and when nothing is late it gives the other
+  policies' estimates bit for bit at the cost of copying each posterior into
+  the bounded history (``history_s``, ``HISTORY_MAX_TICKS``).
 
   Before the pose is initialized there is no history: late measurements are
   used as if current then (``drop`` still drops them), so that an
   initializing fix that arrives late still initializes.
 
-Guards (issue 14; ``fusion.plausibility``, the rules every estimator
-shares). A non-finite value or covariance is dropped and counted
-(``dropped["non-finite"]``); a stamp or arrival time that is not finite, a
-finite but absurd value (beyond ``InputLimits``, by default 1e3 rad/s for a
-wheel, 1e2 rad/s for the gyro, 1e7 m for a position, 1e4 rad for a yaw; the
-``input_limits`` option changes them) or a covariance that is not symmetric
-positive definite raises ``EstimatorError`` naming the source and the time,
-before the tick changes anything (the compiled kernel checks the same rules
-as ``plausibility.InputGuard``, which the numpy path calls). A non-finite tick time raises too.
-If x or P ever became non-finite, the step raises ``EstimatorError`` with the
-time, and the filter refuses further ticks until ``reset()``: it never
+Guards (``fusion.plausibility``, the rules every estimator shares; the
+compiled kernel checks the same ones). A non-finite sample is dropped and
+counted (``dropped["non-finite"]``); an absurd one (beyond the
+``input_limits`` option, a ``MagnitudeLimits``), a covariance that is not
+symmetric positive definite or a non-finite time raises ``EstimatorError``
+before the tick changes anything. If x or P became non-finite the step raises
+with the time and the filter refuses further ticks until ``reset()``: it never
 returns a NaN estimate.
 
 Memory. A tick of more than ``CHUNK_MEASUREMENTS`` (32) measurements is
 stacked in chunks: each chunk's optimal sequential gain makes up the same
 stacked gain (G <- G + K_c (E_c - H_c G)), masked and applied once, so the
 result is the stacked update (to rounding) with memory linear in the tick's
-size instead of quadratic; a tick of up to 32 measurements is computed as
-before, operation for operation. Innovation records of a chunked tick are per
+size instead of quadratic. Innovation records of a chunked tick are per
 source and chunk.
 
-Speed. The filter has two implementations of the same tick, chosen per
-instance (``backend``):
-
-- ``"compiled"`` (default when every source uses one of the four built-in
-  measurement models): the tick runs as numba kernels
-  (``fusion._ekf_kernels``) on preallocated buffers, with Cholesky solves
-  instead of general-purpose LAPACK calls. ``step`` (the online path) packs
-  the tick's measurements into one bytes object and makes one compiled call
-  on the filter's two state buffers (``fusion.ekf_packed``); ``run_ticks``
-  (the offline whole-log path) packs every tick and loops over the very same
-  per-tick kernel in compiled code, late measurements and replays included,
-  so both give the same estimates. ``load_kernels()`` loads (or compiles) the
-  kernels and returns the seconds it took: the warm-up to report apart from
-  step times.
-- ``"numpy"``: the reference implementation (``fusion.ekf_reference``) that
-  calls the shared model's classes. It is used for sources of any other
-  model class (adding a source needs no kernel), and as the test oracle the
-  compiled kernels are checked against.
+Speed. Two implementations of the same tick, chosen per instance
+(``backend``): ``"compiled"`` (default when every source uses a built-in
+measurement model) runs numba kernels (``fusion._ekf_kernels``) on
+preallocated buffers, one compiled call per ``step`` (``fusion.ekf_packed``)
+and one loop over the same per-tick kernel for the whole log in
+``run_ticks``, so both give the same estimates (``load_kernels()`` is the
+warm-up, to report apart); ``"numpy"`` (``fusion.ekf_reference``) calls the
+shared model's classes, serves sources of any other model class, and is the
+oracle the kernels are tested against.
 """
 
 from __future__ import annotations
@@ -141,9 +125,9 @@ from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
 from .plausibility import (
-    DEFAULT_INPUT_LIMITS,
+    DEFAULT_MAGNITUDE_LIMITS,
     InputGuard,
-    InputLimits,
+    MagnitudeLimits,
     absurd_value_message,
     bad_covariance_message,
     bad_time_message,
@@ -293,7 +277,7 @@ class Ekf:
     (the reference implementation on the shared model's classes);
     late_measurements (apply | drop | replay; default the config's
     ``estimator.late_measurements``, else "replay") and history_s [s]
-    (default the config's); input_limits (``InputLimits``: the plausible
+    (default the config's); input_limits (``MagnitudeLimits``: the plausible
     ranges of measurement values); corrected_without_absolute (the states
     corrected on ticks without an absolute source; the paper's: the wheel
     speeds). Any other option, or a config setting the EKF cannot honour, is
@@ -305,7 +289,7 @@ class Ekf:
 
     def __init__(self, config: RobotConfig, corrected_without_absolute: Sequence[int] = tuple(WHEEL_SPEEDS),
                  backend: str = "auto", late_measurements: str | None = None, history_s: float | None = None,
-                 input_limits: InputLimits | None = None, **unknown) -> None:
+                 input_limits: MagnitudeLimits | None = None, **unknown) -> None:
         CAPABILITIES.check_options("ekf", unknown)
         CAPABILITIES.check("ekf", config)
         if backend not in BACKENDS:
@@ -318,8 +302,9 @@ class Ekf:
         if isinstance(history_s, bool) or not isinstance(history_s, (int, float)) or not (
                 math.isfinite(history_s) and history_s > 0):
             raise ConfigError(f"ekf: history_s must be a positive number of seconds, got {history_s!r}")
-        if input_limits is not None and not isinstance(input_limits, InputLimits):
-            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.InputLimits, got {input_limits!r}")
+        if input_limits is not None and not isinstance(input_limits, MagnitudeLimits):
+            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.MagnitudeLimits, "
+                              f"got {input_limits!r}")
         self.config = config
         self.model = config.model
         self.layout = config.layout
@@ -327,7 +312,7 @@ class Ekf:
         self.calibration = config.estimator.calibration
         self.late_measurements = policy
         self.history_s = float(history_s)
-        self.input_limits = input_limits or DEFAULT_INPUT_LIMITS
+        self.input_limits = input_limits or DEFAULT_MAGNITUDE_LIMITS
         self._n = self.layout.dim
         self._models = {name: src.model for name, src in config.sources.items()}
         self._names = tuple(self._models)
@@ -1074,4 +1059,4 @@ def run_offline(config: RobotConfig, ticks: Sequence, **options) -> OfflineRun:
 
 
 __all__ = ["BACKENDS", "CAPABILITIES", "DEFAULT_HISTORY_S", "DEFAULT_LATE_POLICY", "HISTORY_MAX_TICKS", "Ekf",
-           "InnovationArrays", "InputLimits", "OfflineRun", "load_kernels", "run_offline"]
+           "InnovationArrays", "MagnitudeLimits", "OfflineRun", "load_kernels", "run_offline"]
