@@ -82,7 +82,7 @@ class EstimatorEntry:
     @property
     def calibration_groups(self) -> frozenset[str]:
         """The calibration groups (radii, bias, track) it can estimate online."""
-        return self.capabilities.calibration_groups
+        return frozenset(self.capabilities.calibration_groups)
 
     @property
     def can_calibrate(self) -> bool:
