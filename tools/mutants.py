@@ -361,11 +361,9 @@ MUTANTS: tuple[Mutant, ...] = (
        "            elif np.any(cov - np.diag(np.diag(cov))):", GRAPH,
        "a correlated covariance whitened by its diagonal alone (and a diagonal one as full)"),
     _m("graph-stats-callbacks-counted-twice", G,
-       "            e, Js = error([values.atVector(k0)], jacobians is not None)\n            if jacobians is not None:\n"
-       "                jacobians[0] = Js[0]\n            if stats is not None:\n"
+       "                jacobians[0] = _asked(Js)[0]\n            if stats is not None:\n"
        "                stats.callback_ns += clock() - start\n                stats.callbacks += 1",
-       "            e, Js = error([values.atVector(k0)], jacobians is not None)\n            if jacobians is not None:\n"
-       "                jacobians[0] = Js[0]\n            if stats is not None:\n"
+       "                jacobians[0] = _asked(Js)[0]\n            if stats is not None:\n"
        "                stats.callback_ns += clock() - start\n                stats.callbacks += 2", GRAPH,
        "a one-state factor's callback counted twice in GraphStats"),
     _m("smoother-initializing-tick-tested-only-with-gate-and-records", SM,
