@@ -381,10 +381,10 @@ def simulated_log(seed: int = 0, run: str = "main", sim_config: SimConfig | None
     arrival: read from a bag, the record time (stamp + the clock's latency) is each
     sample's arrival.
     """
-    sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s, preset=preset)
-    robot = robot_config or _default_robot()
     where = f"sim:{seed}:{run}"
     tmap = resolve_bag_topic_map(topic_map, where)
+    sim = simulate(seed, run, sim_config, robot_config, duration_s=duration_s, lap_s=lap_s, preset=preset)
+    robot = robot_config or _default_robot()
     log = log_from_rows(sim.name, sim.topics, tmap, robot, where=where,
                         reference=sim.reference, calibration_truth=sim.calibration_truth, metadata=sim.metadata(),
                         record_time_is_arrival=False)

@@ -249,3 +249,16 @@ def test_log_from_rows_missing_topic_and_wrong_type(robot, tmap):
         log_from_rows("x", {"/imu/data": wrong}, only_gyro, robot, "where")
     assert "/imu/data" in str(err.value) and "sensor_msgs/msg/Imu" in str(err.value)
     assert "sensor_msgs/msg/JointState" in str(err.value)
+
+
+def test_a_column_map_given_for_a_bag_or_a_simulated_run_is_a_config_error_naming_it(tmp_path):
+    from compare.io.bags import read_log
+    from compare.sim.simulator import simulated_log
+
+    column_map = builtin_config("sources", "tuc_lecture_hall.yaml")
+    bag = tmp_path / "run.bag"
+    bag.write_bytes(b"")
+    with pytest.raises(ConfigError, match=r"run\.bag: .*tuc_lecture_hall\.yaml is a column map of text files"):
+        read_log(bag, topic_map=column_map)
+    with pytest.raises(ConfigError, match=r"sim:0:main: .*tuc_lecture_hall\.yaml is a column map of text files"):
+        simulated_log(0, "main", topic_map=column_map)
