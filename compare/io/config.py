@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -97,21 +98,41 @@ def load_robot_config(path: str | Path | None = None) -> RobotConfig:
 
 
 def load_yaml_with_includes(path: str | Path) -> Any:
-    """A YAML file with its ``include: [other.yaml, ...]`` resolved (see ``_merge_includes``)."""
-    path = Path(path)
+    """A YAML file with its ``include: [other.yaml, ...]`` resolved, includes of includes too.
+
+    A cycle (a file that includes itself, directly or through others) is an
+    error naming the chain: ``a.yaml includes b.yaml includes a.yaml``.
+    """
+    return _load_with_includes(Path(path), ())
+
+
+def _load_with_includes(path: Path, chain: tuple[Path, ...]) -> Any:
+    """``load_yaml_with_includes`` for a file reached through ``chain`` (the includers, outermost first)."""
+    resolved = path.resolve()
+    if resolved in chain:
+        cycle = (*chain[chain.index(resolved):], resolved)
+        raise ConfigError(f"{chain[0]}: include cycle: {_chain_text(cycle)}")
     data = load_yaml(path)
     if isinstance(data, dict) and "include" in data:
-        data = _merge_includes(dict(data), path)
+        data = _merge_includes(dict(data), path, (*chain, resolved))
     return data
 
 
-def _merge_includes(data: dict, path: Path) -> dict:
-    """``include: [other.yaml, ...]``: take those files' keys.
+def _chain_text(chain: Sequence[Path]) -> str:
+    """'a.yaml includes b.yaml includes a.yaml': file names, or full paths when two files share a name."""
+    names = [p.name for p in chain]
+    distinct = set(chain)
+    unique = len({p.name for p in distinct}) == len(distinct)
+    return " includes ".join(names if unique else [str(p) for p in chain])
+
+
+def _merge_includes(data: dict, path: Path, chain: tuple[Path, ...]) -> dict:
+    """``include: [other.yaml, ...]`` (names relative to ``path``'s folder): take those files' keys.
 
     Mappings merge key by key (a tuned file may add ``estimator.calibrate`` to
     the robot file's ``estimator``); a value set in two places (this file and
     an include, or two includes) is an error rather than a silent override:
-    the user must say which one holds.
+    the user must say which one holds. An included file may include others.
     """
     includes = data.pop("include")
     if isinstance(includes, str):
@@ -122,7 +143,9 @@ def _merge_includes(data: dict, path: Path) -> dict:
     origin: dict[str, str] = {}  # dotted key -> the file that set it
     for name in includes:
         inc_path = (path.parent / name).resolve()
-        inc = load_yaml(inc_path)
+        if not inc_path.is_file():
+            raise ConfigError(f"{path}: include {name!r}: no such file {inc_path}")
+        inc = _load_with_includes(inc_path, chain)
         if not isinstance(inc, dict):
             raise ConfigError(f"{inc_path}: must hold a mapping to be included by {path}")
         _merge_into(merged, inc, "", str(inc_path), origin)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from compare.io.config import builtin_config, load_yaml, plain
+from compare.io.config import builtin_config, load_yaml_with_includes, plain
 from compare.io.converters import (
     ImuOptions,
     NavSatFixOptions,
@@ -117,7 +117,7 @@ def load_topic_map(path: str | Path | None = None) -> TopicMap | CsvLogMap:
     """Load a topic map (default: the built-in configs/sources/yape.yaml); one with ``format: csv``
     is a column map of text/CSV files (``compare.io.csvlog.CsvLogMap``)."""
     path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
-    return topic_map_from_mapping(load_yaml(path), where=str(path))
+    return topic_map_from_mapping(load_yaml_with_includes(path), where=str(path))
 
 
 def topic_map_from_mapping(data: Any, where: str = "topic map") -> TopicMap | CsvLogMap:

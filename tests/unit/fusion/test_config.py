@@ -96,3 +96,60 @@ def test_include_merges_mappings_key_by_key(tmp_path):
     (tmp_path / "robot.yaml").write_text(yaml.safe_dump(base))
     with pytest.raises(ConfigError, match="'estimator.calibrate' is also set"):
         load_robot_config(tmp_path / "robot.yaml")
+
+
+def test_includes_nest(tmp_path):
+    """robot.yaml -> geometry.yaml -> frames.yaml: the innermost file's keys reach the config."""
+    base = yaml.safe_load(builtin_config("robots", "yape.yaml").read_text())
+    base.pop("frames", None)
+    geometry = base.pop("geometry")
+    base["include"] = "geometry.yaml"
+    (tmp_path / "robot.yaml").write_text(yaml.safe_dump(base))
+    (tmp_path / "geometry.yaml").write_text(yaml.safe_dump({"include": ["sub/frames.yaml"], "geometry": geometry}))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "frames.yaml").write_text("frames:\n  T_work_enu: {x_m: 1.5, y_m: -2.0, yaw_rad: 0.3}\n")
+    config = load_robot_config(tmp_path / "robot.yaml")
+    assert config.T_work_enu.x_m == 1.5
+    assert config.geometry.track_width_m == geometry["track_width_m"]
+
+
+def test_an_include_cycle_is_an_error_naming_the_chain(tmp_path):
+    (tmp_path / "a.yaml").write_text("include: b.yaml\nname: a\n")
+    (tmp_path / "b.yaml").write_text("include: [a.yaml]\nlimits: {}\n")
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(tmp_path / "a.yaml")
+    assert str(info.value) == f"{tmp_path / 'a.yaml'}: include cycle: a.yaml includes b.yaml includes a.yaml"
+
+
+def test_a_self_include_is_an_error(tmp_path):
+    (tmp_path / "a.yaml").write_text("include: ./a.yaml\nname: a\n")
+    with pytest.raises(ConfigError, match="include cycle: a.yaml includes a.yaml$"):
+        load_robot_config(tmp_path / "a.yaml")
+
+
+def test_a_cycle_below_the_first_file_names_only_the_cycle(tmp_path):
+    (tmp_path / "top.yaml").write_text("include: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("include: c.yaml\n")
+    (tmp_path / "c.yaml").write_text("include: b.yaml\n")
+    with pytest.raises(ConfigError, match="top.yaml: include cycle: b.yaml includes c.yaml includes b.yaml$"):
+        load_robot_config(tmp_path / "top.yaml")
+
+
+def test_a_missing_include_names_the_including_file(tmp_path):
+    (tmp_path / "a.yaml").write_text("include: nope.yaml\n")
+    with pytest.raises(ConfigError, match=r"a.yaml: include 'nope.yaml': no such file"):
+        load_robot_config(tmp_path / "a.yaml")
+
+
+def test_a_topic_map_may_include_another(tmp_path):
+    from compare.io.topicmap import load_topic_map
+
+    whole = yaml.safe_load(builtin_config("sources", "yape.yaml").read_text())
+    gnss = whole["sources"].pop("gnss")
+    (tmp_path / "topics.yaml").write_text(yaml.safe_dump({**whole, "include": "gnss.yaml"}))
+    (tmp_path / "gnss.yaml").write_text(yaml.safe_dump({"sources": {"gnss": gnss}}))
+    included, whole_map = load_topic_map(tmp_path / "topics.yaml"), load_topic_map(builtin_config("sources", "yape.yaml"))
+    assert included.sources == whole_map.sources and included.sources["gnss"].topic == "/gnss/fix"
+    (tmp_path / "gnss.yaml").write_text("include: topics.yaml\n")
+    with pytest.raises(ConfigError, match="topics.yaml includes gnss.yaml includes topics.yaml"):
+        load_topic_map(tmp_path / "topics.yaml")
