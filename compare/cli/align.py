@@ -1,7 +1,4 @@
-"""``locbench align``: estimate the frame transform between two absolute sources (paper Section II).
-
-    locbench align LOG --source gnss --target map_pose [-o alignment.yaml]
-                   [--robot ROBOT_YAML] [--topics TOPICMAP_YAML]
+"""``locbench align``: the frame transform between two absolute sources (paper Section II).
 
 Opens the log with GNSS left in raw ENU, fits Horn's closed-form rigid
 transform (``compare.studies.alignment.align_log``), prints the transform and
@@ -14,7 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_log, add_output, add_robot, add_topics, command_parser
 from compare.studies.alignment import LogAlignment, align_log, open_raw_enu_log
 from fusion.errors import ConfigError
 
@@ -45,13 +42,16 @@ def format_alignment(found: LogAlignment) -> str:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = command_parser(subparsers, "align", "estimate the frame transform between two absolute sources (Horn)",
-                            __doc__.splitlines()[0])
-    parser.add_argument("log", metavar="LOG", help="a bag path, or sim:SEED:mapping for the simulated mapping run")
-    parser.add_argument("--source", default="gnss", help="source whose frame is mapped (default: gnss)")
-    parser.add_argument("--target", default="map_pose", help="source whose frame is mapped into (default: map_pose)")
-    add_output(parser, metavar="YAML", help="write frames: {T_work_enu: ...} for `include:`")
-    parser.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default: built-in Yape)")
-    parser.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bag logs")
+                            "Fit Horn's closed-form rigid transform between the frames of two absolute sources of "
+                            "one log (paper Section II; GNSS left in raw ENU) and print it with its residuals; with "
+                            "-o, write an includable YAML frames: {T_work_enu: {x_m, y_m, yaw_rad}}.")
+    add_log(parser)
+    parser.add_argument("--source", default="gnss", metavar="SOURCE", help="source whose frame is mapped (default: gnss)")
+    parser.add_argument("--target", default="map_pose", metavar="SOURCE",
+                        help="source whose frame is mapped into (default: map_pose)")
+    add_output(parser, metavar="YAML", help="write frames: {T_work_enu: ...} here, for a robot config's include:")
+    add_robot(parser)
+    add_topics(parser)
     parser.add_argument("--max-gap", type=float, default=0.2, metavar="S",
                         help="max distance in time to the interpolation neighbours [s] (default 0.2)")
     parser.add_argument("--max-sigma", type=float, default=0.1, metavar="M",

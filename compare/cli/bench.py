@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from compare.cli.options import add_duration, add_estimators, add_output, command_parser
+from compare.cli.options import add_duration, add_estimators, add_output, add_robot, command_parser, positive_int
 from compare.cli.progress import progress_bar
 from compare.studies.bench import BENCH_CONFIGURATIONS, DEFAULT_BATCH_DURATION_S
 
@@ -17,16 +17,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "machine, next to the same EKF written with filterpy; writes DIR/bench.json and DIR/bench.txt. "
         "'ekf' is the offline whole-log path (mean only), 'ekf-online' the per-tick step path.")
     add_output(p, metavar="DIR", help="write bench.json and bench.txt here")
-    p.add_argument("--log", default="sim", help="log spec (default sim: the simulated log)")
+    p.add_argument("--log", default="sim", metavar="LOG",
+                   help="the log to time on: a bag, a text/CSV log or sim:SEED (default sim: the simulated log)")
     add_duration(p)
     add_estimators(p, tuple(BENCH_CONFIGURATIONS), tuple(BENCH_CONFIGURATIONS), old_spaced=True,
                    help="comma list of configurations")
     p.add_argument("--batch-duration", type=float, default=DEFAULT_BATCH_DURATION_S, metavar="S",
                    help=f"run smoother-batch on the first S seconds only (default {DEFAULT_BATCH_DURATION_S:g}; "
                         "0 for the whole log)")
-    p.add_argument("--repeats", type=int, default=3,
+    p.add_argument("--repeats", type=positive_int("--repeats"), default=3, metavar="N",
                    help="runs of every configuration but smoother-batch (default 3); the median run is reported")
-    p.add_argument("--robot", metavar="YAML", help="robot config (default configs/robots/yape.yaml)")
+    add_robot(p)
     p.set_defaults(func=run)
     return p
 

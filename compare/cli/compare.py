@@ -1,42 +1,62 @@
-"""``locbench compare``: run estimators over logs and scenarios, write results.json, report.md, figures."""
+"""``locbench compare``: estimators scored on logs and scenarios, into results.json, report.md and figures."""
 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 import time
 
-from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.options import (
+    SCENARIO_YAML,
+    DeprecatedChoice,
+    add_calibrate,
+    add_estimators,
+    add_log,
+    add_output,
+    add_robot,
+    add_topics,
+    add_workers,
+    command_parser,
+    seconds,
+)
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES
+from compare.studies.windows import DEFAULT_TUNING_END_S
+
+logger = logging.getLogger("locbench")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = command_parser(
         subparsers, "compare", "score estimators on logs and scenarios (results.json, report.md, figures)",
-        "Run every (log, scenario, estimator, calibration on/off) case with the identical tick list "
-        "per log and scenario, score it, and write DIR/results.json, DIR/report.md, DIR/figures/*.png "
-        "and the resolved configuration in DIR/config/. An estimator that cannot calibrate (dead-reckoning, "
-        "generic-ekf) runs once, with calibration off.")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="bag paths, or sim / sim:SEED / sim:SEED:mapping")
+        "Run every (log, scenario, estimator, calibration) case with the identical tick list per log and "
+        "scenario, score it, and write DIR/results.json, DIR/report.md, DIR/figures/*.png and the resolved "
+        "configuration in DIR/config/. Each estimator that can calibrate runs calibrated (--calibrate) and "
+        "uncalibrated; one that cannot (dead-reckoning, generic-ekf) runs once, uncalibrated.")
+    add_log(p, nargs="+")
     add_estimators(p, RUNNABLE_NAMES, ("ekf", "smoother"))
-    p.add_argument("--scenario", action="append", metavar="FILE",
+    p.add_argument("--scenario", action="append", metavar=SCENARIO_YAML,
                    help="scenario YAML or built-in name (e.g. e3_total_outage); repeatable (default nominal)")
-    p.add_argument("--calibration", choices=("on", "off", "both", "ablation"), default="both",
-                   help="model-uncertainty estimation on, off or both (default both); ablation: every subset of "
-                        "{radii, bias, track} for the estimators that can calibrate")
-    p.add_argument("--calibrate", metavar="GROUPS",
-                   help="the groups the calibrated runs estimate: a comma list of radii, bias, track, or all, or "
-                        "none (= --calibration off); default: the robot config's estimator.calibrate")
+    add_calibrate(p, help="the groups the calibrated runs estimate: a comma list of radii, bias, track, or all; "
+                          "none: uncalibrated runs only; ablation: one run per subset of the three groups (default: "
+                          "the robot config's estimator.calibrate; each estimator that can calibrate also runs "
+                          "uncalibrated)")
+    p.add_argument("--calibrated-only", action="store_true",
+                   help="leave out the uncalibrated runs of the estimators that can calibrate")
+    p.add_argument("--calibration", action=DeprecatedChoice, default=None, help=argparse.SUPPRESS,
+                   replacements={"on": "--calibrated-only", "off": "--calibrate none",
+                                 "both": "the default (no option)", "ablation": "--calibrate ablation"})
     p.add_argument("--sliding-windows", metavar="DURATION:STEP",
                    help="also withhold every absolute source on windows of DURATION s starting every STEP s "
                         "(e.g. 130:20) and report the drift with and without calibration per estimator; windows "
                         "starting at or after --tuning-end are reported separately")
-    p.add_argument("--tuning-end", type=float, default=220.0, metavar="S",
-                   help="end of the data the robot config was tuned on [s from the log start] (default 220)")
-    p.add_argument("--robot", metavar="ROBOT_YAML", help="robot config (default configs/robots/yape.yaml)")
-    p.add_argument("--topics", metavar="TOPICMAP_YAML", help="topic map for bags (default configs/sources/yape.yaml)")
+    p.add_argument("--tuning-end", type=seconds("--tuning-end"), default=None, metavar="S",
+                   help=f"with --sliding-windows: end of the data the robot config was tuned on [s from the log "
+                        f"start] (default {DEFAULT_TUNING_END_S:g})")
+    add_robot(p)
+    add_topics(p)
     p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
     p.add_argument("--lags", type=parse_lags, metavar="S,S,...",
                    help="run every fixed-lag smoother once per window [s], e.g. 0.5,1,2,5,10, and draw "
@@ -47,11 +67,37 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "scenario: late (late_absolute: EKF apply/drop/replay and the smoother against on time), "
                         "multipath (multipath_rtk: max error and gate rejections), heading (unknown_heading: "
                         "time to converge, first 30 s)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
+    add_workers(p, None)
     add_output(p, metavar="DIR", help="output folder", required=True)
-    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.add_argument("--no-figures", action="store_true", help="write results.json and report.md only, no figures")
     p.set_defaults(func=run)
     return p
+
+
+def calibration_plan(calibrate: str | None, calibrated_only: bool, old: str | None
+                     ) -> tuple[str, tuple[str, ...] | None]:
+    """The runs ``--calibrate``, ``--calibrated-only`` and the deprecated ``--calibration`` ask for, as
+    ``run_comparison``'s (calibration mode, groups of the calibrated runs or None for the config's)."""
+    from fusion.errors import ConfigError
+    from fusion.state import parse_calibrate
+
+    if old == "on":
+        calibrated_only = True
+    if calibrate == "ablation" or old == "ablation":
+        if calibrate not in (None, "ablation"):
+            raise ConfigError(f"--calibration ablation runs every subset of the groups: drop --calibrate {calibrate}")
+        if calibrated_only or old not in (None, "ablation"):
+            raise ConfigError("--calibrate ablation runs every subset, the uncalibrated one included: drop "
+                              "--calibrated-only and --calibration")
+        return "ablation", None
+    groups = parse_calibrate(calibrate)
+    if groups == () or old == "off":
+        if groups:
+            raise ConfigError(f"--calibration off and --calibrate {calibrate} contradict each other")
+        if calibrated_only:
+            raise ConfigError("--calibrate none and --calibrated-only contradict each other")
+        return "off", None
+    return ("on" if calibrated_only else "both"), groups
 
 
 def parse_lags(text: str) -> tuple[float, ...]:
@@ -76,18 +122,13 @@ def run(args: argparse.Namespace) -> int:
     from compare.report.comparison import write_comparison
     from compare.studies.compare_logs import run_comparison
     from compare.studies.windows import WindowSpec
-    from fusion.errors import ConfigError
-    from fusion.state import calibration_label, parse_calibrate
+    from fusion.state import calibration_label
 
-    groups = parse_calibrate(args.calibrate)
-    calibration = args.calibration
-    if groups == ():
-        if calibration not in ("off", "both"):
-            raise ConfigError(f"--calibrate none and --calibration {calibration} contradict each other")
-        calibration, groups = "off", None
-    elif groups is not None and calibration == "ablation":
-        raise ConfigError("--calibration ablation runs every subset of the groups: drop --calibrate")
-    sliding = WindowSpec.parse(args.sliding_windows, args.tuning_end) if args.sliding_windows else None
+    calibration, groups = calibration_plan(args.calibrate, args.calibrated_only, args.calibration)
+    if args.tuning_end is not None and not args.sliding_windows:
+        logger.warning("--tuning-end applies to --sliding-windows only; it is ignored here")
+    tuning_end = DEFAULT_TUNING_END_S if args.tuning_end is None else args.tuning_end
+    sliding = WindowSpec.parse(args.sliding_windows, tuning_end) if args.sliding_windows else None
     t0 = time.perf_counter()
     with progress_bar("compare", quiet=args.quiet) as progress:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], calibration,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from compare.cli.options import command_parser
+from compare.cli.options import add_log, add_robot, add_topics, command_parser
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -14,9 +14,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "List a bag's (or an MRCLAM text robot's) topics with message types, counts, rates, time span, "
         "gaps longer than 3 sample periods and stamps out of order; with --topics, which sources that "
         "topic map would produce (converted with --robot, default configs/robots/<map name>.yaml).")
-    p.add_argument("log", metavar="LOG", help="ROS 1 .bag, ROS 2 bag folder, or MRCLAM stem (.../D6_R1)")
-    p.add_argument("--topics", metavar="MAP", help="topic map YAML (e.g. configs/sources/husky.yaml)")
-    p.add_argument("--robot", metavar="YAML", help="robot config to convert the sources with")
+    add_log(p, help="a ROS 1 .bag, a ROS 2 bag folder, an MRCLAM stem (.../D6_R1), or a text/CSV log with its "
+                     "column map (--topics)")
+    add_topics(p, help="topic map YAML of a bag (e.g. configs/sources/husky.yaml), or column map of a text/CSV "
+                       "log: also list the sources it would produce")
+    add_robot(p, help="robot config to convert the sources with (default configs/robots/<map name>.yaml)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=run)
     return p

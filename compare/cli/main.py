@@ -25,11 +25,13 @@ import importlib
 import logging
 import sys
 
+from compare.cli.options import CommandParser
 from fusion.errors import LocbenchError
 
-COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune")
+COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune",
+            "calibration-bound")
 #: Command modules whose name differs from the command's (``inspect`` would read as the stdlib module).
-_MODULES = {"inspect": "inspect_log"}
+_MODULES = {"inspect": "inspect_log", "calibration-bound": "calibration_bound"}
 
 logger = logging.getLogger("locbench")
 
@@ -39,10 +41,28 @@ def module_of(command: str) -> str:
     return f"compare.cli.{_MODULES.get(command, command)}"
 
 
+DESCRIPTION = ("Benchmark robot localization estimators (the paper's vehicle-aware EKF, a GTSAM fixed-lag smoother, "
+               "references) on the same logs: bags, text and CSV logs, or the built-in simulated robot.")
+EPILOG = ("Exit codes: 0 success; 1 the command finished but part of its work failed (named in its output); "
+          "2 an error stopped it (bad option, config or log), printed on one line; 130 interrupted. "
+          "'locbench COMMAND --help' describes a command.")
+
+
+def version() -> str:
+    """The installed package's version (package metadata), or 'unknown' from a bare checkout."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("locbench")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="locbench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="locbench", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"locbench {version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=CommandParser)
     for name in COMMANDS:
         importlib.import_module(module_of(name)).add_parser(sub)
     return parser

@@ -6,7 +6,11 @@
 - ``--estimators a,b``: the estimators of a command that runs several
   (compare, paper, bench, soak); ``run`` takes one ``--estimator NAME``;
 - ``--duration S``: use the first S seconds of the log (bench; soak, whose
-  simulated log is that long).
+  simulated log is that long);
+- ``--workers N``: worker processes, a positive integer (compare, paper, sweep,
+  soak, calibration-bound);
+- ``--calibrate GROUPS``: the calibration groups a calibrated run estimates
+  (run, compare, tune); ``LOG``, ``--robot ROBOT_YAML``, ``--topics TOPIC_MAP_YAML``.
 
 Old spellings keep working for one release, each with a warning on stderr
 (``locbench: --out is deprecated; use -o/--output ...``, logged after the
@@ -17,9 +21,16 @@ command line is parsed): ``--out``, a repeated ``--estimator NAME`` where
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from typing import Any
 
+#: The metavars of one kind of argument, the same in every command.
+ROBOT_YAML, TOPIC_MAP_YAML, SCENARIO_YAML = "ROBOT_YAML", "TOPIC_MAP_YAML", "SCENARIO"
+#: What a LOG argument may be, for every command that opens logs by spec (``compare.open_log``).
+LOG_HELP = ("a ROS 1 .bag, a ROS 2 bag folder (sqlite3 or mcap), a text or CSV log read through a column map "
+            "(--topics; MRCLAM: the D6_R1 stem), or sim / sim:SEED / sim:SEED:mapping / sim:SEED:main:realistic "
+            "for the built-in simulator")
 #: What --duration means, for every command that has it.
 DURATION_HELP = "use the first S seconds of the log (seconds of log, not of wall time)"
 QUIET_HELP = "no progress output on stderr (progress bars, per-run status lines)"
@@ -31,7 +42,7 @@ def note_deprecated(namespace: argparse.Namespace, message: str) -> None:
     namespace.deprecations = (*vars(namespace).get("deprecations", ()), message)
 
 
-class _DeprecatedStore(argparse.Action):
+class DeprecatedStore(argparse.Action):
     """An old option name for a new option: stores into the new option's dest and notes the deprecation."""
 
     def __init__(self, option_strings, dest, replacement: str, **kwargs):
@@ -40,6 +51,32 @@ class _DeprecatedStore(argparse.Action):
 
     def __call__(self, parser, namespace, values, option_string=None):
         note_deprecated(namespace, f"{option_string} is deprecated; use {self.replacement} ({DEPRECATED_IN})")
+        setattr(namespace, self.dest, values)
+
+
+class DeprecatedFlag(argparse.Action):
+    """An old flag (no value) that another option's value now spells: stores True and notes the deprecation."""
+
+    def __init__(self, option_strings, dest, replacement: str, **kwargs):
+        self.replacement = replacement
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        note_deprecated(namespace, f"{option_string} is deprecated; use {self.replacement} ({DEPRECATED_IN})")
+        setattr(namespace, self.dest, True)
+
+
+class DeprecatedChoice(argparse.Action):
+    """An old option with choices that another option now spells: stores the value and notes the deprecation,
+    naming the new spelling of the value given (``replacements``: value -> new spelling)."""
+
+    def __init__(self, option_strings, dest, replacements: dict[str, str], **kwargs):
+        self.replacements = replacements
+        super().__init__(option_strings, dest, choices=tuple(replacements), **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        note_deprecated(namespace, f"{option_string} {values} is deprecated; use {self.replacements[values]} "
+                                   f"({DEPRECATED_IN})")
         setattr(namespace, self.dest, values)
 
 
@@ -101,9 +138,34 @@ class _AppendDeprecated(argparse.Action):
         setattr(namespace, self.dest, (*getattr(namespace, self.dest), values))
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """Shows each option's default after its help, unless the help already states it (or it has none)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (not action.option_strings or "default" in text or default in (None, False, (), [], argparse.SUPPRESS)
+                or text == argparse.SUPPRESS):
+            return text
+        values = default if isinstance(default, (tuple, list)) else (default,)
+        shown = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in values)
+        return f"{text} (default {shown.replace('%', '%%')})"
+
+
+class CommandParser(argparse.ArgumentParser):
+    """A subcommand's parser: an unknown option is its own usage error (argparse would hand it back to the
+    top-level parser, which prints the top-level usage)."""
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        parsed, extras = super().parse_known_args(args, namespace)
+        if extras:
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return parsed, extras
+
+
 def command_parser(subparsers, name: str, help: str, description: str, **kwargs: Any) -> argparse.ArgumentParser:
     """A subcommand's parser with the options every command takes (``-q/--quiet``)."""
-    p = subparsers.add_parser(name, help=help, description=description, **kwargs)
+    p = subparsers.add_parser(name, help=help, description=description, formatter_class=HelpFormatter, **kwargs)
     p.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
     p.set_defaults(deprecations=())
     return p
@@ -118,7 +180,7 @@ def add_output(p: argparse.ArgumentParser, *, metavar: str, help: str, required:
     group = p.add_mutually_exclusive_group(required=required)
     group.add_argument("-o", "--output", metavar=metavar, help=help)
     for spelling in old:
-        group.add_argument(spelling, dest="output", metavar=metavar, action=_DeprecatedStore,
+        group.add_argument(spelling, dest="output", metavar=metavar, action=DeprecatedStore,
                            replacement="-o/--output", help=argparse.SUPPRESS)
 
 
@@ -140,3 +202,65 @@ def add_duration(p: argparse.ArgumentParser, default: float | None = None) -> No
     """``--duration S`` with its one meaning (``DURATION_HELP``)."""
     suffix = "" if default is None else f" (default {default:g})"
     p.add_argument("--duration", type=float, default=default, metavar="S", help=DURATION_HELP + suffix)
+
+
+def positive_int(option: str):
+    """An argparse type: an integer of 1 or more, the error naming ``option``."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be a positive integer, got {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{option} must be a positive integer, got {text!r}")
+        return value
+    return parse
+
+
+def seconds(option: str, *, positive: bool = False):
+    """An argparse type: a finite number of seconds, 0 or more (more than 0 with ``positive``)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} must be a number of seconds, got {text!r}") from None
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            bound = "more than 0" if positive else "0 or more"
+            raise argparse.ArgumentTypeError(f"{option} must be a finite number of seconds, {bound}, got {text!r}")
+        return value
+    return parse
+
+
+def add_workers(p: argparse.ArgumentParser, default: int | None, help: str = "worker processes") -> None:
+    """``--workers N`` (a positive integer); default None: the command's own (``default_workers``: up to 2)."""
+    suffix = " (default: up to 2, the CPUs this process may use)" if default is None else ""
+    p.add_argument("--workers", type=positive_int("--workers"), default=default, metavar="N", help=help + suffix)
+
+
+def add_log(p: argparse.ArgumentParser, nargs: str | None = None, help: str = LOG_HELP) -> None:
+    """The LOG positional (dest ``log``, or ``logs`` with nargs) with its one help text."""
+    if nargs is None:
+        p.add_argument("log", metavar="LOG", help=help)
+    else:
+        p.add_argument("logs", nargs=nargs, metavar="LOG", help=help)
+
+
+def add_robot(p: argparse.ArgumentParser, *, required: bool = False, help: str | None = None) -> None:
+    """``--robot ROBOT_YAML``."""
+    p.add_argument("--robot", metavar=ROBOT_YAML, required=required,
+                   help=help or "robot config YAML (default configs/robots/yape.yaml)")
+
+
+def add_topics(p: argparse.ArgumentParser, help: str | None = None) -> None:
+    """``--topics TOPIC_MAP_YAML``: the topic map of bags, or the column map of text/CSV logs."""
+    p.add_argument("--topics", metavar=TOPIC_MAP_YAML,
+                   help=help or "topic map YAML of a bag, or column map of a text/CSV log "
+                                "(default configs/sources/yape.yaml for bags)")
+
+
+def add_calibrate(p: argparse.ArgumentParser, help: str | None = None) -> None:
+    """``--calibrate GROUPS``: the one calibration option (``fusion.state.parse_calibrate`` reads it)."""
+    p.add_argument("--calibrate", metavar="GROUPS",
+                   help=help or "the calibration groups estimated online: a comma list of radii, bias, track, or "
+                                "all, or none (everything at nominal, the paper's ablation); default: the robot "
+                                "config's estimator.calibrate")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.options import add_estimators, add_output, add_workers, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import ESTIMATOR_NAMES
 
@@ -19,8 +19,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "paper's), DIR/figures/*.png and DIR/config/.")
     add_output(p, metavar="DIR", help="output folder", required=True)
     add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
-    p.add_argument("--seeds", default="0", help="comma list of simulator seeds (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
+    p.add_argument("--seeds", default="0", metavar="SEED,SEED...", help="comma list of simulator seeds (default 0)")
+    add_workers(p, None)
     p.add_argument("--quick", action="store_true",
                    help="shorter E1/E2 logs (for tests; E3 and E4 stay complete)")
     p.add_argument("--ekf-vs-smoother", action="store_true",
@@ -31,7 +31,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="realistic: also run E3 in the simulator's realistic world (configs/sim/realistic.yaml: slip, "
                         "skid-steer track, varying radii, gyro scale factor, correlated and late GNSS) for every "
                         "calibration subset, reported next to the ideal world's (E1-E4 unchanged); default ideal")
-    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.add_argument("--no-figures", action="store_true", help="write results.json and report.md only, no figures")
     p.set_defaults(func=run)
     return p
 

@@ -1,4 +1,4 @@
-"""``locbench run LOG --estimator NAME [--calibrate radii,bias|all|none] [--late POLICY] [--outage SOURCE:T0:T1 ...] -o OUT``.
+"""``locbench run``: one estimator on one log, its trajectory (TUM) and full estimate (CSV) written.
 
 Runs ``compare.harness.case.run_log`` (the one ``run_case``): the robot config
 restricted to the sources present in the scenario-applied log, scored against
@@ -10,7 +10,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import (
+    SCENARIO_YAML,
+    DeprecatedFlag,
+    add_calibrate,
+    add_log,
+    add_output,
+    add_robot,
+    add_topics,
+    command_parser,
+    positive_int,
+)
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES, estimator_entry
 from fusion.config import LATE_POLICIES
@@ -19,28 +29,29 @@ from fusion.types import HasDropCounts
 
 def add_parser(subparsers) -> None:
     p = command_parser(subparsers, "run", "run one estimator on a log and write its trajectory",
-                       __doc__.splitlines()[0])
-    p.add_argument("log", help="bag path, or sim / sim:SEED for the built-in simulated robot")
-    p.add_argument("--estimator", default="ekf", choices=RUNNABLE_NAMES)
-    p.add_argument("--calibrate", metavar="GROUPS",
-                   help="calibration groups estimated online: a comma list of radii, bias, track, or all, or none "
-                        "(default: the robot config's estimator.calibrate)")
-    p.add_argument("--no-calibration", action="store_true",
-                   help="the same as --calibrate none: everything at nominal (the paper's ablation; always so for "
-                        "an estimator that cannot calibrate)")
+                       "Run one estimator on one log (after --scenario and --outage) and write OUT/<estimator>.tum "
+                       "(its trajectory, for evo) and OUT/<estimator>.csv (the full estimate with its covariance); "
+                       "print the errors against the log's reference.")
+    add_log(p)
+    p.add_argument("--estimator", default="ekf", choices=RUNNABLE_NAMES, metavar="NAME",
+                   help=f"the estimator to run (one of {', '.join(RUNNABLE_NAMES)})")
+    add_calibrate(p)
+    p.add_argument("--no-calibration", action=DeprecatedFlag, replacement="--calibrate none", help=argparse.SUPPRESS)
     p.add_argument("--outage", action="append", default=[], metavar="SOURCE:T0:T1",
                    help="drop SOURCE from T0 to T1 s after the log start (repeatable)")
-    p.add_argument("--scenario", help="scenario YAML file or built-in name, applied before --outage")
-    p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
-    p.add_argument("--topics", type=Path, help="topic map YAML for bags (default: built-in yape)")
-    p.add_argument("--rate", type=float, help="tick rate [Hz] (default: the robot config's)")
+    p.add_argument("--scenario", metavar=SCENARIO_YAML,
+                   help="scenario YAML file or built-in name, applied before --outage (default: none)")
+    add_robot(p)
+    add_topics(p)
+    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate [Hz] (default: the robot config's)")
     p.add_argument("--late", choices=LATE_POLICIES, metavar="POLICY",
                    help="what to do with a measurement that arrives after its stamp: apply (fuse at arrival as if "
                         "current), drop (discard, counted) or replay (roll back to its stamp; the smoother attaches "
                         "it at its stamp); sets estimator.late_measurements (default: the robot config's, else "
                         "each estimator's own: replay)")
-    p.add_argument("--lag", type=float, help="smoother lag [s]")
-    p.add_argument("--every", type=int, help="smoother: one state every N ticks")
+    p.add_argument("--lag", type=float, metavar="S", help="smoother lag [s] (default: the smoother's, 2)")
+    p.add_argument("--every", type=positive_int("--every"), metavar="N",
+                   help="smoother: one state every N ticks (default 1)")
     add_output(p, metavar="DIR", help="output folder", required=True, old=("--out",))
     p.set_defaults(func=main)
 
@@ -50,7 +61,7 @@ def main(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
     from compare.open_log import open_log
     from compare.report.run_outputs import write_run_outputs
-    from compare.scenarios.scenario import OutageSpec, outage_scenario, resolve_scenario
+    from compare.scenarios.scenario import OutageSpec, check_outages, outage_scenario, resolve_scenario
     from compare.studies.differences import with_late_policy
     from fusion.errors import ConfigError
     from fusion.state import parse_calibrate
@@ -61,8 +72,10 @@ def main(args: argparse.Namespace) -> int:
     if args.rate is not None:
         robot = robot.with_rate(args.rate)
     base = resolve_scenario(args.scenario) if args.scenario else None
-    scenario = outage_scenario([OutageSpec.parse(o) for o in args.outage], base)
+    outages = [OutageSpec.parse(o) for o in args.outage]
+    scenario = outage_scenario(outages, base)
     log = open_log(args.log, robot, args.topics)
+    check_outages(outages, log)
     options = {}
     if args.lag is not None:
         options["lag_s"] = args.lag

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_output, add_robot, command_parser
 from compare.io.bags import FORMATS
 from compare.sim.bags import write_simulated_bags
 from compare.sim.config import PRESETS
@@ -15,7 +15,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         subparsers, "simulate", "write the simulated Yape runs (main and mapping) as ROS bags",
         "Simulate the Yape-like robot and write DIR/yape_main_seedN and DIR/yape_mapping_seedN "
         "(ROS 2 folders, or .bag for ROS 1), each with <name>.tum and <name>.calibration.csv beside it.")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=int, default=0, metavar="SEED", help="random seed (default 0)")
     add_output(p, metavar="DIR", help="output folder", required=True)
     p.add_argument("--format", choices=FORMATS, default="ros2",
                    help="ros2 (sqlite3, default), mcap (ROS 2 with mcap storage) or ros1")
@@ -25,8 +25,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help="built-in world: ideal (configs/sim/yape.yaml, the estimators' own model; default) or "
                             "realistic (configs/sim/realistic.yaml: slip, effective track varying with turn rate, "
                             "varying radii, gyro scale factor, correlated GNSS errors, GNSS transport latency)")
-    world.add_argument("--sim-config", metavar="YAML", help="simulator config file (default configs/sim/yape.yaml)")
-    p.add_argument("--robot", metavar="YAML", help="robot config (default configs/robots/yape.yaml)")
+    world.add_argument("--sim-config", metavar="SIM_YAML", help="simulator config file (default configs/sim/yape.yaml)")
+    add_robot(p)
     p.add_argument("--force", action="store_true", help="replace existing outputs of the same names")
     p.set_defaults(func=run)
     return p

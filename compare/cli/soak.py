@@ -1,4 +1,4 @@
-"""``locbench soak [--duration S] [--window S] [--estimators a,b] [-o FILE.json]``.
+"""``locbench soak``: every estimator on a long simulated log, checked for NaN, SPD, memory and step time.
 
 Runs ``compare.studies.soak.soak``: the simulated "long" run (default one
 hour) through every estimator, each in its own process, and prints the table
@@ -11,20 +11,35 @@ from __future__ import annotations
 import argparse
 import sys
 
-from compare.cli.options import add_duration, add_estimators, add_output, command_parser
+from compare.cli.options import (
+    DeprecatedStore,
+    add_duration,
+    add_estimators,
+    add_output,
+    add_workers,
+    command_parser,
+    seconds,
+)
 from compare.studies.soak import BATCH_DURATION_S, SOAK_ESTIMATORS
 
 
 def add_parser(subparsers) -> None:
-    p = command_parser(subparsers, "soak", "soak every estimator on a long simulated log", __doc__.splitlines()[0])
+    p = command_parser(subparsers, "soak", "soak every estimator on a long simulated log",
+                       "Run every estimator, each in its own process, on a long simulated log (laps of the main "
+                       "route) and check it: no non-finite estimate, covariance symmetric positive definite, "
+                       "memory not growing, the step time of the last stretch of log within 20 % of the first's. "
+                       "Exit code 1 when a check fails.")
     add_duration(p, default=3600.0)
-    p.add_argument("--window", type=float, default=600.0, metavar="S",
-                   help="first/last window compared [s of log] (default 600)")
+    p.add_argument("--edge-window", type=seconds("--edge-window", positive=True), default=600.0, metavar="S",
+                   help="length of the first and the last stretch of log whose step times and memory are compared "
+                        "[s of log] (default 600)")
+    p.add_argument("--window", dest="edge_window", type=seconds("--window", positive=True), action=DeprecatedStore,
+                   replacement="--edge-window S", help=argparse.SUPPRESS)
     add_estimators(p, SOAK_ESTIMATORS, SOAK_ESTIMATORS, old_repeated="--estimator")
-    p.add_argument("--batch-duration", type=float, default=BATCH_DURATION_S, metavar="S",
+    p.add_argument("--batch-duration", type=seconds("--batch-duration"), default=BATCH_DURATION_S, metavar="S",
                    help=f"log length for smoother-batch [s] (default {BATCH_DURATION_S:g}; 0: the full duration)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="estimators soaked at a time (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed of the long run (default 0)")
+    add_workers(p, 1, help="estimators soaked at a time, each in its own process")
     add_output(p, metavar="FILE.json", help="write the results as JSON", old=("--out",))
     p.set_defaults(func=run)
 
@@ -37,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     def status(done: int, total: int, label: str) -> None:
         print(label, file=sys.stderr, flush=True)
 
-    results = soak(tuple(args.estimators), args.duration, args.window, seed=args.seed, workers=args.workers,
+    results = soak(tuple(args.estimators), args.duration, args.edge_window, seed=args.seed, workers=args.workers,
                    batch_duration_s=args.batch_duration or None, progress=None if args.quiet else status)
     print(soak_table(results))
     if args.output:

@@ -1,4 +1,4 @@
-"""``locbench sweep FILE -o DIR [--workers N] [--executor local|dask [--scheduler ADDRESS]]``.
+"""``locbench sweep``: a grid of runs from a sweep YAML, resumable, on local processes or a Dask cluster.
 
 Runs the grid of a sweep YAML (``compare.studies.sweep``), resuming from DIR/cells,
 and writes DIR/results.json, DIR/results.deterministic.json, DIR/summary.md
@@ -10,20 +10,26 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_output, add_workers, command_parser
 from compare.cli.progress import progress_bar
 
 
 def add_parser(subparsers) -> None:
     p = command_parser(subparsers, "sweep", "run a grid of runs from a sweep YAML and summarise it",
-                       __doc__.splitlines()[0])
-    p.add_argument("file", type=Path, help="sweep YAML (see compare/studies/sweep.py; examples in configs/sweeps/)")
+                       "Run every cell of a sweep YAML (logs x scenarios x estimators x calibration x seeds x "
+                       "parameters), resuming from DIR/cells, and write DIR/results.json, "
+                       "DIR/results.deterministic.json, DIR/summary.md and DIR/figures/. Exit code 1 when a cell "
+                       "failed (the others still ran).")
+    p.add_argument("file", type=Path, metavar="SWEEP_YAML",
+                   help="sweep YAML (see compare/studies/sweep.py; examples in configs/sweeps/)")
     add_output(p, metavar="DIR", help="output folder (default: sweeps/<name>)", old=("--out",))
-    p.add_argument("--workers", type=int, default=1, help="worker processes (local) or LocalCluster workers (dask)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local")
-    p.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster)")
+    add_workers(p, 1, help="worker processes (local) or LocalCluster workers (dask)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="where the cells run: local processes, or a Dask cluster (--scheduler, else a LocalCluster)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
     p.add_argument("--no-retry-failed", action="store_true", help="keep stored failed cells instead of rerunning")
-    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-figures", action="store_true", help="write the results and summary only, no figures")
     p.add_argument("--list", action="store_true", help="only list the cells (id and label)")
     p.set_defaults(func=run)
 

@@ -1,47 +1,46 @@
-"""``locbench tune LOG --robot R [--topics T] --window T0:T1 [-o tuned.yaml]``: time offsets and noise by ML."""
+"""``locbench tune``: source time offsets and noise identified on a log window, as an includable YAML."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
-from pathlib import Path
 
-import yaml
-
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_calibrate, add_log, add_output, add_robot, add_topics, command_parser, positive_int
 
 
 def add_parser(subparsers) -> None:
     p = command_parser(
         subparsers, "tune", "identify source time offsets and noise on a log window; write an includable YAML",
         "Estimate each source's time offset (yaw-rate cross-correlation against a pose source or the "
-                    "gyro), then the measurement sigmas and the wheel-speed noise (and, when named in --params, the "
-                    "calibration random walks) by maximum likelihood of the EKF's innovations on the window "
-                    "(compare.studies.tune). Tune on data BEFORE any window you score.")
-    p.add_argument("log", help="bag path, MRCLAM or text log, or sim / sim:SEED")
-    p.add_argument("--robot", type=Path, help="robot config YAML (default: built-in yape)")
-    p.add_argument("--topics", type=Path, help="topic map YAML for bags")
-    p.add_argument("--window", required=True, metavar="T0:T1", help="seconds from the log start, e.g. 0:220")
+        "gyro), then the measurement sigmas and the wheel-speed noise (and, when named in --params, the "
+        "calibration random walks) by maximum likelihood of the EKF's innovations on the window "
+        "(compare.studies.tune). Tune on data BEFORE any window you score.")
+    add_log(p)
+    add_robot(p)
+    add_topics(p)
+    p.add_argument("--window", required=True, metavar="T0:T1",
+                   help="the data to tune on, seconds from the log start, e.g. 0:220 (at least 30 s: 20 s for the "
+                        "filter to settle, then 10 s scored)")
     p.add_argument("--params", help="comma list of parameters (SOURCE.FIELD, q_wheel, q_radii, q_bias, q_track), or "
                                     "none (keep the configured noise); default: every source sigma and q_wheel (the "
                                     "calibration random walks only when named)")
-    p.add_argument("--calibrate", help="calibration groups during tuning (radii,bias | all | none; default: the "
-                                       "robot config's)")
+    add_calibrate(p, help="calibration groups estimated during tuning: a comma list of radii, bias, track, or all, "
+                          "or none; default: the robot config's estimator.calibrate")
     p.add_argument("--no-offsets", action="store_true", help="keep the configured time offsets")
-    p.add_argument("--max-lag", type=float, default=1.0, help="time-offset search range [s] (default 1)")
-    p.add_argument("--evaluations", type=int, default=300, help="likelihood evaluations at most (default 300)")
+    p.add_argument("--max-lag", type=float, default=1.0, metavar="S", help="time-offset search range [s] (default 1)")
+    p.add_argument("--evaluations", type=positive_int("--evaluations"), default=300, metavar="N",
+                   help="likelihood evaluations at most (default 300)")
     p.add_argument("--select-calibration", metavar="DURATION:STEP",
                    help="also choose the calibration groups by held-out outages inside the window: every absolute "
                         "source withheld for DURATION s from starts every STEP s, the EKF run with every subset of "
                         "the groups, the subset with the lowest median drift ratio to none kept if it gains at least "
                         "5 %% (compare.studies.calibration_selection), e.g. 60:10")
-    p.add_argument("--calibration-output", type=Path, metavar="YAML",
+    p.add_argument("--calibration-output", metavar="YAML",
                    help="with --select-calibration: write the includable estimator.calibrate YAML here "
                         "(default: print it)")
     add_output(p, metavar="YAML", help="write the includable YAML here (default: print it)")
-    p.add_argument("--report", type=Path, help="also write the tuning report (JSON) here")
+    p.add_argument("--report", metavar="FILE.json", help="also write the tuning report (JSON) here")
     p.set_defaults(func=main)
 
 
@@ -67,6 +66,7 @@ def tune_command(args: argparse.Namespace) -> str:
 def main(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
     from compare.open_log import open_log
+    from compare.report.tune import tune_yaml, write_tune_report, write_tune_yaml
     from compare.studies.tune import parse_window, tune
     from fusion.errors import ConfigError
     from fusion.state import parse_calibrate
@@ -76,24 +76,31 @@ def main(args: argparse.Namespace) -> int:
     if groups is not None:
         robot = robot.with_calibration(groups)
     window = parse_window(args.window)
+    if args.calibration_output and not args.select_calibration:
+        raise ConfigError("--calibration-output needs --select-calibration DURATION:STEP")
     log = open_log(args.log, robot, args.topics)
     params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
     if params == ["none"]:
         params = []
-    if args.calibration_output and not args.select_calibration:
-        raise ConfigError("--calibration-output needs --select-calibration DURATION:STEP")
     result = tune(log, robot, window, parameters=params, estimate_offsets=not args.no_offsets,
                   max_lag_s=args.max_lag, max_evaluations=args.evaluations)
     command = tune_command(args)
     if args.select_calibration:
-        _select_calibration(args, log, result.robot, window, command)
+        _select_calibration(args, log, result.robot, result.window_s, command)
     if params == [] and args.no_offsets and not args.output:
         return 0  # nothing tuned but the calibration groups: no noise YAML to print
-    header = (f"# Produced by: {command}\n"
-              f"# Tuned on [{window[0]:g}, {window[1]:g}) s of {log.name}: time offsets by yaw-rate cross-correlation,\n"
-              f"# noise by maximum likelihood of the EKF innovations ({result.evaluations} evaluations).\n"
-              f"# Include it from a robot config that holds name, geometry and estimator: include: <this file>\n")
-    text = header + yaml.safe_dump(result.includable(), sort_keys=False, default_flow_style=None)
+    _print_tuning(result)
+    if args.output:
+        print(f"wrote {write_tune_yaml(args.output, result, command, log.name)}", file=sys.stderr)
+    else:
+        print(tune_yaml(result, command, log.name), end="")
+    if args.report:
+        write_tune_report(args.report, result)
+    return 0
+
+
+def _print_tuning(result) -> None:
+    """What tuning found, on stderr: offsets, each parameter before and after, the likelihood, the NIS."""
     for o in result.offsets:
         print(f"time offset {o.source:<10} vs {o.anchor:<10} {o.offset_s:+.3f} s  (yaw-rate corr {o.corr_zero:.3f} "
               f"at 0 s -> {o.corr_peak:.3f}; {o.anchor}/{o.source} yaw-rate scale {o.scale:.3f})", file=sys.stderr)
@@ -108,51 +115,23 @@ def main(args: argparse.Namespace) -> int:
     if result.log_covariance:
         print(f"note: {', '.join(result.log_covariance)} carried per-sample covariances in the log; the tuned sigmas "
               f"apply when the topic map sets use_covariance: false", file=sys.stderr)
-    if args.output:
-        args.output = Path(args.output)
-        args.output.parent.mkdir(parents=True, exist_ok=True)
-        args.output.write_text(text)
-        print(f"wrote {args.output}", file=sys.stderr)
-    else:
-        print(text, end="")
-    if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(result.summary(), indent=1, default=float))
-    return 0
 
 
 def _select_calibration(args: argparse.Namespace, log, robot, window: tuple[float, float], command: str) -> None:
     """--select-calibration: choose the groups on held-out outages of the window, print the table, write the YAML."""
+    from compare.report.tune import calibration_yaml, selection_lines, selection_verdict, write_calibration_yaml
     from compare.studies.calibration_selection import select_calibration
     from compare.studies.windows import WindowSpec
 
     spec = WindowSpec.parse(args.select_calibration)
     sel = select_calibration(log, robot, window, spec, topic_map=args.topics)
     print(f"calibration groups by {sel.windows} held-out {spec.duration_s:g} s outages (one every {spec.step_s:g} s) "
-          f"in [{window[0]:g}, {window[1]:g}) s; median drift with none {sel.drift_off_median_m:.3g} m:",
+          f"in [{window[0]:g}, {window[1]:g}) s; median drift with none "
+          f"{'-' if sel.drift_off_median_m is None else f'{sel.drift_off_median_m:.3g}'} m:",
           file=sys.stderr)
-    lines = []
-    for label, st in sorted(sel.ratios.items(), key=lambda kv: kv[1].median if kv[1].median is not None
-                            else float("inf")):
-        line = (f"{label:<18} median ratio {st.median:.2f} (quartiles {st.p25:.2f}-{st.p75:.2f})"
-                if st.median is not None else f"{label:<18} no scored window")
+    for line in (*selection_lines(sel), selection_verdict(sel)):
         print("  " + line, file=sys.stderr)
-        lines.append(line)
-    verdict = (f"chose {sel.chosen_label}" if sel.chosen else
-               f"chose none: no subset beats calibration off by {100 * sel.margin:.0f} % on these windows")
-    print("  " + verdict, file=sys.stderr)
-    header = (f"# Produced by: {command}\n"
-              f"# Calibration groups chosen on {sel.windows} held-out {spec.duration_s:g} s outages of every absolute\n"
-              f"# source (one every {spec.step_s:g} s) inside [{window[0]:g}, {window[1]:g}) s of {log.name}, EKF with every\n"
-              f"# subset; median drift ratio to none calibrated (compare.studies.calibration_selection):\n"
-              + "".join(f"#   {line}\n" for line in lines) + f"# {verdict}.\n"
-              "# Include it from the robot config (whose estimator section must not set calibration or calibrate).\n")
-    text = header + yaml.safe_dump({"estimator": {"calibrate": list(sel.chosen)}}, sort_keys=False,
-                                   default_flow_style=None)
     if args.calibration_output:
-        out = Path(args.calibration_output)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(text)
-        print(f"wrote {out}", file=sys.stderr)
+        print(f"wrote {write_calibration_yaml(args.calibration_output, sel, command, log.name)}", file=sys.stderr)
     else:
-        print(text, end="")
+        print(calibration_yaml(sel, command, log.name), end="")

@@ -342,6 +342,9 @@ def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequenc
     with lags, every fixed-lag smoother once per lag (``lag_s``) instead of once at its default window."""
     modes = calibration_modes(calibration)
     lag_values = check_lags(lags) if lags is not None else None
+    if lag_values is not None and not any(takes_lag(e) for e in estimators):
+        raise ConfigError(f"--lags applies to fixed-lag smoothers, and none is among the estimators "
+                          f"({', '.join(estimators)}): add one (e.g. smoother) or drop --lags")
     runs = []
     for e in estimators:
         # an estimator that cannot calibrate would give identical runs with and without: once, off

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import logging
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -58,6 +59,8 @@ from compare.scenarios.operations import ABSOLUTE_KINDS, Operation, OperationCon
 from compare.scenarios.validation import expect_keys, expect_mapping, expect_names
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
+
+logger = logging.getLogger(__name__)
 
 #: Experiment tags of the paper's validation (Section VI) and the ablation.
 EXPERIMENTS: tuple[str, ...] = ("E1", "E2", "E3", "E4")
@@ -307,6 +310,19 @@ class OutageSpec:
         if not 0 <= t0 < t1:
             raise ConfigError(f"--outage {text!r}: need 0 <= T0 < T1")
         return cls(parts[0], t0, t1)
+
+
+def check_outages(outages: Sequence[OutageSpec], log: Log) -> None:
+    """Each outage against the log it is applied to: ConfigError when it starts after the log ends (it would
+    withhold nothing), a warning with both spans when the log ends inside it."""
+    for o in outages:
+        text = f"--outage {o.source}:{o.t0_s:g}:{o.t1_s:g}"
+        if o.t0_s >= log.duration_s:
+            raise ConfigError(f"{text}: starts after the log ends (log {log.name!r} spans 0:{log.duration_s:.1f} s "
+                              f"from its start); it would withhold nothing")
+        if o.t1_s > log.duration_s:
+            logger.warning("%s: log %r ends at %.1f s; the outage covers %g:%.1f s", text, log.name,
+                           log.duration_s, o.t0_s, log.duration_s)
 
 
 def outage_scenario(outages: Sequence[OutageSpec], base: Scenario | None = None) -> Scenario:

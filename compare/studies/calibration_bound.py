@@ -178,11 +178,7 @@ def calibration_bound(log: str | Log, robot: RobotConfig, spec: WindowSpec, grid
                 progress(k, len(points), f"calibration bound {opened.name}")
     finally:
         _SHARED.clear()
-    starts = sorted(results[0])
-    if not starts:
-        raise ConfigError(f"calibration bound: no {spec.duration_s:g} s outage window (one every {spec.step_s:g} s) "
-                          f"fits in {opened.name} with the absolute sources present before and after it; use "
-                          "shorter windows")
+    starts = sorted(results[0])  # never empty: sliding_window_drift refuses a log without a window
     nominal = tuple(results[0].get(s) for s in starts)
     inside = [s < spec.tuning_end_s for s in starts]
     after = [not k for k in inside]

@@ -56,6 +56,7 @@ from compare.io.config import load_robot_config
 from compare.io.files import read_text
 from compare.log import crop_log
 from compare.scenarios.scenario import NOMINAL
+from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 from fusion.types import Estimator, HasGraphStats, Smooths
 
@@ -237,6 +238,21 @@ class SoakMonitor:
                 self.retained_first = retained_output_bytes(self.estimator)
 
 
+def check_soak_span(duration_s: float, window_s: float, robot: RobotConfig) -> None:
+    """ConfigError naming the option unless the soak log fits the robot's limits (before the simulator
+    allocates it: memory grows with the duration) and the edge window is at most half of it."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError(f"soak: --duration must be a positive number of seconds, got {duration_s!r}")
+    limits, rate_hz = robot.limits, robot.estimator.rate_hz
+    if duration_s > limits.max_span_s or duration_s * rate_hz > limits.max_ticks:
+        raise ConfigError(f"soak: --duration {duration_s:g} s is longer than a run may be: at most "
+                          f"limits.max_span_s = {limits.max_span_s:g} s and limits.max_ticks = {limits.max_ticks:g} "
+                          f"ticks ({limits.max_ticks / rate_hz:g} s at {rate_hz:g} Hz) of robot {robot.name!r}")
+    if not (math.isfinite(window_s) and 0 < window_s <= duration_s / 2):
+        raise ConfigError(f"soak: --edge-window ({window_s:g} s) must be positive and at most half the log "
+                          f"({duration_s:g} s)")
+
+
 def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.0, *, seed: int = 0,
                    robot_config=None, options: Mapping[str, Any] | None = None, case: CaseInputs | None = None,
                    check_every: int = 60, time_tolerance: float = 0.2,
@@ -249,11 +265,8 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     half the log); case: a prepared soak log (``prepare_case(soak_log(...))``)
     to share between calls; progress(done, total, label) every 1000 ticks.
     """
-    if not (math.isfinite(duration_s) and duration_s > 0):
-        raise ConfigError(f"soak: duration must be a positive number of seconds, got {duration_s!r}")
-    if not (0 < window_s <= duration_s / 2):
-        raise ConfigError(f"soak: window ({window_s} s) must be positive and at most half the log ({duration_s} s)")
     robot = robot_config or load_robot_config()
+    check_soak_span(duration_s, window_s, robot)
     rate = robot.estimator.rate_hz
     if case is None:
         case = prepare_case(soak_log(seed, duration_s, window_s, robot), robot, NOMINAL, rate)
@@ -309,6 +322,7 @@ def soak(estimators: Sequence[str] = SOAK_ESTIMATORS, duration_s: float = 3600.0
     progress(done, total, label) as estimators finish (label: ``soak_status``).
     """
     check_estimator_names(estimators, SOAK_ESTIMATORS)
+    check_soak_span(duration_s, window_s, load_robot_config())
     jobs = []
     for name in estimators:
         d, w = duration_s, window_s

@@ -57,6 +57,10 @@ logger = logging.getLogger(__name__)
 XCORR_STEP_S = 0.01
 #: low-pass of both yaw-rate series before the correlation [s] (moving average)
 XCORR_SMOOTH_S = 1.0
+#: the least scored data [s] a tune window must hold after its settling time
+MIN_SCORED_S = 10.0
+#: a tuned noise parameter this many times larger or smaller than its start is worth a warning
+LARGE_MOVE_FACTOR = 100.0
 #: default search range of a time offset [s]
 DEFAULT_MAX_LAG_S = 1.0
 #: the sigma field of each measurement kind that tuning adjusts
@@ -79,6 +83,25 @@ def window_log(log: Log, t0_s: float, t1_s: float) -> Log:
         raise LogError(f"log {log.name!r}: no samples in the tune window {t0_s}:{t1_s} s "
                        f"(the log lasts {log.duration_s:.1f} s)")
     return replace(log, sources=sources, reference=None, calibration_truth=None)
+
+
+def checked_window(log: Log, window_s: tuple[float, float], settle_s: float) -> tuple[float, float]:
+    """The tune window inside the log: clipped to its end with a warning giving both spans; ConfigError when
+    it starts after the log ends or leaves less than ``settle_s + MIN_SCORED_S`` seconds of data."""
+    t0, t1 = window_s
+    span = f"{t0:g}:{t1:g}"
+    if t0 >= log.duration_s:
+        raise ConfigError(f"--window {span}: starts after the log ends (log {log.name!r} spans 0:{log.duration_s:.1f} s)")
+    end = min(t1, log.duration_s)
+    if end < t1:
+        logger.warning("--window %s: log %r ends at %.1f s; tuning on %g:%.1f (%.1f s of the %g s asked for)",
+                       span, log.name, log.duration_s, t0, end, end - t0, t1 - t0)
+    minimum = settle_s + MIN_SCORED_S
+    if end - t0 < minimum:
+        raise ConfigError(f"--window {span}: {end - t0:.3g} s of log {log.name!r} is too short to tune; give at least "
+                          f"{minimum:g} s ({settle_s:g} s for the filter to settle, left out of the likelihood, then "
+                          f"{MIN_SCORED_S:g} s scored)")
+    return t0, end
 
 
 def parse_window(text: str) -> tuple[float, float]:
@@ -409,6 +432,19 @@ def _evaluate(robot: RobotConfig, log: Log, rate_hz: float, t_min: float | None)
     return innovation_nll(run.innovations, t_min), run
 
 
+def warn_large_moves(before: dict[str, float], after: dict[str, float]) -> list[str]:
+    """Warn about every parameter tuning moved by ``LARGE_MOVE_FACTOR`` or more (a likelihood that a
+    degenerate source drives to a bound, not a noise level); returns their names."""
+    moved = []
+    for name, b in before.items():
+        a = after[name]
+        if b > 0 and a > 0 and max(a / b, b / a) >= LARGE_MOVE_FACTOR:
+            logger.warning("tune: %s moved from %.4g to %.4g (%s %.3g times); check the source's data and units "
+                           "before including the result", name, b, a, "up" if a > b else "down", max(a / b, b / a))
+            moved.append(name)
+    return moved
+
+
 def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, parameters: Sequence[str] | None = None,
          estimate_offsets: bool = True, max_lag_s: float = DEFAULT_MAX_LAG_S, max_evaluations: int = 300,
          settle_s: float = 20.0) -> TuneResult:
@@ -421,6 +457,7 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
     run but left out of the likelihood (the filter's initial transient).
     """
     t_start = time.perf_counter()
+    window_s = checked_window(log, window_s, settle_s)
     window = window_log(log, *window_s)
     offsets = estimate_time_offsets(window, robot, max_lag_s) if estimate_offsets else []
     tuned = with_time_offsets(robot, {o.source: o.offset_s for o in offsets}) if offsets else robot
@@ -468,6 +505,7 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
         result_cfg = tuned
     nll1, run1 = _evaluate(result_cfg, data, rate, t_min)
     after = {p.name: p.get(result_cfg) for p in params}
+    warn_large_moves(before, after)
     return TuneResult(result_cfg, tuple(window_s), offsets, before, after, nll0, nll1,
                       nis_summary(run0.innovations), nis_summary(run1.innovations), with_cov, count,
                       time.perf_counter() - t_start)

@@ -53,6 +53,9 @@ class WindowSpec:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"sliding windows: {name} must be a positive number of seconds, got {v!r}")
+        if not (math.isfinite(self.tuning_end_s) and self.tuning_end_s >= 0):
+            raise ConfigError(f"--tuning-end must be a number of seconds from the log start, 0 or more, "
+                              f"got {self.tuning_end_s!r}")
 
     @classmethod
     def parse(cls, text: str, tuning_end_s: float = DEFAULT_TUNING_END_S) -> WindowSpec:
@@ -95,6 +98,17 @@ def window_starts(log: Log, spec: WindowSpec) -> list[float]:
     return starts
 
 
+def no_windows_message(log: Log, spec: WindowSpec, sources: Sequence[str]) -> str:
+    """Why ``window_starts`` found no window on a log: too short, or no absolute data around any window."""
+    head = f"sliding windows {spec.duration_s:g}:{spec.step_s:g}: no window on log {log.name!r}"
+    needed = spec.step_s + spec.duration_s
+    if needed > log.duration_s:
+        return (f"{head}: it spans {log.duration_s:.1f} s, and the first window (from {spec.step_s:g} s, "
+                f"{spec.duration_s:g} s long) would end at {needed:g} s; use shorter windows or steps")
+    return (f"{head}: no start where every absolute source ({', '.join(sources)}) has a sample within "
+            f"{spec.margin_s:g} s before the window and after it")
+
+
 def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) -> Scenario:
     """The outage scenario of one window (every absolute source out)."""
     return Scenario(name=f"slide_{start_s:g}s", operations=(
@@ -128,6 +142,8 @@ def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequenc
     opened = apply_time_offsets(open_group_log(log, robot, topic_map), robot)
     starts = window_starts(opened, spec)
     sources = absolute_source_names(opened)
+    if not starts:
+        raise ConfigError(no_windows_message(opened, spec, sources))
     runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
     groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
     results = run_groups(groups, robot, topic_map, workers=workers, progress=progress)

@@ -89,7 +89,7 @@ def test_on_a_sim_the_true_constants_bound_the_drift_far_below_the_nominal(robot
 
 
 def test_a_log_without_room_for_one_window_is_a_config_error(robot):
-    with pytest.raises(ConfigError, match="no 1000 s outage window"):
+    with pytest.raises(ConfigError, match="sliding windows 1000:20: no window on log"):
         calibration_bound(simulated_log(0), robot, WindowSpec(1000.0, 20.0), BoundGrid((0.0,), (1.0,), (0.0,), (1.0,)))
     with pytest.raises(ConfigError, match="workers"):
         calibration_bound(simulated_log(0), robot, WindowSpec(), workers=0)
