@@ -28,7 +28,13 @@ from compare.io.topicmap import TopicMap, resolve_topic_map
 from compare.log import Log
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
 from compare.scenarios.scenario import Scenario, resolve_scenario
-from compare.studies.windows import SlidingWindows, WindowSpec, sliding_window_drift, summarize_windows
+from compare.studies.windows import (
+    SlidingWindows,
+    WindowSpec,
+    sliding_window_drift,
+    summarize_windows,
+    window_plan,
+)
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.state import DEFAULT_CALIBRATION, calibration_label
@@ -93,6 +99,9 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     tmap = resolve_topic_map(topic_map)
     scen = [resolve_scenario(s) for s in scenarios]
     runs = comparison_runs(estimators, calibration, lags)
+    if sliding_windows is not None:  # a window that cannot fit is an error now, not after the main runs
+        for lg in logs:
+            window_plan(lg, robot, sliding_windows, tmap)
     groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
     t0 = time.perf_counter()
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,

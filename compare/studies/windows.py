@@ -133,10 +133,11 @@ class WindowDrift:
                 "calibration": self.calibration, "drift_m": self.drift_m, "distance_m": self.distance_m}
 
 
-def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
-                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
-    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
-    from compare.harness.comparison import GroupSpec, RunSpec, open_group_log, run_groups
+def window_plan(log: str | Log, robot: RobotConfig, spec: WindowSpec, topic_map=None
+                ) -> tuple[Log, list[float], list[str]]:
+    """The log opened as the windows see it (time offsets applied), the window starts and the sources they
+    withhold; ConfigError when no window fits (``no_windows_message``), so a caller can check before long runs."""
+    from compare.harness.comparison import open_group_log
     from compare.harness.time_offsets import apply_time_offsets
 
     opened = apply_time_offsets(open_group_log(log, robot, topic_map), robot)
@@ -144,6 +145,15 @@ def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequenc
     sources = absolute_source_names(opened)
     if not starts:
         raise ConfigError(no_windows_message(opened, spec, sources))
+    return opened, starts, sources
+
+
+def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
+                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
+    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
+    from compare.harness.comparison import GroupSpec, RunSpec, run_groups
+
+    opened, starts, sources = window_plan(log, robot, spec, topic_map)
     runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
     groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
     results = run_groups(groups, robot, topic_map, workers=workers, progress=progress)

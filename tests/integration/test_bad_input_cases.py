@@ -283,7 +283,7 @@ def test_compare_on_a_bag_with_absurd_wheel_speeds(case_bags, tmp_path):
     bag, _ = case_bags(CASES[0])
     out = tmp_path / "cmp"
     assert main(["compare", str(bag), "--estimators", ",".join(ESTIMATORS), "--quiet", "--no-figures",
-                 "--calibration", "on", "--workers", "1", "-o", str(out)]) == 0
+                 "--calibrated-only", "--workers", "1", "-o", str(out)]) == 0
     runs = json.loads((out / "results.json").read_text())["runs"]
     assert {r["estimator"] for r in runs} >= set(ESTIMATORS)
     for r in runs:

@@ -24,7 +24,7 @@ def test_compare_husky_withheld_gnss(tmp_path):
     out = tmp_path / "husky"
     code = main(["compare", str(bag), "--robot", str(builtin_config("robots", "husky.yaml")),
                  "--topics", str(builtin_config("sources", "husky.yaml")), "--scenario", "husky_gnss_outage_130s",
-                 "--estimators", "ekf", "--calibration", "both", "--no-figures", "-q", "-o", str(out)])
+                 "--estimators", "ekf", "--no-figures", "-q", "-o", str(out)])
     assert code == 0
     runs = json.loads((out / "results.json").read_text())["runs"]
     assert [(r["estimator"], r["calibration"]) for r in runs] == [("ekf", True), ("ekf", False)]
@@ -46,7 +46,7 @@ def test_compare_mrclam_pose_outage(tmp_path):
     stem = require("mrclam", "D6_R1")
     out = tmp_path / "mrclam"
     code = main(["compare", str(stem), "--robot", str(builtin_config("robots", "mrclam.yaml")),
-                 "--scenario", "mrclam_pose_outage_130s", "--estimators", "ekf", "--calibration", "both",
+                 "--scenario", "mrclam_pose_outage_130s", "--estimators", "ekf",
                  "--no-figures", "-q", "-o", str(out)])
     assert code == 0
     runs = json.loads((out / "results.json").read_text())["runs"]

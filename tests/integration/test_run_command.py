@@ -11,7 +11,7 @@ from fusion import ConfigError
 
 def test_run_writes_tum_and_csv_and_honours_outage(tmp_path, capsys):
     out = tmp_path / "out"
-    code = main(["run", "sim:1:mapping", "--estimator", "ekf", "--no-calibration", "--quiet",
+    code = main(["run", "sim:1:mapping", "--estimator", "ekf", "--calibrate", "none", "--quiet",
                  "--outage", "gnss:40:80", "--outage", "map_pose:40:80", "-o", str(out)])
     assert code == 0
     printed = capsys.readouterr().out
@@ -21,7 +21,7 @@ def test_run_writes_tum_and_csv_and_honours_outage(tmp_path, capsys):
     header = (out / "ekf.csv").read_text().splitlines()[0].split(",")
     assert header[:9] == ["t", "X", "Y", "psi", "wR", "wL", "RR", "RL", "b"] and header[9] == "var_X"
     assert table.shape == (len(trajectory), 17)
-    assert np.allclose(table[:, 6:8], 0.125)  # --no-calibration: radii stay nominal
+    assert np.allclose(table[:, 6:8], 0.125)  # --calibrate none: radii stay nominal
     assert np.all(table[:, 9:] > 0)
 
 

@@ -54,7 +54,7 @@ def test_exit_code_1_when_a_case_fails(tmp_path, capsys):
     robot = tmp_path / "robot.yaml"
     robot.write_text(builtin_config("robots", "yape.yaml").read_text().replace(
         "limits:\n", "limits:\n  min_rate_hz: 0.1\n"))
-    code = main(["compare", "sim:0:mapping", "--estimators", "dead-reckoning,smoother", "--calibration", "on",
+    code = main(["compare", "sim:0:mapping", "--estimators", "dead-reckoning,smoother", "--calibrated-only",
                  "--rate", "0.4", "--robot", str(robot), "--no-figures", "-q", "--workers", "1", "-o", str(out)])
     assert code == 1
     err = capsys.readouterr().err
@@ -147,7 +147,8 @@ def test_process_exit_codes(tmp_path):
 
 # -- one vocabulary: -o/--output, -q/--quiet, --estimators a,b; the old spellings warn -----------------------
 
-WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert", "tune")
+WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert", "tune",
+           "calibration-bound")
 SEVERAL_ESTIMATORS = ("compare", "paper", "bench", "soak")
 
 
@@ -221,3 +222,133 @@ def test_old_and_new_output_spellings_together_are_a_usage_error(capsys):
         main(["run", "sim", "-o", "a", "--out", "b"])
     assert info.value.code == 2
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ the calibration vocabulary
+
+
+@pytest.mark.parametrize("argv, plan, note", [
+    ([], ("both", None), None),
+    (["--calibrate", "radii,track"], ("both", ("radii", "track")), None),
+    (["--calibrate", "all", "--calibrated-only"], ("on", ("radii", "bias", "track")), None),
+    (["--calibrate", "none"], ("off", None), None),
+    (["--calibrate", "ablation"], ("ablation", None), None),
+    (["--calibration", "on"], ("on", None), "--calibration on is deprecated; use --calibrated-only"),
+    (["--calibration", "off"], ("off", None), "--calibration off is deprecated; use --calibrate none"),
+    (["--calibration", "both"], ("both", None), "--calibration both is deprecated; use the default"),
+    (["--calibration", "ablation"], ("ablation", None), "--calibration ablation is deprecated; use --calibrate "
+                                                        "ablation"),
+    (["--calibration", "on", "--calibrate", "bias"], ("on", ("bias",)), "--calibration on is deprecated"),
+])
+def test_compare_calibration_options_map_to_the_runs(argv, plan, note):
+    from compare.cli.compare import calibration_plan
+
+    args = build_parser().parse_args(["compare", "sim", "-o", "x", *argv])
+    assert calibration_plan(args.calibrate, args.calibrated_only, args.calibration) == plan
+    if note is None:
+        assert args.deprecations == ()
+    else:
+        (noted,) = args.deprecations
+        assert noted.startswith(note)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--calibrate", "none", "--calibrated-only"], "--calibrate none and --calibrated-only contradict"),
+    (["--calibration", "off", "--calibrate", "radii"], "--calibration off and --calibrate radii contradict"),
+    (["--calibration", "ablation", "--calibrate", "bias"], "drop --calibrate bias"),
+    (["--calibrate", "ablation", "--calibrated-only"], "drop --calibrated-only"),
+    (["--calibrate", "wheels"], "unknown calibration group 'wheels'"),
+])
+def test_contradictory_calibration_options_are_errors(argv, message):
+    from compare.cli.compare import calibration_plan
+
+    args = build_parser().parse_args(["compare", "sim", "-o", "x", *argv])
+    with pytest.raises(ConfigError, match=message):
+        calibration_plan(args.calibrate, args.calibrated_only, args.calibration)
+
+
+def test_run_no_calibration_is_a_deprecated_calibrate_none():
+    args = build_parser().parse_args(["run", "sim", "--no-calibration", "-o", "d"])
+    assert args.no_calibration is True
+    (note,) = args.deprecations
+    assert note.startswith("--no-calibration is deprecated; use --calibrate none")
+
+
+def test_soak_window_is_a_deprecated_edge_window():
+    args = build_parser().parse_args(["soak", "--window", "30"])
+    assert args.edge_window == 30.0 and args.deprecations[0].startswith("--window is deprecated; use --edge-window")
+    assert build_parser().parse_args(["soak", "--edge-window", "30"]).deprecations == ()
+
+
+# ------------------------------------------------------------------ the shape of the help texts
+
+
+def subparsers_of(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return dict(sub.choices)
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_option_has_help_and_no_rest_markup(command, capsys):
+    sub = subparsers_of(build_parser())[command]
+    for action in sub._actions:
+        if action.help == argparse.SUPPRESS:
+            continue
+        assert action.help and action.help.strip(), f"{command} {action.option_strings or action.dest}: no help"
+    text = help_of(command, capsys)
+    assert "``" not in text, f"{command} --help shows reST markup"
+    assert "%%" not in text
+    assert sub.description and not sub.description.startswith("``")
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_defaults_are_shown(command, capsys):
+    """An option with a default (not None or a flag's False) says it in its help, once."""
+    sub = subparsers_of(build_parser())[command]
+    formatter = sub._get_formatter()
+    for action in sub._actions:
+        if (not action.option_strings or action.help == argparse.SUPPRESS
+                or action.default in (None, False, (), [], argparse.SUPPRESS)):
+            continue
+        text = formatter._expand_help(action)
+        assert text.count("default") == 1, f"{command} {action.option_strings[0]}: {text!r}"
+
+
+def test_one_metavar_per_kind():
+    kinds = {"--robot": "ROBOT_YAML", "--topics": "TOPIC_MAP_YAML", "--workers": "N"}
+    for name, sub in subparsers_of(build_parser()).items():
+        for action in sub._actions:
+            for option, metavar in kinds.items():
+                if option in action.option_strings:
+                    assert action.metavar == metavar, f"{name} {option}: {action.metavar}"
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "tune", "align", "calibration-bound"])
+def test_log_help_names_every_kind_of_log(command):
+    (log,) = [a for a in subparsers_of(build_parser())[command]._actions if a.metavar == "LOG"]
+    for kind in (".bag", "ROS 2", "text or CSV", "sim:SEED"):
+        assert kind in log.help
+
+
+def test_a_typo_in_a_subcommand_option_prints_the_subcommand_usage(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["compare", "sim", "--estimatorz", "ekf", "-o", "x"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: locbench compare ") and "unrecognized arguments: --estimatorz ekf" in err
+
+
+def test_top_level_help_is_not_a_module_docstring(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "``" not in out and "argument parsing and printing only" not in out
+
+
+def test_version_comes_from_the_package_metadata(capsys):
+    from importlib import metadata
+
+    with pytest.raises(SystemExit) as info:
+        main(["--version"])
+    assert info.value.code == 0
+    assert capsys.readouterr().out.strip() == f"locbench {metadata.version('locbench')}"

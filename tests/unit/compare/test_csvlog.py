@@ -267,7 +267,7 @@ def test_locbench_compare_runs_on_tuc(tmp_path):
     stem = _tuc_stem()
     out = tmp_path / "tuc"
     code = cli_main(["compare", str(stem), "--robot", str(TUC_ROBOT), "--topics", str(TUC_MAP),
-                     "--estimators", "ekf,dead-reckoning", "--calibration", "off", "-o", str(out), "-q",
+                     "--estimators", "ekf,dead-reckoning", "--calibrate", "none", "-o", str(out), "-q",
                      "--no-figures", "--workers", "1"])
     assert code == 0
     runs = {r["estimator"]: r for r in json.loads((out / "results.json").read_text())["runs"]}

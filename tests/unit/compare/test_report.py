@@ -80,7 +80,7 @@ def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
     bag = tmp_path / "unseen_robot_run"
     shutil.move(str(w.bag), bag)
     out = tmp_path / "out"
-    rc = main(["compare", str(bag), "--estimators", "ekf", "--scenario", "e1_map_only", "--calibration", "both",
+    rc = main(["compare", str(bag), "--estimators", "ekf", "--scenario", "e1_map_only",
                "--topics", str(tmap_path), "-o", str(out), "--no-figures", "-q"])
     assert rc == 0, capsys.readouterr()
     doc = json.loads((out / "results.json").read_text())

@@ -1,0 +1,151 @@
+"""Options that would do nothing, or nothing sensible, are a warning or a one-line exit-2 error naming the option.
+
+Each case states the numbers that make it one (the log's span, the minimum, both values), so a user can
+fix the command line without reading code.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+
+import pytest
+
+from compare.cli.main import main
+from compare.io.config import load_robot_config
+from compare.scenarios.scenario import OutageSpec, check_outages
+from compare.studies.tune import MIN_SCORED_S, checked_window, warn_large_moves
+from fusion.errors import ConfigError
+from tests.synthetic import synthetic_log
+
+
+@pytest.fixture(scope="module")
+def log_60s():
+    return synthetic_log(load_robot_config(), duration_s=60.0)
+
+
+def one_error_line(capsys, command: str) -> str:
+    captured = capsys.readouterr()
+    (line,) = captured.err.strip().splitlines()[-1:]
+    assert line.startswith(f"locbench {command}: error: "), captured.err
+    assert "Traceback" not in captured.err
+    return line
+
+
+# ------------------------------------------------------------------ usage errors, before anything runs
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["compare", "sim", "--workers", "0", "-o", "x"], "--workers must be a positive integer, got '0'"),
+    (["compare", "sim", "--workers", "-3", "-o", "x"], "--workers must be a positive integer, got '-3'"),
+    (["compare", "sim", "--workers", "two", "-o", "x"], "--workers must be a positive integer, got 'two'"),
+    (["sweep", "f.yaml", "--workers", "0"], "--workers must be a positive integer"),
+    (["paper", "--workers", "0", "-o", "x"], "--workers must be a positive integer"),
+    (["soak", "--workers", "0"], "--workers must be a positive integer"),
+    (["bench", "--repeats", "0"], "--repeats must be a positive integer, got '0'"),
+    (["compare", "sim", "--tuning-end", "-5", "-o", "x"], "--tuning-end must be a finite number of seconds, 0 or more"),
+    (["compare", "sim", "--tuning-end", "nan", "-o", "x"], "--tuning-end must be a finite number of seconds"),
+    (["soak", "--edge-window", "0"], "--edge-window must be a finite number of seconds, more than 0"),
+    (["run", "sim", "--every", "0", "-o", "x"], "--every must be a positive integer"),
+])
+def test_a_bad_number_is_a_usage_error_of_the_subcommand(argv, message, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"usage: locbench {argv[0]} ") and message in err
+
+
+def test_workers_means_the_same_in_every_command():
+    from compare.cli.main import build_parser
+
+    parser = build_parser()
+    for argv in (["compare", "sim", "-o", "x"], ["sweep", "f.yaml"], ["paper", "-o", "x"], ["soak"],
+                 ["calibration-bound", "sim", "--robot", "r.yaml"]):
+        assert parser.parse_args([*argv, "--workers", "3"]).workers == 3
+
+
+# ------------------------------------------------------------------ errors from the library, one line
+
+
+def test_an_outage_after_the_end_of_the_log_is_an_error_with_its_span(capsys):
+    assert main(["run", "sim:0", "--outage", "gnss:1000:2000", "-q", "-o", "unused"]) == 2
+    line = one_error_line(capsys, "run")
+    assert re.search(r"--outage gnss:1000:2000: starts after the log ends \(log '\w+' spans 0:420\.\d s", line)
+
+
+def test_an_outage_past_the_end_of_the_log_warns_with_both_spans(log_60s, caplog):
+    with caplog.at_level(logging.WARNING):
+        check_outages([OutageSpec("gnss", 10.0, 20.0), OutageSpec("gnss", 50.0, 90.0)], log_60s)
+    (record,) = caplog.records
+    assert "--outage gnss:50:90" in record.getMessage() and "the outage covers 50:60.0 s" in record.getMessage()
+    with pytest.raises(ConfigError, match="--outage gnss:60:70: starts after the log ends"):
+        check_outages([OutageSpec("gnss", 60.0, 70.0)], log_60s)
+
+
+def test_sliding_windows_that_do_not_fit_are_an_error_before_any_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["compare", "sim:0", "--estimators", "dead-reckoning", "--sliding-windows", "500:20", "-q",
+                 "-o", str(out)]) == 2
+    line = one_error_line(capsys, "compare")
+    assert re.search(r"sliding windows 500:20: no window on log '\w+': it spans 420\.\d s, .* would end at 520 s",
+                     line)
+    assert not out.exists()
+
+
+def test_lags_without_a_fixed_lag_smoother_are_an_error(tmp_path, capsys):
+    assert main(["compare", "sim:0", "--estimators", "ekf", "--lags", "1", "-q", "-o", str(tmp_path / "o")]) == 2
+    assert "--lags applies to fixed-lag smoothers, and none is among the estimators (ekf)" in one_error_line(
+        capsys, "compare")
+
+
+def test_tuning_end_without_sliding_windows_warns(tmp_path, caplog):
+    import compare.cli.compare as compare_command
+    from compare.cli.main import build_parser
+
+    args = build_parser().parse_args(["compare", "sim", "--tuning-end", "100", "--lags", "1", "--estimators",
+                                      "ekf", "-q", "-o", str(tmp_path / "o")])
+    with caplog.at_level(logging.WARNING, logger="locbench"), pytest.raises(ConfigError, match="--lags"):
+        compare_command.run(args)
+    assert any("--tuning-end applies to --sliding-windows only" in r.getMessage() for r in caplog.records)
+
+
+@pytest.mark.parametrize("window, pattern", [
+    ("10:10.1", r"--window 10:10.1: 0.1 s of log '\w+' is too short to tune; give at least 30 s \(20 s for the "
+                r"filter to settle"),
+    ("400:500", r"--window 400:500: 20(\.\d)? s of log '\w+' is too short to tune; give at least 30 s"),
+    ("500:600", r"--window 500:600: starts after the log ends \(log '\w+' spans 0:420\.\d s\)"),
+])
+def test_a_tune_window_too_short_or_outside_the_log_is_an_error(window, pattern, capsys):
+    assert main(["tune", "sim:0", "--window", window, "-q"]) == 2
+    assert re.search(pattern, one_error_line(capsys, "tune"))
+
+
+def test_a_clipped_tune_window_warns_with_the_numbers(log_60s, caplog):
+    with caplog.at_level(logging.WARNING):
+        assert checked_window(log_60s, (10.0, 100.0), settle_s=20.0) == (10.0, pytest.approx(log_60s.duration_s))
+    (record,) = caplog.records
+    text = record.getMessage()
+    assert "--window 10:100" in text and f"ends at {log_60s.duration_s:.1f} s" in text and "of the 90 s asked" in text
+    assert checked_window(log_60s, (0.0, 20.0 + MIN_SCORED_S), settle_s=20.0) == (0.0, 30.0)
+
+
+def test_a_noise_parameter_moved_by_orders_of_magnitude_warns_with_both_values(caplog):
+    with caplog.at_level(logging.WARNING):
+        moved = warn_large_moves({"encoders.sigma_rad_s": 0.15, "gyro.sigma_rad_s": 0.01},
+                                 {"encoders.sigma_rad_s": 4.3e-08, "gyro.sigma_rad_s": 0.02})
+    assert moved == ["encoders.sigma_rad_s"]
+    (record,) = caplog.records
+    assert "encoders.sigma_rad_s moved from 0.15 to 4.3e-08" in record.getMessage()
+    assert "down 3.49e+06 times" in record.getMessage()
+
+
+def test_a_soak_longer_than_a_run_may_be_is_one_line_before_any_allocation(capsys):
+    assert main(["soak", "--duration", "1e9", "-q"]) == 2
+    line = one_error_line(capsys, "soak")
+    assert "--duration 1e+09 s is longer than a run may be" in line and "limits.max_span_s = 86400 s" in line
+
+
+def test_a_soak_edge_window_longer_than_half_the_log_is_an_error(capsys):
+    assert main(["soak", "--duration", "100", "--edge-window", "60", "-q"]) == 2
+    assert "--edge-window (60 s) must be positive and at most half the log (100 s)" in one_error_line(capsys, "soak")
