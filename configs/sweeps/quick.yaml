@@ -1,5 +1,7 @@
-# A small, fast sweep (30 s crops): 2 seeds x 2 estimators x calibration on/off x 2 outage lengths = 16 runs.
-# Also shows the other parameter kinds (an estimator option axis, a robot-config value).
+# A small, fast sweep (30 s crops): 2 seeds x 2 outage lengths x (the EKF with calibration on and off, dead
+# reckoning once: it cannot calibrate) = 12 cells (`locbench sweep configs/sweeps/quick.yaml --list`).
+# Other parameter kinds, an estimator option (smoother.lag_s) and a robot-config value by its dotted path
+# (robot.process_noise.b), are shown in compare/studies/sweep.py.
 name: quick
 duration_s: 30
 seeds: [0, 1]

@@ -352,3 +352,10 @@ def test_version_comes_from_the_package_metadata(capsys):
         main(["--version"])
     assert info.value.code == 0
     assert capsys.readouterr().out.strip() == f"locbench {metadata.version('locbench')}"
+
+
+def test_the_quick_sweep_says_how_many_cells_it_lists(capsys):
+    path = builtin_config("sweeps", "quick.yaml")
+    assert main(["sweep", str(path), "--list"]) == 0
+    cells = capsys.readouterr().out.strip().splitlines()
+    assert f"= {len(cells)} cells" in path.read_text()
