@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from compare.cli.options import add_duration, add_estimators, add_output, add_robot, command_parser, positive_int
+from compare.cli.options import add_duration, add_estimators, add_output, add_robot, command_parser, positive_int, seconds
 from compare.cli.progress import progress_bar
 from compare.studies.bench import BENCH_CONFIGURATIONS, DEFAULT_BATCH_DURATION_S
 
@@ -22,7 +22,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_duration(p)
     add_estimators(p, tuple(BENCH_CONFIGURATIONS), tuple(BENCH_CONFIGURATIONS), old_spaced=True,
                    help="comma list of configurations")
-    p.add_argument("--batch-duration", type=float, default=DEFAULT_BATCH_DURATION_S, metavar="S",
+    p.add_argument("--batch-duration", type=seconds("--batch-duration"), default=DEFAULT_BATCH_DURATION_S, metavar="S",
                    help=f"run smoother-batch on the first S seconds only (default {DEFAULT_BATCH_DURATION_S:g}; "
                         "0 for the whole log)")
     p.add_argument("--repeats", type=positive_int("--repeats"), default=3, metavar="N",

@@ -6,7 +6,7 @@ import argparse
 import shlex
 import sys
 
-from compare.cli.options import add_calibrate, add_log, add_output, add_robot, add_topics, command_parser, positive_int
+from compare.cli.options import add_calibrate, add_log, add_output, add_robot, add_topics, command_parser, positive_int, seconds
 
 
 def add_parser(subparsers) -> None:
@@ -28,7 +28,8 @@ def add_parser(subparsers) -> None:
     add_calibrate(p, help="calibration groups estimated during tuning: a comma list of radii, bias, track, or all, "
                           "or none; default: the robot config's estimator.calibrate")
     p.add_argument("--no-offsets", action="store_true", help="keep the configured time offsets")
-    p.add_argument("--max-lag", type=float, default=1.0, metavar="S", help="time-offset search range [s] (default 1)")
+    p.add_argument("--max-lag", type=seconds("--max-lag", positive=True), default=1.0, metavar="S",
+                   help="time-offset search range [s] (default 1)")
     p.add_argument("--evaluations", type=positive_int("--evaluations"), default=300, metavar="N",
                    help="likelihood evaluations at most (default 300)")
     p.add_argument("--select-calibration", metavar="DURATION:STEP",

@@ -92,6 +92,10 @@ MAPPING_ROUTE = Route(
 ROUTES = {"main": MAIN_ROUTE, "mapping": MAPPING_ROUTE}
 
 
+#: the shortest lap of the long run [s]: 10 s of driving and 10 s standing
+MIN_LAP_S = 20.0
+
+
 def long_route(duration_s: float = LONG_RUN_DEFAULT_S, lap_s: float = LONG_RUN_LAP_S) -> Route:
     """Laps of exactly lap_s seconds of command for at least duration_s: each lap drives the main route
     (cut to lap_s - 10 s when longer) and then stands until the lap's end.
@@ -102,8 +106,8 @@ def long_route(duration_s: float = LONG_RUN_DEFAULT_S, lap_s: float = LONG_RUN_L
     """
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise LogError(f"long run: duration must be a positive number of seconds, got {duration_s!r}")
-    if not (math.isfinite(lap_s) and lap_s >= 20.0):
-        raise LogError(f"long run: a lap must last at least 20 s, got {lap_s!r}")
+    if not (math.isfinite(lap_s) and lap_s >= MIN_LAP_S):
+        raise LogError(f"long run: a lap must last at least {MIN_LAP_S:g} s, got {lap_s!r}")
     drive_s = min(MAIN_ROUTE.duration_s, lap_s - 10.0)
     lap: list[Segment] = []
     used = 0.0

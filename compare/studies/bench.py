@@ -314,6 +314,10 @@ def bench(log_spec: str = "sim", duration_s: float | None = None, estimators: Se
 
     ``compare.report.runtime.write_bench`` writes bench.json and bench.txt of the result.
     """
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ConfigError(f"bench: --repeats must be a positive integer, got {repeats!r}")
+    if batch_duration_s is not None and not (math.isfinite(batch_duration_s) and batch_duration_s > 0):
+        raise ConfigError(f"bench: --batch-duration must be a positive number of seconds, got {batch_duration_s!r}")
     config = robot_config if robot_config is not None else load_robot_config()
     log = open_log(log_spec, robot_config=config)
     if duration_s is not None:

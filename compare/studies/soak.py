@@ -56,6 +56,7 @@ from compare.io.config import load_robot_config
 from compare.io.files import read_text
 from compare.log import crop_log
 from compare.scenarios.scenario import NOMINAL
+from compare.sim.route import MIN_LAP_S
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 from fusion.types import Estimator, HasGraphStats, Smooths
@@ -248,9 +249,9 @@ def check_soak_span(duration_s: float, window_s: float, robot: RobotConfig) -> N
         raise ConfigError(f"soak: --duration {duration_s:g} s is longer than a run may be: at most "
                           f"limits.max_span_s = {limits.max_span_s:g} s and limits.max_ticks = {limits.max_ticks:g} "
                           f"ticks ({limits.max_ticks / rate_hz:g} s at {rate_hz:g} Hz) of robot {robot.name!r}")
-    if not (math.isfinite(window_s) and 0 < window_s <= duration_s / 2):
-        raise ConfigError(f"soak: --edge-window ({window_s:g} s) must be positive and at most half the log "
-                          f"({duration_s:g} s)")
+    if not (math.isfinite(window_s) and MIN_LAP_S <= window_s <= duration_s / 2):
+        raise ConfigError(f"soak: --edge-window ({window_s:g} s, the lap of the long run) must be at least "
+                          f"{MIN_LAP_S:g} s and at most half the log ({duration_s:g} s)")
 
 
 def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.0, *, seed: int = 0,

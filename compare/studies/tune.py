@@ -456,6 +456,10 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
     ``default_parameters``; settle_s: the first seconds of the window are
     run but left out of the likelihood (the filter's initial transient).
     """
+    if not (math.isfinite(max_lag_s) and max_lag_s > 0):
+        raise ConfigError(f"--max-lag must be a positive number of seconds, got {max_lag_s!r}")
+    if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int) or max_evaluations < 1:
+        raise ConfigError(f"--evaluations must be a positive integer, got {max_evaluations!r}")
     t_start = time.perf_counter()
     window_s = checked_window(log, window_s, settle_s)
     window = window_log(log, *window_s)

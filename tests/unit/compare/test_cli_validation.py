@@ -47,6 +47,9 @@ def one_error_line(capsys, command: str) -> str:
     (["compare", "sim", "--tuning-end", "nan", "-o", "x"], "--tuning-end must be a finite number of seconds"),
     (["soak", "--edge-window", "0"], "--edge-window must be a finite number of seconds, more than 0"),
     (["run", "sim", "--every", "0", "-o", "x"], "--every must be a positive integer"),
+    (["tune", "sim", "--window", "0:60", "--max-lag", "-1"], "--max-lag must be a finite number of seconds, more than 0"),
+    (["tune", "sim", "--window", "0:60", "--evaluations", "0"], "--evaluations must be a positive integer"),
+    (["bench", "--batch-duration", "-1"], "--batch-duration must be a finite number of seconds, 0 or more"),
 ])
 def test_a_bad_number_is_a_usage_error_of_the_subcommand(argv, message, capsys):
     with pytest.raises(SystemExit) as info:
@@ -148,4 +151,7 @@ def test_a_soak_longer_than_a_run_may_be_is_one_line_before_any_allocation(capsy
 
 def test_a_soak_edge_window_longer_than_half_the_log_is_an_error(capsys):
     assert main(["soak", "--duration", "100", "--edge-window", "60", "-q"]) == 2
-    assert "--edge-window (60 s) must be positive and at most half the log (100 s)" in one_error_line(capsys, "soak")
+    assert ("--edge-window (60 s, the lap of the long run) must be at least 20 s and at most half the log (100 s)"
+            in one_error_line(capsys, "soak"))
+    assert main(["soak", "--duration", "100", "--edge-window", "10", "-q"]) == 2
+    assert "--edge-window (10 s, the lap of the long run) must be at least 20 s" in one_error_line(capsys, "soak")
