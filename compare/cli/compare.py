@@ -13,6 +13,7 @@ from compare.cli.options import (
     DeprecatedChoice,
     add_calibrate,
     add_estimators,
+    add_force,
     add_log,
     add_output,
     add_robot,
@@ -69,6 +70,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "time to converge, first 30 s)")
     add_workers(p, None)
     add_output(p, metavar="DIR", help="output folder", required=True)
+    add_force(p)
     p.add_argument("--no-figures", action="store_true", help="write results.json and report.md only, no figures")
     p.set_defaults(func=run)
     return p
@@ -118,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from compare.harness.executors import default_workers
-    from compare.io.files import output_set
+    from compare.io.output_sets import check_output_set, output_set
     from compare.report.comparison import write_comparison
     from compare.studies.compare_logs import run_comparison
     from compare.studies.windows import WindowSpec
@@ -129,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         logger.warning("--tuning-end applies to --sliding-windows only; it is ignored here")
     tuning_end = DEFAULT_TUNING_END_S if args.tuning_end is None else args.tuning_end
     sliding = WindowSpec.parse(args.sliding_windows, tuning_end) if args.sliding_windows else None
+    check_output_set(args.output, "compare", ["results.json", "report.md"], args.force)  # before the runs
     t0 = time.perf_counter()
     with progress_bar("compare", quiet=args.quiet) as progress:
         comparison = run_comparison(args.logs, args.estimators, args.scenario or ["nominal"], calibration,
@@ -137,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
                                     calibrate=groups, sliding_windows=sliding,
                                     lags=args.lags, differences=args.differences)
     # results.json, report.md, figures/ and config/ are one output set: all in place together, or none
-    with output_set(args.output, "compare") as out:
+    with output_set(args.output, "compare", force=args.force) as out:
         staged = write_comparison(comparison, out.staging, figures=not args.no_figures)
     written = replace(staged, results=out.final(staged.results), report=out.final(staged.report),
                       figures=[out.final(f) for f in staged.figures], config=[out.final(c) for c in staged.config])

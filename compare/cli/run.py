@@ -14,6 +14,7 @@ from compare.cli.options import (
     SCENARIO_YAML,
     DeprecatedFlag,
     add_calibrate,
+    add_force,
     add_log,
     add_output,
     add_robot,
@@ -53,6 +54,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--every", type=positive_int("--every"), metavar="N",
                    help="smoother: one state every N ticks (default 1)")
     add_output(p, metavar="DIR", help="output folder", required=True, old=("--out",))
+    add_force(p)
     p.set_defaults(func=main)
 
 
@@ -60,12 +62,13 @@ def main(args: argparse.Namespace) -> int:
     from compare.harness.case import run_log
     from compare.io.config import load_robot_config
     from compare.open_log import open_log
-    from compare.report.run_outputs import write_run_outputs
+    from compare.report.run_outputs import check_run_outputs, write_run_outputs
     from compare.scenarios.scenario import OutageSpec, check_outages, outage_scenario, resolve_scenario
     from compare.studies.differences import with_late_policy
     from fusion.errors import ConfigError
     from fusion.state import parse_calibrate
 
+    check_run_outputs(Path(args.output), args.estimator, args.force)  # before the run, not after it
     robot = load_robot_config(args.robot)
     if args.late is not None:
         robot = with_late_policy(robot, args.late)
@@ -97,7 +100,7 @@ def main(args: argparse.Namespace) -> int:
         done = run_log(log, args.estimator, robot, scenario, calibration=calibration, options=options,
                        progress=progress)
     run, m = done.run, done.metrics
-    paths = write_run_outputs(Path(args.output), run)
+    paths = write_run_outputs(Path(args.output), run, force=args.force)
     print(f"{run.estimator} on {log.name}: {run.t.size} ticks, {run.duration_s:.1f} s of log "
           f"in {run.wall_s:.2f} s ({run.duration_s / max(run.wall_s, 1e-9):.0f}x real time)")
     for kind, path in paths.items():

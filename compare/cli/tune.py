@@ -66,6 +66,7 @@ def tune_command(args: argparse.Namespace) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
+    from compare.io.output_files import check_output_file
     from compare.open_log import open_log
     from compare.report.tune import tune_yaml, write_tune_report, write_tune_yaml
     from compare.studies.tune import parse_window, tune
@@ -83,6 +84,9 @@ def main(args: argparse.Namespace) -> int:
     params = [p.strip() for p in args.params.split(",") if p.strip()] if args.params else None
     if params == ["none"]:
         params = []
+    for path in (args.output, args.report, args.calibration_output):
+        if path:
+            check_output_file(path)  # before tuning, not after it
     result = tune(log, robot, window, parameters=params, estimate_offsets=not args.no_offsets,
                   max_lag_s=args.max_lag, max_evaluations=args.evaluations)
     command = tune_command(args)

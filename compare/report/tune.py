@@ -12,6 +12,7 @@ from pathlib import Path
 import yaml
 
 from compare.io.files import write_json, write_text
+from compare.io.output_files import output_file
 from compare.studies.calibration_selection import CalibrationSelection
 from compare.studies.tune import TuneResult
 
@@ -59,16 +60,25 @@ def calibration_yaml(selection: CalibrationSelection, command: str, log_name: st
                                    default_flow_style=None)
 
 
+def _write_named(path: str | Path, text: str) -> Path:
+    """One output file the user named, staged and renamed into place (a kill leaves the old file or the new)."""
+    with output_file(path) as staged:
+        write_text(staged, text)
+    return Path(path)
+
+
 def write_tune_yaml(path: str | Path, result: TuneResult, command: str, log_name: str) -> Path:
-    """``tune_yaml`` written atomically (a failed write leaves the previous file whole)."""
-    return write_text(path, tune_yaml(result, command, log_name))
+    """``tune_yaml`` put in place as a whole (a failed write leaves the previous file whole)."""
+    return _write_named(path, tune_yaml(result, command, log_name))
 
 
 def write_calibration_yaml(path: str | Path, selection: CalibrationSelection, command: str, log_name: str) -> Path:
-    """``calibration_yaml`` written atomically."""
-    return write_text(path, calibration_yaml(selection, command, log_name))
+    """``calibration_yaml`` put in place as a whole."""
+    return _write_named(path, calibration_yaml(selection, command, log_name))
 
 
 def write_tune_report(path: str | Path, result: TuneResult) -> Path:
-    """The tuning report (``TuneResult.summary``) as JSON."""
-    return write_json(path, result.summary())
+    """The tuning report (``TuneResult.summary``) as JSON, put in place as a whole."""
+    with output_file(path) as staged:
+        write_json(staged, result.summary())
+    return Path(path)
