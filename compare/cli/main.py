@@ -64,7 +64,8 @@ def version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="locbench", description=DESCRIPTION, epilog=EPILOG)
-    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="log debug and info messages too (a Dask cluster's among them)")
     parser.add_argument("--version", action="version", version=f"locbench {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=CommandParser)
     for name in COMMANDS:
@@ -95,14 +96,30 @@ class _OncePerMessage(logging.Filter):
         return True
 
 
+def configure_logging(verbose: bool) -> None:
+    """Log to stderr: debug with -v, else warnings only, each distinct one once.
+
+    The level is set on the handler as well as the root logger: a library may
+    raise its own loggers' level (distributed sets ``distributed.*`` to INFO
+    when imported, some 30 lines per Dask run) and their records reach this
+    handler; without -v they stop here.
+    """
+    level = logging.DEBUG if verbose else logging.WARNING
+    root = logging.getLogger()
+    before = list(root.handlers)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for handler in root.handlers:
+        if handler not in before:
+            handler.setLevel(level)
+    if not verbose:
+        for handler in root.handlers:
+            handler.addFilter(_OncePerMessage())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
-    if not args.verbose:
-        for handler in logging.getLogger().handlers:
-            handler.addFilter(_OncePerMessage())
+    configure_logging(args.verbose)
     for message in args.deprecations:
         logger.warning(message)
     in_main_thread = threading.current_thread() is threading.main_thread()

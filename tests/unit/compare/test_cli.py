@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import subprocess
 import sys
 
@@ -359,3 +360,23 @@ def test_the_quick_sweep_says_how_many_cells_it_lists(capsys):
     assert main(["sweep", str(path), "--list"]) == 0
     cells = capsys.readouterr().out.strip().splitlines()
     assert f"= {len(cells)} cells" in path.read_text()
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+def test_library_info_lines_are_quiet_unless_verbose(verbose, capsys):
+    # distributed sets its loggers to INFO when imported; its records reach the CLI's one handler
+    root, dask_log = logging.getLogger(), logging.getLogger("distributed.scheduler")
+    saved = (list(root.handlers), root.level, dask_log.level)
+    root.handlers = []
+    try:
+        cli.configure_logging(verbose)
+        dask_log.setLevel(logging.INFO)
+        dask_log.info("State start")
+        logging.getLogger("locbench").warning("a warning")
+    finally:
+        root.handlers = saved[0]
+        root.setLevel(saved[1])
+        dask_log.setLevel(saved[2])
+    err = capsys.readouterr().err
+    assert "WARNING locbench: a warning" in err
+    assert ("INFO distributed.scheduler: State start" in err) == verbose
