@@ -77,6 +77,7 @@ def _fmt(v: float | None) -> str:
 def run(args: argparse.Namespace) -> int:
     from compare.io.config import load_robot_config
     from compare.io.files import make_dir, write_json
+    from compare.io.output_files import check_output_file, output_file
     from compare.studies.calibration_bound import calibration_bound
     from compare.studies.windows import WindowSpec
 
@@ -85,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_config(args.robot)
     if args.output:
         make_dir(Path(args.output).parent)  # before the long run, not after it
+        check_output_file(args.output)
     with progress_bar("calibration bound", args.quiet, unit="point") as progress:
         bound = calibration_bound(args.log, robot, spec, grid, topic_map=args.topics, workers=args.workers,
                                   progress=progress)
@@ -99,5 +101,7 @@ def run(args: argparse.Namespace) -> int:
               f"asym {q.asymmetry:+.3f}  track x{q.track_scale:.3f}   "
               f"{_fmt(q.ratio_median)} / {_fmt(q.ratio_inside_tuning)} / {_fmt(q.ratio_after_tuning)}")
     if args.output:
-        print(f"wrote {write_json(args.output, bound.to_dict())}")
+        with output_file(args.output) as staged:  # the old file or the new one, whatever happens
+            write_json(staged, bound.to_dict())
+        print(f"wrote {args.output}")
     return 0

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -43,7 +41,14 @@ def test_a_run_writes_every_point_with_the_offsets_in_rad_s(tmp_path, capsys):
     assert "bias  -1.00 mrad/s" in printed and str(out) in printed
 
 
-def test_the_old_tool_is_a_shim_for_the_subcommand():
-    done = subprocess.run([sys.executable, str(REPO / "tools" / "calibration_bound.py"), "--help"],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and done.stdout.startswith("usage: locbench calibration-bound")
+
+def test_the_output_is_checked_before_the_grid_runs(tmp_path, capsys):
+    out = tmp_path / "bound.json"
+    out.mkdir()  # a folder where the JSON goes: refused before any point runs
+    assert main(["calibration-bound", "sim", "--robot", ROBOT, "--workers", "1", "-q", "-o", str(out)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("locbench calibration-bound: error: ") and str(out) in line
+
+
+def test_the_old_tool_is_gone():
+    assert not (REPO / "tools" / "calibration_bound.py").exists()
