@@ -30,8 +30,8 @@ from fusion.types import HasDropCounts
 
 def add_parser(subparsers) -> None:
     p = command_parser(subparsers, "run", "run one estimator on a log and write its trajectory",
-                       "Run one estimator on one log (after --scenario and --outage) and write OUT/<estimator>.tum "
-                       "(its trajectory, for evo) and OUT/<estimator>.csv (the full estimate with its covariance); "
+                       "Run one estimator on one log (after --scenario and --outage) and write DIR/<estimator>.tum "
+                       "(its trajectory, for evo) and DIR/<estimator>.csv (the full estimate with its covariance); "
                        "print the errors against the log's reference.")
     add_log(p)
     p.add_argument("--estimator", default="ekf", choices=RUNNABLE_NAMES, metavar="NAME",

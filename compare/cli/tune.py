@@ -6,7 +6,16 @@ import argparse
 import shlex
 import sys
 
-from compare.cli.options import add_calibrate, add_log, add_output, add_robot, add_topics, command_parser, positive_int, seconds
+from compare.cli.options import (
+    add_calibrate,
+    add_log,
+    add_output,
+    add_robot,
+    add_topics,
+    command_parser,
+    positive_int,
+    seconds,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -22,9 +31,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--window", required=True, metavar="T0:T1",
                    help="the data to tune on, seconds from the log start, e.g. 0:220 (at least 30 s: 20 s for the "
                         "filter to settle, then 10 s scored)")
-    p.add_argument("--params", help="comma list of parameters (SOURCE.FIELD, q_wheel, q_radii, q_bias, q_track), or "
-                                    "none (keep the configured noise); default: every source sigma and q_wheel (the "
-                                    "calibration random walks only when named)")
+    p.add_argument("--params", metavar="NAME[,NAME...]",
+                   help="comma list of parameters (SOURCE.FIELD, q_wheel, q_radii, q_bias, q_track), or none (keep "
+                        "the configured noise); default: every source sigma and q_wheel (the calibration random "
+                        "walks only when named)")
     add_calibrate(p, help="calibration groups estimated during tuning: a comma list of radii, bias, track, or all, "
                           "or none; default: the robot config's estimator.calibrate")
     p.add_argument("--no-offsets", action="store_true", help="keep the configured time offsets")
