@@ -1,23 +1,8 @@
-"""The ``locbench`` command: argument parsing and printing only, over library functions.
+"""The ``locbench`` command: argument parsing, printing and exit codes, over library functions.
 
-Each subcommand lives in ``compare/cli/<module>.py`` (``COMMANDS`` names
-them; ``module_of`` gives the module) with ``add_parser(subparsers)``
-registering it and setting ``func(args) -> int``; every command module must
-import (a broken command module is an error, never a silently missing
-subcommand). The shared vocabulary (-o/--output, -q/--quiet, --estimators
-a,b, --duration) and the deprecated spellings are in ``compare.cli.options``.
-Only this layer prints and chooses exit codes:
-
-- 0: success;
-- 1: the command ran to the end but part of its work failed (a failed case of
-  ``compare`` or ``paper``, a failed cell of ``sweep``, a failed check of
-  ``soak``); the outputs are written and name the failures;
-- 2: an error stopped the command: a library error (``LocbenchError``: bad
-  config, log or option), printed as one line ``locbench CMD: error: ...``,
-  or a usage error from argparse;
-- 130: interrupted (Ctrl-C, SIGINT); 143: terminated (SIGTERM, as sent by
-  ``timeout``, schedulers and systemd). Both unwind the same way: staged
-  outputs are discarded, worker processes stopped, the folder left as it was.
+Each subcommand is ``compare/cli/<module>.py`` with ``add_parser(subparsers)``; a module that
+fails to import is an error, never a missing subcommand. Exit codes (see EPILOG): 0 success, 1 part
+of the work failed, 2 an error stopped it (one line), 130 SIGINT, 143 SIGTERM (staged outputs dropped).
 """
 
 from __future__ import annotations
@@ -48,7 +33,8 @@ def module_of(command: str) -> str:
 DESCRIPTION = ("Benchmark robot localization estimators (the paper's vehicle-aware EKF, a GTSAM fixed-lag smoother, "
                "references) on the same logs: bags, text and CSV logs, or the built-in simulated robot.")
 EPILOG = ("Exit codes: 0 success; 1 the command finished but part of its work failed (named in its output); "
-          "2 an error stopped it (bad option, config or log), printed on one line; 130 interrupted. "
+          "2 an error stopped it (bad option, config or log), printed on one line; 130 interrupted (Ctrl-C), "
+          "143 terminated (SIGTERM), both leaving the output folder as it was. "
           "'locbench COMMAND --help' describes a command.")
 
 

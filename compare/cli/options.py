@@ -1,21 +1,9 @@
-"""The one vocabulary of the ``locbench`` commands, and the deprecated spellings it still accepts.
+"""The one vocabulary of the ``locbench`` commands and the deprecated spellings it still accepts.
 
-- ``-o/--output``: where a command writes (every command that writes);
-- ``-q/--quiet``: no progress output on stderr (progress bars, per-run status
-  lines); results and errors are still printed (every command);
-- ``--estimators a,b``: the estimators of a command that runs several
-  (compare, paper, bench, soak); ``run`` takes one ``--estimator NAME``;
-- ``--duration S``: use the first S seconds of the log (bench; soak, whose
-  simulated log is that long);
-- ``--workers N``: worker processes, a positive integer (compare, paper, sweep,
-  soak, calibration-bound);
-- ``--calibrate GROUPS``: the calibration groups a calibrated run estimates
-  (run, compare, tune); ``LOG``, ``--robot ROBOT_YAML``, ``--topics TOPIC_MAP_YAML``.
-
-Old spellings keep working for one release, each with a warning on stderr
-(``locbench: --out is deprecated; use -o/--output ...``, logged after the
-command line is parsed): ``--out``, a repeated ``--estimator NAME`` where
-``--estimators`` is meant, and space-separated lists (``--estimators a b``).
+Shared options (-o/--output, -q/--quiet, --estimators a,b, --duration, --workers N, --calibrate
+GROUPS, LOG, --robot ROBOT_YAML, --topics TOPIC_MAP_YAML), their argparse types and help formatter.
+An old spelling (--out, a repeated --estimator, space-separated lists) still works for one release,
+with a warning on stderr naming the new one.
 """
 
 from __future__ import annotations
