@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{bound.log}: {len(bound.starts_s)} outages of {spec.duration_s:g} s (one every {spec.step_s:g} s), "
           f"EKF with calibration off; nominal median drift {nominal}")
     print("median drift ratio to the nominal, best first (all / inside tuning / after tuning):")
-    ranked = sorted((q for q in bound.points if q.ratio_median is not None), key=lambda q: q.ratio_median)
+    ranked = sorted((q for q in bound.points if q.ratio_median is not None), key=lambda q: q.ratio_median or 0.0)
     for q in ranked[: args.top]:
         print(f"  bias {q.bias_offset_rad_s * 1e3:+6.2f} mrad/s  radii x{q.radius_scale:.3f}  "
               f"asym {q.asymmetry:+.3f}  track x{q.track_scale:.3f}   "

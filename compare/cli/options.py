@@ -144,7 +144,7 @@ class CommandParser(argparse.ArgumentParser):
     """A subcommand's parser: an unknown option is its own usage error (argparse would hand it back to the
     top-level parser, which prints the top-level usage)."""
 
-    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+    def parse_known_args(self, args=None, namespace=None):
         parsed, extras = super().parse_known_args(args, namespace)
         if extras:
             self.error(f"unrecognized arguments: {' '.join(extras)}")

@@ -178,12 +178,15 @@ def calibration_bound(log: str | Log, robot: RobotConfig, spec: WindowSpec, grid
                 progress(k, len(points), f"calibration bound {opened.name}")
     finally:
         _SHARED.clear()
-    starts = sorted(results[0])  # never empty: sliding_window_drift refuses a log without a window
-    nominal = tuple(results[0].get(s) for s in starts)
+    by_point = [r for r in results if r is not None]
+    if len(by_point) != len(points):  # run_in_processes yields every job or raises: a bug otherwise
+        raise RuntimeError(f"calibration bound: {len(points) - len(by_point)} grid points returned nothing")
+    starts = sorted(by_point[0])  # never empty: sliding_window_drift refuses a log without a window
+    nominal = tuple(by_point[0].get(s) for s in starts)
     inside = [s < spec.tuning_end_s for s in starts]
     after = [not k for k in inside]
     scored = []
-    for point, by_start in zip(points, results, strict=True):
+    for point, by_start in zip(points, by_point, strict=True):
         drift = tuple(by_start.get(s) for s in starts)
         scored.append(BoundPoint(*point, drift_m=drift,
                                  ratio_median=_median_ratio(drift, nominal, [True] * len(starts)),
