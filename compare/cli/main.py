@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 
-from compare.cli.options import CommandParser
+from compare.cli.options import VERBOSE_HELP, CommandParser
 from fusion.errors import LocbenchError
 
 COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune",
@@ -50,8 +50,7 @@ def version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="locbench", description=DESCRIPTION, epilog=EPILOG)
-    parser.add_argument("-v", "--verbose", action="store_true",
-                        help="log debug and info messages too (a Dask cluster's among them)")
+    parser.add_argument("-v", "--verbose", action="store_true", help=VERBOSE_HELP)
     parser.add_argument("--version", action="version", version=f"locbench {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=CommandParser)
     for name in COMMANDS:

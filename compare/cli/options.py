@@ -22,6 +22,7 @@ LOG_HELP = ("a ROS 1 .bag, a ROS 2 bag folder (sqlite3 or mcap), a text or CSV l
 #: What --duration means, for every command that has it.
 DURATION_HELP = "use the first S seconds of the log (seconds of log, not of wall time)"
 QUIET_HELP = "no progress output on stderr (progress bars, per-run status lines)"
+VERBOSE_HELP = "log debug and info messages too (a Dask cluster's among them); before or after the command"
 DEPRECATED_IN = "it is removed in the next release"
 
 
@@ -152,9 +153,11 @@ class CommandParser(argparse.ArgumentParser):
 
 
 def command_parser(subparsers, name: str, help: str, description: str, **kwargs: Any) -> argparse.ArgumentParser:
-    """A subcommand's parser with the options every command takes (``-q/--quiet``)."""
+    """A subcommand's parser with the options every command takes (``-q/--quiet``, ``-v/--verbose``)."""
     p = subparsers.add_parser(name, help=help, description=description, formatter_class=HelpFormatter, **kwargs)
     p.add_argument("-q", "--quiet", action="store_true", help=QUIET_HELP)
+    # SUPPRESS: a -v given before the command is kept when none follows it
+    p.add_argument("-v", "--verbose", action="store_true", default=argparse.SUPPRESS, help=VERBOSE_HELP)
     p.set_defaults(deprecations=())
     return p
 

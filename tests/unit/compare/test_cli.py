@@ -380,3 +380,9 @@ def test_library_info_lines_are_quiet_unless_verbose(verbose, capsys):
     err = capsys.readouterr().err
     assert "WARNING locbench: a warning" in err
     assert ("INFO distributed.scheduler: State start" in err) == verbose
+
+
+@pytest.mark.parametrize("argv, verbose", [(["-v", "sweep", "s.yaml"], True), (["sweep", "s.yaml", "-v"], True),
+                                           (["sweep", "s.yaml", "--verbose"], True), (["sweep", "s.yaml"], False)])
+def test_verbose_goes_before_or_after_the_command(argv, verbose):
+    assert build_parser().parse_args(argv).verbose is verbose
