@@ -16,6 +16,7 @@ from compare.cli.options import (
     add_force,
     add_log,
     add_output,
+    add_rate,
     add_robot,
     add_topics,
     add_workers,
@@ -58,7 +59,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         f"start] (default {DEFAULT_TUNING_END_S:g})")
     add_robot(p)
     add_topics(p)
-    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate (default: the robot config's, 60 Hz)")
+    add_rate(p)
     p.add_argument("--lags", type=parse_lags, metavar="S,S,...",
                    help="run every fixed-lag smoother once per window [s], e.g. 0.5,1,2,5,10, and draw "
                         "figures/lag_tradeoff.png (RMSE causal and smoothed, real-time factor, against lag)")

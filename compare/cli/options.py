@@ -217,6 +217,25 @@ def positive_int(option: str):
     return parse
 
 
+def hertz(option: str):
+    """An argparse type: a finite rate above 0 Hz, the error naming ``option``."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{option} must be a finite rate above 0 Hz, got {text!r}")
+        return value
+    return parse
+
+
+def add_rate(p: argparse.ArgumentParser) -> None:
+    """``--rate HZ``: the tick rate (dest ``rate``; None: the robot config's)."""
+    p.add_argument("--rate", type=hertz("--rate"), metavar="HZ",
+                   help="tick rate [Hz] (default: the robot config's estimator.rate_hz, 60 for the built-in yape)")
+
+
 def seconds(option: str, *, positive: bool = False):
     """An argparse type: a finite number of seconds, 0 or more (more than 0 with ``positive``)."""
     def parse(text: str) -> float:

@@ -17,10 +17,12 @@ from compare.cli.options import (
     add_force,
     add_log,
     add_output,
+    add_rate,
     add_robot,
     add_topics,
     command_parser,
     positive_int,
+    seconds,
 )
 from compare.cli.progress import progress_bar
 from compare.estimators import RUNNABLE_NAMES, estimator_entry
@@ -44,13 +46,13 @@ def add_parser(subparsers) -> None:
                    help="scenario YAML file or built-in name, applied before --outage (default: none)")
     add_robot(p)
     add_topics(p)
-    p.add_argument("--rate", type=float, metavar="HZ", help="tick rate [Hz] (default: the robot config's)")
+    add_rate(p)
     p.add_argument("--late", choices=LATE_POLICIES, metavar="POLICY",
                    help="what to do with a measurement that arrives after its stamp: apply (fuse at arrival as if "
                         "current), drop (discard, counted) or replay (roll back to its stamp; the smoother attaches "
                         "it at its stamp); sets estimator.late_measurements (default: the robot config's, else "
                         "each estimator's own: replay)")
-    p.add_argument("--lag", type=float, metavar="S", help="smoother lag [s] (default: the smoother's, 2)")
+    p.add_argument("--lag", type=seconds("--lag", positive=True), metavar="S", help="smoother lag [s] (default: the smoother's, 2)")
     p.add_argument("--every", type=positive_int("--every"), metavar="N",
                    help="smoother: one state every N ticks (default 1)")
     add_output(p, metavar="DIR", help="output folder", required=True, old=("--out",))

@@ -50,6 +50,11 @@ def one_error_line(capsys, command: str) -> str:
     (["tune", "sim", "--window", "0:60", "--max-lag", "-1"], "--max-lag must be a finite number of seconds, more than 0"),
     (["tune", "sim", "--window", "0:60", "--evaluations", "0"], "--evaluations must be a positive integer"),
     (["bench", "--batch-duration", "-1"], "--batch-duration must be a finite number of seconds, 0 or more"),
+    (["run", "sim", "--rate", "0", "-o", "x"], "--rate must be a finite rate above 0 Hz, got '0'"),
+    (["compare", "sim", "--rate", "nan", "-o", "x"], "--rate must be a finite rate above 0 Hz, got 'nan'"),
+    (["compare", "sim", "--rate", "fast", "-o", "x"], "--rate must be a finite rate above 0 Hz, got 'fast'"),
+    (["run", "sim", "--estimator", "smoother", "--lag", "0", "-o", "x"], "--lag must be a finite number of seconds, "
+                                                                           "more than 0"),
 ])
 def test_a_bad_number_is_a_usage_error_of_the_subcommand(argv, message, capsys):
     with pytest.raises(SystemExit) as info:
