@@ -152,11 +152,16 @@ class SourceSeries:
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A planar trajectory: t (N,) [s], xy (N, 2) [m], yaw (N,) [rad] in the working frame."""
+    """A planar trajectory: t (N,) [s], xy (N, 2) [m], yaw (N,) [rad] in the working frame.
+
+    yaw_known False: a position-only reference (e.g. a total station); its yaw
+    is only the direction of travel, for drawing, and it is scored on position only.
+    """
 
     t: np.ndarray
     xy: np.ndarray
     yaw: np.ndarray
+    yaw_known: bool = True
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=float)
@@ -263,7 +268,7 @@ def crop_log(log: Log, duration_s: float) -> Log:
     ref = log.reference
     if ref is not None:
         keep = ref.t <= t_end + 1.0
-        ref = Trajectory(ref.t[keep], ref.xy[keep], ref.yaw[keep])
+        ref = replace(ref, t=ref.t[keep], xy=ref.xy[keep], yaw=ref.yaw[keep])
     cal = log.calibration_truth
     if cal is not None:
         keep = cal.t <= t_end + 1.0

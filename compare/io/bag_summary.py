@@ -28,8 +28,9 @@ from compare.io.assemble import series_from_rows_with_report
 from compare.io.bags import _typestore, bag_format, bag_root
 from compare.io.config import configs_dir, load_robot_config
 from compare.io.converters import converter_for, normalize_msgtype, ns_to_s, rows_from_messages
-from compare.io.csvlog import CsvLogMap, part_stamps, read_csv_log, read_table
+from compare.io.csvlog import CsvLogMap, part_stamps, read_csv_log
 from compare.io.textlog import is_mrclam, mrclam_paths
+from compare.io.texttable import read_table
 from compare.io.topicmap import TopicMap, resolve_topic_map
 from fusion.config import RobotConfig
 from fusion.errors import LocbenchError, LogError

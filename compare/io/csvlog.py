@@ -85,8 +85,8 @@ from compare.io.converters import (
     _parse_navsatfix,
     converter_for,
 )
-from compare.io.files import read_text
 from compare.io.source_spec import SourceSpec
+from compare.io.texttable import WHITESPACE, Column, clean_rows, read_columns, split_lines
 from compare.log import Log, SourceSeries, Trajectory
 from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
 from fusion.errors import ConfigError, LogError
@@ -105,8 +105,12 @@ _UNITS: dict[str, dict[str, float]] = {
     "rate": {"rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2.0 * math.pi / 60.0},
     "degrees": {"deg": 1.0},
 }
-_ROLE_QUANTITY = {"time": "time", "arrival": "time", "right": "rate", "left": "rate", "v": "speed", "w": "rate",
-                  "x": "length", "y": "length", "alt": "length", "yaw": "angle", "lat": "degrees", "lon": "degrees"}
+#: the quantities a role may be given in (its unit says which): wheel speeds as angular rates, or as the
+#: wheels' linear speeds, divided by the robot's nominal radii (so its radius states act on them)
+_ROLE_QUANTITIES: dict[str, tuple[str, ...]] = {
+    "time": ("time",), "arrival": ("time",), "right": ("rate", "speed"), "left": ("rate", "speed"),
+    "v": ("speed",), "w": ("rate",), "x": ("length",), "y": ("length",), "alt": ("length",), "yaw": ("angle",),
+    "lat": ("degrees",), "lon": ("degrees",)}
 #: value roles per kind: the sets a source may give (in this order in z)
 KIND_ROLES: dict[str, tuple[tuple[str, ...], ...]] = {
     "encoders": (("right", "left"), ("v", "w")),
@@ -114,13 +118,22 @@ KIND_ROLES: dict[str, tuple[tuple[str, ...], ...]] = {
     "gnss": (("x", "y"), ("lat", "lon"), ("lat", "lon", "alt")),
     "pose": (("x", "y", "yaw"),),
 }
-REFERENCE_ROLES = ("x", "y", "yaw")
+#: the reference's role sets: a pose, or a position only (scored on position; see ``heading_from_motion``)
+REFERENCE_ROLES: tuple[tuple[str, ...], ...] = (("x", "y", "yaw"), ("x", "y"))
 _FROM_REFERENCE_KINDS = ("pose", "gnss")
 #: the covariance of lat/lon is given in metres (m^2), not in the roles' unit
 _COVARIANCE_IN_METRES = ("lat", "lon")
-WHITESPACE = "whitespace"
-
-Column = int | str  # from 1, or a header name
+#: an arrival earlier than its stamp by more than this [s] is an error (less is float rounding of units)
+ARRIVAL_TOLERANCE_S = 1e-6
+#: a from_reference source above this rate [Hz] is a config error (no pose or fix source runs faster)
+MAX_FROM_REFERENCE_RATE_HZ = 1000.0
+#: a time column whose rate is this factor off the robot config's rate of its source, or whose span is this
+#: factor shorter than the longest table's, is warned about as a probable wrong unit
+TIME_SCALE_FACTOR = 20.0
+#: at most this many grid times for a from_reference source (a guard against a rate or time unit off by 1e6)
+MAX_FROM_REFERENCE_SAMPLES = 1e8
+#: the path length [m] over which a position-only reference's direction of travel is taken
+HEADING_BASELINE_M = 0.05
 
 
 # --------------------------------------------------------------------------- the map
@@ -229,7 +242,7 @@ class CsvLogMap:
             reference = _parse_source("reference", data["reference"], defaults, f"{where}: reference")
             if reference.from_reference is not None:
                 raise ConfigError(f"{where}: reference.from_reference: the reference cannot be made from itself")
-            _check_roles(reference, (REFERENCE_ROLES,), f"{where}: reference")
+            _check_roles(reference, REFERENCE_ROLES, f"{where}: reference")
         for name, s in sources.items():
             if s.from_reference is not None and reference is None:
                 raise ConfigError(f"{where}: sources.{name}.from_reference needs a reference")
@@ -303,6 +316,10 @@ def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str)
                 if not (math.isfinite(v) and (v > 0 if key == "rate_hz" else v >= 0)):
                     raise ConfigError(f"{where}.from_reference.{key} must be a {'positive' if key == 'rate_hz' else 'non-negative'} "
                                       f"number, got {v!r}")
+                if key == "rate_hz" and v > MAX_FROM_REFERENCE_RATE_HZ:
+                    raise ConfigError(f"{where}.from_reference.rate_hz {v:g} Hz is above "
+                                      f"{MAX_FROM_REFERENCE_RATE_HZ:g} Hz (a pose or fix source sub-sampled from "
+                                      "the reference runs at most that fast)")
                 values[key] = v
         if "seed" in fr:
             if isinstance(fr["seed"], bool) or not isinstance(fr["seed"], int) or fr["seed"] < 0:
@@ -327,12 +344,13 @@ def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str)
             seen[role] = i
     units = {str(k): v for k, v in as_mapping(data.get("units") or {}, f"{where}.units").items()}
     for role, unit in units.items():
-        quantity = _ROLE_QUANTITY.get(role)
-        if quantity is None or (role not in seen and role not in ("time", "arrival")):
+        quantities = _ROLE_QUANTITIES.get(role)
+        if quantities is None or (role not in seen and role not in ("time", "arrival")):
             raise ConfigError(f"{where}.units.{role}: not a role of this source ({', '.join(['time', *seen])})")
-        if unit not in _UNITS[quantity]:
-            raise ConfigError(f"{where}.units.{role}: unknown unit {unit!r}; {quantity} units: "
-                              f"{', '.join(_UNITS[quantity])}")
+        if not any(unit in _UNITS[q] for q in quantities):
+            known = "; ".join(f"{q} units{' (through the robot config wheel radii)' if q == 'speed' and len(quantities) > 1 else ''}: "
+                              f"{', '.join(_UNITS[q])}" for q in quantities)
+            raise ConfigError(f"{where}.units.{role}: unknown unit {unit!r}; {known}")
     covariance_is = data.get("covariance_is", "variance")
     if covariance_is not in ("variance", "sigma"):
         raise ConfigError(f"{where}.covariance_is must be variance or sigma, got {covariance_is!r}")
@@ -348,6 +366,10 @@ def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str)
     return CsvSource(name, parts, units, covariance_is, track, frame, datum)
 
 
+def _source_files(source: CsvSource) -> str:
+    return "from the reference" if source.from_reference is not None else ", ".join(p.file for p in source.parts)
+
+
 def _check_roles(source: CsvSource, allowed: Sequence[tuple[str, ...]], where: str) -> tuple[str, ...]:
     roles = set(source.roles)
     for option in allowed:
@@ -361,121 +383,7 @@ def load_csv_map(path: str | Path) -> CsvLogMap:
     return CsvLogMap.from_mapping(load_yaml(path), where=str(path))
 
 
-# --------------------------------------------------------------------------- text tables
-
-
-def _is_float(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
-@dataclass(frozen=True)
-class _Lines:
-    """The data lines of one file: (line number, fields) after comments and blanks; header names if any."""
-
-    path: Path
-    lines: list[tuple[int, list[str]]]
-    names: tuple[str, ...] | None
-
-
-def _split_lines(path: Path, delimiter: str, comment: str, header: bool) -> _Lines:
-    text = read_text(path)
-    out: list[tuple[int, list[str]]] = []
-    names = None
-    for lineno, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped or (comment and stripped.startswith(comment)):
-            continue
-        fields = stripped.split() if delimiter == WHITESPACE else [f.strip() for f in stripped.split(delimiter)]
-        if header and names is None:
-            names = tuple(fields)
-            continue
-        out.append((lineno, fields))
-    return _Lines(path, out, names)
-
-
-def read_columns(lines: _Lines, wanted: Sequence[tuple[str, Column]], line_type: str | None = None,
-                 fields: int | None = None) -> np.ndarray:
-    """The wanted columns (name, column from 1 or header name) of the matching lines as floats, (N, len(wanted)).
-
-    A line with another number of fields than ``fields``, one too short for a
-    wanted column, or a wanted field that is not a number is a LogError naming
-    the file, the line and the column.
-    """
-    path = lines.path
-    index = []
-    for name, col in wanted:
-        if isinstance(col, str):
-            if lines.names is None or col not in lines.names:
-                raise LogError(f"{path}: no column named {col!r} ({name}); the header has "
-                               f"{', '.join(lines.names or ()) or 'no names'}")
-            index.append(lines.names.index(col))
-        else:
-            index.append(col - 1)
-    need = max(index) + 1
-    rows = []
-    for lineno, f in lines.lines:
-        if line_type is not None and f[0] != line_type:
-            continue
-        if fields is not None and len(f) != fields:
-            what = f"{line_type} lines" if line_type else "lines"
-            raise LogError(f"{path}:{lineno}: expected {fields} fields ({what}), got {len(f)}")
-        if len(f) < need:
-            j = next(j for j, i in enumerate(index) if i >= len(f))
-            raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): missing; the line has "
-                           f"{len(f)} fields")
-        try:
-            rows.append([float(f[i]) for i in index])
-        except ValueError:
-            j = next(j for j, i in enumerate(index) if not _is_float(f[i]))
-            raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): not a number: "
-                           f"{f[index[j]]!r}") from None
-    if not rows:
-        which = f" of type {line_type!r}" if line_type else ""
-        raise LogError(f"{path}: no data lines{which}")
-    return np.asarray(rows, dtype=float)
-
-
-def read_table(path: str | Path, columns: int, names: tuple[str, ...]) -> np.ndarray:
-    """Numeric rows of a whitespace-separated text file with exactly ``columns`` fields, ``#`` lines skipped."""
-    lines = _split_lines(Path(path), WHITESPACE, "#", False)
-    return read_columns(lines, [(n, i + 1) for i, n in enumerate(names)], fields=columns)
-
-
-def clean_rows(data: np.ndarray, where: str, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
-    """Sort by column 0, drop non-finite rows, exact duplicates and repeated stamps (keep first)."""
-    dropped: dict[str, int] = {}
-    finite = np.all(np.isfinite(data), axis=1)
-    if not np.all(finite):
-        bad_cols = [names[j] for j in range(data.shape[1]) if not np.all(np.isfinite(data[:, j]))]
-        dropped["non-finite " + "/".join(bad_cols)] = int(np.count_nonzero(~finite))
-        logger.warning("%s: field(s) %s: dropped %d rows with NaN or infinite values", where, ", ".join(bad_cols),
-                       int(np.count_nonzero(~finite)))
-        data = data[finite]
-    order = np.argsort(data[:, 0], kind="stable")
-    if np.any(order != np.arange(order.size)):
-        logger.warning("%s: %d rows out of time order; sorted", where, int(np.count_nonzero(order != np.arange(order.size))))
-        data = data[order]
-    if data.shape[0] > 1:
-        same = np.concatenate([[False], np.diff(data[:, 0]) == 0])
-        if np.any(same):
-            prev_equal = np.concatenate([[False], np.all(data[1:] == data[:-1], axis=1)])
-            exact = int(np.count_nonzero(same & prev_equal))
-            conflict = int(np.count_nonzero(same & ~prev_equal))
-            if exact:
-                dropped["duplicate row"] = exact
-            if conflict:
-                dropped["conflicting duplicate stamp"] = conflict
-            logger.warning("%s: field %s: dropped %d rows repeating an earlier time (%d exact duplicates, %d with "
-                           "other values; the first row of each time is kept)", where, names[0], exact + conflict,
-                           exact, conflict)
-            data = data[~same]
-    if data.shape[0] == 0:
-        raise LogError(f"{where}: no usable rows")
-    return data, dropped
+# --------------------------------------------------------------------------- from the reference
 
 
 def subsample_times(t: np.ndarray, rate_hz: float) -> np.ndarray:
@@ -514,11 +422,18 @@ class _Table:
 
 
 def _unit(source: CsvSource, role: str) -> float:
-    quantity = _ROLE_QUANTITY[role]
+    """The factor to SI of a role's unit (SI by default, degrees for lat/lon; arrival defaults to time's)."""
     unit = source.units.get(role)
+    if unit is None and role == "arrival":
+        unit = source.units.get("time")
     if unit is None:
-        return 1.0  # SI (degrees for lat/lon)
-    return _UNITS[quantity][unit]
+        return 1.0
+    return next(_UNITS[q][unit] for q in _ROLE_QUANTITIES[role] if unit in _UNITS[q])
+
+
+def _is_linear_wheel_speed(source: CsvSource, role: str) -> bool:
+    """A wheel-speed role given as the wheel's linear speed (a speed unit such as m/s) rather than a rate."""
+    return role in ("right", "left") and source.units.get(role) in _UNITS["speed"]
 
 
 def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: str) -> _Table:
@@ -530,17 +445,17 @@ def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: st
                            f"file: {part.file!r})")
         key = (str(path), part.delimiter, part.comment, part.header)
         if key not in cache:
-            cache[key] = _split_lines(path, part.delimiter, part.comment, part.header)
+            cache[key] = split_lines(path, part.delimiter, part.comment, part.header)
         wanted: list[tuple[str, Column]] = [("time", part.time)]
         wanted += [(r, c) for r, c in part.columns.items()]
         wanted += [(f"{r} covariance", c) for r, c in part.covariance.items()]
         if part.arrival is not None:
             wanted.append(("arrival", part.arrival))
         label = f"{path}" + (f" ({part.line_type} lines)" if part.line_type else "")
-        data = read_columns(cache[key], wanted, part.line_type, part.fields)
+        data = read_columns(cache[key], wanted, part.line_type, part.fields, part.delimiter, where)
         names = tuple(n for n, _ in wanted)
         data, dropped = clean_rows(data, label, names)
-        t = data[:, 0] if _unit(source, "time") == 1.0 else data[:, 0] * _unit(source, "time")
+        t = _scaled(data[:, 0], _unit(source, "time"))
         cols = {n: data[:, j] for j, n in enumerate(names)}
         values = {r: _scaled(cols[r], _unit(source, r)) for r in part.columns}
         variance = {}
@@ -549,11 +464,29 @@ def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: st
             scale = 1.0 if r in _COVARIANCE_IN_METRES else _unit(source, r)
             c = c * c if source.covariance_is == "sigma" else c
             variance[r] = _scaled(c, scale * scale)
-        arrival = None if part.arrival is None else _scaled(cols["arrival"], _unit(source, "time"))
+        arrival = None if part.arrival is None else _scaled(cols["arrival"], _unit(source, "arrival"))
+        if arrival is not None:
+            _check_arrival(t, arrival, part, f"{label} ({where})")
         table = _Table(t, values, variance, arrival, [str(path)], dropped)
         joined = table if joined is None else _join(joined, table, where)
     assert joined is not None
     return joined
+
+
+def _column_text(col: Column) -> str:
+    return f"column {col}" if isinstance(col, int) else f"column {col!r}"
+
+
+def _check_arrival(t: np.ndarray, arrival: np.ndarray, part: TablePart, where: str) -> None:
+    """An arrival before its stamp (beyond float rounding) is a LogError: the column or its unit is wrong."""
+    early = arrival < t - ARRIVAL_TOLERANCE_S
+    if np.any(early):
+        i = int(np.argmax(early))
+        raise LogError(f"{where}: {_column_text(part.arrival or 0)} (arrival): {int(np.count_nonzero(early))} of "
+                       f"{t.size} rows arrive before their stamp ({_column_text(part.time)}), the first stamped "
+                       f"{t[i]:.6f} s arriving {arrival[i]:.6f} s ({t[i] - arrival[i]:.6g} s early); a sample "
+                       "cannot arrive before it was measured: is it the right column, in the right unit "
+                       "(units.arrival, default units.time)?")
 
 
 def part_stamps(source: CsvSource, part: TablePart, log_path: str | Path) -> tuple[Path, np.ndarray]:
@@ -562,7 +495,7 @@ def part_stamps(source: CsvSource, part: TablePart, log_path: str | Path) -> tup
     path = resolve_file(part.file, Path(log_path))
     if not path.is_file():
         raise LogError(f"{path}: no such file (file: {part.file!r})")
-    lines = _split_lines(path, part.delimiter, part.comment, part.header)
+    lines = split_lines(path, part.delimiter, part.comment, part.header)
     t = read_columns(lines, [("time", part.time)], part.line_type)[:, 0]
     return path, _scaled(t, _unit(source, "time"))
 
@@ -588,6 +521,57 @@ def _join(a: _Table, b: _Table, where: str) -> _Table:
     return _Table(common, {r: v[ia] for r, v in a.values.items()} | {r: v[ib] for r, v in b.values.items()},
                   {r: v[ia] for r, v in a.variance.items()} | {r: v[ib] for r, v in b.variance.items()},
                   arrival, a.files + b.files, dropped)
+
+
+def _period_s(t: np.ndarray) -> float:
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    return float(np.median(dt)) if dt.size else float("nan")
+
+
+def _better_time_unit(source: CsvSource, off_by: float) -> str | None:
+    """The time unit that brings ``off_by`` (how many times too fast, or too short, the column reads in its
+    declared unit) nearest to 1, if it beats the declared unit by more than TIME_SCALE_FACTOR."""
+    declared = _unit(source, "time")
+    best, best_err = None, abs(math.log(off_by))
+    for unit, factor in _UNITS["time"].items():
+        err = abs(math.log(off_by * declared / factor))
+        if err < best_err - math.log(TIME_SCALE_FACTOR):
+            best, best_err = unit, err
+    return best
+
+
+def _check_time_scales(tables: Mapping[str, tuple[CsvSource, _Table]], robot: RobotConfig, where: str) -> None:
+    """Warn about a time column whose median period is far off its source's configured rate, or whose span
+    is far shorter than the longest table's: the unit of a time column is the likeliest mistake of a map."""
+    spans = {n: float(tb.t[-1] - tb.t[0]) for n, (_, tb) in tables.items() if tb.t.size > 1}
+    if not spans:
+        return
+    longest = max(spans, key=lambda n: spans[n])
+    for name, (source, table) in tables.items():
+        if name not in spans:
+            continue
+        unit = source.units.get("time")
+        declared = f"declared in {unit!r}" if unit else "in 's' (the default)"
+        label = f"{where}: {'reference' if name == 'reference' else 'sources.' + name} ({', '.join(table.files)})"
+        problems, off = [], None
+        period = _period_s(table.t)
+        rate = robot.sources[name].rate_hz if name in robot.sources else None
+        if rate is not None and math.isfinite(period):
+            ratio = (1.0 / period) / rate
+            if not 1.0 / TIME_SCALE_FACTOR <= ratio <= TIME_SCALE_FACTOR:
+                problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {ratio:.3g} times the "
+                                f"{rate:g} Hz robot {robot.name} configures for {name}")
+                off = ratio
+        if spans[name] * TIME_SCALE_FACTOR < spans[longest]:
+            problems.append(f"a span of {spans[name]:.6g} s, {spans[longest] / max(spans[name], 1e-300):.3g} times "
+                            f"shorter than the {spans[longest]:.6g} s of {', '.join(tables[longest][1].files)}")
+            off = spans[longest] / max(spans[name], 1e-300) if off is None else off
+        if off is not None:
+            better = _better_time_unit(source, off)
+            hint = f"; in {better!r} it would fit" if better else ""
+            logger.warning("%s: its time column, %s, gives %s%s: is units.time right?", label, declared,
+                           " and ".join(problems), hint)
 
 
 def _crop_table(table: _Table, t0: float, t1: float) -> _Table:
@@ -659,17 +643,34 @@ def _convert(name: str, kind: str, roles: tuple[str, ...], source: CsvSource, ta
     if kind == "pose":
         yaw = (v["yaw"] + math.pi) % (2 * math.pi) - math.pi
         return np.column_stack([v["x"], v["y"], yaw]), diag_cov(("x", "y", "yaw")), {}
-    # right/left wheel speeds or a gyro's yaw rate: the values as they are
+    if kind == "encoders":  # right/left wheel speeds; linear ones [m/s] through the nominal radii [rad/s]
+        g = robot.geometry
+        radius = {"right": g.wheel_radius_right_m, "left": g.wheel_radius_left_m}
+        scale = {r: 1.0 / radius[r] if _is_linear_wheel_speed(source, r) else 1.0 for r in roles}
+        z = np.column_stack([v[r] * scale[r] for r in roles])
+        cov = diag_cov(roles)
+        if cov is not None:
+            cov = cov * np.outer([scale[r] for r in roles], [scale[r] for r in roles])
+        return z, cov, {}
+    # a gyro's yaw rate: the values as they are
     return np.column_stack([v[r] for r in roles]), diag_cov(roles), {}
 
 
-def _from_reference(name: str, kind: str, spec: FromReference, ref: _Table) -> SourceSeries:
+def _from_reference(name: str, kind: str, spec: FromReference, ref: _Table, where: str) -> SourceSeries:
+    grid = (ref.t[-1] - ref.t[0]) * spec.rate_hz
+    if grid > MAX_FROM_REFERENCE_SAMPLES:
+        raise LogError(f"{where}.from_reference: rate_hz {spec.rate_hz:g} over the reference's "
+                       f"{ref.t[-1] - ref.t[0]:.6g} s makes {grid:.3g} grid times, more than "
+                       f"{MAX_FROM_REFERENCE_SAMPLES:.0e}: lower the rate (or check the reference's time unit)")
     idx = subsample_times(ref.t, spec.rate_hz)
+    ref_rate = 1.0 / _period_s(ref.t) if ref.t.size > 1 else float("inf")
+    if spec.rate_hz > 1.5 * ref_rate:
+        logger.warning("%s.from_reference: rate_hz %g is above the reference's own %.3g Hz: %d samples, one per "
+                       "reference sample at most", where, spec.rate_hz, ref_rate, idx.size)
     rng = np.random.default_rng(spec.seed)
-    truth = np.column_stack([ref.values["x"], ref.values["y"], ref.values["yaw"]])
-    sigma = np.array([spec.sigma_xy_m, spec.sigma_xy_m, spec.sigma_yaw_rad])
-    if kind == "gnss":
-        truth, sigma = truth[:, :2], sigma[:2]
+    columns = ["x", "y", "yaw"] if kind == "pose" else ["x", "y"]
+    truth = np.column_stack([ref.values[c] for c in columns])
+    sigma = np.array([spec.sigma_xy_m, spec.sigma_xy_m, spec.sigma_yaw_rad])[:len(columns)]
     z = truth[idx] + rng.standard_normal((idx.size, sigma.size)) * sigma
     if kind == "pose":
         z[:, 2] = (z[:, 2] + math.pi) % (2 * math.pi) - math.pi
@@ -677,6 +678,23 @@ def _from_reference(name: str, kind: str, spec: FromReference, ref: _Table) -> S
     if np.all(sigma > 0):
         cov = np.broadcast_to(np.diag(sigma**2), (idx.size, sigma.size, sigma.size)).copy()
     return SourceSeries(name, kind, ref.t[idx], z, cov)
+
+
+def heading_from_motion(xy: np.ndarray, baseline_m: float = HEADING_BASELINE_M) -> np.ndarray:
+    """(N,) the direction of travel [rad] at each point of a path (N, 2): towards the first later point at least
+    baseline_m further along it; held at the last such direction at the end, zero on a path that never moves."""
+    n = xy.shape[0]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+    ahead = np.searchsorted(s, s + baseline_m, side="left")
+    valid = ahead < n
+    yaw = np.zeros(n)
+    if not np.any(valid):
+        return yaw
+    i = np.flatnonzero(valid)
+    d = xy[ahead[i]] - xy[i]
+    yaw[i] = np.arctan2(d[:, 1], d[:, 0])
+    yaw[~valid] = yaw[i[-1]]
+    return yaw
 
 
 # --------------------------------------------------------------------------- the reader
@@ -699,13 +717,18 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
     used: dict[str, tuple[str, tuple[str, ...]]] = {}
     for src_name, src in cmap.sources.items():
         if src_name not in robot.sources:
-            logger.info("%s: source %s is not configured for robot %s; skipped", where_map, src_name, robot.name)
+            logger.warning("%s: column-map source %s (%s) is not configured for robot %s (its sources: %s); "
+                           "skipped", where_map, src_name, _source_files(src), robot.name, ", ".join(robot.sources))
             continue
         kind = robot.sources[src_name].kind
         w = f"{where_map}: sources.{src_name}"
         if src.from_reference is not None:
             if kind not in _FROM_REFERENCE_KINDS:
                 raise ConfigError(f"{w}.from_reference makes a pose or gnss source; {src_name} is of kind {kind!r}")
+            if kind == "pose" and cmap.reference is not None and "yaw" not in cmap.reference.roles:
+                raise ConfigError(f"{w}.from_reference: a pose source needs a reference with yaw; the reference "
+                                  f"gives {', '.join(cmap.reference.roles)} (make {src_name} a gnss source, or add "
+                                  "the reference's yaw)")
             used[src_name] = (kind, ())
         elif kind not in KIND_ROLES:
             raise ConfigError(f"{w}: a column map cannot feed a {kind!r} source (kinds: {', '.join(KIND_ROLES)})")
@@ -719,6 +742,9 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
               for n, (kind, roles) in used.items() if roles}
     ref = None if cmap.reference is None else _read_source_table(cmap.reference, log_path, cache,
                                                                   f"{where_map}: reference")
+    _check_time_scales({n: (cmap.sources[n], t) for n, t in tables.items()}
+                       | ({"reference": (cmap.reference, ref)} if cmap.reference is not None and ref is not None
+                          else {}), robot, where_map)
     if cmap.crop:
         spans = [(t.t[0], t.t[-1]) for t in [*tables.values(), *([ref] if ref is not None else [])]]
         t0, t1 = max(s[0] for s in spans), min(s[1] for s in spans)
@@ -734,7 +760,7 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
         w = f"{where_map}: sources.{src_name}"
         if src.from_reference is not None:
             assert ref is not None
-            sources[src_name] = _from_reference(src_name, kind, src.from_reference, ref)
+            sources[src_name] = _from_reference(src_name, kind, src.from_reference, ref, w)
             continue
         table = tables[src_name]
         if table.t.size == 0:
@@ -745,7 +771,11 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
             dropped[src_name] = dict(table.dropped) | dict(notes)
     reference = None
     if ref is not None:
-        reference = Trajectory(ref.t, np.column_stack([ref.values["x"], ref.values["y"]]), ref.values["yaw"])
+        xy = np.column_stack([ref.values["x"], ref.values["y"]])
+        if "yaw" in ref.values:
+            reference = Trajectory(ref.t, xy, ref.values["yaw"])
+        else:  # position only: scored on position; the heading of motion only for what needs a yaw to draw
+            reference = Trajectory(ref.t, xy, heading_from_motion(xy), yaw_known=False)
         if ref.dropped:
             dropped["reference"] = dict(ref.dropped)
     metadata: dict[str, Any] = {

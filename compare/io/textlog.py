@@ -97,7 +97,8 @@ def read_mrclam(
         if not (math.isfinite(b) and b >= 0):
             raise LogError(f"{a} must be a non-negative number, got {b!r}")
     stem = odo_path.name[: -len(ODOMETRY_SUFFIX)]
-    cmap = mrclam_column_map(odo_path.parent / stem, encoders_source, pose_source, pose_rate_hz, pose_sigma_xy_m,
+    cmap = mrclam_column_map(odo_path.parent / stem, encoders_source,
+                             pose_source if pose_source in robot.sources else None, pose_rate_hz, pose_sigma_xy_m,
                              pose_sigma_yaw_rad, seed, crop)
     log = read_csv_log(odo_path.parent / stem, cmap, robot, name=f"mrclam_{stem}")
     metadata: dict[str, Any] = {
@@ -111,13 +112,14 @@ def read_mrclam(
 
 
 def mrclam_column_map(stem: Path, encoders_source: str = "encoders",
-                      pose_source: str = "map_pose", pose_rate_hz: float = 5.0, pose_sigma_xy_m: float = 0.05,
+                      pose_source: str | None = "map_pose", pose_rate_hz: float = 5.0, pose_sigma_xy_m: float = 0.05,
                       pose_sigma_yaw_rad: float = 0.02, seed: int = 0, crop: bool = True) -> CsvLogMap:
     """The column map of one MRCLAM robot (``{log}`` = its stem): (v, w) commands as encoders, the
-    ground truth as reference and, sub-sampled with noise, as the pose source."""
+    ground truth as reference and, sub-sampled with noise, as the pose source (None: no pose source)."""
     odo = TablePart("{log}" + ODOMETRY_SUFFIX, 1, {"v": 2, "w": 3}, fields=3)
     gt = TablePart("{log}" + GROUNDTRUTH_SUFFIX, 1, {"x": 2, "y": 3, "yaw": 4}, fields=4)
-    sources = {encoders_source: CsvSource(encoders_source, (odo,)),
-               pose_source: CsvSource(pose_source, from_reference=FromReference(pose_rate_hz, pose_sigma_xy_m,
-                                                                                pose_sigma_yaw_rad, seed))}
+    sources = {encoders_source: CsvSource(encoders_source, (odo,))}
+    if pose_source is not None:
+        sources[pose_source] = CsvSource(pose_source, from_reference=FromReference(pose_rate_hz, pose_sigma_xy_m,
+                                                                                   pose_sigma_yaw_rad, seed))
     return CsvLogMap(sources, CsvSource("reference", (gt,)), crop, f"MRCLAM column map of {stem}")

@@ -101,7 +101,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
     t_hi = min(float(est.t[-1]), float(ref.t[-1]))
     distance = json_float(np.interp(t_hi, ref.t, s) - np.interp(t_lo, ref.t, s)) if t_hi > t_lo else 0.0
     nees_mean = nees_fraction = None
-    if log.reference is not None:
+    if log.reference is not None and log.reference.yaw_known:  # a pose NEES needs the true heading
         nees = pose_nees(run, log.reference, t_min=t_min, confidence=confidence)
         nees_mean, nees_fraction = json_float(nees.mean), json_float(nees.fraction_in_band)
     coherency = None

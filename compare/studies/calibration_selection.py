@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
-from compare.log import Log, Trajectory
+from compare.log import Log
 from compare.studies.windows import Spread, WindowSpec, sliding_window_drift, summarize_windows
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
@@ -96,7 +96,7 @@ def select_calibration(log: Log, robot: RobotConfig, window_s: tuple[float, floa
         ref = log.reference
         keep = (ref.t >= log.t_start + window_s[0]) & (ref.t < log.t_start + window_s[1])
         if keep.any():
-            window = replace(window, reference=Trajectory(ref.t[keep], ref.xy[keep], ref.yaw[keep]))
+            window = replace(window, reference=replace(ref, t=ref.t[keep], xy=ref.xy[keep], yaw=ref.yaw[keep]))
     subsets = ablation(groups) if groups is not None else ablation()
     drifts = sliding_window_drift(window, robot, [estimator], subsets, spec, topic_map=topic_map,
                                   workers=workers, progress=progress)

@@ -12,8 +12,9 @@ import yaml
 
 from compare.cli.main import main as cli_main
 from compare.io.config import builtin_config, load_robot_config
-from compare.io.csvlog import CsvLogMap, read_csv_log, read_table
+from compare.io.csvlog import CsvLogMap, read_csv_log
 from compare.io.textlog import mrclam_column_map, read_mrclam
+from compare.io.texttable import read_table
 from compare.io.topicmap import load_topic_map, topic_map_from_mapping
 from compare.open_log import open_log
 from fusion.errors import ConfigError, LogError
