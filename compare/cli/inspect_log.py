@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from compare.cli.options import command_parser
 
@@ -13,7 +14,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         subparsers, "inspect", "topics, types, counts, rates, span, gaps and stamp order of a log",
         "List a bag's (or an MRCLAM text robot's) topics with message types, counts, rates, time span, "
         "gaps longer than 3 sample periods and stamps out of order; with --topics, which sources that "
-        "topic map would produce (converted with --robot, default configs/robots/<map name>.yaml).")
+        "topic map would produce (converted with --robot, default configs/robots/<map name>.yaml). A column map "
+        "(format: csv) lists each file's parts and reads each source on its own. Exit status 2 when a source "
+        "of the map cannot be read.")
     p.add_argument("log", metavar="LOG", help="ROS 1 .bag, ROS 2 bag folder, or MRCLAM stem (.../D6_R1)")
     p.add_argument("--topics", metavar="MAP", help="topic map YAML (e.g. configs/sources/husky.yaml)")
     p.add_argument("--robot", metavar="YAML", help="robot config to convert the sources with")
@@ -32,4 +35,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(ins.to_dict(), indent=2, default=str))
     else:
         print(format_inspection(ins))
+    bad = ins.unreadable
+    if bad:  # the listing above says why for each; the exit code says it to scripts
+        more = f" (and {len(bad) - 1} more: {', '.join(s.name for s in bad[1:])})" if len(bad) > 1 else ""
+        first = "; ".join(line.strip() for line in bad[0].detail.splitlines() if line.strip()) or bad[0].status
+        print(f"locbench inspect: error: {args.log}: source {bad[0].name} cannot be read: {first}{more}",
+              file=sys.stderr)
+        return 2
     return 0

@@ -18,7 +18,8 @@ would be dropped, or the error reading it would raise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,10 +29,11 @@ from compare.io.assemble import series_from_rows_with_report
 from compare.io.bags import _typestore, bag_format, bag_root
 from compare.io.config import configs_dir, load_robot_config
 from compare.io.converters import converter_for, normalize_msgtype, ns_to_s, rows_from_messages
-from compare.io.csvlog import CsvLogMap, part_stamps, read_csv_log
+from compare.io.csvlog import CsvLogMap, part_stamps, read_csv_log, read_csv_reference
 from compare.io.textlog import is_mrclam, mrclam_paths
 from compare.io.texttable import read_table
 from compare.io.topicmap import TopicMap, resolve_topic_map
+from compare.log import Log
 from fusion.config import RobotConfig
 from fusion.errors import LocbenchError, LogError
 
@@ -76,6 +78,10 @@ class SourcePlan:
     detail: str = ""
 
 
+#: source statuses that mean the source cannot be read (``locbench inspect`` then exits 2)
+UNREADABLE = ("missing topic", "wrong type", "error")
+
+
 @dataclass(frozen=True)
 class Inspection:
     path: str
@@ -89,6 +95,11 @@ class Inspection:
     @property
     def duration_s(self) -> float:
         return self.t_end - self.t_start
+
+    @property
+    def unreadable(self) -> tuple[SourcePlan, ...]:
+        """The sources (and reference) of the map that cannot be read from this log."""
+        return tuple(s for s in self.sources if s.status in UNREADABLE)
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -244,37 +255,86 @@ def _inspect_mrclam(path: Path) -> Inspection:
 def _inspect_csv(path: Path, cmap: CsvLogMap, robot: RobotConfig | None) -> Inspection:
     topics = []
     labels: dict[str, str] = {}
+    part_errors: dict[str, str] = {}
     entries = [*cmap.sources.items()] + ([("reference", cmap.reference)] if cmap.reference is not None else [])
     for name, src in entries:
         if src.from_reference is not None:
             labels[name] = "from reference"
             continue
         for part in src.parts:
-            file, t = part_stamps(src, part, path)
+            label = Path(part.file).name + (f" [{part.line_type}]" if part.line_type else "")
+            try:
+                file, t = part_stamps(src, part, path)
+            except LocbenchError as exc:
+                labels.setdefault(name, label)
+                part_errors.setdefault(name, str(exc))
+                continue
             label = file.name + (f" [{part.line_type}]" if part.line_type else "")
             labels.setdefault(name, label)
             topics.append(topic_info(label, f"text: {name} ({', '.join(part.columns)})",
                                      np.round(t * 1e9).astype(np.int64), "time column"))
-    plans: tuple[SourcePlan, ...] = ()
-    if robot is None:
-        plans = tuple(SourcePlan(n, labels[n], "text", "not checked", detail="no robot config (give --robot)")
-                      for n in cmap.sources)
-    else:
-        try:
-            log = read_csv_log(path, cmap, robot)
-        except LocbenchError as exc:
-            plans = tuple(SourcePlan(n, labels[n], "text", "error", detail=str(exc)) for n in cmap.sources)
-        else:
-            dropped = log.metadata.get("dropped", {})
-            plans = tuple(SourcePlan(n, labels[n], "text", "ok", log.sources[n].kind, len(log.sources[n]),
-                                     dict(dropped.get(n, {}))) if n in log.sources else
-                          SourcePlan(n, labels[n], "text", "not in robot config",
-                                     detail=f"robot {robot.name} configures {', '.join(robot.sources)}")
-                          for n in cmap.sources)
+    plans = _csv_plans(path, cmap, robot, labels, part_errors)
     firsts = [ti.t_first for ti in topics]
     lasts = [ti.t_last for ti in topics]
     return Inspection(str(path), "text (column map)", min(firsts) if firsts else float("nan"),
                       max(lasts) if lasts else float("nan"), tuple(topics), plans, cmap.path)
+
+
+def _csv_plans(path: Path, cmap: CsvLogMap, robot: RobotConfig | None, labels: Mapping[str, str],
+               part_errors: Mapping[str, str]) -> tuple[SourcePlan, ...]:
+    """The map's sources (and reference) as the whole map reads them; if it cannot, each source read on
+    its own, so that an error is reported against the source it belongs to."""
+    names = [*cmap.sources] + (["reference"] if cmap.reference is not None else [])
+    if robot is None:
+        return tuple(SourcePlan(n, labels[n], "text", "error", detail=part_errors[n]) if n in part_errors else
+                     SourcePlan(n, labels[n], "text", "not checked", detail="no robot config (give --robot)")
+                     for n in names)
+    whole_error = None
+    if not part_errors:
+        try:
+            log = read_csv_log(path, cmap, robot)
+        except LocbenchError as exc:
+            whole_error = str(exc)
+        else:
+            return tuple(_plan_from_log(n, labels[n], log, robot) for n in names)
+    plans = [_csv_plan_alone(n, labels[n], path, cmap, robot, part_errors) for n in names]
+    if whole_error is not None and all(p.status != "error" for p in plans):  # an error of the map as a whole
+        plans = [replace(p, status="error", detail=whole_error) if p.status == "ok" else p for p in plans]
+    return tuple(plans)
+
+
+def _plan_from_log(name: str, label: str, log: Log, robot: RobotConfig) -> SourcePlan:
+    dropped = dict(log.metadata.get("dropped", {}).get(name, {}))
+    if name == "reference":
+        what = "x, y, yaw" if log.reference.yaw_known else "x, y only: scored on position"
+        return SourcePlan(name, label, "text", "ok", "reference", len(log.reference), dropped, what)
+    if name not in log.sources:
+        return SourcePlan(name, label, "text", "not in robot config",
+                          detail=f"robot {robot.name} configures {', '.join(robot.sources)}")
+    return SourcePlan(name, label, "text", "ok", log.sources[name].kind, len(log.sources[name]), dropped)
+
+
+def _csv_plan_alone(name: str, label: str, path: Path, cmap: CsvLogMap, robot: RobotConfig,
+                    part_errors: Mapping[str, str]) -> SourcePlan:
+    """One source (or the reference) read on its own, uncropped."""
+    kind = "reference" if name == "reference" else robot.sources[name].kind if name in robot.sources else None
+    if name in part_errors:
+        return SourcePlan(name, label, "text", "error", kind, detail=part_errors[name])
+    try:
+        if name == "reference":
+            ref, dropped = read_csv_reference(path, cmap)
+            what = "x, y, yaw" if ref.yaw_known else "x, y only: scored on position"
+            return SourcePlan(name, label, "text", "ok", kind, len(ref), dropped, what)
+        if kind is None:
+            return SourcePlan(name, label, "text", "not in robot config",
+                              detail=f"robot {robot.name} configures {', '.join(robot.sources)}")
+        src = cmap.sources[name]
+        alone = replace(cmap, sources={name: src}, crop=False,
+                        reference=cmap.reference if src.from_reference is not None else None)
+        log = read_csv_log(path, alone, robot)
+    except LocbenchError as exc:
+        return SourcePlan(name, label, "text", "error", kind, detail=str(exc))
+    return _plan_from_log(name, label, log, robot)
 
 
 def format_inspection(ins: Inspection) -> str:

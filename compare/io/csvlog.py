@@ -700,6 +700,22 @@ def heading_from_motion(xy: np.ndarray, baseline_m: float = HEADING_BASELINE_M) 
 # --------------------------------------------------------------------------- the reader
 
 
+def _trajectory(ref: _Table) -> Trajectory:
+    xy = np.column_stack([ref.values["x"], ref.values["y"]])
+    if "yaw" in ref.values:
+        return Trajectory(ref.t, xy, ref.values["yaw"])
+    # position only: scored on position; the direction of travel only for what needs a yaw to draw
+    return Trajectory(ref.t, xy, heading_from_motion(xy), yaw_known=False)
+
+
+def read_csv_reference(log_path: str | Path, column_map: CsvLogMap) -> tuple[Trajectory, dict[str, int]]:
+    """(the map's reference alone, uncropped; its drops by reason): what ``locbench inspect`` checks."""
+    if column_map.reference is None:
+        raise ConfigError(f"{column_map.path or 'column map'}: no reference")
+    ref = _read_source_table(column_map.reference, Path(log_path), {}, f"{column_map.path or 'column map'}: reference")
+    return _trajectory(ref), dict(ref.dropped)
+
+
 def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot_config: RobotConfig | None = None,
                  name: str | None = None) -> Log:
     """A Log from text/CSV files through a column map (see the module docstring).
@@ -771,11 +787,7 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
             dropped[src_name] = dict(table.dropped) | dict(notes)
     reference = None
     if ref is not None:
-        xy = np.column_stack([ref.values["x"], ref.values["y"]])
-        if "yaw" in ref.values:
-            reference = Trajectory(ref.t, xy, ref.values["yaw"])
-        else:  # position only: scored on position; the heading of motion only for what needs a yaw to draw
-            reference = Trajectory(ref.t, xy, heading_from_motion(xy), yaw_known=False)
+        reference = _trajectory(ref)
         if ref.dropped:
             dropped["reference"] = dict(ref.dropped)
     metadata: dict[str, Any] = {
