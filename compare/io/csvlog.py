@@ -541,6 +541,10 @@ def _better_time_unit(source: CsvSource, off_by: float) -> str | None:
     return best
 
 
+def _times(x: float) -> str:
+    return f"{x:,.0f}" if x >= 100 else f"{x:.3g}"
+
+
 def _check_time_scales(tables: Mapping[str, tuple[CsvSource, _Table]], robot: RobotConfig, where: str) -> None:
     """Warn about a time column whose median period is far off its source's configured rate, or whose span
     is far shorter than the longest table's: the unit of a time column is the likeliest mistake of a map."""
@@ -560,11 +564,11 @@ def _check_time_scales(tables: Mapping[str, tuple[CsvSource, _Table]], robot: Ro
         if rate is not None and math.isfinite(period):
             ratio = (1.0 / period) / rate
             if not 1.0 / TIME_SCALE_FACTOR <= ratio <= TIME_SCALE_FACTOR:
-                problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {ratio:.3g} times the "
+                problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {_times(ratio)} times the "
                                 f"{rate:g} Hz robot {robot.name} configures for {name}")
                 off = ratio
         if spans[name] * TIME_SCALE_FACTOR < spans[longest]:
-            problems.append(f"a span of {spans[name]:.6g} s, {spans[longest] / max(spans[name], 1e-300):.3g} times "
+            problems.append(f"a span of {spans[name]:.6g} s, {_times(spans[longest] / max(spans[name], 1e-300))} times "
                             f"shorter than the {spans[longest]:.6g} s of {', '.join(tables[longest][1].files)}")
             off = spans[longest] / max(spans[name], 1e-300) if off is None else off
         if off is not None:
@@ -681,20 +685,15 @@ def _from_reference(name: str, kind: str, spec: FromReference, ref: _Table, wher
 
 
 def heading_from_motion(xy: np.ndarray, baseline_m: float = HEADING_BASELINE_M) -> np.ndarray:
-    """(N,) the direction of travel [rad] at each point of a path (N, 2): towards the first later point at least
-    baseline_m further along it; held at the last such direction at the end, zero on a path that never moves."""
+    """(N,) the direction of travel [rad] along a path (N, 2): the chord from baseline_m/2 of path behind each
+    point to baseline_m/2 ahead (shorter at the ends), so a stop takes the direction it was passed in; zero
+    on a path that never moves."""
     n = xy.shape[0]
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
-    ahead = np.searchsorted(s, s + baseline_m, side="left")
-    valid = ahead < n
-    yaw = np.zeros(n)
-    if not np.any(valid):
-        return yaw
-    i = np.flatnonzero(valid)
-    d = xy[ahead[i]] - xy[i]
-    yaw[i] = np.arctan2(d[:, 1], d[:, 0])
-    yaw[~valid] = yaw[i[-1]]
-    return yaw
+    back = np.clip(np.searchsorted(s, s - baseline_m / 2, side="right") - 1, 0, n - 1)
+    ahead = np.clip(np.searchsorted(s, s + baseline_m / 2, side="left"), 0, n - 1)
+    d = xy[ahead] - xy[back]
+    return np.where(s[ahead] > s[back], np.arctan2(d[:, 1], d[:, 0]), 0.0)
 
 
 # --------------------------------------------------------------------------- the reader

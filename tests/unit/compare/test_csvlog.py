@@ -290,5 +290,6 @@ def test_inspect_lists_each_part_and_the_sources(tmp_path):
     assert [t.count for t in ins.topics] == [20, 20, 4, 20, 20]
     assert ins.topics[0].rate_hz == pytest.approx(10.0)  # stamps in ms, read in s
     plans = {p.name: (p.status, p.samples) for p in ins.sources}
-    assert plans == {"encoders": ("ok", 20), "gyro": ("ok", 20), "gnss": ("ok", 4), "map_pose": ("ok", 4)}
+    assert plans == {"encoders": ("ok", 20), "gyro": ("ok", 20), "gnss": ("ok", 4), "map_pose": ("ok", 4),
+                     "reference": ("ok", 20)}
     assert "run_gt.txt [heading]" in format_inspection(ins)
