@@ -208,10 +208,12 @@ def test_cli_inspect_names_source_errors(tmp_path, capsys, rows):
     text = builtin_config("sources", "yape.yaml").read_text().replace("right_wheel_joint", "rwheel")
     tmap.write_text(text)
     assert cli_main(["inspect", str(bag), "--topics", str(tmap), "--robot",
-                     str(builtin_config("robots", "yape.yaml"))]) == 0
-    out = capsys.readouterr().out
+                     str(builtin_config("robots", "yape.yaml"))]) == 2  # a source cannot be read
+    out, err = capsys.readouterr()
     assert "encoders" in out and "error" not in out.split("encoders")[0][-5:]
     assert "field name: joint(s) rwheel" in out
+    (line,) = err.strip().splitlines()
+    assert line.startswith("locbench inspect: error: ") and "source encoders cannot be read" in line
 
 
 def test_errors_are_locbench_errors():
