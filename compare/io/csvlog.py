@@ -18,7 +18,7 @@ which columns and which units hold its samples::
                                        # for standard deviations), in the roles' units squared
       map_pose:
         from_reference: {rate_hz: 5.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.02, seed: 0}
-    reference:                         # optional ground truth: roles x, y, yaw
+    reference:                         # optional ground truth: roles x, y, yaw (or x, y: below)
       file: "{log}_GT.txt"
       parts:                           # lines of several types joined on their (equal) stamps
         - {line_type: point2, time: 2, columns: {x: 3, y: 4}}
@@ -28,12 +28,16 @@ Per source or part, besides: ``delimiter`` (``whitespace``, the default, or
 one character such as ``","``; the top level may set it, and ``comment`` (default
 ``#``) and ``header`` (default false), for every file), ``fields`` (the exact
 number of fields a line must have), and ``arrival`` (a column of arrival
-times, in the time unit: the samples' ``t_arrival_s``). ``parts`` lists parts
-whose keys default to the source's own.
+times, in ``units.arrival``, default the time unit: the samples'
+``t_arrival_s``; an arrival before its stamp is an error). ``parts`` lists
+parts whose keys default to the source's own.
 
 Roles by kind (one set per source):
 
-- ``encoders``: ``right, left`` wheel speeds [rad/s, deg/s, rpm]; or ``v, w``,
+- ``encoders``: ``right, left`` wheel speeds [rad/s, deg/s, rpm], or the
+  wheels' linear speeds [m/s, cm/s, mm/s, km/h] divided by the robot config's
+  nominal radii into the rates the encoders measured (so the EKF's radius
+  states calibrate them as any encoder's); or ``v, w``,
   a body twist [m/s, cm/s, mm/s, km/h; rad/s, deg/s], turned into nominal wheel
   speeds with ``DiffDriveModel.wheel_speeds_from_body`` (the nav_msgs/Odometry
   converter's own arithmetic; option ``track_width_m``, default the robot's),
@@ -49,15 +53,26 @@ Roles by kind (one set per source):
 - a ``pose`` or ``gnss`` source can instead be made from the reference with
   ``from_reference: {rate_hz, sigma_xy_m, sigma_yaw_rad, seed}``: the first
   reference sample at or after each time of a rate_hz grid, plus seeded
-  Gaussian noise (``numpy.random.default_rng(seed)``), its covariance that noise.
+  Gaussian noise (``numpy.random.default_rng(seed)``), its covariance that noise
+  (rate_hz at most 1 kHz).
+
+A reference of ``x, y`` only (a total station, an RTK track) is scored on
+position only, as a GNSS reference is: no yaw error, RPE or pose NEES. Its
+``Trajectory`` has ``yaw_known`` false and, for drawing, the direction of
+travel as yaw (``heading_from_motion``); a pose made ``from_reference`` needs
+the reference's yaw (a gnss one does not).
 
 Reading rules, as for bags: rows are sorted by stamp; a non-finite row, an
 exact duplicate and a repeated stamp with another value (the first row is
 kept) are dropped with a warning and counted in ``Log.metadata["dropped"]``;
-a missing file, a short line, a field that is not a number or an unknown
-unit is an error naming the file, the line and the column. Robot-config
-sources the map does not name are absent; map sources the robot config lacks
-are skipped. The MRCLAM reader (``compare.io.textlog``) is a column map of
+a missing or empty file, a delimiter that does not split the file, a short
+line, a field that is not a number or an unknown unit is an error naming the
+file, the line and the column (``compare.io.texttable``). A time column whose
+median period is 20 times off the robot config's rate of its source, or whose
+span is 20 times shorter than the longest file's, is warned about with the
+numbers (the likeliest mistake: ``units.time``). Robot-config sources the map
+does not name are absent; map sources the robot config lacks are skipped with
+a warning. The MRCLAM reader (``compare.io.textlog``) is a column map of
 this module built in code.
 """
 
