@@ -306,3 +306,38 @@ def test_inspect_exits_2_when_a_source_cannot_be_read(tmp_path, capsys):
     code = cli_main(["inspect", str(tmp_path), "--topics", str(_three_sources(tmp_path, "wz")),
                      "--robot", str(builtin_config("robots", "yape.yaml"))])
     assert code == 0
+
+
+def test_m_per_s_wheel_speeds_are_calibrated_through_the_radius_states(tmp_path):
+    """The logger multiplied each wheel's rate by the nominal radius; the right wheel is really 4 % larger.
+    Read in m/s and divided back, the EKF's right-radius state finds the true radius from GNSS."""
+    from compare.estimators import make_estimator
+    from compare.harness.runner import run_estimator
+    from fusion.alignment import apply_lever_arm
+    from fusion.state import S
+
+    g, rng = YAPE.geometry, np.random.default_rng(4)
+    r_true, l_true = 1.04 * g.wheel_radius_right_m, g.wheel_radius_left_m
+    t = np.round(np.arange(0.0, 120.0, 0.01), 2)
+    w_r, w_l = 4.4 + 0.8 * np.sin(0.21 * t), 4.4 - 0.8 * np.sin(0.13 * t)  # wheel rates [rad/s]
+    v, yaw_rate = 0.5 * (r_true * w_r + l_true * w_l), (r_true * w_r - l_true * w_l) / g.track_width_m
+    yaw = np.concatenate([[0.0], np.cumsum(yaw_rate[:-1] * 0.01)])
+    xy = np.column_stack([np.concatenate([[0.0], np.cumsum((v * np.cos(yaw))[:-1] * 0.01)]),
+                          np.concatenate([[0.0], np.cumsum((v * np.sin(yaw))[:-1] * 0.01)])])
+    _wheels(tmp_path, t, g.wheel_radius_right_m * w_r, g.wheel_radius_left_m * w_l)
+    (tmp_path / "g.csv").write_text("t,wz\n" + "".join(
+        f"{a:.2f},{b:.6f}\n" for a, b in zip(t, yaw_rate + rng.normal(0, 0.005, t.size))))
+    gnss_cfg = YAPE.sources["gnss"].model
+    ant = apply_lever_arm(xy, yaw, gnss_cfg.lever_arm_d_m, gnss_cfg.lever_arm_alpha_rad)[::10]
+    ant += rng.normal(0, 0.02, ant.shape)
+    (tmp_path / "f.csv").write_text("t,x,y\n" + "".join(f"{a:.2f},{p[0]:.4f},{p[1]:.4f}\n" for a, p in zip(t[::10], ant)))
+    cmap = _cmap({"encoders": {"file": "w.csv", "time": "t", "columns": {"right": "vr", "left": "vl"},
+                               "units": {"right": "m/s", "left": "m/s"}},
+                  "gyro": {"file": "g.csv", "time": "t", "columns": {"w": "wz"}},
+                  "gnss": {"file": "f.csv", "time": "t", "columns": {"x": "x", "y": "y"}, "frame": "work"}})
+    log = read_csv_log(tmp_path, cmap, YAPE)
+    config = YAPE.with_calibration(["radii"])
+    run = run_estimator(make_estimator("ekf", config), log, rate_hz=config.estimator.rate_hz, warmup_ticks=0)
+    rr, rl = run.x[-1, S.RR], run.x[-1, S.RL]
+    assert abs(rr - r_true) < 0.25 * (r_true - g.wheel_radius_right_m)  # within 1 % of 4 %: found, not nominal
+    assert abs(rl - l_true) < 0.25 * (r_true - g.wheel_radius_right_m)
