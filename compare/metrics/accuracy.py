@@ -113,8 +113,9 @@ def as_reference(reference: ReferenceLike) -> _Reference:
     if isinstance(reference, Trajectory):
         if len(reference) == 0:
             raise LogError("reference trajectory is empty")
-        return _Reference(reference.t, reference.xy, reference.yaw if reference.yaw_known else None, False,
-                          "ground_truth", False)
+        if not reference.yaw_known:  # a position-only reference: scored on position, as a GNSS one is
+            return _Reference(reference.t, reference.xy, None, False, "ground_truth (position only)", False)
+        return _Reference(reference.t, reference.xy, reference.yaw, False, "ground_truth", False)
     if isinstance(reference, SourceSeries):
         if len(reference) == 0:
             raise LogError(f"reference source {reference.name!r} has no samples")

@@ -257,7 +257,8 @@ def test_a_position_only_reference_is_scored_on_position(tmp_path):
                     np.zeros(K, dtype=np.int64), 0.0, 0.0)
     m = score_run(run, log, warmup_s=0.0)
     assert m.position_rmse_m == pytest.approx(0.3, abs=1e-9)
-    assert m.yaw_rmse_deg is None and m.nees_mean is None
+    assert m.yaw_rmse_deg is None and m.nees_mean is None and m.rpe is None
+    assert m.reference == "ground_truth (position only)"
 
 
 def test_a_pose_from_a_position_only_reference_is_a_config_error(tmp_path):
