@@ -1,9 +1,12 @@
 """Text tables: a text/CSV file's lines split into fields, and columns of them read as floats.
 
 What every text log shares (column maps, MRCLAM): a UTF-8 byte-order mark is
-dropped; blank and comment lines are skipped; an empty file, a delimiter that
-does not split the file's lines, a short line or a field that is not a number
-is a LogError naming the file (and the line and column). Rows are then cleaned
+dropped; blank and comment lines are skipped; quotes around a delimited field
+are dropped; a row whose value fields are all empty (a wide table's slower
+sensor) gives no sample. An empty file, a delimiter that does not split the
+file's lines, a header of numbers, a short line, an empty value beside filled
+ones or a field that is not a number is a LogError naming the file (and the
+line and column). Rows are then cleaned
 as a bag's samples are: sorted by stamp, non-finite rows, exact duplicates and
 repeated stamps dropped, each counted by reason.
 """
@@ -34,9 +37,15 @@ def describe_delimiter(delimiter: str) -> str:
     return {WHITESPACE: "whitespace", "\t": "tab ('\\t')"}.get(delimiter, repr(delimiter))
 
 
+def _unquoted(field: str) -> str:
+    field = field.strip()
+    return field[1:-1].strip() if len(field) >= 2 and field[0] == field[-1] and field[0] in "\"'" else field
+
+
 def split_fields(line: str, delimiter: str) -> list[str]:
-    """The fields of one stripped line: split at runs of whitespace, or at each delimiter (fields stripped)."""
-    return line.split() if delimiter == WHITESPACE else [f.strip() for f in line.split(delimiter)]
+    """The fields of one stripped line: split at runs of whitespace, or at each delimiter (fields stripped of
+    blanks and of one pair of enclosing quotes, as spreadsheets and pandas write them)."""
+    return line.split() if delimiter == WHITESPACE else [_unquoted(f) for f in line.split(delimiter)]
 
 
 def _other_delimiter(line: str, delimiter: str) -> tuple[str, int] | None:
@@ -88,6 +97,10 @@ def split_lines(path: Path, delimiter: str, comment: str, header: bool) -> TextL
             _check_delimiter(path, lineno, stripped, delimiter, "header line" if header and names is None else "line")
         fields = split_fields(stripped, delimiter)
         if header and names is None:
+            if all(_is_float(f) for f in fields) and any("." in f for f in fields):  # data, not names
+                raise LogError(f"{path}:{lineno}: header: true, but the first line that is not a comment holds "
+                               f"numbers ({stripped[:60]!r}): is the header line commented out (comment: "
+                               f"{comment!r}), or is there no header (header: false, columns by number)?")
             names = tuple(fields)
             continue
         out.append((lineno, fields))
@@ -108,7 +121,10 @@ def _is_float(text: str) -> bool:
 
 def _not_a_number_hint(text: str, delimiter: str) -> str:
     other = next((c for c in CANDIDATE_DELIMITERS[:-1] if c != delimiter and c in text), None)
-    return "" if other is None else f"; it holds {describe_delimiter(other)}: is that the delimiter?"
+    if other is None:
+        return ""
+    comma = " (decimal commas are not read: write decimal points)" if other == "," else ""
+    return f"; it holds {describe_delimiter(other)}: is that the delimiter?{comma}"
 
 
 def read_columns(lines: TextLines, wanted: Sequence[tuple[str, Column]], line_type: str | None = None,
@@ -135,6 +151,8 @@ def read_columns(lines: TextLines, wanted: Sequence[tuple[str, Column]], line_ty
     for lineno, f in lines.lines:
         if line_type is not None and f[0] != line_type:
             continue
+        if len(index) > 1 and all(i < len(f) and f[i] == "" for i in index[1:]):
+            continue  # a wide table's row without this source's values (a slower sensor's empty cells)
         if fields is not None and len(f) != fields:
             what = f"{line_type} lines" if line_type else "lines"
             raise LogError(f"{path}:{lineno}: expected {fields} fields ({what}), got {len(f)}{ctx}")
@@ -146,6 +164,10 @@ def read_columns(lines: TextLines, wanted: Sequence[tuple[str, Column]], line_ty
             rows.append([float(f[i]) for i in index])
         except ValueError:
             j = next(j for j, i in enumerate(index) if not _is_float(f[i]))
+            if f[index[j]] == "":
+                raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): empty, while other "
+                               f"columns of the row are not (a row gives all of a source's values or none)"
+                               f"{ctx}") from None
             raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): not a number: "
                            f"{f[index[j]]!r}{_not_a_number_hint(f[index[j]], delimiter)}{ctx}") from None
     if not rows:

@@ -342,3 +342,35 @@ def test_m_per_s_wheel_speeds_are_calibrated_through_the_radius_states(tmp_path)
     rr, rl = run.x[-1, S.RR], run.x[-1, S.RL]
     assert abs(rr - r_true) < 0.25 * (r_true - g.wheel_radius_right_m)  # within 1 % of 4 %: found, not nominal
     assert abs(rl - l_true) < 0.25 * (r_true - g.wheel_radius_right_m)
+
+
+# --------------------------------------------------------------------------- spreadsheet and pandas exports
+
+
+def test_quoted_fields_and_a_wide_table_with_empty_cells(tmp_path):
+    rows = ['"t","wz","x","y"']
+    for k in range(100):  # 100 Hz gyro, 10 Hz fixes in the same rows; the fix columns empty in between
+        fix = f'"{0.01 * k:.4f}","0.5"' if k % 10 == 0 else ","
+        rows.append(f'"{0.01 * k:.2f}","{0.001 * k:.4f}",{fix}')
+    (tmp_path / "wide.csv").write_text("\n".join(rows) + "\n")
+    cmap = _cmap({"gyro": {"file": "wide.csv", "time": "t", "columns": {"w": "wz"}},
+                  "gnss": {"file": "wide.csv", "time": "t", "columns": {"x": "x", "y": "y"}, "frame": "work"}})
+    log = read_csv_log(tmp_path, cmap, YAPE)
+    assert len(log.source("gyro")) == 100 and len(log.source("gnss")) == 10
+    np.testing.assert_allclose(log.source("gnss").t, 0.1 * np.arange(10), atol=1e-12)
+    np.testing.assert_allclose(log.source("gnss").z[:, 1], 0.5)
+    rows[5] = '"0.04","0.004","0.04",'  # x given, y empty
+    (tmp_path / "wide.csv").write_text("\n".join(rows) + "\n")
+    with pytest.raises(LogError, match=r"wide.csv:6, column 4 \(y\): empty, while other columns of the row are not"):
+        read_csv_log(tmp_path, cmap, YAPE)
+
+
+def test_a_commented_out_header_and_decimal_commas_are_named(tmp_path):
+    (tmp_path / "g.csv").write_text("# t,wz\n0.00,0.1\n0.01,0.1\n")
+    with pytest.raises(LogError, match=r"g.csv:2: header: true, but the first line that is not a comment holds "
+                                       r"numbers \('0.00,0.1'\): is the header line commented out"):
+        read_csv_log(tmp_path, _cmap({"gyro": GYRO}), YAPE)
+    (tmp_path / "g.csv").write_text("t;wz\n0,00;0,1\n")
+    with pytest.raises(LogError, match=r"g.csv:2, column 1 \(time\): not a number: '0,00'; it holds ',': is that "
+                                       r"the delimiter\? \(decimal commas are not read"):
+        read_csv_log(tmp_path, _cmap({"gyro": GYRO}, delimiter=";"), YAPE)
