@@ -358,10 +358,15 @@ def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str)
                 raise ConfigError(f"{where}: role {role!r} is given by two parts ({seen[role]} and {i})")
             seen[role] = i
     units = {str(k): v for k, v in as_mapping(data.get("units") or {}, f"{where}.units").items()}
+    roles_here = ["time", *seen] + (["arrival"] if any(p.arrival is not None for p in parts) else [])
     for role, unit in units.items():
         quantities = _ROLE_QUANTITIES.get(role)
-        if quantities is None or (role not in seen and role not in ("time", "arrival")):
-            raise ConfigError(f"{where}.units.{role}: not a role of this source ({', '.join(['time', *seen])})")
+        if quantities is None or role not in roles_here:
+            by_column = [r for p in parts for r, c in [("time", p.time), *p.columns.items(), ("arrival", p.arrival)]
+                         if c == role]
+            hint = (f"; units are keyed by role, and {role!r} is the column of role {by_column[0]}" if by_column
+                    else "")
+            raise ConfigError(f"{where}.units.{role}: not a role of this source ({', '.join(roles_here)}){hint}")
         if not any(unit in _UNITS[q] for q in quantities):
             known = "; ".join(f"{q} units{' (through the robot config wheel radii)' if q == 'speed' and len(quantities) > 1 else ''}: "
                               f"{', '.join(_UNITS[q])}" for q in quantities)

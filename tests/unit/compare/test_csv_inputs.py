@@ -374,3 +374,13 @@ def test_a_commented_out_header_and_decimal_commas_are_named(tmp_path):
     with pytest.raises(LogError, match=r"g.csv:2, column 1 \(time\): not a number: '0,00'; it holds ',': is that "
                                        r"the delimiter\? \(decimal commas are not read"):
         read_csv_log(tmp_path, _cmap({"gyro": GYRO}, delimiter=";"), YAPE)
+
+
+@pytest.mark.parametrize("units, message", [
+    ({"wz": "deg/s"}, r"sources.gyro.units.wz: not a role of this source \(time, w\); units are keyed by role, and "
+                      r"'wz' is the column of role w"),
+    ({"arrival": "ms"}, r"sources.gyro.units.arrival: not a role of this source \(time, w\)$"),
+])
+def test_a_units_key_that_is_not_a_role_is_named(units, message):
+    with pytest.raises(ConfigError, match=message):
+        _cmap({"gyro": GYRO | {"units": units}})
