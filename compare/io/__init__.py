@@ -5,6 +5,6 @@ none imports the simulator or any other part of ``compare`` but ``compare.log``
 (opening a log by spec, simulator included, is ``compare.open_log``, above io);
 ``tests/unit/test_imports.py`` checks both against this list:
 
-    files, config, source_spec, converters, ranges, texttable, csvlog, textlog,
+    files, config, source_spec, converters, ranges, texttable, csvmap, csvlog, textlog,
     topicmap, assemble, tum, bags, convert, bag_summary, alignment_yaml
 """

@@ -306,6 +306,7 @@ def _csv_plans(path: Path, cmap: CsvLogMap, robot: RobotConfig | None, labels: M
 def _plan_from_log(name: str, label: str, log: Log, robot: RobotConfig) -> SourcePlan:
     dropped = dict(log.metadata.get("dropped", {}).get(name, {}))
     if name == "reference":
+        assert log.reference is not None  # the map has a reference, and the log was read from it
         what = "x, y, yaw" if log.reference.yaw_known else "x, y only: scored on position"
         return SourcePlan(name, label, "text", "ok", "reference", len(log.reference), dropped, what)
     if name not in log.sources:

@@ -1,79 +1,11 @@
-"""Generic text/CSV logs: a column map (a topic map with ``format: csv``) and its reader.
+"""Text/CSV logs read through a column map (``compare.io.csvmap``): files to a ``Log``.
 
-A column map says, per source of the robot config, which file, which lines,
-which columns and which units hold its samples::
-
-    format: csv
-    crop: true                         # keep the time span every file covers (default false)
-    sources:
-      encoders:
-        file: "{log}_Input.txt"        # {log}: the log path as given; a relative path without it
-                                       # is relative to the log's folder
-        line_type: odom2               # optional: only the lines whose first field is this tag
-        time: 2                        # column of the stamp: from 1 (the tag is column 1), or a
-                                       # header name when header: true
-        columns: {v: 3, w: 5}          # the kind's value roles (below)
-        units: {time: s, v: m/s, w: rad/s}   # optional; SI by default
-        covariance: {v: 6, w: 8}       # optional: columns of the roles' variances (covariance_is: sigma
-                                       # for standard deviations), in the roles' units squared
-      map_pose:
-        from_reference: {rate_hz: 5.0, sigma_xy_m: 0.05, sigma_yaw_rad: 0.02, seed: 0}
-    reference:                         # optional ground truth: roles x, y, yaw (or x, y: below)
-      file: "{log}_GT.txt"
-      parts:                           # lines of several types joined on their (equal) stamps
-        - {line_type: point2, time: 2, columns: {x: 3, y: 4}}
-        - {line_type: angle, time: 2, columns: {yaw: 3}}
-
-Per source or part, besides: ``delimiter`` (``whitespace``, the default, or
-one character such as ``","``; the top level may set it, and ``comment`` (default
-``#``) and ``header`` (default false), for every file), ``fields`` (the exact
-number of fields a line must have), and ``arrival`` (a column of arrival
-times, in ``units.arrival``, default the time unit: the samples'
-``t_arrival_s``; an arrival before its stamp is an error). ``parts`` lists
-parts whose keys default to the source's own.
-
-Roles by kind (one set per source):
-
-- ``encoders``: ``right, left`` wheel speeds [rad/s, deg/s, rpm], or the
-  wheels' linear speeds [m/s, cm/s, mm/s, km/h] divided by the robot config's
-  nominal radii into the rates the encoders measured (so the EKF's radius
-  states calibrate them as any encoder's); or ``v, w``,
-  a body twist [m/s, cm/s, mm/s, km/h; rad/s, deg/s], turned into nominal wheel
-  speeds with ``DiffDriveModel.wheel_speeds_from_body`` (the nav_msgs/Odometry
-  converter's own arithmetic; option ``track_width_m``, default the robot's),
-  covariance propagated;
-- ``gyro``: ``w``, the yaw rate [rad/s, deg/s];
-- ``gnss``: ``x, y`` already local [m, cm, mm], in the ENU frame (``frame: enu``,
-  the default: the robot config's ``T_work_enu`` applies, as for NavSatFix) or in
-  the working frame (``frame: work``); or ``lat, lon`` [deg] with optional ``alt``
-  [m], through the NavSatFix converter's geodesy (option ``datum:
-  {lat_deg, lon_deg, alt_m}``, default the first fix); the covariance roles of
-  lat/lon are their variances in m^2 (north, east);
-- ``pose``: ``x, y`` [m, cm, mm], ``yaw`` [rad, deg] (wrapped to [-pi, pi));
-- a ``pose`` or ``gnss`` source can instead be made from the reference with
-  ``from_reference: {rate_hz, sigma_xy_m, sigma_yaw_rad, seed}``: the first
-  reference sample at or after each time of a rate_hz grid, plus seeded
-  Gaussian noise (``numpy.random.default_rng(seed)``), its covariance that noise
-  (rate_hz at most 1 kHz).
-
-A reference of ``x, y`` only (a total station, an RTK track) is scored on
-position only, as a GNSS reference is: no yaw error, RPE or pose NEES. Its
-``Trajectory`` has ``yaw_known`` false and, for drawing, the direction of
-travel as yaw (``heading_from_motion``); a pose made ``from_reference`` needs
-the reference's yaw (a gnss one does not).
-
-Reading rules, as for bags: rows are sorted by stamp; a non-finite row, an
-exact duplicate and a repeated stamp with another value (the first row is
-kept) are dropped with a warning and counted in ``Log.metadata["dropped"]``;
-a missing or empty file, a delimiter that does not split the file, a short
-line, a field that is not a number or an unknown unit is an error naming the
-file, the line and the column (``compare.io.texttable``). A time column whose
-median period is 20 times off the robot config's rate of its source, or whose
-span is 20 times shorter than the longest file's, is warned about with the
-numbers (the likeliest mistake: ``units.time``). Robot-config sources the map
-does not name are absent; map sources the robot config lacks are skipped with
-a warning. The MRCLAM reader (``compare.io.textlog``) is a column map of
-this module built in code.
+Per source: its parts' columns read (``compare.io.texttable``), scaled to SI,
+cleaned, joined on equal stamps, checked (arrival not before the stamp, the
+time column's rate and span plausible for its unit), optionally cropped to
+the span every file covers, and converted by kind with the bag converters'
+own arithmetic; sources ``from_reference`` sub-sampled from the reference.
+The format, the roles and the reading rules are ``compare.io.csvmap``'s docstring.
 """
 
 from __future__ import annotations
@@ -82,66 +14,51 @@ import dataclasses
 import logging
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from compare.io.config import load_robot_config, load_yaml, plain
+from compare.io.config import load_robot_config
 from compare.io.converters import (
     COVARIANCE_TYPE_DIAGONAL_KNOWN,
     COVARIANCE_TYPE_UNKNOWN,
     STATUS_FIX,
-    Datum,
     NavSatFixOptions,
     OdometryOptions,
     TopicRows,
-    _parse_navsatfix,
     converter_for,
 )
+from compare.io.csvmap import (
+    COVARIANCE_IN_METRES,
+    FORMAT,
+    FROM_REFERENCE_KINDS,
+    KIND_ROLES,
+    UNITS,
+    CsvLogMap,
+    CsvSource,
+    FromReference,
+    TablePart,
+    check_roles,
+    is_linear_wheel_speed,
+    load_csv_map,
+    source_files,
+    unit_factor,
+)
 from compare.io.source_spec import SourceSpec
-from compare.io.texttable import WHITESPACE, Column, clean_rows, read_columns, split_lines
+from compare.io.texttable import Column, clean_rows, read_columns, split_lines
 from compare.log import Log, SourceSeries, Trajectory
-from fusion.config import RobotConfig, as_bool, as_float, as_mapping, check_keys
+from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 
 logger = logging.getLogger(__name__)
 
-FORMAT = "csv"
+__all__ = ["FORMAT", "CsvLogMap", "CsvSource", "FromReference", "TablePart", "heading_from_motion", "load_csv_map",
+           "part_stamps", "read_csv_log", "read_csv_reference", "resolve_file", "subsample_times"]
 
-# --------------------------------------------------------------------------- units and roles
-
-_UNITS: dict[str, dict[str, float]] = {
-    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},
-    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
-    "speed": {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3, "km/h": 1.0 / 3.6},
-    "angle": {"rad": 1.0, "deg": math.pi / 180.0},
-    "rate": {"rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2.0 * math.pi / 60.0},
-    "degrees": {"deg": 1.0},
-}
-#: the quantities a role may be given in (its unit says which): wheel speeds as angular rates, or as the
-#: wheels' linear speeds, divided by the robot's nominal radii (so its radius states act on them)
-_ROLE_QUANTITIES: dict[str, tuple[str, ...]] = {
-    "time": ("time",), "arrival": ("time",), "right": ("rate", "speed"), "left": ("rate", "speed"),
-    "v": ("speed",), "w": ("rate",), "x": ("length",), "y": ("length",), "alt": ("length",), "yaw": ("angle",),
-    "lat": ("degrees",), "lon": ("degrees",)}
-#: value roles per kind: the sets a source may give (in this order in z)
-KIND_ROLES: dict[str, tuple[tuple[str, ...], ...]] = {
-    "encoders": (("right", "left"), ("v", "w")),
-    "gyro": (("w",),),
-    "gnss": (("x", "y"), ("lat", "lon"), ("lat", "lon", "alt")),
-    "pose": (("x", "y", "yaw"),),
-}
-#: the reference's role sets: a pose, or a position only (scored on position; see ``heading_from_motion``)
-REFERENCE_ROLES: tuple[tuple[str, ...], ...] = (("x", "y", "yaw"), ("x", "y"))
-_FROM_REFERENCE_KINDS = ("pose", "gnss")
-#: the covariance of lat/lon is given in metres (m^2), not in the roles' unit
-_COVARIANCE_IN_METRES = ("lat", "lon")
 #: an arrival earlier than its stamp by more than this [s] is an error (less is float rounding of units)
 ARRIVAL_TOLERANCE_S = 1e-6
-#: a from_reference source above this rate [Hz] is a config error (no pose or fix source runs faster)
-MAX_FROM_REFERENCE_RATE_HZ = 1000.0
 #: a time column whose rate is this factor off the robot config's rate of its source, or whose span is this
 #: factor shorter than the longest table's, is warned about as a probable wrong unit
 TIME_SCALE_FACTOR = 20.0
@@ -149,258 +66,6 @@ TIME_SCALE_FACTOR = 20.0
 MAX_FROM_REFERENCE_SAMPLES = 1e8
 #: the path length [m] over which a position-only reference's direction of travel is taken
 HEADING_BASELINE_M = 0.05
-
-
-# --------------------------------------------------------------------------- the map
-
-
-@dataclass(frozen=True)
-class TablePart:
-    """Where one table of samples is: file template, line filter, stamp/value/covariance/arrival columns."""
-
-    file: str
-    time: Column
-    columns: Mapping[str, Column]
-    covariance: Mapping[str, Column] = field(default_factory=dict)
-    arrival: Column | None = None
-    line_type: str | None = None
-    fields: int | None = None
-    delimiter: str = WHITESPACE
-    comment: str = "#"
-    header: bool = False
-
-    def to_mapping(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"file": self.file, "time": self.time, "columns": dict(self.columns)}
-        for key in ("line_type", "fields", "arrival"):
-            if getattr(self, key) is not None:
-                d[key] = getattr(self, key)
-        if self.covariance:
-            d["covariance"] = dict(self.covariance)
-        d.update(delimiter=self.delimiter, comment=self.comment, header=self.header)
-        return d
-
-
-@dataclass(frozen=True)
-class FromReference:
-    """A source made by sub-sampling the reference at rate_hz [Hz] plus seeded noise [m, rad]."""
-
-    rate_hz: float = 5.0
-    sigma_xy_m: float = 0.05
-    sigma_yaw_rad: float = 0.02
-    seed: int = 0
-
-
-@dataclass(frozen=True)
-class CsvSource:
-    """One source (or the reference) of a column map: its parts (joined on stamps), units, options."""
-
-    name: str
-    parts: tuple[TablePart, ...] = ()
-    units: Mapping[str, str] = field(default_factory=dict)
-    covariance_is: str = "variance"
-    track_width_m: float | None = None
-    frame: str = "enu"
-    datum: Datum | None = None
-    from_reference: FromReference | None = None
-
-    @property
-    def roles(self) -> tuple[str, ...]:
-        return tuple(r for p in self.parts for r in p.columns)
-
-    def to_mapping(self) -> dict[str, Any]:
-        if self.from_reference is not None:
-            return {"from_reference": dataclasses.asdict(self.from_reference)}
-        d: dict[str, Any] = {"parts": [p.to_mapping() for p in self.parts]}
-        if self.units:
-            d["units"] = dict(self.units)
-        d["covariance_is"] = self.covariance_is
-        if self.track_width_m is not None:
-            d["track_width_m"] = self.track_width_m
-        if "x" in self.roles:
-            d["frame"] = self.frame
-        if self.datum is not None:
-            d["datum"] = dataclasses.asdict(self.datum)
-        return d
-
-
-@dataclass(frozen=True)
-class CsvLogMap:
-    """A column map: the sources (by robot-config name), the optional reference, cropping."""
-
-    sources: Mapping[str, CsvSource]
-    reference: CsvSource | None = None
-    crop: bool = False
-    path: str = ""
-
-    def to_mapping(self) -> dict[str, Any]:
-        """The map in the YAML layout (loadable again with ``from_mapping``; parts spelled out)."""
-        d: dict[str, Any] = {"format": FORMAT, "crop": self.crop,
-                             "sources": {n: s.to_mapping() for n, s in self.sources.items()}}
-        if self.reference is not None:
-            d["reference"] = self.reference.to_mapping()
-        return plain(d)
-
-    @classmethod
-    def from_mapping(cls, data: Any, where: str = "column map") -> CsvLogMap:
-        data = as_mapping(data, where)
-        check_keys(data, {"format", "sources", "reference", "crop", "delimiter", "comment", "header"},
-                   {"format", "sources"}, where)
-        if data["format"] != FORMAT:
-            raise ConfigError(f"{where}: format must be {FORMAT!r} for a column map, got {data['format']!r}")
-        defaults = {k: data[k] for k in ("delimiter", "comment", "header") if k in data}
-        sources_map = as_mapping(data["sources"], f"{where}: sources")
-        if not sources_map:
-            raise ConfigError(f"{where}: sources must name at least one source")
-        sources = {str(n): _parse_source(str(n), s, defaults, f"{where}: sources.{n}") for n, s in sources_map.items()}
-        reference = None
-        if data.get("reference") is not None:
-            reference = _parse_source("reference", data["reference"], defaults, f"{where}: reference")
-            if reference.from_reference is not None:
-                raise ConfigError(f"{where}: reference.from_reference: the reference cannot be made from itself")
-            _check_roles(reference, REFERENCE_ROLES, f"{where}: reference")
-        for name, s in sources.items():
-            if s.from_reference is not None and reference is None:
-                raise ConfigError(f"{where}: sources.{name}.from_reference needs a reference")
-        crop = as_bool(data["crop"], f"{where}: crop") if "crop" in data else False
-        return cls(sources, reference, crop, where)
-
-
-_PART_KEYS = {"file", "time", "columns", "covariance", "arrival", "line_type", "fields", "delimiter", "comment",
-              "header"}
-_SOURCE_KEYS = _PART_KEYS | {"parts", "units", "covariance_is", "track_width_m", "frame", "datum", "from_reference"}
-
-
-def _parse_column(value: Any, where: str, header: bool) -> Column:
-    if isinstance(value, bool) or not isinstance(value, int | str):
-        raise ConfigError(f"{where} must be a column number (from 1) or a header name, got {value!r}")
-    if isinstance(value, int):
-        if value < 1:
-            raise ConfigError(f"{where}: columns count from 1, got {value}")
-        return value
-    if not header:
-        raise ConfigError(f"{where}: column {value!r} by name needs header: true (else give its number, from 1)")
-    return value
-
-
-def _parse_part(data: Mapping[str, Any], where: str) -> TablePart:
-    check_keys(data, _PART_KEYS, {"file", "time", "columns"}, where)
-    header = as_bool(data.get("header", False), f"{where}.header")
-    file = data["file"]
-    if not isinstance(file, str) or not file:
-        raise ConfigError(f"{where}.file must be a non-empty path template, got {file!r}")
-    delimiter = data.get("delimiter", WHITESPACE)
-    if not (delimiter == WHITESPACE or (isinstance(delimiter, str) and len(delimiter) == 1)):
-        raise ConfigError(f"{where}.delimiter must be {WHITESPACE!r} or one character, got {delimiter!r}")
-    comment = data.get("comment", "#")
-    if not isinstance(comment, str):
-        raise ConfigError(f"{where}.comment must be a string (the prefix of comment lines), got {comment!r}")
-    columns_map = as_mapping(data["columns"], f"{where}.columns")
-    if not columns_map:
-        raise ConfigError(f"{where}.columns must name at least one value column")
-    columns = {str(r): _parse_column(c, f"{where}.columns.{r}", header) for r, c in columns_map.items()}
-    cov_map = as_mapping(data.get("covariance") or {}, f"{where}.covariance")
-    covariance = {}
-    for role, col in cov_map.items():
-        if role not in columns:
-            raise ConfigError(f"{where}.covariance.{role}: not a value role of this part ({', '.join(columns)})")
-        covariance[str(role)] = _parse_column(col, f"{where}.covariance.{role}", header)
-    arrival = None if data.get("arrival") is None else _parse_column(data["arrival"], f"{where}.arrival", header)
-    line_type = data.get("line_type")
-    if line_type is not None and (not isinstance(line_type, str) or not line_type):
-        raise ConfigError(f"{where}.line_type must be a non-empty string (a line's first field), got {line_type!r}")
-    fields = data.get("fields")
-    if fields is not None and (isinstance(fields, bool) or not isinstance(fields, int) or fields < 1):
-        raise ConfigError(f"{where}.fields must be a positive integer, got {fields!r}")
-    return TablePart(file, _parse_column(data["time"], f"{where}.time", header), columns, covariance, arrival,
-                     line_type, fields, delimiter, comment, header)
-
-
-def _parse_source(name: str, data: Any, defaults: Mapping[str, Any], where: str) -> CsvSource:
-    data = as_mapping(data, where)
-    check_keys(data, _SOURCE_KEYS, set(), where)
-    if "from_reference" in data:
-        others = sorted(set(data) - {"from_reference"})
-        if others:
-            raise ConfigError(f"{where}: from_reference takes no other keys (got {', '.join(others)})")
-        fr = as_mapping(data["from_reference"], f"{where}.from_reference")
-        check_keys(fr, {"rate_hz", "sigma_xy_m", "sigma_yaw_rad", "seed"}, set(), f"{where}.from_reference")
-        values = {}
-        for key in ("rate_hz", "sigma_xy_m", "sigma_yaw_rad"):
-            if key in fr:
-                v = as_float(fr[key], f"{where}.from_reference.{key}")
-                if not (math.isfinite(v) and (v > 0 if key == "rate_hz" else v >= 0)):
-                    raise ConfigError(f"{where}.from_reference.{key} must be a {'positive' if key == 'rate_hz' else 'non-negative'} "
-                                      f"number, got {v!r}")
-                if key == "rate_hz" and v > MAX_FROM_REFERENCE_RATE_HZ:
-                    raise ConfigError(f"{where}.from_reference.rate_hz {v:g} Hz is above "
-                                      f"{MAX_FROM_REFERENCE_RATE_HZ:g} Hz (a pose or fix source sub-sampled from "
-                                      "the reference runs at most that fast)")
-                values[key] = v
-        if "seed" in fr:
-            if isinstance(fr["seed"], bool) or not isinstance(fr["seed"], int) or fr["seed"] < 0:
-                raise ConfigError(f"{where}.from_reference.seed must be a non-negative integer, got {fr['seed']!r}")
-            values["seed"] = fr["seed"]
-        return CsvSource(name, from_reference=FromReference(**values))
-    own = {k: v for k, v in data.items() if k in _PART_KEYS}
-    base = dict(defaults) | own
-    if "parts" in data:
-        items = data["parts"]
-        if not isinstance(items, list) or not items:
-            raise ConfigError(f"{where}.parts must be a non-empty list of parts")
-        parts = tuple(_parse_part(base | dict(as_mapping(p, f"{where}.parts[{i}]")), f"{where}.parts[{i}]")
-                      for i, p in enumerate(items))
-    else:
-        parts = (_parse_part(base, where),)
-    seen: dict[str, int] = {}
-    for i, p in enumerate(parts):
-        for role in p.columns:
-            if role in seen:
-                raise ConfigError(f"{where}: role {role!r} is given by two parts ({seen[role]} and {i})")
-            seen[role] = i
-    units = {str(k): v for k, v in as_mapping(data.get("units") or {}, f"{where}.units").items()}
-    roles_here = ["time", *seen] + (["arrival"] if any(p.arrival is not None for p in parts) else [])
-    for role, unit in units.items():
-        quantities = _ROLE_QUANTITIES.get(role)
-        if quantities is None or role not in roles_here:
-            by_column = [r for p in parts for r, c in [("time", p.time), *p.columns.items(), ("arrival", p.arrival)]
-                         if c == role]
-            hint = (f"; units are keyed by role, and {role!r} is the column of role {by_column[0]}" if by_column
-                    else "")
-            raise ConfigError(f"{where}.units.{role}: not a role of this source ({', '.join(roles_here)}){hint}")
-        if not any(unit in _UNITS[q] for q in quantities):
-            known = "; ".join(f"{q} units{' (through the robot config wheel radii)' if q == 'speed' and len(quantities) > 1 else ''}: "
-                              f"{', '.join(_UNITS[q])}" for q in quantities)
-            raise ConfigError(f"{where}.units.{role}: unknown unit {unit!r}; {known}")
-    covariance_is = data.get("covariance_is", "variance")
-    if covariance_is not in ("variance", "sigma"):
-        raise ConfigError(f"{where}.covariance_is must be variance or sigma, got {covariance_is!r}")
-    track = None
-    if data.get("track_width_m") is not None:
-        track = as_float(data["track_width_m"], f"{where}.track_width_m")
-        if not (math.isfinite(track) and track > 0):
-            raise ConfigError(f"{where}.track_width_m must be a positive number of metres, got {track!r}")
-    frame = data.get("frame", "enu")
-    if frame not in ("enu", "work"):
-        raise ConfigError(f"{where}.frame must be enu or work, got {frame!r}")
-    datum = _parse_navsatfix({"datum": data["datum"]}, where).datum if data.get("datum") is not None else None
-    return CsvSource(name, parts, units, covariance_is, track, frame, datum)
-
-
-def _source_files(source: CsvSource) -> str:
-    return "from the reference" if source.from_reference is not None else ", ".join(p.file for p in source.parts)
-
-
-def _check_roles(source: CsvSource, allowed: Sequence[tuple[str, ...]], where: str) -> tuple[str, ...]:
-    roles = set(source.roles)
-    for option in allowed:
-        if roles == set(option):
-            return option
-    raise ConfigError(f"{where}.columns: roles {', '.join(sorted(roles))} do not make a source of this kind; "
-                      f"give one of: {'; '.join(', '.join(o) for o in allowed)}")
-
-
-def load_csv_map(path: str | Path) -> CsvLogMap:
-    return CsvLogMap.from_mapping(load_yaml(path), where=str(path))
 
 
 # --------------------------------------------------------------------------- from the reference
@@ -441,21 +106,6 @@ class _Table:
     dropped: dict[str, int]
 
 
-def _unit(source: CsvSource, role: str) -> float:
-    """The factor to SI of a role's unit (SI by default, degrees for lat/lon; arrival defaults to time's)."""
-    unit = source.units.get(role)
-    if unit is None and role == "arrival":
-        unit = source.units.get("time")
-    if unit is None:
-        return 1.0
-    return next(_UNITS[q][unit] for q in _ROLE_QUANTITIES[role] if unit in _UNITS[q])
-
-
-def _is_linear_wheel_speed(source: CsvSource, role: str) -> bool:
-    """A wheel-speed role given as the wheel's linear speed (a speed unit such as m/s) rather than a rate."""
-    return role in ("right", "left") and source.units.get(role) in _UNITS["speed"]
-
-
 def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: str) -> _Table:
     joined: _Table | None = None
     for k, part in enumerate(source.parts):
@@ -475,16 +125,16 @@ def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: st
         data = read_columns(cache[key], wanted, part.line_type, part.fields, part.delimiter, where)
         names = tuple(n for n, _ in wanted)
         data, dropped = clean_rows(data, label, names)
-        t = _scaled(data[:, 0], _unit(source, "time"))
+        t = _scaled(data[:, 0], unit_factor(source, "time"))
         cols = {n: data[:, j] for j, n in enumerate(names)}
-        values = {r: _scaled(cols[r], _unit(source, r)) for r in part.columns}
+        values = {r: _scaled(cols[r], unit_factor(source, r)) for r in part.columns}
         variance = {}
         for r in part.covariance:
             c = cols[f"{r} covariance"]
-            scale = 1.0 if r in _COVARIANCE_IN_METRES else _unit(source, r)
+            scale = 1.0 if r in COVARIANCE_IN_METRES else unit_factor(source, r)
             c = c * c if source.covariance_is == "sigma" else c
             variance[r] = _scaled(c, scale * scale)
-        arrival = None if part.arrival is None else _scaled(cols["arrival"], _unit(source, "arrival"))
+        arrival = None if part.arrival is None else _scaled(cols["arrival"], unit_factor(source, "arrival"))
         if arrival is not None:
             _check_arrival(t, arrival, part, f"{label} ({where})")
         table = _Table(t, values, variance, arrival, [str(path)], dropped)
@@ -517,7 +167,7 @@ def part_stamps(source: CsvSource, part: TablePart, log_path: str | Path) -> tup
         raise LogError(f"{path}: no such file (file: {part.file!r})")
     lines = split_lines(path, part.delimiter, part.comment, part.header)
     t = read_columns(lines, [("time", part.time)], part.line_type)[:, 0]
-    return path, _scaled(t, _unit(source, "time"))
+    return path, _scaled(t, unit_factor(source, "time"))
 
 
 def _scaled(x: np.ndarray, factor: float) -> np.ndarray:
@@ -552,9 +202,9 @@ def _period_s(t: np.ndarray) -> float:
 def _better_time_unit(source: CsvSource, off_by: float) -> str | None:
     """The time unit that brings ``off_by`` (how many times too fast, or too short, the column reads in its
     declared unit) nearest to 1, if it beats the declared unit by more than TIME_SCALE_FACTOR."""
-    declared = _unit(source, "time")
+    declared = unit_factor(source, "time")
     best, best_err = None, abs(math.log(off_by))
-    for unit, factor in _UNITS["time"].items():
+    for unit, factor in UNITS["time"].items():
         err = abs(math.log(off_by * declared / factor))
         if err < best_err - math.log(TIME_SCALE_FACTOR):
             best, best_err = unit, err
@@ -670,7 +320,7 @@ def _convert(name: str, kind: str, roles: tuple[str, ...], source: CsvSource, ta
     if kind == "encoders":  # right/left wheel speeds; linear ones [m/s] through the nominal radii [rad/s]
         g = robot.geometry
         radius = {"right": g.wheel_radius_right_m, "left": g.wheel_radius_left_m}
-        scale = {r: 1.0 / radius[r] if _is_linear_wheel_speed(source, r) else 1.0 for r in roles}
+        scale = {r: 1.0 / radius[r] if is_linear_wheel_speed(source, r) else 1.0 for r in roles}
         z = np.column_stack([v[r] * scale[r] for r in roles])
         cov = diag_cov(roles)
         if cov is not None:
@@ -753,12 +403,12 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
     for src_name, src in cmap.sources.items():
         if src_name not in robot.sources:
             logger.warning("%s: column-map source %s (%s) is not configured for robot %s (its sources: %s); "
-                           "skipped", where_map, src_name, _source_files(src), robot.name, ", ".join(robot.sources))
+                           "skipped", where_map, src_name, source_files(src), robot.name, ", ".join(robot.sources))
             continue
         kind = robot.sources[src_name].kind
         w = f"{where_map}: sources.{src_name}"
         if src.from_reference is not None:
-            if kind not in _FROM_REFERENCE_KINDS:
+            if kind not in FROM_REFERENCE_KINDS:
                 raise ConfigError(f"{w}.from_reference makes a pose or gnss source; {src_name} is of kind {kind!r}")
             if kind == "pose" and cmap.reference is not None and "yaw" not in cmap.reference.roles:
                 raise ConfigError(f"{w}.from_reference: a pose source needs a reference with yaw; the reference "
@@ -768,7 +418,7 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
         elif kind not in KIND_ROLES:
             raise ConfigError(f"{w}: a column map cannot feed a {kind!r} source (kinds: {', '.join(KIND_ROLES)})")
         else:
-            used[src_name] = (kind, _check_roles(src, KIND_ROLES[kind], w))
+            used[src_name] = (kind, check_roles(src, KIND_ROLES[kind], w))
     if not used:
         raise ConfigError(f"{where_map}: none of its sources ({', '.join(cmap.sources)}) is configured for robot "
                           f"{robot.name} ({', '.join(robot.sources)})")
