@@ -15,7 +15,7 @@ Every source's ``type`` selects a converter (``compare.io.converters``,
 where a new message type is added), which parses the entry's options. This
 module holds the map (``TopicMap`` of ``SourceSpec`` entries, loaded and
 written back as a mapping), the loader that also accepts a column map of
-text files (``format: csv``, ``compare.io.csvlog``), and the check of a map
+text files (``format: csv``, ``compare.io.csvmap``), and the check of a map
 against a robot config. Turning a topic's rows into a series and a ``Log``
 is ``compare.io.assemble``.
 """
@@ -37,8 +37,8 @@ from compare.io.converters import (
     non_empty_str,
     normalize_msgtype,
 )
-from compare.io.csvlog import FORMAT as CSV_FORMAT
-from compare.io.csvlog import CsvLogMap
+from compare.io.csvmap import FORMAT as CSV_FORMAT
+from compare.io.csvmap import CsvLogMap
 from compare.io.source_spec import STAMP_MODES, SourceSpec
 from fusion.config import RobotConfig, as_mapping, check_keys
 from fusion.errors import ConfigError
