@@ -34,6 +34,7 @@ from compare.io.csvmap import (
     COVARIANCE_IN_METRES,
     FORMAT,
     FROM_REFERENCE_KINDS,
+    ISO8601,
     KIND_ROLES,
     UNITS,
     CsvLogMap,
@@ -41,6 +42,7 @@ from compare.io.csvmap import (
     FromReference,
     TablePart,
     check_roles,
+    date_roles,
     is_linear_wheel_speed,
     load_csv_map,
     source_files,
@@ -122,7 +124,8 @@ def _read_source_table(source: CsvSource, log_path: Path, cache: dict, where: st
         if part.arrival is not None:
             wanted.append(("arrival", part.arrival))
         label = f"{path}" + (f" ({part.line_type} lines)" if part.line_type else "")
-        data = read_columns(cache[key], wanted, part.line_type, part.fields, part.delimiter, where)
+        data = read_columns(cache[key], wanted, part.line_type, part.fields, part.delimiter, where,
+                            date_roles(source))
         names = tuple(n for n, _ in wanted)
         data, dropped = clean_rows(data, label, names)
         t = _scaled(data[:, 0], unit_factor(source, "time"))
@@ -166,7 +169,7 @@ def part_stamps(source: CsvSource, part: TablePart, log_path: str | Path) -> tup
     if not path.is_file():
         raise LogError(f"{path}: no such file (file: {part.file!r})")
     lines = split_lines(path, part.delimiter, part.comment, part.header)
-    t = read_columns(lines, [("time", part.time)], part.line_type)[:, 0]
+    t = read_columns(lines, [("time", part.time)], part.line_type, dates=date_roles(source))[:, 0]
     return path, _scaled(t, unit_factor(source, "time"))
 
 
@@ -205,6 +208,8 @@ def _better_time_unit(source: CsvSource, off_by: float) -> str | None:
     declared = unit_factor(source, "time")
     best, best_err = None, abs(math.log(off_by))
     for unit, factor in UNITS["time"].items():
+        if unit == ISO8601:
+            continue
         err = abs(math.log(off_by * declared / factor))
         if err < best_err - math.log(TIME_SCALE_FACTOR):
             best, best_err = unit, err

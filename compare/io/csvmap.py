@@ -13,7 +13,8 @@ which columns and which units hold its samples::
         time: 2                        # column of the stamp: from 1 (the tag is column 1), or a
                                        # header name when header: true
         columns: {v: 3, w: 5}          # the kind's value roles (below)
-        units: {time: s, v: m/s, w: rad/s}   # optional; SI by default
+        units: {time: s, v: m/s, w: rad/s}   # optional; SI by default; time: s, ms, us, ns, or iso8601
+                                       # (date-times, "2024-05-01 12:00:00.25", UTC without an offset)
         covariance: {v: 6, w: 8}       # optional: columns of the roles' variances (covariance_is: sigma
                                        # for standard deviations), in the roles' units squared
       map_pose:
@@ -92,11 +93,13 @@ from fusion.config import as_bool, as_float, as_mapping, check_keys
 from fusion.errors import ConfigError
 
 FORMAT = "csv"
+#: the time "unit" of a column of ISO 8601 date-times ("2024-05-01 12:00:00.25"; UTC without an offset)
+ISO8601 = "iso8601"
 
 # --------------------------------------------------------------------------- units and roles
 
 UNITS: dict[str, dict[str, float]] = {
-    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9},
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9, ISO8601: 1.0},  # iso8601: date-times, read as Unix s
     "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
     "speed": {"m/s": 1.0, "cm/s": 1e-2, "mm/s": 1e-3, "km/h": 1.0 / 3.6},
     "angle": {"rad": 1.0, "deg": math.pi / 180.0},
@@ -385,6 +388,13 @@ def unit_factor(source: CsvSource, role: str) -> float:
     if unit is None:
         return 1.0
     return next(UNITS[q][unit] for q in ROLE_QUANTITIES[role] if unit in UNITS[q])
+
+
+def date_roles(source: CsvSource) -> frozenset[str]:
+    """The time roles (time, arrival) of a source given as ISO 8601 date-times."""
+    unit = source.units.get("time")
+    arrival = source.units.get("arrival", unit)
+    return frozenset(r for r, u in (("time", unit), ("arrival", arrival)) if u == ISO8601)
 
 
 def is_linear_wheel_speed(source: CsvSource, role: str) -> bool:

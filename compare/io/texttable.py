@@ -14,8 +14,9 @@ repeated stamps dropped, each counted by reason.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -127,14 +128,42 @@ def _not_a_number_hint(text: str, delimiter: str) -> str:
     return f"; it holds {describe_delimiter(other)}: is that the delimiter?{comma}"
 
 
+def iso_seconds(text: str) -> float:
+    """An ISO 8601 date-time ("2024-05-01 12:00:00.25", "...T...Z", "...+02:00") as Unix seconds; without an
+    offset, UTC. ValueError when it is not one."""
+    when = datetime.fromisoformat(text)
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=UTC)
+    return (when - _EPOCH).total_seconds()
+
+
+_EPOCH = datetime(1970, 1, 1, tzinfo=UTC)
+
+
+def _parse(text: str, date: bool) -> float:
+    return iso_seconds(text) if date else float(text)
+
+
+def _parses(text: str, date: bool) -> bool:
+    try:
+        _parse(text, date)
+    except ValueError:
+        return False
+    return True
+
+
 def read_columns(lines: TextLines, wanted: Sequence[tuple[str, Column]], line_type: str | None = None,
-                 fields: int | None = None, delimiter: str = WHITESPACE, context: str = "") -> np.ndarray:
+                 fields: int | None = None, delimiter: str = WHITESPACE, context: str = "",
+                 dates: Collection[str] = ()) -> np.ndarray:
     """The wanted columns (name, column from 1 or header name) of the matching lines as floats, (N, len(wanted)).
 
-    A line with another number of fields than ``fields``, one too short for a
-    wanted column, or a wanted field that is not a number is a LogError naming
-    the file, the line and the column (and ``context``, e.g. the source).
+    dates: the names of wanted columns that hold ISO 8601 date-times (read as
+    Unix seconds, ``iso_seconds``). A line with another number of fields than
+    ``fields``, one too short for a wanted column, or a wanted field that is
+    not a number (or date-time) is a LogError naming the file, the line and
+    the column (and ``context``, e.g. the source).
     """
+    is_date = [name in dates for name, _ in wanted]
     path = lines.path
     ctx = f" ({context})" if context else ""
     index = []
@@ -161,9 +190,12 @@ def read_columns(lines: TextLines, wanted: Sequence[tuple[str, Column]], line_ty
             raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): missing; the line has "
                            f"{len(f)} fields{ctx}")
         try:
-            rows.append([float(f[i]) for i in index])
+            rows.append([_parse(f[i], d) for i, d in zip(index, is_date)])
         except ValueError:
-            j = next(j for j, i in enumerate(index) if not _is_float(f[i]))
+            j = next(j for j, i in enumerate(index) if not _parses(f[i], is_date[j]))
+            if is_date[j] and f[index[j]] != "":
+                raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): not an ISO 8601 date-time "
+                               f"(units: iso8601): {f[index[j]]!r}{ctx}") from None
             if f[index[j]] == "":
                 raise LogError(f"{path}:{lineno}, column {index[j] + 1} ({wanted[j][0]}): empty, while other "
                                f"columns of the row are not (a row gives all of a source's values or none)"

@@ -384,3 +384,19 @@ def test_a_commented_out_header_and_decimal_commas_are_named(tmp_path):
 def test_a_units_key_that_is_not_a_role_is_named(units, message):
     with pytest.raises(ConfigError, match=message):
         _cmap({"gyro": GYRO | {"units": units}})
+
+
+def test_iso_8601_date_times_as_the_time_column(tmp_path):
+    rows = ["when,wz,got"] + [f"2024-05-01 12:00:{k / 10:04.1f},0.1,2024-05-01T12:00:{k / 10 + 0.05:05.2f}Z"
+                              for k in range(20)]
+    (tmp_path / "g.csv").write_text("\n".join(rows) + "\n")
+    gyro = {"file": "g.csv", "time": "when", "columns": {"w": "wz"}, "arrival": "got", "units": {"time": "iso8601"}}
+    s = read_csv_log(tmp_path, _cmap({"gyro": gyro}), YAPE).source("gyro")
+    assert s.t[0] == 1714564800.0  # 2024-05-01T12:00:00 UTC: no offset means UTC
+    np.testing.assert_allclose(s.t - s.t[0], 0.1 * np.arange(20), atol=1e-6)
+    np.testing.assert_allclose(s.delay, 0.05, atol=1e-6)
+    (tmp_path / "g.csv").write_text("when,wz\n2024-05-01 12:00:00,0.1\n2024-05-01 12:00:00.1+02:00,0.1\n"
+                                    "yesterday,0.1\n")
+    with pytest.raises(LogError, match=r"g.csv:4, column 1 \(time\): not an ISO 8601 date-time \(units: iso8601\): "
+                                       r"'yesterday'"):
+        read_csv_log(tmp_path, _cmap({"gyro": gyro | {"arrival": None}}), YAPE)
