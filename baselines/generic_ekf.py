@@ -3,58 +3,23 @@
 State s = [x, y, yaw, vx, vy, yaw_rate] (m, m, rad, m/s, m/s, rad/s): planar
 omnidirectional constant-velocity kinematics, no nonholonomic constraint and
 no calibration states -- the "off-the-shelf" filter the paper argues against
-(Section I):
+(Section I). Process noise is robot_localization's default diagonal for these
+axes, times dt, as r_l does.
 
-    x+ = x + (vx cos(yaw) - vy sin(yaw)) dt,  y+ = y + (vx sin(yaw) + vy cos(yaw)) dt,
-    yaw+ = yaw + yaw_rate dt,  velocities constant (random walks).
+Fused axes, as r_l would be configured: wheel encoders -> (vx, yaw_rate)
+through the NOMINAL geometry; gyro -> yaw_rate, raw (no bias state); GNSS ->
+(x, y), moved from the antenna to the robot's origin with the lever arm and
+the filter's yaw first, as ``navsat_transform_node`` does; map pose -> (x, y,
+yaw). Yaw residuals are wrapped, the update is in Joseph form, and a gated
+source gets r_l's Mahalanobis test on the fused axes (``dropped["gated:SOURCE"]``);
+huber and cauchy losses are refused. Inputs pass the reference front end
+(``baselines.admission``); until the ``PoseInitializer`` gives a pose only
+velocities are fused.
 
-Process noise is robot_localization's default ``process_noise_covariance``
-diagonal for these axes, scaled by dt as r_l does: [0.05, 0.05, 0.06, 0.025,
-0.025, 0.02] * dt.
-
-Measurements, fused on the axes r_l would be configured to fuse:
-
-- wheel encoders -> body twist (vx, yaw_rate) through the NOMINAL geometry
-  (``DiffDriveModel.body_velocity`` with nominal radii), covariance
-  propagated from the encoder noise; vy is not fused (r_l's usual
-  differential-drive configuration fuses only vx and vyaw of wheel odometry);
-- gyro -> yaw_rate, raw (no bias state);
-- GNSS -> position (x, y). robot_localization's ``navsat_transform_node``
-  moves the fix from the antenna to the robot's origin with the
-  base_link->gps transform and the current heading before fusing it as a
-  position; we do the same with the configured lever arm (d, alpha) and the
-  filter's yaw, then fuse (x, y) with the GNSS R (the heading coupling is not
-  linearized, as in r_l);
-- map pose -> (x, y, yaw).
-
-Yaw residuals are wrapped; the covariance update is in Joseph form. A source
-with a gate (``robust: {kernel: gate}`` or ``gate_probability``) gets
-robot_localization's Mahalanobis test: a sample whose NIS on the fused axes,
-nu' (H P H' + R)^-1 nu, exceeds the chi-square quantile of that probability
-(degrees of freedom: the fused axes) is rejected and counted
-(``dropped["gated:SOURCE"]``); huber and cauchy losses are refused
-(``CAPABILITIES``). Input guards (``fusion.plausibility``, as every
-estimator here): a sample with a non-finite value or covariance is skipped
-and counted (``dropped["non-finite"]``), an absurd finite value is an
-``EstimatorError`` naming the source and the stamp, and so is a non-finite
-estimate, with the time. Late samples (stamp before the previous tick) are
-fused as they arrive (``estimator.late_measurements`` unset or ``apply``) or
-dropped and counted (``drop``, ``dropped["late:SOURCE"]``); ``replay`` is
-refused. The pose
-starts at the ``PoseInitializer``'s pose (as every estimator here does);
-until then the prior estimate is returned and only velocities are fused.
-
-``step`` returns the common 8-state ``Estimate``: pose into x[0:3], wheel
-speeds from (vx, yaw_rate) through the nominal geometry
-(``DiffDriveModel.wheel_speeds_from_body``), radii and bias at nominal. Its
-covariance is block diagonal: the pose block of the filter's P, the wheel
-speeds' block propagated from the (vx, yaw_rate) block through that linear
-map, and the prior variances (``initial_sigma**2``) for the calibration
-entries it does not estimate; symmetric positive definite by construction.
-It estimates no calibration, whatever ``estimator.calibrate`` says, so it
-always returns the 8-state layout (a calibrated track is not a state here):
-that is what this reference is for, so its capability check does not read
-``estimator.calibrate``.
+``step`` returns the common 8-state ``Estimate``: the pose, wheel speeds from
+(vx, yaw_rate) through the nominal geometry, radii and bias at nominal, with a
+block-diagonal covariance (the calibration entries at their prior variances).
+It estimates no calibration, whatever ``estimator.calibrate`` says.
 """
 
 from __future__ import annotations
@@ -65,13 +30,15 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.stats import chi2
 
+from baselines.admission import MeasurementAdmission
 from fusion.angles import wrap_angle
 from fusion.capabilities import Capabilities
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.initialization import PoseInitializer, prior_state
+from fusion.measurements import GnssModel
 from fusion.model_kernels import symmetrized
-from fusion.plausibility import InputGuard, check_estimate
+from fusion.plausibility import check_estimate
 from fusion.state import CALIBRATION, POSE, STATE_DIM, S
 from fusion.types import Estimate, Measurement, tick_interval
 
@@ -81,8 +48,8 @@ GENERIC_DIM = 6
 RL_PROCESS_NOISE = np.array([0.05, 0.05, 0.06, 0.025, 0.025, 0.02])
 # the axes each built-in source kind is fused on (the gate's degrees of freedom)
 FUSED_AXES = {"encoders": 2, "gyro": 1, "gnss": 2, "pose": 3}
-CAPABILITIES = Capabilities(robust_kernels={"gate"}, late_policies={"apply", "drop"},
-                            fused_kinds=set(FUSED_AXES), options={"process_noise"})
+CAPABILITIES = Capabilities(robust_kernels=frozenset({"gate"}), late_policies=frozenset({"apply", "drop"}),
+                            fused_kinds=frozenset(FUSED_AXES), options=frozenset({"process_noise"}))
 
 
 def cv_transition(s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -111,7 +78,6 @@ class GenericEkf:
     def __init__(self, config: RobotConfig, process_noise: Sequence[float] | None = None, **options) -> None:
         self.capabilities.check_options(self.name, options)
         self.capabilities.check(self.name, config.with_calibration(False))  # never calibrates (see above)
-        self._drop_late = config.estimator.late_measurements == "drop"
         config = config.without_track_state()  # it has no calibration states: the paper's 8-state output
         self.config = config
         self.model = config.model
@@ -121,7 +87,8 @@ class GenericEkf:
         if self._q.shape != (GENERIC_DIM,) or np.any(self._q <= 0):
             raise ConfigError("generic-ekf: process_noise must give 6 positive densities")
         self._models = {name: src.model for name, src in config.sources.items()}
-        self._guard = InputGuard(self.name, self._models)
+        self._admission = MeasurementAdmission(self.name, self._models,
+                                               drop_late=config.estimator.late_measurements == "drop")
         self._gate = {name: float(chi2.ppf(src.loss.probability, FUSED_AXES[src.kind]))
                       for name, src in config.sources.items() if src.loss.kernel == "gate"}
         # d(vx, yaw_rate)/d(wR, wL) with nominal radii, and its inverse for the output mapping
@@ -141,7 +108,7 @@ class GenericEkf:
         self.t: float | None = None
         self.initialized = False
         self._initializer.reset()
-        self.dropped: dict[str, int] = {}
+        self._admission.reset()
 
     # -- Estimator protocol ----------------------------------------------------------------------------
 
@@ -152,14 +119,7 @@ class GenericEkf:
         if dt > 0:
             self._predict(dt)
         self.t = t
-        usable = []
-        for m in measurements:
-            if not self._guard.check(m):  # a non-finite value or covariance would poison s and P
-                self._drop("non-finite")
-            elif self._drop_late and t_previous is not None and m.t <= t_previous:
-                self._drop(f"late:{m.source}")
-            else:
-                usable.append(m)
+        usable = self._admission.admit(measurements, t_previous)
         if not self.initialized:
             found = self._initializer.offer(t, usable)
             if found is not None:
@@ -173,8 +133,10 @@ class GenericEkf:
             self._fuse(m)
         return self._estimate(t)
 
-    def _drop(self, reason: str) -> None:
-        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+    @property
+    def dropped(self) -> dict[str, int]:
+        """{reason: count} of the measurements not used since the last reset (``HasDropCounts``)."""
+        return self._admission.dropped
 
     # -- internals ---------------------------------------------------------------------------------
 
@@ -187,6 +149,7 @@ class GenericEkf:
         model = self._models[m.source]
         z = np.asarray(m.value, dtype=float)
         R_meas = model.R if m.covariance is None else np.asarray(m.covariance, dtype=float)
+        update: tuple[np.ndarray, list[int], np.ndarray, tuple[int, ...]]  # z, axes, R, angle components of z
         if model.kind == "encoders":
             x8 = np.zeros(STATE_DIM)
             x8[[S.WR, S.WL]] = z
@@ -195,15 +158,16 @@ class GenericEkf:
             update = (np.array([v, r]), [GVX, GR], self._B @ R_meas @ self._B.T, ())
         elif model.kind == "gyro":
             update = (z[:1], [GR], R_meas[:1, :1], ())
-        elif model.kind == "gnss":
+        elif isinstance(model, GnssModel):  # (kind "gnss") the one model with an antenna offset
             p = z - model.antenna_offset(self.s[GYAW])  # navsat_transform's offset removal
             update = (p, [GX, GY], R_meas, ())
         elif model.kind == "pose":
             update = (z, [GX, GY, GYAW], R_meas, (2,))
         else:  # other kinds: not configured for this filter (r_l fuses only configured axes)
             return
-        if not self._update(*update, self._gate.get(m.source)):
-            self._drop(f"gated:{m.source}")
+        z_fused, axes, R_fused, angle_rows = update
+        if not self._update(z_fused, axes, R_fused, angle_rows, self._gate.get(m.source)):
+            self._admission.count(f"gated:{m.source}")
 
     def _update(self, z: np.ndarray, axes: list[int], R: np.ndarray, angle_rows: tuple[int, ...],
                 gate: float | None = None) -> bool:

@@ -99,25 +99,20 @@ its NIS); ``record_innovations=True`` records every sample of every source.
 Outputs and cost
 ----------------
 ``step`` returns the causal estimate of the newest state (what a robot would
-use), with the marginal covariance of the newest state (symmetrized). That
-covariance costs a Bayes-tree query per state for iSAM2 (~15 us) and a
-``gtsam.Marginals`` over the window for the batch smoother (milliseconds);
-``covariance_every_n`` computes it only on every n-th state and otherwise
-propagates the last one with F and Q (the prediction covariance,
-conservative). ``smoothed_trajectory()`` returns every state's estimate at the
-moment it left the window, i.e. with up to ``lag_s`` of later data
-(fixed-lag smoothed; states still in the window at the end get their final
-estimate), kept here because gtsam cannot read marginalized keys. Its
-marginal covariance then is optional (``smoothed_covariance``, off by
-default): it is not cheap, because the oldest state of the window sits
-deepest in iSAM2's Bayes tree (on the bench log it costs ~1 ms per state,
-about twice the rest of the smoother's work at a state every tick). ``OfflineSmoother`` adds the whole-log optimum.
+use) with its marginal covariance, symmetrized: a Bayes-tree query per state
+for iSAM2, a ``gtsam.Marginals`` over the window for the batch smoother, so
+``covariance_every_n`` computes it only every n-th state and otherwise
+propagates the last one with F and Q (conservative). ``smoothed_trajectory()``
+returns every state's estimate as it left the window, with up to ``lag_s`` of
+later data (states still in the window get their final estimate), kept here
+because gtsam cannot read marginalized keys; its covariance is optional
+(``smoothed_covariance``, off: the window's oldest state sits deepest in the
+Bayes tree and costs about twice the rest of the work). ``OfflineSmoother``
+adds the whole-log optimum.
 
-Input guards (``fusion.plausibility``): a sample with a non-finite value or
-covariance is dropped and counted (``dropped["non-finite"]``); an absurd
-finite value, a covariance that is not SPD or a stamp that is not a finite
-time is an ``EstimatorError`` naming the source and the stamp; so is a
-non-finite estimate, with the time.
+Input guards are ``fusion.plausibility``'s, as for every estimator: a
+non-finite sample is dropped and counted (``dropped["non-finite"]``), an
+absurd one is an ``EstimatorError`` naming the source and the stamp.
 """
 
 from __future__ import annotations
@@ -127,7 +122,7 @@ import logging
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -438,9 +433,19 @@ class StackedError:
     def covariance(self, n: int) -> np.ndarray | None:
         """The stack's noise for states of dimension n: (m,) variances (its blocks are diagonal, the samples
         with a full covariance whitened in the error), or None when a part's covariance was not given."""
-        if any(b is None for b in self._blocks):
-            return None
-        return np.concatenate([b if b.ndim == 1 else np.diag(b) for b in self._blocks])
+        parts = []
+        for b in self._blocks:
+            if b is None:
+                return None
+            parts.append(b if b.ndim == 1 else np.diag(b))
+        return np.concatenate(parts)
+
+    def factor_covariance(self, n: int) -> np.ndarray:
+        """``covariance(n)`` of a stack every part of which has its covariance (what a factor needs)."""
+        cov = self.covariance(n)
+        if cov is None:
+            raise ValueError("a stacked factor needs the covariance of every part (a pin without pin_variances)")
+        return cov
 
     def _template(self, n: int):
         """Constant Jacobian blocks (I of the motion part on x_j, the pin's selection rows) for dimension n."""
@@ -464,10 +469,13 @@ class StackedError:
         return self._numpy(xs, want_jacobians)
 
     def _numpy(self, xs, want_jacobians):
+        groups = self._groups
+        if groups is None:  # a compiled stack evaluates its packed arrays (__call__)
+            raise ValueError("a compiled stack has no numpy groups")
         n = xs[0].size
         base, templates = self._template(n)
         e = np.empty(base + self._rows_after_motion)
-        Js = [J.copy() for J in templates] if want_jacobians else None
+        Js = [J.copy() for J in templates] if want_jacobians else []
         if self._motion is not None:
             propagator, steps = self._motion
             x_pred, F = propagator(xs[0], steps, want_jacobians)
@@ -476,7 +484,7 @@ class StackedError:
             e[:n] = d
             if want_jacobians:
                 np.negative(F, out=Js[0][:n])
-        for slot, h_and_H, propagator, steps, a, b, Z, k, m, angles, residual, whiten in self._groups:
+        for slot, h_and_H, propagator, steps, a, b, Z, k, m, angles, residual, whiten in groups:
             x = xs[slot]
             F = None
             if steps:
@@ -500,7 +508,7 @@ class StackedError:
         if self._pin is not None:
             slot, indices, nominal, a, b = self._pin
             e[base + a : base + b] = xs[slot][indices] - nominal
-        return e, Js
+        return e, (Js if want_jacobians else None)
 
 
 class PackedStateStack:
@@ -561,7 +569,10 @@ class _KernelSource:
             variances, whitening = np.ones(dim), _padded_whitening(np.linalg.inv(np.linalg.cholesky(R_noise)))
         else:
             variances, whitening = R_noise, _NINE_ZEROS
-        return _KernelSource(model, int(model.kernel_kind), dim, _angle_bits(model), tuple(model.kernel_params),
+        if model.kernel_kind is None:
+            raise ValueError(f"{type(model).__name__} has no compiled kernel")
+        p0, p1 = model.kernel_params
+        return _KernelSource(model, int(model.kernel_kind), dim, _angle_bits(model), (float(p0), float(p1)),
                              [0.0] * (kernels.MAX_ITEM_DIM - dim), variances, whitened, whitening)
 
 
@@ -637,8 +648,11 @@ def _diagonal_or_full(R: np.ndarray) -> np.ndarray:
 
 SMOOTHER_OPTIONS = ("batch", "lag_s", "every_n_ticks", "covariance_every_n", "relinearize_threshold",
                     "relinearize_skip", "pin_sigma", "smoothed_covariance", "record_innovations", "initializer")
-SMOOTHER_CAPABILITIES = Capabilities(robust_kernels={"gate", "huber", "cauchy"}, late_policies=set(LATE_POLICIES),
-                                     calibration_groups=set(GROUP_NAMES), options=SMOOTHER_OPTIONS)
+SMOOTHER_CAPABILITIES = Capabilities(robust_kernels=frozenset({"gate", "huber", "cauchy"}),
+                                     late_policies=frozenset(LATE_POLICIES), calibration_groups=frozenset(GROUP_NAMES),
+                                     options=frozenset(SMOOTHER_OPTIONS), produces_smoothed=True, has_lag=True)
+# the whole-log optimum: its smoothed estimate has the whole log, whatever the window it runs online
+OFFLINE_CAPABILITIES = replace(SMOOTHER_CAPABILITIES, has_lag=False)
 
 
 @dataclass
@@ -701,6 +715,30 @@ class FixedLagSmoother:
         if unknown:
             self.capabilities.check_options(self.name, unknown)
         self.capabilities.check(self.name, config)
+        self._check_window(config, lag_s, every_n_ticks, covariance_every_n, relinearize_skip)
+        self.config = config
+        self.lag_s = float(lag_s)
+        self.every_n_ticks = int(every_n_ticks)
+        self.covariance_every_n = int(covariance_every_n)
+        self.layout = config.layout
+        self.relinearize_threshold = self._relinearize_thresholds(relinearize_threshold)
+        self.relinearize_skip = int(relinearize_skip)
+        self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
+        if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
+            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
+        self.smoothed_covariance = bool(smoothed_covariance)
+        self.record_innovations = bool(record_innovations)
+        self.late_policy = config.estimator.late_measurements or "replay"
+        self.calibration = config.estimator.calibration
+        self.calibrate = config.calibrate
+        self.model = config.model
+        self._set_sources(config)
+        self._set_frozen_groups(config)
+        self._initializer = PoseInitializer(config) if initializer is None else initializer
+        self.reset()
+
+    def _check_window(self, config: RobotConfig, lag_s, every_n_ticks, covariance_every_n, relinearize_skip) -> None:
+        """ConfigError for a state period, covariance period, relinearization skip or lag that cannot be."""
         if int(every_n_ticks) < 1:
             raise ConfigError(f"{self.name}: every_n_ticks must be >= 1, got {every_n_ticks!r}")
         if int(covariance_every_n) < 1:
@@ -713,11 +751,9 @@ class FixedLagSmoother:
             hint = " (for the whole-log optimum use OfflineSmoother)" if lag_s == math.inf else ""
             raise ConfigError(f"{self.name}: lag_s must be a finite window longer than the state period "
                               f"{state_period:.3f} s, got {lag_s!r}{hint}")
-        self.config = config
-        self.lag_s = float(lag_s)
-        self.every_n_ticks = int(every_n_ticks)
-        self.covariance_every_n = int(covariance_every_n)
-        self.layout = config.layout
+
+    def _relinearize_thresholds(self, relinearize_threshold: Sequence[float] | None) -> np.ndarray:
+        """One positive threshold per state (n,), in state units; the track's default appended to 8 given."""
         n = self.layout.dim
         threshold = np.array(
             DEFAULT_RELINEARIZE_THRESHOLD if relinearize_threshold is None else relinearize_threshold, dtype=float
@@ -727,17 +763,10 @@ class FixedLagSmoother:
         if threshold.shape != (n,) or np.any(threshold <= 0):
             raise ConfigError(f"{self.name}: relinearize_threshold must give {n} positive thresholds in state units "
                               f"({', '.join(self.layout.names)})")
-        self.relinearize_threshold = threshold
-        self.relinearize_skip = int(relinearize_skip)
-        self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
-        if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
-            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
-        self.smoothed_covariance = bool(smoothed_covariance)
-        self.record_innovations = bool(record_innovations)
-        self.late_policy = config.estimator.late_measurements or "replay"
-        self.calibration = config.estimator.calibration
-        self.calibrate = config.calibrate
-        self.model = config.model
+        return threshold
+
+    def _set_sources(self, config: RobotConfig) -> None:
+        """Each source's model, guard, noise, compiled form, robust loss and gate."""
         self._models = {name: src.model for name, src in config.sources.items()}
         self._guard = InputGuard(self.name, self._models)
         self._h_and_H = {name: _h_and_H(m) for name, m in self._models.items()}
@@ -757,17 +786,18 @@ class FixedLagSmoother:
         for name, src in config.sources.items():
             loss = src.loss
             if loss.kernel in ("huber", "cauchy"):
-                self._robust[name] = (loss.kernel, float(loss.k))
+                self._robust[name] = (loss.kernel, loss.width)
             elif loss.kernel == "gate":
                 self._gate[name] = float(chi2.ppf(loss.probability, src.model.dim))
-        # the frozen groups' states, their nominal values and pin variances (T is never frozen: see the docstring)
+
+    def _set_frozen_groups(self, config: RobotConfig) -> None:
+        """The frozen groups' states, their nominal values and pin variances (T is never frozen: see the
+        docstring)."""
         self._frozen = config.frozen_states
         nominal = dict(zip(self.layout.calibration.tolist(), config.geometry.nominal_state_values(self.layout)))
-        pin_sigma = dict(zip(CALIBRATION.tolist(), self.pin_sigma))
+        pin_sigma_of = dict(zip(CALIBRATION.tolist(), self.pin_sigma.tolist()))
         self._nominal = np.array([nominal[i] for i in self._frozen.tolist()], dtype=float)
-        self._pin_variances = np.array([pin_sigma[i] for i in self._frozen.tolist()], dtype=float) ** 2
-        self._initializer = PoseInitializer(config) if initializer is None else initializer
-        self.reset()
+        self._pin_variances = np.array([pin_sigma_of[i] for i in self._frozen.tolist()], dtype=float) ** 2
 
     @staticmethod
     def _name(batch: bool) -> str:
@@ -943,7 +973,7 @@ class FixedLagSmoother:
                 to_states.setdefault(pos, []).append(self._item(m, 0, pos, k_m - k_s))
         for pos, items in to_states.items():
             stacked = StackedError(1, items)
-            self._late_factors.append(FactorSpec((self._live_index[pos],), stacked, stacked.covariance(self.layout.dim),
+            self._late_factors.append(FactorSpec((self._live_index[pos],), stacked, stacked.factor_covariance(self.layout.dim),
                                                  "late"))
         self._late_factors += robust
         return []
@@ -976,7 +1006,8 @@ class FixedLagSmoother:
             x, P = self._x_state, self._P_state
         else:
             index = self._live_index[pos]
-            x, P = self._graph.estimate(index), self._graph.marginal_covariance(index)
+            graph = self._window()
+            x, P = graph.estimate(index), graph.marginal_covariance(index)
         k0 = self._live_k[pos]
         times = self._tick_times
         model = self.model
@@ -984,7 +1015,10 @@ class FixedLagSmoother:
             dt = times[k + 1 - self._tick_base] - times[k - self._tick_base]
             P = model.propagate_covariance(x, P, dt)
             x = model.f(x, dt)
-        return self._test(m, self._t_last, x, symmetrized(P))
+        t_last = self._t_last
+        if t_last is None:  # a late sample is placed during a step, after its tick time is kept
+            raise EstimatorError(f"{self.name}: a late sample placed before the first tick")
+        return self._test(m, t_last, x, symmetrized(P))
 
     def _test(self, m: Measurement, t: float, x_pred: np.ndarray, P_pred: np.ndarray) -> bool:
         """The insertion test of sample m against the prediction (x_pred, P_pred); records its innovation.
@@ -1022,7 +1056,7 @@ class FixedLagSmoother:
         """A sample with a robust loss: its own factor on state ``index`` (the kernel weighs its residual alone)."""
         item = MeasurementItem(0, item.model, item.z, item.R, item.propagator, item.steps)
         stacked = StackedError(1, [item])
-        return FactorSpec((index,), stacked, stacked.covariance(self.layout.dim), f"robust:{m.source}",
+        return FactorSpec((index,), stacked, stacked.factor_covariance(self.layout.dim), f"robust:{m.source}",
                           self._robust[m.source])
 
     def _start(self, t: float, found, usable: list[Measurement]) -> None:
@@ -1048,7 +1082,7 @@ class FixedLagSmoother:
         pin = (0, self._frozen, self._nominal) if self._frozen.size else None
         if plain or pin is not None:
             stacked = StackedError(1, plain, pin=pin, pin_variances=self._pin_variances)
-            factors.append(FactorSpec((0,), stacked, stacked.covariance(self.layout.dim), "measurements"))
+            factors.append(FactorSpec((0,), stacked, stacked.factor_covariance(self.layout.dim), "measurements"))
         factors += [self._robust_factor(m, item, 0) for m, item in robust]
         self._commit(0, t, x_init, factors, P0)
 
@@ -1070,7 +1104,7 @@ class FixedLagSmoother:
             pin = (1, self._frozen, self._nominal) if self._frozen.size else None
             stacked = StackedError(2, pending_plain + current_plain, motion=(propagator, steps), pin=pin,
                                    motion_covariance=self._q * Ts, pin_variances=self._pin_variances)
-            factors = [FactorSpec((i, j), stacked, stacked.covariance(self.layout.dim), "state")]
+            factors = [FactorSpec((i, j), stacked, stacked.factor_covariance(self.layout.dim), "state")]
             factors += [self._robust_factor(m, item, i) for m, item in pending_robust]
             factors += [self._robust_factor(m, item, j) for m, item in current_robust]
         if self._late_factors:
@@ -1150,8 +1184,14 @@ class FixedLagSmoother:
             self._sample_noises[key] = noise
         return noise
 
+    def _window(self) -> FixedLagGraph:
+        """The graph of a smoother that holds states (built with the first one)."""
+        if self._graph is None:
+            raise EstimatorError(f"{self.name}: no state in the window yet")
+        return self._graph
+
     def _commit(self, index: int, t: float, x_init: np.ndarray, factors: list[FactorSpec], P_pred):
-        graph = self._graph
+        graph = self._window()
         leaving = graph.keys_leaving(t)
         if leaving:  # read them while gtsam still can
             self._smoothed_t += self._live_t[: len(leaving)]
@@ -1182,7 +1222,8 @@ class FixedLagSmoother:
         check_estimate(self.name, t, x, P)
         self._x_state, self._P_state = x, P
         self._run_x, self._run_t = x, t
-        self._run_P, self._run_from = P, None
+        self._run_P: np.ndarray | None = P
+        self._run_from: tuple[np.ndarray, np.ndarray, float] | None = None
 
     def _estimate(self, t: float) -> Estimate:
         x = self._x_state.copy()
@@ -1200,6 +1241,8 @@ class FixedLagSmoother:
     def _run_covariance(self) -> np.ndarray:
         """The causal prediction's covariance at the current tick: F P F' + Q(dt) from the last tick's."""
         if self._run_P is None:
+            if self._run_from is None:  # _commit sets a covariance, _advance_prediction where it came from
+                raise EstimatorError(f"{self.name}: no causal prediction to propagate")
             x, P, dt = self._run_from
             P = self.model.propagate_covariance(x, P, dt)
             self._run_P = symmetrized(P)
@@ -1207,7 +1250,7 @@ class FixedLagSmoother:
 
 
 class OfflineSmoother(FixedLagSmoother):
-    """The whole-log optimum (issue 12: the offline reference row), on the fixed-lag smoother's graph.
+    """The whole-log optimum (the offline reference row), on the fixed-lag smoother's graph.
 
     Online it is the fixed-lag smoother it is built as (same options, same
     causal estimates per tick; ``batch`` chooses the window's solver), and it
@@ -1220,6 +1263,7 @@ class OfflineSmoother(FixedLagSmoother):
     old, gated) are not in it either.
     """
 
+    capabilities = OFFLINE_CAPABILITIES
     _keep_all_factors = True
 
     def __init__(self, config: RobotConfig, *, smoothed_covariance: bool = False, **options) -> None:
@@ -1231,7 +1275,7 @@ class OfflineSmoother(FixedLagSmoother):
 
     def reset(self) -> None:
         super().reset()
-        self._solved: tuple[int, SmoothedTrajectory] | None = None
+        self._solved: tuple[int, FixedLagTrajectory] | None = None
 
     def smoothed_trajectory(self) -> FixedLagTrajectory:
         """The optimum of the whole problem over every state so far, in time order (solved once per run end)."""
