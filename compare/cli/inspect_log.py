@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from compare.cli.options import add_log, add_robot, add_topics, command_parser
 
@@ -13,7 +14,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         subparsers, "inspect", "topics, types, counts, rates, span, gaps and stamp order of a log",
         "List a bag's (or an MRCLAM text robot's) topics with message types, counts, rates, time span, "
         "gaps longer than 3 sample periods and stamps out of order; with --topics, which sources that "
-        "topic map would produce (converted with --robot, default configs/robots/<map name>.yaml).")
+        "topic map would produce (converted with --robot, default configs/robots/<map name>.yaml). A column map "
+        "(format: csv) lists each file's parts and reads each source on its own. Exit status 2 when a source "
+        "of the map cannot be read.")
     add_log(p, help="a ROS 1 .bag, a ROS 2 bag folder, an MRCLAM stem (.../D6_R1), or a text/CSV log with its "
                      "column map (--topics)")
     add_topics(p, help="topic map YAML of a bag (e.g. configs/sources/husky.yaml), or column map of a text/CSV "
@@ -34,4 +37,11 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(ins.to_dict(), indent=2, default=str))
     else:
         print(format_inspection(ins))
+    bad = ins.unreadable
+    if bad:  # the listing above says why for each; the exit code says it to scripts
+        more = f" (and {len(bad) - 1} more: {', '.join(s.name for s in bad[1:])})" if len(bad) > 1 else ""
+        first = "; ".join(line.strip() for line in bad[0].detail.splitlines() if line.strip()) or bad[0].status
+        print(f"locbench inspect: error: {args.log}: source {bad[0].name} cannot be read: {first}{more}",
+              file=sys.stderr)
+        return 2
     return 0

@@ -6,6 +6,6 @@ none imports the simulator or any other part of ``compare`` but ``compare.log``
 ``tests/unit/test_imports.py`` checks both against this list:
 
     files, nofollow, manifest, output_sets, output_files,
-    config, source_spec, converters, ranges, csvlog, textlog,
+    config, source_spec, converters, ranges, texttable, csvmap, csvlog, textlog,
     topicmap, assemble, tum, bags, convert, bag_summary, alignment_yaml
 """
