@@ -72,6 +72,7 @@ class DeadReckoning:
         self.x[CALIBRATION] = self._nominal
         self.t: float | None = None
         self.initialized = False
+        self.initialized_at_s: float | None = None
         self._gyro_rate: float | None = None
         self._initializer.reset()
         self.dropped: dict[str, int] = {}
@@ -96,6 +97,7 @@ class DeadReckoning:
             if found is not None:
                 found.apply_to(self.x, self.P)
                 self.initialized = True
+                self.initialized_at_s = t
         for m in usable:
             kind = self._kinds[m.source]
             if kind == "encoders":

@@ -65,6 +65,7 @@ class FilterpyEkf:
         self.kf = kf
         self.t: float | None = None
         self.initialized = False
+        self.initialized_at_s: float | None = None
         self._initializer.reset()
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
@@ -82,6 +83,7 @@ class FilterpyEkf:
             if found is not None:
                 found.apply_to(kf.x, kf.P)
                 self.initialized = True
+                self.initialized_at_s = float(t)
             usable = [m for m in usable if not self._models[m.source].absolute]
         if usable:
             ms = [self._models[m.source] for m in usable]

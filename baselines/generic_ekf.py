@@ -140,6 +140,7 @@ class GenericEkf:
         self.P = np.diag([sig[S.X] ** 2, sig[S.Y] ** 2, sig[S.PSI] ** 2, 1.0, 1.0, 1.0])
         self.t: float | None = None
         self.initialized = False
+        self.initialized_at_s: float | None = None
         self._initializer.reset()
         self.dropped: dict[str, int] = {}
 
@@ -168,6 +169,7 @@ class GenericEkf:
                 self.P[:, :3] = 0.0
                 self.P[:3, :3] = found.covariance
                 self.initialized = True
+                self.initialized_at_s = t
             usable = [m for m in usable if not self._models[m.source].absolute]
         for m in usable:
             self._fuse(m)

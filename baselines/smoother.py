@@ -779,6 +779,7 @@ class FixedLagSmoother:
         self._x_prior, self._P_prior = prior_state(self.config)
         self._graph: FixedLagGraph | None = None
         self._initializer.reset()
+        self.initialized_at_s: float | None = None  # the tick of the first state (the graph's start)
         self._t_last: float | None = None
         self._k = -1  # the current tick's number (0 at the first step)
         self._tick_times: list[float] = []  # times of ticks _tick_base, _tick_base + 1, ...
@@ -822,6 +823,7 @@ class FixedLagSmoother:
             if found is None:
                 return Estimate(t, self._x_prior.copy(), self._P_prior.copy())
             self._start(t, found, usable)
+            self.initialized_at_s = t
             return self._estimate(t)
         self._advance_prediction(t)
         current = self._place(t, usable)

@@ -369,6 +369,7 @@ class Ekf:
         x0, P0 = prior_state(self.config)
         self.t: float | None = None
         self.initialized = False
+        self.initialized_at_s: float | None = None
         self._fast = False
         self._initializer.reset()
         self._pending.clear()
@@ -640,6 +641,7 @@ class Ekf:
             else:
                 found.apply_to(self._core.x, self._core.P)
             self.initialized = True
+            self.initialized_at_s = t
             logger.debug("ekf: initialized at t=%.3f pose=%s", t, found.pose)
         relative = [r for r in rows if not self._models[r.source].absolute]
         if compiled:

@@ -3,7 +3,8 @@
 Every estimator (the paper's EKF, the fixed-lag smoother, the references)
 implements ``Estimator``: ``reset()`` and ``step(t, measurements) -> Estimate``,
 called once per tick with exactly the measurements that arrived since the
-previous tick. The harness drives every estimator through the identical
+previous tick, and ``initialized_at_s``, when its pose became known (before
+it the estimate is the prior's, so the harness scores from there). The harness drives every estimator through the identical
 tick sequence.
 
 Optional abilities are small protocols an estimator satisfies with public
@@ -111,6 +112,11 @@ class Estimator(Protocol):
     """The interface every estimator implements."""
 
     name: str
+
+    @property
+    def initialized_at_s(self) -> float | None:
+        """The tick time [s] at which the estimator's pose became known (its initializer's decision,
+        ``fusion.initialization``): None before that, and after ``reset``. Scoring starts there."""
 
     def reset(self) -> None:
         """Forget everything and return to the configured initial belief."""

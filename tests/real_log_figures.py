@@ -15,6 +15,7 @@ configs/robots/mrclam.yaml and the scenarios husky_gnss_outage_130s, mrclam_pose
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
@@ -119,6 +120,11 @@ def husky_protocol() -> HuskyProtocol:
     return HuskyProtocol(scenario.apply(log), windows, gnss, gnss.select((gnss.t >= t0) & (gnss.t <= t1)))
 
 
+def initialized_at(run: RunResult) -> float:
+    """When the run's estimator knew its pose [s] (inf: never): where its scores start, as the harness does."""
+    return math.inf if run.initialized_at_s is None else run.initialized_at_s
+
+
 @dataclass(frozen=True)
 class ProtocolRun:
     run: RunResult
@@ -131,8 +137,9 @@ def husky_run(estimator: str, calibration: bool) -> ProtocolRun:
     config = with_calibration(husky_config(), calibration)
     p = husky_protocol()
     run = run_estimator(make_estimator(estimator, config), p.inputs, rate_hz=config.estimator.rate_hz)
-    window = score_run(run, p.inputs, p.in_window, p.windows, config).to_dict()
-    drift = score_run(run, p.inputs, p.gnss, p.windows, config).to_dict()["outage"][0]
+    window = score_run(run, p.inputs, p.in_window, p.windows, config, initialized_at_s=initialized_at(run)).to_dict()
+    drift = score_run(run, p.inputs, p.gnss, p.windows, config,
+                      initialized_at_s=initialized_at(run)).to_dict()["outage"][0]
     return ProtocolRun(run, window, drift)
 
 
@@ -141,7 +148,8 @@ def pose_outage_run(log: Log, config: RobotConfig) -> tuple[RunResult, dict[str,
     scenario = builtin_scenario("mrclam_pose_outage_130s")
     inputs = scenario.apply(log)
     run = run_estimator(make_estimator("ekf", config), inputs, rate_hz=config.estimator.rate_hz)
-    return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config).to_dict()
+    return run, score_run(run, inputs, log.reference, scenario.outage_windows(log), config,
+                          initialized_at_s=initialized_at(run)).to_dict()
 
 
 @cache

@@ -43,7 +43,7 @@ from compare.harness.time_offsets import apply_time_offsets
 from compare.log import Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S, PoseErrors, estimate_trajectory, gnss_lever_arm, pose_errors
 from compare.metrics.result import RunMetrics
-from compare.metrics.score import runtime_only, score_against_source, score_run
+from compare.metrics.score import runtime_only, score_against_source, score_run, scoring_start_s
 from compare.metrics.smoothed import score_smoothed, smoothed_lag_s
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
@@ -202,22 +202,26 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
     windows = case.outage_windows
     t_origin = original.t_start
     reference, independent = primary_reference(original, scenario)
+    # every statistic starts once the estimator knows its pose (never initialized: nothing is scored)
+    initialized_at_s = math.inf if run.initialized_at_s is None else run.initialized_at_s
+    t_min = scoring_start_s(t_origin, warmup_s, initialized_at_s)
     series: dict[str, ErrorSeries] = {}
     if reference is None:
         metrics = runtime_only(run, inputs)
     else:
-        metrics = score_run(run, inputs, reference, windows, robot_config, warmup_s=warmup_s, t_origin=t_origin)
+        metrics = score_run(run, inputs, reference, windows, robot_config, warmup_s=warmup_s, t_origin=t_origin,
+                            initialized_at_s=initialized_at_s)
         lever = gnss_lever_arm(reference, robot_config)
         series["primary"] = ErrorSeries.of(pose_errors(estimate_trajectory(run), reference, lever_arm=lever,
-                                                       t_min=t_origin + warmup_s))
+                                                       t_min=t_min))
     vs = {}
     for name, src in case.absolute_sources.items():
-        vs[name], errors = score_against_source(run, src, robot_config, t_origin + warmup_s, windows, t_origin)
+        vs[name], errors = score_against_source(run, src, robot_config, t_min, windows, t_origin)
         series[f"vs_{name}"] = ErrorSeries.of(errors)
-    # a smoother's smoothed trajectory: the same reference, warm-up and windows as its causal estimate
+    # a smoother's smoothed trajectory: the same reference, start and windows as its causal estimate
     smoothed = None
     if run.smoothed is not None and reference is not None and len(run.smoothed):
-        smoothed = score_smoothed(run.smoothed, reference, windows, robot_config, t_min=t_origin + warmup_s,
+        smoothed = score_smoothed(run.smoothed, reference, windows, robot_config, t_min=t_min,
                                   t_origin=t_origin, offline=math.isinf(smoothed_lag_s(run.smoothed)))
     return metrics.with_context(reference_independent=independent,
                                 outage_windows=[(a - t_origin, b - t_origin) for a, b in windows], vs=vs,

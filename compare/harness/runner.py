@@ -139,7 +139,9 @@ class RunResult:
     the estimator reports them (``fusion.types.HasInnovations``); smoothed:
     its smoothed trajectory when it keeps one (``fusion.types.Smooths``);
     warmup_s: wall time of the warm-up pass before the timed run [s] (None:
-    no pass), never part of step_ns.
+    no pass), never part of step_ns (a compile pass, unrelated to scoring);
+    initialized_at_s: the tick time [s] at which the estimator's pose became
+    known (``Estimator.initialized_at_s``; None: never), where scoring starts.
     """
 
     estimator: str
@@ -153,6 +155,7 @@ class RunResult:
     innovations: list[Innovation] = field(default_factory=list)
     smoothed: SmoothedTrajectory | None = None
     warmup_s: float | None = None
+    initialized_at_s: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -263,7 +266,8 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
-    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s)
+    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s,
+                    estimator.initialized_at_s)
     check_finite_run(run)
     return run
 

@@ -166,7 +166,11 @@ class RunMetrics:
     measured). Bookkeeping: reference_independent (False when the reference
     is a fused source), outage_windows (relative [t0, t1]), vs (per absolute
     source of the original log, ``SourceScores``), score_warmup_s (seconds of
-    log at the start excluded from the accuracy statistics). smoothed: the scores of the run's
+    log at the start excluded from the accuracy statistics), initialized_after_s
+    (when the estimator's pose became known, [s] from the log start; None:
+    never, or not known) and scored_from_s (where the accuracy statistics
+    start, [s] from the log start: the later of the two; None: nothing
+    scored). smoothed: the scores of the run's
     smoothed trajectory (``SmoothedScores``) for an estimator that keeps one
     (``fusion.types.Smooths``), None for the others.
     """
@@ -180,6 +184,8 @@ class RunMetrics:
     ticks: int
     warmup_s: float | None = None
     score_warmup_s: float | None = None
+    initialized_after_s: float | None = None
+    scored_from_s: float | None = None
     position_rmse_m: float | None = None
     position_final_m: float | None = None
     yaw_rmse_deg: float | None = None
@@ -222,7 +228,8 @@ class RunMetrics:
         """The JSON form (results.json ``metrics``): NaN and infinities are None."""
         out: dict[str, Any] = {
             "estimator": self.estimator, "log": self.log, "reference": self.reference,
-            "score_warmup_s": self.score_warmup_s,
+            "score_warmup_s": self.score_warmup_s, "initialized_after_s": self.initialized_after_s,
+            "scored_from_s": self.scored_from_s,
             "position_rmse_m": self.position_rmse_m, "position_final_m": self.position_final_m,
             "yaw_rmse_deg": self.yaw_rmse_deg, "yaw_final_deg": self.yaw_final_deg,
             "position": None if self.position is None else self.position.to_dict(),
@@ -255,6 +262,7 @@ class RunMetrics:
             realtime_factor=_optional(d.get("realtime_factor")), cpu_time_s=_optional(d.get("cpu_time_s")),
             ticks=int(d.get("ticks") or 0), warmup_s=_optional(d.get("warmup_s")),
             score_warmup_s=_optional(d.get("score_warmup_s")),
+            initialized_after_s=_optional(d.get("initialized_after_s")), scored_from_s=_optional(d.get("scored_from_s")),
             position_rmse_m=_optional(d.get("position_rmse_m")), position_final_m=_optional(d.get("position_final_m")),
             yaw_rmse_deg=_optional(d.get("yaw_rmse_deg")), yaw_final_deg=_optional(d.get("yaw_final_deg")),
             position=error_stats_from_dict(d.get("position")), yaw_deg=error_stats_from_dict(d.get("yaw_deg")),

@@ -66,7 +66,8 @@ def require_finite(run: RunArrays, log_name: str) -> None:
 def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
               outage_windows: Iterable[tuple[float, float]] = (), robot_config: RobotConfig | None = None, *,
               warmup_s: float = DEFAULT_WARMUP_S, align: bool = False, rpe_delta_m: float = 10.0,
-              confidence: float = 0.95, t_origin: float | None = None) -> RunMetrics:
+              confidence: float = 0.95, t_origin: float | None = None,
+              initialized_at_s: float | None = None) -> RunMetrics:
     """Score one run against one reference (see ``RunMetrics`` for what each field holds).
 
     run: the estimator's run on ``log`` (the scenario-applied input log; a
@@ -79,6 +80,10 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
     RPE, NEES, NIS and coherency statistics (outage drift is not affected).
     t_origin: origin of relative times; default ``log.metadata['t_origin']``
     (set by ``Scenario.apply``: the original log's start) or ``log.t_start``.
+    initialized_at_s: when the estimator's pose became known (absolute [s],
+    ``RunResult.initialized_at_s``; math.inf: never): those statistics start
+    at the later of it and the warm-up's end (before it the estimate is the
+    prior's, not the estimator's); None: the warm-up alone.
     """
     if not (math.isfinite(warmup_s) and warmup_s >= 0):
         raise LogError(f"warm-up must be a non-negative number of seconds, got {warmup_s!r}")
@@ -89,7 +94,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
     require_finite(run, log.name)  # non-finite estimates fail the case; they are never skipped in the statistics
     if t_origin is None:
         t_origin = float(log.metadata.get("t_origin", log.t_start)) if log.metadata else log.t_start
-    t_min = t_origin + warmup_s
+    t_min = scoring_start_s(t_origin, warmup_s, initialized_at_s)
     est = estimate_trajectory(run)
     lever = gnss_lever_arm(reference, robot_config)
 
@@ -112,6 +117,7 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
     rt = runtime_stats(run.step_ns, log.duration_s, run.cpu_s)
     return RunMetrics(
         estimator=run.estimator, log=run.log, reference=ref.label, score_warmup_s=float(warmup_s),
+        initialized_after_s=_relative(initialized_at_s, t_origin), scored_from_s=_relative(t_min, t_origin),
         position_rmse_m=json_float(errors.position.rmse), position_final_m=json_float(errors.final_position_m),
         yaw_rmse_deg=None if yaw_stats is None else json_float(yaw_stats.rmse),
         yaw_final_deg=json_float(errors.final_yaw_deg), position=errors.position, yaw_deg=yaw_stats,
@@ -129,6 +135,18 @@ def score_run(run: RunArrays, log: Log, reference: ReferenceLike | None = None,
         step_time_us=StepTimes.from_runtime(rt), realtime_factor=json_float(rt.realtime_factor),
         cpu_time_s=json_float(rt.cpu_time_s), ticks=rt.ticks, warmup_s=json_float(run.warmup_s),
     )
+
+
+def scoring_start_s(t_origin: float, warmup_s: float, initialized_at_s: float | None) -> float:
+    """Absolute time [s] from which a run is scored: the warm-up's end, or the estimator's initialization
+    when that is later (math.inf when it never initialized; None: not known, the warm-up alone)."""
+    t_min = t_origin + warmup_s
+    return t_min if initialized_at_s is None else max(t_min, float(initialized_at_s))
+
+
+def _relative(t_s: float | None, t_origin: float) -> float | None:
+    """t_s [s, absolute] relative to the origin; None when not given or infinite (never)."""
+    return None if t_s is None or not math.isfinite(t_s) else float(t_s - t_origin)
 
 
 def score_against_source(run: RunArrays, reference: SourceSeries, robot_config: RobotConfig | None, t_min: float,

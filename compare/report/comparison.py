@@ -38,7 +38,8 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
     lines = ["# locbench comparison", "",
              f"Logs: {', '.join(map(str, meta.get('logs', [])))}; scenarios: {', '.join(meta.get('scenarios', []))}; "
              f"estimators: {', '.join(meta.get('estimators', []))}; tick rate {fmt(meta.get('rate_hz'), 1)} Hz; "
-             f"warm-up excluded from statistics: {fmt(meta.get('warmup_s'), 1)} s.", "",
+             f"statistics start at each run's initialization (`initialized at`: its pose known) or "
+             f"{fmt(meta.get('warmup_s'), 1)} s after the log start, whichever is later.", "",
              f"locbench {v.get('locbench')}, numpy {v.get('numpy')}, gtsam {v.get('gtsam')}; "
              f"elapsed {fmt(meta.get('elapsed_s'), 1)} s.", "",
              "Errors are causal (the estimate a robot would use at each tick). `calibration` says whether the "

@@ -53,21 +53,29 @@ def _outage_cells(m: RunMetrics) -> tuple[str, str, str]:
     return fmt(w.distance_m, 1), fmt(m.last_outage_drift_m), fmt(w.yaw_drift_deg, 2)
 
 
+def initialized_cell(m: RunMetrics) -> str:
+    """When the run's estimator knew its pose [s from the log start] ("never" when it did not): where its
+    accuracy statistics start (with the scoring warm-up, when that ends later)."""
+    if m.initialized_after_s is None:
+        return "never" if m.reference is not None and m.scored_from_s is None else "-"
+    return fmt(m.initialized_after_s, 1)
+
+
 def accuracy_table(cases: Sequence[CaseResult]) -> str:
-    """Accuracy against the primary reference, one row per run."""
+    """Accuracy against the primary reference, one row per run, scored from the estimator's initialization."""
     rows = []
     for c in cases:
         m = c.metrics
         if m is None:
-            rows.append([run_name(c), c.calibration_text, "FAILED: " + (c.error or "")] + ["-"] * 8)
+            rows.append([run_name(c), c.calibration_text, "FAILED: " + (c.error or "")] + ["-"] * 9)
             continue
         d, drift, yaw_drift = _outage_cells(m)
-        rows.append([run_name(c), c.calibration_text, m.reference or "-", fmt(m.position_rmse_m),
-                     fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2), fmt(m.yaw_final_deg, 2),
-                     fmt(m.nees_mean, 2), d, drift, yaw_drift])
-    return markdown_table(["estimator", "calibration", "reference", "pos RMSE [m]", "pos final [m]",
-                           "yaw RMSE [deg]", "yaw final [deg]", "NEES mean (dof 3)", "outage dist [m]",
-                           "outage drift [m]", "outage yaw drift [deg]"], rows)
+        rows.append([run_name(c), c.calibration_text, m.reference or "-", initialized_cell(m),
+                     fmt(m.position_rmse_m), fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2),
+                     fmt(m.yaw_final_deg, 2), fmt(m.nees_mean, 2), d, drift, yaw_drift])
+    return markdown_table(["estimator", "calibration", "reference", "initialized at [s]", "pos RMSE [m]",
+                           "pos final [m]", "yaw RMSE [deg]", "yaw final [deg]", "NEES mean (dof 3)",
+                           "outage dist [m]", "outage drift [m]", "outage yaw drift [deg]"], rows)
 
 
 def lag_label(lag_s: float | None, offline: bool = False) -> str:

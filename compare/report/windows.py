@@ -2,11 +2,25 @@
 
 from __future__ import annotations
 
-from compare.studies.windows import SUBSETS, SlidingWindows
+from compare.studies.windows import SUBSETS, SlidingWindows, WindowSummary
 
 
 def _f(v: float | None) -> str:
     return "–" if v is None else f"{v:.2f}"
+
+
+def window_counts_line(summary: WindowSummary) -> str:
+    """How many windows of one estimator were scored, which failed (with their errors) and how many were
+    dropped because they start before its initialization, e.g. "ekf: 88 of 90 windows scored; 2 failed: ..."."""
+    line = f"{summary.estimator}: {summary.scored_windows} of {len(summary.starts_s)} windows scored"
+    if summary.failed:
+        runs = "; ".join(f"window at {d.start_s:g} s, calibration {d.calibration}: {d.error}" for d in summary.failed)
+        line += f"; {len({d.start_s for d in summary.failed})} failed ({runs})"
+    if summary.dropped_starts_s:
+        starts = ", ".join(f"{s:g}" for s in summary.dropped_starts_s)
+        line += (f"; {len(summary.dropped_starts_s)} dropped, starting before the estimator was initialized "
+                 f"(starts {starts} s)")
+    return line + "."
 
 
 def sliding_markdown(sliding: SlidingWindows) -> list[str]:
@@ -15,9 +29,12 @@ def sliding_markdown(sliding: SlidingWindows) -> list[str]:
     lines = [f"## Sliding outage windows ({spec.duration_s:g} s, one every {spec.step_s:g} s)", "",
              "Every absolute source withheld on each window; drift at the window's end. Windows starting at or "
              f"after {spec.tuning_end_s:g} s lie outside the tuning data and are reported separately. "
-             "Ratio: drift(calibrated) / drift(off) on the same window.", ""]
+             "Ratio: drift(calibrated) / drift(off) on the same window. A window that starts before an "
+             "estimator knew its pose is dropped; a run that failed on a window is listed with its error.", ""]
     for log in dict.fromkeys(s.log for s in sliding.summaries):
-        lines += [f"### {log}", "",
+        lines += [f"### {log}", ""]
+        lines += [f"- {window_counts_line(s)}" for s in sliding.summaries if s.log == log]
+        lines += ["",
                   "| estimator | calibration | windows | median drift [m] | IQR [m] | range [m] | "
                   "median ratio | ratio IQR |",
                   "| --- | --- | --- | --- | --- | --- | --- | --- |"]

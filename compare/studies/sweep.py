@@ -96,7 +96,7 @@ from fusion.errors import ConfigError, LocbenchError
 logger = logging.getLogger(__name__)
 
 #: Version of the cell description layout (part of every cell ID).
-CELL_FORMAT = 2  # 2: metrics gained warmup_s (runtime) and score_warmup_s
+CELL_FORMAT = 3  # 2: metrics gained warmup_s (runtime) and score_warmup_s; 3: scored from the initialization
 #: Keys of a run's metrics that are wall-clock measurements (excluded from results.deterministic.json).
 TIMING_KEYS = ("step_time_us", "realtime_factor", "cpu_time_s", "warmup_s")
 

@@ -12,7 +12,10 @@ list per group) and ``summarize_windows`` gives, per estimator and
 calibration, the median and spread of the drift and of the ratio
 drift(calibrated) / drift(not), for all windows and separately for the
 windows starting before and at or after ``tuning_end_s`` (those lie outside
-the data a config was tuned on).
+the data a config was tuned on). A window that starts before the run's
+estimator was initialized (its pose still the prior's) is dropped, and a run
+that failed on a window is kept with its error: both are counted in the
+summary, not silently left out.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +34,9 @@ from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.state import calibration_label
+
+if TYPE_CHECKING:
+    from compare.harness.comparison import CaseResult
 
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
@@ -102,10 +108,16 @@ def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) ->
         description=f"{', '.join(sources)} out from t={start_s:g} s for {spec.duration_s:g} s")
 
 
+#: what became of one run on one window
+WINDOW_STATUSES = ("scored", "failed", "before_initialization")
+
+
 @dataclass(frozen=True)
 class WindowDrift:
     """One run on one window: start [s from the log start], estimator, calibration label, drift [m] (None when
-    the run failed or was not scored), distance travelled in the window [m]."""
+    the run failed or was not scored), distance travelled in the window [m]; status (``WINDOW_STATUSES``):
+    "failed" with the run's error, "before_initialization" when the window starts before the estimator knew
+    its pose (at initialized_after_s [s from the log start]; the window is dropped)."""
 
     log: str
     start_s: float
@@ -113,10 +125,36 @@ class WindowDrift:
     calibration: str
     drift_m: float | None
     distance_m: float | None
+    status: str = "scored"
+    error: str | None = None
+    initialized_after_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in WINDOW_STATUSES:
+            raise ValueError(f"window status must be one of {', '.join(WINDOW_STATUSES)}, got {self.status!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return {"log": self.log, "start_s": self.start_s, "estimator": self.estimator,
-                "calibration": self.calibration, "drift_m": self.drift_m, "distance_m": self.distance_m}
+                "calibration": self.calibration, "drift_m": self.drift_m, "distance_m": self.distance_m,
+                "status": self.status, "error": self.error, "initialized_after_s": self.initialized_after_s}
+
+    @classmethod
+    def of_case(cls, log: str, start_s: float, case: CaseResult) -> WindowDrift:
+        """The window's row of one run (``CaseResult``): its outage drift, its error, or dropped when the
+        window starts before the run's initialization."""
+        label = calibration_label(case.calibration)
+        m = case.metrics
+        if m is None:
+            return cls(log, start_s, case.estimator, label, None, None, "failed", case.error or "not scored")
+        init = m.initialized_after_s
+        if init is None or init > start_s:
+            return cls(log, start_s, case.estimator, label, None, None, "before_initialization",
+                       initialized_after_s=init)
+        drift = distance = None
+        if m.outage:
+            drift, distance = m.outage[0].drift_m, m.outage[0].distance_m
+        return cls(log, start_s, case.estimator, label, None if drift is None else float(drift),
+                   None if distance is None else float(distance), initialized_after_s=init)
 
 
 def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
@@ -131,17 +169,8 @@ def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequenc
     runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
     groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
     results = run_groups(groups, robot, topic_map, workers=workers, progress=progress)
-    out = []
-    for start, group in zip(starts, results, strict=True):
-        for case in group.cases:
-            drift = distance = None
-            if case.metrics is not None and case.metrics.outage:
-                w = case.metrics.outage[0]
-                drift, distance = w.drift_m, w.distance_m
-            out.append(WindowDrift(group.log_name, start, case.estimator, calibration_label(case.calibration),
-                                   None if drift is None else float(drift),
-                                   None if distance is None else float(distance)))
-    return out
+    return [WindowDrift.of_case(group.log_name, start, case)
+            for start, group in zip(starts, results, strict=True) for case in group.cases]
 
 
 @dataclass(frozen=True)
@@ -189,16 +218,27 @@ SUBSETS = ("all", "inside_tuning", "after_tuning")
 
 @dataclass(frozen=True)
 class WindowSummary:
-    """One log and estimator over its windows: starts_s [s from the log start] and one ``WindowSubset``
-    per name of ``SUBSETS``."""
+    """One log and estimator over its windows: starts_s [s from the log start], one ``WindowSubset``
+    per name of ``SUBSETS``, the runs that failed (with their errors) and the starts dropped because they
+    lie before the estimator's initialization (``WindowDrift.status``)."""
 
     log: str
     estimator: str
     starts_s: tuple[float, ...]
     subsets: dict[str, WindowSubset]
+    failed: tuple[WindowDrift, ...] = ()
+    dropped_starts_s: tuple[float, ...] = ()
+
+    @property
+    def scored_windows(self) -> int:
+        """Windows on which every run of this estimator was scored (none failed, none dropped)."""
+        bad = {d.start_s for d in self.failed} | set(self.dropped_starts_s)
+        return sum(1 for s in self.starts_s if s not in bad)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"starts_s": list(self.starts_s)} | {k: v.to_dict() for k, v in self.subsets.items()}
+        return ({"starts_s": list(self.starts_s), "scored_windows": self.scored_windows,
+                 "failed": [d.to_dict() for d in self.failed], "dropped_before_initialization_s":
+                 list(self.dropped_starts_s)} | {k: v.to_dict() for k, v in self.subsets.items()})
 
 
 def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAULT_TUNING_END_S
@@ -225,7 +265,9 @@ def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAU
                     ratio[label] = Spread.of([by[(label, s)] / by[("off", s)] for s in chosen
                                               if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)])
             subsets[subset] = WindowSubset(len(chosen), drift, ratio)
-        out.append(WindowSummary(log, est, tuple(starts), subsets))
+        failed = tuple(d for d in rows if d.status == "failed")
+        dropped = tuple(sorted({d.start_s for d in rows if d.status == "before_initialization"}))
+        out.append(WindowSummary(log, est, tuple(starts), subsets, failed, dropped))
     return out
 
 

@@ -69,6 +69,10 @@ class Recorder:
         self.seen.clear()
         self.inner.reset()
 
+    @property
+    def initialized_at_s(self):
+        return self.inner.initialized_at_s
+
     def step(self, t, measurements):
         self.seen.append((t, tuple((m.t, m.source) for m in measurements)))
         return self.inner.step(t, measurements)

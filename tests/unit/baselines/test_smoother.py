@@ -242,6 +242,10 @@ class WindowRecorder:
         self.window.clear()
         self.inner.reset()
 
+    @property
+    def initialized_at_s(self):
+        return self.inner.initialized_at_s
+
     def step(self, t, measurements):
         estimate = self.inner.step(t, measurements)
         self.window.append(self.inner.window_states)

@@ -188,6 +188,10 @@ def test_a_step_time_is_the_call_alone_not_the_freeing_of_the_last_estimate(robo
             self.inner.reset()
             self.k = 0
 
+        @property
+        def initialized_at_s(self):
+            return self.inner.initialized_at_s
+
         def step(self, t, measurements):
             est = self.inner.step(t, measurements)
             self.k += 1

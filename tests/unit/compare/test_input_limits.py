@@ -223,6 +223,7 @@ class _Scripted:
     """An estimator whose step returns x from a function of the tick index (or raises)."""
 
     name = "scripted"
+    initialized_at_s = None  # never: the tests here only run it
 
     def __init__(self, x_of_k):
         self.x_of_k, self.k = x_of_k, 0
