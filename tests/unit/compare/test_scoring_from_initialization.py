@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from compare.estimators import make_estimator
+from compare.estimators import REGISTRY, EstimatorEntry, make_estimator
 from compare.harness.case import prepare_case, score_case
 from compare.harness.comparison import CaseResult
 from compare.harness.runner import run_estimator
@@ -16,7 +16,8 @@ from compare.metrics.result import RunMetrics, StepTimes
 from compare.metrics.score import score_run
 from compare.report.markdown import accuracy_table
 from compare.report.windows import window_counts_line
-from compare.studies.windows import WindowDrift, summarize_windows
+from compare.studies.windows import WindowDrift, WindowSpec, sliding_window_drift, summarize_windows
+from fusion.ekf import Ekf
 from fusion.types import Estimate, Estimator
 from tests.synthetic import synthetic_log
 
@@ -172,3 +173,31 @@ def test_a_failed_window_is_a_row_with_its_error():
 def test_a_window_status_must_be_known():
     with pytest.raises(ValueError, match="window status must be one of scored, failed, before_initialization"):
         WindowDrift("l", 1.0, "ekf", "off", None, None, status="lost")
+
+
+class FailsInSilence(Ekf):
+    """The EKF, raising inside its step when no absolute fix has arrived for 2 s around t = 25 s: only the
+    sliding window whose outage covers 25 s fails (as gtsam's 'Indeterminate linear system' would)."""
+
+    def reset(self) -> None:
+        super().reset()
+        self._last_fix_s = -math.inf
+
+    def step(self, t, measurements):
+        if any(m.source in ("gnss", "map_pose") for m in measurements):
+            self._last_fix_s = t
+        if 25.0 <= t < 25.1 and t - self._last_fix_s > 2.0:
+            raise RuntimeError("Indeterminate linear system")
+        return super().step(t, measurements)
+
+
+def test_a_window_whose_estimator_raises_is_reported_with_its_error(robot, monkeypatch):
+    monkeypatch.setitem(REGISTRY, "fails-in-silence", EstimatorEntry(
+        "fails-in-silence", __name__, "FailsInSilence", "failing EKF", "k", "k"))
+    log = synthetic_log(robot, duration_s=40.0, seed=2)
+    spec = WindowSpec(duration_s=10.0, step_s=10.0, tuning_end_s=math.inf)
+    rows = sliding_window_drift(log, robot, ["fails-in-silence"], [False], spec)
+    assert [(r.start_s, r.status) for r in rows] == [(10.0, "scored"), (20.0, "failed")]
+    assert "Indeterminate linear system" in rows[1].error and "t=25.0" in rows[1].error
+    (summary,) = summarize_windows(rows)
+    assert window_counts_line(summary).startswith("fails-in-silence: 1 of 2 windows scored; 1 failed (window at 20 s")
