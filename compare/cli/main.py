@@ -27,7 +27,8 @@ import sys
 
 from fusion.errors import LocbenchError
 
-COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune")
+COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune",
+            "benchmark")
 #: Command modules whose name differs from the command's (``inspect`` would read as the stdlib module).
 _MODULES = {"inspect": "inspect_log"}
 

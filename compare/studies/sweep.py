@@ -308,7 +308,8 @@ class Cell:
     def label(self) -> str:
         d = self.description
         params = " ".join(f"{k}={v}" for k, v in d["parameters"].items())
-        cal = "on" if d["calibration"] else "off"
+        groups = d["calibration"]
+        cal = ("+".join(groups) or "off") if isinstance(groups, list) else "on" if groups else "off"
         return f"{d['log']} / {d['scenario']['name']} / {d['estimator']} cal={cal}" + (f" / {params}" if params else "")
 
 
@@ -506,7 +507,9 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     if d.get("duration_s") is not None:
         original = crop_log(original, float(d["duration_s"]))
     case = prepare_case(original, robot, scenario, float(d["rate_hz"]))
-    done = run_case(d["estimator"], case, robot, calibration=bool(d["calibration"]), options=dict(d["options"]),
+    # a list names the calibration groups (a benchmark's committed selection); a bool is on (the config's) or off
+    calibration = tuple(d["calibration"]) if isinstance(d["calibration"], list) else bool(d["calibration"])
+    done = run_case(d["estimator"], case, robot, calibration=calibration, options=dict(d["options"]),
                     warmup_s=float(d["warmup_s"]))
     return {"log_name": original.name, "fused": list(case.fused), "ticks_sha1": case.ticks_sha1,
             "metrics": done.metrics.to_dict()}
@@ -596,6 +599,21 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
     executor = executor or LocalExecutor(1)
     out = make_dir(out_dir)
     cells = expand(spec)
+    t0 = time.perf_counter()
+    records, computed = run_cells(cells, out, executor, retry_failed=retry_failed, progress=progress)
+    meta = run_metadata()
+    meta.update(sweep=spec.name, source=spec.source, cells=len(cells), computed=len(computed),
+                elapsed_s=time.perf_counter() - t0, **executor.describe())
+    return SweepResult(spec, cells, records, computed, out, meta)
+
+
+def run_cells(cells: Sequence[Cell], out_dir: str | Path, executor=None, *, retry_failed: bool = True,
+              progress: Progress | None = None) -> tuple[list[dict[str, Any]], list[str]]:
+    """Run the cells not yet stored under out_dir/cells (each stored as it finishes): (every cell's record in
+    cell order, the IDs computed now). The machinery of ``run_sweep``, for any list of cells (a benchmark
+    suite's); cells' ``index`` must be their position in ``cells``."""
+    executor = executor or LocalExecutor(1)
+    out = make_dir(out_dir)
     records: list[dict[str, Any] | None] = [None] * len(cells)
     todo = []
     for c in cells:
@@ -607,7 +625,6 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
     done = len(cells) - len(todo)
     if progress is not None:
         progress(done, len(cells), "resumed" if done else "start")
-    t0 = time.perf_counter()
     computed = []
     for i, result in executor.map_unordered(_run_cell_task, [dict(c.description) for c in todo]):
         cell = todo[i]
@@ -627,7 +644,4 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
         done += 1
         if progress is not None:
             progress(done, len(cells), cell.label)
-    meta = run_metadata()
-    meta.update(sweep=spec.name, source=spec.source, cells=len(cells), computed=len(computed),
-                elapsed_s=time.perf_counter() - t0, **executor.describe())
-    return SweepResult(spec, cells, [r for r in records if r is not None], computed, out, meta)
+    return [r for r in records if r is not None], computed

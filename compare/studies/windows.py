@@ -37,6 +37,7 @@ from fusion.state import calibration_label
 
 if TYPE_CHECKING:
     from compare.harness.comparison import CaseResult
+    from compare.metrics.result import RunMetrics
 
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
@@ -142,19 +143,27 @@ class WindowDrift:
     def of_case(cls, log: str, start_s: float, case: CaseResult) -> WindowDrift:
         """The window's row of one run (``CaseResult``): its outage drift, its error, or dropped when the
         window starts before the run's initialization."""
-        label = calibration_label(case.calibration)
-        m = case.metrics
+        return cls.of_metrics(log, start_s, case.estimator, calibration_label(case.calibration), case.metrics,
+                              case.error)
+
+    @classmethod
+    def of_metrics(cls, log: str, start_s: float, estimator: str, calibration: str, metrics: RunMetrics | None,
+                   error: str | None = None, smoothed: bool = False) -> WindowDrift:
+        """The window's row of one run's metrics (None: the run failed with ``error``); smoothed: the drift of
+        its smoothed estimate (``RunMetrics.smoothed``) instead of its causal one."""
+        m = metrics
         if m is None:
-            return cls(log, start_s, case.estimator, label, None, None, "failed", case.error or "not scored")
+            return cls(log, start_s, estimator, calibration, None, None, "failed", error or "not scored")
         init = m.initialized_after_s
         if init is None or init > start_s:
-            return cls(log, start_s, case.estimator, label, None, None, "before_initialization",
+            return cls(log, start_s, estimator, calibration, None, None, "before_initialization",
                        initialized_after_s=init)
+        outage = m.outage if not smoothed else () if m.smoothed is None else m.smoothed.outage
         drift = distance = None
-        if m.outage:
-            drift, distance = m.outage[0].drift_m, m.outage[0].distance_m
-        return cls(log, start_s, case.estimator, label, None if drift is None else float(drift),
-                   None if distance is None else float(distance), initialized_after_s=init)
+        if outage:
+            drift, distance = outage[0].drift_m, outage[0].distance_m
+        return cls(log, start_s, estimator, calibration, None if drift is None or not math.isfinite(drift)
+                   else float(drift), None if distance is None else float(distance), initialized_after_s=init)
 
 
 def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
