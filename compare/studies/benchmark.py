@@ -384,7 +384,7 @@ def _log_cells(suite: BenchmarkSuite, entry: SuiteLog, path: str) -> tuple[list[
         crop = start + spec.duration_s + spec.margin_s
         runs.append((start, scenario.to_mapping(), crop if entry.duration_s is None else min(crop, entry.duration_s)))
     out = []
-    for start, scenario_map, duration in runs:
+    for window_start, scenario_map, duration in runs:
         for estimator in suite.estimators:
             settings = suite.calibrations if estimator_entry(estimator).can_calibrate else ("none",)
             for setting in settings:
@@ -392,7 +392,7 @@ def _log_cells(suite: BenchmarkSuite, entry: SuiteLog, path: str) -> tuple[list[
                                "calibration": list(calibration_groups(setting, robot.calibrate))}
                 description = json.loads(canonical_json(description))
                 out.append(SuiteCell(Cell(0, cell_id(description), description), entry.name, estimator,
-                                     (setting,), start))
+                                     (setting,), window_start))
     return out, PreparedLog(entry, path, tuple(robot.calibrate), tuple(starts), len(possible))
 
 
@@ -511,10 +511,14 @@ def _nominal_score(metrics: RunMetrics | None, error: str | None, smoothed: bool
 
 
 def _better_fraction(drifts: Sequence[WindowDrift], estimator: str, label: str) -> float | None:
+    """The share of windows where ``label``'s drift is below the drift without calibration (None: no pair)."""
     by = {(d.calibration, d.start_s): d.drift_m for d in drifts if d.estimator == estimator}
-    pairs = [(v, by.get(("off", s))) for (c, s), v in by.items() if c == label]
-    pairs = [(a, b) for a, b in pairs if a is not None and b is not None and b > 0]
-    return None if not pairs else sum(a < b for a, b in pairs) / len(pairs)
+    better = []
+    for (calibration, start), drift in by.items():
+        off = by.get(("off", start))
+        if calibration == label and drift is not None and off is not None and off > 0:
+            better.append(drift < off)
+    return None if not better else sum(better) / len(better)
 
 
 def log_result(info: PreparedLog, cells: Sequence[SuiteCell], records: Mapping[str, Mapping[str, Any]]) -> LogResult:

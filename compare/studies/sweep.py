@@ -511,6 +511,8 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     calibration = tuple(d["calibration"]) if isinstance(d["calibration"], list) else bool(d["calibration"])
     done = run_case(d["estimator"], case, robot, calibration=calibration, options=dict(d["options"]),
                     warmup_s=float(d["warmup_s"]))
+    if done.metrics is None:
+        raise LocbenchError(f"cell {d['log']} / {d['estimator']}: the run was not scored")
     return {"log_name": original.name, "fused": list(case.fused), "ticks_sha1": case.ticks_sha1,
             "metrics": done.metrics.to_dict()}
 
