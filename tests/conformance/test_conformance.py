@@ -101,6 +101,21 @@ def test_interface(name, ticks):
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_reports_its_initialization_at_the_first_map_pose(name, runs, ticks):
+    """The log has a map pose, which gives the initial pose at once: the tick that delivers the first one."""
+    _, run = runs[name]
+    first = next(tk.t for tk in ticks if any(m.source == "map_pose" for m in tk.measurements))
+    assert run.initialized_at_s == first
+    estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
+    assert estimator.initialized_at_s is None
+    for tick in ticks[:30]:
+        estimator.step(tick.t, tick.measurements)
+    assert estimator.initialized_at_s == first
+    estimator.reset()
+    assert estimator.initialized_at_s is None
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_outputs_finite_and_covariance_spd(name, runs):
     _, run = runs[name]
     assert np.all(np.isfinite(run.x)) and np.all(np.isfinite(run.P))
