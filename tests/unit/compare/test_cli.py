@@ -147,7 +147,7 @@ def test_process_exit_codes(tmp_path):
 
 # -- one vocabulary: -o/--output, -q/--quiet, --estimators a,b; the old spellings warn -----------------------
 
-WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert", "tune")
+WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert", "tune", "benchmark")
 SEVERAL_ESTIMATORS = ("compare", "paper", "bench", "soak")
 
 
