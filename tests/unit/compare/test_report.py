@@ -44,7 +44,7 @@ def test_write_comparison(comparison, tmp_path):
     assert doc["metadata"]["versions"]["numpy"]
     assert "gtsam" in doc["metadata"]["versions"] and "locbench" in doc["metadata"]["versions"]
     report = (tmp_path / "report.md").read_text()
-    assert "| estimator | calibration | reference | pos RMSE [m]" in report
+    assert "| estimator | calibration | reference | initialized at [s] | pos RMSE [m]" in report
     assert "## Runtime" in report and "real-time factor" in report
     names = {p.name for p in written.figures}
     assert {"runtime.png"} <= names
