@@ -16,6 +16,7 @@ A suite file (YAML, validated; errors name the file and key)::
         scenario: nominal                   # optional (a built-in name or a file)
         windows: {step_s: 20}               # optional, over the suite's windows
         duration_s: 300                     # optional: crop the log to its first 300 s
+        estimators: [ekf]                   # optional, instead of the suite's (e.g. no smoother on a long log)
         get: "robot_localization's test/test1.bag (see the data folder's README.md)"   # where to get it
 
 Calibration settings: ``none`` (radii and bias fixed at nominal), ``selected``
@@ -71,7 +72,7 @@ from fusion.state import DEFAULT_CALIBRATION, calibration_label
 logger = logging.getLogger(__name__)
 
 SUITE_KEYS = {"name", "description", "estimators", "calibrations", "windows", "logs"}
-LOG_KEYS = {"name", "log", "robot", "topics", "scenario", "windows", "duration_s", "get"}
+LOG_KEYS = {"name", "log", "robot", "topics", "scenario", "windows", "duration_s", "get", "estimators"}
 WINDOW_KEYS = {"duration_s", "step_s", "tuning_end_s", "margin_s", "max_windows"}
 CALIBRATIONS = ("none", "selected", "paper")
 DEFAULT_ESTIMATORS = ("ekf", "smoother", "dead-reckoning", "generic-ekf")
@@ -102,6 +103,7 @@ class SuiteLog:
     scenario: str = "nominal"
     duration_s: float | None = None
     get: str = ""
+    estimators: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -227,9 +229,11 @@ def _suite_log(item: Any, defaults: Mapping, where: str, base: Path) -> SuiteLog
     _check_keys(own, WINDOW_KEYS, set(), f"{where}.windows")
     windows = _windows({**defaults, **own}, f"{where}.windows")
     duration = item.get("duration_s")
+    estimators = None if "estimators" not in item else _names(item["estimators"], ESTIMATOR_NAMES,
+                                                              f"{where}.estimators")
     return SuiteLog(str(name), str(log), robot, windows, topics_path, str(_string(item, "scenario", where, "nominal")),
                     None if duration is None else _positive(duration, f"{where}.duration_s"),
-                    _string(item, "get", where) or "")
+                    _string(item, "get", where) or "", estimators)
 
 
 # --------------------------------------------------------------------------- where the logs are
@@ -385,7 +389,7 @@ def _log_cells(suite: BenchmarkSuite, entry: SuiteLog, path: str) -> tuple[list[
         runs.append((start, scenario.to_mapping(), crop if entry.duration_s is None else min(crop, entry.duration_s)))
     out = []
     for window_start, scenario_map, duration in runs:
-        for estimator in suite.estimators:
+        for estimator in entry.estimators or suite.estimators:
             settings = suite.calibrations if estimator_entry(estimator).can_calibrate else ("none",)
             for setting in settings:
                 description = {**common, "scenario": scenario_map, "estimator": estimator, "duration_s": duration,

@@ -105,6 +105,8 @@ def test_max_windows_spreads_the_windows_it_keeps():
     ({"logs": [{"name": "a", "log": "sim", "robot": YAPE, "duration_s": "long"}]},
      r"logs\[0\].duration_s must be a positive number"),
     ({"logs": []}, r"logs must be a non-empty list"),
+    ({"logs": [{"name": "a", "log": "sim", "robot": YAPE, "estimators": ["ekf", "ukf"]}]},
+     r"logs\[0\].estimators: unknown 'ukf'"),
 ])
 def test_bad_suite_keys_are_errors_naming_the_key(tmp_path, change, message):
     with pytest.raises(ConfigError, match=message):
