@@ -20,8 +20,9 @@ whichever of these comes first:
 - no absolute source at all (pure odometry): the origin of an odometry frame,
   with a tiny covariance, at once.
 
-Until then estimators do not fuse absolute measurements; the harness excludes
-a warm-up period from accuracy statistics.
+Until then estimators do not fuse absolute measurements, and their estimate
+is the prior's; each reports the tick it initialized at
+(``Estimator.initialized_at_s``), where the harness starts scoring it.
 """
 
 from __future__ import annotations

@@ -25,10 +25,11 @@ Yaw errors are wrapped to [-pi, pi); statistics of yaw use |error| in
 degrees. Positions in metres, times in seconds (absolute, on the log's clock,
 unless a name says ``relative``).
 
-``score_run`` puts everything together into a JSON-serialisable dict. It
-excludes a warm-up period (default ``DEFAULT_WARMUP_S`` = 5 s from the log
-start) from the accuracy and consistency statistics: estimators start from a
-vague prior and need their first absolute fix.
+``score_run`` puts everything together into a JSON-serialisable dict. Its
+accuracy and consistency statistics start at the estimator's initialization
+(when its pose became known; before it the estimate is the prior's) or after
+a warm-up period (default ``DEFAULT_WARMUP_S`` = 5 s from the log start),
+whichever is later.
 """
 
 
