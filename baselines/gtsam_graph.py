@@ -153,11 +153,17 @@ def _m_estimator(kind: str, k: float):
     raise ValueError(f"unknown robust loss {kind!r}; known: {', '.join(ROBUST_LOSSES)}")
 
 
-def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphStats | None = None
-                   ) -> gtsam.CustomFactor:
+def _asked(jacobians: list[np.ndarray] | None) -> list[np.ndarray]:
+    """The Jacobians an error function returned when gtsam asked for them (its contract: never None then)."""
+    if jacobians is None:
+        raise EstimatorError("a factor's error function returned no Jacobians although gtsam asked for them")
+    return jacobians
+
+
+def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphStats | None = None,
+                   clock: Callable[[], int] = time.perf_counter_ns) -> gtsam.CustomFactor:
     keys = [state_key(i) for i in spec.indices]
     error = spec.error
-    clock = time.perf_counter_ns
     if len(keys) == 1:
         (k0,) = keys
 
@@ -165,7 +171,7 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             start = clock()
             e, Js = error([values.atVector(k0)], jacobians is not None)
             if jacobians is not None:
-                jacobians[0] = Js[0]
+                jacobians[0] = _asked(Js)[0]
             if stats is not None:
                 stats.callback_ns += clock() - start
                 stats.callbacks += 1
@@ -177,8 +183,9 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             start = clock()
             e, Js = error([values.atVector(k0), values.atVector(k1)], jacobians is not None)
             if jacobians is not None:
-                jacobians[0] = Js[0]
-                jacobians[1] = Js[1]
+                J0, J1 = _asked(Js)
+                jacobians[0] = J0
+                jacobians[1] = J1
             if stats is not None:
                 stats.callback_ns += clock() - start
                 stats.callbacks += 1
@@ -188,7 +195,7 @@ def _custom_factor(spec: FactorSpec, noise: gtsam.noiseModel.Base, stats: GraphS
             start = clock()
             e, Js = error([values.atVector(k) for k in keys], jacobians is not None)
             if jacobians is not None:
-                for i, J in enumerate(Js):
+                for i, J in enumerate(_asked(Js)):
                     jacobians[i] = J
             if stats is not None:
                 stats.callback_ns += clock() - start
@@ -222,7 +229,10 @@ def linearize_factor(spec: FactorSpec, xs: Sequence[np.ndarray]) -> tuple[list[n
 
 def whitening(covariance: np.ndarray) -> np.ndarray:
     """The square-root information W (W' W = covariance^-1) gtsam's noise model applies."""
-    return _NoiseCache().get(covariance).R()
+    model = _NoiseCache().get(covariance)
+    if not isinstance(model, gtsam.noiseModel.Gaussian):  # without a robust loss it is Gaussian or Diagonal
+        raise TypeError(f"expected a Gaussian noise model, got {type(model).__name__}")
+    return model.R()
 
 
 def robust_weight(kind: str, k: float, whitened_norm: float) -> float:
@@ -237,6 +247,7 @@ class FixedLagGraph:
     thresholds in state units (iSAM2 only). relinearize_skip: relinearize
     every this many updates (iSAM2 only). keep_all: also keep every factor
     and every state's first value, for ``solve_all`` (the whole problem).
+    clock_ns: the clock of ``stats``' times [ns] (a test injects a fake one).
     """
 
     def __init__(
@@ -247,15 +258,17 @@ class FixedLagGraph:
         relinearize_threshold: np.ndarray | None = None,
         relinearize_skip: int = 1,
         keep_all: bool = False,
+        clock_ns: Callable[[], int] = time.perf_counter_ns,
     ) -> None:
         self.lag_s = float(lag_s)
         self.batch = bool(batch)
         self.state_dim = int(state_dim)
         self._noise = _NoiseCache()
+        self._smoother: gtsam.BatchFixedLagSmoother | gtsam.IncrementalFixedLagSmoother
         if self.batch:
-            params = gtsam.LevenbergMarquardtParams()
-            params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
-            self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, params)
+            lm_params = gtsam.LevenbergMarquardtParams()
+            lm_params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
+            self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, lm_params)
         else:
             params = gtsam.ISAM2Params()
             if relinearize_threshold is not None:
@@ -271,6 +284,7 @@ class FixedLagGraph:
         self._all_factors: list[gtsam.NonlinearFactor] = []
         self._all_first_values: dict[int, np.ndarray] = {}
         self.stats = GraphStats()
+        self._clock_ns = clock_ns
 
     @property
     def live_indices(self) -> list[int]:
@@ -298,7 +312,7 @@ class FixedLagGraph:
         graph = gtsam.NonlinearFactorGraph()
         noise, stats = self._noise.get, self.stats
         for spec in factors:
-            factor = _custom_factor(spec, noise(spec.covariance, spec.robust), stats)
+            factor = _custom_factor(spec, noise(spec.covariance, spec.robust), stats, self._clock_ns)
             graph.add(factor)
             if self.keep_all:
                 self._all_factors.append(factor)
@@ -313,13 +327,13 @@ class FixedLagGraph:
                 self._t_newest = t
             if self.keep_all:
                 self._all_first_values[index] = np.array(x, dtype=float)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
             self._smoother.update(graph, values, stamps)
         except RuntimeError as exc:  # gtsam's IndeterminantLinearSystemException and kin
             raise EstimatorError(f"gtsam could not solve the fixed-lag window at t={self._t_newest:.3f} s "
                                  f"({_first_line(exc)})") from exc
-        stats.update_ns += time.perf_counter_ns() - start
+        stats.update_ns += self._clock_ns() - start
         stats.updates += 1
         horizon = self._t_newest - self.lag_s
         live = self._live
@@ -337,28 +351,29 @@ class FixedLagGraph:
     def estimate(self, index: int) -> np.ndarray:
         """Current estimate of a live state, (n,)."""
         self._check_live(index)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
             x = self._smoother.calculateEstimateVector(state_key(index))
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not read state {index} of the window at t={self._t_newest:.3f} s "
                                  f"({_first_line(exc)})") from exc
-        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.query_ns += self._clock_ns() - start
         self.stats.queries += 1
         return x
 
     def marginal_covariance(self, index: int) -> np.ndarray:
         """Marginal covariance (n, n) of a live state (see ``marginal_covariances``)."""
-        if self.batch:
+        smoother = self._smoother
+        if not isinstance(smoother, gtsam.IncrementalFixedLagSmoother):  # batch: no marginals of its own
             return self.marginal_covariances([index])[0]
         self._check_live(index)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
-            P = self._smoother.marginalCovariance(_KEY_BASE + index)
+            P = smoother.marginalCovariance(_KEY_BASE + index)
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) {index} at "
                                  f"t={self._t_newest:.3f} s ({_first_line(exc)})") from exc
-        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.query_ns += self._clock_ns() - start
         self.stats.queries += 1
         return P
 
@@ -372,10 +387,11 @@ class FixedLagGraph:
         """
         for index in indices:
             self._check_live(index)
-        start = time.perf_counter_ns()
+        start = self._clock_ns()
         try:
-            if not self.batch:
-                out = [self._smoother.marginalCovariance(state_key(i)) for i in indices]
+            smoother = self._smoother
+            if isinstance(smoother, gtsam.IncrementalFixedLagSmoother):
+                out = [smoother.marginalCovariance(state_key(i)) for i in indices]
             else:
                 graph = gtsam.NonlinearFactorGraph()
                 factors = self._smoother.getFactors()
@@ -388,7 +404,7 @@ class FixedLagGraph:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) "
                                  f"{', '.join(map(str, indices))} at t={self._t_newest:.3f} s "
                                  f"({_first_line(exc)})") from exc
-        self.stats.query_ns += time.perf_counter_ns() - start
+        self.stats.query_ns += self._clock_ns() - start
         self.stats.queries += len(indices)
         return out
 

@@ -271,13 +271,17 @@ def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAU
             ratio = {}
             if "off" in labels:
                 for label in labels[1:]:
-                    ratio[label] = Spread.of([by[(label, s)] / by[("off", s)] for s in chosen
-                                              if by.get((label, s)) is not None and by.get(("off", s)) not in (None, 0.0)])
+                    ratio[label] = Spread.of([_ratio(by.get((label, s)), by.get(("off", s))) for s in chosen])
             subsets[subset] = WindowSubset(len(chosen), drift, ratio)
         failed = tuple(d for d in rows if d.status == "failed")
         dropped = tuple(sorted({d.start_s for d in rows if d.status == "before_initialization"}))
         out.append(WindowSummary(log, est, tuple(starts), subsets, failed, dropped))
     return out
+
+
+def _ratio(drift_m: float | None, off_m: float | None) -> float | None:
+    """drift / drift without calibration on one window; None when either is missing or the latter is zero."""
+    return None if drift_m is None or off_m is None or off_m == 0.0 else drift_m / off_m
 
 
 @dataclass(frozen=True)
