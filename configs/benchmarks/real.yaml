@@ -15,14 +15,17 @@ logs:
   - name: husky
     log: husky_test1.bag
     robot: ../robots/husky.yaml
-    topics: ../sources/husky.yaml
+    topics: ../sources/husky.yaml       # topic map: odometry twist, IMU with its mounting rotation, NavSatFix
+    scenario: nominal                   # every source as recorded; the windows withhold the GNSS
     get: "the test/test1.bag of the public robot_localization package (BSD, Charles River Analytics)"
   - name: mrclam_D6_R1
     log: mrclam/D6_R1
-    robot: ../robots/mrclam.yaml
+    robot: ../robots/mrclam.yaml        # no map: the MRCLAM text reader (map pose from the ground truth at 5 Hz)
+    scenario: nominal                   # the windows withhold the map pose; scored against the motion capture
     get: "UTIAS MRCLAM dataset, Dataset 6, robot 1: D6_R1_Odometry.dat and D6_R1_Groundtruth.dat in mrclam/"
   - name: tuc_lecture_hall
     log: tuc_slam/Lecture_Hall
     robot: ../robots/tuc.yaml
-    topics: ../sources/tuc_lecture_hall.yaml
+    topics: ../sources/tuc_lecture_hall.yaml   # column map: odom2 twist, map pose from the ground truth at 1 Hz
+    scenario: nominal                   # the windows withhold the map pose; scored against the SLAM ground truth
     get: "TUC SLAM dataset (TU Chemnitz, distributed with libRSF): Lecture_Hall_Input.txt and Lecture_Hall_GT.txt in tuc_slam/"
