@@ -13,7 +13,7 @@ A suite file (YAML, validated; errors name the file and key)::
                                             # beside the checkout), or absolute, or a sim spec
         robot: ../robots/husky.yaml         # required, relative to the suite file
         topics: ../sources/husky.yaml       # optional topic map or column map
-        scenario: nominal                   # optional (a built-in name or a file)
+        scenario: nominal                   # optional: a built-in name, or a YAML file relative to the suite
         windows: {step_s: 20}               # optional, over the suite's windows
         duration_s: 300                     # optional: crop the log to its first 300 s
         estimators: [ekf]                   # optional, instead of the suite's (e.g. no smoother on a long log)
@@ -231,9 +231,26 @@ def _suite_log(item: Any, defaults: Mapping, where: str, base: Path) -> SuiteLog
     duration = item.get("duration_s")
     estimators = None if "estimators" not in item else _names(item["estimators"], ESTIMATOR_NAMES,
                                                               f"{where}.estimators")
-    return SuiteLog(str(name), str(log), robot, windows, topics_path, str(_string(item, "scenario", where, "nominal")),
+    return SuiteLog(str(name), str(log), robot, windows, topics_path, _scenario(item, where, base),
                     None if duration is None else _positive(duration, f"{where}.duration_s"),
                     _string(item, "get", where) or "", estimators)
+
+
+def _scenario(item: Mapping, where: str, base: Path) -> str:
+    """The log's scenario: a built-in name as written, or a YAML file resolved against the suite file."""
+    from compare.scenarios.scenario import builtin_scenario_names
+
+    value = str(_string(item, "scenario", where, "nominal"))
+    if Path(value).suffix in (".yaml", ".yml"):
+        path = base / value
+        if not path.is_file():
+            raise ConfigError(f"{where}.scenario: no such scenario file {path}")
+        return str(path)
+    names = builtin_scenario_names()
+    if value not in names:
+        raise ConfigError(f"{where}.scenario: {value!r} is neither a YAML file nor a built-in scenario "
+                          f"({', '.join(names)})")
+    return value
 
 
 # --------------------------------------------------------------------------- where the logs are

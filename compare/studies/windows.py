@@ -109,6 +109,8 @@ def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) ->
         description=f"{', '.join(sources)} out from t={start_s:g} s for {spec.duration_s:g} s")
 
 
+#: how close [s] an outage's start must be to a window's start to be that window's outage
+WINDOW_MATCH_S = 1e-3
 #: what became of one run on one window
 WINDOW_STATUSES = ("scored", "failed", "before_initialization")
 
@@ -159,9 +161,15 @@ class WindowDrift:
             return cls(log, start_s, estimator, calibration, None, None, "before_initialization",
                        initialized_after_s=init)
         outage = m.outage if not smoothed else () if m.smoothed is None else m.smoothed.outage
+        # the window's own outage: a base scenario may add others (e.g. no absolute source at the start)
+        mine = [o for o in outage if abs(o.t0 - start_s) <= WINDOW_MATCH_S]
+        if outage and not mine:
+            return cls(log, start_s, estimator, calibration, None, None, "failed",
+                       f"no outage starts at the window's start {start_s:g} s (outages start at "
+                       f"{', '.join(f'{o.t0:g}' for o in outage)} s)", initialized_after_s=init)
         drift = distance = None
-        if outage:
-            drift, distance = outage[0].drift_m, outage[0].distance_m
+        if mine:
+            drift, distance = mine[-1].drift_m, mine[-1].distance_m
         return cls(log, start_s, estimator, calibration, None if drift is None or not math.isfinite(drift)
                    else float(drift), None if distance is None else float(distance), initialized_after_s=init)
 

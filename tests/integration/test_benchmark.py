@@ -1,9 +1,11 @@
-"""``locbench benchmark``: a suite of two short simulated logs end to end, its resume, a missing log, bad keys."""
+"""``locbench benchmark``: a suite of two short simulated logs end to end, its resume, a missing log, bad keys;
+a late start whose early window is dropped and whose figures a numpy check reproduces."""
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import yaml
 
@@ -122,3 +124,98 @@ def test_the_committed_real_suite_is_valid():
     suite = load_suite(builtin_config("benchmarks", "real.yaml"))
     assert isinstance(suite, BenchmarkSuite)
     assert [log.name for log in suite.logs] == ["husky", "mrclam_D6_R1", "tuc_lecture_hall"]
+
+
+# --------------------------------------------------------------------------- a late start, checked by hand
+
+LATE_FIX_S = 6.0  # the suite's scenario withholds every absolute source for the first 6 s
+LATE = {"duration_s": 10.0, "step_s": 4.0, "margin_s": 3.0, "max_windows": 3}  # windows at 4, 16 and 28 s
+
+
+@pytest.fixture(scope="module")
+def late(tmp_path_factory):
+    """sim:0 (40 s) with no absolute source before 6 s: the window at 4 s starts before the EKF is initialized."""
+    tmp = tmp_path_factory.mktemp("late")
+    (tmp / "late_fix.yaml").write_text(yaml.safe_dump({"name": "late_fix", "operations": [
+        {"outage": {"sources": ["gnss", "map_pose"], "start_s": 0.0, "duration_s": LATE_FIX_S}}]}))
+    path = tmp / "suite.yaml"
+    path.write_text(yaml.safe_dump({"name": "late", "estimators": ["ekf"], "calibrations": ["none", "paper"],
+                                    "windows": LATE, "logs": [{"name": "sim0", "log": "sim:0", "robot": YAPE,
+                                                               "duration_s": 40, "scenario": "late_fix.yaml"}]}))
+    return run_benchmark(path, tmp / "out", data_dir=tmp / "data"), tmp
+
+
+def _numpy_run(log, robot, scenario, calibration):
+    """The EKF on the log and scenario, as (tick times, xy, when it initialized)."""
+    from compare.harness.case import prepare_case, run_case
+
+    done = run_case("ekf", prepare_case(log, robot, scenario), robot, calibration=calibration, score=False)
+    return done.run.t, done.run.x[:, :2], done.run.initialized_at_s
+
+
+def _truth_at(log, t):
+    ref = log.reference
+    return np.column_stack([np.interp(t, ref.t, ref.xy[:, 0]), np.interp(t, ref.t, ref.xy[:, 1])])
+
+
+def test_a_window_before_the_initialization_is_dropped_and_the_rest_match_numpy(late):
+    from compare.io.config import load_robot_config
+    from compare.log import crop_log
+    from compare.open_log import open_log
+    from compare.scenarios.scenario import load_scenario
+    from compare.studies.windows import window_scenario
+
+    result, tmp = late
+    (log_result,) = result.logs
+    assert log_result.starts_s == (4.0, 16.0, 28.0)
+    (summary,) = log_result.summaries
+    assert summary.dropped_starts_s == (4.0,) and summary.scored_windows == 2
+    rows = {r.calibration: r for r in log_result.rows}
+    robot = load_robot_config(YAPE)
+    log = crop_log(open_log("sim:0"), 40.0)
+    base = load_scenario(tmp / "late_fix.yaml")
+    spec = log_result.spec
+    drift = {}
+    for setting, groups in (("none", ()), ("paper", ("radii", "bias"))):
+        # the nominal run: RMSE from the initialization (a map pose just after 6 s) on, at the EKF's ticks
+        t, xy, init = _numpy_run(log, robot, base, groups)
+        assert LATE_FIX_S <= init - log.t_start < LATE_FIX_S + 0.1
+        keep = t >= max(init, log.t_start + 5.0)
+        rmse = float(np.sqrt(np.mean(np.sum((xy[keep] - _truth_at(log, t[keep])) ** 2, axis=1))))
+        nominal = rows[setting].nominal
+        assert nominal.initialized_after_s == pytest.approx(init - log.t_start, abs=1e-9)
+        assert nominal.rmse_m == pytest.approx(rmse, rel=1e-9)
+        # each scored window: the error at its last tick, the log cropped a margin after its end
+        for start in (16.0, 28.0):
+            window = window_scenario(start, spec, ["gnss", "map_pose"])
+            scenario = base.__class__(name=window.name, operations=base.operations + window.operations)
+            t, xy, _ = _numpy_run(crop_log(log, start + spec.duration_s + spec.margin_s), robot, scenario, groups)
+            k = np.flatnonzero(t <= log.t_start + start + spec.duration_s)[-1]
+            drift[(setting, start)] = float(np.hypot(*(xy[k] - _truth_at(log, t[k : k + 1])[0])))
+    for setting in ("none", "paper"):
+        expected = [drift[(setting, s)] for s in (16.0, 28.0)]
+        assert rows[setting].drift_m.n == 2
+        assert rows[setting].drift_m.median == pytest.approx(float(np.median(expected)), rel=1e-9)
+    ratios = [drift[("paper", s)] / drift[("none", s)] for s in (16.0, 28.0)]
+    assert rows["paper"].ratio_to_none.median == pytest.approx(float(np.median(ratios)), rel=1e-9)
+    assert rows["paper"].better_fraction == sum(r < 1 for r in ratios) / 2
+    assert f"{float(np.median(ratios)):.2f}, better in" in log_result.verdict
+    assert "of 2 windows" in log_result.verdict
+
+
+def test_the_report_counts_the_dropped_window(late, tmp_path):
+    from compare.report.benchmark import benchmark_markdown
+
+    result, _ = late
+    md = benchmark_markdown(result)
+    assert ("ekf: 2 of 3 windows scored; 1 dropped, starting before the estimator was initialized "
+            "(starts 4 s).") in md
+    doc = result.to_dict()
+    assert doc["logs"][0]["window_summaries"]["ekf"]["dropped_before_initialization_s"] == [4.0]
+
+
+def test_a_scenario_file_is_relative_to_the_suite_and_checked(tmp_path):
+    for scenario, message in (("nope.yaml", r"logs\[0\].scenario: no such scenario file .*nope.yaml"),
+                              ("no_such_name", r"logs\[0\].scenario: 'no_such_name' is neither a YAML file nor")):
+        with pytest.raises(ConfigError, match=message):
+            load_suite(_suite(tmp_path, logs=[{"name": "a", "log": "sim", "robot": YAPE, "scenario": scenario}]))

@@ -127,10 +127,11 @@ def test_every_estimator_reports_its_initialization_from_gnss(name, robot, log):
 # ------------------------------------------------------------------ sliding windows from the initialization
 
 
-def _metrics(init_s: float | None, drift: float | None = 1.0) -> RunMetrics:
+def _metrics(init_s: float | None, drift: float | None = 1.0, start_s: float = 0.0) -> RunMetrics:
     from compare.metrics.accuracy import OutageDrift
 
-    outage = () if drift is None else (OutageDrift(0.0, 10.0, 10.0, 5.0, drift, 1.0, 0.0, None),)
+    outage = () if drift is None else (OutageDrift(start_s, start_s + 10.0, start_s + 10.0, 5.0, drift, 1.0, 0.0,
+                                                   None),)
     return RunMetrics("ekf", "l", "ground_truth", StepTimes.from_dict({}), None, None, 0, initialized_after_s=init_s,
                       outage=outage)
 
@@ -144,7 +145,7 @@ def test_a_window_starting_before_the_initialization_is_dropped_and_counted():
     rows = []
     for start in (20.0, 40.0, 60.0):
         for cal in (False, ("radii", "bias")):
-            rows.append(WindowDrift.of_case("l", start, _case(_metrics(23.0, 2.0 if cal else 4.0), cal)))
+            rows.append(WindowDrift.of_case("l", start, _case(_metrics(23.0, 2.0 if cal else 4.0, start), cal)))
     assert [r.status for r in rows[:2]] == ["before_initialization"] * 2
     assert rows[0].drift_m is None and rows[0].initialized_after_s == 23.0
     (summary,) = summarize_windows(rows)
@@ -159,7 +160,7 @@ def test_a_window_starting_before_the_initialization_is_dropped_and_counted():
 
 def test_a_failed_window_is_a_row_with_its_error():
     error = "EstimatorError: estimator ekf failed on log 'l' at tick t=4069.000000 s: Indeterminate linear system"
-    rows = [WindowDrift.of_case("l", 30.0, _case(_metrics(0.0))),
+    rows = [WindowDrift.of_case("l", 30.0, _case(_metrics(0.0, start_s=30.0))),
             WindowDrift.of_case("l", 50.0, _case(None, error=error))]
     assert rows[1].status == "failed" and rows[1].error == error and rows[1].drift_m is None
     (summary,) = summarize_windows(rows)
@@ -168,6 +169,20 @@ def test_a_failed_window_is_a_row_with_its_error():
     assert line.startswith("ekf: 1 of 2 windows scored; 1 failed (window at 50 s, calibration off: EstimatorError")
     assert "Indeterminate linear system" in line
     assert summary.to_dict()["failed"][0]["error"] == error
+
+
+def test_a_window_reads_its_own_outage_not_the_scenarios_other_ones():
+    from compare.metrics.accuracy import OutageDrift
+
+    early = OutageDrift(0.0, 6.0, 6.0, 5.0, 3.0, 1.0, 0.0, None)  # a base scenario's outage at the start
+    window = OutageDrift(16.0, 26.0, 26.0, 8.0, 0.07, 1.0, 0.0, None)
+    metrics = RunMetrics("ekf", "l", "ground_truth", StepTimes.from_dict({}), None, None, 0, initialized_after_s=6.0,
+                         outage=(early, window))
+    row = WindowDrift.of_metrics("l", 16.0, "ekf", "off", metrics)
+    assert (row.status, row.drift_m, row.distance_m) == ("scored", 0.07, 8.0)
+    lost = WindowDrift.of_metrics("l", 20.0, "ekf", "off", metrics)
+    assert lost.status == "failed" and lost.error == ("no outage starts at the window's start 20 s "
+                                                      "(outages start at 0, 16 s)")
 
 
 def test_a_window_status_must_be_known():
