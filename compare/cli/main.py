@@ -18,7 +18,7 @@ from compare.cli.options import VERBOSE_HELP, CommandParser
 from fusion.errors import LocbenchError
 
 COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune",
-            "calibration-bound")
+            "calibration-bound", "benchmark")
 #: Command modules whose name differs from the command's (``inspect`` would read as the stdlib module).
 _MODULES = {"inspect": "inspect_log", "calibration-bound": "calibration_bound"}
 

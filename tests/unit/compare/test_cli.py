@@ -149,7 +149,7 @@ def test_process_exit_codes(tmp_path):
 # -- one vocabulary: -o/--output, -q/--quiet, --estimators a,b; the old spellings warn -----------------------
 
 WRITING = ("run", "compare", "paper", "bench", "soak", "sweep", "simulate", "align", "convert", "tune",
-           "calibration-bound")
+           "calibration-bound", "benchmark")
 SEVERAL_ESTIMATORS = ("compare", "paper", "bench", "soak")
 
 
