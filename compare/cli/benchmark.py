@@ -11,30 +11,36 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from compare.cli.options import add_output, command_parser
+from compare.cli.options import add_force, add_output, add_workers, command_parser, positive_int
 from compare.cli.progress import progress_bar
 
 
 def add_parser(subparsers) -> None:
     p = command_parser(subparsers, "benchmark", "run a benchmark suite of real logs and write its verdicts",
-                       __doc__.splitlines()[0])
+                       "Run a suite of real logs (each with its robot config, topic or column map, scenario and sliding "
+                       "windows) through the sweep machinery, resuming from DIR/cells, and write DIR/benchmark.md and "
+                       "DIR/benchmark.json with a calibration verdict per log. A log missing from the data folder is "
+                       "skipped with a line saying where to get it. Exit status 1 when any run failed.")
     p.add_argument("file", type=Path, help="suite YAML (see compare/studies/benchmark.py; e.g. "
                                            "configs/benchmarks/real.yaml)")
     add_output(p, metavar="DIR", help="output folder (default: benchmarks/<name>)")
     p.add_argument("--data", type=Path, metavar="DIR",
                    help="folder of the real logs (default: $LOCBENCH_DATA, else ../shared/data beside the checkout)")
-    p.add_argument("--max-windows", type=int, metavar="N",
+    p.add_argument("--max-windows", type=positive_int("--max-windows"), metavar="N",
                    help="run at most N sliding windows per log, evenly spread (overrides the suite's max_windows)")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (local) or LocalCluster workers (dask)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local")
-    p.add_argument("--scheduler", help="Dask scheduler address (default: a LocalCluster)")
+    add_workers(p, 1, help="worker processes (local) or LocalCluster workers (dask)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="where the runs go: local processes, or a Dask cluster (--scheduler, else a LocalCluster)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
+    add_force(p)
     p.add_argument("--no-retry-failed", action="store_true", help="keep stored failed runs instead of rerunning")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from compare.harness.executors import make_executor
-    from compare.report.benchmark import write_benchmark
+    from compare.report.benchmark import check_benchmark_outputs, write_benchmark
     from compare.studies.benchmark import load_suite, run_benchmark, with_max_windows
 
     suite = load_suite(args.file)
@@ -42,10 +48,11 @@ def run(args) -> int:
         suite = with_max_windows(suite, args.max_windows)
     executor = make_executor(args.executor, args.workers, args.scheduler)
     out = Path(args.output) if args.output else Path("benchmarks") / suite.name
+    check_benchmark_outputs(out, args.force)  # before the runs, not after them
     with progress_bar(f"benchmark {suite.name}", args.quiet) as progress:
         result = run_benchmark(suite, out, executor, data_dir=args.data, retry_failed=not args.no_retry_failed,
                                progress=progress)
-    paths = write_benchmark(result, out)
+    paths = write_benchmark(result, out, force=args.force)
     for skipped in result.skipped:
         print(skipped.message, file=sys.stderr)
     print(f"{result.cells} runs ({result.computed} computed, {result.cells - result.computed} resumed, "

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from compare.io.files import make_dir, write_json, write_text
+from compare.io.files import write_json, write_text
+from compare.io.output_sets import check_output_set, output_set
 from compare.report.markdown import fmt, markdown_table
 from compare.report.windows import window_counts_line
 from compare.studies.benchmark import BenchmarkResult, BenchmarkRow, LogResult, calibration_text
@@ -75,8 +76,18 @@ def benchmark_markdown(result: BenchmarkResult) -> str:
     return "\n".join(lines)
 
 
-def write_benchmark(result: BenchmarkResult, out_dir: str | Path) -> list[Path]:
-    """Write DIR/benchmark.md and DIR/benchmark.json; returns their paths."""
-    out = make_dir(out_dir)
-    return [write_text(out / "benchmark.md", benchmark_markdown(result)),
-            write_json(out / "benchmark.json", result.to_dict())]
+BENCHMARK_FILES = ("benchmark.md", "benchmark.json")
+
+
+def check_benchmark_outputs(out_dir: str | Path, force: bool = False) -> None:
+    """Before the runs: LogError when the benchmark's report may not go into out_dir (``check_output_set``)."""
+    check_output_set(out_dir, "benchmark", BENCHMARK_FILES, force)
+
+
+def write_benchmark(result: BenchmarkResult, out_dir: str | Path, *, force: bool = False) -> list[Path]:
+    """Write DIR/benchmark.md and DIR/benchmark.json, one output set named ``benchmark`` (both in place
+    together or neither; force: replace files of those names that no benchmark wrote); returns their paths."""
+    with output_set(out_dir, "benchmark", force=force) as out:
+        paths = [write_text(out.path("benchmark.md"), benchmark_markdown(result)),
+                 write_json(out.path("benchmark.json"), result.to_dict())]
+    return [out.final(p) for p in paths]
