@@ -1,23 +1,8 @@
-"""The ``locbench`` command: argument parsing and printing only, over library functions.
+"""The ``locbench`` command: argument parsing, printing and exit codes, over library functions.
 
-Each subcommand lives in ``compare/cli/<module>.py`` (``COMMANDS`` names
-them; ``module_of`` gives the module) with ``add_parser(subparsers)``
-registering it and setting ``func(args) -> int``; every command module must
-import (a broken command module is an error, never a silently missing
-subcommand). The shared vocabulary (-o/--output, -q/--quiet, --estimators
-a,b, --duration) and the deprecated spellings are in ``compare.cli.options``.
-Only this layer prints and chooses exit codes:
-
-- 0: success;
-- 1: the command ran to the end but part of its work failed (a failed case of
-  ``compare`` or ``paper``, a failed cell of ``sweep``, a failed check of
-  ``soak``); the outputs are written and name the failures;
-- 2: an error stopped the command: a library error (``LocbenchError``: bad
-  config, log or option), printed as one line ``locbench CMD: error: ...``,
-  or a usage error from argparse;
-- 130: interrupted (Ctrl-C, SIGINT); 143: terminated (SIGTERM, as sent by
-  ``timeout``, schedulers and systemd). Both unwind the same way: staged
-  outputs are discarded, worker processes stopped, the folder left as it was.
+Each subcommand is ``compare/cli/<module>.py`` with ``add_parser(subparsers)``; a module that
+fails to import is an error, never a missing subcommand. Exit codes (see EPILOG): 0 success, 1 part
+of the work failed, 2 an error stopped it (one line), 130 SIGINT, 143 SIGTERM (staged outputs dropped).
 """
 
 from __future__ import annotations
@@ -29,11 +14,13 @@ import signal
 import sys
 import threading
 
+from compare.cli.options import VERBOSE_HELP, CommandParser
 from fusion.errors import LocbenchError
 
-COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune")
+COMMANDS = ("simulate", "run", "align", "compare", "paper", "inspect", "convert", "bench", "sweep", "soak", "tune",
+            "calibration-bound", "benchmark")
 #: Command modules whose name differs from the command's (``inspect`` would read as the stdlib module).
-_MODULES = {"inspect": "inspect_log"}
+_MODULES = {"inspect": "inspect_log", "calibration-bound": "calibration_bound"}
 
 logger = logging.getLogger("locbench")
 
@@ -43,10 +30,29 @@ def module_of(command: str) -> str:
     return f"compare.cli.{_MODULES.get(command, command)}"
 
 
+DESCRIPTION = ("Benchmark robot localization estimators (the paper's vehicle-aware EKF, a GTSAM fixed-lag smoother, "
+               "references) on the same logs: bags, text and CSV logs, or the built-in simulated robot.")
+EPILOG = ("Exit codes: 0 success; 1 the command finished but part of its work failed (named in its output); "
+          "2 an error stopped it (bad option, config or log), printed on one line; 130 interrupted (Ctrl-C), "
+          "143 terminated (SIGTERM), both leaving the output folder as it was. "
+          "'locbench COMMAND --help' describes a command.")
+
+
+def version() -> str:
+    """The installed package's version (package metadata), or 'unknown' from a bare checkout."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("locbench")
+    except metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="locbench", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = argparse.ArgumentParser(prog="locbench", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("-v", "--verbose", action="store_true", help=VERBOSE_HELP)
+    parser.add_argument("--version", action="version", version=f"locbench {version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=CommandParser)
     for name in COMMANDS:
         importlib.import_module(module_of(name)).add_parser(sub)
     return parser
@@ -75,14 +81,30 @@ class _OncePerMessage(logging.Filter):
         return True
 
 
+def configure_logging(verbose: bool) -> None:
+    """Log to stderr: debug with -v, else warnings only, each distinct one once.
+
+    The level is set on the handler as well as the root logger: a library may
+    raise its own loggers' level (distributed sets ``distributed.*`` to INFO
+    when imported, some 30 lines per Dask run) and their records reach this
+    handler; without -v they stop here.
+    """
+    level = logging.DEBUG if verbose else logging.WARNING
+    root = logging.getLogger()
+    before = list(root.handlers)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for handler in root.handlers:
+        if handler not in before:
+            handler.setLevel(level)
+    if not verbose:
+        for handler in root.handlers:
+            handler.addFilter(_OncePerMessage())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
-    if not args.verbose:
-        for handler in logging.getLogger().handlers:
-            handler.addFilter(_OncePerMessage())
+    configure_logging(args.verbose)
     for message in args.deprecations:
         logger.warning(message)
     in_main_thread = threading.current_thread() is threading.main_thread()

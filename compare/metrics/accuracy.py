@@ -25,10 +25,11 @@ Yaw errors are wrapped to [-pi, pi); statistics of yaw use |error| in
 degrees. Positions in metres, times in seconds (absolute, on the log's clock,
 unless a name says ``relative``).
 
-``score_run`` puts everything together into a JSON-serialisable dict. It
-excludes a warm-up period (default ``DEFAULT_WARMUP_S`` = 5 s from the log
-start) from the accuracy and consistency statistics: estimators start from a
-vague prior and need their first absolute fix.
+``score_run`` puts everything together into a JSON-serialisable dict. Its
+accuracy and consistency statistics start at the estimator's initialization
+(when its pose became known; before it the estimate is the prior's) or after
+a warm-up period (default ``DEFAULT_WARMUP_S`` = 5 s from the log start),
+whichever is later.
 """
 
 
@@ -118,6 +119,8 @@ def as_reference(reference: ReferenceLike) -> _Reference:
     if isinstance(reference, Trajectory):
         if len(reference) == 0:
             raise LogError("reference trajectory is empty")
+        if not reference.yaw_known:  # a position-only reference: scored on position, as a GNSS one is
+            return _Reference(reference.t, reference.xy, None, False, "ground_truth (position only)", False)
         return _Reference(reference.t, reference.xy, reference.yaw, False, "ground_truth", False)
     if isinstance(reference, SourceSeries):
         if len(reference) == 0:

@@ -101,7 +101,7 @@ from fusion.errors import ConfigError, LocbenchError
 logger = logging.getLogger(__name__)
 
 #: Version of the cell description layout (part of every cell ID).
-CELL_FORMAT = 2  # 2: metrics gained warmup_s (runtime) and score_warmup_s
+CELL_FORMAT = 3  # 2: metrics gained warmup_s (runtime) and score_warmup_s; 3: scored from the initialization
 #: Keys of a run's metrics that are wall-clock measurements (excluded from results.deterministic.json).
 TIMING_KEYS = ("step_time_us", "realtime_factor", "cpu_time_s", "warmup_s")
 
@@ -313,7 +313,8 @@ class Cell:
     def label(self) -> str:
         d = self.description
         params = " ".join(f"{k}={v}" for k, v in d["parameters"].items())
-        cal = "on" if d["calibration"] else "off"
+        groups = d["calibration"]
+        cal = ("+".join(groups) or "off") if isinstance(groups, list) else "on" if groups else "off"
         return f"{d['log']} / {d['scenario']['name']} / {d['estimator']} cal={cal}" + (f" / {params}" if params else "")
 
 
@@ -519,8 +520,12 @@ def _run_cell(d: Mapping[str, Any]) -> dict[str, Any]:
     if d.get("duration_s") is not None:
         original = crop_log(original, float(d["duration_s"]))
     case = prepare_case(original, robot, scenario, float(d["rate_hz"]))
-    done = run_case(d["estimator"], case, robot, calibration=bool(d["calibration"]), options=dict(d["options"]),
+    # a list names the calibration groups (a benchmark's committed selection); a bool is on (the config's) or off
+    calibration = tuple(d["calibration"]) if isinstance(d["calibration"], list) else bool(d["calibration"])
+    done = run_case(d["estimator"], case, robot, calibration=calibration, options=dict(d["options"]),
                     warmup_s=float(d["warmup_s"]))
+    if done.metrics is None:
+        raise LocbenchError(f"cell {d['log']} / {d['estimator']}: the run was not scored")
     return {"log_name": original.name, "fused": list(case.fused), "ticks_sha1": case.ticks_sha1,
             "metrics": done.scored.to_dict()}
 
@@ -656,6 +661,21 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
     out = make_dir(out_dir)
     real_folder(out, "cells")  # the cells are written one by one: never through a link out of the folder
     cells = expand(spec)
+    t0 = time.perf_counter()
+    records, computed = run_cells(cells, out, executor, retry_failed=retry_failed, progress=progress)
+    meta = run_metadata()
+    meta.update(sweep=spec.name, source=spec.source, cells=len(cells), computed=len(computed),
+                elapsed_s=time.perf_counter() - t0, **executor.describe())
+    return SweepResult(spec, cells, records, computed, out, meta)
+
+
+def run_cells(cells: Sequence[Cell], out_dir: str | Path, executor=None, *, retry_failed: bool = True,
+              progress: Progress | None = None) -> tuple[list[dict[str, Any]], list[str]]:
+    """Run the cells not yet stored under out_dir/cells (each stored as it finishes): (every cell's record in
+    cell order, the IDs computed now). The machinery of ``run_sweep``, for any list of cells (a benchmark
+    suite's); cells' ``index`` must be their position in ``cells``."""
+    executor = executor or LocalExecutor(1)
+    out = make_dir(out_dir)
     records: list[dict[str, Any] | None] = [None] * len(cells)
     todo = []
     for c in cells:
@@ -667,7 +687,6 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
     done = len(cells) - len(todo)
     if progress is not None:
         progress(done, len(cells), "resumed" if done else "start")
-    t0 = time.perf_counter()
     computed = []
     for i, result in executor.map_unordered(_run_cell_task, [dict(c.description) for c in todo]):
         cell = todo[i]
@@ -681,7 +700,4 @@ def run_sweep(spec: SweepSpec | str | Path, out_dir: str | Path, executor=None, 
         done += 1
         if progress is not None:
             progress(done, len(cells), cell.label)
-    meta = run_metadata()
-    meta.update(sweep=spec.name, source=spec.source, cells=len(cells), computed=len(computed),
-                elapsed_s=time.perf_counter() - t0, **executor.describe())
-    return SweepResult(spec, cells, [r for r in records if r is not None], computed, out, meta)
+    return [r for r in records if r is not None], computed

@@ -57,6 +57,10 @@ logger = logging.getLogger(__name__)
 XCORR_STEP_S = 0.01
 #: low-pass of both yaw-rate series before the correlation [s] (moving average)
 XCORR_SMOOTH_S = 1.0
+#: the least scored data [s] a tune window must hold after its settling time
+MIN_SCORED_S = 10.0
+#: a tuned noise parameter this many times larger or smaller than its start is worth a warning
+LARGE_MOVE_FACTOR = 100.0
 #: default search range of a time offset [s]
 DEFAULT_MAX_LAG_S = 1.0
 #: the sigma field of each measurement kind that tuning adjusts
@@ -79,6 +83,25 @@ def window_log(log: Log, t0_s: float, t1_s: float) -> Log:
         raise LogError(f"log {log.name!r}: no samples in the tune window {t0_s}:{t1_s} s "
                        f"(the log lasts {log.duration_s:.1f} s)")
     return replace(log, sources=sources, reference=None, calibration_truth=None)
+
+
+def checked_window(log: Log, window_s: tuple[float, float], settle_s: float) -> tuple[float, float]:
+    """The tune window inside the log: clipped to its end with a warning giving both spans; ConfigError when
+    it starts after the log ends or leaves less than ``settle_s + MIN_SCORED_S`` seconds of data."""
+    t0, t1 = window_s
+    span = f"{t0:g}:{t1:g}"
+    if t0 >= log.duration_s:
+        raise ConfigError(f"--window {span}: starts after the log ends (log {log.name!r} spans 0:{log.duration_s:.1f} s)")
+    end = min(t1, log.duration_s)
+    if end < t1:
+        logger.warning("--window %s: log %r ends at %.1f s; tuning on %g:%.1f (%.1f s of the %g s asked for)",
+                       span, log.name, log.duration_s, t0, end, end - t0, t1 - t0)
+    minimum = settle_s + MIN_SCORED_S
+    if end - t0 < minimum:
+        raise ConfigError(f"--window {span}: {end - t0:.3g} s of log {log.name!r} is too short to tune; give at least "
+                          f"{minimum:g} s ({settle_s:g} s for the filter to settle, left out of the likelihood, then "
+                          f"{MIN_SCORED_S:g} s scored)")
+    return t0, end
 
 
 def parse_window(text: str) -> tuple[float, float]:
@@ -212,9 +235,9 @@ def estimate_time_offsets(log: Log, robot: RobotConfig, max_lag_s: float = DEFAU
     per source other than the anchor that sees the yaw rate.
     """
     anchor = anchor_source(log, robot)
-    ref = None if anchor is None else yaw_rate_series(log.sources[anchor], robot)
-    if anchor is None or ref is None:  # (an anchor has 3+ samples: it has a yaw-rate series)
+    if anchor is None:
         return []
+    ref = yaw_rate_series(log.sources[anchor], robot)
     ref_angle = log.sources[anchor].kind == "pose"
     out = []
     for name, series in log.sources.items():
@@ -309,26 +332,16 @@ class Parameter:
     source: str | None = None
     field_name: str | None = None
 
-    def _source_field(self) -> tuple[str, str] | None:
-        """(source, its model's field) of a source sigma, None for a process-noise group."""
-        if self.source is None:
-            return None
-        if self.field_name is None:
-            raise ConfigError(f"tune parameter {self.name!r}: source {self.source!r} but no field of its model")
-        return self.source, self.field_name
-
     def get(self, robot: RobotConfig) -> float:
-        sf = self._source_field()
-        if sf is not None:
-            return float(getattr(robot.sources[sf[0]].model, sf[1]))
+        if self.source is not None:
+            return float(getattr(robot.sources[self.source].model, self.field_name))
         return float(getattr(robot.process_noise, PROCESS_PARAMS[self.name][0]))
 
     def set(self, robot: RobotConfig, value: float) -> RobotConfig:
-        sf = self._source_field()
-        if sf is not None:
-            src = robot.sources[sf[0]]
-            model = replace(src.model, **{sf[1]: float(value)})
-            return replace(robot, sources={**robot.sources, sf[0]: replace(src, model=model)})
+        if self.source is not None:
+            src = robot.sources[self.source]
+            model = replace(src.model, **{self.field_name: float(value)})
+            return replace(robot, sources={**robot.sources, self.source: replace(src, model=model)})
         noise = replace(robot.process_noise, **{f: float(value) for f in PROCESS_PARAMS[self.name]})
         return replace(robot, process_noise=noise)
 
@@ -419,6 +432,19 @@ def _evaluate(robot: RobotConfig, log: Log, rate_hz: float, t_min: float | None)
     return innovation_nll(run.innovations, t_min), run
 
 
+def warn_large_moves(before: dict[str, float], after: dict[str, float]) -> list[str]:
+    """Warn about every parameter tuning moved by ``LARGE_MOVE_FACTOR`` or more (a likelihood that a
+    degenerate source drives to a bound, not a noise level); returns their names."""
+    moved = []
+    for name, b in before.items():
+        a = after[name]
+        if b > 0 and a > 0 and max(a / b, b / a) >= LARGE_MOVE_FACTOR:
+            logger.warning("tune: %s moved from %.4g to %.4g (%s %.3g times); check the source's data and units "
+                           "before including the result", name, b, a, "up" if a > b else "down", max(a / b, b / a))
+            moved.append(name)
+    return moved
+
+
 def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, parameters: Sequence[str] | None = None,
          estimate_offsets: bool = True, max_lag_s: float = DEFAULT_MAX_LAG_S, max_evaluations: int = 300,
          settle_s: float = 20.0) -> TuneResult:
@@ -430,7 +456,12 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
     ``default_parameters``; settle_s: the first seconds of the window are
     run but left out of the likelihood (the filter's initial transient).
     """
+    if not (math.isfinite(max_lag_s) and max_lag_s > 0):
+        raise ConfigError(f"--max-lag must be a positive number of seconds, got {max_lag_s!r}")
+    if isinstance(max_evaluations, bool) or not isinstance(max_evaluations, int) or max_evaluations < 1:
+        raise ConfigError(f"--evaluations must be a positive integer, got {max_evaluations!r}")
     t_start = time.perf_counter()
+    window_s = checked_window(log, window_s, settle_s)
     window = window_log(log, *window_s)
     offsets = estimate_time_offsets(window, robot, max_lag_s) if estimate_offsets else []
     tuned = with_time_offsets(robot, {o.source: o.offset_s for o in offsets}) if offsets else robot
@@ -478,6 +509,7 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
         result_cfg = tuned
     nll1, run1 = _evaluate(result_cfg, data, rate, t_min)
     after = {p.name: p.get(result_cfg) for p in params}
-    return TuneResult(result_cfg, (float(window_s[0]), float(window_s[1])), offsets, before, after, nll0, nll1,
+    warn_large_moves(before, after)
+    return TuneResult(result_cfg, tuple(window_s), offsets, before, after, nll0, nll1,
                       nis_summary(run0.innovations), nis_summary(run1.innovations), with_cov, count,
                       time.perf_counter() - t_start)

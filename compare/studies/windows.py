@@ -12,16 +12,19 @@ list per group) and ``summarize_windows`` gives, per estimator and
 calibration, the median and spread of the drift and of the ratio
 drift(calibrated) / drift(not), for all windows and separately for the
 windows starting before and at or after ``tuning_end_s`` (those lie outside
-the data a config was tuned on).
+the data a config was tuned on). A window that starts before the run's
+estimator was initialized (its pose still the prior's) is dropped, and a run
+that failed on a window is kept with its error: both are counted in the
+summary, not silently left out.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +34,10 @@ from compare.scenarios.scenario import Scenario
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.state import calibration_label
+
+if TYPE_CHECKING:
+    from compare.harness.comparison import CaseResult
+    from compare.metrics.result import RunMetrics
 
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
@@ -53,6 +60,9 @@ class WindowSpec:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"sliding windows: {name} must be a positive number of seconds, got {v!r}")
+        if not (math.isfinite(self.tuning_end_s) and self.tuning_end_s >= 0):
+            raise ConfigError(f"--tuning-end must be a number of seconds from the log start, 0 or more, "
+                              f"got {self.tuning_end_s!r}")
 
     @classmethod
     def parse(cls, text: str, tuning_end_s: float = DEFAULT_TUNING_END_S) -> WindowSpec:
@@ -95,6 +105,17 @@ def window_starts(log: Log, spec: WindowSpec) -> list[float]:
     return starts
 
 
+def no_windows_message(log: Log, spec: WindowSpec, sources: Sequence[str]) -> str:
+    """Why ``window_starts`` found no window on a log: too short, or no absolute data around any window."""
+    head = f"sliding windows {spec.duration_s:g}:{spec.step_s:g}: no window on log {log.name!r}"
+    needed = spec.step_s + spec.duration_s
+    if needed > log.duration_s:
+        return (f"{head}: it spans {log.duration_s:.1f} s, and the first window (from {spec.step_s:g} s, "
+                f"{spec.duration_s:g} s long) would end at {needed:g} s; use shorter windows or steps")
+    return (f"{head}: no start where every absolute source ({', '.join(sources)}) has a sample within "
+            f"{spec.margin_s:g} s before the window and after it")
+
+
 def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) -> Scenario:
     """The outage scenario of one window (every absolute source out)."""
     return Scenario(name=f"slide_{start_s:g}s", operations=(
@@ -102,10 +123,18 @@ def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) ->
         description=f"{', '.join(sources)} out from t={start_s:g} s for {spec.duration_s:g} s")
 
 
+#: how close [s] an outage's start must be to a window's start to be that window's outage
+WINDOW_MATCH_S = 1e-3
+#: what became of one run on one window
+WINDOW_STATUSES = ("scored", "failed", "before_initialization")
+
+
 @dataclass(frozen=True)
 class WindowDrift:
     """One run on one window: start [s from the log start], estimator, calibration label, drift [m] (None when
-    the run failed or was not scored), distance travelled in the window [m]."""
+    the run failed or was not scored), distance travelled in the window [m]; status (``WINDOW_STATUSES``):
+    "failed" with the run's error, "before_initialization" when the window starts before the estimator knew
+    its pose (at initialized_after_s [s from the log start]; the window is dropped)."""
 
     log: str
     start_s: float
@@ -113,35 +142,78 @@ class WindowDrift:
     calibration: str
     drift_m: float | None
     distance_m: float | None
+    status: str = "scored"
+    error: str | None = None
+    initialized_after_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in WINDOW_STATUSES:
+            raise ValueError(f"window status must be one of {', '.join(WINDOW_STATUSES)}, got {self.status!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return {"log": self.log, "start_s": self.start_s, "estimator": self.estimator,
-                "calibration": self.calibration, "drift_m": self.drift_m, "distance_m": self.distance_m}
+                "calibration": self.calibration, "drift_m": self.drift_m, "distance_m": self.distance_m,
+                "status": self.status, "error": self.error, "initialized_after_s": self.initialized_after_s}
+
+    @classmethod
+    def of_case(cls, log: str, start_s: float, case: CaseResult) -> WindowDrift:
+        """The window's row of one run (``CaseResult``): its outage drift, its error, or dropped when the
+        window starts before the run's initialization."""
+        return cls.of_metrics(log, start_s, case.estimator, calibration_label(case.calibration), case.metrics,
+                              case.error)
+
+    @classmethod
+    def of_metrics(cls, log: str, start_s: float, estimator: str, calibration: str, metrics: RunMetrics | None,
+                   error: str | None = None, smoothed: bool = False) -> WindowDrift:
+        """The window's row of one run's metrics (None: the run failed with ``error``); smoothed: the drift of
+        its smoothed estimate (``RunMetrics.smoothed``) instead of its causal one."""
+        m = metrics
+        if m is None:
+            return cls(log, start_s, estimator, calibration, None, None, "failed", error or "not scored")
+        init = m.initialized_after_s
+        if init is None or init > start_s:
+            return cls(log, start_s, estimator, calibration, None, None, "before_initialization",
+                       initialized_after_s=init)
+        outage = m.outage if not smoothed else () if m.smoothed is None else m.smoothed.outage
+        # the window's own outage: a base scenario may add others (e.g. no absolute source at the start)
+        mine = [o for o in outage if abs(o.t0 - start_s) <= WINDOW_MATCH_S]
+        if outage and not mine:
+            return cls(log, start_s, estimator, calibration, None, None, "failed",
+                       f"no outage starts at the window's start {start_s:g} s (outages start at "
+                       f"{', '.join(f'{o.t0:g}' for o in outage)} s)", initialized_after_s=init)
+        drift = distance = None
+        if mine:
+            drift, distance = mine[-1].drift_m, mine[-1].distance_m
+        return cls(log, start_s, estimator, calibration, None if drift is None or not math.isfinite(drift)
+                   else float(drift), None if distance is None else float(distance), initialized_after_s=init)
 
 
-def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
-                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
-    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
-    from compare.harness.comparison import GroupSpec, RunSpec, open_group_log, run_groups
+def window_plan(log: str | Log, robot: RobotConfig, spec: WindowSpec, topic_map=None
+                ) -> tuple[Log, list[float], list[str]]:
+    """The log opened as the windows see it (time offsets applied), the window starts and the sources they
+    withhold; ConfigError when no window fits (``no_windows_message``), so a caller can check before long runs."""
+    from compare.harness.comparison import open_group_log
     from compare.harness.time_offsets import apply_time_offsets
 
     opened = apply_time_offsets(open_group_log(log, robot, topic_map), robot)
     starts = window_starts(opened, spec)
     sources = absolute_source_names(opened)
+    if not starts:
+        raise ConfigError(no_windows_message(opened, spec, sources))
+    return opened, starts, sources
+
+
+def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
+                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
+    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
+    from compare.harness.comparison import GroupSpec, RunSpec, run_groups
+
+    opened, starts, sources = window_plan(log, robot, spec, topic_map)
     runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
     groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
     results = run_groups(groups, robot, topic_map, workers=workers, progress=progress)
-    out = []
-    for start, group in zip(starts, results, strict=True):
-        for case in group.cases:
-            drift = distance = None
-            if case.metrics is not None and case.metrics.outage:
-                w = case.metrics.outage[0]
-                drift, distance = w.drift_m, w.distance_m
-            out.append(WindowDrift(group.log_name, start, case.estimator, calibration_label(case.calibration),
-                                   None if drift is None else float(drift),
-                                   None if distance is None else float(distance)))
-    return out
+    return [WindowDrift.of_case(group.log_name, start, case)
+            for start, group in zip(starts, results, strict=True) for case in group.cases]
 
 
 @dataclass(frozen=True)
@@ -189,26 +261,27 @@ SUBSETS = ("all", "inside_tuning", "after_tuning")
 
 @dataclass(frozen=True)
 class WindowSummary:
-    """One log and estimator over its windows: starts_s [s from the log start] and one ``WindowSubset``
-    per name of ``SUBSETS``."""
+    """One log and estimator over its windows: starts_s [s from the log start], one ``WindowSubset``
+    per name of ``SUBSETS``, the runs that failed (with their errors) and the starts dropped because they
+    lie before the estimator's initialization (``WindowDrift.status``)."""
 
     log: str
     estimator: str
     starts_s: tuple[float, ...]
     subsets: dict[str, WindowSubset]
+    failed: tuple[WindowDrift, ...] = ()
+    dropped_starts_s: tuple[float, ...] = ()
+
+    @property
+    def scored_windows(self) -> int:
+        """Windows on which every run of this estimator was scored (none failed, none dropped)."""
+        bad = {d.start_s for d in self.failed} | set(self.dropped_starts_s)
+        return sum(1 for s in self.starts_s if s not in bad)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"starts_s": list(self.starts_s)} | {k: v.to_dict() for k, v in self.subsets.items()}
-
-
-def _drift_ratios(by: Mapping[tuple[str, float], float | None], label: str, starts: Sequence[float]) -> list[float]:
-    """drift(label) / drift(off) on the windows starting at ``starts`` where both drifts are known (off not 0)."""
-    out = []
-    for s in starts:
-        drift, off = by.get((label, s)), by.get(("off", s))
-        if drift is not None and off is not None and off != 0.0:
-            out.append(drift / off)
-    return out
+        return ({"starts_s": list(self.starts_s), "scored_windows": self.scored_windows,
+                 "failed": [d.to_dict() for d in self.failed], "dropped_before_initialization_s":
+                 list(self.dropped_starts_s)} | {k: v.to_dict() for k, v in self.subsets.items()})
 
 
 def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAULT_TUNING_END_S
@@ -232,10 +305,17 @@ def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAU
             ratio = {}
             if "off" in labels:
                 for label in labels[1:]:
-                    ratio[label] = Spread.of(_drift_ratios(by, label, chosen))
+                    ratio[label] = Spread.of([_ratio(by.get((label, s)), by.get(("off", s))) for s in chosen])
             subsets[subset] = WindowSubset(len(chosen), drift, ratio)
-        out.append(WindowSummary(log, est, tuple(starts), subsets))
+        failed = tuple(d for d in rows if d.status == "failed")
+        dropped = tuple(sorted({d.start_s for d in rows if d.status == "before_initialization"}))
+        out.append(WindowSummary(log, est, tuple(starts), subsets, failed, dropped))
     return out
+
+
+def _ratio(drift_m: float | None, off_m: float | None) -> float | None:
+    """drift / drift without calibration on one window; None when either is missing or the latter is zero."""
+    return None if drift_m is None or off_m is None or off_m == 0.0 else drift_m / off_m
 
 
 @dataclass(frozen=True)
