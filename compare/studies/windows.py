@@ -18,6 +18,7 @@ the data a config was tuned on).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,10 +33,12 @@ from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.state import calibration_label
 
+logger = logging.getLogger(__name__)
+
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
 DEFAULT_MARGIN_S = 5.0
-#: default end of the tuning data [s from the log start] (issue 13: configs are tuned on [0, 220) s)
+#: default end of the tuning data [s from the log start] (the committed configs are tuned on [0, 220) s)
 DEFAULT_TUNING_END_S = 220.0
 
 
@@ -145,6 +148,10 @@ def window_plan(log: str | Log, robot: RobotConfig, spec: WindowSpec, topic_map=
     sources = absolute_source_names(opened)
     if not starts:
         raise ConfigError(no_windows_message(opened, spec, sources))
+    if starts[-1] < spec.tuning_end_s:
+        logger.warning("sliding windows %g:%g: every window of log %r starts before --tuning-end %g s (the last at "
+                       "%g s), so none is scored after the tuning data; give an earlier --tuning-end or a longer log",
+                       spec.duration_s, spec.step_s, opened.name, spec.tuning_end_s, starts[-1])
     return opened, starts, sources
 
 

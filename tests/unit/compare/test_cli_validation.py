@@ -160,3 +160,19 @@ def test_a_soak_edge_window_longer_than_half_the_log_is_an_error(capsys):
             in one_error_line(capsys, "soak"))
     assert main(["soak", "--duration", "100", "--edge-window", "10", "-q"]) == 2
     assert "--edge-window (10 s, the lap of the long run) must be at least 20 s" in one_error_line(capsys, "soak")
+
+
+def test_sliding_windows_that_all_start_inside_the_tuning_data_warn(log_60s, caplog):
+    from compare.studies.windows import WindowSpec, window_plan
+
+    robot = load_robot_config()
+    with caplog.at_level(logging.WARNING, logger="compare.studies.windows"):
+        _, starts, _ = window_plan(log_60s, robot, WindowSpec(20.0, 10.0, tuning_end_s=220.0))
+    (record,) = caplog.records
+    assert starts and max(starts) < 220.0
+    assert (f"every window of log {log_60s.name!r} starts before --tuning-end 220 s (the last at {max(starts):g} s)"
+            in record.getMessage())
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="compare.studies.windows"):
+        window_plan(log_60s, robot, WindowSpec(20.0, 10.0, tuning_end_s=max(starts)))
+    assert caplog.records == []
