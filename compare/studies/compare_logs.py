@@ -63,6 +63,19 @@ class Comparison:
 
 
 
+def check_calibration_applies(estimators: Sequence[str], calibration: str | bool, calibrate: Sequence[str] | None
+                              ) -> None:
+    """ConfigError when calibration options are given but no estimator can calibrate (they would do nothing)."""
+    if any(estimator_entry(e).can_calibrate for e in estimators):
+        return
+    asked = [flag for flag, given in ((f"--calibrate {','.join(calibrate or ())}", bool(calibrate)),
+                                      ("--calibrated-only", calibration in ("on", True)),
+                                      ("--calibrate ablation", calibration == "ablation")) if given]
+    if asked:
+        raise ConfigError(f"{' and '.join(asked)}: none of the estimators ({', '.join(estimators)}) can calibrate, "
+                          f"so each runs once, uncalibrated; add one that can (e.g. ekf) or drop the option")
+
+
 def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf", "smoother"),
                    scenarios: Sequence[str | Path | Scenario] = ("nominal",), calibration: str = "both", *,
                    robot_config: RobotConfig | str | Path | None = None,
@@ -85,6 +98,7 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     if not logs:
         raise ConfigError("give at least one log")
     estimators = check_estimator_names(estimators)
+    check_calibration_applies(estimators, calibration, calibrate)
     if differences:
         from compare.studies.differences import check_tables
 

@@ -176,3 +176,14 @@ def test_sliding_windows_that_all_start_inside_the_tuning_data_warn(log_60s, cap
     with caplog.at_level(logging.WARNING, logger="compare.studies.windows"):
         window_plan(log_60s, robot, WindowSpec(20.0, 10.0, tuning_end_s=max(starts)))
     assert caplog.records == []
+
+
+@pytest.mark.parametrize("argv, flag", [(["--calibrated-only"], "--calibrated-only"),
+                                        (["--calibrate", "bias"], "--calibrate bias"),
+                                        (["--calibrate", "ablation"], "--calibrate ablation")])
+def test_calibration_options_without_an_estimator_that_calibrates_are_an_error(argv, flag, tmp_path, capsys):
+    assert main(["compare", "sim", "--estimators", "dead-reckoning,generic-ekf", *argv, "-q",
+                 "-o", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys, "compare")
+    assert f"{flag}: none of the estimators (dead-reckoning, generic-ekf) can calibrate" in line
+    assert not (tmp_path / "out").exists()
