@@ -201,7 +201,8 @@ def add_estimators(p: argparse.ArgumentParser, choices: Sequence[str], default: 
 def add_duration(p: argparse.ArgumentParser, default: float | None = None) -> None:
     """``--duration S`` with its one meaning (``DURATION_HELP``)."""
     suffix = "" if default is None else f" (default {default:g})"
-    p.add_argument("--duration", type=float, default=default, metavar="S", help=DURATION_HELP + suffix)
+    p.add_argument("--duration", type=seconds("--duration", positive=True), default=default, metavar="S",
+                   help=DURATION_HELP + suffix)
 
 
 def positive_int(option: str):

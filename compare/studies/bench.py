@@ -368,8 +368,11 @@ def bench(log_spec: str = "sim", duration_s: float | None = None, estimators: Se
     config = robot_config if robot_config is not None else load_robot_config()
     log = open_log(log_spec, robot_config=config)
     if duration_s is not None:
-        if not duration_s > 0:
-            raise ConfigError(f"bench: duration must be positive, got {duration_s!r}")
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ConfigError(f"bench: --duration must be a positive number of seconds, got {duration_s!r}")
+        if duration_s > log.duration_s:
+            logger.warning("bench: --duration %g s is longer than log %r (%.1f s); timing the whole log",
+                           duration_s, log.name, log.duration_s)
         log = crop_log(log, float(duration_s))
     return run_bench(log, config, estimators, batch_duration_s=batch_duration_s, repeats=repeats,
                      log_name=str(log_spec) + (f" (first {duration_s:g} s)" if duration_s else ""), progress=progress)

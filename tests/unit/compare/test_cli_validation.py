@@ -187,3 +187,21 @@ def test_calibration_options_without_an_estimator_that_calibrates_are_an_error(a
     line = one_error_line(capsys, "compare")
     assert f"{flag}: none of the estimators (dead-reckoning, generic-ekf) can calibrate" in line
     assert not (tmp_path / "out").exists()
+
+
+def test_a_bench_duration_longer_than_the_log_warns_with_both(monkeypatch, caplog):
+    import compare.studies.bench as bench_study
+
+    monkeypatch.setattr(bench_study, "run_bench", lambda log, *args, **kwargs: log)  # the timing itself is not tested
+    with caplog.at_level(logging.WARNING, logger="compare.studies.bench"):
+        log = bench_study.bench("sim", duration_s=1000.0)
+    (record,) = [r for r in caplog.records if r.name == "compare.studies.bench"]
+    assert f"--duration 1000 s is longer than log {log.name!r} (420.2 s)" in record.getMessage()
+
+
+@pytest.mark.parametrize("argv", [["bench", "--duration", "0"], ["soak", "--duration", "-5"]])
+def test_a_duration_of_zero_or_less_is_a_usage_error(argv, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    assert "--duration must be a finite number of seconds, more than 0" in capsys.readouterr().err
