@@ -40,6 +40,7 @@ and ``outages`` if it takes sources out) and its parser in ``_PARSERS``.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -50,6 +51,8 @@ import numpy as np
 from compare.log import Log, SourceSeries
 from compare.scenarios.validation import expect_keys, expect_mapping, expect_names, expect_number, expect_numbers
 from fusion.errors import ConfigError, LogError
+
+logger = logging.getLogger(__name__)
 
 #: Source kinds that observe the absolute position (their loss is an outage).
 ABSOLUTE_KINDS: tuple[str, ...] = ("gnss", "pose")
@@ -131,6 +134,9 @@ class Outage(Operation):
 
     def _apply(self, log: Log, ctx: OperationContext) -> Log:
         t0, t1 = self.window(ctx.t_origin)
+        if t0 > ctx.t_end:  # a scenario written for a longer log: say so rather than run it as nominal
+            logger.warning("scenario operation 'outage' of %s from %g s: log %r ends at %.1f s; it withholds "
+                           "nothing", ", ".join(self.sources), self.start_s, log.name, ctx.t_end - ctx.t_origin)
         return _replace_series(log, {n: log.sources[n].select(~((log.sources[n].t >= t0) & (log.sources[n].t <= t1)))
                                      for n in self.sources})
 

@@ -205,3 +205,20 @@ def test_a_duration_of_zero_or_less_is_a_usage_error(argv, capsys):
         main(argv)
     assert info.value.code == 2
     assert "--duration must be a finite number of seconds, more than 0" in capsys.readouterr().err
+
+
+def test_a_scenario_outage_after_the_end_of_the_log_warns(log_60s, caplog):
+    from compare.scenarios.operations import Outage
+    from compare.scenarios.scenario import Scenario
+
+    late = Scenario(name="late", operations=(Outage(sources=("gnss",), start_s=220.0, duration_s=130.0),))
+    with caplog.at_level(logging.WARNING, logger="compare.scenarios.operations"):
+        late.apply(log_60s)
+    (record,) = [r for r in caplog.records if r.name == "compare.scenarios.operations"]
+    assert (f"outage' of gnss from 220 s: log {log_60s.name!r} ends at {log_60s.duration_s:.1f} s; it withholds "
+            "nothing") in record.getMessage()
+    caplog.clear()
+    early = Scenario(name="early", operations=(Outage(sources=("gnss",), start_s=10.0, duration_s=130.0),))
+    with caplog.at_level(logging.WARNING, logger="compare.scenarios.operations"):
+        early.apply(log_60s)
+    assert [r for r in caplog.records if r.name == "compare.scenarios.operations"] == []
