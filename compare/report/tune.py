@@ -14,7 +14,7 @@ import yaml
 from compare.io.files import write_json, write_text
 from compare.io.output_files import output_file
 from compare.studies.calibration_selection import CalibrationSelection
-from compare.studies.tune import TuneResult
+from compare.studies.tune import TuneResult, large_move_text, large_moves
 
 
 def tune_yaml(result: TuneResult, command: str, log_name: str) -> str:
@@ -24,6 +24,8 @@ def tune_yaml(result: TuneResult, command: str, log_name: str) -> str:
               f"# Tuned on [{t0:g}, {t1:g}) s of {log_name}: time offsets by yaw-rate cross-correlation,\n"
               f"# noise by maximum likelihood of the EKF innovations ({result.evaluations} evaluations).\n"
               f"# Include it from a robot config that holds name, geometry and estimator: include: <this file>\n")
+    for move in large_moves(result.values_before, result.values_after):
+        header += f"# CHECK before including: {large_move_text(*move)}; the source's data or units may be off\n"
     return header + yaml.safe_dump(result.includable(), sort_keys=False, default_flow_style=None)
 
 

@@ -432,17 +432,28 @@ def _evaluate(robot: RobotConfig, log: Log, rate_hz: float, t_min: float | None)
     return innovation_nll(run.innovations, t_min), run
 
 
-def warn_large_moves(before: dict[str, float], after: dict[str, float]) -> list[str]:
-    """Warn about every parameter tuning moved by ``LARGE_MOVE_FACTOR`` or more (a likelihood that a
-    degenerate source drives to a bound, not a noise level); returns their names."""
-    moved = []
+def large_moves(before: dict[str, float], after: dict[str, float]) -> list[tuple[str, float, float, float]]:
+    """(name, before, after, factor) of every parameter tuning moved by ``LARGE_MOVE_FACTOR`` or more, up
+    or down (a likelihood that a degenerate source drives to a bound, not a noise level)."""
+    out = []
     for name, b in before.items():
         a = after[name]
         if b > 0 and a > 0 and max(a / b, b / a) >= LARGE_MOVE_FACTOR:
-            logger.warning("tune: %s moved from %.4g to %.4g (%s %.3g times); check the source's data and units "
-                           "before including the result", name, b, a, "up" if a > b else "down", max(a / b, b / a))
-            moved.append(name)
-    return moved
+            out.append((name, b, a, max(a / b, b / a)))
+    return out
+
+
+def large_move_text(name: str, before: float, after: float, factor: float) -> str:
+    return f"{name} moved from {before:.4g} to {after:.4g} ({'up' if after > before else 'down'} {factor:.3g} times)"
+
+
+def warn_large_moves(before: dict[str, float], after: dict[str, float]) -> list[str]:
+    """Warn about every ``large_moves`` entry; returns their names."""
+    moved = large_moves(before, after)
+    for move in moved:
+        logger.warning("tune: %s; check the source's data and units before including the result",
+                       large_move_text(*move))
+    return [name for name, *_ in moved]
 
 
 def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, parameters: Sequence[str] | None = None,

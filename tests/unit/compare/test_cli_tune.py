@@ -27,3 +27,16 @@ def test_a_folder_where_the_yaml_goes_is_refused_before_tuning(tmp_path, capsys)
     assert main(["tune", "sim", "--window", "0:40", "--params", "none", "--no-offsets", "-o", str(out)]) == 2
     (line,) = capsys.readouterr().err.splitlines()
     assert line.startswith("locbench tune: error: ") and str(out) in line
+
+
+def test_the_yaml_says_which_parameter_moved_by_orders_of_magnitude():
+    from compare.io.config import load_robot_config
+    from compare.report.tune import tune_yaml
+    from compare.studies.tune import TuneResult
+
+    before = {"encoders.sigma_rad_s": 0.15, "gyro.sigma_rad_s": 0.01}
+    after = {"encoders.sigma_rad_s": 4.3e-08, "gyro.sigma_rad_s": 0.02}
+    result = TuneResult(load_robot_config(), (0.0, 60.0), [], before, after, 0.0, 0.0, {}, {})
+    checks = [line for line in tune_yaml(result, "locbench tune x", "x").splitlines() if line.startswith("# CHECK")]
+    assert checks == ["# CHECK before including: encoders.sigma_rad_s moved from 0.15 to 4.3e-08 (down 3.49e+06 "
+                      "times); the source's data or units may be off"]
