@@ -21,8 +21,8 @@ def add_parser(subparsers) -> None:
                        "windows) through the sweep machinery, resuming from DIR/cells, and write DIR/benchmark.md and "
                        "DIR/benchmark.json with a calibration verdict per log. A log missing from the data folder is "
                        "skipped with a line saying where to get it. Exit status 1 when any run failed.")
-    p.add_argument("file", type=Path, help="suite YAML (see compare/studies/benchmark.py; e.g. "
-                                           "configs/benchmarks/real.yaml)")
+    p.add_argument("file", type=Path, metavar="SUITE_YAML",
+                   help="suite YAML (see compare/studies/benchmark.py; e.g. configs/benchmarks/real.yaml)")
     add_output(p, metavar="DIR", help="output folder (default: benchmarks/<name>)")
     p.add_argument("--data", type=Path, metavar="DIR",
                    help="folder of the real logs (default: $LOCBENCH_DATA, else ../shared/data beside the checkout)")

@@ -324,6 +324,13 @@ def test_one_metavar_per_kind():
                     assert action.metavar == metavar, f"{name} {option}: {action.metavar}"
 
 
+def test_every_positional_names_its_kind_in_capitals():
+    for name, sub in subparsers_of(build_parser()).items():
+        for action in sub._actions:
+            if not action.option_strings and action.help != argparse.SUPPRESS:
+                assert action.metavar and action.metavar == action.metavar.upper(), f"{name} {action.dest}"
+
+
 @pytest.mark.parametrize("command", ["run", "compare", "tune", "align", "calibration-bound"])
 def test_log_help_names_every_kind_of_log(command):
     (log,) = [a for a in subparsers_of(build_parser())[command]._actions if a.metavar == "LOG"]
