@@ -236,8 +236,11 @@ class DaskExecutor:
             return
         cluster = None
         if self.address is None:
+            # no dashboard, and the scheduler's HTTP server on a free local port: a second cluster on a shared
+            # machine would otherwise find 8787 taken and warn about it on every run
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env=dict(WORKER_ENV))
+                                   dashboard_address=None, env=dict(WORKER_ENV),
+                                   scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
             client = Client(cluster)
         else:
             client = self._connect(Client)
