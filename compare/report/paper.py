@@ -295,13 +295,14 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
 
     # ---- E4
     lines += ["## E4: sensitivity of odometry to a left-radius error and a gyro bias (Fig. 3)", ""]
-    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_deg, 1)]
+    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_unwrapped_deg, 1)]
             for r in result.sensitivity]
     lines += [markdown_table(["parameter", "perturbation", "final position error [m]", "max position error [m]",
-                              "final yaw error [deg]"], rows), ""]
+                              "final yaw error, unwrapped [deg]"], rows), ""]
     lines += ["Odometry from the true start pose over the whole main run, integrating the measured wheel speeds "
               "with the shared model (paper eq. 2) and the simulator's TRUE parameters, one perturbed. Left-radius "
-              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The "
+              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The yaw "
+              "error is unwrapped: the heading error accumulated over the run, not wrapped to +-180 deg. The "
               "paper shows the trajectories only (no numbers); its point, that fractions of a percent and fractions "
               "of a mrad/s already move the end point by metres, is what the table shows.", ""]
 

@@ -60,7 +60,7 @@ from compare.log import Log, crop_log
 from compare.metrics.consistency import coherency_check
 from compare.metrics.stats import json_float
 from compare.scenarios.scenario import Scenario, builtin_scenario
-from fusion.angles import wrap_angle
+from fusion.angles import unwrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel, RobotGeometry
@@ -92,7 +92,12 @@ QUICK_CROP_S = 120.0
 
 @dataclass(frozen=True)
 class OdometryRun:
-    """One odometric trajectory: label, parameter, perturbation, t (N,), xy (N, 2), yaw (N,), final errors."""
+    """One odometric trajectory: label, parameter, perturbation, t (N,), xy (N, 2), yaw (N,), final errors.
+
+    ``final_yaw_unwrapped_deg`` is the heading error accumulated over the run (|yaw - reference yaw| with
+    both unwrapped, e.g. 238 deg after a bias has turned the robot more than half a turn), not wrapped
+    to +-180 deg, so a larger perturbation never shows a smaller error.
+    """
 
     label: str
     parameter: str
@@ -101,13 +106,13 @@ class OdometryRun:
     xy: np.ndarray
     yaw: np.ndarray
     final_position_m: float
-    final_yaw_deg: float
+    final_yaw_unwrapped_deg: float
     max_position_m: float
 
     def row(self) -> dict[str, Any]:
         return {"experiment": "E4", "parameter": self.parameter, "perturbation": self.perturbation,
                 "label": self.label, "final_position_m": self.final_position_m,
-                "final_yaw_deg": self.final_yaw_deg, "max_position_m": self.max_position_m}
+                "final_yaw_unwrapped_deg": self.final_yaw_unwrapped_deg, "max_position_m": self.max_position_m}
 
 
 def integrate_odometry(t: np.ndarray, wR: np.ndarray, wL: np.ndarray, RR, RL, track_width_m: float,
@@ -153,6 +158,8 @@ def odometry_sensitivity(log: Log, robot_config: RobotConfig, radius_errors: Seq
     ref_xy, ref_yaw = log.reference.interpolate(t)
     keep = np.isfinite(ref_xy[:, 0])
     t, wR, wL, RR, RL, b, ref_xy, ref_yaw = (a[keep] for a in (t, wR, wL, RR, RL, b, ref_xy, ref_yaw))
+    # the integrated headings are continuous: compare them with a continuous reference heading
+    ref_yaw = unwrap_angle(ref_yaw)
     start = (float(ref_xy[0, 0]), float(ref_xy[0, 1]), float(ref_yaw[0]))
     T = robot_config.geometry.track_width_m
     g = log.source(gyro)
@@ -161,7 +168,7 @@ def odometry_sensitivity(log: Log, robot_config: RobotConfig, radius_errors: Seq
 
     def finish(label, parameter, pert, xy, yaw):
         pos = np.linalg.norm(xy - ref_xy, axis=1)
-        yaw_err = np.degrees(np.abs(wrap_angle(yaw - ref_yaw)))
+        yaw_err = np.degrees(np.abs(yaw - ref_yaw))
         out.append(OdometryRun(label, parameter, float(pert), t, xy, yaw, float(pos[-1]), float(yaw_err[-1]),
                                float(np.max(pos))))
 

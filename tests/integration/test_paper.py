@@ -137,7 +137,7 @@ def test_paper_report_shows_the_results(paper):
     for row, r in zip(t["E4"], doc["sensitivity"]):
         assert row[:2] == [r["parameter"], r["label"]]
         assert shows(row[2], r["final_position_m"], 2) and shows(row[3], r["max_position_m"], 2)
-        assert shows(row[4], r["final_yaw_deg"], 1)
+        assert shows(row[4], r["final_yaw_unwrapped_deg"], 1)
 
 
 @pytest.mark.slow
