@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from fusion.errors import LocbenchError
@@ -63,6 +64,20 @@ class _OncePerMessage(logging.Filter):
         return True
 
 
+#: dask's distributed logs its scheduler's and workers' life at INFO (about 30 lines a cluster); dask reads
+#: this from the environment, in the driver and in the worker processes it starts
+DASK_LOG_LEVEL_ENV = "DASK_LOGGING__DISTRIBUTED"
+
+
+def quiet_dask_logging(verbose: bool) -> None:
+    """Without -v, distributed logs warnings and errors only (a level the user set in the environment wins)."""
+    if verbose:
+        return
+    os.environ.setdefault(DASK_LOG_LEVEL_ENV, "warning")
+    if "distributed" in sys.modules:  # imported already: its loggers were configured from the old setting
+        logging.getLogger("distributed").setLevel(os.environ[DASK_LOG_LEVEL_ENV].upper())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -71,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.verbose:
         for handler in logging.getLogger().handlers:
             handler.addFilter(_OncePerMessage())
+    quiet_dask_logging(args.verbose)
     for message in args.deprecations:
         logger.warning(message)
     try:

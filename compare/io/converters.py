@@ -352,11 +352,15 @@ def _convert_navsatfix(rows: TopicRows, opts: NavSatFixOptions, spec: SourceSpec
         notes[f"status below {opts.min_status} (no fix)"] = int(np.count_nonzero(~status_ok))
     if np.any(status_ok & ~finite):
         notes["non-finite latitude/longitude/altitude"] = int(np.count_nonzero(status_ok & ~finite))
-    skipped = int(np.count_nonzero(~keep))
-    if skipped:
-        logger.warning("%s: topic %s (source %s), field status/latitude/longitude: skipped %d of %d fixes "
-                       "(status below %d or no position)", where, rows.topic, spec.name, skipped, len(rows),
-                       opts.min_status)
+    no_fix = int(np.count_nonzero(~status_ok))
+    if no_fix:  # a receiver without a fix says so by its status: routine (the simulator writes some), not a fault
+        logger.info("%s: topic %s (source %s), field status: skipped %d of %d fixes with status below %d (no fix)",
+                    where, rows.topic, spec.name, no_fix, len(rows), opts.min_status)
+    no_position = int(np.count_nonzero(status_ok & ~finite))
+    if no_position:
+        logger.warning("%s: topic %s (source %s), field latitude/longitude/altitude: skipped %d of %d fixes "
+                       "whose status claims a fix but whose position is not finite", where, rows.topic, spec.name,
+                       no_position, len(rows))
     if not np.any(keep):
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field status: no valid fix in "
                        f"{len(rows)} messages (need status >= {opts.min_status} and a finite position)")

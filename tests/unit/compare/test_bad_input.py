@@ -126,12 +126,26 @@ def test_nan_and_infinite_values_are_dropped_and_counted(tmp_path, rows, caplog)
     assert "field(s) angular_velocity" in caplog.text and "/imu/data" in caplog.text
 
 
-def test_navsatfix_without_fix_is_skipped(tmp_path, rows):
+def test_navsatfix_without_fix_is_skipped(tmp_path, rows, caplog):
     status = np.array(rows["/gnss/fix"].columns["status"])
     status[:3] = STATUS_NO_FIX
-    log = read_log(_bag(tmp_path, _with(rows, "/gnss/fix", columns={"status": status})))
+    with caplog.at_level(logging.INFO, logger="compare.io.converters"):
+        log = read_log(_bag(tmp_path, _with(rows, "/gnss/fix", columns={"status": status})))
     assert len(log.source("gnss")) == N // 10 - 3
     assert log.metadata["dropped"]["gnss"] == {"status below 0 (no fix)": 3}
+    # a receiver reporting no fix is routine (the simulator writes some): one INFO line, no warning
+    (record,) = [r for r in caplog.records if "/gnss/fix" in r.getMessage()]
+    assert record.levelno == logging.INFO and "skipped 3 of" in record.getMessage()
+
+
+def test_navsatfix_with_a_fix_but_no_position_warns(tmp_path, rows, caplog):
+    lat = np.array(rows["/gnss/fix"].columns["latitude"], dtype=float)
+    lat[4] = np.nan
+    with caplog.at_level(logging.INFO, logger="compare.io.converters"):
+        log = read_log(_bag(tmp_path, _with(rows, "/gnss/fix", columns={"latitude": lat})))
+    assert log.metadata["dropped"]["gnss"] == {"non-finite latitude/longitude/altitude": 1}
+    (record,) = [r for r in caplog.records if "/gnss/fix" in r.getMessage()]
+    assert record.levelno == logging.WARNING and "latitude/longitude/altitude: skipped 1 of" in record.getMessage()
 
 
 def test_navsatfix_never_fixed_is_an_error(tmp_path, rows):

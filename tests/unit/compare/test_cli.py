@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import subprocess
 import sys
 
@@ -221,3 +223,18 @@ def test_old_and_new_output_spellings_together_are_a_usage_error(capsys):
         main(["run", "sim", "-o", "a", "--out", "b"])
     assert info.value.code == 2
     assert "not allowed with argument" in capsys.readouterr().err
+
+
+def test_dask_logs_only_warnings_unless_verbose(monkeypatch):
+    monkeypatch.delenv(cli.DASK_LOG_LEVEL_ENV, raising=False)
+    cli.quiet_dask_logging(verbose=True)
+    assert cli.DASK_LOG_LEVEL_ENV not in os.environ
+    distributed = logging.getLogger("distributed")
+    monkeypatch.setattr(distributed, "level", logging.INFO)  # what distributed sets itself at import
+    monkeypatch.setitem(sys.modules, "distributed", sys.modules.get("distributed", object()))
+    cli.quiet_dask_logging(verbose=False)
+    assert os.environ[cli.DASK_LOG_LEVEL_ENV] == "warning"  # what dask reads, in the driver and its workers
+    assert distributed.level == logging.WARNING
+    monkeypatch.setenv(cli.DASK_LOG_LEVEL_ENV, "error")  # the user's own setting is kept
+    cli.quiet_dask_logging(verbose=False)
+    assert distributed.level == logging.ERROR
