@@ -42,6 +42,7 @@ from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, S
 from fusion.types import Estimate, Measurement, tick_interval
+from fusion.warm_up import warm_up
 
 # it integrates the encoders and the gyro; absolute sources only give the initial pose
 CAPABILITIES = Capabilities(late_policies={"apply", "drop"}, fused_kinds={"encoders", "gyro"})
@@ -66,6 +67,10 @@ class DeadReckoning:
         self._guard = InputGuard(self.name, {name: src.model for name, src in config.sources.items()})
         self._initializer = PoseInitializer(config)
         self.reset()
+
+    def warm_up(self) -> float:
+        """Compile the shared model's kernels it integrates with on ``fusion.warm_up``'s drive."""
+        return warm_up(DeadReckoning)
 
     def reset(self) -> None:
         self.x, self.P = prior_state(self.config)

@@ -143,6 +143,7 @@ from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, GROUP_NAMES, POSE, STATE_DIM, S, StateLayout
 from fusion.types import Estimate, Innovation, Measurement, SmoothedTrajectory, tick_interval
+from fusion.warm_up import WINDOW_S, warm_up
 
 from . import _smoother_kernels as kernels
 from .gtsam_graph import FactorSpec, FixedLagGraph
@@ -774,6 +775,11 @@ class FixedLagSmoother:
         return "smoother-batch" if batch else "smoother"
 
     # -- Estimator protocol ---------------------------------------------------------------------------
+
+    def warm_up(self) -> float:
+        """Compile this smoother's kernels (the shared model's and ``_smoother_kernels``) on
+        ``fusion.warm_up``'s drive, with a window it fills, before any step is timed."""
+        return warm_up(lambda config: FixedLagSmoother(config, batch=self.batch, lag_s=WINDOW_S))
 
     def reset(self) -> None:
         self._x_prior, self._P_prior = prior_state(self.config)

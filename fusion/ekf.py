@@ -189,20 +189,10 @@ def load_kernels() -> float:
     from step times.
     """
     start = time.perf_counter()
-    from .config import RobotConfig as _RobotConfig
+    from .warm_up import LAYOUT_GROUPS, warm_up_config
 
-    for groups in (["radii", "bias"], ["radii", "bias", "track"]):
-        config = _RobotConfig.from_mapping({
-            "name": "warm-up",
-            "geometry": {"track_width_m": 0.5, "wheel_radius_right_m": 0.1, "wheel_radius_left_m": 0.1},
-            "process_noise": {"X": 1e-6, "Y": 1e-6, "psi": 1e-6, "wR": 1.0, "wL": 1.0, "RR": 1e-10, "RL": 1e-10,
-                              "b": 1e-9},
-            "estimator": {"calibrate": groups},
-            "sources": {"encoders": {"kind": "encoders", "sigma_rad_s": 0.1},
-                        "gyro": {"kind": "gyro", "sigma_rad_s": 0.01},
-                        "gnss": {"kind": "gnss", "sigma_m": 0.02, "lever_arm_d_m": 0.0, "lever_arm_alpha_rad": 0.0},
-                        "map_pose": {"kind": "pose", "sigma_xy_m": 0.05, "sigma_yaw_rad": 0.01}},
-        }, where="warm-up")
+    for groups in LAYOUT_GROUPS:
+        config = warm_up_config(groups)
         ticks = [(0.0, [Measurement(0.0, "map_pose", np.zeros(3)), Measurement(0.0, "encoders", np.ones(2))]),
                  (0.1, [Measurement(0.1, "encoders", np.ones(2)), Measurement(0.1, "gyro", np.zeros(1)),
                         Measurement(0.1, "gnss", np.zeros(2), np.eye(2) * 1e-4)]),
@@ -364,6 +354,10 @@ class Ekf:
         self.reset()
 
     # -- Estimator protocol -------------------------------------------------
+
+    def warm_up(self) -> float:
+        """Load or compile the compiled backend's kernels (``load_kernels``) before any step is timed."""
+        return load_kernels() if self.backend == "compiled" else 0.0
 
     def reset(self) -> None:
         x0, P0 = prior_state(self.config)

@@ -154,6 +154,15 @@ class HasInnovations(Protocol):
 
 
 @runtime_checkable
+class WarmsUp(Protocol):
+    """An estimator whose step calls compiled code (numba): the runner warms it up before the clock starts."""
+
+    def warm_up(self) -> float:
+        """Compile (or load from numba's cache) every kernel ``step`` can reach, by stepping a scratch copy
+        over ``fusion.warm_up``'s drive; this estimator's own state is untouched. The seconds it took."""
+
+
+@runtime_checkable
 class Smooths(Protocol):
     """An estimator that also keeps a smoothed estimate of past states (a fixed-lag smoother)."""
 

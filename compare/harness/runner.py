@@ -15,10 +15,13 @@ nor the freeing of the previous tick's estimate (the loop drops it after the
 tick, outside the next interval).
 
 Warm-up: a first call pays for compiling (numba JIT or loading its cache) and
-for first-use allocations, which is not the cost of a tick. So the loop
-first steps the estimator over the first ``WARMUP_TICKS`` ticks, untimed per
-tick, and records that pass's wall time as ``warmup_s``; then it resets the
-estimator and runs every tick, timed. ``reset`` returns an estimator to its
+for first-use allocations, which is not the cost of a tick. So before the
+clock starts, an estimator with compiled code (``fusion.types.WarmsUp``)
+compiles every kernel its step can reach on a drive of its own (the first
+ticks of a log may not reach them all: an estimator waiting for its first
+absolute fix calls none), then the loop steps it over the first
+``WARMUP_TICKS`` ticks, untimed per tick, and records both as ``warmup_s``;
+then it resets the estimator and runs every tick, timed. ``reset`` returns an estimator to its
 initial state (the conformance suite checks it), so the estimates are the
 same as without the pass.
 """
@@ -38,7 +41,16 @@ from compare.log import Log
 from fusion.config import DEFAULT_LIMITS, InputLimits
 from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.state import StateLayout
-from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
+from fusion.types import (
+    Estimate,
+    Estimator,
+    HasInnovations,
+    Innovation,
+    Measurement,
+    SmoothedTrajectory,
+    Smooths,
+    WarmsUp,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -193,9 +205,11 @@ def run_estimator(
     if not ticks:
         raise LogError(f"log {log.name!r}: too short for one tick at {rate_hz} Hz")
     warmup_s = None
-    if warmup_ticks > 0:
-        estimator.reset()
+    if warmup_ticks > 0 or isinstance(estimator, WarmsUp):
         w0 = time.perf_counter()
+        if isinstance(estimator, WarmsUp):  # every compiled kernel, even those the first ticks do not reach
+            estimator.warm_up()
+        estimator.reset()
         for tick in ticks[:warmup_ticks]:
             try:
                 estimator.step(tick.t, tick.measurements)
