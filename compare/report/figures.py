@@ -177,13 +177,16 @@ def plot_error_boxes(columns: Mapping[str, Sequence[CaseResult]], path: str | Pa
             handles.append(plt.Rectangle((0, 0), 1, 1, color=color, alpha=0.6, label=rl))
         ax.set_xticks(range(len(labels)))
         ax.set_xticklabels(labels)
+        # log axis: the boxes sit near a few cm under whiskers of most of a metre (convergence, turns)
+        ax.set_yscale("log")
         ax.set_ylabel("position error [m]" if not yaw_row else "|yaw error| [deg]")
-        ax.grid(alpha=0.3, axis="y")
+        ax.grid(alpha=0.3, axis="y", which="both")
         if row == 0:
             ax.set_title(title)
-            if handles:
-                ax.legend(handles=handles, fontsize=8, loc="upper right")
-    axes[-1, 0].set_xlabel("fused absolute inputs (whiskers: 5th-95th percentile, no outliers drawn)")
+            if handles:  # outside the data, right of the top panel
+                ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                          borderaxespad=0.0)
+    axes[-1, 0].set_xlabel("fused absolute inputs (whiskers: 5th-95th percentile, no outliers drawn; log axis)")
     return _save(fig, path)
 
 
@@ -196,15 +199,25 @@ def plot_calibration(group: GroupResult, path: str | Path, cases: Sequence[CaseR
     truth = group.calibration_truth
     specs = [(S.RR, "right radius R_R [mm]", 1e3), (S.RL, "left radius R_L [mm]", 1e3),
              (S.B, "gyro bias b [mrad/s]", 1e3)]
+    uncalibrated = [c for c in cases if not c.calibration]
     for ax, (idx, label, scale) in zip(axes, specs):
         for c in cases:
             t = c.t - t0
             v = c.x[:, idx] * scale
             s = c.sigma[:, idx] * scale
-            ax.plot(t, v, case_style(c), color=case_color(c), lw=1.1, label=c.label)
+            style = case_style(c)
             if c.calibration:
-                ax.fill_between(t, v - 3 * s, v + 3 * s, color=case_color(c), alpha=0.15, lw=0,
-                                label=f"{c.label} +/-3 sigma")
+                ax.plot(t, v, style, color=case_color(c), lw=1.1, label=c.label, zorder=3)
+                # each band light, its edges in the run's colour and style: two bands stay apart where they differ
+                ax.fill_between(t, v - 3 * s, v + 3 * s, color=case_color(c), alpha=0.10, lw=0, zorder=1)
+                for k, edge in enumerate((v - 3 * s, v + 3 * s)):
+                    ax.plot(t, edge, style, color=case_color(c), lw=0.6, alpha=0.8, zorder=2,
+                            label=f"{c.label} ±3σ" if k == 0 else None)
+            else:
+                # runs without estimation all hold the nominal value: wide to thin, so each one shows
+                i = uncalibrated.index(c)
+                ax.plot(t, v, style, color=case_color(c), lw=max(3.2 - 1.6 * i, 1.0), alpha=0.7 if i == 0 else 1.0,
+                        label=f"{c.label}: nominal, held" if len(uncalibrated) > 1 else c.label, zorder=4 + i)
         if truth is not None:
             tv = {S.RR: truth.RR, S.RL: truth.RL, S.B: truth.b}[idx] * scale
             ax.plot(truth.t - t0, tv, color="k", lw=1.0, ls=":", label="true value")
@@ -220,8 +233,11 @@ def plot_calibration(group: GroupResult, path: str | Path, cases: Sequence[CaseR
             pad = max(hi - lo, 1e-3 * max(abs(hi), 1e-3)) * 0.6
             ax.set_ylim(lo - pad, hi + pad)
     axes[0].set_title(title or f"Calibration states: {group.log_name}, scenario {group.scenario.name}")
-    axes[0].legend(fontsize=7, loc="upper right", ncol=2)
     axes[-1].set_xlabel("time since log start [s]")
+    # below the panels, off the data
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[-1].legend(handles, labels, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.28), ncol=3,
+                    frameon=False)
     return _save(fig, path)
 
 
@@ -280,25 +296,50 @@ def plot_coherency(series: Sequence[tuple[str, str, object]], path: str | Path, 
     return _save(fig, path)
 
 
-def plot_sensitivity(reference, curves: Sequence[tuple[str, np.ndarray]], path: str | Path, title: str) -> Path:
-    """E4 (the paper's Fig. 3): odometric trajectories with perturbed parameters over the reference.
+def plot_sensitivity(reference, curves: Sequence[tuple[str, np.ndarray, np.ndarray]], path: str | Path,
+                     title: str) -> Path:
+    """E4 (the paper's Fig. 3): odometric trajectories with perturbed parameters over the reference (left), and
+    their position error against it over time (right, log axis: the perturbations differ by orders).
 
-    reference: a Trajectory; curves: (label, xy (N, 2)) per perturbation.
+    reference: a Trajectory; curves: (label, t (N,) [s], xy (N, 2) [m]) per perturbation; the unperturbed
+    one's label starts with "true".
     """
-    fig, ax = plt.subplots(figsize=(7.5, 6.5))
-    ax.plot(reference.xy[:, 0], reference.xy[:, 1], "k", lw=2.0, label="ground truth")
+    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(12, 5.4), gridspec_kw={"width_ratios": [1.15, 1.0]})
+    # the truth as a wide grey band under everything, so the odometry with the true parameters shows on it
+    ax.plot(reference.xy[:, 0], reference.xy[:, 1], color="0.75", lw=6.0, solid_capstyle="round",
+            label="ground truth", zorder=1)
     cmap = plt.get_cmap("coolwarm")
-    n = len(curves)
-    for i, (label, xy) in enumerate(curves):
-        color = "tab:green" if label.startswith("0") or label.startswith("true") else cmap(i / max(1, n - 1))
-        ax.plot(xy[:, 0], xy[:, 1], lw=1.1, color=color, label=label)
-    ax.plot(reference.xy[0, 0], reference.xy[0, 1], "ko", ms=6, label="start")
+    n_perturbed = sum(not label.startswith("true") for label, _, _ in curves)
+    t0 = float(reference.t[0])
+    i = 0
+    for label, t, xy in curves:
+        true_run = label.startswith("true")
+        u = i / max(1, n_perturbed - 1)  # the colour map's pale middle left out: every curve stays visible
+        color = "k" if true_run else cmap(0.7 * u if u < 0.5 else 0.3 + 0.7 * u)
+        i += 0 if true_run else 1
+        ls, lw = ("--", 1.2) if true_run else ("-", 1.3)
+        ax.plot(xy[:, 0], xy[:, 1], ls, lw=lw, color=color, label=label, zorder=3 if true_run else 2)
+        ax.plot(xy[-1, 0], xy[-1, 1], "o", ms=5, color=color, zorder=4)
+        ref_xy, _ = reference.interpolate(t)
+        error = np.linalg.norm(xy - ref_xy, axis=1)
+        ax_err.plot(np.asarray(t) - t0, np.maximum(error, 1e-3), ls, lw=lw, color=color, label=label)
+    ax.plot(reference.xy[0, 0], reference.xy[0, 1], "k^", ms=8, label="start", zorder=5)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_title(title)
+    ax.set_title("trajectories (dots: end points)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax_err.set_yscale("log")
+    ax_err.set_ylim(bottom=1e-2)
+    ax_err.set_xlabel("time since log start [s]")
+    ax_err.set_ylabel("position error against ground truth [m] (log)")
+    ax_err.set_title("position error", fontsize=10)
+    ax_err.grid(alpha=0.3)
+    ax_err.grid(alpha=0.08, which="minor")
+    fig.suptitle(title)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=len(labels), bbox_to_anchor=(0.5, -0.04),
+               frameon=False)
     return _save(fig, path)
 
 

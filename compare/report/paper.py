@@ -136,8 +136,8 @@ def _paper_figures(result: PaperResult, out: Path) -> list[Path]:
         from compare.open_log import open_log
 
         log0 = open_log(f"sim:{0 if not groups else _first_seed(groups)}", robot_config=robot)
-        rad = [(r.label, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
-        bias = [(r.label, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
+        rad = [(r.label, r.t, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
+        bias = [(r.label, r.t, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
         written.append(F.plot_sensitivity(log0.reference, rad, out / "e4_left_radius.png",
                                           "E4 (Fig. 3a): wheel odometry with a left-radius error"))
         written.append(F.plot_sensitivity(log0.reference, bias, out / "e4_gyro_bias.png",
