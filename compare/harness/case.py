@@ -189,8 +189,14 @@ def primary_reference(original: Log, scenario: Scenario) -> tuple[Trajectory | S
              and s.name not in scenario.withheld]
     fused.sort(key=lambda s: ABSOLUTE_KINDS.index(s.kind))
     if fused:
-        logger.warning("log %s, scenario %s: no ground truth and no withheld source; scoring against the FUSED "
-                       "source %s (not an independent reference)", original.name, scenario.name, fused[0].name)
+        if scenario.source_outage_windows(original).get(fused[0].name):
+            # its outages (sliding windows) withhold it: the drift is read against samples never fused
+            logger.debug("log %s, scenario %s: scoring against %s, withheld in the outage windows",
+                         original.name, scenario.name, fused[0].name)
+        else:
+            logger.warning("log %s, scenario %s: no ground truth and no withheld source; scoring against the "
+                           "FUSED source %s (not an independent reference)", original.name, scenario.name,
+                           fused[0].name)
         return fused[0], False
     return None, False
 

@@ -19,7 +19,9 @@ from compare.report.calibration_health import health_markdown
 from compare.report.lags import lag_table
 from compare.report.markdown import (
     accuracy_table,
+    calibration_groups_sentence,
     fmt,
+    nis_table,
     runtime_summary_table,
     runtime_table,
     smoothed_table,
@@ -45,6 +47,10 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
              "calibration groups were estimated online (yes: the robot config's, by default the wheel radii and "
              "the gyro bias; or the groups named, e.g. radii+track) or held at their nominal values (no). "
              "Outage drift is read at the end of the last window in which all absolute sources are out.", ""]
+    estimated = tuple(dict.fromkeys(c.calibrate for c in comparison.cases if c.calibration is True and c.calibrate))
+    if estimated:
+        lines += [" ".join(calibration_groups_sentence(groups, comparison.robot_config.calibrate)
+                           for groups in estimated), ""]
     for g in comparison.groups:
         lines += [f"## {g.log_name} / scenario `{g.scenario.name}`", ""]
         if g.scenario.description:
@@ -67,6 +73,10 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
                       "a window as reference. The causal estimate does not depend on the lag; the smoothed one "
                       "uses up to the lag of later data. Figure: figures/lag_tradeoff.png (first group).", "",
                       lags, ""]
+        nis = nis_table(g.cases)
+        if nis:
+            lines += ["Innovation consistency (NIS) of every run that reports innovations (the smoother records "
+                      "them with record_innovations, which adds to its step time):", "", nis, ""]
         lines += health_markdown([(c.label, c.health) for c in g.cases if c.health is not None])
         st = source_table(g.cases)
         if st:

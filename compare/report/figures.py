@@ -109,9 +109,15 @@ def plot_trajectories(group: GroupResult, path: str | Path, cases: Sequence[Case
 def plot_errors_vs_time(group: GroupResult, path: str | Path, cases: Sequence[CaseResult] | None = None,
                         key: str = "primary", title: str | None = None, t_range: tuple[float, float] | None = None,
                         log_scale: bool = False) -> Path:
-    """Position (top) and yaw (bottom) error against time, outage windows shaded."""
+    """Position (top) and yaw (bottom) error against time, outage windows shaded; without the yaw panel when
+    the reference carries no heading (GNSS), which the title then says."""
     cases = _ok(group.cases if cases is None else cases)
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    has_yaw = any(c.errors.get(key) is not None and c.errors[key].yaw_deg is not None for c in cases)
+    if has_yaw:
+        fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    else:
+        fig, ax1 = plt.subplots(figsize=(9, 3.6))
+        ax2 = None
     t0 = group.t_origin
     ref_label = key
     for c in cases:
@@ -122,17 +128,19 @@ def plot_errors_vs_time(group: GroupResult, path: str | Path, cases: Sequence[Ca
         t = e.t - t0
         keep = np.ones(t.size, bool) if t_range is None else (t >= t_range[0]) & (t <= t_range[1])
         ax1.plot(t[keep], e.position_m[keep], case_style(c), color=case_color(c), lw=1.0, label=c.label)
-        if e.yaw_deg is not None:
+        if ax2 is not None and e.yaw_deg is not None:
             ax2.plot(t[keep], e.yaw_deg[keep], case_style(c), color=case_color(c), lw=1.0, label=c.label)
-    for ax in (ax1, ax2):
+    for ax in (ax1, ax2) if ax2 is not None else (ax1,):
         _shade(ax, group.outage_windows, t0)
         ax.grid(alpha=0.3)
         if log_scale:
             ax.set_yscale("log")
     ax1.set_ylabel("position error [m]")
-    ax2.set_ylabel("|yaw error| [deg]")
-    ax2.set_xlabel("time since log start [s]")
-    ax1.set_title(title or f"Errors against {ref_label}: {group.log_name}, scenario {group.scenario.name}")
+    if ax2 is not None:
+        ax2.set_ylabel("|yaw error| [deg]")
+    (ax2 if ax2 is not None else ax1).set_xlabel("time since log start [s]")
+    no_yaw = "" if has_yaw else f" (no yaw panel: {ref_label} carries no heading)"
+    ax1.set_title((title or f"Errors against {ref_label}: {group.log_name}, scenario {group.scenario.name}") + no_yaw)
     ax1.legend(fontsize=8, loc="upper left")
     return _save(fig, path)
 

@@ -115,6 +115,32 @@ def source_table(cases: Sequence[CaseResult]) -> str | None:
                            "pos RMSE [m]", "yaw median [deg]", "yaw RMSE [deg]"], rows)
 
 
+def nis_table(cases: Sequence[CaseResult]) -> str | None:
+    """Innovation consistency per run and source, for every run that reported innovations (any estimator,
+    calibrated or not): mean NIS over its mean dof (1 when consistent) and the fraction inside the 95 % band."""
+    rows = []
+    for c in cases:
+        if c.metrics is None:
+            continue
+        for source, st in c.metrics.nis.items():
+            per_dof = st.mean_nis / st.mean_dof if st.count and st.mean_dof > 0 else None
+            rows.append([run_name(c), c.calibration_text, source, st.count, st.gated, fmt(per_dof, 2),
+                         fmt(None if not st.count else 100 * st.fraction_in_band, 0)])
+    if not rows:
+        return None
+    return markdown_table(["estimator", "calibration", "source", "innovations", "gated", "NIS mean / dof",
+                           "inside 95 % band [%]"], rows)
+
+
+def calibration_groups_sentence(estimated: Sequence[str], config_groups: Sequence[str]) -> str:
+    """What "cal on" estimated, in words: the groups, and why when the robot config names none."""
+    groups = "+".join(estimated) or "nothing"
+    if config_groups:
+        return f'"cal on" estimated {groups} (the robot config\'s estimator.calibrate).'
+    return (f'"cal on" estimated {groups}: the robot config calibrates nothing (estimator.calibrate: []), so '
+            f'"cal on" ran the paper\'s groups ({groups}) and "cal off" is the config\'s own setting.')
+
+
 def runtime_table(cases: Sequence[CaseResult]) -> str:
     """Step time (mean, p50, p99, max) and real-time factor per run."""
     rows = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from compare.report.markdown import calibration_groups_sentence
 from compare.studies.windows import SUBSETS, SlidingWindows
 
 
@@ -15,7 +16,9 @@ def sliding_markdown(sliding: SlidingWindows) -> list[str]:
     lines = [f"## Sliding outage windows ({spec.duration_s:g} s, one every {spec.step_s:g} s)", "",
              "Every absolute source withheld on each window; drift at the window's end. Windows starting at or "
              f"after {spec.tuning_end_s:g} s lie outside the tuning data and are reported separately. "
-             "Ratio: drift(calibrated) / drift(off) on the same window.", ""]
+             "Ratio: drift(calibrated) / drift(off) on the same window. Drift is scored against the withheld "
+             "absolute source's own samples at the window's end (ground truth when the log has it).", "",
+             calibration_groups_sentence(sliding.calibrate, sliding.config_calibrate), ""]
     for log in dict.fromkeys(s.log for s in sliding.summaries):
         lines += [f"### {log}", "",
                   "| estimator | calibration | windows | median drift [m] | IQR [m] | range [m] | "

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ from compare.harness.comparison import (
     CaseResult,
     GroupResult,
     GroupSpec,
+    RunSpec,
     calibration_modes,
     check_lags,
     comparison_runs,
@@ -92,7 +93,7 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
         robot = robot.with_calibration(calibrate)
     tmap = resolve_topic_map(topic_map)
     scen = [resolve_scenario(s) for s in scenarios]
-    runs = comparison_runs(estimators, calibration, lags)
+    runs = recording_innovations(comparison_runs(estimators, calibration, lags))
     groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
     t0 = time.perf_counter()
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
@@ -120,6 +121,22 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     return Comparison(results, robot, tmap, meta, sliding_windows=sliding, differences=tables)
 
 
+#: the constructor option of estimators that record their innovations only when asked (the smoothers)
+RECORD_INNOVATIONS = "record_innovations"
+
+
+def recording_innovations(runs: Sequence[RunSpec]) -> tuple[RunSpec, ...]:
+    """The runs, those of estimators that record innovations only when asked told to, so the report's NIS
+    table covers every estimator that has innovations (an option the run sets itself is kept)."""
+    out = []
+    for r in runs:
+        caps = estimator_entry(r.estimator).capabilities
+        if caps is not None and RECORD_INNOVATIONS in caps.options and RECORD_INNOVATIONS not in dict(r.options):
+            r = replace(r, options=(*r.options, (RECORD_INNOVATIONS, True)))
+        out.append(r)
+    return tuple(out)
+
+
 def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimators: Sequence[str],
                           spec: WindowSpec, *, topic_map=None, workers: int = 1,
                           progress: Progress | None = None) -> SlidingWindows:
@@ -131,4 +148,4 @@ def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimat
         drifts += sliding_window_drift(log, robot, calibrating, (True, False), spec, topic_map=topic_map,
                                        workers=workers, progress=progress)
     return SlidingWindows(spec, tuple(robot.calibrate or DEFAULT_CALIBRATION), tuple(drifts),
-                          tuple(summarize_windows(drifts, spec.tuning_end_s)))
+                          tuple(summarize_windows(drifts, spec.tuning_end_s)), tuple(robot.calibrate))

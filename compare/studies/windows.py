@@ -232,16 +232,19 @@ def summarize_windows(drifts: Sequence[WindowDrift], tuning_end_s: float = DEFAU
 @dataclass(frozen=True)
 class SlidingWindows:
     """The sliding-window study of one comparison: its spec, the calibration groups "cal on" estimated,
-    every run on every window, and the summaries (``summarize_windows``)."""
+    every run on every window, the summaries (``summarize_windows``) and the robot config's own groups."""
 
     spec: WindowSpec
     calibrate: tuple[str, ...]
     windows: tuple[WindowDrift, ...]
     summaries: tuple[WindowSummary, ...]
+    #: the robot config's own groups (estimator.calibrate; empty: "cal on" ran the paper's radii and bias)
+    config_calibrate: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         summary: dict[str, dict[str, Any]] = {}
         for s in self.summaries:
             summary.setdefault(s.log, {})[s.estimator] = s.to_dict()
         return {"spec": dataclasses.asdict(self.spec), "calibrate": list(self.calibrate),
+                "config_calibrate": list(self.config_calibrate),
                 "windows": [d.to_dict() for d in self.windows], "summary": summary}

@@ -9,7 +9,6 @@ import pytest
 from compare.cli.compare import parse_lags
 from compare.cli.main import main
 from compare.harness.comparison import comparison_runs
-from compare.open_log import open_log
 from compare.log import crop_log
 from compare.open_log import open_log
 from compare.report.comparison import comparison_markdown, write_comparison
@@ -49,7 +48,9 @@ def test_each_lag_is_run_and_its_smoothed_estimate_has_that_lag(comparison, tmp_
     written = write_comparison(comparison, tmp_path / "out")
     assert (tmp_path / "out" / "figures" / "lag_tradeoff.png") in written.figures
     runs = json.loads(written.results.read_text())["runs"]
-    assert [r["options"] for r in runs if r["estimator"] == "smoother"] == [{"lag_s": 0.5}, {"lag_s": 3.0}]
+    # a comparison asks the smoothers for their innovations (the report's NIS table)
+    assert [r["options"] for r in runs if r["estimator"] == "smoother"] == [
+        {"lag_s": 0.5, "record_innovations": True}, {"lag_s": 3.0, "record_innovations": True}]
 
 
 def test_the_cli_refuses_a_bad_lag(capsys):

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from baselines.smoother import FixedLagTrajectory
-from compare.open_log import open_log
 from compare.log import Trajectory, crop_log
 from compare.metrics.result import RunMetrics
 from compare.metrics.smoothed import score_smoothed

@@ -23,6 +23,7 @@ from compare.harness.comparison import comparison_runs
 from compare.log import crop_log
 from compare.open_log import open_log
 from compare.scenarios.scenario import NOMINAL, builtin_scenario
+from compare.studies.windows import WindowSpec, absolute_source_names, window_scenario
 from fusion.errors import ConfigError
 from fusion.types import HasGraphStats, HasInnovations, SmoothedTrajectory, Smooths
 
@@ -119,6 +120,16 @@ def test_the_primary_reference_is_ground_truth_else_a_withheld_source_gnss_first
     assert ref.name == "gnss" and not independent and "FUSED" in caplog.text
 
 
+def test_no_fused_source_warning_when_the_outage_windows_withhold_it(short_log, caplog):
+    """A sliding window withholds every absolute source inside it: its drift is read against samples the
+    estimator never had, so the FUSED warning, true of a run that fuses its reference throughout, stays quiet."""
+    no_truth = dataclasses.replace(short_log, reference=None)
+    window = window_scenario(5.0, WindowSpec(duration_s=10.0, step_s=5.0), absolute_source_names(no_truth))
+    with caplog.at_level("WARNING"):
+        ref, independent = primary_reference(no_truth, window)
+    assert ref.name == "gnss" and not independent and "FUSED" not in caplog.text
+
+
 def test_run_log_scores_against_the_primary_reference(robot, short_log):
     no_truth = dataclasses.replace(short_log, reference=None)
     both = dataclasses.replace(NOMINAL, name="both_withheld", withheld=("map_pose", "gnss"))
@@ -155,8 +166,11 @@ def test_the_warm_up_pass_is_timed_apart_and_changes_no_estimate(robot, short_lo
 
     ticks = tick_schedule(short_log, robot.estimator.rate_hz)[:300]
     warm = run_estimator(make_estimator("ekf", robot), short_log, ticks)
+    # no tick pass, but the EKF's compiled kernels still compile before the clock starts
     cold = run_estimator(make_estimator("ekf", robot), short_log, ticks, warmup_ticks=0)
-    assert warm.warmup_s > 0 and cold.warmup_s is None and WARMUP_TICKS < len(ticks)
+    plain = run_estimator(make_estimator("generic-ekf", robot), short_log, ticks, warmup_ticks=0)
+    assert warm.warmup_s > 0 and cold.warmup_s is not None and WARMUP_TICKS < len(ticks)
+    assert plain.warmup_s is None  # nothing compiled, no tick pass: no warm-up at all
     assert warm.step_ns.size == cold.step_ns.size == len(ticks)  # the pass is not in the step times
     assert np.array_equal(warm.x, cold.x) and np.array_equal(warm.P, cold.P)
 

@@ -9,7 +9,6 @@ import pytest
 import yaml
 
 from compare.cli.main import main
-from compare.open_log import open_log
 from compare.log import crop_log
 from compare.open_log import open_log
 from compare.report.comparison import write_comparison
