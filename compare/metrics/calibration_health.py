@@ -1,17 +1,18 @@
 """Calibration health of one run: is online calibration believable here, or likely harming?
 
-Per run (issue 13 item 6):
+Per run:
 
 - the final radii, track and gyro bias with their 3-sigma bounds, and the
   values at the start of each outage window (what the outage freezes);
-- whether each estimate stayed inside its PHYSICAL BOUNDS over the whole run
+- the range each estimate took after the first ``warmup_s`` (``range``) and
+  whether it stayed inside its PHYSICAL BOUNDS over the whole run
   (``HealthBounds``: radii within +-20 % of nominal, the effective track
   within a factor 2 of nominal, |b| below 10 mrad/s = 0.57 deg/s, the in-run
   bias of a poor MEMS gyro);
 - the largest move of each estimate over 10 s in units of its own sigma
   (``max_step_sigma``): a slowly varying parameter the filter believes moves
   by a fraction of a sigma; repeated 10-sigma jumps mean something
-  unmodelled drives it (issue 13's first look at the Husky);
+  unmodelled drives it (as on the Husky's first look);
 - per source, the NIS mean over the measurement dimension (1 when the
   filter's covariance matches its innovations) and the fraction of records
   outside the two-sided 95 % chi-square band (0.05 when consistent).
@@ -60,6 +61,15 @@ class HealthBounds:
 
 
 _GROUP_STATES = {"radii": ("RR", "RL"), "bias": ("b",), "track": ("T",)}
+#: per state, (scale from SI, unit) in which values, sigmas and bounds are written: one unit per row
+STATE_UNITS = {"RR": (1e3, "mm"), "RL": (1e3, "mm"), "b": (1e3, "mrad/s"), "T": (1.0, "m")}
+
+
+def in_unit(name: str, value: float, digits: int = 4) -> str:
+    """value [SI] of state name in its display unit (``STATE_UNITS``), e.g. '-1.713 mrad/s'."""
+    scale, unit = STATE_UNITS[name]
+    return f"{value * scale:.{digits}g} {unit}"
+
 _INDEX = {"RR": int(S.RR), "RL": int(S.RL), "b": int(S.B), "T": int(S.T)}
 
 
@@ -127,11 +137,13 @@ def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: R
                 k = int(np.searchsorted(t, a, side="right")) - 1
                 if 0 <= k < t.size:
                     at_outage.append({"t": float(a - t[0]), "value": float(v[k]), "three_sigma": float(3 * s[k])})
+            span = [float(np.min(v[settled])), float(np.max(v[settled]))] if np.any(settled) else None
             states[name] = {"final": float(v[-1]), "three_sigma": float(3 * s[-1]), "bounds": [lo, hi],
-                            "stayed_inside": inside, "max_step_sigma": step, "at_outage_start": at_outage}
-            if not inside:
-                warnings.append(f"{name} left its physical bounds [{lo:.4g}, {hi:.4g}] "
-                                f"(range {np.min(v[settled]):.4g} to {np.max(v[settled]):.4g})")
+                            "range": span, "stayed_inside": inside, "max_step_sigma": step,
+                            "at_outage_start": at_outage}
+            if not inside and span is not None:
+                warnings.append(f"{name} left its physical bounds {in_unit(name, lo)} to {in_unit(name, hi)} "
+                                f"(range after {warmup_s:g} s: {in_unit(name, span[0])} to {in_unit(name, span[1])})")
             if step is not None and step > MAX_STEP_SIGMA:
                 warnings.append(f"{name} moved by {step:.0f} sigma within {STEP_S:g} s: something unmodelled drives "
                                 "it and the filter believes each new value")
@@ -143,7 +155,7 @@ def calibration_health(t: np.ndarray, x: np.ndarray, sigma: np.ndarray, robot: R
             f"{s} (mean/dof {nis[s]['mean_per_dof']:.2f}, {100 * nis[s]['outside_95']:.0f} % outside the 95 % band)"
             for s in inconsistent) + ": the noise model does not fit, calibration absorbs the misfit")
     return {"calibrate": list(groups), "states": states, "nis": nis, "warnings": warnings,
-            "likely_harming": bool(groups) and bool(warnings), "bounds": {
+            "likely_harming": bool(groups) and bool(warnings), "settled_after_s": warmup_s, "bounds": {
                 "radius_fraction": bounds.radius_fraction, "track_factor": bounds.track_factor,
                 "bias_rad_s": bounds.bias_rad_s}}
 

@@ -132,13 +132,18 @@ def nis_table(cases: Sequence[CaseResult]) -> str | None:
                            "inside 95 % band [%]"], rows)
 
 
+#: how the tables name a run with calibration on
+ON = 'Calibration on ("cal on", "on", "yes" in the tables)'
+
+
 def calibration_groups_sentence(estimated: Sequence[str], config_groups: Sequence[str]) -> str:
     """What "cal on" estimated, in words: the groups, and why when the robot config names none."""
     groups = "+".join(estimated) or "nothing"
     if config_groups:
-        return f'"cal on" estimated {groups} (the robot config\'s estimator.calibrate).'
-    return (f'"cal on" estimated {groups}: the robot config calibrates nothing (estimator.calibrate: []), so '
-            f'"cal on" ran the paper\'s groups ({groups}) and "cal off" is the config\'s own setting.')
+        return f'{ON} estimated {groups} online (the robot config\'s estimator.calibrate, or --calibrate).'
+    return (f'{ON} estimated {groups} online, the paper\'s groups: the robot config calibrates nothing '
+            '(estimator.calibrate: []), so its own setting is calibration off ("cal off", "off", "no"), which '
+            'holds every calibration state at its fixed nominal value.')
 
 
 def runtime_table(cases: Sequence[CaseResult]) -> str:

@@ -73,3 +73,20 @@ def test_bounds_and_nis_with_gated_records():
     inn = [Innovation(0.0, "gyro", np.array([1.0]), np.eye(1), 1.0),
            Innovation(0.0, "gyro", np.array([9.0]), np.eye(1), 81.0, gated=True)]
     assert nis_consistency(inn)["gyro"] == {"records": 1, "mean_per_dof": 1.0, "outside_95": 0.0}
+
+
+def test_the_report_row_writes_bounds_range_and_sigma_in_the_values_unit():
+    from compare.report.calibration_health import health_markdown
+
+    robot = load_robot_config()
+    # a bias that wanders to 12 mrad/s for a while and ends back at -1.713 mrad/s
+    t, x, sigma = _trace(robot, lambda t: np.where((t > 200) & (t < 300), 0.012, -1.713e-3), sigma_b=7.57e-4)
+    h = calibration_health(t, x, sigma, robot, _consistent_innovations())
+    assert h["states"]["b"]["range"] == pytest.approx([-1.713e-3, 0.012])
+    lines = health_markdown([("ekf (cal on)", h)])
+    row = next(line for line in lines if line.startswith("| ekf (cal on) | b |"))
+    assert row == ("| ekf (cal on) | b | -1.713 mrad/s | 2.27 mrad/s | -10 to 10 mrad/s | -1.713 to 12 mrad/s | "
+                   "NO (left them) | 18.1 |")  # a 13.7 mrad/s jump over 0.757 mrad/s
+    text = "\n".join(lines)
+    assert "NO when the estimate left them at some time (its final value may be back inside)" in text
+    assert "b left its physical bounds -10 mrad/s to 10 mrad/s (range after 30 s: -1.713 mrad/s to 12 mrad/s)" in text

@@ -44,6 +44,14 @@ def test_write_comparison(comparison, tmp_path):
     assert "gtsam" in doc["metadata"]["versions"] and "locbench" in doc["metadata"]["versions"]
     report = (tmp_path / "report.md").read_text()
     assert "| estimator | calibration | reference | pos RMSE [m]" in report
+    # what "cal on" estimated, in one line, and the NIS of every run with innovations (not dead reckoning)
+    assert 'Calibration on ("cal on", "on", "yes" in the tables) estimated radii+bias online (the robot' in report
+    nis = [block.split("\n\n")[0].splitlines()[1:]
+           for block in report.split("| estimator | calibration | source | innovations | gated |")[1:]]
+    # the EKF on and off, each with gyro, encoders, map_pose and (nominal only: e1_map_only withholds it) gnss
+    assert [len(rows) for rows in nis] == [1 + 2 * 4, 1 + 2 * 3]
+    assert all(row.startswith("| ekf | ") for rows in nis for row in rows[1:])
+    assert not any("| gnss |" in row for row in nis[1])
     assert "## Runtime" in report and "real-time factor" in report
     names = {p.name for p in written.figures}
     assert {"runtime.png"} <= names
@@ -56,6 +64,41 @@ def test_write_comparison(comparison, tmp_path):
     assert robot["geometry"]["track_width_m"] == 0.5
     assert (tmp_path / "config" / "topic_map.yaml").is_file()
     assert (tmp_path / "config" / "scenarios" / "e1_map_only.yaml").is_file()
+
+
+@COMPARISON
+def test_the_errors_figure_drops_its_yaw_panel_when_the_reference_has_no_heading(comparison, tmp_path):
+    import dataclasses
+
+    from matplotlib.image import imread
+
+    from compare.report.figures import plot_errors_vs_time
+
+    group = comparison.groups[0]
+    no_heading = [dataclasses.replace(c, errors={k: dataclasses.replace(e, yaw_deg=None) for k, e in c.errors.items()})
+                  for c in group.cases]
+    both = imread(plot_errors_vs_time(group, tmp_path / "both.png"))
+    position_only = imread(plot_errors_vs_time(group, tmp_path / "position.png", cases=no_heading))
+    # two panels stacked (9 x 6.5 in) against one (9 x 3.6 in)
+    assert both.shape[0] / both.shape[1] > 0.6 and position_only.shape[0] / position_only.shape[1] < 0.5
+
+
+def test_the_calibration_groups_sentence():
+    from compare.report.markdown import calibration_groups_sentence
+
+    own = calibration_groups_sentence(("radii", "track"), ("radii", "track"))
+    assert "estimated radii+track online (the robot config's estimator.calibrate, or --calibrate)" in own
+    none = calibration_groups_sentence(("radii", "bias"), ())
+    assert "estimated radii+bias online, the paper's groups: the robot config calibrates nothing" in none
+    assert "fixed nominal value" in none
+
+
+def test_the_sliding_window_section_says_what_cal_on_estimated():
+    from compare.report.windows import sliding_markdown
+    from compare.studies.windows import SlidingWindows, WindowSpec
+
+    text = "\n".join(sliding_markdown(SlidingWindows(WindowSpec(), ("radii", "bias"), (), (), ())))
+    assert "estimated radii+bias online, the paper's groups: the robot config calibrates nothing" in text
 
 
 def test_markdown_table():
