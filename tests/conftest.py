@@ -12,9 +12,20 @@ import pytest
 
 from compare.io.config import load_robot_config
 from fusion.config import RobotConfig
+from tests.data_paths import skip_summary
 
 
 @pytest.fixture(scope="session")
 def robot() -> RobotConfig:
     """The built-in Yape robot config (configs/robots/yape.yaml); immutable, so one per session."""
     return load_robot_config()
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """In the closing summary, above pytest's short summary and its counts: how many real-log tests were
+    skipped, why, and how to run them."""
+    reasons = [rep.longrepr[2] for rep in terminalreporter.stats.get("skipped", [])
+               if isinstance(rep.longrepr, tuple) and len(rep.longrepr) == 3]
+    line = skip_summary(reasons)
+    if line:
+        terminalreporter.write_line(line, yellow=True)

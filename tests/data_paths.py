@@ -6,11 +6,14 @@ Tests call ``require("husky_test1.bag")``: the path, or a pytest skip naming whe
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+#: how a skip for a missing real log starts (the suite's summary counts them by it)
+SKIP_REASON = "real log not available"
 
 
 def data_dir() -> Path:
@@ -25,6 +28,17 @@ def require(*parts: str) -> Path:
                                             path.parent / f"{path.name}_Groundtruth.dat"]
     missing = [str(c) for c in candidates if not c.exists()]
     if missing:
-        pytest.skip(f"real log not available: {', '.join(missing)} (set LOCBENCH_DATA or put shared/data "
+        pytest.skip(f"{SKIP_REASON}: {', '.join(missing)} (set LOCBENCH_DATA or put shared/data "
                     f"beside the repository)")
     return path
+
+
+def skip_summary(reasons: Iterable[str]) -> str | None:
+    """The suite's closing line on real-log skips: how many, why and how to run them; None when none."""
+    n = sum(SKIP_REASON in r for r in reasons)
+    if not n:
+        return None
+    where = "LOCBENCH_DATA=" + os.environ["LOCBENCH_DATA"] if os.environ.get("LOCBENCH_DATA") else str(data_dir())
+    return (f"{n} real-log test{'s' if n != 1 else ''} skipped: the shared logs are not in {where}; to run them, "
+            "set LOCBENCH_DATA to the folder holding husky_test1.bag, mrclam/ and the others, or put shared/data "
+            "beside the repository")
