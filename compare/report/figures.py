@@ -16,6 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker as mticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from compare.estimators import estimator_entry  # noqa: E402
@@ -44,6 +45,17 @@ def _save(fig, path: str | Path) -> Path:
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _plain_log_y(ax) -> None:
+    """A log y axis labelled in plain numbers (0.005, 0.01, 0.02 rather than 5x10^-3), at 1-2-5 steps when
+    it spans two decades or less, else at the decades; call it after the data are drawn."""
+    ax.set_yscale("log")
+    lo, hi = ax.get_ylim()
+    subs = (1.0, 2.0, 5.0) if hi / lo <= 100 else (1.0,)
+    ax.yaxis.set_major_locator(mticker.LogLocator(base=10, subs=subs))
+    ax.yaxis.set_major_formatter(mticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(mticker.NullFormatter())
 
 
 def _shade(ax, windows, t_origin: float, label: bool = True) -> None:
@@ -134,7 +146,7 @@ def plot_errors_vs_time(group: GroupResult, path: str | Path, cases: Sequence[Ca
         _shade(ax, group.outage_windows, t0)
         ax.grid(alpha=0.3)
         if log_scale:
-            ax.set_yscale("log")
+            _plain_log_y(ax)
     ax1.set_ylabel("position error [m]")
     if ax2 is not None:
         ax2.set_ylabel("|yaw error| [deg]")
@@ -186,7 +198,7 @@ def plot_error_boxes(columns: Mapping[str, Sequence[CaseResult]], path: str | Pa
         ax.set_xticks(range(len(labels)))
         ax.set_xticklabels(labels)
         # log axis: the boxes sit near a few cm under whiskers of most of a metre (convergence, turns)
-        ax.set_yscale("log")
+        _plain_log_y(ax)
         ax.set_ylabel("position error [m]" if not yaw_row else "|yaw error| [deg]")
         ax.grid(alpha=0.3, axis="y", which="both")
         if row == 0:
@@ -339,6 +351,7 @@ def plot_sensitivity(reference, curves: Sequence[tuple[str, np.ndarray, np.ndarr
     ax.grid(alpha=0.3)
     ax_err.set_yscale("log")
     ax_err.set_ylim(bottom=1e-2)
+    _plain_log_y(ax_err)
     ax_err.set_xlabel("time since log start [s]")
     ax_err.set_ylabel("position error against ground truth [m] (log)")
     ax_err.set_title("position error", fontsize=10)

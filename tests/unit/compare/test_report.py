@@ -83,6 +83,23 @@ def test_the_errors_figure_drops_its_yaw_panel_when_the_reference_has_no_heading
     assert both.shape[0] / both.shape[1] > 0.6 and position_only.shape[0] / position_only.shape[1] < 0.5
 
 
+def test_a_log_axis_is_labelled_in_plain_numbers():
+    import matplotlib.pyplot as plt
+
+    from compare.report.figures import _plain_log_y
+
+    fig, (narrow, wide) = plt.subplots(2)
+    narrow.plot([0, 1], [0.003, 0.05])
+    wide.plot([0, 1], [0.01, 150.0])
+    _plain_log_y(narrow)
+    _plain_log_y(wide)
+    fig.canvas.draw()
+    labels = [[t.get_text() for t in ax.get_yticklabels() if lo <= t.get_position()[1] <= hi]
+              for ax, (lo, hi) in ((narrow, (0.003, 0.05)), (wide, (0.01, 150.0)))]
+    plt.close(fig)
+    assert labels == [["0.005", "0.01", "0.02", "0.05"], ["0.01", "0.1", "1", "10", "100"]]
+
+
 def test_the_calibration_groups_sentence():
     from compare.report.markdown import calibration_groups_sentence
 
