@@ -33,24 +33,29 @@ def _duration(seconds: float) -> str:
 class ProgressLines:
     """A progress(done, total, label) callback that writes a line at a sane interval to a non-TTY stream.
 
-    clock: seconds on a monotonic clock (injected in tests); the first call starts it. A line is
+    clock: seconds on a monotonic clock (injected in tests), started when the object is made. A line is
     written when ``interval_s`` has passed since the last one, when ``fraction`` more of the
-    total is done, and once when done reaches total.
+    total is done, and once when done reaches total. A call with another total, or with done
+    below the last, starts a new phase (a command's next batch of runs, e.g. compare's sliding
+    windows after its scenarios): its own count and ETA, the elapsed time still the command's.
     """
 
     def __init__(self, desc: str, unit: str, stream: TextIO, clock: Callable[[], float] = time.monotonic,
                  interval_s: float = LINE_INTERVAL_S, fraction: float = LINE_FRACTION) -> None:
         self.desc, self.unit, self.stream, self.clock = desc, unit, stream, clock
         self.interval_s, self.fraction = interval_s, fraction
-        self._t_start: float | None = None
-        self._t_last_line = 0.0
-        self._done_last_line = 0
+        self._t_start = self._t_phase = self._t_last_line = self._t_last_call = clock()
+        self._done_last_line = self._done_last_call = 0
+        self._total: int | None = None
         self._finished = False
 
     def __call__(self, done: int, total: int, label: str) -> None:
         now = self.clock()
-        if self._t_start is None:
-            self._t_start = self._t_last_line = now
+        if total != self._total or done < self._done_last_call:  # a new phase, begun when the last call ended
+            if self._total is not None:
+                self._t_phase = self._t_last_call
+            self._total, self._done_last_line, self._finished = total, 0, False
+        self._done_last_call, self._t_last_call = done, now
         if self._finished:
             return
         finished = total > 0 and done >= total
@@ -60,15 +65,17 @@ class ProgressLines:
             return
         self._finished = finished
         self._t_last_line, self._done_last_line = now, done
-        self.stream.write(self.line(done, total, label, now - self._t_start) + "\n")
+        self.stream.write(self.line(done, total, label, now - self._t_start, now - self._t_phase) + "\n")
         self.stream.flush()
 
-    def line(self, done: int, total: int, label: str, elapsed_s: float) -> str:
-        """``desc: done/total unit (pct %), elapsed ..., ETA ... [label]``."""
+    def line(self, done: int, total: int, label: str, elapsed_s: float, phase_s: float | None = None) -> str:
+        """``desc: done/total unit (pct %), elapsed ..., ETA ... [label]``; the ETA from the rate of the
+        phase (phase_s: its time so far [s], default elapsed_s)."""
+        phase_s = elapsed_s if phase_s is None else phase_s
         pct = 100.0 * done / total if total > 0 else 0.0
         text = f"{self.desc}: {done}/{total} {self.unit}s ({pct:.0f} %), elapsed {_duration(elapsed_s)}"
         if 0 < done < total:
-            text += f", ETA {_duration(elapsed_s / done * (total - done))}"
+            text += f", ETA {_duration(phase_s / done * (total - done))}"
         return text + (f" [{label[-60:]}]" if label else "")
 
 
@@ -92,6 +99,9 @@ def progress_bar(desc: str, quiet: bool = False, unit: str = "run", stream: Text
 
     def progress(done: int, total: int, label: str) -> None:
         nonlocal bar
+        if bar is not None and (total != bar.total or done < bar.n):  # a new phase: a bar of its own
+            bar.close()
+            bar = None
         if bar is None:
             bar = tqdm(total=total, desc=desc, unit=unit, file=stream, dynamic_ncols=True)
         if label:

@@ -68,3 +68,24 @@ def test_no_line_without_new_work():
     clock.now_s += 300.0
     progress(0, 10, "")  # nothing done yet: an ETA cannot be given, and a line would say nothing
     assert _lines(stream) == []
+
+
+def test_a_second_phase_of_work_gets_its_own_lines_and_eta():
+    """compare runs its scenarios, then the sliding windows: a new total (or done starting over) is a new phase,
+    not a finished bar that swallows the rest."""
+    stream, clock = io.StringIO(), FakeClock()
+    progress = ProgressLines("compare", "run", stream, clock)
+    for done in range(1, 5):
+        clock.now_s += 10.0
+        progress(done, 4, "nominal")
+    for done in range(1, 9):  # 8 window runs of 40 s each
+        clock.now_s += 40.0
+        progress(done, 8, "slide_100s")
+    lines = _lines(stream)
+    # the clock starts with the command (the object), the second phase at the first phase's last call
+    assert lines[3] == "compare: 4/4 runs (100 %), elapsed 40 s [nominal]"
+    assert lines[4] == "compare: 1/8 runs (12 %), elapsed 1 min 20 s, ETA 4 min 40 s [slide_100s]"
+    assert lines[-1] == "compare: 8/8 runs (100 %), elapsed 6 min 00 s [slide_100s]"
+    assert len(lines) == 4 + 8
+    progress(1, 8, "slide_200s")  # done below the last: a new phase of the same size
+    assert _lines(stream)[-1].startswith("compare: 1/8 runs (12 %)")
