@@ -78,6 +78,15 @@ def _ok(cases: Sequence[CaseResult]) -> list[CaseResult]:
     return [c for c in cases if c.error is None and c.t.size]
 
 
+def _has_heading(cases: Sequence[CaseResult], key: str) -> bool:
+    """Whether any case has yaw errors against reference key (GNSS carries no heading: then no yaw panel)."""
+    for c in cases:
+        e = c.errors.get(key)
+        if e is not None and e.yaw_deg is not None and len(e.yaw_deg):
+            return True
+    return False
+
+
 def plot_trajectories(group: GroupResult, path: str | Path, cases: Sequence[CaseResult] | None = None,
                       t_from: float | None = None, title: str | None = None, t_to: float | None = None) -> Path:
     """Estimated trajectories over the reference; outage windows drawn thick on the reference.
@@ -124,7 +133,7 @@ def plot_errors_vs_time(group: GroupResult, path: str | Path, cases: Sequence[Ca
     """Position (top) and yaw (bottom) error against time, outage windows shaded; without the yaw panel when
     the reference carries no heading (GNSS), which the title then says."""
     cases = _ok(group.cases if cases is None else cases)
-    has_yaw = any(c.errors.get(key) is not None and c.errors[key].yaw_deg is not None for c in cases)
+    has_yaw = _has_heading(cases, key)
     if has_yaw:
         fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     else:
@@ -159,8 +168,12 @@ def plot_errors_vs_time(group: GroupResult, path: str | Path, cases: Sequence[Ca
 
 def plot_error_boxes(columns: Mapping[str, Sequence[CaseResult]], path: str | Path, key: str = "primary",
                      title: str = "Error distributions by fused inputs", yaw: bool = True) -> Path:
-    """Box plots of position (and yaw) error; one x position per fused-inputs label, one box per run."""
+    """Box plots of position (and yaw) error; one x position per fused-inputs label, one box per run; without
+    the yaw panel when the reference carries no heading (GNSS), which the title then says."""
     labels = list(columns)
+    if yaw and not _has_heading([c for cases in columns.values() for c in _ok(cases)], key):
+        yaw = False
+        title += " (no yaw panel: the reference carries no heading)"
     run_labels: list[str] = []
     for cases in columns.values():
         for c in _ok(cases):

@@ -72,7 +72,7 @@ def test_the_errors_figure_drops_its_yaw_panel_when_the_reference_has_no_heading
 
     from matplotlib.image import imread
 
-    from compare.report.figures import plot_errors_vs_time
+    from compare.report.figures import plot_error_boxes, plot_errors_vs_time
 
     group = comparison.groups[0]
     no_heading = [dataclasses.replace(c, errors={k: dataclasses.replace(e, yaw_deg=None) for k, e in c.errors.items()})
@@ -81,6 +81,9 @@ def test_the_errors_figure_drops_its_yaw_panel_when_the_reference_has_no_heading
     position_only = imread(plot_errors_vs_time(group, tmp_path / "position.png", cases=no_heading))
     # two panels stacked (9 x 6.5 in) against one (9 x 3.6 in)
     assert both.shape[0] / both.shape[1] > 0.6 and position_only.shape[0] / position_only.shape[1] < 0.5
+    boxes = imread(plot_error_boxes({"nominal": group.cases}, tmp_path / "boxes.png"))
+    boxes_position_only = imread(plot_error_boxes({"nominal": no_heading}, tmp_path / "boxes_position.png"))
+    assert boxes.shape[0] / boxes.shape[1] > 0.6 and boxes_position_only.shape[0] / boxes_position_only.shape[1] < 0.5
 
 
 def test_a_log_axis_is_labelled_in_plain_numbers():
