@@ -43,7 +43,7 @@ class FilterpyEkf:
 
     name = "filterpy-ekf"
     #: the paper's 8 states only (no track state); no gates or robust losses, no late-measurement policy
-    capabilities = Capabilities(calibration_groups={"radii", "bias"})
+    capabilities = Capabilities(calibration_groups=frozenset({"radii", "bias"}))
 
     def __init__(self, config: RobotConfig) -> None:
         self.capabilities.check(self.name, config)
@@ -65,6 +65,7 @@ class FilterpyEkf:
         self.kf = kf
         self.t: float | None = None
         self.initialized = False
+        self.initialized_at_s: float | None = None
         self._initializer.reset()
 
     def step(self, t: float, measurements: Sequence[Measurement]) -> Estimate:
@@ -82,6 +83,7 @@ class FilterpyEkf:
             if found is not None:
                 found.apply_to(kf.x, kf.P)
                 self.initialized = True
+                self.initialized_at_s = float(t)
             usable = [m for m in usable if not self._models[m.source].absolute]
         if usable:
             ms = [self._models[m.source] for m in usable]

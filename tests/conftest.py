@@ -12,7 +12,7 @@ import pytest
 
 from compare.io.config import load_robot_config
 from fusion.config import RobotConfig
-from tests.data_paths import skip_summary
+from tests.data_paths import real_log_skip_summary
 
 
 @pytest.fixture(scope="session")
@@ -21,11 +21,8 @@ def robot() -> RobotConfig:
     return load_robot_config()
 
 
-def pytest_terminal_summary(terminalreporter) -> None:
-    """In the closing summary, above pytest's short summary and its counts: how many real-log tests were
-    skipped, why, and how to run them."""
-    reasons = [rep.longrepr[2] for rep in terminalreporter.stats.get("skipped", [])
-               if isinstance(rep.longrepr, tuple) and len(rep.longrepr) == 3]
-    line = skip_summary(reasons)
-    if line:
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Say how many real-log tests were skipped and how to point the suite at the logs."""
+    line = real_log_skip_summary(terminalreporter.stats.get("skipped", []))
+    if line is not None:
         terminalreporter.write_line(line, yellow=True)

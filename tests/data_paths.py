@@ -1,6 +1,7 @@
 """Where the shared real logs are: $LOCBENCH_DATA, else <repo>/../shared/data (beside the clone).
 
-Tests call ``require("husky_test1.bag")``: the path, or a pytest skip naming where it looked.
+Tests call ``require("husky_test1.bag")``: the path, or a pytest skip naming where it looked;
+``real_log_skip_summary`` is the line the test session ends with when such tests were skipped.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-#: how a skip for a missing real log starts (the suite's summary counts them by it)
+#: How every real-log skip reason starts (the session summary counts them by it).
 SKIP_REASON = "real log not available"
 
 
@@ -33,12 +34,17 @@ def require(*parts: str) -> Path:
     return path
 
 
-def skip_summary(reasons: Iterable[str]) -> str | None:
-    """The suite's closing line on real-log skips: how many, why and how to run them; None when none."""
-    n = sum(SKIP_REASON in r for r in reasons)
-    if not n:
+def _skip_reason(report: pytest.TestReport) -> str:
+    longrepr = report.longrepr
+    # a skip's longrepr is (file, line, "Skipped: reason")
+    return str(longrepr[2]) if isinstance(longrepr, tuple) and len(longrepr) == 3 else ""
+
+
+def real_log_skip_summary(skipped: Iterable[pytest.TestReport]) -> str | None:
+    """One line: how many tests were skipped for want of the real logs, and how to run them (None: none)."""
+    count = sum(1 for report in skipped if _skip_reason(report).removeprefix("Skipped: ").startswith(SKIP_REASON))
+    if count == 0:
         return None
-    where = "LOCBENCH_DATA=" + os.environ["LOCBENCH_DATA"] if os.environ.get("LOCBENCH_DATA") else str(data_dir())
-    return (f"{n} real-log test{'s' if n != 1 else ''} skipped: the shared logs are not in {where}; to run them, "
-            "set LOCBENCH_DATA to the folder holding husky_test1.bag, mrclam/ and the others, or put shared/data "
-            "beside the repository")
+    return (f"{count} real-log test(s) skipped: no real logs in {data_dir()}; to run them, set "
+            f"LOCBENCH_DATA=/path/to/shared/data (the folder of husky_test1.bag, mrclam/, ...) or put shared/data "
+            f"beside the repository")

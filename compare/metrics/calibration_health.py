@@ -12,7 +12,7 @@ Per run:
 - the largest move of each estimate over 10 s in units of its own sigma
   (``max_step_sigma``): a slowly varying parameter the filter believes moves
   by a fraction of a sigma; repeated 10-sigma jumps mean something
-  unmodelled drives it (as on the Husky's first look);
+  unmodelled drives it (as on the Husky log);
 - per source, the NIS mean over the measurement dimension (1 when the
   filter's covariance matches its innovations) and the fraction of records
   outside the two-sided 95 % chi-square band (0.05 when consistent).

@@ -44,7 +44,7 @@ import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -56,7 +56,9 @@ from compare.io.config import load_robot_config
 from compare.io.files import read_text
 from compare.log import crop_log
 from compare.scenarios.scenario import NOMINAL
-from fusion.errors import ConfigError, LogError
+from compare.sim.route import MIN_LAP_S
+from fusion.config import RobotConfig
+from fusion.errors import ConfigError, EstimatorError, LogError
 from fusion.types import Estimator, HasGraphStats, Smooths
 
 logger = logging.getLogger(__name__)
@@ -195,7 +197,9 @@ class SoakMonitor:
         self.first_spd: float | None = None
         self.max_asym = 0.0
         self.samples: list[tuple[float, int]] = []
-        self.rss_first = self.live_first = self.retained_first = None
+        self.rss_first: int | None = None
+        self.live_first: int | None = None
+        self.retained_first: int | None = None
         self.rss_baseline = 0
         self.estimator: Estimator | None = None
         self.ticks = 0
@@ -232,9 +236,27 @@ class SoakMonitor:
             rss = current_rss_bytes()
             self.samples.append((round(tick.t - self.t0_log, 3), rss))
             if end_of_window:
+                estimator = self.estimator
+                if estimator is None:
+                    raise EstimatorError("soak: a tick observed before the run started")
                 self.rss_first = rss
-                self.live_first = live_states(self.estimator)
-                self.retained_first = retained_output_bytes(self.estimator)
+                self.live_first = live_states(estimator)
+                self.retained_first = retained_output_bytes(estimator)
+
+
+def check_soak_span(duration_s: float, window_s: float, robot: RobotConfig) -> None:
+    """ConfigError naming the option unless the soak log fits the robot's limits (before the simulator
+    allocates it: memory grows with the duration) and the edge window is at most half of it."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise ConfigError(f"soak: --duration must be a positive number of seconds, got {duration_s!r}")
+    limits, rate_hz = robot.limits, robot.estimator.rate_hz
+    if duration_s > limits.max_span_s or duration_s * rate_hz > limits.max_ticks:
+        raise ConfigError(f"soak: --duration {duration_s:g} s is longer than a run may be: at most "
+                          f"limits.max_span_s = {limits.max_span_s:g} s and limits.max_ticks = {limits.max_ticks:g} "
+                          f"ticks ({limits.max_ticks / rate_hz:g} s at {rate_hz:g} Hz) of robot {robot.name!r}")
+    if not (math.isfinite(window_s) and MIN_LAP_S <= window_s <= duration_s / 2):
+        raise ConfigError(f"soak: --edge-window ({window_s:g} s, the lap of the long run) must be at least "
+                          f"{MIN_LAP_S:g} s and at most half the log ({duration_s:g} s)")
 
 
 def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.0, *, seed: int = 0,
@@ -249,11 +271,8 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     half the log); case: a prepared soak log (``prepare_case(soak_log(...))``)
     to share between calls; progress(done, total, label) every 1000 ticks.
     """
-    if not (math.isfinite(duration_s) and duration_s > 0):
-        raise ConfigError(f"soak: duration must be a positive number of seconds, got {duration_s!r}")
-    if not (0 < window_s <= duration_s / 2):
-        raise ConfigError(f"soak: window ({window_s} s) must be positive and at most half the log ({duration_s} s)")
     robot = robot_config or load_robot_config()
+    check_soak_span(duration_s, window_s, robot)
     rate = robot.estimator.rate_hz
     if case is None:
         case = prepare_case(soak_log(seed, duration_s, window_s, robot), robot, NOMINAL, rate)
@@ -266,7 +285,7 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
     done = run_case(name, case, robot, options=options, score=False, ticks=case.ticks[:n_ticks], observer=monitor,
                     record=False, progress=progress)
     wall = time.perf_counter() - wall0
-    estimator = monitor.estimator
+    estimator = done.built  # the one the monitor watched
     step_ns = done.run.step_ns
     rss_end = current_rss_bytes()
     first = _window_stats(step_ns[:window_ticks])
@@ -286,7 +305,17 @@ def soak_estimator(name: str, duration_s: float = 3600.0, window_s: float = 600.
         rss_samples=m.samples, time_tolerance=time_tolerance, memory_tolerance_bytes=memory_tolerance_bytes)
 
 
-def _soak_in_process(kwargs: dict[str, Any]) -> dict[str, Any]:
+class SoakJob(TypedDict):
+    """The arguments of one ``soak_estimator`` call of ``soak``."""
+
+    name: str
+    duration_s: float
+    window_s: float
+    seed: int
+    options: dict[str, Any]
+
+
+def _soak_in_process(kwargs: SoakJob) -> dict[str, Any]:
     return soak_estimator(**kwargs).to_dict()
 
 
@@ -309,7 +338,8 @@ def soak(estimators: Sequence[str] = SOAK_ESTIMATORS, duration_s: float = 3600.0
     progress(done, total, label) as estimators finish (label: ``soak_status``).
     """
     check_estimator_names(estimators, SOAK_ESTIMATORS)
-    jobs = []
+    check_soak_span(duration_s, window_s, load_robot_config())
+    jobs: list[SoakJob] = []
     for name in estimators:
         d, w = duration_s, window_s
         if name == "smoother-batch" and batch_duration_s is not None and batch_duration_s < duration_s:

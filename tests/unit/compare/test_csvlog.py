@@ -12,8 +12,9 @@ import yaml
 
 from compare.cli.main import main as cli_main
 from compare.io.config import builtin_config, load_robot_config
-from compare.io.csvlog import CsvLogMap, read_csv_log, read_table
+from compare.io.csvlog import CsvLogMap, read_csv_log
 from compare.io.textlog import mrclam_column_map, read_mrclam
+from compare.io.texttable import read_table
 from compare.io.topicmap import load_topic_map, topic_map_from_mapping
 from compare.open_log import open_log
 from fusion.errors import ConfigError, LogError
@@ -267,7 +268,7 @@ def test_locbench_compare_runs_on_tuc(tmp_path):
     stem = _tuc_stem()
     out = tmp_path / "tuc"
     code = cli_main(["compare", str(stem), "--robot", str(TUC_ROBOT), "--topics", str(TUC_MAP),
-                     "--estimators", "ekf,dead-reckoning", "--calibration", "off", "-o", str(out), "-q",
+                     "--estimators", "ekf,dead-reckoning", "--calibrate", "none", "-o", str(out), "-q",
                      "--no-figures", "--workers", "1"])
     assert code == 0
     runs = {r["estimator"]: r for r in json.loads((out / "results.json").read_text())["runs"]}
@@ -289,5 +290,6 @@ def test_inspect_lists_each_part_and_the_sources(tmp_path):
     assert [t.count for t in ins.topics] == [20, 20, 4, 20, 20]
     assert ins.topics[0].rate_hz == pytest.approx(10.0)  # stamps in ms, read in s
     plans = {p.name: (p.status, p.samples) for p in ins.sources}
-    assert plans == {"encoders": ("ok", 20), "gyro": ("ok", 20), "gnss": ("ok", 4), "map_pose": ("ok", 4)}
+    assert plans == {"encoders": ("ok", 20), "gyro": ("ok", 20), "gnss": ("ok", 4), "map_pose": ("ok", 4),
+                     "reference": ("ok", 20)}
     assert "run_gt.txt [heading]" in format_inspection(ins)
