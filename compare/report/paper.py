@@ -157,8 +157,8 @@ def _paper_figures(result: PaperResult, out: Path) -> list[Path]:
         from compare.open_log import open_log
 
         log0 = open_log(f"sim:{0 if not groups else _first_seed(groups)}", robot_config=robot)
-        rad = [(r.label, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
-        bias = [(r.label, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
+        rad = [(r.label, r.t, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
+        bias = [(r.label, r.t, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
         written.append(F.plot_sensitivity(log0.reference, rad, out / "e4_left_radius.png",
                                           "E4 (Fig. 3a): wheel odometry with a left-radius error"))
         written.append(F.plot_sensitivity(log0.reference, bias, out / "e4_gyro_bias.png",
@@ -316,13 +316,14 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
 
     # ---- E4
     lines += ["## E4: sensitivity of odometry to a left-radius error and a gyro bias (Fig. 3)", ""]
-    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_deg, 1)]
+    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_unwrapped_deg, 1)]
             for r in result.sensitivity]
     lines += [markdown_table(["parameter", "perturbation", "final position error [m]", "max position error [m]",
-                              "final yaw error [deg]"], rows), ""]
+                              "final yaw error, unwrapped [deg]"], rows), ""]
     lines += ["Odometry from the true start pose over the whole main run, integrating the measured wheel speeds "
               "with the shared model (paper eq. 2) and the simulator's TRUE parameters, one perturbed. Left-radius "
-              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The "
+              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The yaw "
+              "error is unwrapped: the heading error accumulated over the run, not wrapped to +-180 deg. The "
               "paper shows the trajectories only (no numbers); its point, that fractions of a percent and fractions "
               "of a mrad/s already move the end point by metres, is what the table shows.", ""]
 
