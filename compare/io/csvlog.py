@@ -390,20 +390,9 @@ def read_csv_reference(log_path: str | Path, column_map: CsvLogMap) -> tuple[Tra
     return _trajectory(ref), dict(ref.dropped)
 
 
-def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot_config: RobotConfig | None = None,
-                 name: str | None = None) -> Log:
-    """A Log from text/CSV files through a column map (see the module docstring).
-
-    log_path: what ``{log}`` in the map's file templates stands for (a stem
-    such as ".../Lecture_Hall", a folder, or a file); name: the log's name
-    (default the last component of log_path). robot_config: default the
-    built-in yape. The map's sources the robot config lacks are skipped; a
-    source whose kind the map's roles cannot feed is a ConfigError.
-    """
-    cmap = column_map if isinstance(column_map, CsvLogMap) else load_csv_map(column_map)
-    robot = robot_config if robot_config is not None else load_robot_config()
-    log_path = Path(log_path)
-    where_map = cmap.path or "column map"
+def _used_sources(cmap: CsvLogMap, robot: RobotConfig, where_map: str) -> dict[str, tuple[str, tuple[str, ...]]]:
+    """{source: (kind, roles)} of the map's sources the robot config has (roles () when from_reference); the
+    others skipped with a warning; a kind the map's roles cannot feed is a ConfigError."""
     used: dict[str, tuple[str, tuple[str, ...]]] = {}
     for src_name, src in cmap.sources.items():
         if src_name not in robot.sources:
@@ -427,6 +416,34 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
     if not used:
         raise ConfigError(f"{where_map}: none of its sources ({', '.join(cmap.sources)}) is configured for robot "
                           f"{robot.name} ({', '.join(robot.sources)})")
+    return used
+
+
+def _crop_all(tables: dict[str, _Table], ref: _Table | None) -> tuple[dict[str, _Table], _Table | None]:
+    """The tables and reference cropped to the span every one of them covers (crop: true)."""
+    every = [*tables.values(), *([ref] if ref is not None else [])]
+    t0, t1 = max(t.t[0] for t in every), min(t.t[-1] for t in every)
+    if not t1 > t0:
+        files = sorted({f for t in every for f in t.files})
+        raise LogError(f"{', '.join(files)}: their time spans do not overlap (crop: true)")
+    return {n: _crop_table(t, t0, t1) for n, t in tables.items()}, None if ref is None else _crop_table(ref, t0, t1)
+
+
+def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot_config: RobotConfig | None = None,
+                 name: str | None = None) -> Log:
+    """A Log from text/CSV files through a column map (see the module docstring).
+
+    log_path: what ``{log}`` in the map's file templates stands for (a stem
+    such as ".../Lecture_Hall", a folder, or a file); name: the log's name
+    (default the last component of log_path). robot_config: default the
+    built-in yape. The map's sources the robot config lacks are skipped; a
+    source whose kind the map's roles cannot feed is a ConfigError.
+    """
+    cmap = column_map if isinstance(column_map, CsvLogMap) else load_csv_map(column_map)
+    robot = robot_config if robot_config is not None else load_robot_config()
+    log_path = Path(log_path)
+    where_map = cmap.path or "column map"
+    used = _used_sources(cmap, robot, where_map)
     cache: dict = {}
     tables = {n: _read_source_table(cmap.sources[n], log_path, cache, f"{where_map}: sources.{n}")
               for n, (kind, roles) in used.items() if roles}
@@ -436,13 +453,7 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
                        | ({"reference": (cmap.reference, ref)} if cmap.reference is not None and ref is not None
                           else {}), robot, where_map)
     if cmap.crop:
-        spans = [(t.t[0], t.t[-1]) for t in [*tables.values(), *([ref] if ref is not None else [])]]
-        t0, t1 = max(s[0] for s in spans), min(s[1] for s in spans)
-        if not t1 > t0:
-            files = sorted({f for t in [*tables.values(), *([ref] if ref else [])] for f in t.files})
-            raise LogError(f"{', '.join(files)}: their time spans do not overlap (crop: true)")
-        tables = {n: _crop_table(t, t0, t1) for n, t in tables.items()}
-        ref = None if ref is None else _crop_table(ref, t0, t1)
+        tables, ref = _crop_all(tables, ref)
     sources: dict[str, SourceSeries] = {}
     dropped: dict[str, dict[str, int]] = {}
     for src_name, (kind, roles) in used.items():
