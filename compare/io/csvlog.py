@@ -220,37 +220,52 @@ def _times(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else f"{x:.3g}"
 
 
+def _rate_ratio(name: str, table: _Table, robot: RobotConfig) -> float | None:
+    """The table's median rate over the rate the robot config gives its source (None: no configured rate)."""
+    period = _period_s(table.t)
+    rate = robot.sources[name].rate_hz if name in robot.sources else None
+    return None if rate is None or not math.isfinite(period) else (1.0 / period) / rate
+
+
 def _check_time_scales(tables: Mapping[str, tuple[CsvSource, _Table]], robot: RobotConfig, where: str) -> None:
-    """Warn about a time column whose median period is far off its source's configured rate, or whose span
-    is far shorter than the longest table's: the unit of a time column is the likeliest mistake of a map."""
+    """Warn about a time column whose median period is far off its source's configured rate, or (for a table
+    without a rate to check) whose span is far from the others' while another time unit would fit: the unit of
+    a time column is the likeliest mistake of a map."""
     spans = {n: float(tb.t[-1] - tb.t[0]) for n, (_, tb) in tables.items() if tb.t.size > 1}
-    if not spans:
-        return
-    longest = max(spans, key=lambda n: spans[n])
-    for name, (source, table) in tables.items():
-        if name not in spans:
+    ratios = {n: _rate_ratio(n, tables[n][1], robot) for n in spans}
+    trusted = [n for n, r in ratios.items() if r is not None and 1.0 / TIME_SCALE_FACTOR <= r <= TIME_SCALE_FACTOR]
+    for name in spans:
+        source, table = tables[name]
+        if name in trusted:
             continue
+        problems, off = [], None
+        ratio = ratios[name]
+        if ratio is not None:
+            period = _period_s(table.t)
+            problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {_times(ratio)} times the "
+                            f"{robot.sources[name].rate_hz:g} Hz robot {robot.name} configures for {name}")
+            off = ratio
+        others = [n for n in (trusted or spans) if n != name]
+        if others and spans[name] > 0:
+            base = max(others, key=lambda n: spans[n])
+            span_ratio = spans[name] / spans[base]
+            if not 1.0 / TIME_SCALE_FACTOR <= span_ratio <= TIME_SCALE_FACTOR:
+                how = (f"{_times(1.0 / span_ratio)} times shorter" if span_ratio < 1
+                       else f"{_times(span_ratio)} times longer")
+                problems.append(f"a span of {spans[name]:.6g} s, {how} than the {spans[base]:.6g} s of "
+                                f"{', '.join(tables[base][1].files)}")
+                off = 1.0 / span_ratio if off is None else off
+        if off is None:
+            continue
+        better = _better_time_unit(source, off)
+        if ratio is None and better is None:
+            continue  # only a span unlike the others', and no unit would fit: a source that ran briefly
         unit = source.units.get("time")
         declared = f"declared in {unit!r}" if unit else "in 's' (the default)"
         label = f"{where}: {'reference' if name == 'reference' else 'sources.' + name} ({', '.join(table.files)})"
-        problems, off = [], None
-        period = _period_s(table.t)
-        rate = robot.sources[name].rate_hz if name in robot.sources else None
-        if rate is not None and math.isfinite(period):
-            ratio = (1.0 / period) / rate
-            if not 1.0 / TIME_SCALE_FACTOR <= ratio <= TIME_SCALE_FACTOR:
-                problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {_times(ratio)} times the "
-                                f"{rate:g} Hz robot {robot.name} configures for {name}")
-                off = ratio
-        if spans[name] * TIME_SCALE_FACTOR < spans[longest]:
-            problems.append(f"a span of {spans[name]:.6g} s, {_times(spans[longest] / max(spans[name], 1e-300))} times "
-                            f"shorter than the {spans[longest]:.6g} s of {', '.join(tables[longest][1].files)}")
-            off = spans[longest] / max(spans[name], 1e-300) if off is None else off
-        if off is not None:
-            better = _better_time_unit(source, off)
-            hint = f"; in {better!r} it would fit" if better else ""
-            logger.warning("%s: its time column, %s, gives %s%s: is units.time right?", label, declared,
-                           " and ".join(problems), hint)
+        hint = f"; in {better!r} it would fit" if better else ""
+        logger.warning("%s: its time column, %s, gives %s%s: is units.time right?", label, declared,
+                       " and ".join(problems), hint)
 
 
 def _crop_table(table: _Table, t0: float, t1: float) -> _Table:

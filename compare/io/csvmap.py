@@ -69,9 +69,10 @@ kept) are dropped with a warning and counted in ``Log.metadata["dropped"]``;
 a missing or empty file, a delimiter that does not split the file, a short
 line, a field that is not a number or an unknown unit is an error naming the
 file, the line and the column (``compare.io.texttable``). A time column whose
-median period is 20 times off the robot config's rate of its source, or whose
-span is 20 times shorter than the longest file's, is warned about with the
-numbers (the likeliest mistake: ``units.time``). Robot-config sources the map
+median period is 20 times off the robot config's rate of its source, or
+(without a rate to check, as for the reference) whose span is 20 times off the
+others' while another time unit would fit, is warned about with the numbers
+(the likeliest mistake: ``units.time``). Robot-config sources the map
 does not name are absent; map sources the robot config lacks are skipped with
 a warning. The reader is ``compare.io.csvlog``; the MRCLAM reader
 (``compare.io.textlog``) is a column map built in code.

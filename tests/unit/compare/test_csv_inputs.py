@@ -111,12 +111,26 @@ def test_a_time_column_declared_in_seconds_holding_milliseconds_is_warned(tmp_pa
     assert "in 'ms' it would fit" in w
 
 
+def test_a_reference_time_column_in_the_wrong_unit_is_warned_by_its_span(tmp_path, caplog):
+    t = np.arange(0.0, 60.0, 0.01)
+    _gyro_file(tmp_path / "g.csv", t)
+    (tmp_path / "r.csv").write_text("t,x,y\n" + "".join(f"{1000 * ti:.0f},{ti},0\n" for ti in t[::10]))
+    ref = {"file": "r.csv", "time": "t", "columns": {"x": "x", "y": "y"}}  # stamps in ms, read as s
+    with caplog.at_level(logging.WARNING, logger="compare.io.csvlog"):
+        read_csv_log(tmp_path, _cmap({"gyro": GYRO}, ref), YAPE)
+    (w,) = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert w.startswith("test map: reference (") and "in 's' (the default)" in w
+    assert "a span of 59900 s, 998 times longer than the 59.99 s of" in w and "in 'ms' it would fit" in w
+
+
 def test_plausible_time_columns_are_not_warned(tmp_path, caplog):
     t = np.arange(0.0, 60.0, 0.01)
     _gyro_file(tmp_path / "g.csv", 1000 * t)
+    _gyro_file(tmp_path / "e.csv", t[:200], header="t,r,l")  # encoders for 2 s only, at their 100 Hz
+    enc = {"file": "e.csv", "time": "t", "columns": {"right": "r", "left": "l"}}
     with caplog.at_level(logging.WARNING, logger="compare.io.csvlog"):
-        log = read_csv_log(tmp_path, _cmap({"gyro": GYRO | {"units": {"time": "ms"}}}), YAPE)
-    assert log.source("gyro").t[-1] == pytest.approx(59.99)
+        log = read_csv_log(tmp_path, _cmap({"gyro": GYRO | {"units": {"time": "ms"}}, "encoders": enc}), YAPE)
+    assert log.source("gyro").t[-1] == pytest.approx(59.99) and log.source("encoders").t[-1] == pytest.approx(1.99)
     assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
 
 
