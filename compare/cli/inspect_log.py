@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from compare.cli.options import command_parser
+from compare.cli.options import add_log, add_robot, add_topics, command_parser
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -17,9 +17,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "topic map would produce (converted with --robot, default configs/robots/<map name>.yaml). A column map "
         "(format: csv) lists each file's parts and reads each source on its own. Exit status 2 when a source "
         "of the map cannot be read.")
-    p.add_argument("log", metavar="LOG", help="ROS 1 .bag, ROS 2 bag folder, or MRCLAM stem (.../D6_R1)")
-    p.add_argument("--topics", metavar="MAP", help="topic map YAML (e.g. configs/sources/husky.yaml)")
-    p.add_argument("--robot", metavar="YAML", help="robot config to convert the sources with")
+    add_log(p, help="a ROS 1 .bag, a ROS 2 bag folder, an MRCLAM stem (.../D6_R1), or a text/CSV log with its "
+                     "column map (--topics)")
+    add_topics(p, help="topic map YAML of a bag (e.g. configs/sources/husky.yaml), or column map of a text/CSV "
+                       "log: also list the sources it would produce")
+    add_robot(p, help="robot config to convert the sources with (default configs/robots/<map name>.yaml)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(func=run)
     return p

@@ -69,6 +69,10 @@ class Recorder:
         self.seen.clear()
         self.inner.reset()
 
+    @property
+    def initialized_at_s(self):
+        return self.inner.initialized_at_s
+
     def step(self, t, measurements):
         self.seen.append((t, tuple((m.t, m.source) for m in measurements)))
         return self.inner.step(t, measurements)
@@ -94,6 +98,21 @@ def test_interface(name, ticks):
         assert isinstance(estimate, Estimate)
         assert estimate.t == pytest.approx(tick.t, abs=1e-9)
         assert estimate.x.shape == (8,) and estimate.P.shape == (8, 8)
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_reports_its_initialization_at_the_first_map_pose(name, runs, ticks):
+    """The log has a map pose, which gives the initial pose at once: the tick that delivers the first one."""
+    _, run = runs[name]
+    first = next(tk.t for tk in ticks if any(m.source == "map_pose" for m in tk.measurements))
+    assert run.initialized_at_s == first
+    estimator = make_estimator(name, CONFIG, **OPTIONS.get(name, {}))
+    assert estimator.initialized_at_s is None
+    for tick in ticks[:30]:
+        estimator.step(tick.t, tick.measurements)
+    assert estimator.initialized_at_s == first
+    estimator.reset()
+    assert estimator.initialized_at_s is None
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)

@@ -43,7 +43,7 @@ def test_write_comparison(comparison, tmp_path):
     assert doc["metadata"]["versions"]["numpy"]
     assert "gtsam" in doc["metadata"]["versions"] and "locbench" in doc["metadata"]["versions"]
     report = (tmp_path / "report.md").read_text()
-    assert "| estimator | calibration | reference | pos RMSE [m]" in report
+    assert "| estimator | calibration | reference | initialized at [s] | pos RMSE [m]" in report
     assert "## Runtime" in report and "real-time factor" in report
     names = {p.name for p in written.figures}
     assert {"runtime.png"} <= names
@@ -79,7 +79,7 @@ def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
     bag = tmp_path / "unseen_robot_run"
     shutil.move(str(w.bag), bag)
     out = tmp_path / "out"
-    rc = main(["compare", str(bag), "--estimators", "ekf", "--scenario", "e1_map_only", "--calibration", "both",
+    rc = main(["compare", str(bag), "--estimators", "ekf", "--scenario", "e1_map_only",
                "--topics", str(tmap_path), "-o", str(out), "--no-figures", "-q"])
     assert rc == 0, capsys.readouterr()
     doc = json.loads((out / "results.json").read_text())
