@@ -414,3 +414,22 @@ def test_iso_8601_date_times_as_the_time_column(tmp_path):
     with pytest.raises(LogError, match=r"g.csv:4, column 1 \(time\): not an ISO 8601 date-time \(units: iso8601\): "
                                        r"'yesterday'"):
         read_csv_log(tmp_path, _cmap({"gyro": gyro | {"arrival": None}}), YAPE)
+
+
+def test_the_readme_column_map_reads_its_example_files(tmp_path):
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[3] / "README.md").read_text()
+    section = readme[readme.index("## Text and CSV logs"):]
+    block = section[section.index("```yaml\n") + 8:section.index("```", section.index("```yaml\n") + 8)]
+    (tmp_path / "map.yaml").write_text(block)
+    t = np.arange(0.0, 10.0, 0.01)
+    _wheels(tmp_path, t, 0.5 + 0 * t, 0.5 + 0 * t)
+    (tmp_path / "w.csv").rename(tmp_path / "run_wheels.csv")
+    _gyro_file(tmp_path / "run_gyro.csv", t, header="t,wz,t_arr")
+    (tmp_path / "run_gps.csv").write_text("t,x,y\n" + "".join(f"{ti:.1f},{0.5 * ti:.3f},0\n" for ti in t[::10]))
+    (tmp_path / "run_gt.csv").write_text("t,x,y\n" + "".join(f"{ti:.2f},{0.5 * ti:.3f},0\n" for ti in t[::5]))
+    log = read_csv_log(tmp_path / "run", CsvLogMap.from_mapping(yaml.safe_load(block), "README"), YAPE)
+    assert {n: len(s) for n, s in log.sources.items()} == {"encoders": 1000, "gyro": 1000, "gnss": 100}
+    np.testing.assert_allclose(log.source("encoders").z, 0.5 / 0.125)  # m/s through the 0.125 m radii
+    assert log.reference is not None and not log.reference.yaw_known
