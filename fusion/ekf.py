@@ -34,7 +34,7 @@ discounts the gyro. The effective track T is a state (the 9-state layout)
 only when "track" is calibrated; otherwise the model uses the configured
 track width. Both backends run on either layout.
 
-Robust losses per source (``sources.<name>.robust``, issue 12):
+Robust losses per source (``sources.<name>.robust``):
 
 - ``gate`` (``gate_probability`` is its short form): a measurement whose own
   NIS nu' (H P H' + R)^-1 nu exceeds the chi-square quantile is rejected
@@ -51,7 +51,7 @@ Robust losses per source (``sources.<name>.robust``, issue 12):
   the inflated R, innovation records with the S it used) is the tick's. A
   huber source whose residuals stay within k sigmas gets the plain update.
 
-Late measurements (issue 12; ``estimator.late_measurements`` or the
+Late measurements (``estimator.late_measurements`` or the
 ``late_measurements`` option). A tick delivers what *arrived* in
 (t_{k-1}, t_k]; a measurement is late when its stamp is not after the
 previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
@@ -70,56 +70,40 @@ previous tick (t <= t_{k-1}): it belongs to an earlier tick's interval.
   innovation records of a replayed measurement are reported with the tick
   it arrived on (after the replayed tick's time, ``Innovation.t``).
 
-  Why replay is the default: it is the only policy whose estimate does not
-  depend on transport delays (within the history), it changes nothing when
-  nothing is late (with ``t_arrival == t`` every policy gives the same
-  estimates, bit for bit), and it costs nothing then but copying the tick's
-  posterior into the history (inside the compiled step; the history's memory
-  is bounded by ``history_s`` and ``HISTORY_MAX_TICKS``).
+  Why replay is the default: its estimate alone does not depend on transport
+  delays (within the history), and when nothing is late it gives the other
+  policies' estimates bit for bit at the cost of copying each posterior into
+  the bounded history (``history_s``, ``HISTORY_MAX_TICKS``).
 
   Before the pose is initialized there is no history: late measurements are
   used as if current then (``drop`` still drops them), so that an
   initializing fix that arrives late still initializes.
 
-Guards (issue 14; ``fusion.plausibility``, the rules every estimator
-shares). A non-finite value or covariance is dropped and counted
-(``dropped["non-finite"]``); a stamp or arrival time that is not finite, a
-finite but absurd value (beyond ``InputLimits``, by default 1e3 rad/s for a
-wheel, 1e2 rad/s for the gyro, 1e7 m for a position, 1e4 rad for a yaw; the
-``input_limits`` option changes them) or a covariance that is not symmetric
-positive definite raises ``EstimatorError`` naming the source and the time,
-before the tick changes anything (the compiled kernel checks the same rules
-as ``plausibility.InputGuard``, which the numpy path calls). A non-finite tick time raises too.
-If x or P ever became non-finite, the step raises ``EstimatorError`` with the
-time, and the filter refuses further ticks until ``reset()``: it never
+Guards (``fusion.plausibility``, the rules every estimator shares; the
+compiled kernel checks the same ones). A non-finite sample is dropped and
+counted (``dropped["non-finite"]``); an absurd one (beyond the
+``input_limits`` option, a ``MagnitudeLimits``), a covariance that is not
+symmetric positive definite or a non-finite time raises ``EstimatorError``
+before the tick changes anything. If x or P became non-finite the step raises
+with the time and the filter refuses further ticks until ``reset()``: it never
 returns a NaN estimate.
 
 Memory. A tick of more than ``CHUNK_MEASUREMENTS`` (32) measurements is
 stacked in chunks: each chunk's optimal sequential gain makes up the same
 stacked gain (G <- G + K_c (E_c - H_c G)), masked and applied once, so the
 result is the stacked update (to rounding) with memory linear in the tick's
-size instead of quadratic; a tick of up to 32 measurements is computed as
-before, operation for operation. Innovation records of a chunked tick are per
+size instead of quadratic. Innovation records of a chunked tick are per
 source and chunk.
 
-Speed. The filter has two implementations of the same tick, chosen per
-instance (``backend``):
-
-- ``"compiled"`` (default when every source uses one of the four built-in
-  measurement models): the tick runs as numba kernels
-  (``fusion._ekf_kernels``) on preallocated buffers, with Cholesky solves
-  instead of general-purpose LAPACK calls. ``step`` (the online path) packs
-  the tick's measurements into one bytes object and makes one compiled call
-  on the filter's two state buffers (``fusion.ekf_packed``); ``run_ticks``
-  (the offline whole-log path) packs every tick and loops over the very same
-  per-tick kernel in compiled code, late measurements and replays included,
-  so both give the same estimates. ``load_kernels()`` loads (or compiles) the
-  kernels and returns the seconds it took: the warm-up to report apart from
-  step times.
-- ``"numpy"``: the reference implementation (``fusion.ekf_reference``) that
-  calls the shared model's classes. It is used for sources of any other
-  model class (adding a source needs no kernel), and as the test oracle the
-  compiled kernels are checked against.
+Speed. Two implementations of the same tick, chosen per instance
+(``backend``): ``"compiled"`` (default when every source uses a built-in
+measurement model) runs numba kernels (``fusion._ekf_kernels``) on
+preallocated buffers, one compiled call per ``step`` (``fusion.ekf_packed``)
+and one loop over the same per-tick kernel for the whole log in
+``run_ticks``, so both give the same estimates (``load_kernels()`` is the
+warm-up, to report apart); ``"numpy"`` (``fusion.ekf_reference``) calls the
+shared model's classes, serves sources of any other model class, and is the
+oracle the kernels are tested against.
 """
 
 from __future__ import annotations
@@ -128,8 +112,9 @@ import logging
 import math
 import struct
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -140,9 +125,9 @@ from .errors import ConfigError, EstimatorError
 from .initialization import PoseInitializer, prior_state
 from .measurements import EncoderModel, GnssModel, GyroModel, PoseModel
 from .plausibility import (
-    DEFAULT_INPUT_LIMITS,
+    DEFAULT_MAGNITUDE_LIMITS,
     InputGuard,
-    InputLimits,
+    MagnitudeLimits,
     absurd_value_message,
     bad_covariance_message,
     bad_time_message,
@@ -167,10 +152,10 @@ _object_new = object.__new__
 _EVENTS = 32  # the compiled tick's status "fine, and a counter left zero" (_ekf_kernels.EVENTS)
 
 CAPABILITIES = Capabilities(
-    robust_kernels={"gate", "huber", "cauchy"},
-    late_policies=set(LATE_POLICIES),
-    calibration_groups=set(GROUP_NAMES),
-    options={"corrected_without_absolute", "backend", "late_measurements", "history_s", "input_limits"},
+    robust_kernels=frozenset({"gate", "huber", "cauchy"}),
+    late_policies=frozenset(LATE_POLICIES),
+    calibration_groups=frozenset(GROUP_NAMES),
+    options=frozenset({"corrected_without_absolute", "backend", "late_measurements", "history_s", "input_limits"}),
 )
 
 
@@ -181,28 +166,18 @@ def _load_kernels():
     return _ekf_kernels
 
 
-def load_kernels() -> float:
+def load_kernels(clock: Callable[[], float] = time.perf_counter) -> float:
     """Load (or, the first time on a machine, compile) every compiled EKF kernel; the seconds it took.
 
     The first call in a process pays numba's import and cache load (or JIT
     compile); later calls return about 0. Report it as the warm-up, apart
-    from step times.
+    from step times. clock: seconds, ``time.perf_counter`` (a test injects a fake one).
     """
-    start = time.perf_counter()
-    from .config import RobotConfig as _RobotConfig
+    start = clock()
+    from .warm_up import LAYOUT_GROUPS, warm_up_config
 
-    for groups in (["radii", "bias"], ["radii", "bias", "track"]):
-        config = _RobotConfig.from_mapping({
-            "name": "warm-up",
-            "geometry": {"track_width_m": 0.5, "wheel_radius_right_m": 0.1, "wheel_radius_left_m": 0.1},
-            "process_noise": {"X": 1e-6, "Y": 1e-6, "psi": 1e-6, "wR": 1.0, "wL": 1.0, "RR": 1e-10, "RL": 1e-10,
-                              "b": 1e-9},
-            "estimator": {"calibrate": groups},
-            "sources": {"encoders": {"kind": "encoders", "sigma_rad_s": 0.1},
-                        "gyro": {"kind": "gyro", "sigma_rad_s": 0.01},
-                        "gnss": {"kind": "gnss", "sigma_m": 0.02, "lever_arm_d_m": 0.0, "lever_arm_alpha_rad": 0.0},
-                        "map_pose": {"kind": "pose", "sigma_xy_m": 0.05, "sigma_yaw_rad": 0.01}},
-        }, where="warm-up")
+    for groups in LAYOUT_GROUPS:
+        config = warm_up_config(groups)
         ticks = [(0.0, [Measurement(0.0, "map_pose", np.zeros(3)), Measurement(0.0, "encoders", np.ones(2))]),
                  (0.1, [Measurement(0.1, "encoders", np.ones(2)), Measurement(0.1, "gyro", np.zeros(1)),
                         Measurement(0.1, "gnss", np.zeros(2), np.eye(2) * 1e-4)]),
@@ -212,7 +187,7 @@ def load_kernels() -> float:
             ekf.step(t, ms)
         ekf.last_innovations  # noqa: B018 (builds the records)
         ekf.run_ticks(ticks)
-    return time.perf_counter() - start
+    return clock() - start
 
 
 @dataclass(frozen=True)
@@ -292,7 +267,7 @@ class Ekf:
     (the reference implementation on the shared model's classes);
     late_measurements (apply | drop | replay; default the config's
     ``estimator.late_measurements``, else "replay") and history_s [s]
-    (default the config's); input_limits (``InputLimits``: the plausible
+    (default the config's); input_limits (``MagnitudeLimits``: the plausible
     ranges of measurement values); corrected_without_absolute (the states
     corrected on ticks without an absolute source; the paper's: the wheel
     speeds). Any other option, or a config setting the EKF cannot honour, is
@@ -304,7 +279,7 @@ class Ekf:
 
     def __init__(self, config: RobotConfig, corrected_without_absolute: Sequence[int] = tuple(WHEEL_SPEEDS),
                  backend: str = "auto", late_measurements: str | None = None, history_s: float | None = None,
-                 input_limits: InputLimits | None = None, **unknown) -> None:
+                 input_limits: MagnitudeLimits | None = None, **unknown) -> None:
         CAPABILITIES.check_options("ekf", unknown)
         CAPABILITIES.check("ekf", config)
         if backend not in BACKENDS:
@@ -317,8 +292,9 @@ class Ekf:
         if isinstance(history_s, bool) or not isinstance(history_s, (int, float)) or not (
                 math.isfinite(history_s) and history_s > 0):
             raise ConfigError(f"ekf: history_s must be a positive number of seconds, got {history_s!r}")
-        if input_limits is not None and not isinstance(input_limits, InputLimits):
-            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.InputLimits, got {input_limits!r}")
+        if input_limits is not None and not isinstance(input_limits, MagnitudeLimits):
+            raise ConfigError(f"ekf: input_limits must be a fusion.plausibility.MagnitudeLimits, "
+                              f"got {input_limits!r}")
         self.config = config
         self.model = config.model
         self.layout = config.layout
@@ -326,7 +302,7 @@ class Ekf:
         self.calibration = config.estimator.calibration
         self.late_measurements = policy
         self.history_s = float(history_s)
-        self.input_limits = input_limits or DEFAULT_INPUT_LIMITS
+        self.input_limits = input_limits or DEFAULT_MAGNITUDE_LIMITS
         self._n = self.layout.dim
         self._models = {name: src.model for name, src in config.sources.items()}
         self._names = tuple(self._models)
@@ -347,7 +323,7 @@ class Ekf:
         self._initializer = PoseInitializer(config)
         self._pending: list[Measurement] = []
         self._warned: set[str] = set()
-        self._kernels = None
+        self._kernels: ModuleType | None = None  # fusion._ekf_kernels on the compiled backend
         if backend != "numpy":
             unsupported = [n for n, m in self._models.items() if type(m) not in _KERNEL_MODELS]
             kernels = _load_kernels() if not unsupported else None
@@ -365,15 +341,20 @@ class Ekf:
 
     # -- Estimator protocol -------------------------------------------------
 
+    def warm_up(self) -> float:
+        """Load or compile the compiled backend's kernels (``load_kernels``) before any step is timed."""
+        return load_kernels() if self.backend == "compiled" else 0.0
+
     def reset(self) -> None:
         x0, P0 = prior_state(self.config)
         self.t: float | None = None
         self.initialized = False
+        self.initialized_at_s: float | None = None
         self._fast = False
         self._initializer.reset()
         self._pending.clear()
         self._innovations: list[Innovation] | None = []
-        self._offline_last = None
+        self._offline_last: tuple[InnovationArrays, np.ndarray] | None = None
         self._dropped_py: dict[str, int] = {}
         self._late_pre = {"applied": 0, "dropped": 0}
         if self._kernels is not None:
@@ -388,7 +369,7 @@ class Ekf:
         # the online fast path (compiled, initialized): pack, one compiled call, the estimate
         t = float(t)
         spec, raw, raw_nbytes, online, fbuf, ibuf, x, P = self._fast_path
-        parts = []
+        parts: list[bytes] = []
         add = parts.append
         ndarray, f8, head = np.ndarray, _F8, _PACK_HEAD
         try:
@@ -534,7 +515,13 @@ class Ekf:
 
     # -- set-up of the compiled backend ------------------------------------------------------
 
-    def _setup_kernels(self, kernels) -> None:
+    def _compiled(self) -> ModuleType:
+        """The kernels module, for the methods of the compiled backend."""
+        if self._kernels is None:
+            raise EstimatorError("ekf: internal error: a compiled-backend method called on the numpy backend")
+        return self._kernels
+
+    def _setup_kernels(self, kernels: ModuleType) -> None:
         from .ekf_packed import PackedState
 
         self._kernels = kernels
@@ -614,7 +601,7 @@ class Ekf:
             return Estimate(t, core.x.copy(), core.P.copy())
         return self._step_before_initialization(t, rows)
 
-    def _step_before_initialization(self, t: float, rows: list[Row]) -> Estimate:
+    def _step_before_initialization(self, t: float, rows: list[_InRow]) -> Estimate:
         """A tick before the pose is known: predict, offer the tick to the initializer, fuse the relative rows."""
         Ts = 0.0 if self.t is None else t - self.t
         if self.t is not None:
@@ -626,25 +613,25 @@ class Ekf:
             else:
                 self._late_pre["applied"] += len(late)
         compiled = self._kernels is not None
-        x, P = (self._pk.x, self._pk.P) if compiled else (None, None)
         if Ts > 0:
             if compiled:
-                self._k_predict(x, P, Ts, self._pk.model_params, self._pk.xn, self._pk.F, self._pk.tmp)
+                self._k_predict(self._pk.x, self._pk.P, Ts, self._pk.model_params, self._pk.xn, self._pk.F, self._pk.tmp)
             else:
                 self._core.predict(Ts)
         self.t = t
         found = self._initializer.offer(t, [Measurement(r.t, r.source, r.z, r.R_given) for r in rows])
         if found is not None:
             if compiled:
-                found.apply_to(x, P)
+                found.apply_to(self._pk.x, self._pk.P)
             else:
                 found.apply_to(self._core.x, self._core.P)
             self.initialized = True
+            self.initialized_at_s = t
             logger.debug("ekf: initialized at t=%.3f pose=%s", t, found.pose)
         relative = [r for r in rows if not self._models[r.source].absolute]
         if compiled:
             self._correct_rows_compiled(t, relative)
-            ibuf, k = self._pk.ibuf, self._kernels
+            ibuf, k = self._pk.ibuf, self._compiled()
             self._guard(t, self._pk.x, self._pk.P)
             self._pk.fbuf[k.F_T_PREV] = t
             ibuf[k.I_HAS_PREV] = 1
@@ -665,9 +652,9 @@ class Ekf:
         self._log_counters()
         return Estimate(t, core.x.copy(), core.P.copy())
 
-    def _correct_rows_compiled(self, t: float, rows: list) -> None:
+    def _correct_rows_compiled(self, t: float, rows: list[_InRow]) -> None:
         """Correct the packed state with validated rows (the kernel of the initialized ticks)."""
-        pk, k = self._pk, self._kernels
+        pk, k = self._pk, self._compiled()
         n = len(rows)
         if n == 0:
             k.wrap_heading(pk.x)
@@ -685,7 +672,7 @@ class Ekf:
         self._innovations = None
 
     def _fill_row(self, src, f, q, r) -> None:
-        k = self._kernels
+        k = self._compiled()
         d = r.z.size
         src[q] = self._index[r.source]
         f[q, :] = 0.0
@@ -697,7 +684,7 @@ class Ekf:
             f[q, k.MEAS_HAS_COV] = 1.0
         f[q, k.MEAS_T] = r.t
 
-    def _validated_rows(self, t: float, measurements: Iterable[Measurement]) -> list:
+    def _validated_rows(self, t: float, measurements: Iterable[Measurement]) -> list[_InRow]:
         """The usable measurements as rows, by ``plausibility.InputGuard``'s rules: unknown source, wrong
         shape, non-finite stamp, absurd value or bad covariance raise (before anything is counted); non-finite
         values are dropped and counted."""
@@ -798,7 +785,7 @@ class Ekf:
 
     def _after_status(self, status: int, t: float, blob: bytes, measurements: Sequence[Measurement]) -> None:
         """Grow and retry on NEED_CAPACITY, log events, raise for errors (the online path)."""
-        k, pk = self._kernels, self._pk
+        k, pk = self._compiled(), self._pk
         while status == k.NEED_CAPACITY:
             pk.grow_from_needs()
             self._bind_buffers()
@@ -813,7 +800,7 @@ class Ekf:
     def _error(self, status: int, t: float, src: np.ndarray, f: np.ndarray, measurements: Sequence[Measurement],
                t_prev: float | None = None):
         """The EstimatorError of a compiled tick's error status (rows src, f packed from ``measurements``)."""
-        k, i = self._kernels, self._pk.ibuf
+        k, i = self._compiled(), self._pk.ibuf
         if status == k.ERR_BACKWARDS:
             prev = self._pk.fbuf[k.F_T_PREV] if t_prev is None else t_prev
             return EstimatorError(f"ekf: tick time went backwards ({t:.6f} after {prev:.6f})")
@@ -841,22 +828,22 @@ class Ekf:
         return EstimatorError(f"ekf: internal error {status} at t={t:.6f} s (packing)")
 
     def _compiled_records(self) -> list[Innovation]:
-        pk, k = self._pk, self._kernels
+        pk, k = self._pk, self._compiled()
         if self._offline_last is not None:
             arrays, rows = self._offline_last
             return [arrays.record(int(r)) for r in rows]
         n = int(pk.ibuf[k.I_REC_N])
         out = []
         for r in range(n):
-            si, rows, gated, o, so, _fresh = (int(v) for v in pk.rec_i[r])
-            out.append(Innovation(float(pk.rec_f[r, 1]), self._names[si], pk.rec_nu[o : o + rows].copy(),
-                                  pk.rec_S[so : so + rows * rows].reshape(rows, rows).copy(), float(pk.rec_f[r, 0]),
+            si, m, gated, o, so, _fresh = (int(v) for v in pk.rec_i[r])  # m: the record's rows
+            out.append(Innovation(float(pk.rec_f[r, 1]), self._names[si], pk.rec_nu[o : o + m].copy(),
+                                  pk.rec_S[so : so + m * m].reshape(m, m).copy(), float(pk.rec_f[r, 0]),
                                   bool(gated)))
         return out
 
     def _run_compiled(self, t: np.ndarray, pairs, k0: int, out_x: np.ndarray, out_P: np.ndarray) -> InnovationArrays:
         """Ticks k0.. of run_ticks in the compiled loop; their innovation records."""
-        k = self._kernels
+        k = self._compiled()
         tick_lo, meas_src, meas_f, flat = self._pack_ticks([p[1] for p in pairs[k0:]])
         counts = np.diff(tick_lo)
         n_meas = int(meas_src.size)
@@ -906,7 +893,7 @@ class Ekf:
     def _pack_ticks(self, tick_measurements: Sequence[Sequence[Measurement]]):
         """Flat measurement rows of many ticks for the compiled loop, and the flat list of measurements they came
         from (shapes, sources and arrival times checked here; stamps and values by the kernel)."""
-        ker = self._kernels
+        ker = self._compiled()
         counts = np.fromiter((len(ms) for ms in tick_measurements), dtype=np.int64, count=len(tick_measurements))
         tick_lo = np.zeros(counts.size + 1, dtype=np.int64)
         np.cumsum(counts, out=tick_lo[1:])
@@ -1068,4 +1055,4 @@ def run_offline(config: RobotConfig, ticks: Sequence, **options) -> OfflineRun:
 
 
 __all__ = ["BACKENDS", "CAPABILITIES", "DEFAULT_HISTORY_S", "DEFAULT_LATE_POLICY", "HISTORY_MAX_TICKS", "Ekf",
-           "InnovationArrays", "InputLimits", "OfflineRun", "load_kernels", "run_offline"]
+           "InnovationArrays", "MagnitudeLimits", "OfflineRun", "load_kernels", "run_offline"]

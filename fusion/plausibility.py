@@ -1,35 +1,24 @@
-"""What an estimator accepts as input, and what it refuses to output (issue 14: estimators guard themselves).
+"""What an estimator accepts as input and refuses to output: one rule for every estimator.
 
-The converters check physical ranges with configurable limits before any
-estimator runs; these guards are the estimators' own, for the Python API
-where no converter runs. One rule for every estimator (the EKF's compiled
-kernels check the very same rules with the very same bounds, see
+The log readers check physical ranges before any estimator runs; these
+guards are the estimators' own, for the Python API where no reader runs (the
+EKF's compiled kernels apply the same rules and bounds,
 ``fusion._ekf_kernels.check_rows``):
 
-- a sample whose value or covariance is not finite (NaN, inf) is **dropped**
-  and counted (``dropped["non-finite"]``): a sensor that glitches once
-  should not stop a robot;
-- a stamp (or an arrival time) that is not a finite time, a finite value
-  beyond any physical sensor (``InputLimits``: by default a wheel at 1e3
-  rad/s, a gyro at 100 rad/s, a position 1e7 m from the working frame's
-  origin) or a covariance that is not symmetric positive definite is an
-  ``EstimatorError`` naming the estimator, the source, the stamp and the
-  field: such input means a unit or frame mistake upstream, and fusing it
-  would give a silently wrong answer (the estimator is left as it was before
-  the tick, so a caller may catch the error and go on);
+- a sample whose value or covariance is not finite is **dropped** and counted
+  (``dropped["non-finite"]``): a sensor that glitches once should not stop a robot;
+- a stamp or arrival that is not a finite time, a value beyond any physical
+  sensor (``MagnitudeLimits``) or a covariance that is not symmetric positive
+  definite is an ``EstimatorError`` naming the estimator, source, stamp and
+  field: it means a unit or frame mistake upstream (the estimator is left as
+  it was before the tick, so a caller may catch the error and go on);
 - an estimate that is not finite is an ``EstimatorError`` with the time.
 
-The limits are far outside what any robot does (so a correct log never
-trips them) and far inside the range where the arithmetic breaks down. They
-do not depend on the robot config, so that every estimator applies the same
-bounds to the same sample; change them per estimator with
-``InputLimits(...)`` (``Ekf(config, input_limits=...)``,
-``InputGuard(name, sources, limits=...)``).
-
-Covariances: symmetric to ``COVARIANCE_SYMMETRY_RTOL`` of their largest
-entry, and positive definite (a Cholesky factor exists). Positive definite,
-not merely semi-definite: a zero variance claims a perfect sensor, which a
-factor graph's noise model cannot invert and an EKF should not believe.
+The bounds are far outside what any robot does and far inside where the
+arithmetic breaks down; they do not depend on the robot config, so every
+estimator applies the same bounds to the same sample. Positive definite, not
+semi-definite: a zero variance claims a perfect sensor, which a factor graph
+cannot invert and an EKF should not believe.
 """
 
 from __future__ import annotations
@@ -48,7 +37,7 @@ _SYMMETRY_TOLERANCE = COVARIANCE_SYMMETRY_RTOL  # the name the smoother's first 
 
 
 @dataclass(frozen=True)
-class InputLimits:
+class MagnitudeLimits:
     """The largest plausible |value| of each component of the built-in measurement kinds, in SI units.
 
     wheel_speed_rad_s: encoders (1e3 rad/s: 125 m/s on a 0.125 m wheel);
@@ -71,10 +60,10 @@ class InputLimits:
         for f in fields(self):
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-                raise ConfigError(f"InputLimits.{f.name} must be a positive number, got {value!r}")
+                raise ConfigError(f"MagnitudeLimits.{f.name} must be a positive number, got {value!r}")
 
     def bounds(self, kind: str, dim: int) -> tuple[tuple[float, ...], tuple[str, ...]]:
-        """(bound per component (dim,), the InputLimits field behind each) for a measurement kind."""
+        """(bound per component (dim,), the MagnitudeLimits field behind each) for a measurement kind."""
         per_kind = {
             "encoders": ("wheel_speed_rad_s", "wheel_speed_rad_s"),
             "gyro": ("yaw_rate_rad_s",),
@@ -87,18 +76,18 @@ class InputLimits:
         return tuple(float(getattr(self, n)) for n in names), names
 
 
-DEFAULT_INPUT_LIMITS = InputLimits()
+DEFAULT_MAGNITUDE_LIMITS = MagnitudeLimits()
 # the default bound per component of each built-in kind (what InputGuard applies unless told otherwise)
 PLAUSIBLE_MAGNITUDE: dict[str, tuple[float, ...]] = {
-    kind: DEFAULT_INPUT_LIMITS.bounds(kind, dim)[0] for kind, dim in (("encoders", 2), ("gyro", 1), ("gnss", 2),
+    kind: DEFAULT_MAGNITUDE_LIMITS.bounds(kind, dim)[0] for kind, dim in (("encoders", 2), ("gyro", 1), ("gnss", 2),
                                                                        ("pose", 3))
 }
-PLAUSIBLE_MAGNITUDE_OTHER = DEFAULT_INPUT_LIMITS.other_kinds
+PLAUSIBLE_MAGNITUDE_OTHER = DEFAULT_MAGNITUDE_LIMITS.other_kinds
 
 
-def plausible_bounds(kind: str, dim: int, limits: InputLimits | None = None) -> tuple[float, ...]:
+def plausible_bounds(kind: str, dim: int, limits: MagnitudeLimits | None = None) -> tuple[float, ...]:
     """The per-component magnitude bound (dim,) for a measurement kind."""
-    return (limits or DEFAULT_INPUT_LIMITS).bounds(kind, dim)[0]
+    return (limits or DEFAULT_MAGNITUDE_LIMITS).bounds(kind, dim)[0]
 
 
 # -- the messages (one wording for every estimator) ---------------------------------------------------------
@@ -107,7 +96,7 @@ def plausible_bounds(kind: str, dim: int, limits: InputLimits | None = None) -> 
 def absurd_value_message(estimator: str, source: str, kind: str, t: float, component: int, value: float,
                          bound: float, field: str) -> str:
     return (f"{estimator}: source {source!r} at t={t:.6f} s: value[{component}] = {value!r} is beyond any physical "
-            f"{kind} measurement (|value| <= {bound:g}, InputLimits.{field})")
+            f"{kind} measurement (|value| <= {bound:g}, MagnitudeLimits.{field})")
 
 
 def bad_covariance_message(estimator: str, source: str, t: float, problem: str, cov=None) -> str:
@@ -136,18 +125,19 @@ class InputGuard:
     """Checks one estimator's measurements against the rules above.
 
     estimator: its name (for messages); sources: {source name: measurement
-    model}; limits: the bounds (default ``DEFAULT_INPUT_LIMITS``).
+    model}; limits: the bounds (default ``DEFAULT_MAGNITUDE_LIMITS``).
     ``check(m)`` returns True for a usable sample, False for a non-finite
     one (the caller drops and counts it), and raises ``EstimatorError`` for
     an unknown source, a wrong shape, a stamp that is not a finite time, an
     absurd value or a covariance that is not symmetric positive definite.
     """
 
-    def __init__(self, estimator: str, sources, limits: InputLimits | None = None) -> None:
-        if limits is not None and not isinstance(limits, InputLimits):
-            raise ConfigError(f"{estimator}: input limits must be a fusion.plausibility.InputLimits, got {limits!r}")
+    def __init__(self, estimator: str, sources, limits: MagnitudeLimits | None = None) -> None:
+        if limits is not None and not isinstance(limits, MagnitudeLimits):
+            raise ConfigError(f"{estimator}: input limits must be a fusion.plausibility.MagnitudeLimits, "
+                              f"got {limits!r}")
         self.estimator = estimator
-        self.limits = limits or DEFAULT_INPUT_LIMITS
+        self.limits = limits or DEFAULT_MAGNITUDE_LIMITS
         self._models = dict(sources)
         self._bounds = {name: self.limits.bounds(m.kind, m.dim) for name, m in self._models.items()}
         self._good_covariances: dict[bytes, bool] = {}
@@ -165,15 +155,16 @@ class InputGuard:
             shape = np.shape(m.value) if value is None else value.shape
             raise EstimatorError(f"{self.estimator}: source {m.source!r} gave a value of shape {shape}, "
                                  f"expected ({model.dim},)")
-        cov = m.covariance
-        if cov is not None:
+        raw_cov = m.covariance
+        cov = None
+        if raw_cov is not None:
             try:
-                cov = np.asarray(cov, dtype=float)
+                cov = np.asarray(raw_cov, dtype=float)
             except (TypeError, ValueError):
                 cov = None
             if cov is None or cov.shape != (model.dim, model.dim):
                 raise EstimatorError(f"{self.estimator}: source {m.source!r} gave a covariance of shape "
-                                     f"{np.shape(m.covariance)}, expected ({model.dim}, {model.dim})")
+                                     f"{np.shape(raw_cov)}, expected ({model.dim}, {model.dim})")
         values = value.tolist()
         if not all(map(math.isfinite, values)) or (cov is not None and not np.isfinite(cov).all()):
             return False

@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,12 +39,12 @@ from typing import Any
 import numpy as np
 
 from compare.estimators import estimator_entry
-from compare.harness.runner import Progress, RunResult, Tick, TickObserver, run_estimator, tick_schedule
+from compare.harness.runner import ClockNs, Progress, RunResult, Tick, TickObserver, run_estimator, tick_schedule
 from compare.harness.time_offsets import apply_time_offsets
 from compare.log import Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S, PoseErrors, estimate_trajectory, gnss_lever_arm, pose_errors
 from compare.metrics.result import RunMetrics
-from compare.metrics.score import runtime_only, score_against_source, score_run
+from compare.metrics.score import runtime_only, score_against_source, score_run, scoring_start_s
 from compare.metrics.smoothed import score_smoothed, smoothed_lag_s
 from compare.scenarios.operations import ABSOLUTE_KINDS
 from compare.scenarios.scenario import NOMINAL, Scenario
@@ -154,6 +155,13 @@ class CaseRun:
     def calibrated(self) -> bool:
         return bool(self.calibration)
 
+    @property
+    def scored(self) -> RunMetrics:
+        """The metrics of a run made with ``score=True``."""
+        if self.metrics is None:
+            raise ValueError(f"the {self.estimator} run was not scored (run_case(..., score=False))")
+        return self.metrics
+
 
 def case_config(estimator: str, robot: RobotConfig, inputs: Log, calibration: Calibration = None
                 ) -> tuple[RobotConfig, RobotConfig]:
@@ -189,8 +197,14 @@ def primary_reference(original: Log, scenario: Scenario) -> tuple[Trajectory | S
              and s.name not in scenario.withheld]
     fused.sort(key=lambda s: ABSOLUTE_KINDS.index(s.kind))
     if fused:
-        logger.warning("log %s, scenario %s: no ground truth and no withheld source; scoring against the FUSED "
-                       "source %s (not an independent reference)", original.name, scenario.name, fused[0].name)
+        if scenario.source_outage_windows(original).get(fused[0].name):
+            # its outages (sliding windows) withhold it: the drift is read against samples never fused
+            logger.debug("log %s, scenario %s: scoring against %s, withheld in the outage windows",
+                         original.name, scenario.name, fused[0].name)
+        else:
+            logger.warning("log %s, scenario %s: no ground truth and no withheld source; scoring against the "
+                           "FUSED source %s (not an independent reference)", original.name, scenario.name,
+                           fused[0].name)
         return fused[0], False
     return None, False
 
@@ -202,22 +216,26 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
     windows = case.outage_windows
     t_origin = original.t_start
     reference, independent = primary_reference(original, scenario)
+    # every statistic starts once the estimator knows its pose (never initialized: nothing is scored)
+    initialized_at_s = math.inf if run.initialized_at_s is None else run.initialized_at_s
+    t_min = scoring_start_s(t_origin, warmup_s, initialized_at_s)
     series: dict[str, ErrorSeries] = {}
     if reference is None:
         metrics = runtime_only(run, inputs)
     else:
-        metrics = score_run(run, inputs, reference, windows, robot_config, warmup_s=warmup_s, t_origin=t_origin)
+        metrics = score_run(run, inputs, reference, windows, robot_config, warmup_s=warmup_s, t_origin=t_origin,
+                            initialized_at_s=initialized_at_s)
         lever = gnss_lever_arm(reference, robot_config)
         series["primary"] = ErrorSeries.of(pose_errors(estimate_trajectory(run), reference, lever_arm=lever,
-                                                       t_min=t_origin + warmup_s))
+                                                       t_min=t_min))
     vs = {}
     for name, src in case.absolute_sources.items():
-        vs[name], errors = score_against_source(run, src, robot_config, t_origin + warmup_s, windows, t_origin)
+        vs[name], errors = score_against_source(run, src, robot_config, t_min, windows, t_origin)
         series[f"vs_{name}"] = ErrorSeries.of(errors)
-    # a smoother's smoothed trajectory: the same reference, warm-up and windows as its causal estimate
+    # a smoother's smoothed trajectory: the same reference, start and windows as its causal estimate
     smoothed = None
     if run.smoothed is not None and reference is not None and len(run.smoothed):
-        smoothed = score_smoothed(run.smoothed, reference, windows, robot_config, t_min=t_origin + warmup_s,
+        smoothed = score_smoothed(run.smoothed, reference, windows, robot_config, t_min=t_min,
                                   t_origin=t_origin, offline=math.isinf(smoothed_lag_s(run.smoothed)))
     return metrics.with_context(reference_independent=independent,
                                 outage_windows=[(a - t_origin, b - t_origin) for a, b in windows], vs=vs,
@@ -227,19 +245,20 @@ def score_case(run: RunResult, case: CaseInputs, robot_config: RobotConfig, warm
 def run_case(estimator: str, case: CaseInputs, robot: RobotConfig, *, calibration: Calibration = None,
              options: Mapping[str, Any] | None = None, warmup_s: float = DEFAULT_WARMUP_S, score: bool = True,
              ticks: Sequence[Tick] | None = None, observer: TickObserver | None = None, record: bool = True,
-             innovations: bool = True, progress: Progress | None = None) -> CaseRun:
+             innovations: bool = True, progress: Progress | None = None,
+             clock_ns: ClockNs = time.perf_counter_ns) -> CaseRun:
     """Run one registered estimator on a prepared case and score it (see the module docstring).
 
     options: constructor options (e.g. the smoother's lag_s); ticks: a
     prefix of ``case.ticks`` to run instead (bench's cropped batch
     smoother); score: False for runs that only time or watch (soak);
-    observer, record, innovations, progress: passed to ``run_estimator``.
+    observer, record, innovations, progress, clock_ns: passed to ``run_estimator``.
     """
     # the settings the scenario needs (a start with no heading prior, gates on) reach every estimator
     config, estimator_config = case_config(estimator, case.scenario.configure(robot), case.inputs, calibration)
     built = estimator_entry(estimator).make(estimator_config, **dict(options or {}))
     run = run_estimator(built, case.inputs, case.ticks if ticks is None else ticks, case.rate_hz, progress,
-                        observer=observer, record=record, innovations=innovations)
+                        observer=observer, record=record, innovations=innovations, clock_ns=clock_ns)
     metrics, series = score_case(run, case, config, warmup_s) if score else (None, {})
     return CaseRun(estimator, tuple(config.estimator.calibrate), config, estimator_config, built, run, metrics,
                    series)

@@ -186,7 +186,8 @@ def _parse_imu(data: Mapping[str, Any], where: str) -> ImuOptions:
     if "mounting" in data:
         m = as_mapping(data["mounting"], f"{where}.mounting")
         check_keys(m, {"roll_rad", "pitch_rad", "yaw_rad"}, set(), f"{where}.mounting")
-        rpy = tuple(as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        roll, pitch, yaw = (as_float(m.get(k, 0.0), f"{where}.mounting.{k}") for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        rpy = (roll, pitch, yaw)
         for k, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), rpy):
             if not math.isfinite(v):
                 raise ConfigError(f"{where}.mounting.{k} must be finite, got {v!r}")
@@ -352,11 +353,15 @@ def _convert_navsatfix(rows: TopicRows, opts: NavSatFixOptions, spec: SourceSpec
         notes[f"status below {opts.min_status} (no fix)"] = int(np.count_nonzero(~status_ok))
     if np.any(status_ok & ~finite):
         notes["non-finite latitude/longitude/altitude"] = int(np.count_nonzero(status_ok & ~finite))
-    skipped = int(np.count_nonzero(~keep))
-    if skipped:
-        logger.warning("%s: topic %s (source %s), field status/latitude/longitude: skipped %d of %d fixes "
-                       "(status below %d or no position)", where, rows.topic, spec.name, skipped, len(rows),
-                       opts.min_status)
+    no_fix = int(np.count_nonzero(~status_ok))
+    if no_fix:  # a receiver without a fix says so by its status: routine (the simulator writes some), not a fault
+        logger.info("%s: topic %s (source %s), field status: skipped %d of %d fixes with status below %d (no fix)",
+                    where, rows.topic, spec.name, no_fix, len(rows), opts.min_status)
+    no_position = int(np.count_nonzero(status_ok & ~finite))
+    if no_position:
+        logger.warning("%s: topic %s (source %s), field latitude/longitude/altitude: skipped %d of %d fixes "
+                       "whose status claims a fix but whose position is not finite", where, rows.topic, spec.name,
+                       no_position, len(rows))
     if not np.any(keep):
         raise LogError(f"{where}: topic {rows.topic} (source {spec.name}), field status: no valid fix in "
                        f"{len(rows)} messages (need status >= {opts.min_status} and a finite position)")
@@ -502,7 +507,7 @@ def _convert_odometry(rows: TopicRows, opts: OdometryOptions, spec: SourceSpec, 
     # the nominal geometry with the option's track: the shared model's inverse of its body velocity
     z = np.column_stack(DiffDriveModel(replace(g, track_width_m=T)).wheel_speeds_from_body(vx, wz))
     cov = None
-    notes: dict[str, int] = {}
+    notes = {}
     if opts.use_covariance:
         tc = np.asarray(rows.columns["twist_covariance"], dtype=float).reshape(-1, 36)
         var_v, var_w = tc[:, 0], tc[:, 35]

@@ -15,7 +15,7 @@ Every source's ``type`` selects a converter (``compare.io.converters``,
 where a new message type is added), which parses the entry's options. This
 module holds the map (``TopicMap`` of ``SourceSpec`` entries, loaded and
 written back as a mapping), the loader that also accepts a column map of
-text files (``format: csv``, ``compare.io.csvlog``), and the check of a map
+text files (``format: csv``, ``compare.io.csvmap``), and the check of a map
 against a robot config. Turning a topic's rows into a series and a ``Log``
 is ``compare.io.assemble``.
 """
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from compare.io.config import builtin_config, load_yaml, plain
+from compare.io.config import builtin_config, load_yaml_with_includes, plain
 from compare.io.converters import (
     ImuOptions,
     NavSatFixOptions,
@@ -37,8 +37,8 @@ from compare.io.converters import (
     non_empty_str,
     normalize_msgtype,
 )
-from compare.io.csvlog import FORMAT as CSV_FORMAT
-from compare.io.csvlog import CsvLogMap
+from compare.io.csvmap import FORMAT as CSV_FORMAT
+from compare.io.csvmap import CsvLogMap
 from compare.io.source_spec import STAMP_MODES, SourceSpec
 from fusion.config import RobotConfig, as_mapping, check_keys
 from fusion.errors import ConfigError
@@ -117,7 +117,7 @@ def load_topic_map(path: str | Path | None = None) -> TopicMap | CsvLogMap:
     """Load a topic map (default: the built-in configs/sources/yape.yaml); one with ``format: csv``
     is a column map of text/CSV files (``compare.io.csvlog.CsvLogMap``)."""
     path = Path(path) if path is not None else builtin_config("sources", "yape.yaml")
-    return topic_map_from_mapping(load_yaml(path), where=str(path))
+    return topic_map_from_mapping(load_yaml_with_includes(path), where=str(path))
 
 
 def topic_map_from_mapping(data: Any, where: str = "topic map") -> TopicMap | CsvLogMap:
@@ -134,6 +134,15 @@ def resolve_topic_map(topic_map: TopicMap | CsvLogMap | str | Path | None) -> To
     if isinstance(topic_map, TopicMap | CsvLogMap):
         return topic_map
     return load_topic_map(topic_map)
+
+
+def resolve_bag_topic_map(topic_map: TopicMap | CsvLogMap | str | Path | None, where: str) -> TopicMap:
+    """The topic map of a bag or a simulated run (a column map of text files has no topics)."""
+    tmap = resolve_topic_map(topic_map)
+    if isinstance(tmap, CsvLogMap):
+        raise ConfigError(f"{where}: {tmap.path or 'the given map'} is a column map of text files (format: csv), "
+                          "not a bag's topic map")
+    return tmap
 
 
 def check_topic_map(topic_map: TopicMap, robot: RobotConfig, where: str = "") -> list[SourceSpec]:

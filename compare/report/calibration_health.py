@@ -5,45 +5,35 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-_UNITS = {"RR": (1e3, "mm"), "RL": (1e3, "mm"), "b": (1e3, "mrad/s"), "T": (1.0, "m")}
-
-
-def _value(v: float, name: str, digits: str = ".4g") -> str:
-    scale, unit = _UNITS[name]
-    return f"{v * scale:{digits}} {unit}"
-
-
-def _state_row(label: str, name: str, st: dict[str, Any]) -> str:
-    lo, hi = st["bounds"]
-    step = st["max_step_sigma"]
-    shift = st["half_shift_sigma"]
-    settled = st["settled_range"]
-    span = "–" if settled is None else f"{_value(settled[0], name)} to {_value(settled[1], name)}"
-    return (f"| {label} | {name} | {_value(st['final'], name)} | {_value(st['three_sigma'], name, '.3g')} | "
-            f"{_value(lo, name)} to {_value(hi, name)} | {span} | {'yes' if st['stayed_inside'] else 'NO'} | "
-            f"{'–' if step is None else f'{step:.1f}'} | {'–' if shift is None else f'{shift:.1f}'} |")
+from compare.metrics.calibration_health import STATE_UNITS, in_unit
 
 
 def health_markdown(rows: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
-    """Report lines: a table of final calibration estimates with 3 sigma, bounds and the settled range, NIS per
-    source, the verdict (likely harming or not, and on what evidence) and the diagnostics. rows: (run label,
-    health dict)."""
+    """Report lines: a table of final calibration estimates with 3 sigma, bounds and range, one unit per row,
+    NIS per source, the verdict (likely harming or not, and on what evidence) and the diagnostics. rows: (run
+    label, health dict)."""
     if not rows:
         return []
+    settled = rows[0][1]["settled_after_s"]
     lines = ["### Calibration health", "",
-             "Final estimates with 3σ; physical bounds: radii ±20 % of nominal, track within 2x nominal, "
-             "|b| < 10 mrad/s. Settled range: the lowest and highest estimate after the first 30 s; \"range within "
-             "bounds\" says whether all of it stayed inside the bounds. Max step: the largest 10-s move of an "
-             "estimate in its own sigmas; half shift: the move between the run's two halves in its final sigma.",
-             "",
-             "| run | state | final | 3σ | bounds | settled range | range within bounds | max step [σ] | "
-             "half shift [σ] |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "Final estimate of each calibrated state with its 3σ, its physical bounds (radii ±20 % of nominal, "
+             "track within 2x nominal, |b| < 10 mrad/s) and the range the estimate took after the first "
+             f"{settled:g} s, all in the row's unit. `inside bounds all run`: yes when that whole range lies "
+             "inside the bounds; NO when the estimate left them at some time (its final value may be back "
+             "inside). Max step: the largest 10-s move of an estimate in its own sigmas; half shift: the move "
+             "between the run's two halves in its final sigma.", "",
+             f"| run | state | final | 3σ | bounds | range after {settled:g} s | inside bounds all run | "
+             "max step [σ] | half shift [σ] |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for label, h in rows:
-        lines += [_state_row(label, name, st) for name, st in h["states"].items()]
-    lines += ["", "| run | source | NIS mean / dof | outside 95 % |", "| --- | --- | --- | --- |"]
-    for label, h in rows:
-        for src, d in h["nis"].items():
-            lines.append(f"| {label} | {src} | {d['mean_per_dof']:.2f} | {100 * d['outside_95']:.0f} % |")
+        for name, st in h["states"].items():
+            step, shift = st["max_step_sigma"], st["half_shift_sigma"]
+            lo, hi = st["bounds"]
+            span = st["range"]
+            span_text = "–" if span is None else f"{_bare(name, span[0])} to {in_unit(name, span[1])}"
+            inside = "yes" if st["stayed_inside"] else "NO (left them)"
+            lines.append(f"| {label} | {name} | {in_unit(name, st['final'])} | {in_unit(name, st['three_sigma'], 3)} "
+                         f"| {_bare(name, lo)} to {in_unit(name, hi)} | {span_text} | {inside} | "
+                         f"{'–' if step is None else f'{step:.1f}'} | {'–' if shift is None else f'{shift:.1f}'} |")
     lines.append("")
     lines += _verdict_lines(rows)
     return lines
@@ -69,3 +59,6 @@ def _verdict_lines(rows: Sequence[tuple[str, dict[str, Any]]]) -> list[str]:
         if h["diagnostics"]:
             lines.append("  Diagnostics (information, not the verdict): " + "; ".join(h["diagnostics"]))
     return lines + [""]
+def _bare(name: str, value: float) -> str:
+    """value in the state's display unit without the unit (the first of a range)."""
+    return f"{value * STATE_UNITS[name][0]:.4g}"

@@ -53,21 +53,29 @@ def _outage_cells(m: RunMetrics) -> tuple[str, str, str]:
     return fmt(w.distance_m, 1), fmt(m.last_outage_drift_m), fmt(w.yaw_drift_deg, 2)
 
 
+def initialized_cell(m: RunMetrics) -> str:
+    """When the run's estimator knew its pose [s from the log start] ("never" when it did not): where its
+    accuracy statistics start (with the scoring warm-up, when that ends later)."""
+    if m.initialized_after_s is None:
+        return "never" if m.reference is not None and m.scored_from_s is None else "-"
+    return fmt(m.initialized_after_s, 1)
+
+
 def accuracy_table(cases: Sequence[CaseResult]) -> str:
-    """Accuracy against the primary reference, one row per run."""
+    """Accuracy against the primary reference, one row per run, scored from the estimator's initialization."""
     rows = []
     for c in cases:
         m = c.metrics
         if m is None:
-            rows.append([run_name(c), c.calibration_text, "FAILED: " + (c.error or "")] + ["-"] * 8)
+            rows.append([run_name(c), c.calibration_text, "FAILED: " + (c.error or "")] + ["-"] * 9)
             continue
         d, drift, yaw_drift = _outage_cells(m)
-        rows.append([run_name(c), c.calibration_text, m.reference or "-", fmt(m.position_rmse_m),
-                     fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2), fmt(m.yaw_final_deg, 2),
-                     fmt(m.nees_mean, 2), d, drift, yaw_drift])
-    return markdown_table(["estimator", "calibration", "reference", "pos RMSE [m]", "pos final [m]",
-                           "yaw RMSE [deg]", "yaw final [deg]", "NEES mean (dof 3)", "outage dist [m]",
-                           "outage drift [m]", "outage yaw drift [deg]"], rows)
+        rows.append([run_name(c), c.calibration_text, m.reference or "-", initialized_cell(m),
+                     fmt(m.position_rmse_m), fmt(m.position_final_m), fmt(m.yaw_rmse_deg, 2),
+                     fmt(m.yaw_final_deg, 2), fmt(m.nees_mean, 2), d, drift, yaw_drift])
+    return markdown_table(["estimator", "calibration", "reference", "initialized at [s]", "pos RMSE [m]",
+                           "pos final [m]", "yaw RMSE [deg]", "yaw final [deg]", "NEES mean (dof 3)",
+                           "outage dist [m]", "outage drift [m]", "outage yaw drift [deg]"], rows)
 
 
 def lag_label(lag_s: float | None, offline: bool = False) -> str:
@@ -113,6 +121,37 @@ def source_table(cases: Sequence[CaseResult]) -> str | None:
         return None
     return markdown_table(["estimator", "calibration", "against", "pos median [m]", "pos p95 [m]",
                            "pos RMSE [m]", "yaw median [deg]", "yaw RMSE [deg]"], rows)
+
+
+def nis_table(cases: Sequence[CaseResult]) -> str | None:
+    """Innovation consistency per run and source, for every run that reported innovations (any estimator,
+    calibrated or not): mean NIS over its mean dof (1 when consistent) and the fraction inside the 95 % band."""
+    rows = []
+    for c in cases:
+        if c.metrics is None:
+            continue
+        for source, st in c.metrics.nis.items():
+            per_dof = st.mean_nis / st.mean_dof if st.count and st.mean_dof > 0 else None
+            rows.append([run_name(c), c.calibration_text, source, st.count, st.gated, fmt(per_dof, 2),
+                         fmt(None if not st.count else 100 * st.fraction_in_band, 0)])
+    if not rows:
+        return None
+    return markdown_table(["estimator", "calibration", "source", "innovations", "gated", "NIS mean / dof",
+                           "inside 95 % band [%]"], rows)
+
+
+#: how the tables name a run with calibration on
+ON = 'Calibration on ("cal on", "on", "yes" in the tables)'
+
+
+def calibration_groups_sentence(estimated: Sequence[str], config_groups: Sequence[str]) -> str:
+    """What "cal on" estimated, in words: the groups, and why when the robot config names none."""
+    groups = "+".join(estimated) or "nothing"
+    if config_groups:
+        return f'{ON} estimated {groups} online (the robot config\'s estimator.calibrate, or --calibrate).'
+    return (f'{ON} estimated {groups} online, the paper\'s groups: the robot config calibrates nothing '
+            '(estimator.calibrate: []), so its own setting is calibration off ("cal off", "off", "no"), which '
+            'holds every calibration state at its fixed nominal value.')
 
 
 def runtime_table(cases: Sequence[CaseResult]) -> str:

@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from compare.harness.comparison import GroupResult, parallel_note
-from compare.io.files import make_dir, write_json, write_text
+from compare.io.files import write_json, write_text
+from compare.io.output_sets import check_output_set, output_set
 from compare.io.topicmap import load_topic_map
 from compare.log import Log
 from compare.metrics.result import SourceScores
@@ -50,10 +51,30 @@ class WrittenPaper:
     config: list[Path] = field(default_factory=list)
 
 
-def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True) -> WrittenPaper:
-    """Write results.json, report.md, figures/ and config/ of a ``run_paper`` result into out_dir."""
+#: The files every ``locbench paper`` writes (checked before the runs: ``check_paper_outputs``).
+PAPER_FILES = ("results.json", "report.md")
+
+
+def check_paper_outputs(out_dir: str | Path, force: bool = False) -> None:
+    """Before the runs: LogError when the paper's outputs may not go into out_dir (``check_output_set``)."""
+    check_output_set(out_dir, "paper", PAPER_FILES, force)
+
+
+def write_paper(result: PaperResult, out_dir: str | Path, figures: bool = True, *,
+                force: bool = False) -> WrittenPaper:
+    """Write results.json, report.md, figures/ and config/ of a ``run_paper`` result into out_dir.
+
+    They are one output set named ``paper`` (``compare.io.output_sets``): all in place together or
+    none; force: replace files of those names that no paper run wrote.
+    """
+    with output_set(out_dir, "paper", force=force) as out:
+        staged = _write_paper_files(result, out.staging, figures)
+    return WrittenPaper(out.final(staged.results), out.final(staged.report),
+                        [out.final(f) for f in staged.figures], [out.final(c) for c in staged.config])
+
+
+def _write_paper_files(result: PaperResult, out: Path, figures: bool) -> WrittenPaper:
     t0 = time.perf_counter()
-    out = make_dir(out_dir)
     figs = paper_figures(result, out / "figures") if figures else []
     meta = dict(result.metadata)
     meta["elapsed_s"] = result.elapsed_s + (time.perf_counter() - t0)
@@ -136,8 +157,8 @@ def _paper_figures(result: PaperResult, out: Path) -> list[Path]:
         from compare.open_log import open_log
 
         log0 = open_log(f"sim:{0 if not groups else _first_seed(groups)}", robot_config=robot)
-        rad = [(r.label, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
-        bias = [(r.label, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
+        rad = [(r.label, r.t, r.xy) for r in sens if r.parameter == "left_radius_rel"][:len(RADIUS_ERRORS)]
+        bias = [(r.label, r.t, r.xy) for r in sens if r.parameter == "gyro_bias_rad_s"][:len(BIAS_OFFSETS)]
         written.append(F.plot_sensitivity(log0.reference, rad, out / "e4_left_radius.png",
                                           "E4 (Fig. 3a): wheel odometry with a left-radius error"))
         written.append(F.plot_sensitivity(log0.reference, bias, out / "e4_gyro_bias.png",
@@ -295,13 +316,14 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
 
     # ---- E4
     lines += ["## E4: sensitivity of odometry to a left-radius error and a gyro bias (Fig. 3)", ""]
-    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_deg, 1)]
+    rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_unwrapped_deg, 1)]
             for r in result.sensitivity]
     lines += [markdown_table(["parameter", "perturbation", "final position error [m]", "max position error [m]",
-                              "final yaw error [deg]"], rows), ""]
+                              "final yaw error, unwrapped [deg]"], rows), ""]
     lines += ["Odometry from the true start pose over the whole main run, integrating the measured wheel speeds "
               "with the shared model (paper eq. 2) and the simulator's TRUE parameters, one perturbed. Left-radius "
-              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The "
+              "sweep: heading from the wheels. Bias sweep: distance from the wheels, heading from the gyro. The yaw "
+              "error is unwrapped: the heading error accumulated over the run, not wrapped to +-180 deg. The "
               "paper shows the trajectories only (no numbers); its point, that fractions of a percent and fractions "
               "of a mrad/s already move the end point by metres, is what the table shows.", ""]
 

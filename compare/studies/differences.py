@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
+from compare.estimators import estimator_entry
 from compare.harness.case import CaseInputs, CaseRun, prepare_case, run_case
 from compare.log import Log, Trajectory
 from compare.metrics.accuracy import estimate_trajectory, gnss_lever_arm, pose_errors
@@ -98,9 +100,9 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
     """EKF apply / drop / replay and the smoother on the late scenario, each with its on-time RMSE.
 
     log: the log as read (on time); the late case is ``scenario`` applied to
-    it (it must change arrival only). The EKF runs once per policy; every
-    other estimator once, with its own default policy (the smoother's:
-    attach at the stamp). Rows in that order.
+    it (it must change arrival only). A filter (the EKF) runs once per late
+    policy it honours; a smoother (``produces_smoothed``) once, with its own
+    default policy (attach at the stamp). Rows in that order.
     """
     rate = robot.estimator.rate_hz
     on_time = prepare_case(log, robot, NOMINAL, rate)
@@ -108,8 +110,10 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
     rows: list[LateRow] = []
     for name in estimators:
         base, base_error = _run(name, on_time, robot, calibration)
-        rmse_on = None if base is None else base.metrics.position_rmse_m
-        policies = LATE_POLICIES if name == "ekf" else (None,)
+        rmse_on = None if base is None else base.scored.position_rmse_m
+        caps = estimator_entry(name).capabilities
+        # a filter's late policy decides what it does with a late fix; a smoother attaches it at its stamp
+        policies = (None,) if caps.produces_smoothed else tuple(p for p in LATE_POLICIES if p in caps.late_policies)
         for policy in policies:
             done, error = _run(name, late, with_late_policy(robot, policy), calibration)
             label = policy or (robot.estimator.late_measurements or "default (at the stamp)")
@@ -118,7 +122,7 @@ def late_measurement_rows(log: Log, robot: RobotConfig, *, scenario: str | Scena
                 continue
             d = _dropped(done)
             dropped = sum(v for k, v in d.items() if k == "late" or k.startswith(("late:", "too-old")))
-            rows.append(LateRow(name, label, done.metrics.position_rmse_m, rmse_on, dropped))
+            rows.append(LateRow(name, label, done.scored.position_rmse_m, rmse_on, dropped))
     return rows
 
 
@@ -147,7 +151,7 @@ def multipath_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenario = "
         if done is None:
             rows.append(MultipathRow(name, None, None, {}, error))
             continue
-        m = done.metrics
+        m = done.scored
         gated = {k.split(":", 1)[1]: v for k, v in _dropped(done).items() if k.startswith("gated:")}
         rows.append(MultipathRow(name, m.position_rmse_m, None if m.position is None else m.position.max, gated))
     return rows
@@ -182,6 +186,8 @@ def _heading_row(name: str, kind: str, est: Trajectory, case: CaseInputs, robot:
         raise ConfigError(f"log {case.original.name!r}: unknown-heading scoring needs ground truth")
     t0 = case.original.t_start
     errors = pose_errors(est, reference, lever_arm=gnss_lever_arm(reference, robot), t_min=t0)
+    if errors.yaw_rad is None:
+        raise ConfigError(f"log {case.original.name!r}: unknown-heading scoring needs ground truth with a heading")
     yaw_rmse, yaw_max = early_error(errors.t, errors.yaw_rad * 180.0 / math.pi, t0, EARLY_WINDOW_S)
     pos_rmse, _ = early_error(errors.t, errors.position_m, t0, EARLY_WINDOW_S)
     return HeadingRow(name, kind, yaw_convergence(errors, t0), yaw_rmse, yaw_max, pos_rmse)
@@ -199,7 +205,8 @@ def unknown_heading_rows(log: Log, robot: RobotConfig, *, scenario: str | Scenar
         if done is None:
             rows.append(HeadingRow(name, "causal", None, None, None, None, error))
             continue
-        offline = done.metrics.smoothed is not None and done.metrics.smoothed.offline
+        smoothed = done.scored.smoothed
+        offline = smoothed is not None and smoothed.offline
         if not offline:
             rows.append(_heading_row(name, "causal", estimate_trajectory(done.run), case, done.config))
         if done.run.smoothed is not None and len(done.run.smoothed):
@@ -273,5 +280,6 @@ def difference_tables(log: Log, robot: RobotConfig, which: Sequence[str] = TABLE
     """The requested tables (``TABLES``) on one whole log: {"late": [LateRow], "multipath": [MultipathRow],
     "heading": [HeadingRow]} (only those asked for)."""
     check_tables(which)
-    makers = {"late": late_measurement_rows, "multipath": multipath_rows, "heading": unknown_heading_rows}
+    makers: dict[str, Callable[[Log, RobotConfig], list[Any]]] = {
+        "late": late_measurement_rows, "multipath": multipath_rows, "heading": unknown_heading_rows}
     return {w: makers[w](log, robot) for w in which}

@@ -20,7 +20,7 @@ from typing import Any
 
 from compare.log import Log
 from compare.metrics.calibration_verdict import VerdictThresholds
-from compare.studies.windows import WindowSpec, sliding_window_groups, window_drift
+from compare.studies.windows import WindowDrift, WindowSpec, sliding_window_groups
 from fusion.config import RobotConfig
 
 #: drift ratio cal / off below which calibration helped, above which it harmed (the brief of issue 32)
@@ -59,11 +59,12 @@ def window_verdicts(log: str | Log, robot: RobotConfig, spec: WindowSpec, estima
                                            workers=workers, progress=progress)
     out = []
     for start, group in zip(starts, groups, strict=True):
-        off = {c.estimator: window_drift(c)[0] for c in group.cases if not c.calibrate}
+        off = {c.estimator: WindowDrift.of_case(group.log_name, start, c).drift_m for c in group.cases
+               if not c.calibrate}
         for case in group.cases:
             if not case.calibrate or case.health is None:
                 continue
-            drift, base = window_drift(case)[0], off.get(case.estimator)
+            drift, base = WindowDrift.of_case(group.log_name, start, case).drift_m, off.get(case.estimator)
             ratio = drift / base if drift is not None and base else None
             verdict = case.health["verdict"]
             shifts = [st["half_shift_sigma"] for st in case.health["states"].values()]

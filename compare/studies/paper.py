@@ -60,7 +60,7 @@ from compare.log import Log, crop_log
 from compare.metrics.consistency import coherency_check
 from compare.metrics.stats import json_float
 from compare.scenarios.scenario import Scenario, builtin_scenario
-from fusion.angles import wrap_angle
+from fusion.angles import unwrap_angle
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError, LogError
 from fusion.model import DiffDriveModel, RobotGeometry
@@ -92,7 +92,12 @@ QUICK_CROP_S = 120.0
 
 @dataclass(frozen=True)
 class OdometryRun:
-    """One odometric trajectory: label, parameter, perturbation, t (N,), xy (N, 2), yaw (N,), final errors."""
+    """One odometric trajectory: label, parameter, perturbation, t (N,), xy (N, 2), yaw (N,), final errors.
+
+    ``final_yaw_unwrapped_deg`` is the heading error accumulated over the run (|yaw - reference yaw| with
+    both unwrapped, e.g. 238 deg after a bias has turned the robot more than half a turn), not wrapped
+    to +-180 deg, so a larger perturbation never shows a smaller error.
+    """
 
     label: str
     parameter: str
@@ -101,13 +106,13 @@ class OdometryRun:
     xy: np.ndarray
     yaw: np.ndarray
     final_position_m: float
-    final_yaw_deg: float
+    final_yaw_unwrapped_deg: float
     max_position_m: float
 
     def row(self) -> dict[str, Any]:
         return {"experiment": "E4", "parameter": self.parameter, "perturbation": self.perturbation,
                 "label": self.label, "final_position_m": self.final_position_m,
-                "final_yaw_deg": self.final_yaw_deg, "max_position_m": self.max_position_m}
+                "final_yaw_unwrapped_deg": self.final_yaw_unwrapped_deg, "max_position_m": self.max_position_m}
 
 
 def integrate_odometry(t: np.ndarray, wR: np.ndarray, wL: np.ndarray, RR, RL, track_width_m: float,
@@ -125,7 +130,7 @@ def integrate_odometry(t: np.ndarray, wR: np.ndarray, wL: np.ndarray, RR, RL, tr
     states[S.WR], states[S.WL], states[S.RR], states[S.RL] = wR, wL, RR, RL
     # body_velocity uses the radii of the states and only the track width of the geometry
     model = DiffDriveModel(RobotGeometry(track_width_m, float(np.mean(RR)), float(np.mean(RL))))
-    v, r_wheels = model.body_velocity(states)
+    v, r_wheels = (np.asarray(a, dtype=float) for a in model.body_velocity(states))  # per column
     r = r_wheels if yaw_rate is None else np.asarray(yaw_rate, dtype=float)
     dt = np.diff(t)
     yaw = start[2] + np.concatenate([[0.0], np.cumsum(r[:-1] * dt)])
@@ -153,6 +158,8 @@ def odometry_sensitivity(log: Log, robot_config: RobotConfig, radius_errors: Seq
     ref_xy, ref_yaw = log.reference.interpolate(t)
     keep = np.isfinite(ref_xy[:, 0])
     t, wR, wL, RR, RL, b, ref_xy, ref_yaw = (a[keep] for a in (t, wR, wL, RR, RL, b, ref_xy, ref_yaw))
+    # the integrated headings are continuous: compare them with a continuous reference heading
+    ref_yaw = unwrap_angle(ref_yaw)
     start = (float(ref_xy[0, 0]), float(ref_xy[0, 1]), float(ref_yaw[0]))
     T = robot_config.geometry.track_width_m
     g = log.source(gyro)
@@ -161,7 +168,7 @@ def odometry_sensitivity(log: Log, robot_config: RobotConfig, radius_errors: Seq
 
     def finish(label, parameter, pert, xy, yaw):
         pos = np.linalg.norm(xy - ref_xy, axis=1)
-        yaw_err = np.degrees(np.abs(wrap_angle(yaw - ref_yaw)))
+        yaw_err = np.degrees(np.abs(yaw - ref_yaw))
         out.append(OdometryRun(label, parameter, float(pert), t, xy, yaw, float(pos[-1]), float(yaw_err[-1]),
                                float(np.max(pos))))
 
@@ -301,11 +308,12 @@ def e3_summary(groups: Sequence[GroupResult]) -> dict[str, Any]:
         for est in dict.fromkeys(c.estimator for c in g.cases):
             on = next((c for c in g.cases if c.estimator == est and c.calibration and c.metrics), None)
             off = next((c for c in g.cases if c.estimator == est and not c.calibration and c.metrics), None)
-            if on is None or off is None or on.metrics.last_outage is None or off.metrics.last_outage is None:
+            m_on, m_off = (None, None) if on is None or off is None else (on.metrics, off.metrics)
+            if m_on is None or m_off is None or m_on.last_outage is None or m_off.last_outage is None:
                 continue
-            w_on, w_off = on.metrics.last_outage, off.metrics.last_outage
-            d_on, d_off = on.metrics.last_outage_drift_m, off.metrics.last_outage_drift_m
-            red = None if not d_off else 100.0 * (1.0 - d_on / d_off)
+            w_on, w_off = m_on.last_outage, m_off.last_outage
+            d_on, d_off = m_on.last_outage_drift_m, m_off.last_outage_drift_m
+            red = None if not d_off or d_on is None else 100.0 * (1.0 - d_on / d_off)
             out[f"{est}@{g.spec.log_label}"] = {
                 "estimator": est, "log": g.spec.log_label, "distance_m": json_float(w_on.distance_m),
                 "t0": json_float(w_on.t0), "t1": json_float(w_on.t1), "drift_with_m": d_on, "drift_without_m": d_off,
@@ -322,8 +330,9 @@ def e3_ablation_summary(groups: Sequence[GroupResult], experiment: str = E3_REAL
         off = {c.estimator: c.metrics.last_outage_drift_m for c in g.cases
                if c.metrics is not None and not c.calibration and c.metrics.last_outage is not None}
         for c in g.cases:
-            window = None if c.metrics is None else c.metrics.last_outage
-            drift = None if window is None else c.metrics.last_outage_drift_m
+            metrics = c.metrics
+            window = None if metrics is None else metrics.last_outage
+            drift = None if metrics is None or window is None else metrics.last_outage_drift_m
             base = off.get(c.estimator)
             rows.append({"estimator": c.estimator, "log": g.spec.log_label, "calibration": calibration_label(c.calibrate),
                          "drift_m": drift, "yaw_drift_deg": None if window is None else json_float(window.yaw_drift_deg),

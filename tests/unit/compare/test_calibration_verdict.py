@@ -93,10 +93,9 @@ def test_health_takes_the_uncalibrated_run_and_the_report_says_what_its_columns_
     h = calibration_health(t, x, sigma, robot, _fixes(2.0), uncalibrated_innovations=_fixes(1.0))
     assert h["likely_harming"] is True and h["verdict"]["basis"] == "outage_returns"
     lines = "\n".join(health_markdown([("ekf (cal on)", h)]))
-    assert "| range within bounds |" in lines and "| 3σ |" in lines
+    assert "| inside bounds all run |" in lines and "| 3σ |" in lines and "| half shift [σ] |" in lines
     # bounds and 3 sigma in the unit of the value: b -1 mrad/s, bounds +-10 mrad/s, 3 sigma 0.3 mrad/s
-    assert "| ekf (cal on) | b | -1 mrad/s | 0.3 mrad/s | -10 mrad/s to 10 mrad/s | -1 mrad/s to -1 mrad/s | yes |" \
-        in lines
+    assert "| ekf (cal on) | b | -1 mrad/s | 0.3 mrad/s | -10 to 10 mrad/s | -1 to -1 mrad/s | yes |" in lines
     assert "calibration is likely harming here** (from the position error where the absolute sources return" in lines
     healthy = calibration_health(t, x, sigma, robot, _fixes(0.5), uncalibrated_innovations=_fixes(1.0))
     assert "no sign that calibration harms" in "\n".join(health_markdown([("ekf (cal on)", healthy)]))
@@ -153,14 +152,19 @@ def test_window_verdicts_pair_each_calibrated_run_with_the_uncalibrated_drift(mo
     import compare.studies.health_check as study
 
     def case(estimator, calibrate, drift_m, fired=False, shift=None):
-        metrics = SimpleNamespace(outage=[SimpleNamespace(drift_m=drift_m, distance_m=50.0)])
+        metrics = SimpleNamespace(initialized_after_s=10.0, smoothed=None,
+                                  outage=[SimpleNamespace(t0=start, drift_m=drift_m, distance_m=50.0)])
         health = {"verdict": {"likely_harming": fired, "basis": "outage_returns", "return_ratio": 1.5 if fired
                               else 0.5}, "states": {"RR": {"half_shift_sigma": shift}}} if calibrate else None
-        return SimpleNamespace(estimator=estimator, calibrate=calibrate, metrics=metrics, health=health)
+        return SimpleNamespace(estimator=estimator, calibration=calibrate, calibrate=calibrate, metrics=metrics,
+                               health=health, error=None)
 
-    groups = [SimpleNamespace(log_name="a", cases=[case("ekf", True, 1.0, shift=4.0), case("ekf", False, 4.0)]),
-              SimpleNamespace(log_name="a", cases=[case("ekf", True, 6.0, fired=True), case("ekf", False, 3.0)]),
-              SimpleNamespace(log_name="a", cases=[case("ekf", True, 2.0), case("ekf", False, None)])]
+    start = 100.0
+    groups = [SimpleNamespace(log_name="a", cases=[case("ekf", True, 1.0, shift=4.0), case("ekf", False, 4.0)])]
+    start = 120.0
+    groups.append(SimpleNamespace(log_name="a", cases=[case("ekf", True, 6.0, fired=True), case("ekf", False, 3.0)]))
+    start = 140.0
+    groups.append(SimpleNamespace(log_name="a", cases=[case("ekf", True, 2.0), case("ekf", False, None)]))
     monkeypatch.setattr(study, "sliding_window_groups", lambda *a, **k: ([100.0, 120.0, 140.0], groups))
     verdicts = study.window_verdicts("log", load_robot_config(), None)
     assert [(v.start_s, v.drift_ratio, v.likely_harming, v.half_shift_fired) for v in verdicts] == [
