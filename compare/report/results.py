@@ -15,7 +15,7 @@ def results_document(groups: Sequence[GroupResult], metadata: dict[str, Any]) ->
 
 
 def check_results_entry(entry: dict[str, Any]) -> None:
-    """Raise LogError if a results.json entry lacks a required key (the schema of issue 5)."""
+    """Raise LogError if a results.json entry lacks a required key (the schema every results.json entry follows)."""
     for key in ("log", "scenario", "estimator", "calibration", "experiment", "metrics"):
         if key not in entry:
             raise LogError(f"results entry lacks {key!r}")

@@ -3,7 +3,7 @@
 The one-step likelihood ``compare.studies.tune`` maximizes cannot say whether
 estimating a calibration group helps an outage: a state that tracks what the
 model misses improves the likelihood and then freezes a wrong value for the
-whole loss (issue 13: the Husky's bias doubles its drift). So the groups are
+whole loss (on the Husky, estimating the bias doubles its drift). So the groups are
 chosen by the quantity they are for. Inside the tuning window only (data
 before any scored window), every absolute source is withheld on sliding
 windows (``compare.studies.windows``), the EKF runs with every subset of the

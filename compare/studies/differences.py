@@ -1,4 +1,4 @@
-"""EKF against smoother on what differs (issue 12): late measurements, multipath at RTK sigma, unknown heading.
+"""EKF against smoother on what differs: late measurements, multipath at RTK sigma, unknown heading.
 
 Each function runs its few cases through ``run_case`` (the one path of
 every command) on one log and returns typed rows; ``compare.report.differences``
@@ -39,7 +39,7 @@ from fusion.types import HasDropCounts
 
 logger = logging.getLogger(__name__)
 
-#: the first seconds whose error ``unknown_heading_rows`` reports (issue 12: the first 30 s)
+#: the first seconds whose error ``unknown_heading_rows`` reports (where an unknown heading still shows)
 EARLY_WINDOW_S = 30.0
 
 

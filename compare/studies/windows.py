@@ -1,6 +1,6 @@
 """Sliding outage windows: the drift distribution behind a claim about calibration on a real log.
 
-One fixed outage window is a fragile statistic (issue 13: one setting moves
+One fixed outage window is a fragile statistic (one setting moves
 the Husky's drift without calibration from 7.8 m to 0.63 m). Here every
 absolute source (GNSS, pose) is withheld for ``duration_s`` from starts every
 ``step_s`` seconds, wherever the withheld source has samples shortly before
