@@ -225,10 +225,18 @@ def e3_realistic_lines(rows: Sequence[Mapping[str, Any]]) -> list[str]:
 
 def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
     """report.md of the paper: our numbers next to the paper's, with the differences explained."""
+    estimators = list(dict.fromkeys(c.estimator for c in result.cases))
+    lines = _header_lines(result, estimators, figures)
+    lines += _e3_lines(result)  # E3 first: the headline
+    lines += _e1_lines(result, estimators) + _e2_lines(result) + _e4_lines(result)
+    lines += _runtime_lines(result, estimators, figures) + DIFFERENCES_LINES + _failed_lines(result)
+    return "\n".join(lines)
+
+
+def _header_lines(result: PaperResult, estimators: list[str], figures: Sequence[Path]) -> list[str]:
+    """The title, what was run, the simulator's true calibration and the figures."""
     robot = result.robot_config
     groups = result.groups
-    estimators = list(dict.fromkeys(c.estimator for c in result.cases))
-    label_of = dict(E1_SCENARIOS)
     meta_seeds = sorted({g.spec.log_label for g in groups if not isinstance(g.spec.log, Log)})
     e3_len = None
     for g in groups_of(groups, "E3")[:1]:
@@ -251,9 +259,12 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
                   "with the first 5 s (convergence from a vague prior) excluded.", ""]
     if figures:
         lines += ["Figures: " + ", ".join(f"[{p.name}](figures/{p.name})" for p in figures), ""]
+    return lines
 
-    # ---- E3 first: the headline
-    lines += ["## E3: loss of all absolute sources for 130 s from t = 220 s (Figs. 7, 8)", ""]
+
+def _e3_lines(result: PaperResult) -> list[str]:
+    """E3: ours against the paper's drift over the 130 s loss, and the realistic world's rows."""
+    lines = ["## E3: loss of all absolute sources for 130 s from t = 220 s (Figs. 7, 8)", ""]
     rows = [["paper (Yape, Niguarda)", "EKF", fmt(PAPER["E3_distance_m"], 0) + " (approx.)",
              fmt(PAPER["E3_drift_with_m"], 2), fmt(PAPER["E3_drift_without_m"], 1),
              fmt(100 * (1 - PAPER["E3_drift_with_m"] / PAPER["E3_drift_without_m"]), 1), "< 2", "7"]]
@@ -270,9 +281,14 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
 
     if "E3_realistic" in result.summary:
         lines += e3_realistic_lines(result.summary["E3_realistic"])
+    return lines
 
-    # ---- E1
-    lines += ["## E1: loss of one absolute source (Figs. 4, 5)", ""]
+
+def _e1_lines(result: PaperResult, estimators: list[str]) -> list[str]:
+    """E1: the loss of one absolute source, scored against map pose, GNSS and truth."""
+    groups = result.groups
+    label_of = dict(E1_SCENARIOS)
+    lines = ["## E1: loss of one absolute source (Figs. 4, 5)", ""]
     rows = []
     for g in groups_of(groups, "E1"):
         for c in g.cases:
@@ -300,10 +316,13 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
                   "close to that source's own noise (the paper's 'close to the raw sensor data'); against the "
                   "withheld source it also contains the two sources' mutual disagreement (simulated noise and, "
                   "for GNSS, the covered area with multipath at the end of the run).", ""]
+    return lines
 
-    # ---- E2
-    lines += ["## E2: model-uncertainty estimation and the coherency of position and velocity states (Fig. 6)", ""]
-    e2 = result.summary["E2"] if "E2" in result.summary else e2_summary(groups, robot)
+
+def _e2_lines(result: PaperResult) -> list[str]:
+    """E2: the coherency of position and velocity states with and without calibration."""
+    lines = ["## E2: model-uncertainty estimation and the coherency of position and velocity states (Fig. 6)", ""]
+    e2 = result.summary["E2"] if "E2" in result.summary else e2_summary(result.groups, result.robot_config)
     rows = [[v["estimator"], fmt(v["calibration"]), fmt(v["final_distance_error_m"], 3),
              fmt(v["max_abs_distance_error_m"], 3), fmt(v["final_yaw_error_deg"], 2),
              fmt(v["max_abs_yaw_error_deg"], 2), fmt(v["distance_m"], 1)] for v in e2]
@@ -313,9 +332,12 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
               "yaw error = estimated yaw minus the integral of the estimated yaw rate "
               "(`compare.metrics.consistency.coherency_check`). Paper: without estimation both diverge; with it the distance "
               "drift is much smaller and the yaw drift disappears after convergence.", ""]
+    return lines
 
-    # ---- E4
-    lines += ["## E4: sensitivity of odometry to a left-radius error and a gyro bias (Fig. 3)", ""]
+
+def _e4_lines(result: PaperResult) -> list[str]:
+    """E4: odometry's sensitivity to a left-radius error and a gyro bias."""
+    lines = ["## E4: sensitivity of odometry to a left-radius error and a gyro bias (Fig. 3)", ""]
     rows = [[r.parameter, r.label, fmt(r.final_position_m, 2), fmt(r.max_position_m, 2), fmt(r.final_yaw_unwrapped_deg, 1)]
             for r in result.sensitivity]
     lines += [markdown_table(["parameter", "perturbation", "final position error [m]", "max position error [m]",
@@ -326,12 +348,16 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
               "error is unwrapped: the heading error accumulated over the run, not wrapped to +-180 deg. The "
               "paper shows the trajectories only (no numbers); its point, that fractions of a percent and fractions "
               "of a mrad/s already move the end point by metres, is what the table shows.", ""]
+    return lines
 
-    # ---- runtime
+
+def _runtime_lines(result: PaperResult, estimators: list[str], figures: Sequence[Path]) -> list[str]:
+    """The EKF-against-smoother section (when the smoother ran) and the step times."""
+    lines: list[str] = []
     if "smoother" in estimators:
         from compare.report.differences import ekf_vs_smoother_lines
 
-        e3_cases = [c for g in groups_of(groups, "E3")[:1] for c in g.cases]
+        e3_cases = [c for g in groups_of(result.groups, "E3")[:1] for c in g.cases]
         lines += ekf_vs_smoother_lines(e3_cases, result.differences, figures)
     lines += ["## Runtime", "", runtime_summary_table(result.cases), "",
               "Step time = wall time of one `step` (one 60 Hz tick), `time.perf_counter_ns`; real-time factor = "
@@ -340,26 +366,33 @@ def paper_markdown(result: PaperResult, figures: Sequence[Path] = ()) -> str:
               + parallel_note(result.metadata) + " E2 and E1 'both' fuse every "
               "source of the same log: one run each, reported under both names and counted once here. The paper "
               "runs its EKF online on a Jetson Xavier at 60 Hz and gives no timing.", ""]
+    return lines
 
-    # ---- differences
-    lines += ["## Where we differ from the paper, and why", "",
-              "- **The robot and the data are simulated.** The paper's numbers come from one field run of Yape in "
-              "the Niguarda courtyard; ours from the built-in simulator (`sim:SEED`), whose route, noise levels "
-              "and true parameters are ours (the simulator truth above); the real robot's were not reported, "
-              "so the size of the "
-              "drift without estimation (ours vs the paper's 5.3 m) depends on that choice, and the reduction "
-              "percentage is the comparable number.",
-              "- **Yaw drift without estimation** is larger here than the paper's 7 deg because our simulated "
-              "radii differ by more from each other; the wheel-radius asymmetry is what turns into heading error.",
-              "- **Reference.** E3 is scored against the simulator's truth, not against the both-inputs filter; "
-              "E1 against the simulated map pose and GNSS as the paper does, and additionally against truth.",
-              "- **Map pose = Cartographer.** Our map pose is a simulated pose source with white noise "
-              "(5 cm, 0.01 rad), not a LiDAR localizer with its correlated errors; E1 differences between "
-              "GNSS-only and map-pose-only are therefore smaller and cleaner than on the real robot.",
-              "- **The smoother** is a GTSAM fixed-lag smoother on the same factors; its causal output (what is "
-              "scored) is nearly the EKF's, as expected with the same model and noise.",
-              ""]
-    if any(c.error for c in result.cases):
-        lines += ["## Failed runs", ""] + [f"- {c.scenario} / {c.estimator} cal={c.calibration}: {c.error}"
-                                           for c in result.cases if c.error] + [""]
-    return "\n".join(lines)
+
+#: why our numbers differ from the paper's (the same whatever was run)
+DIFFERENCES_LINES = [
+    "## Where we differ from the paper, and why", "",
+    "- **The robot and the data are simulated.** The paper's numbers come from one field run of Yape in "
+    "the Niguarda courtyard; ours from the built-in simulator (`sim:SEED`), whose route, noise levels "
+    "and true parameters are ours (the simulator truth above); the real robot's were not reported, "
+    "so the size of the "
+    "drift without estimation (ours vs the paper's 5.3 m) depends on that choice, and the reduction "
+    "percentage is the comparable number.",
+    "- **Yaw drift without estimation** is larger here than the paper's 7 deg because our simulated "
+    "radii differ by more from each other; the wheel-radius asymmetry is what turns into heading error.",
+    "- **Reference.** E3 is scored against the simulator's truth, not against the both-inputs filter; "
+    "E1 against the simulated map pose and GNSS as the paper does, and additionally against truth.",
+    "- **Map pose = Cartographer.** Our map pose is a simulated pose source with white noise "
+    "(5 cm, 0.01 rad), not a LiDAR localizer with its correlated errors; E1 differences between "
+    "GNSS-only and map-pose-only are therefore smaller and cleaner than on the real robot.",
+    "- **The smoother** is a GTSAM fixed-lag smoother on the same factors; its causal output (what is "
+    "scored) is nearly the EKF's, as expected with the same model and noise.",
+    ""]
+
+
+def _failed_lines(result: PaperResult) -> list[str]:
+    """Each failed run with its error, nothing when all ran."""
+    if not any(c.error for c in result.cases):
+        return []
+    return ["## Failed runs", ""] + [f"- {c.scenario} / {c.estimator} cal={c.calibration}: {c.error}"
+                                     for c in result.cases if c.error] + [""]

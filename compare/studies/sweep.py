@@ -386,40 +386,10 @@ def expand(spec: SweepSpec) -> list[Cell]:
     Raises ConfigError (naming the sweep file and key) when a scenario, the
     robot config or a parameter cannot be resolved.
     """
-    from compare.io.config import load_robot_config, robot_config_mapping
-    from compare.io.topicmap import resolve_topic_map
-    from compare.scenarios.scenario import resolve_scenario
-    from fusion.config import RobotConfig
-
-    where = spec.source
-    base = Path(spec.base_dir)
-
-    def path(p: str) -> Path:
-        q = Path(p)
-        return q if q.is_absolute() or q.exists() else base / q
-
-    try:
-        robot = load_robot_config(path(spec.robot) if spec.robot else None)
-    except LocbenchError as exc:
-        raise ConfigError(f"{where}: robot: {exc}") from None
-    if spec.rate_hz is not None:
-        robot = robot.with_rate(spec.rate_hz)
-    robot_map = robot_config_mapping(robot)
-    topic_map = None
-    if spec.topic_map:
-        try:
-            topic_map = resolve_topic_map(path(spec.topic_map)).to_mapping()
-        except LocbenchError as exc:
-            raise ConfigError(f"{where}: topic_map: {exc}") from None
-    scenarios = []
-    for i, s in enumerate(spec.scenarios):
-        target = path(s) if s.endswith((".yaml", ".yml")) else s
-        try:
-            scenarios.append(resolve_scenario(target).to_mapping())
-        except LocbenchError as exc:
-            raise ConfigError(f"{where}: scenarios[{i}]: {exc}") from None
     from compare.metrics.accuracy import DEFAULT_WARMUP_S
 
+    where = spec.source
+    robot, robot_map, topic_map, scenarios = _resolve_inputs(spec)
     global_axes = [k for k in spec.parameters if "." not in k or k.startswith("robot.")]
     robot_cache: dict[str, dict] = {}
     cells: list[Cell] = []
@@ -435,16 +405,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
                         options = dict(est.options)
                         options.update({k.split(".", 1)[1]: v for k, v in params.items() if k in own})
                         robot_params = {k[len("robot."):]: v for k, v in params.items() if k.startswith("robot.")}
-                        rkey = canonical_json(robot_params)
-                        if rkey not in robot_cache:
-                            rmap = copy.deepcopy(robot_map)
-                            for dotted, v in robot_params.items():
-                                _set_dotted(rmap, dotted, v, f"{where}: parameters.robot.{dotted}")
-                            try:
-                                RobotConfig.from_mapping(copy.deepcopy(rmap), where="robot")
-                            except LocbenchError as exc:
-                                raise ConfigError(f"{where}: parameters {robot_params}: {exc}") from None
-                            robot_cache[rkey] = rmap
+                        robot_mapping = _robot_mapping(robot_map, robot_params, robot_cache, where)
                         scen_map = _apply_scenario_parameters(scen, params, f"{where}: parameters")
                         description = {
                             "format": CELL_FORMAT,
@@ -460,7 +421,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
                             "duration_s": params.get("duration_s", spec.duration_s),
                             "rate_hz": robot.estimator.rate_hz,
                             "warmup_s": DEFAULT_WARMUP_S if spec.warmup_s is None else spec.warmup_s,
-                            "robot": robot_cache[rkey],
+                            "robot": robot_mapping,
                             "topic_map": topic_map,
                         }
                         description = json.loads(canonical_json(description))  # plain JSON, tuples -> lists
@@ -470,6 +431,59 @@ def expand(spec: SweepSpec) -> list[Cell]:
                         seen.add(cid)
                         cells.append(Cell(len(cells), cid, description))
     return cells
+
+
+def _resolve_inputs(spec: SweepSpec) -> tuple[Any, dict, dict | None, list[dict]]:
+    """The sweep's robot config (and its mapping), topic map mapping and scenario mappings, paths taken
+    relative to the sweep file; ConfigError naming the sweep file and key when one cannot be resolved."""
+    from compare.io.config import load_robot_config, robot_config_mapping
+    from compare.io.topicmap import resolve_topic_map
+    from compare.scenarios.scenario import resolve_scenario
+
+    where = spec.source
+    base = Path(spec.base_dir)
+
+    def path(p: str) -> Path:
+        q = Path(p)
+        return q if q.is_absolute() or q.exists() else base / q
+
+    try:
+        robot = load_robot_config(path(spec.robot) if spec.robot else None)
+    except LocbenchError as exc:
+        raise ConfigError(f"{where}: robot: {exc}") from None
+    if spec.rate_hz is not None:
+        robot = robot.with_rate(spec.rate_hz)
+    topic_map = None
+    if spec.topic_map:
+        try:
+            topic_map = resolve_topic_map(path(spec.topic_map)).to_mapping()
+        except LocbenchError as exc:
+            raise ConfigError(f"{where}: topic_map: {exc}") from None
+    scenarios = []
+    for i, s in enumerate(spec.scenarios):
+        target = path(s) if s.endswith((".yaml", ".yml")) else s
+        try:
+            scenarios.append(resolve_scenario(target).to_mapping())
+        except LocbenchError as exc:
+            raise ConfigError(f"{where}: scenarios[{i}]: {exc}") from None
+    return robot, robot_config_mapping(robot), topic_map, scenarios
+
+
+def _robot_mapping(robot_map: dict, robot_params: dict[str, Any], cache: dict[str, dict], where: str) -> dict:
+    """The robot mapping with the cell's robot.* parameters set, checked once per distinct setting (cached)."""
+    from fusion.config import RobotConfig
+
+    rkey = canonical_json(robot_params)
+    if rkey not in cache:
+        rmap = copy.deepcopy(robot_map)
+        for dotted, v in robot_params.items():
+            _set_dotted(rmap, dotted, v, f"{where}: parameters.robot.{dotted}")
+        try:
+            RobotConfig.from_mapping(copy.deepcopy(rmap), where="robot")
+        except LocbenchError as exc:
+            raise ConfigError(f"{where}: parameters {robot_params}: {exc}") from None
+        cache[rkey] = rmap
+    return cache[rkey]
 
 
 # --------------------------------------------------------------------------- one cell
