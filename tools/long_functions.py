@@ -16,10 +16,13 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 MAX_LINES = 80
-#: the folders checked, and the files left to their owners (the EKF's compiled kernels are split apart)
-FOLDERS = ("baselines", "fusion", "compare/harness", "compare/metrics", "compare/io", "compare/sim",
-           "compare/scenarios")
-EXCLUDED_PREFIXES = ("fusion/_ekf_kernels",)
+#: the folders checked: every package the rule holds for
+FOLDERS = ("baselines", "fusion", "compare")
+#: files left out, each with why (remove an entry once its file is split)
+EXCLUDED = {
+    "fusion/_ekf_kernels.py": "the EKF's jitted kernel factory, being split into its stages apart",
+}
+EXCLUDED_PREFIXES = tuple(EXCLUDED)
 
 
 def long_functions(folders=FOLDERS, max_lines: int = MAX_LINES, repo: Path = REPO) -> list[tuple[str, int, str, int]]:

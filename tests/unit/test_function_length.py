@@ -30,3 +30,13 @@ def test_the_lister_counts_from_def_to_last_line_and_sees_methods(tool, tmp_path
     (tmp_path / "pkg").mkdir()
     (tmp_path / "pkg" / "m.py").write_text(f"def short():\n{short_body}\n\n\nclass C:\n    def long(self):\n{long_body}\n")
     assert tool.long_functions(("pkg",), 80, tmp_path) == [("pkg/m.py", 84, "long", 81)]
+
+
+def test_the_rule_covers_fusion_baselines_and_compare_whole(tool):
+    assert set(tool.FOLDERS) == {"fusion", "baselines", "compare"}
+
+
+def test_every_left_out_file_exists_and_says_why(tool):
+    for rel, why in tool.EXCLUDED.items():
+        assert (REPO / rel).is_file(), f"{rel} is left out of the rule but no longer exists: drop its entry"
+        assert len(why) > 10, f"{rel} is left out without a reason"

@@ -293,6 +293,15 @@ def test_compare_layers_import_only_the_layers_below_them():
     assert violations == [], "\n".join(violations)
 
 
+#: compare/harness/ is the core every study runs through; a study gets its own module in compare/studies/
+HARNESS_MAX_MODULES = 6
+
+
+def test_the_harness_holds_only_its_core():
+    modules = sorted(p.name for p in (REPO / "compare" / "harness").glob("*.py"))
+    assert len(modules) <= HARNESS_MAX_MODULES, f"compare/harness/ holds {len(modules)} modules: {modules}"
+
+
 #: the import roots, top to bottom (DESIGN.md): compare uses baselines and fusion, baselines uses fusion
 ROOT_LAYERS = ["compare", "baselines", "fusion"]
 
