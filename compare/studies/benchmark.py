@@ -502,8 +502,11 @@ class BenchmarkResult:
 
 
 def calibration_text(setting: str, groups: Sequence[str]) -> str:
-    """A calibration setting with its groups, e.g. "selected (radii+bias)"; "none" is "off" in window ratios."""
-    return "off" if setting == "none" else f"{setting} ({calibration_label(groups)})"
+    """A calibration setting with its groups, e.g. "selected (radii+bias)", "selected (none)" for a committed
+    selection of no group; "none" is "off" in window ratios."""
+    if setting == "none":
+        return "off"
+    return f"{setting} ({calibration_label(groups) if groups else 'none'})"
 
 
 def _record_error(record: Mapping[str, Any]) -> str | None:
@@ -566,8 +569,9 @@ def log_result(info: PreparedLog, cells: Sequence[SuiteCell], records: Mapping[s
         label = calibration_text(setting, groups[setting])
         block = summaries[name].subsets["all"] if name in summaries else None
         drift = block.drift_m.get(label, Spread.of([])) if block else Spread.of([])
-        ratio = block.ratio_to_off.get(label) if block and setting != "none" else None
-        better = _better_fraction(drifts, name, label) if setting != "none" else None
+        # a setting of no group runs the off cells: a ratio of 1 by construction says nothing
+        ratio = block.ratio_to_off.get(label) if block and groups[setting] else None
+        better = _better_fraction(drifts, name, label) if groups[setting] else None
         rows.append(BenchmarkRow(info.entry.name, name, setting, groups[setting], nominal.get((name, setting)), drift,
                                  ratio, better))
     return LogResult(info.entry.name, info.path, info.selected, info.entry.windows.spec, info.starts_s,

@@ -1,6 +1,10 @@
 # The shared real logs (see the data folder's README.md: ../shared/data beside the checkout, or
 # $LOCBENCH_DATA), each with its committed robot config, topic or column map and sliding windows:
-#     locbench benchmark configs/benchmarks/real.yaml -o runs/benchmark [--max-windows 6] [--workers 2]
+#     locbench benchmark configs/benchmarks/real.yaml -o runs/benchmark [--max-windows 4] [--workers 2]
+# All windows are 844 runs (13 + 31 + 62 windows; the smoother's 5.9 M ticks dominate: over an hour of one
+# core). The quick form, --max-windows 4 (4 windows a log, evenly spread, first and last kept), is 110 runs:
+# 36 min wall, 574 s CPU with --workers 1 on a 2-core machine shared with other jobs. A rerun with more
+# windows resumes the runs it shares with a smaller one (DIR/cells).
 # Every window withholds every absolute source for 130 s (the paper's outage); configs were tuned on
 # [0, 220) s of each log, so windows starting at or after 220 s lie outside the tuning data.
 name: real

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from compare.studies.benchmark import BenchmarkRow, calibration_groups, calibration_text, verdict
 from compare.studies.windows import Spread
 
@@ -44,3 +46,40 @@ def test_calibration_settings_name_their_groups():
     assert calibration_groups("paper", ("track",)) == ("radii", "bias")
     assert calibration_text("none", ()) == "off"
     assert calibration_text("selected", ("track",)) == "selected (track)"
+    assert calibration_text("selected", ()) == "selected (none)"
+
+
+def _window_metrics(start_s: float | None, drift_m: float, rmse_m: float = 0.5) -> dict:
+    from compare.metrics.accuracy import OutageDrift
+    from compare.metrics.result import RunMetrics, StepTimes
+
+    outage = () if start_s is None else (OutageDrift(start_s, start_s + 10.0, start_s + 10.0, 8.0, drift_m, 1.0,
+                                                     0.0, None),)
+    return {"metrics": RunMetrics("ekf", "l", "ground_truth", StepTimes.from_dict({}), None, None, 0, position_rmse_m=rmse_m,
+                                  initialized_after_s=0.5, outage=outage).to_dict()}
+
+
+def test_a_selection_of_no_group_is_the_off_runs_and_gets_no_ratio(tmp_path):
+    from compare.studies.benchmark import PreparedLog, SuiteCell, SuiteLog, SuiteWindows, log_result
+    from compare.studies.sweep import Cell
+    from compare.studies.windows import WindowSpec
+
+    spec = WindowSpec(duration_s=10.0, step_s=10.0)
+    entry = SuiteLog("l", "l.bag", tmp_path / "robot.yaml", SuiteWindows(spec))
+    info = PreparedLog(entry, "l.bag", (), (10.0, 20.0), 2)
+    off = {None: 0.0, 10.0: 2.0, 20.0: 4.0}
+    paper = {None: 0.0, 10.0: 1.0, 20.0: 6.0}
+    cells, records = [], {}
+    for start in (None, 10.0, 20.0):
+        for calibrations, drift in ((("none", "selected"), off[start]), (("paper",), paper[start])):
+            cell = Cell(len(cells), f"c{len(cells)}", {})
+            cells.append(SuiteCell(cell, "l", "ekf", calibrations, start))
+            records[cell.id] = _window_metrics(start, drift)
+    result = log_result(info, cells, records)
+    rows = {r.calibration: r for r in result.rows}
+    assert rows["selected"].drift_m == rows["none"].drift_m and rows["none"].drift_m.median == 3.0
+    assert rows["selected"].ratio_to_none is None and rows["selected"].better_fraction is None
+    assert rows["paper"].ratio_to_none.median == pytest.approx((0.5 + 1.5) / 2)
+    assert rows["paper"].better_fraction == 0.5 and rows["paper"].nominal.rmse_m == 0.5
+    assert result.verdict == ("calibration does not help here: 1.00, better in 50 % of 2 windows "
+                              "(ekf, paper (radii+bias) / off)")
