@@ -40,7 +40,7 @@ def log_markdown(log: LogResult) -> list[str]:
     lines = [f"## {log.name}", "", f"**Verdict: {log.verdict}.**", "",
              f"Log `{log.path}`; committed calibration selection: "
              f"{'+'.join(log.selected) or 'none'}. Windows: {spec.duration_s:g} s with every absolute source "
-             f"withheld, one every {spec.step_s:g} s: {len(log.starts_s)} of the {log.possible_windows} possible run"
+             f"withheld, one every {spec.step_s:g} s: {len(log.starts_s)} of {log.possible_windows} possible windows run"
              + (f" (starts {', '.join(f'{s:g}' for s in log.starts_s)} s)." if log.starts_s else "."),
              f"RMSE on the nominal run against {reference or '-'}"
              + (" (a fused source, not an independent reference)" if independent is False else "")

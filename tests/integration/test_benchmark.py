@@ -83,7 +83,7 @@ def test_the_cli_writes_the_report_with_verdicts(ran, capsys):
     md = (out / "benchmark.md").read_text()
     assert "## Verdicts" in md and "## Skipped logs" in md and "## sim1" in md
     assert "| ekf | paper (radii+bias) |" in md and "ekf: 2 of 2 windows scored." in md
-    assert "one every 10 s: 2 of the 2 possible run (starts 10, 20 s)." in md
+    assert "one every 10 s: 2 of 2 possible windows run (starts 10, 20 s)." in md
     doc = json.loads((out / "benchmark.json").read_text())
     assert [log["name"] for log in doc["logs"]] == ["sim0", "sim1"]
     assert doc["skipped"][0]["name"] == "absent"
