@@ -462,7 +462,8 @@ class BenchmarkRow:
 @dataclass(frozen=True)
 class LogResult:
     """One log of the suite: where it was read, its committed calibration groups, its windows (the starts run
-    of the possible ones), the rows, the window summaries (failures, drops) and the calibration verdict."""
+    of the possible ones), the rows, the window summaries (failures, drops), the calibration verdict and every
+    run on every window (its drift, error or drop), for a check by hand."""
 
     name: str
     path: str
@@ -473,6 +474,7 @@ class LogResult:
     rows: tuple[BenchmarkRow, ...]
     summaries: tuple[WindowSummary, ...]
     verdict: str
+    windows: tuple[WindowDrift, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "path": self.path, "selected_calibration": list(self.selected),
@@ -480,7 +482,8 @@ class LogResult:
                             "margin_s": self.spec.margin_s, "starts_s": list(self.starts_s),
                             "possible": self.possible_windows},
                 "rows": [r.to_dict() for r in self.rows],
-                "window_summaries": {s.estimator: s.to_dict() for s in self.summaries}, "verdict": self.verdict}
+                "window_summaries": {s.estimator: s.to_dict() for s in self.summaries}, "verdict": self.verdict,
+                "window_runs": [d.to_dict() for d in self.windows]}
 
 
 @dataclass(frozen=True)
@@ -575,7 +578,8 @@ def log_result(info: PreparedLog, cells: Sequence[SuiteCell], records: Mapping[s
         rows.append(BenchmarkRow(info.entry.name, name, setting, groups[setting], nominal.get((name, setting)), drift,
                                  ratio, better))
     return LogResult(info.entry.name, info.path, info.selected, info.entry.windows.spec, info.starts_s,
-                     info.possible_windows, tuple(rows), tuple(summaries.values()), verdict(rows, info.selected))
+                     info.possible_windows, tuple(rows), tuple(summaries.values()), verdict(rows, info.selected),
+                     tuple(drifts))
 
 
 def verdict(rows: Sequence[BenchmarkRow], selected: Sequence[str]) -> str:

@@ -197,6 +197,9 @@ def test_a_window_before_the_initialization_is_dropped_and_the_rest_match_numpy(
         expected = [drift[(setting, s)] for s in (16.0, 28.0)]
         assert rows[setting].drift_m.n == 2
         assert rows[setting].drift_m.median == pytest.approx(float(np.median(expected)), rel=1e-9)
+    runs = {(w.calibration, w.start_s): w for w in log_result.windows}
+    assert runs[("off", 4.0)].status == "before_initialization" and runs[("off", 4.0)].drift_m is None
+    assert runs[("paper (radii+bias)", 16.0)].drift_m == pytest.approx(drift[("paper", 16.0)], rel=1e-9)
     ratios = [drift[("paper", s)] / drift[("none", s)] for s in (16.0, 28.0)]
     assert rows["paper"].ratio_to_none.median == pytest.approx(float(np.median(ratios)), rel=1e-9)
     assert rows["paper"].better_fraction == sum(r < 1 for r in ratios) / 2
@@ -213,6 +216,10 @@ def test_the_report_counts_the_dropped_window(late, tmp_path):
             "(starts 4 s).") in md
     doc = result.to_dict()
     assert doc["logs"][0]["window_summaries"]["ekf"]["dropped_before_initialization_s"] == [4.0]
+    statuses = sorted((w["start_s"], w["calibration"], w["status"]) for w in doc["logs"][0]["window_runs"])
+    assert statuses == [(4.0, "off", "before_initialization"), (4.0, "paper (radii+bias)", "before_initialization"),
+                        (16.0, "off", "scored"), (16.0, "paper (radii+bias)", "scored"),
+                        (28.0, "off", "scored"), (28.0, "paper (radii+bias)", "scored")]
 
 
 def test_a_scenario_file_is_relative_to_the_suite_and_checked(tmp_path):
