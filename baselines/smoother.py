@@ -99,25 +99,20 @@ its NIS); ``record_innovations=True`` records every sample of every source.
 Outputs and cost
 ----------------
 ``step`` returns the causal estimate of the newest state (what a robot would
-use), with the marginal covariance of the newest state (symmetrized). That
-covariance costs a Bayes-tree query per state for iSAM2 (~15 us) and a
-``gtsam.Marginals`` over the window for the batch smoother (milliseconds);
-``covariance_every_n`` computes it only on every n-th state and otherwise
-propagates the last one with F and Q (the prediction covariance,
-conservative). ``smoothed_trajectory()`` returns every state's estimate at the
-moment it left the window, i.e. with up to ``lag_s`` of later data
-(fixed-lag smoothed; states still in the window at the end get their final
-estimate), kept here because gtsam cannot read marginalized keys. Its
-marginal covariance then is optional (``smoothed_covariance``, off by
-default): it is not cheap, because the oldest state of the window sits
-deepest in iSAM2's Bayes tree (on the bench log it costs ~1 ms per state,
-about twice the rest of the smoother's work at a state every tick). ``OfflineSmoother`` adds the whole-log optimum.
+use) with its marginal covariance, symmetrized: a Bayes-tree query per state
+for iSAM2, a ``gtsam.Marginals`` over the window for the batch smoother, so
+``covariance_every_n`` computes it only every n-th state and otherwise
+propagates the last one with F and Q (conservative). ``smoothed_trajectory()``
+returns every state's estimate as it left the window, with up to ``lag_s`` of
+later data (states still in the window get their final estimate), kept here
+because gtsam cannot read marginalized keys; its covariance is optional
+(``smoothed_covariance``, off: the window's oldest state sits deepest in the
+Bayes tree and costs about twice the rest of the work). ``OfflineSmoother``
+adds the whole-log optimum.
 
-Input guards (``fusion.plausibility``): a sample with a non-finite value or
-covariance is dropped and counted (``dropped["non-finite"]``); an absurd
-finite value, a covariance that is not SPD or a stamp that is not a finite
-time is an ``EstimatorError`` naming the source and the stamp; so is a
-non-finite estimate, with the time.
+Input guards are ``fusion.plausibility``'s, as for every estimator: a
+non-finite sample is dropped and counted (``dropped["non-finite"]``), an
+absurd one is an ``EstimatorError`` naming the source and the stamp.
 """
 
 from __future__ import annotations
@@ -127,7 +122,7 @@ import logging
 import math
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -143,6 +138,7 @@ from fusion.model_kernels import symmetrized
 from fusion.plausibility import InputGuard, check_estimate
 from fusion.state import CALIBRATION, GROUP_NAMES, POSE, STATE_DIM, S, StateLayout
 from fusion.types import Estimate, Innovation, Measurement, SmoothedTrajectory, tick_interval
+from fusion.warm_up import WINDOW_S, warm_up
 
 from . import _smoother_kernels as kernels
 from .gtsam_graph import FactorSpec, FixedLagGraph
@@ -655,7 +651,9 @@ SMOOTHER_OPTIONS = ("batch", "lag_s", "every_n_ticks", "covariance_every_n", "re
                     "relinearize_skip", "pin_sigma", "smoothed_covariance", "record_innovations", "initializer")
 SMOOTHER_CAPABILITIES = Capabilities(robust_kernels=frozenset({"gate", "huber", "cauchy"}),
                                      late_policies=frozenset(LATE_POLICIES), calibration_groups=frozenset(GROUP_NAMES),
-                                     options=frozenset(SMOOTHER_OPTIONS))
+                                     options=frozenset(SMOOTHER_OPTIONS), produces_smoothed=True, has_lag=True)
+# the whole-log optimum: its smoothed estimate has the whole log, whatever the window it runs online
+OFFLINE_CAPABILITIES = replace(SMOOTHER_CAPABILITIES, has_lag=False)
 
 
 @dataclass
@@ -718,6 +716,30 @@ class FixedLagSmoother:
         if unknown:
             self.capabilities.check_options(self.name, unknown)
         self.capabilities.check(self.name, config)
+        self._check_window(config, lag_s, every_n_ticks, covariance_every_n, relinearize_skip)
+        self.config = config
+        self.lag_s = float(lag_s)
+        self.every_n_ticks = int(every_n_ticks)
+        self.covariance_every_n = int(covariance_every_n)
+        self.layout = config.layout
+        self.relinearize_threshold = self._relinearize_thresholds(relinearize_threshold)
+        self.relinearize_skip = int(relinearize_skip)
+        self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
+        if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
+            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
+        self.smoothed_covariance = bool(smoothed_covariance)
+        self.record_innovations = bool(record_innovations)
+        self.late_policy = config.estimator.late_measurements or "replay"
+        self.calibration = config.estimator.calibration
+        self.calibrate = config.calibrate
+        self.model = config.model
+        self._set_sources(config)
+        self._set_frozen_groups(config)
+        self._initializer = PoseInitializer(config) if initializer is None else initializer
+        self.reset()
+
+    def _check_window(self, config: RobotConfig, lag_s, every_n_ticks, covariance_every_n, relinearize_skip) -> None:
+        """ConfigError for a state period, covariance period, relinearization skip or lag that cannot be."""
         if int(every_n_ticks) < 1:
             raise ConfigError(f"{self.name}: every_n_ticks must be >= 1, got {every_n_ticks!r}")
         if int(covariance_every_n) < 1:
@@ -730,11 +752,9 @@ class FixedLagSmoother:
             hint = " (for the whole-log optimum use OfflineSmoother)" if lag_s == math.inf else ""
             raise ConfigError(f"{self.name}: lag_s must be a finite window longer than the state period "
                               f"{state_period:.3f} s, got {lag_s!r}{hint}")
-        self.config = config
-        self.lag_s = float(lag_s)
-        self.every_n_ticks = int(every_n_ticks)
-        self.covariance_every_n = int(covariance_every_n)
-        self.layout = config.layout
+
+    def _relinearize_thresholds(self, relinearize_threshold: Sequence[float] | None) -> np.ndarray:
+        """One positive threshold per state (n,), in state units; the track's default appended to 8 given."""
         n = self.layout.dim
         threshold = np.array(
             DEFAULT_RELINEARIZE_THRESHOLD if relinearize_threshold is None else relinearize_threshold, dtype=float
@@ -744,17 +764,10 @@ class FixedLagSmoother:
         if threshold.shape != (n,) or np.any(threshold <= 0):
             raise ConfigError(f"{self.name}: relinearize_threshold must give {n} positive thresholds in state units "
                               f"({', '.join(self.layout.names)})")
-        self.relinearize_threshold = threshold
-        self.relinearize_skip = int(relinearize_skip)
-        self.pin_sigma = np.array(DEFAULT_PIN_SIGMA if pin_sigma is None else pin_sigma, dtype=float)
-        if self.pin_sigma.shape != (3,) or np.any(self.pin_sigma <= 0):
-            raise ConfigError(f"{self.name}: pin_sigma must give 3 positive sigmas (RR, RL [m], b [rad/s])")
-        self.smoothed_covariance = bool(smoothed_covariance)
-        self.record_innovations = bool(record_innovations)
-        self.late_policy = config.estimator.late_measurements or "replay"
-        self.calibration = config.estimator.calibration
-        self.calibrate = config.calibrate
-        self.model = config.model
+        return threshold
+
+    def _set_sources(self, config: RobotConfig) -> None:
+        """Each source's model, guard, noise, compiled form, robust loss and gate."""
         self._models = {name: src.model for name, src in config.sources.items()}
         self._guard = InputGuard(self.name, self._models)
         self._h_and_H = {name: _h_and_H(m) for name, m in self._models.items()}
@@ -777,20 +790,26 @@ class FixedLagSmoother:
                 self._robust[name] = (loss.kernel, loss.width)
             elif loss.kernel == "gate":
                 self._gate[name] = float(chi2.ppf(loss.probability, src.model.dim))
-        # the frozen groups' states, their nominal values and pin variances (T is never frozen: see the docstring)
+
+    def _set_frozen_groups(self, config: RobotConfig) -> None:
+        """The frozen groups' states, their nominal values and pin variances (T is never frozen: see the
+        docstring)."""
         self._frozen = config.frozen_states
         nominal = dict(zip(self.layout.calibration.tolist(), config.geometry.nominal_state_values(self.layout)))
         pin_sigma_of = dict(zip(CALIBRATION.tolist(), self.pin_sigma.tolist()))
         self._nominal = np.array([nominal[i] for i in self._frozen.tolist()], dtype=float)
         self._pin_variances = np.array([pin_sigma_of[i] for i in self._frozen.tolist()], dtype=float) ** 2
-        self._initializer = PoseInitializer(config) if initializer is None else initializer
-        self.reset()
 
     @staticmethod
     def _name(batch: bool) -> str:
         return "smoother-batch" if batch else "smoother"
 
     # -- Estimator protocol ---------------------------------------------------------------------------
+
+    def warm_up(self) -> float:
+        """Compile this smoother's kernels (the shared model's and ``_smoother_kernels``) on
+        ``fusion.warm_up``'s drive, with a window it fills, before any step is timed."""
+        return warm_up(lambda config: FixedLagSmoother(config, batch=self.batch, lag_s=WINDOW_S))
 
     def reset(self) -> None:
         self._x_prior, self._P_prior = prior_state(self.config)
@@ -1239,7 +1258,7 @@ class FixedLagSmoother:
 
 
 class OfflineSmoother(FixedLagSmoother):
-    """The whole-log optimum (issue 12: the offline reference row), on the fixed-lag smoother's graph.
+    """The whole-log optimum (the offline reference row), on the fixed-lag smoother's graph.
 
     Online it is the fixed-lag smoother it is built as (same options, same
     causal estimates per tick; ``batch`` chooses the window's solver), and it
@@ -1252,6 +1271,7 @@ class OfflineSmoother(FixedLagSmoother):
     old, gated) are not in it either.
     """
 
+    capabilities = OFFLINE_CAPABILITIES
     _keep_all_factors = True
 
     def __init__(self, config: RobotConfig, *, smoothed_covariance: bool = False, **options) -> None:

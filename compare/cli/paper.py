@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from compare.cli.options import add_estimators, add_output, command_parser
+from compare.cli.options import add_estimators, add_force, add_output, add_workers, command_parser
 from compare.cli.progress import progress_bar
 from compare.estimators import ESTIMATOR_NAMES
 
@@ -18,9 +18,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "model-uncertainty estimation; write DIR/results.json, DIR/report.md (our numbers next to the "
         "paper's), DIR/figures/*.png and DIR/config/.")
     add_output(p, metavar="DIR", help="output folder", required=True)
+    add_force(p)
     add_estimators(p, ESTIMATOR_NAMES, ("ekf", "smoother"))
-    p.add_argument("--seeds", default="0", help="comma list of simulator seeds (default 0)")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: up to 2)")
+    p.add_argument("--seeds", default="0", metavar="SEED,SEED...", help="comma list of simulator seeds (default 0)")
+    add_workers(p, None)
     p.add_argument("--quick", action="store_true",
                    help="shorter E1/E2 logs (for tests; E3 and E4 stay complete)")
     p.add_argument("--ekf-vs-smoother", action="store_true",
@@ -31,13 +32,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="realistic: also run E3 in the simulator's realistic world (configs/sim/realistic.yaml: slip, "
                         "skid-steer track, varying radii, gyro scale factor, correlated and late GNSS) for every "
                         "calibration subset, reported next to the ideal world's (E1-E4 unchanged); default ideal")
-    p.add_argument("--no-figures", action="store_true", help="do not draw figures")
+    p.add_argument("--no-figures", action="store_true", help="write results.json and report.md only, no figures")
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    from compare.report.paper import write_paper
+    from compare.report.paper import check_paper_outputs, write_paper
     from compare.studies.paper import run_paper
     from fusion.errors import ConfigError
 
@@ -45,12 +46,13 @@ def run(args: argparse.Namespace) -> int:
         seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
     except ValueError:
         raise ConfigError(f"--seeds must be a comma list of integers, got {args.seeds!r}") from None
+    check_paper_outputs(args.output, args.force)  # before the runs, not after them
     t0 = time.perf_counter()
     with progress_bar("paper", quiet=args.quiet) as progress:
         result = run_paper(seeds=seeds, estimators=args.estimators, progress=progress, quick=args.quick,
                            workers=args.workers, ekf_vs_smoother=args.ekf_vs_smoother,
                            presets=("ideal", args.preset))
-    written = write_paper(result, args.output, figures=not args.no_figures)
+    written = write_paper(result, args.output, figures=not args.no_figures, force=args.force)
     print("E3, loss of all absolute sources for 130 s from t = 220 s (paper: 0.35 m with vs 5.3 m without):")
     for v in result.summary["E3"].values():
         red = v["reduction_pct"]

@@ -26,6 +26,7 @@ from compare.estimators import estimator_entry
 from compare.harness.case import CaseInputs, ErrorSeries, prepare_case, run_case
 from compare.harness.executors import run_in_processes
 from compare.harness.runner import Progress
+from compare.io.csvlog import CsvLogMap
 from compare.io.topicmap import TopicMap
 from compare.log import CalibrationTruth, Log, SourceSeries, Trajectory
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
@@ -94,7 +95,7 @@ class CaseResult:
     log_name: str
     scenario: str
     estimator: str
-    calibration: bool
+    calibration: bool | tuple[str, ...]  # on/off, or the groups of a per-group run
     experiment: str | None
     fused: tuple[str, ...]
     ticks_sha1: str
@@ -183,12 +184,13 @@ class _Job:
     index: int
     spec: GroupSpec
     robot_config: RobotConfig
-    topic_map: Any
+    topic_map: TopicMap | CsvLogMap | str | Path | None
     rate_hz: float | None
     warmup_s: float
 
 
-def open_group_log(log: str | Log, robot_config: RobotConfig | None, topic_map: TopicMap | str | Path | None) -> Log:
+def open_group_log(log: str | Log, robot_config: RobotConfig | None,
+                   topic_map: TopicMap | CsvLogMap | str | Path | None) -> Log:
     if isinstance(log, Log):
         return log
     from compare.open_log import open_log
@@ -252,7 +254,7 @@ def _run_job(job: _Job) -> GroupResult:
 
 
 def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = None,
-               topic_map: TopicMap | str | Path | None = None, *, rate_hz: float | None = None,
+               topic_map: TopicMap | CsvLogMap | str | Path | None = None, *, rate_hz: float | None = None,
                warmup_s: float = DEFAULT_WARMUP_S, workers: int = 1,
                progress: Progress | None = None) -> list[GroupResult]:
     """Run every group (in the given order in the output, whatever the worker count)."""
@@ -275,7 +277,7 @@ def run_groups(groups: Sequence[GroupSpec], robot_config: RobotConfig | None = N
             results[job.index] = run_group(job, on_run)
     else:
         # heavy groups first so the workers finish together; forked workers share this process's caches
-        order = sorted(jobs, key=lambda j: -sum(2 if r.estimator.startswith("smoother") else 1 for r in j.spec.runs))
+        order = sorted(jobs, key=lambda j: -sum(2 if smooths(r.estimator) else 1 for r in j.spec.runs))
         for i, res in run_in_processes(_run_job, order, workers, start="fork", single_threaded=False):
             results[order[i].index] = res
             done += len(res.cases)
@@ -316,12 +318,15 @@ def calibration_modes(mode: str | bool | Sequence[bool | Sequence[str]]) -> tupl
     return tuple(m if isinstance(m, (bool, np.bool_)) else tuple(m) for m in mode)
 
 
+def smooths(estimator: str) -> bool:
+    """Whether a registered estimator returns a smoothed trajectory too (a smoother: the heavier runs)."""
+    return estimator_entry(estimator).capabilities.produces_smoothed
+
+
 def takes_lag(estimator: str) -> bool:
     """Whether a registered estimator has a window to vary (a fixed-lag smoother's ``lag_s``; not the offline
     optimum, whose smoothed estimate has the whole log whatever its window)."""
-    entry = estimator_entry(estimator)
-    caps = entry.capabilities
-    return not entry.offline and caps is not None and "lag_s" in caps.options
+    return estimator_entry(estimator).capabilities.has_lag
 
 
 def check_lags(lags: Sequence[float]) -> tuple[float, ...]:
@@ -342,6 +347,9 @@ def comparison_runs(estimators: Sequence[str], calibration: str | bool | Sequenc
     with lags, every fixed-lag smoother once per lag (``lag_s``) instead of once at its default window."""
     modes = calibration_modes(calibration)
     lag_values = check_lags(lags) if lags is not None else None
+    if lag_values is not None and not any(takes_lag(e) for e in estimators):
+        raise ConfigError(f"--lags applies to fixed-lag smoothers, and none is among the estimators "
+                          f"({', '.join(estimators)}): add one (e.g. smoother) or drop --lags")
     runs = []
     for e in estimators:
         # an estimator that cannot calibrate would give identical runs with and without: once, off

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +15,7 @@ from compare.harness.comparison import (
     CaseResult,
     GroupResult,
     GroupSpec,
+    RunSpec,
     calibration_modes,
     check_lags,
     comparison_runs,
@@ -24,11 +25,18 @@ from compare.harness.comparison import (
     runs_in_parallel,
 )
 from compare.harness.runner import Progress
+from compare.io.csvlog import CsvLogMap
 from compare.io.topicmap import TopicMap, resolve_topic_map
 from compare.log import Log
 from compare.metrics.accuracy import DEFAULT_WARMUP_S
 from compare.scenarios.scenario import Scenario, resolve_scenario
-from compare.studies.windows import SlidingWindows, WindowSpec, sliding_window_drift, summarize_windows
+from compare.studies.windows import (
+    SlidingWindows,
+    WindowSpec,
+    sliding_window_drift,
+    summarize_windows,
+    window_plan,
+)
 from fusion.config import RobotConfig
 from fusion.errors import ConfigError
 from fusion.state import DEFAULT_CALIBRATION, calibration_label
@@ -40,7 +48,7 @@ class Comparison:
 
     groups: list[GroupResult]
     robot_config: RobotConfig
-    topic_map: TopicMap | None
+    topic_map: TopicMap | CsvLogMap | None
     metadata: dict[str, Any]
     #: the sliding outage windows when asked for
     sliding_windows: SlidingWindows | None = None
@@ -55,6 +63,19 @@ class Comparison:
     def failures(self) -> list[CaseResult]:
         return [c for c in self.cases if c.error is not None]
 
+
+
+def check_calibration_applies(estimators: Sequence[str], calibration: str | bool, calibrate: Sequence[str] | None
+                              ) -> None:
+    """ConfigError when calibration options are given but no estimator can calibrate (they would do nothing)."""
+    if any(estimator_entry(e).can_calibrate for e in estimators):
+        return
+    asked = [flag for flag, given in ((f"--calibrate {','.join(calibrate or ())}", bool(calibrate)),
+                                      ("--calibrated-only", calibration in ("on", True)),
+                                      ("--calibrate ablation", calibration == "ablation")) if given]
+    if asked:
+        raise ConfigError(f"{' and '.join(asked)}: none of the estimators ({', '.join(estimators)}) can calibrate, "
+                          f"so each runs once, uncalibrated; add one that can (e.g. ekf) or drop the option")
 
 
 def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf", "smoother"),
@@ -79,6 +100,7 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     if not logs:
         raise ConfigError("give at least one log")
     estimators = check_estimator_names(estimators)
+    check_calibration_applies(estimators, calibration, calibrate)
     if differences:
         from compare.studies.differences import check_tables
 
@@ -92,7 +114,10 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
         robot = robot.with_calibration(calibrate)
     tmap = resolve_topic_map(topic_map)
     scen = [resolve_scenario(s) for s in scenarios]
-    runs = comparison_runs(estimators, calibration, lags)
+    runs = recording_innovations(comparison_runs(estimators, calibration, lags))
+    if sliding_windows is not None:  # a window that cannot fit is an error now, not after the main runs
+        for lg in logs:
+            window_plan(lg, robot, sliding_windows, tmap)
     groups = [GroupSpec(log, s, runs, experiment or s.experiment) for log in logs for s in scen]
     t0 = time.perf_counter()
     results = run_groups(groups, robot, tmap, rate_hz=robot.estimator.rate_hz,
@@ -120,6 +145,22 @@ def run_comparison(logs: Sequence[str | Log], estimators: Sequence[str] = ("ekf"
     return Comparison(results, robot, tmap, meta, sliding_windows=sliding, differences=tables)
 
 
+#: the constructor option of estimators that record their innovations only when asked (the smoothers)
+RECORD_INNOVATIONS = "record_innovations"
+
+
+def recording_innovations(runs: Sequence[RunSpec]) -> tuple[RunSpec, ...]:
+    """The runs, those of estimators that record innovations only when asked told to, so the report's NIS
+    table covers every estimator that has innovations (an option the run sets itself is kept)."""
+    out = []
+    for r in runs:
+        caps = estimator_entry(r.estimator).capabilities
+        if caps is not None and RECORD_INNOVATIONS in caps.options and RECORD_INNOVATIONS not in dict(r.options):
+            r = replace(r, options=(*r.options, (RECORD_INNOVATIONS, True)))
+        out.append(r)
+    return tuple(out)
+
+
 def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimators: Sequence[str],
                           spec: WindowSpec, *, topic_map=None, workers: int = 1,
                           progress: Progress | None = None) -> SlidingWindows:
@@ -131,4 +172,4 @@ def sliding_window_report(logs: Sequence[str | Log], robot: RobotConfig, estimat
         drifts += sliding_window_drift(log, robot, calibrating, (True, False), spec, topic_map=topic_map,
                                        workers=workers, progress=progress)
     return SlidingWindows(spec, tuple(robot.calibrate or DEFAULT_CALIBRATION), tuple(drifts),
-                          tuple(summarize_windows(drifts, spec.tuning_end_s)))
+                          tuple(summarize_windows(drifts, spec.tuning_end_s)), tuple(robot.calibrate))

@@ -21,6 +21,7 @@ summary, not silently left out.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,10 +40,12 @@ if TYPE_CHECKING:
     from compare.harness.comparison import CaseResult
     from compare.metrics.result import RunMetrics
 
+logger = logging.getLogger(__name__)
+
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
 DEFAULT_MARGIN_S = 5.0
-#: default end of the tuning data [s from the log start] (issue 13: configs are tuned on [0, 220) s)
+#: default end of the tuning data [s from the log start] (the committed configs are tuned on [0, 220) s)
 DEFAULT_TUNING_END_S = 220.0
 
 
@@ -60,6 +63,9 @@ class WindowSpec:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"sliding windows: {name} must be a positive number of seconds, got {v!r}")
+        if not (math.isfinite(self.tuning_end_s) and self.tuning_end_s >= 0):
+            raise ConfigError(f"--tuning-end must be a number of seconds from the log start, 0 or more, "
+                              f"got {self.tuning_end_s!r}")
 
     @classmethod
     def parse(cls, text: str, tuning_end_s: float = DEFAULT_TUNING_END_S) -> WindowSpec:
@@ -100,6 +106,17 @@ def window_starts(log: Log, spec: WindowSpec) -> list[float]:
             starts.append(round(k * spec.step_s, 9))
         k += 1
     return starts
+
+
+def no_windows_message(log: Log, spec: WindowSpec, sources: Sequence[str]) -> str:
+    """Why ``window_starts`` found no window on a log: too short, or no absolute data around any window."""
+    head = f"sliding windows {spec.duration_s:g}:{spec.step_s:g}: no window on log {log.name!r}"
+    needed = spec.step_s + spec.duration_s
+    if needed > log.duration_s:
+        return (f"{head}: it spans {log.duration_s:.1f} s, and the first window (from {spec.step_s:g} s, "
+                f"{spec.duration_s:g} s long) would end at {needed:g} s; use shorter windows or steps")
+    return (f"{head}: no start where every absolute source ({', '.join(sources)}) has a sample within "
+            f"{spec.margin_s:g} s before the window and after it")
 
 
 def window_scenario(start_s: float, spec: WindowSpec, sources: Sequence[str]) -> Scenario:
@@ -174,15 +191,31 @@ class WindowDrift:
                    else float(drift), None if distance is None else float(distance), initialized_after_s=init)
 
 
-def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
-                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
-    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
-    from compare.harness.comparison import GroupSpec, RunSpec, open_group_log, run_groups
+def window_plan(log: str | Log, robot: RobotConfig, spec: WindowSpec, topic_map=None
+                ) -> tuple[Log, list[float], list[str]]:
+    """The log opened as the windows see it (time offsets applied), the window starts and the sources they
+    withhold; ConfigError when no window fits (``no_windows_message``), so a caller can check before long runs."""
+    from compare.harness.comparison import open_group_log
     from compare.harness.time_offsets import apply_time_offsets
 
     opened = apply_time_offsets(open_group_log(log, robot, topic_map), robot)
     starts = window_starts(opened, spec)
     sources = absolute_source_names(opened)
+    if not starts:
+        raise ConfigError(no_windows_message(opened, spec, sources))
+    if starts[-1] < spec.tuning_end_s:
+        logger.warning("sliding windows %g:%g: every window of log %r starts before --tuning-end %g s (the last at "
+                       "%g s), so none is scored after the tuning data; give an earlier --tuning-end or a longer log",
+                       spec.duration_s, spec.step_s, opened.name, spec.tuning_end_s, starts[-1])
+    return opened, starts, sources
+
+
+def sliding_window_drift(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
+                         spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None) -> list[WindowDrift]:
+    """Run every estimator x calibration on every window of ``log`` (see the module docstring)."""
+    from compare.harness.comparison import GroupSpec, RunSpec, run_groups
+
+    opened, starts, sources = window_plan(log, robot, spec, topic_map)
     runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
     groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
     results = run_groups(groups, robot, topic_map, workers=workers, progress=progress)
@@ -295,16 +328,19 @@ def _ratio(drift_m: float | None, off_m: float | None) -> float | None:
 @dataclass(frozen=True)
 class SlidingWindows:
     """The sliding-window study of one comparison: its spec, the calibration groups "cal on" estimated,
-    every run on every window, and the summaries (``summarize_windows``)."""
+    every run on every window, the summaries (``summarize_windows``) and the robot config's own groups."""
 
     spec: WindowSpec
     calibrate: tuple[str, ...]
     windows: tuple[WindowDrift, ...]
     summaries: tuple[WindowSummary, ...]
+    #: the robot config's own groups (estimator.calibrate; empty: "cal on" ran the paper's radii and bias)
+    config_calibrate: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         summary: dict[str, dict[str, Any]] = {}
         for s in self.summaries:
             summary.setdefault(s.log, {})[s.estimator] = s.to_dict()
         return {"spec": dataclasses.asdict(self.spec), "calibrate": list(self.calibrate),
+                "config_calibrate": list(self.config_calibrate),
                 "windows": [d.to_dict() for d in self.windows], "summary": summary}
