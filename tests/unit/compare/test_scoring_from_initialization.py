@@ -210,7 +210,7 @@ def test_a_window_whose_estimator_raises_is_reported_with_its_error(robot, monke
     monkeypatch.setitem(REGISTRY, "fails-in-silence", EstimatorEntry(
         "fails-in-silence", __name__, "FailsInSilence", "failing EKF", "k", "k"))
     log = synthetic_log(robot, duration_s=40.0, seed=2)
-    spec = WindowSpec(duration_s=10.0, step_s=10.0, tuning_end_s=math.inf)
+    spec = WindowSpec(duration_s=10.0, step_s=10.0, tuning_end_s=1000.0)  # every window inside the tuning data
     rows = sliding_window_drift(log, robot, ["fails-in-silence"], [False], spec)
     assert [(r.start_s, r.status) for r in rows] == [(10.0, "scored"), (20.0, "failed")]
     assert "Indeterminate linear system" in rows[1].error and "t=25.0" in rows[1].error
