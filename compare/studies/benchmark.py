@@ -462,7 +462,8 @@ class BenchmarkRow:
 @dataclass(frozen=True)
 class LogResult:
     """One log of the suite: where it was read, its committed calibration groups, its windows (the starts run
-    of the possible ones), the rows, the window summaries (failures, drops) and the calibration verdict."""
+    of the possible ones), the rows, the window summaries (failures, drops), the calibration verdict and every
+    run on every window (its drift, error or drop), for a check by hand."""
 
     name: str
     path: str
@@ -473,6 +474,7 @@ class LogResult:
     rows: tuple[BenchmarkRow, ...]
     summaries: tuple[WindowSummary, ...]
     verdict: str
+    windows: tuple[WindowDrift, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "path": self.path, "selected_calibration": list(self.selected),
@@ -480,7 +482,8 @@ class LogResult:
                             "margin_s": self.spec.margin_s, "starts_s": list(self.starts_s),
                             "possible": self.possible_windows},
                 "rows": [r.to_dict() for r in self.rows],
-                "window_summaries": {s.estimator: s.to_dict() for s in self.summaries}, "verdict": self.verdict}
+                "window_summaries": {s.estimator: s.to_dict() for s in self.summaries}, "verdict": self.verdict,
+                "window_runs": [d.to_dict() for d in self.windows]}
 
 
 @dataclass(frozen=True)
@@ -502,8 +505,11 @@ class BenchmarkResult:
 
 
 def calibration_text(setting: str, groups: Sequence[str]) -> str:
-    """A calibration setting with its groups, e.g. "selected (radii+bias)"; "none" is "off" in window ratios."""
-    return "off" if setting == "none" else f"{setting} ({calibration_label(groups)})"
+    """A calibration setting with its groups, e.g. "selected (radii+bias)", "selected (none)" for a committed
+    selection of no group; "none" is "off" in window ratios."""
+    if setting == "none":
+        return "off"
+    return f"{setting} ({calibration_label(groups) if groups else 'none'})"
 
 
 def _record_error(record: Mapping[str, Any]) -> str | None:
@@ -566,12 +572,14 @@ def log_result(info: PreparedLog, cells: Sequence[SuiteCell], records: Mapping[s
         label = calibration_text(setting, groups[setting])
         block = summaries[name].subsets["all"] if name in summaries else None
         drift = block.drift_m.get(label, Spread.of([])) if block else Spread.of([])
-        ratio = block.ratio_to_off.get(label) if block and setting != "none" else None
-        better = _better_fraction(drifts, name, label) if setting != "none" else None
+        # a setting of no group runs the off cells: a ratio of 1 by construction says nothing
+        ratio = block.ratio_to_off.get(label) if block and groups[setting] else None
+        better = _better_fraction(drifts, name, label) if groups[setting] else None
         rows.append(BenchmarkRow(info.entry.name, name, setting, groups[setting], nominal.get((name, setting)), drift,
                                  ratio, better))
     return LogResult(info.entry.name, info.path, info.selected, info.entry.windows.spec, info.starts_s,
-                     info.possible_windows, tuple(rows), tuple(summaries.values()), verdict(rows, info.selected))
+                     info.possible_windows, tuple(rows), tuple(summaries.values()), verdict(rows, info.selected),
+                     tuple(drifts))
 
 
 def verdict(rows: Sequence[BenchmarkRow], selected: Sequence[str]) -> str:
