@@ -13,7 +13,7 @@ import yaml
 
 from compare.io.files import write_json, write_text
 from compare.io.output_files import output_file
-from compare.studies.calibration_selection import CalibrationSelection, SubsetScore
+from compare.studies.calibration_selection import DEFAULT_TIE, CalibrationSelection, SubsetScore
 from compare.studies.tune import TuneResult, large_move_text, large_moves
 
 
@@ -43,19 +43,22 @@ def selection_lines(selection: CalibrationSelection) -> list[str]:
 
 
 def _fold_text(score: SubsetScore | None) -> str:
-    """", folds 0.80/0.90/1.00, score + spread 1.00" of a subset's fold scores (empty for None)."""
+    """", folds 0.80/0.90/1.00, score 0.90 ± 0.06" of a subset's fold scores: their mean ± its standard error
+    (empty for None)."""
     if score is None:
         return ""
     folds = "/".join("-" if m is None else f"{m:.2f}" for m in score.fold_medians)
-    rank = "-" if score.score is None or score.spread is None else f"{score.score + score.spread:.2f}"
-    return f", folds {folds}, score + spread {rank}"
+    if score.score is None or score.standard_error is None:
+        return f", folds {folds}, score - (fewer than two scored folds)"
+    return f", folds {folds}, score {score.score:.2f} ± {score.standard_error:.2f}"
 
 
 def selection_verdict(selection: CalibrationSelection) -> str:
     """'chose radii,track', or why nothing was chosen."""
     if selection.chosen:
         return f"chose {selection.chosen_label}"
-    return f"chose none: no subset's fold score + spread beats calibration off by {100 * selection.margin:.0f} %"
+    return ("chose none: no subset's fold score beats calibration off (1.00) by more than its standard error "
+            f"(at least {DEFAULT_TIE:g})")
 
 
 def calibration_yaml(selection: CalibrationSelection, command: str, log_name: str) -> str:

@@ -10,19 +10,20 @@ windows (``compare.studies.windows``), the EKF runs with every subset of the
 calibration groups, and each subset is scored by the median over windows of
 drift(subset) / drift(nothing calibrated).
 
-Rule, as a model selection: the windows are split in time into ``folds``
-contiguous folds; each subset's score is the mean over folds of its median
-ratio in the fold, its spread the standard deviation of those fold medians,
-and it is ranked by the pessimistic score + spread (a subset whose gain
-shows in one fold only ranks behind a steady one). "Nothing calibrated"
-takes part at 1 with no spread. Every subset ranked within ``margin`` of the
-best ties with it, and the tie with the fewest groups wins (then the lower
-rank): more groups are calibrated only when their gain over fewer exceeds
-the spread of the ratios from fold to fold, plus the margin. When "nothing"
-wins the report says so: on that robot the data do not support the
-calibration states. ``choose_groups`` is the earlier rule on all windows at
-once (the lowest median below 1 - margin; fewer groups within ``tie`` of it
-win).
+Rule, as a model selection (the one-standard-error rule of cross-validation):
+the windows are split in time into ``folds`` contiguous folds; each subset's
+score is the mean over folds of its median ratio in the fold, and its
+standard error the standard deviation of those fold medians over the square
+root of their number. "Nothing calibrated" takes part at exactly 1 (its
+ratio to itself). The best subset is the one of lowest score; every subset
+whose score is within the best one's standard error (at least ``tie``) ties
+with it, and the tie with the fewest groups wins (then the lower score). So
+more groups are calibrated only when their gain over fewer exceeds what the
+folds' disagreement can explain; a subset whose spread cannot be measured
+(fewer than two scored folds) is no evidence. When "nothing" wins the report
+says so: on that robot the data do not support the calibration states.
+``choose_groups`` is the earlier rule on all windows at once (the lowest
+median below 1 - margin; fewer groups within ``tie`` of it win).
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ DEFAULT_FOLDS = 3
 @dataclass(frozen=True)
 class SubsetScore:
     """One subset over the folds: its median ratio drift(subset) / drift(off) per fold (None for a fold without a
-    scored window), score (their mean) and spread (their standard deviation; None below two scored folds)."""
+    scored window), score (their mean), spread (their standard deviation; None below two scored folds) and
+    the score's standard error."""
 
     groups: tuple[str, ...]
     fold_medians: tuple[float | None, ...]
@@ -70,9 +72,14 @@ class SubsetScore:
     def spread(self) -> float | None:
         return float(np.std(self._scored, ddof=1)) if len(self._scored) >= 2 else None
 
+    @property
+    def standard_error(self) -> float | None:
+        """The score's standard error: spread / sqrt(scored folds) (None below two scored folds)."""
+        return None if self.spread is None else self.spread / float(np.sqrt(len(self._scored)))
+
     def to_dict(self) -> dict[str, Any]:
         return {"groups": list(self.groups), "fold_medians": list(self.fold_medians), "score": self.score,
-                "spread": self.spread}
+                "spread": self.spread, "standard_error": self.standard_error}
 
 
 def fold_scores(drifts: Sequence[WindowDrift], folds: int = DEFAULT_FOLDS) -> dict[str, SubsetScore]:
@@ -97,12 +104,14 @@ def fold_scores(drifts: Sequence[WindowDrift], folds: int = DEFAULT_FOLDS) -> di
     return out
 
 
-def choose_groups_by_folds(scores: dict[str, SubsetScore], margin: float = DEFAULT_MARGIN) -> tuple[str, ...]:
+def choose_groups_by_folds(scores: dict[str, SubsetScore], tie: float = DEFAULT_TIE) -> tuple[str, ...]:
     """The rule of the module docstring on {subset label: SubsetScore}; () when nothing calibrated wins."""
-    ranked = [(1.0, ())] + [(sc.score + sc.spread, sc.groups) for sc in scores.values()
-                            if sc.score is not None and sc.spread is not None]  # no spread measured: no evidence
-    best = min(rank for rank, _ in ranked)
-    return min((len(groups), rank, groups) for rank, groups in ranked if rank <= best + margin)[2]
+    measured = [(sc.score, sc.standard_error, sc.groups) for sc in scores.values()
+                if sc.score is not None and sc.standard_error is not None]  # no spread measured: no evidence
+    ranked = [(1.0, 0.0, ())] + measured
+    best_score, best_error, _ = min(ranked, key=lambda r: (r[0], len(r[2])))
+    tolerance = max(best_error, tie)
+    return min((len(groups), score, groups) for score, _, groups in ranked if score <= best_score + tolerance)[2]
 
 
 @dataclass(frozen=True)
@@ -181,7 +190,7 @@ def select_calibration(log: Log, robot: RobotConfig, window_s: tuple[float, floa
     block = summary.subsets["all"]
     ratios = dict(block.ratio_to_off)
     scores = fold_scores(drifts, folds)
-    chosen = choose_groups_by_folds(scores, margin)
+    chosen = choose_groups_by_folds(scores)
     logger.info("calibration selection on %s [%g, %g) s: %d windows in %d folds, chose %s", log.name, *window_s,
                 block.windows, folds, calibration_label(chosen))
     return CalibrationSelection(chosen, (float(window_s[0]), float(window_s[1])), spec, block.windows, ratios,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import io
 
+import numpy as np
 import pytest
 import yaml
 
@@ -91,23 +92,27 @@ def test_fold_scores_are_the_mean_and_spread_of_contiguous_fold_medians():
         fold_scores(_drifts({}), folds=0)
 
 
-def test_the_fold_rule_prefers_fewer_groups_unless_the_gain_exceeds_the_spread():
+def test_the_fold_rule_prefers_fewer_groups_unless_the_gain_exceeds_the_standard_error():
     from compare.studies.calibration_selection import SubsetScore, choose_groups_by_folds
 
     def sc(label, *medians):
         return SubsetScore(tuple(label.split("+")), medians)
 
-    # a steady gain of 0.3 with spread 0.05: calibrate
+    # a steady gain of 0.3, standard error 0.05 / sqrt(3): calibrate
     assert choose_groups_by_folds({"radii": sc("radii", 0.65, 0.7, 0.75), "bias": sc("bias", 1.2, 1.3, 1.4)}) == (
         "radii",)
-    # the same mean gain, but the folds disagree (spread 0.4 > gain 0.3): nothing calibrated
-    assert choose_groups_by_folds({"radii": sc("radii", 0.3, 0.7, 1.1)}) == ()
-    # a gain below the margin: nothing calibrated, whatever the spread
-    assert choose_groups_by_folds({"radii": sc("radii", 0.96, 0.96, 0.96)}) == ()
-    # radii+track beats radii by 0.05 on average, less than its spread 0.1: the simpler radii
+    assert sc("radii", 0.65, 0.7, 0.75).standard_error == pytest.approx(0.05 / np.sqrt(3))
+    # a mean gain of 0.2 where the folds disagree (standard error 0.32 > 0.2): nothing calibrated
+    assert choose_groups_by_folds({"radii": sc("radii", 0.2, 0.9, 1.3)}) == ()
+    # ... a gain of 0.3 with the standard error 0.23 below it: calibrate
+    assert choose_groups_by_folds({"radii": sc("radii", 0.3, 0.7, 1.1)}) == ("radii",)
+    # a steady gain below the tie tolerance (0.02): nothing calibrated; above it: calibrate
+    assert choose_groups_by_folds({"radii": sc("radii", 0.99, 0.99, 0.99)}) == ()
+    assert choose_groups_by_folds({"radii": sc("radii", 0.97, 0.97, 0.97)}) == ("radii",)
+    # radii+track beats radii by 0.05 on average, less than its standard error 0.058: the simpler radii
     assert choose_groups_by_folds({"radii": sc("radii", 0.6, 0.6, 0.6),
                                    "radii+track": sc("radii+track", 0.45, 0.55, 0.65)}) == ("radii",)
-    # ... by 0.3 with spread 0.05: the richer subset
+    # ... by 0.3 with standard error 0.03: the richer subset
     assert choose_groups_by_folds({"radii": sc("radii", 0.6, 0.6, 0.6),
                                    "radii+track": sc("radii+track", 0.25, 0.3, 0.35)}) == ("radii", "track")
     # a spread that cannot be measured (one scored fold) is no evidence for calibrating
@@ -122,7 +127,7 @@ def test_an_unsteady_subset_loses_to_a_steady_one_with_a_smaller_gain():
     from compare.studies.calibration_selection import choose_groups_by_folds, fold_scores
     from compare.studies.windows import summarize_windows
 
-    drifts = _drifts({"track": lambda s: 0.2 if s < 70 else 2.0, "radii": lambda s: 0.8})
+    drifts = _drifts({"track": lambda s: 0.2 if s < 70 else 2.2, "radii": lambda s: 0.8})
     (summary,) = summarize_windows(drifts, tuning_end_s=float("inf"))
     assert choose_groups(dict(summary.subsets["all"].ratio_to_off)) == ("track",)
     assert choose_groups_by_folds(fold_scores(drifts, 3)) == ("radii",)
