@@ -125,8 +125,8 @@ class CalibrationBound:
 
     @property
     def best(self) -> BoundPoint | None:
-        scored = [p for p in self.points if p.ratio_median is not None]
-        return min(scored, key=lambda p: p.ratio_median) if scored else None
+        scored = [(p.ratio_median, p) for p in self.points if p.ratio_median is not None]
+        return min(scored, key=lambda s: s[0])[1] if scored else None
 
     def to_dict(self) -> dict[str, Any]:
         best = self.best

@@ -235,9 +235,9 @@ def estimate_time_offsets(log: Log, robot: RobotConfig, max_lag_s: float = DEFAU
     per source other than the anchor that sees the yaw rate.
     """
     anchor = anchor_source(log, robot)
-    if anchor is None:
+    ref = None if anchor is None else yaw_rate_series(log.sources[anchor], robot)
+    if anchor is None or ref is None:  # (an anchor has 3+ samples: it has a yaw-rate series)
         return []
-    ref = yaw_rate_series(log.sources[anchor], robot)
     ref_angle = log.sources[anchor].kind == "pose"
     out = []
     for name, series in log.sources.items():
@@ -332,16 +332,26 @@ class Parameter:
     source: str | None = None
     field_name: str | None = None
 
+    def _source_field(self) -> tuple[str, str] | None:
+        """(source, its model's field) of a source sigma, None for a process-noise group."""
+        if self.source is None:
+            return None
+        if self.field_name is None:
+            raise ConfigError(f"tune parameter {self.name!r}: source {self.source!r} but no field of its model")
+        return self.source, self.field_name
+
     def get(self, robot: RobotConfig) -> float:
-        if self.source is not None:
-            return float(getattr(robot.sources[self.source].model, self.field_name))
+        sf = self._source_field()
+        if sf is not None:
+            return float(getattr(robot.sources[sf[0]].model, sf[1]))
         return float(getattr(robot.process_noise, PROCESS_PARAMS[self.name][0]))
 
     def set(self, robot: RobotConfig, value: float) -> RobotConfig:
-        if self.source is not None:
-            src = robot.sources[self.source]
-            model = replace(src.model, **{self.field_name: float(value)})
-            return replace(robot, sources={**robot.sources, self.source: replace(src, model=model)})
+        sf = self._source_field()
+        if sf is not None:
+            src = robot.sources[sf[0]]
+            model = replace(src.model, **{sf[1]: float(value)})
+            return replace(robot, sources={**robot.sources, sf[0]: replace(src, model=model)})
         noise = replace(robot.process_noise, **{f: float(value) for f in PROCESS_PARAMS[self.name]})
         return replace(robot, process_noise=noise)
 
@@ -510,6 +520,6 @@ def tune(log: Log, robot: RobotConfig, window_s: tuple[float, float], *, paramet
     nll1, run1 = _evaluate(result_cfg, data, rate, t_min)
     after = {p.name: p.get(result_cfg) for p in params}
     warn_large_moves(before, after)
-    return TuneResult(result_cfg, tuple(window_s), offsets, before, after, nll0, nll1,
+    return TuneResult(result_cfg, (float(window_s[0]), float(window_s[1])), offsets, before, after, nll0, nll1,
                       nis_summary(run0.innovations), nis_summary(run1.innovations), with_cov, count,
                       time.perf_counter() - t_start)
