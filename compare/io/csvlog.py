@@ -220,37 +220,52 @@ def _times(x: float) -> str:
     return f"{x:,.0f}" if x >= 100 else f"{x:.3g}"
 
 
+def _rate_ratio(name: str, table: _Table, robot: RobotConfig) -> float | None:
+    """The table's median rate over the rate the robot config gives its source (None: no configured rate)."""
+    period = _period_s(table.t)
+    rate = robot.sources[name].rate_hz if name in robot.sources else None
+    return None if rate is None or not math.isfinite(period) else (1.0 / period) / rate
+
+
 def _check_time_scales(tables: Mapping[str, tuple[CsvSource, _Table]], robot: RobotConfig, where: str) -> None:
-    """Warn about a time column whose median period is far off its source's configured rate, or whose span
-    is far shorter than the longest table's: the unit of a time column is the likeliest mistake of a map."""
+    """Warn about a time column whose median period is far off its source's configured rate, or (for a table
+    without a rate to check) whose span is far from the others' while another time unit would fit: the unit of
+    a time column is the likeliest mistake of a map."""
     spans = {n: float(tb.t[-1] - tb.t[0]) for n, (_, tb) in tables.items() if tb.t.size > 1}
-    if not spans:
-        return
-    longest = max(spans, key=lambda n: spans[n])
-    for name, (source, table) in tables.items():
-        if name not in spans:
+    ratios = {n: _rate_ratio(n, tables[n][1], robot) for n in spans}
+    trusted = [n for n, r in ratios.items() if r is not None and 1.0 / TIME_SCALE_FACTOR <= r <= TIME_SCALE_FACTOR]
+    for name in spans:
+        source, table = tables[name]
+        if name in trusted:
             continue
+        problems, off = [], None
+        ratio = ratios[name]
+        if ratio is not None:
+            period = _period_s(table.t)
+            problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {_times(ratio)} times the "
+                            f"{robot.sources[name].rate_hz:g} Hz robot {robot.name} configures for {name}")
+            off = ratio
+        others = [n for n in (trusted or spans) if n != name]
+        if others and spans[name] > 0:
+            base = max(others, key=lambda n: spans[n])
+            span_ratio = spans[name] / spans[base]
+            if not 1.0 / TIME_SCALE_FACTOR <= span_ratio <= TIME_SCALE_FACTOR:
+                how = (f"{_times(1.0 / span_ratio)} times shorter" if span_ratio < 1
+                       else f"{_times(span_ratio)} times longer")
+                problems.append(f"a span of {spans[name]:.6g} s, {how} than the {spans[base]:.6g} s of "
+                                f"{', '.join(tables[base][1].files)}")
+                off = 1.0 / span_ratio if off is None else off
+        if off is None:
+            continue
+        better = _better_time_unit(source, off)
+        if ratio is None and better is None:
+            continue  # only a span unlike the others', and no unit would fit: a source that ran briefly
         unit = source.units.get("time")
         declared = f"declared in {unit!r}" if unit else "in 's' (the default)"
         label = f"{where}: {'reference' if name == 'reference' else 'sources.' + name} ({', '.join(table.files)})"
-        problems, off = [], None
-        period = _period_s(table.t)
-        rate = robot.sources[name].rate_hz if name in robot.sources else None
-        if rate is not None and math.isfinite(period):
-            ratio = (1.0 / period) / rate
-            if not 1.0 / TIME_SCALE_FACTOR <= ratio <= TIME_SCALE_FACTOR:
-                problems.append(f"a median period of {period:.6g} s ({1.0 / period:.6g} Hz), {_times(ratio)} times the "
-                                f"{rate:g} Hz robot {robot.name} configures for {name}")
-                off = ratio
-        if spans[name] * TIME_SCALE_FACTOR < spans[longest]:
-            problems.append(f"a span of {spans[name]:.6g} s, {_times(spans[longest] / max(spans[name], 1e-300))} times "
-                            f"shorter than the {spans[longest]:.6g} s of {', '.join(tables[longest][1].files)}")
-            off = spans[longest] / max(spans[name], 1e-300) if off is None else off
-        if off is not None:
-            better = _better_time_unit(source, off)
-            hint = f"; in {better!r} it would fit" if better else ""
-            logger.warning("%s: its time column, %s, gives %s%s: is units.time right?", label, declared,
-                           " and ".join(problems), hint)
+        hint = f"; in {better!r} it would fit" if better else ""
+        logger.warning("%s: its time column, %s, gives %s%s: is units.time right?", label, declared,
+                       " and ".join(problems), hint)
 
 
 def _crop_table(table: _Table, t0: float, t1: float) -> _Table:
@@ -390,20 +405,9 @@ def read_csv_reference(log_path: str | Path, column_map: CsvLogMap) -> tuple[Tra
     return _trajectory(ref), dict(ref.dropped)
 
 
-def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot_config: RobotConfig | None = None,
-                 name: str | None = None) -> Log:
-    """A Log from text/CSV files through a column map (see the module docstring).
-
-    log_path: what ``{log}`` in the map's file templates stands for (a stem
-    such as ".../Lecture_Hall", a folder, or a file); name: the log's name
-    (default the last component of log_path). robot_config: default the
-    built-in yape. The map's sources the robot config lacks are skipped; a
-    source whose kind the map's roles cannot feed is a ConfigError.
-    """
-    cmap = column_map if isinstance(column_map, CsvLogMap) else load_csv_map(column_map)
-    robot = robot_config if robot_config is not None else load_robot_config()
-    log_path = Path(log_path)
-    where_map = cmap.path or "column map"
+def _used_sources(cmap: CsvLogMap, robot: RobotConfig, where_map: str) -> dict[str, tuple[str, tuple[str, ...]]]:
+    """{source: (kind, roles)} of the map's sources the robot config has (roles () when from_reference); the
+    others skipped with a warning; a kind the map's roles cannot feed is a ConfigError."""
     used: dict[str, tuple[str, tuple[str, ...]]] = {}
     for src_name, src in cmap.sources.items():
         if src_name not in robot.sources:
@@ -427,6 +431,34 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
     if not used:
         raise ConfigError(f"{where_map}: none of its sources ({', '.join(cmap.sources)}) is configured for robot "
                           f"{robot.name} ({', '.join(robot.sources)})")
+    return used
+
+
+def _crop_all(tables: dict[str, _Table], ref: _Table | None) -> tuple[dict[str, _Table], _Table | None]:
+    """The tables and reference cropped to the span every one of them covers (crop: true)."""
+    every = [*tables.values(), *([ref] if ref is not None else [])]
+    t0, t1 = max(t.t[0] for t in every), min(t.t[-1] for t in every)
+    if not t1 > t0:
+        files = sorted({f for t in every for f in t.files})
+        raise LogError(f"{', '.join(files)}: their time spans do not overlap (crop: true)")
+    return {n: _crop_table(t, t0, t1) for n, t in tables.items()}, None if ref is None else _crop_table(ref, t0, t1)
+
+
+def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot_config: RobotConfig | None = None,
+                 name: str | None = None) -> Log:
+    """A Log from text/CSV files through a column map (see the module docstring).
+
+    log_path: what ``{log}`` in the map's file templates stands for (a stem
+    such as ".../Lecture_Hall", a folder, or a file); name: the log's name
+    (default the last component of log_path). robot_config: default the
+    built-in yape. The map's sources the robot config lacks are skipped; a
+    source whose kind the map's roles cannot feed is a ConfigError.
+    """
+    cmap = column_map if isinstance(column_map, CsvLogMap) else load_csv_map(column_map)
+    robot = robot_config if robot_config is not None else load_robot_config()
+    log_path = Path(log_path)
+    where_map = cmap.path or "column map"
+    used = _used_sources(cmap, robot, where_map)
     cache: dict = {}
     tables = {n: _read_source_table(cmap.sources[n], log_path, cache, f"{where_map}: sources.{n}")
               for n, (kind, roles) in used.items() if roles}
@@ -436,13 +468,7 @@ def read_csv_log(log_path: str | Path, column_map: CsvLogMap | str | Path, robot
                        | ({"reference": (cmap.reference, ref)} if cmap.reference is not None and ref is not None
                           else {}), robot, where_map)
     if cmap.crop:
-        spans = [(t.t[0], t.t[-1]) for t in [*tables.values(), *([ref] if ref is not None else [])]]
-        t0, t1 = max(s[0] for s in spans), min(s[1] for s in spans)
-        if not t1 > t0:
-            files = sorted({f for t in [*tables.values(), *([ref] if ref else [])] for f in t.files})
-            raise LogError(f"{', '.join(files)}: their time spans do not overlap (crop: true)")
-        tables = {n: _crop_table(t, t0, t1) for n, t in tables.items()}
-        ref = None if ref is None else _crop_table(ref, t0, t1)
+        tables, ref = _crop_all(tables, ref)
     sources: dict[str, SourceSeries] = {}
     dropped: dict[str, dict[str, int]] = {}
     for src_name, (kind, roles) in used.items():

@@ -123,6 +123,37 @@ def source_table(cases: Sequence[CaseResult]) -> str | None:
                            "pos RMSE [m]", "yaw median [deg]", "yaw RMSE [deg]"], rows)
 
 
+def nis_table(cases: Sequence[CaseResult]) -> str | None:
+    """Innovation consistency per run and source, for every run that reported innovations (any estimator,
+    calibrated or not): mean NIS over its mean dof (1 when consistent) and the fraction inside the 95 % band."""
+    rows = []
+    for c in cases:
+        if c.metrics is None:
+            continue
+        for source, st in c.metrics.nis.items():
+            per_dof = st.mean_nis / st.mean_dof if st.count and st.mean_dof > 0 else None
+            rows.append([run_name(c), c.calibration_text, source, st.count, st.gated, fmt(per_dof, 2),
+                         fmt(None if not st.count else 100 * st.fraction_in_band, 0)])
+    if not rows:
+        return None
+    return markdown_table(["estimator", "calibration", "source", "innovations", "gated", "NIS mean / dof",
+                           "inside 95 % band [%]"], rows)
+
+
+#: how the tables name a run with calibration on
+ON = 'Calibration on ("cal on", "on", "yes" in the tables)'
+
+
+def calibration_groups_sentence(estimated: Sequence[str], config_groups: Sequence[str]) -> str:
+    """What "cal on" estimated, in words: the groups, and why when the robot config names none."""
+    groups = "+".join(estimated) or "nothing"
+    if config_groups:
+        return f'{ON} estimated {groups} online (the robot config\'s estimator.calibrate, or --calibrate).'
+    return (f'{ON} estimated {groups} online, the paper\'s groups: the robot config calibrates nothing '
+            '(estimator.calibrate: []), so its own setting is calibration off ("cal off", "off", "no"), which '
+            'holds every calibration state at its fixed nominal value.')
+
+
 def runtime_table(cases: Sequence[CaseResult]) -> str:
     """Step time (mean, p50, p99, max) and real-time factor per run."""
     rows = []

@@ -21,6 +21,7 @@ summary, not silently left out.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -39,10 +40,12 @@ if TYPE_CHECKING:
     from compare.harness.comparison import CaseResult
     from compare.metrics.result import RunMetrics
 
+logger = logging.getLogger(__name__)
+
 ABSOLUTE_KINDS = ("gnss", "pose")
 #: the withheld source must have a sample this close before the start and after the end [s]
 DEFAULT_MARGIN_S = 5.0
-#: default end of the tuning data [s from the log start] (issue 13: configs are tuned on [0, 220) s)
+#: default end of the tuning data [s from the log start] (the committed configs are tuned on [0, 220) s)
 DEFAULT_TUNING_END_S = 220.0
 
 
@@ -200,6 +203,10 @@ def window_plan(log: str | Log, robot: RobotConfig, spec: WindowSpec, topic_map=
     sources = absolute_source_names(opened)
     if not starts:
         raise ConfigError(no_windows_message(opened, spec, sources))
+    if starts[-1] < spec.tuning_end_s:
+        logger.warning("sliding windows %g:%g: every window of log %r starts before --tuning-end %g s (the last at "
+                       "%g s), so none is scored after the tuning data; give an earlier --tuning-end or a longer log",
+                       spec.duration_s, spec.step_s, opened.name, spec.tuning_end_s, starts[-1])
     return opened, starts, sources
 
 
@@ -321,16 +328,19 @@ def _ratio(drift_m: float | None, off_m: float | None) -> float | None:
 @dataclass(frozen=True)
 class SlidingWindows:
     """The sliding-window study of one comparison: its spec, the calibration groups "cal on" estimated,
-    every run on every window, and the summaries (``summarize_windows``)."""
+    every run on every window, the summaries (``summarize_windows``) and the robot config's own groups."""
 
     spec: WindowSpec
     calibrate: tuple[str, ...]
     windows: tuple[WindowDrift, ...]
     summaries: tuple[WindowSummary, ...]
+    #: the robot config's own groups (estimator.calibrate; empty: "cal on" ran the paper's radii and bias)
+    config_calibrate: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         summary: dict[str, dict[str, Any]] = {}
         for s in self.summaries:
             summary.setdefault(s.log, {})[s.estimator] = s.to_dict()
         return {"spec": dataclasses.asdict(self.spec), "calibrate": list(self.calibrate),
+                "config_calibrate": list(self.config_calibrate),
                 "windows": [d.to_dict() for d in self.windows], "summary": summary}

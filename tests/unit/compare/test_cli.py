@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import subprocess
 import sys
 
@@ -225,6 +226,21 @@ def test_old_and_new_output_spellings_together_are_a_usage_error(capsys):
     assert "not allowed with argument" in capsys.readouterr().err
 
 
+def test_dask_logs_only_warnings_unless_verbose(monkeypatch):
+    monkeypatch.delenv(cli.DASK_LOG_LEVEL_ENV, raising=False)
+    cli.quiet_dask_logging(verbose=True)
+    assert cli.DASK_LOG_LEVEL_ENV not in os.environ
+    distributed = logging.getLogger("distributed")
+    monkeypatch.setattr(distributed, "level", logging.INFO)  # what distributed sets itself at import
+    monkeypatch.setitem(sys.modules, "distributed", sys.modules.get("distributed", object()))
+    cli.quiet_dask_logging(verbose=False)
+    assert os.environ[cli.DASK_LOG_LEVEL_ENV] == "warning"  # what dask reads, in the driver and its workers
+    assert distributed.level == logging.WARNING
+    monkeypatch.setenv(cli.DASK_LOG_LEVEL_ENV, "error")  # the user's own setting is kept
+    cli.quiet_dask_logging(verbose=False)
+    assert distributed.level == logging.ERROR
+
+
 # ------------------------------------------------------------------ the calibration vocabulary
 
 
@@ -322,6 +338,13 @@ def test_one_metavar_per_kind():
             for option, metavar in kinds.items():
                 if option in action.option_strings:
                     assert action.metavar == metavar, f"{name} {option}: {action.metavar}"
+
+
+def test_every_positional_names_its_kind_in_capitals():
+    for name, sub in subparsers_of(build_parser()).items():
+        for action in sub._actions:
+            if not action.option_strings and action.help != argparse.SUPPRESS:
+                assert action.metavar and action.metavar == action.metavar.upper(), f"{name} {action.dest}"
 
 
 @pytest.mark.parametrize("command", ["run", "compare", "tune", "align", "calibration-bound"])

@@ -160,3 +160,65 @@ def test_a_soak_edge_window_longer_than_half_the_log_is_an_error(capsys):
             in one_error_line(capsys, "soak"))
     assert main(["soak", "--duration", "100", "--edge-window", "10", "-q"]) == 2
     assert "--edge-window (10 s, the lap of the long run) must be at least 20 s" in one_error_line(capsys, "soak")
+
+
+def test_sliding_windows_that_all_start_inside_the_tuning_data_warn(log_60s, caplog):
+    from compare.studies.windows import WindowSpec, window_plan
+
+    robot = load_robot_config()
+    with caplog.at_level(logging.WARNING, logger="compare.studies.windows"):
+        _, starts, _ = window_plan(log_60s, robot, WindowSpec(20.0, 10.0, tuning_end_s=220.0))
+    (record,) = caplog.records
+    assert starts and max(starts) < 220.0
+    assert (f"every window of log {log_60s.name!r} starts before --tuning-end 220 s (the last at {max(starts):g} s)"
+            in record.getMessage())
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="compare.studies.windows"):
+        window_plan(log_60s, robot, WindowSpec(20.0, 10.0, tuning_end_s=max(starts)))
+    assert caplog.records == []
+
+
+@pytest.mark.parametrize("argv, flag", [(["--calibrated-only"], "--calibrated-only"),
+                                        (["--calibrate", "bias"], "--calibrate bias"),
+                                        (["--calibrate", "ablation"], "--calibrate ablation")])
+def test_calibration_options_without_an_estimator_that_calibrates_are_an_error(argv, flag, tmp_path, capsys):
+    assert main(["compare", "sim", "--estimators", "dead-reckoning,generic-ekf", *argv, "-q",
+                 "-o", str(tmp_path / "out")]) == 2
+    line = one_error_line(capsys, "compare")
+    assert f"{flag}: none of the estimators (dead-reckoning, generic-ekf) can calibrate" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_bench_duration_longer_than_the_log_warns_with_both(monkeypatch, caplog):
+    import compare.studies.bench as bench_study
+
+    monkeypatch.setattr(bench_study, "run_bench", lambda log, *args, **kwargs: log)  # the timing itself is not tested
+    with caplog.at_level(logging.WARNING, logger="compare.studies.bench"):
+        log = bench_study.bench("sim", duration_s=1000.0)
+    (record,) = [r for r in caplog.records if r.name == "compare.studies.bench"]
+    assert f"--duration 1000 s is longer than log {log.name!r} (420.2 s)" in record.getMessage()
+
+
+@pytest.mark.parametrize("argv", [["bench", "--duration", "0"], ["soak", "--duration", "-5"]])
+def test_a_duration_of_zero_or_less_is_a_usage_error(argv, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    assert info.value.code == 2
+    assert "--duration must be a finite number of seconds, more than 0" in capsys.readouterr().err
+
+
+def test_a_scenario_outage_after_the_end_of_the_log_warns(log_60s, caplog):
+    from compare.scenarios.operations import Outage
+    from compare.scenarios.scenario import Scenario
+
+    late = Scenario(name="late", operations=(Outage(sources=("gnss",), start_s=220.0, duration_s=130.0),))
+    with caplog.at_level(logging.WARNING, logger="compare.scenarios.operations"):
+        late.apply(log_60s)
+    (record,) = [r for r in caplog.records if r.name == "compare.scenarios.operations"]
+    assert (f"outage' of gnss from 220 s: log {log_60s.name!r} ends at {log_60s.duration_s:.1f} s; it withholds "
+            "nothing") in record.getMessage()
+    caplog.clear()
+    early = Scenario(name="early", operations=(Outage(sources=("gnss",), start_s=10.0, duration_s=130.0),))
+    with caplog.at_level(logging.WARNING, logger="compare.scenarios.operations"):
+        early.apply(log_60s)
+    assert [r for r in caplog.records if r.name == "compare.scenarios.operations"] == []
