@@ -240,6 +240,10 @@ def robust_weight(kind: str, k: float, whitened_norm: float) -> float:
     return float(_m_estimator(kind, k).weight(float(whitened_norm)))
 
 
+#: how gtsam factors the linearized window (``FixedLagGraph``)
+FACTORIZATIONS = ("cholesky", "qr")
+
+
 class FixedLagGraph:
     """A fixed-lag smoother over vector states (iSAM2 by default, or batch LM).
 
@@ -247,6 +251,10 @@ class FixedLagGraph:
     thresholds in state units (iSAM2 only). relinearize_skip: relinearize
     every this many updates (iSAM2 only). keep_all: also keep every factor
     and every state's first value, for ``solve_all`` (the whole problem).
+    factorization: "cholesky" (gtsam's default) or "qr", slower but stable
+    when one direction of the problem has almost no information next to
+    very confident ones (an unobservable heading beside the calibration
+    random walks).
     clock_ns: the clock of ``stats``' times [ns] (a test injects a fake one).
     """
 
@@ -258,9 +266,13 @@ class FixedLagGraph:
         relinearize_threshold: np.ndarray | None = None,
         relinearize_skip: int = 1,
         keep_all: bool = False,
+        factorization: str = "cholesky",
         clock_ns: Callable[[], int] = time.perf_counter_ns,
     ) -> None:
+        if factorization not in FACTORIZATIONS:
+            raise ValueError(f"factorization must be one of {', '.join(FACTORIZATIONS)}, got {factorization!r}")
         self.lag_s = float(lag_s)
+        self.factorization = factorization
         self.batch = bool(batch)
         self.state_dim = int(state_dim)
         self._noise = _NoiseCache()
@@ -268,16 +280,20 @@ class FixedLagGraph:
         if self.batch:
             lm_params = gtsam.LevenbergMarquardtParams()
             lm_params.setMaxIterations(BATCH_WINDOW_ITERATIONS)
+            if factorization == "qr":
+                lm_params.setLinearSolverType("MULTIFRONTAL_QR")
             self._smoother = gtsam.BatchFixedLagSmoother(self.lag_s, lm_params)
         else:
-            params = gtsam.ISAM2Params()
+            isam = gtsam.ISAM2Params()
             if relinearize_threshold is not None:
                 thresholds = gtsam.ISAM2ThresholdMap()
                 thresholds.insert((STATE_SYMBOL, np.asarray(relinearize_threshold, dtype=float)))
-                params.setRelinearizeThreshold(thresholds)
-            params.relinearizeSkip = int(relinearize_skip)
-            params.findUnusedFactorSlots = True  # the smoother removes factors as keys leave the window
-            self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
+                isam.setRelinearizeThreshold(thresholds)
+            isam.relinearizeSkip = int(relinearize_skip)
+            isam.findUnusedFactorSlots = True  # the smoother removes factors as keys leave the window
+            if factorization == "qr":
+                isam.setFactorization("QR")
+            self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, isam)
         self._live: deque[tuple[int, float]] = deque()  # live states (index, t), oldest first
         self._t_newest = -np.inf
         self.keep_all = bool(keep_all)
@@ -398,8 +414,13 @@ class FixedLagGraph:
                 for i in range(factors.size()):
                     if factors.exists(i):
                         graph.add(factors.at(i))
-                marginals = gtsam.Marginals(graph, self._smoother.calculateEstimate())
-                out = [marginals.marginalCovariance(state_key(i)) for i in indices]
+                values = self._smoother.calculateEstimate()
+                if self.factorization == "qr":  # gtsam.Marginals always factors by Cholesky
+                    tree = graph.linearize(values).eliminateMultifrontal(None, gtsam.EliminateQR)
+                    out = [tree.marginalCovariance(state_key(i)) for i in indices]
+                else:
+                    marginals = gtsam.Marginals(graph, values)
+                    out = [marginals.marginalCovariance(state_key(i)) for i in indices]
         except RuntimeError as exc:
             raise EstimatorError(f"gtsam could not compute the marginal covariance of state(s) "
                                  f"{', '.join(map(str, indices))} at t={self._t_newest:.3f} s "
