@@ -276,8 +276,8 @@ MUTANTS: tuple[Mutant, ...] = (
        "            self._smoothed_t += self._live_t[: len(leaving)]\n"
        "            self._smoothed_x += [graph.estimate(i) for i in leaving]\n",
        "            pass\n", SMOOTHER, "states leaving the window are not kept"),
-    _m("smoother-never-marginalizes", G, "self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)",
-       "self._smoother = gtsam.IncrementalFixedLagSmoother(1e9, params)", SMOOTHER, "gtsam keeps every state"),
+    _m("smoother-never-marginalizes", G, "self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, isam)",
+       "self._smoother = gtsam.IncrementalFixedLagSmoother(1e9, isam)", SMOOTHER, "gtsam keeps every state"),
     _m("graph-forgets-no-timestamp", G, "        while live and live[0][1] < horizon:\n            live.popleft()\n", "",
        SMOOTHER, "marginalized states still counted as live"),
     _m("smoother-motion-psi-not-wrapped", SK, "    e[2] = _wrap(e[2])\n", "", STACKED,
