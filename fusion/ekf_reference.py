@@ -90,7 +90,7 @@ def _records(t, sources_of_rows, fresh_of_rows, nu, S_rows, rows_offset=0) -> li
 
 
 def update(x_pred, P_pred, H, nu, blocks, weights, mask, row_sources, row_fresh, t):
-    """The stacked update from (x_pred, P_pred) with block noises R_b / w_b (see ``_ekf_kernels.update_n``).
+    """The stacked update from (x_pred, P_pred) with block noises R_b / w_b (see ``_ekf_kernels.update``).
 
     blocks: per fused measurement (first row, R_b). Returns (x, P, dx = K nu, records [(Innovation, fresh)]).
     """
@@ -140,7 +140,7 @@ def update(x_pred, P_pred, H, nu, blocks, weights, mask, row_sources, row_fresh,
 
 
 def correct(x, P, rows: Sequence[Row], specs: dict[str, SourceSpec], masks, t, gated_counts: dict[str, int]):
-    """One tick's correction (see ``_ekf_kernels.correct_n``). Returns (x, P, records [(Innovation, fresh)],
+    """One tick's correction (see ``_ekf_kernels.correct``). Returns (x, P, records [(Innovation, fresh)],
     updates made). gated_counts[source] counts the gated rows not yet counted."""
     records = []
     H_rows, nus, blocks, row_sources, row_fresh, losses = [], [], [], [], [], []
@@ -205,7 +205,7 @@ def correct(x, P, rows: Sequence[Row], specs: dict[str, SourceSpec], masks, t, g
 class ReferenceCore:
     """The numpy filter state: x, P, the previous tick time, the history of ticks, and the counters.
 
-    ``tick`` runs one initialized tick (``_ekf_kernels.tick_n``): late rows by the policy, predict,
+    ``tick`` runs one initialized tick (``_ekf_kernels.tick``): late rows by the policy, predict,
     correct, guard, remember. Counters: dropped reasons as in ``Ekf.dropped``, and ``late`` events.
     """
 

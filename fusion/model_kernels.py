@@ -4,8 +4,9 @@ Plain-scalar kernels of the uncertain kinematic differential-drive model
 (paper eq. 2) and of the four measurement models (paper eqs. 5-7). The model
 classes (``fusion.model.DiffDriveModel``, ``fusion.measurements.*``) call
 these, and so does the compiled EKF (``fusion._ekf_kernels``): one
-definition for every estimator. ``cache=True`` keeps the machine code in
-``__pycache__`` so only the first process compiles.
+definition for every estimator. numba's cache keeps the machine code in
+``__pycache__`` so only the first process compiles (``fusion.kernel_jit``:
+stale when this file or ``fusion.state`` changes).
 
 State layouts (fusion.state): x = [X, Y, psi, wR, wL, RR, RL, b] (8), or
 x = [X, Y, psi, wR, wL, RR, RL, b, T] (9) with the effective track width T as
@@ -14,8 +15,8 @@ a calibration state. Every entry point (``transition``,
 which the EKF's prediction and the smoother's causal one share) takes
 either: the layout is x's length,
 and with 9 states T is x[8] instead of the configured track width argument.
-Their bodies are written once (``_layout_model``) and compiled per layout
-with the dimension a compile-time constant (``MODEL_KERNELS[n]``), so the
+Their bodies are written once (one factory ``_layout_*`` each) and compiled
+per layout with the dimension a compile-time constant (``MODEL_KERNELS[n]``), so the
 arithmetic of the 8-state layout is exactly what it was before the track
 state existed (bit for bit). ``symmetrized`` is the estimators' one way of
 keeping a covariance symmetric, 0.5 (P + P').
@@ -26,9 +27,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .kernel_jit import MODEL_SOURCES, kernel_jit, per_layout
 from .state import BASE_LAYOUT, TRACK_LAYOUT, S
+
+_jit = kernel_jit(MODEL_SOURCES)
+_jit_inline = kernel_jit(MODEL_SOURCES, inline="always")
+
+
+def _per_layout(n_x):
+    return per_layout(n_x, MODEL_SOURCES)
+
 
 TWO_PI = 2.0 * math.pi
 _BASE_DIM = BASE_LAYOUT.dim  # the paper's layout; with one more state, the effective track T
@@ -40,13 +49,13 @@ KIND_GNSS = 2
 KIND_POSE = 3
 
 
-@njit(cache=True, inline="always")
+@_jit_inline
 def wrap(a):
     """Wrap to [-pi, pi) exactly as fusion.angles.wrap_angle."""
     return (a + math.pi) % TWO_PI - math.pi
 
 
-@njit(cache=True)
+@_jit
 def unit_row(M, i, n):
     """True when row i of the n x n M is the unit row e_i.
 
@@ -60,27 +69,13 @@ def unit_row(M, i, n):
     return True
 
 
-def _njit_per_layout(n_x):
-    """``njit(cache=True)`` for a function written once per layout: its name gets the layout's size, so the
-    two layouts' machine code go to two cache entries (numba keys a cache entry by the function's qualified
-    name and line, not by the constants a closure captures: with one entry, a fresh cache written by one
-    layout was loaded for the other)."""
-
-    def decorate(fn):
-        fn.__qualname__ = f"{fn.__qualname__}_n{n_x}"
-        return njit(cache=True)(fn)
-
-    return decorate
+# Each factory below returns its kernel for states of n_x components, n_x a compile-time constant: written
+# once for both layouts, compiled with its loop bounds known (as fast as fixed-size loops; the 8-state code
+# is the pre-track one).
 
 
-def _layout_model(n_x):
-    """transition, transition_jacobian and measure for states of n_x components (a compile-time constant).
-
-    Written once for both layouts; numba compiles each with its loop bounds
-    known (as fast as fixed-size loops; the 8-state code is the pre-track one).
-    """
-
-    @_njit_per_layout(n_x)
+def _layout_transition(n_x):
+    @_per_layout(n_x)
     def transition(x, Ts, T, out):
         """out = f(x, Ts) (paper eq. 2). x, out: (8,) or (9,); T track width [m], replaced by x[8] in the 9-state layout."""
         if n_x > _BASE_DIM:
@@ -94,8 +89,11 @@ def _layout_model(n_x):
         out[1] = x[1] + v * math.sin(x[2]) * Ts
         out[2] = x[2] + (right - left) / T * Ts
 
+    return transition
 
-    @_njit_per_layout(n_x)
+
+def _layout_transition_jacobian(n_x):
+    @_per_layout(n_x)
     def transition_jacobian(x, Ts, T, J):
         """J = F(x, Ts) = df/dx, (n, n) for x (n,); with 9 states dpsi+/dT = -(wR RR - wL RL) / T^2 Ts."""
         if n_x > _BASE_DIM:
@@ -116,8 +114,11 @@ def _layout_model(n_x):
         if n_x > _BASE_DIM:
             J[2, _TRACK] = -(wR * RR - wL * RL) / (T * T) * Ts
 
+    return transition_jacobian
 
-    @_njit_per_layout(n_x)
+
+def _layout_measure(n_x):
+    @_per_layout(n_x)
     def measure(kind, p0, p1, x, z_hat, H):
         """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,) (rows 0..dim-1, columns 0..n-1 written)."""
         dim = 1 if kind == KIND_GYRO else (3 if kind == KIND_POSE else 2)
@@ -157,7 +158,11 @@ def _layout_model(n_x):
             H[2, 2] = 1.0
         return dim
 
-    @_njit_per_layout(n_x)
+    return measure
+
+
+def _layout_propagate_covariance(n_x):
+    @_per_layout(n_x)
     def propagate_covariance(P, F, q, Ts, unit, tmp):
         """P <- F P F' + diag(q) Ts in place (the covariance prediction of paper eq. 2's model); P, F, tmp
         (n, n), q (n,) the spectral densities, unit (n,) scratch.
@@ -189,10 +194,12 @@ def _layout_model(n_x):
                 P[i, j] = s
             P[i, i] += q[i] * Ts
 
-    return transition, transition_jacobian, measure, propagate_covariance
+    return propagate_covariance
 
 
-MODEL_KERNELS = {layout.dim: _layout_model(layout.dim) for layout in (BASE_LAYOUT, TRACK_LAYOUT)}
+MODEL_KERNELS = {layout.dim: tuple(factory(layout.dim) for factory in (
+    _layout_transition, _layout_transition_jacobian, _layout_measure, _layout_propagate_covariance))
+    for layout in (BASE_LAYOUT, TRACK_LAYOUT)}
 transition_dim8, transition_jacobian_dim8, measure_dim8, propagate_covariance_dim8 = MODEL_KERNELS[BASE_LAYOUT.dim]
 transition_dim9, transition_jacobian_dim9, measure_dim9, propagate_covariance_dim9 = MODEL_KERNELS[TRACK_LAYOUT.dim]
 
@@ -200,7 +207,7 @@ transition_dim9, transition_jacobian_dim9, measure_dim9, propagate_covariance_di
 # -- the entry points: either layout, by the length of x ---------------------------------------------------
 
 
-@njit(cache=True)
+@_jit
 def transition(x, Ts, T, out):
     """out = f(x, Ts) (paper eq. 2). x, out: (8,) or (9,); T track width [m], replaced by x[8] in the 9-state layout."""
     if x.shape[0] == _BASE_DIM:
@@ -209,7 +216,7 @@ def transition(x, Ts, T, out):
         transition_dim9(x, Ts, T, out)
 
 
-@njit(cache=True)
+@_jit
 def transition_jacobian(x, Ts, T, J):
     """J = F(x, Ts) = df/dx, (n, n) for x (n,); with 9 states dpsi+/dT = -(wR RR - wL RL) / T^2 Ts."""
     if x.shape[0] == _BASE_DIM:
@@ -218,7 +225,7 @@ def transition_jacobian(x, Ts, T, J):
         transition_jacobian_dim9(x, Ts, T, J)
 
 
-@njit(cache=True)
+@_jit
 def measure(kind, p0, p1, x, z_hat, H):
     """z_hat = h(x) (dim,) and H = dh/dx (dim, n) of one source kind for x (n,); returns dim."""
     if x.shape[0] == _BASE_DIM:
@@ -226,7 +233,7 @@ def measure(kind, p0, p1, x, z_hat, H):
     return measure_dim9(kind, p0, p1, x, z_hat, H)
 
 
-@njit(cache=True)
+@_jit
 def symmetrized(P):
     """0.5 (P + P') as a new (n, n) array: how the estimators keep a covariance symmetric.
 
@@ -243,7 +250,7 @@ def symmetrized(P):
     return out
 
 
-@njit(cache=True)
+@_jit
 def predicted_covariance(x, P, Ts, T, q, out):
     """out = F P F' + diag(q) Ts, F = F(x, Ts) (n, n) for x (n,), P, out (n, n), q (n,) spectral densities."""
     n = x.shape[0]

@@ -4,7 +4,7 @@ The converters check physical ranges with configurable limits before any
 estimator runs; these guards are the estimators' own, for the Python API
 where no converter runs. One rule for every estimator (the EKF's compiled
 kernels check the very same rules with the very same bounds, see
-``fusion._ekf_kernels.check_rows``):
+``fusion._ekf_kernels.validation.check_rows``):
 
 - a sample whose value or covariance is not finite (NaN, inf) is **dropped**
   and counted (``dropped["non-finite"]``): a sensor that glitches once
