@@ -44,8 +44,8 @@ _ESCAPE = re.compile(r"_([0-9a-f]{2})")
 
 
 def short_name(symbol: str) -> str:
-    """A readable name for a numba symbol: ``_ZN6fusion12_ekf_kernels...11update_n_n8B3v98...`` ->
-    ``fusion._ekf_kernels.update_n_n8`` (closures' ``<locals>`` scopes left out); ``cpython.`` and
+    """A readable name for a numba symbol: ``_ZN6fusion12_ekf_kernels6update...11update_n_n8B3v98...`` ->
+    ``fusion._ekf_kernels.update.update_n_n8`` (closures' ``<locals>`` scopes left out); ``cpython.`` and
     ``cfunc.`` wrappers say so. Other symbols come back as they are."""
     prefix = ""
     if symbol.startswith("cfunc."):

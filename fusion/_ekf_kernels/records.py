@@ -50,7 +50,7 @@ def source_records(Sr, nus, row_src, row_fresh, r0, r1, t, rec_i, rec_f, rec_nu,
                 idx[k] = r
                 k += 1
                 if row_fresh[r] != 0:
-                    fresh = 1
+                    fresh = np.int64(1)
         for a in range(k):
             nu_s[a] = nus[idx[a]]
             for b in range(k):

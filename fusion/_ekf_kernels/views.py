@@ -15,6 +15,8 @@ They are inlined into their callers (``jit_inline``), so a view costs what the s
 
 from __future__ import annotations
 
+from typing import Any
+
 from numba import types
 from numba.extending import intrinsic
 from numba.np.arrayobj import make_array, populate_array
@@ -77,26 +79,31 @@ def _flat_c(a):
     return isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C"
 
 
-@intrinsic
-def borrow(typingctx, flat):
-    """A borrowed view of the 1D C-contiguous array flat (see above)."""
+# The intrinsics' typing functions; called from a kernel without the typing context (hence Any: numba's
+# annotations give the call the typing function's own signature).
+
+
+def _borrow(typingctx, flat):
     if not _flat_c(flat):
         return None
     return flat(flat), _view_codegen
 
 
-@intrinsic
-def _view2d_unchecked(typingctx, flat, rows, cols):
+def _view2d(typingctx, flat, rows, cols):
     if not _flat_c(flat):
         return None
     return flat.copy(ndim=2, layout="C")(flat, rows, cols), _view_codegen
 
 
-@intrinsic
-def _view3d_unchecked(typingctx, flat, a, b, c):
+def _view3d(typingctx, flat, a, b, c):
     if not _flat_c(flat):
         return None
     return flat.copy(ndim=3, layout="C")(flat, a, b, c), _view_codegen
+
+
+borrow: Any = intrinsic(_borrow)  # borrow(flat): a borrowed view of the 1D C-contiguous array flat (see above)
+_view2d_unchecked: Any = intrinsic(_view2d)
+_view3d_unchecked: Any = intrinsic(_view3d)
 
 
 @jit_inline
