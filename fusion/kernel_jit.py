@@ -63,12 +63,12 @@ def kernel_jit(sources: Iterable[Path], **options):
     return decorate
 
 
-def per_layout(n_x: int, sources: Iterable[Path]):
-    """``kernel_jit(sources)`` for a function written once per layout (a closure over n_x): its name gets the
-    layout's size, so the two layouts' machine code go to two cache entries (numba names a cache entry by
-    the function's qualified name and line, not by the constants a closure captures: with one entry, a
-    cache written by one layout was loaded for the other)."""
-    jit = kernel_jit(sources)
+def per_layout(n_x: int, sources: Iterable[Path], **options):
+    """``kernel_jit(sources, **options)`` for a function written once per layout (a closure over n_x): its name
+    gets the layout's size, so the two layouts' machine code go to two cache entries (numba names a cache
+    entry by the function's qualified name and line, not by the constants a closure captures: with one
+    entry, a cache written by one layout was loaded for the other)."""
+    jit = kernel_jit(sources, **options)
 
     def decorate(fn):
         fn.__qualname__ = f"{fn.__qualname__}_n{n_x}"

@@ -70,11 +70,11 @@ def _layout_correct(n_x):
         if n_x == BASE_DIM:
             m, nb, n_gated, any_absolute, robust, rec, nu_off, S_off = stack_dim8(
                 x, P, sources, meas_src, meas_f, lo, hi, t, rec_i, rec_f, rec_nu, rec_S, rec0, nu_off0, S_off0,
-                gated_counts, Hs, nus, blk_R, blk_w, blk_start, blk_loss, row_src, row_fresh, z_hat, Hm, nu, R, Sm, Lm, w)
+                gated_counts, Hs, nus, blk_R, blk_w, blk_start, blk_loss, row_src, row_fresh, (z_hat, Hm, nu, R, Sm, Lm, w))
         else:
             m, nb, n_gated, any_absolute, robust, rec, nu_off, S_off = stack_dim9(
                 x, P, sources, meas_src, meas_f, lo, hi, t, rec_i, rec_f, rec_nu, rec_S, rec0, nu_off0, S_off0,
-                gated_counts, Hs, nus, blk_R, blk_w, blk_start, blk_loss, row_src, row_fresh, z_hat, Hm, nu, R, Sm, Lm, w)
+                gated_counts, Hs, nus, blk_R, blk_w, blk_start, blk_loss, row_src, row_fresh, (z_hat, Hm, nu, R, Sm, Lm, w))
         n_updates = 0
         if m > 0:
             for i in range(n_x):

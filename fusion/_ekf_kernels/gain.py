@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import BASE_DIM, LAYOUT_DIMS, jit, per_layout
+from .jit import BASE_DIM, LAYOUT_DIMS, jit_inline, per_layout
 from .linalg import inverse_spd
 from .records import source_records
 from .views import take, take2d
 
 
 def _layout_innovation_covariance(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def innovation_covariance_n(P, Hs, m, PHt, S):
         """PHt = P H' (n, m) and S = H PHt (m, m) of stack rows 0..m-1 (every entry a dot product in a local,
         see ``fusion.model_kernels.propagate_covariance``; S's upper triangle mirrored from the lower)."""
@@ -37,7 +37,7 @@ def _layout_innovation_covariance(n_x):
     return innovation_covariance_n
 
 
-@jit
+@jit_inline
 def add_block_noise(S, blk_R, blk_w, blk_start, b_lo, b_hi):
     """S += blk_R[b] / blk_w[b] on the diagonal block of each block b_lo..b_hi-1 (S's rows from blk_start[b_lo])."""
     a = blk_start[b_lo]
@@ -50,7 +50,7 @@ def add_block_noise(S, blk_R, blk_w, blk_start, b_lo, b_hi):
 
 
 def _layout_masked_gain(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def masked_gain_n(PHt, S_inv, mask, m, K):
         """K = diag(mask) PHt S_inv (n, m); a masked row is zero (its sign of zero does not matter: see
         ``fusion.model_kernels.unit_row``) and not computed."""
@@ -74,7 +74,7 @@ masked_gain_dim8, masked_gain_dim9 = (_layout_masked_gain(n) for n in LAYOUT_DIM
 
 
 def _layout_stacked_gain(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def stacked_gain_n(P_pred, Hs, nus, blk_R, blk_w, blk_start, nb, m, mask, row_src, row_fresh, t, rec_i, rec_f,
                        rec_nu, rec_S, rec, nu_off, S_off, counts, K, w, idx, ws):
         """K (n, m): the masked gain of the whole stack in one solve; the per-source records from its S

@@ -27,5 +27,8 @@ jit = kernel_jit(EKF_SOURCES)
 jit_inline = kernel_jit(EKF_SOURCES, inline="always")
 
 
-def per_layout(n_x: int):
-    return _per_layout(n_x, EKF_SOURCES)
+def per_layout(n_x: int, inline: bool = False):
+    """The decorator of a function written once for both layouts; inline: copied into its callers (a stage
+    of a kernel, split out to be read, whose call would cost more than its work: a call passes every array
+    as its fields, and a tick of ~10 us made ~40 such calls)."""
+    return _per_layout(n_x, EKF_SOURCES, **({"inline": "always"} if inline else {}))

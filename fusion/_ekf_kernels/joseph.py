@@ -13,7 +13,7 @@ from .jit import LAYOUT_DIMS, per_layout
 
 
 def _layout_apply_gain(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def apply_gain_n(K, nus, m, x_pred, x, dx):
         """dx = K nu and x = x_pred + dx, psi wrapped."""
         for i in range(n_x):
@@ -28,7 +28,7 @@ def _layout_apply_gain(n_x):
 
 
 def _layout_joseph_rows(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def joseph_rows_n(K, Hs, P_pred, m, unit, A, AP):
         """unit[i] = 1.0 where K's row i is zero; A = I - K H and AP = A P_pred (a unit row's AP row copied)."""
         for i in range(n_x):
@@ -58,7 +58,7 @@ def _layout_joseph_rows(n_x):
 
 
 def _layout_joseph_covariance(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def joseph_covariance_n(K, m, blk_R, blk_w, blk_start, nb, unit, A, AP, KR, Pn, P):
         """P = AP A' + K R K' (R the blocks' blk_R / blk_w), symmetrized (KR, Pn scratch)."""
         for b in range(nb):

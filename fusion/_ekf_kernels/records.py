@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .jit import jit
+from .jit import jit, jit_inline
 from .layout import REC_ICOLS
 from .linalg import nis_of
 
 
-@jit
+@jit_inline
 def write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, dim, gated, fresh, nu_off, S_off, nis, t, nu, S):
     """Store innovation record ``rec``: source row si, its dim rows of nu and the dim x dim S."""
     rec_i[rec, 0] = si
@@ -26,7 +26,7 @@ def write_innovation(rec_i, rec_f, rec_nu, rec_S, rec, si, dim, gated, fresh, nu
             rec_S[S_off + dim * r + c] = S[r, c]
 
 
-@jit
+@jit_inline
 def source_records(Sr, nus, row_src, row_fresh, r0, r1, t, rec_i, rec_f, rec_nu, rec_S, rec, nu_off, S_off,
                    idx, Ss, Ls, nu_s, w, counts):
     """Per-source innovation records of stacked rows r0..r1-1 (Sr their S, rows indexed from r0).

@@ -34,7 +34,7 @@ from .records import write_innovation
 
 
 def _layout_linearize(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def linearize_n(sources, meas_f, q, si, x, z_hat, Hm, nu, R):
         """Row q (of source si) linearized at x: z_hat = h(x), Hm = H(x) (dim, n), nu = z - z_hat (a pose's
         psi wrapped) and R its noise (the row's own covariance, else the source's). Returns dim."""
@@ -57,7 +57,7 @@ def _layout_linearize(n_x):
 
 
 def _layout_gate_nis(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def gate_nis_n(P, Hm, R, dim, nu, Sm, Lm, w):
         """The NIS of one linearized measurement alone, nu' S_m^-1 nu with S_m = H P H' + R (into Sm)."""
         for r in range(dim):
@@ -76,7 +76,7 @@ def _layout_gate_nis(n_x):
 
 
 def _layout_push_block(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def push_block_n(sources, si, fresh, dim, Hm, nu, R, m, nb, Hs, nus, blk_R, blk_w, blk_start, blk_loss,
                      row_src, row_fresh):
         """Append block nb (a measurement of source si: its dim rows of Hm and nu, noise R) at row m of the
@@ -104,15 +104,16 @@ push_block_dim8, push_block_dim9 = (_layout_push_block(n) for n in LAYOUT_DIMS)
 
 
 def _layout_stack(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def stack_n(x, P, sources, meas_src, meas_f, lo, hi, t, rec_i, rec_f, rec_nu, rec_S, rec, nu_off, S_off,
-                gated_counts, Hs, nus, blk_R, blk_w, blk_start, blk_loss, row_src, row_fresh, z_hat, Hm, nu, R,
-                Sm, Lm, w):
+                gated_counts, Hs, nus, blk_R, blk_w, blk_start, blk_loss, row_src, row_fresh, one):
         """Linearize rows lo..hi-1 at x, P; record and count (gated_counts[si], fresh rows only) the gated ones;
-        stack the rest (blk_start[nb] = m closes the stack).
+        stack the rest (blk_start[nb] = m closes the stack). one: one measurement's scratch (z_hat, Hm, nu, R,
+        Sm, Lm, w), a tuple because numba inlines no call of 30 arguments or more.
 
         Returns (m rows, nb blocks, gated, any absolute source fused, any robust loss, the next record and
         its nu and S offsets)."""
+        z_hat, Hm, nu, R, Sm, Lm, w = one
         n_gated = np.int64(0)  # counters start as np.int64(0), not 0: see entry.online_n
         m = np.int64(0)
         nb = np.int64(0)

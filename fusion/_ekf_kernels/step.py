@@ -10,7 +10,7 @@ from .predict import predict_dim8, predict_dim9, wrap_heading
 
 
 def _layout_step(n_x):
-    @per_layout(n_x)
+    @per_layout(n_x, inline=True)
     def step_n(x, P, Ts, t, model_params, xn, F, tmp, sources, masks, meas_src, meas_f, lo, hi, rec_i, rec_f, rec_nu,
                rec_S, rec, nu_off, S_off, counts, gated_counts, ws, wsi, ibuf):
         """x, P predicted by Ts [s] (when it is positive) and corrected at time t with rows lo..hi-1, records from

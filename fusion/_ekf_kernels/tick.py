@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from .history import remember_dim8, remember_dim9
-from .jit import BASE_DIM, LAYOUT_DIMS, jit, jit_inline, per_layout
+from .jit import BASE_DIM, LAYOUT_DIMS, jit_inline, per_layout
 from .late import classify_late, count_late, forget_old_ticks, place_late
 from .layout import (
     ERR_NONFINITE_STATE,
@@ -57,7 +57,7 @@ from .validation import check_tick, drop_nonfinite
 from .views import history_views, region, region2d, scratch_views, sources_view, state_views, workspace_views
 
 
-@jit
+@jit_inline
 def capacity_short(ibuf, hr_cnt, head, count, first_target, n_late, n_in, rec0, nu0, S0, rec_i, rec_nu, rec_S,
                    history):
     """True when a capacity the tick needs is short, with its NEED_* slots set: the workspace and records of
@@ -107,7 +107,7 @@ def total(counts):
     return s
 
 
-@jit
+@jit_inline
 def all_finite(x, P):
     finite = True
     for i in range(x.shape[0]):

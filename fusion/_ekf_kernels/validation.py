@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from .jit import jit
+from .jit import jit, jit_inline
 from .layout import (
     COV_SYMMETRY_RTOL,
     ERR_ABSURD_VALUE,
@@ -104,7 +104,7 @@ def check_covariance(meas_f, q, dim, C, L):
     return 0
 
 
-@jit
+@jit_inline
 def check_tick(fbuf, ibuf, t, sources, meas_src, meas_f, lo, hi, vout, C, L):
     """OK when a tick at t [s] with rows lo..hi-1 may run, else its error status (the row and component of a
     row's error in ibuf[I_ERR_INDEX], ibuf[I_ERR_COMP]); vout[0] = the rows to drop (``check_rows``)."""
