@@ -3,7 +3,8 @@
 Every estimator (the paper's EKF, the fixed-lag smoother, the references)
 implements ``Estimator``: ``reset()`` and ``step(t, measurements) -> Estimate``,
 called once per tick with exactly the measurements that arrived since the
-previous tick. The harness drives every estimator through the identical
+previous tick, and ``initialized_at_s``, when its pose became known (before
+it the estimate is the prior's, so the harness scores from there). The harness drives every estimator through the identical
 tick sequence.
 
 Optional abilities are small protocols an estimator satisfies with public
@@ -112,6 +113,11 @@ class Estimator(Protocol):
 
     name: str
 
+    @property
+    def initialized_at_s(self) -> float | None:
+        """The tick time [s] at which the estimator's pose became known (its initializer's decision,
+        ``fusion.initialization``): None before that, and after ``reset``. Scoring starts there."""
+
     def reset(self) -> None:
         """Forget everything and return to the configured initial belief."""
 
@@ -151,6 +157,15 @@ class HasInnovations(Protocol):
     @property
     def last_innovations(self) -> Sequence[Innovation]:
         """The ``Innovation`` records of the last ``step`` (empty when it fused nothing)."""
+
+
+@runtime_checkable
+class WarmsUp(Protocol):
+    """An estimator whose step calls compiled code (numba): the runner warms it up before the clock starts."""
+
+    def warm_up(self) -> float:
+        """Compile (or load from numba's cache) every kernel ``step`` can reach, by stepping a scratch copy
+        over ``fusion.warm_up``'s drive; this estimator's own state is untouched. The seconds it took."""
 
 
 @runtime_checkable

@@ -312,22 +312,22 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("graph-forgets-no-timestamp", G, "FixedLagGraph.update",
        "        while live and live[0][1] < horizon:\n            live.popleft()\n", "", SMOOTHER,
        "marginalized states still counted as live"),
-    _m("smoother-motion-psi-not-wrapped", SK, "stacked_error", "        e[2] = _wrap(e[2])\n", "", STACKED,
+    _m("smoother-motion-psi-not-wrapped", SK, "_motion_rows", "        e[2] = _wrap(e[2])\n", "", STACKED,
        "motion residual's psi not wrapped (compiled)"),
     _m("numpy-motion-psi-not-wrapped", SM, "StackedError._numpy", "            d[_PSI] = _wrap(d[_PSI])\n", "", STACKED,
        "motion residual's psi not wrapped (numpy reference)"),
-    _m("smoother-motion-jacobian-sign", SK, "stacked_error", "J0[a, b] = -Jc[motion_steps, a, b]", "J0[a, b] = Jc[motion_steps, a, b]",
+    _m("smoother-motion-jacobian-sign", SK, "_motion_rows", "J0[a, b] = -Jc[motion_steps, a, b]", "J0[a, b] = Jc[motion_steps, a, b]",
        STACKED, "motion Jacobian +F (compiled)"),
     _m("numpy-motion-jacobian-sign", SM, "StackedError._numpy", "np.negative(F, out=Js[0][:n])", "Js[0][:n] = F", STACKED,
        "motion Jacobian +F (numpy reference)"),
-    _m("smoother-measurement-sign", SK, "stacked_error", "            e[row + c] = -res\n", "            e[row + c] = res\n", STACKED,
+    _m("smoother-measurement-sign", SK, "_item_rows", "            e[row + c] = -res\n", "            e[row + c] = res\n", STACKED,
        "measurement error z - h instead of h - z (compiled)"),
     _m("numpy-measurement-sign", SM, "StackedError._numpy",
        "e[base + a : base + b] = -r.reshape(-1)", "e[base + a : base + b] = r.reshape(-1)", STACKED,
        "measurement error z - h instead of h - z (numpy reference)"),
-    _m("smoother-measurement-angle-not-wrapped", SK, "stacked_error", "                res = _wrap(res)\n", "                pass\n",
+    _m("smoother-measurement-angle-not-wrapped", SK, "_item_rows", "                res = _wrap(res)\n", "                pass\n",
        STACKED, "map-pose yaw residual not wrapped (compiled)"),
-    _m("smoother-whitening-of-error-skipped", SK, "stacked_error", "acc += floats[fb + ITEM_W + 3 * a + k] * e[row + k]",
+    _m("smoother-whitening-of-error-skipped", SK, "_item_rows", "acc += floats[fb + ITEM_W + 3 * a + k] * e[row + k]",
        "acc += (1.0 if a == k else 0.0) * e[row + k]", STACKED, "a full-covariance sample's error not whitened"),
     _m("smoother-prior-psi-not-wrapped", SM, "prior_error.error", "        e = xs[0] - x0\n        e[_PSI] = _wrap(e[_PSI])\n",
        "        e = xs[0] - x0\n", SMOOTHER, "prior residual's psi not wrapped"),
@@ -339,7 +339,7 @@ MUTANTS: tuple[Mutant, ...] = (
        "calibration off: radii and bias not pinned (StackedError's state factor)"),
     _m("propagator-chain-rule-order", SM, "IntervalPropagator.__call__", "F(xs[m], h) @ Js[m]", "Js[m] @ F(xs[m], h)", SMOOTHER,
        "composed Jacobian multiplied in the wrong order (numpy reference)"),
-    _m("kernel-chain-rule-order", SK, "stacked_error", "acc += F[a, k] * Jc[s - 1, k, b]", "acc += Jc[s - 1, a, k] * F[k, b]", STACKED,
+    _m("kernel-chain-rule-order", SK, "_propagate", "acc += F[a, k] * Jc[s - 1, k, b]", "acc += Jc[s - 1, a, k] * F[k, b]", STACKED,
        "composed Jacobian multiplied in the wrong order (compiled)"),
     _m("skipped-tick-measurements-not-predicted", SM, "FixedLagSmoother._add_state",
        "[(p.m, min(steps, max(0, p.steps))) for p in self._pending]", "[(p.m, 0) for p in self._pending]", SMOOTHER,
@@ -398,7 +398,7 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("gate-never-rejects", SM, "FixedLagSmoother._test",
        "        gated = gate is not None and nis > gate\n", "        gated = False\n", SMOOTHER_ROBUST,
        "the smoother's gate rejects nothing"),
-    _m("gate-with-one-dof-smoother", SM, "FixedLagSmoother.__init__", "float(chi2.ppf(loss.probability, src.model.dim))",
+    _m("gate-with-one-dof-smoother", SM, "FixedLagSmoother._set_sources", "float(chi2.ppf(loss.probability, src.model.dim))",
        "float(chi2.ppf(loss.probability, 1))", SMOOTHER_ROBUST, "smoother gate quantile of 1 dof for every source"),
     _m("offline-not-solved", G, "FixedLagGraph.solve_all",
        "            result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()", "            result = values", LAGGED,
@@ -407,11 +407,9 @@ MUTANTS: tuple[Mutant, ...] = (
        "            elif np.any(cov - np.diag(np.diag(cov))):", GRAPH,
        "a correlated covariance whitened by its diagonal alone (and a diagonal one as full)"),
     _m("graph-stats-callbacks-counted-twice", G, "_custom_factor",
-       "            e, Js = error([values.atVector(k0)], jacobians is not None)\n            if jacobians is not None:\n"
-       "                jacobians[0] = Js[0]\n            if stats is not None:\n"
+       "                jacobians[0] = _asked(Js)[0]\n            if stats is not None:\n"
        "                stats.callback_ns += clock() - start\n                stats.callbacks += 1",
-       "            e, Js = error([values.atVector(k0)], jacobians is not None)\n            if jacobians is not None:\n"
-       "                jacobians[0] = Js[0]\n            if stats is not None:\n"
+       "                jacobians[0] = _asked(Js)[0]\n            if stats is not None:\n"
        "                stats.callback_ns += clock() - start\n                stats.callbacks += 2", GRAPH,
        "a one-state factor's callback counted twice in GraphStats"),
     _m("smoother-initializing-tick-tested-only-with-gate-and-records", SM, "FixedLagSmoother._start",
@@ -423,14 +421,14 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("stacked-whitening-rows-of-later-samples", SM, "StackedError._numpy_groups",
        "whiten.append((offset + q * m, offset + (q + 1) * m, W))", "whiten.append((offset - q * m, offset + (q + 1) * m, W))", STACKED,
        "a group's second full-covariance sample whitened over the wrong rows (the numpy stack)"),
-    _m("smoother-zero-relinearize-threshold-accepted", SM, "FixedLagSmoother.__init__",
+    _m("smoother-zero-relinearize-threshold-accepted", SM, "FixedLagSmoother._relinearize_thresholds",
        "if threshold.shape != (n,) or np.any(threshold <= 0):", "if threshold.shape != (n,) or np.any(threshold < 0):", SMOOTHER,
        "a zero relinearization threshold accepted"),
     _m("graph-stats-queries-not-counted", G, "FixedLagGraph.marginal_covariances",
        "        self.stats.queries += len(indices)\n", "", GRAPH, "marginal covariance queries not counted in GraphStats"),
     _m("graph-stats-query-time-wrong", G, "FixedLagGraph.estimate",
-       "        self.stats.query_ns += time.perf_counter_ns() - start\n        self.stats.queries += 1\n        return x",
-       "        self.stats.query_ns += time.perf_counter_ns() + start\n        self.stats.queries += 1\n        return x",
+       "        self.stats.query_ns += self._clock_ns() - start\n        self.stats.queries += 1\n        return x",
+       "        self.stats.query_ns += self._clock_ns() + start\n        self.stats.queries += 1\n        return x",
        GRAPH, "an estimate query's time added as a clock reading"),
     # -- the references ---------------------------------------------------------------------------------
     _m("dead-reckoning-heading-from-wheels", "baselines/dead_reckoning.py", "DeadReckoning._predict",
@@ -438,10 +436,11 @@ MUTANTS: tuple[Mutant, ...] = (
     _m("dead-reckoning-covariance-not-propagated", "baselines/dead_reckoning.py", "DeadReckoning._predict",
        "P = self.model.propagate_covariance(self.x, self.P, Ts)", "P = self.P + self.model.Q(Ts)", REFERENCES,
        "dead reckoning adds Q without propagating the covariance through F"),
-    _m("dead-reckoning-ignores-guard", "baselines/dead_reckoning.py", "DeadReckoning.step", "            if not self._guard.check(m):",
-       "            if not (self._guard.check(m) or True):", CONFORMANCE, "dead reckoning uses samples with a NaN covariance"),
+    _m("reference-admission-ignores-guard", "baselines/admission.py", "MeasurementAdmission.admit",
+       "            if not self._guard.check(m):", "            if not (self._guard.check(m) or True):", CONFORMANCE,
+       "dead reckoning and the generic EKF use samples with a NaN covariance"),
     _m("dead-reckoning-drop-policy-ignored", "baselines/dead_reckoning.py", "DeadReckoning.__init__",
-       "self._drop_late = config.estimator.late_measurements == \"drop\"", "self._drop_late = False", GUARDS,
+       "drop_late=config.estimator.late_measurements == \"drop\"", "drop_late=False", GUARDS,
        "dead reckoning ignores late_measurements: drop"),
     _m("generic-ekf-ignores-lever-arm", "baselines/generic_ekf.py", "GenericEkf._fuse",
        "p = z - model.antenna_offset(self.s[GYAW])", "p = z", REFERENCES, "generic EKF fuses the antenna position as the robot's"),
@@ -451,15 +450,13 @@ MUTANTS: tuple[Mutant, ...] = (
        REFERENCES, "generic EKF Q without dt"),
     _m("generic-ekf-yaw-rate-sign", "baselines/generic_ekf.py", "cv_transition", "s_next[GYAW] += s[GR] * dt", "s_next[GYAW] -= s[GR] * dt",
        REFERENCES, "generic EKF turns the wrong way"),
-    _m("generic-ekf-ignores-guard", "baselines/generic_ekf.py", "GenericEkf.step", "            if not self._guard.check(m):",
-       "            if not (self._guard.check(m) or True):", CONFORMANCE, "generic EKF fuses a NaN covariance"),
     _m("generic-ekf-gate-never-rejects", "baselines/generic_ekf.py", "GenericEkf._update",
        "if gate is not None and float(nu @ np.linalg.solve(S_mat, nu)) > gate:", "if False:", GUARDS,
        "generic EKF's gate rejects nothing"),
     # -- the shared input guards (fusion/plausibility.py) -------------------------------------------------
     _m("guard-accepts-nan-covariance", PL, "InputGuard.check",
        " or (cov is not None and not np.isfinite(cov).all())", "", GUARDS + EKF_GUARDS, "a NaN covariance passes the guard"),
-    _m("guard-accepts-zero-limit", PL, "InputLimits.__post_init__", "or not value > 0:", "or not value >= 0:", EKF_GUARDS,
+    _m("guard-accepts-zero-limit", PL, "MagnitudeLimits.__post_init__", "or not value > 0:", "or not value >= 0:", EKF_GUARDS,
        "an input limit of zero accepted (it would reject every value)"),
     _m("gnss-default-lever-angle", "fusion/measurements.py", "GnssModel",
        "    lever_arm_alpha_rad: float = 0.0\n    sigma_m: float = 0.02", "    lever_arm_alpha_rad: float = 1.0\n    sigma_m: float = 0.02",
@@ -551,12 +548,14 @@ def function_span(text: str, function: str, where: str) -> tuple[int, int]:
 
 
 def _reindented(new: str, indent: str) -> str:
-    """``new`` for a match on a line indented by ``indent``: its first line's own indentation dropped, from
-    its later lines too, and those given ``indent``."""
+    """``new`` for a match on a line indented by ``indent``: its first line's own indentation dropped, and each
+    later line indented by ``indent`` plus (or, for a line less indented than the first, minus) its offset
+    from the first line's indentation."""
     lines = new.strip("\n").split("\n")
-    own = lines[0][: len(lines[0]) - len(lines[0].lstrip())]
-    later = [line.removeprefix(own) for line in lines[1:]]
-    return "\n".join([lines[0].lstrip()] + [indent + line if line.strip() else line for line in later])
+    own = len(lines[0]) - len(lines[0].lstrip())
+    later = [" " * max(0, len(indent) + len(line) - len(line.lstrip()) - own) + line.lstrip() if line.strip() else line
+             for line in lines[1:]]
+    return "\n".join([lines[0].lstrip()] + later)
 
 
 def mutate_text(text: str, mutant: Mutant) -> str:

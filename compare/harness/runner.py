@@ -10,15 +10,18 @@ earlier. Measurements arriving at or before t_start go to tick 1; the last
 tick is the first at or after the last arrival. With every arrival equal to
 its stamp this is exactly the stamp schedule. Every estimator sees this same
 sequence (``tick_schedule``), and the wall time of every ``step`` is recorded
-with ``time.perf_counter_ns`` around the call alone: not the loop's lookups,
-nor the freeing of the previous tick's estimate (the loop drops it after the
-tick, outside the next interval).
+with ``time.perf_counter_ns`` (or an injected clock) around the call alone:
+not the loop's lookups, nor the freeing of the previous tick's estimate (the
+loop drops it after the tick, outside the next interval).
 
 Warm-up: a first call pays for compiling (numba JIT or loading its cache) and
-for first-use allocations, which is not the cost of a tick. So the loop
-first steps the estimator over the first ``WARMUP_TICKS`` ticks, untimed per
-tick, and records that pass's wall time as ``warmup_s``; then it resets the
-estimator and runs every tick, timed. ``reset`` returns an estimator to its
+for first-use allocations, which is not the cost of a tick. So before the
+clock starts, an estimator with compiled code (``fusion.types.WarmsUp``)
+compiles every kernel its step can reach on a drive of its own (the first
+ticks of a log may not reach them all: an estimator waiting for its first
+absolute fix calls none), then the loop steps it over the first
+``WARMUP_TICKS`` ticks, untimed per tick, and records both as ``warmup_s``;
+then it resets the estimator and runs every tick, timed. ``reset`` returns an estimator to its
 initial state (the conformance suite checks it), so the estimates are the
 same as without the pass.
 """
@@ -35,10 +38,19 @@ from typing import Protocol
 import numpy as np
 
 from compare.log import Log
-from fusion.config import DEFAULT_LIMITS, InputLimits
+from fusion.config import DEFAULT_LOG_LIMITS, LogLimits
 from fusion.errors import EstimatorError, LocbenchError, LogError
 from fusion.state import StateLayout
-from fusion.types import Estimate, Estimator, HasInnovations, Innovation, Measurement, SmoothedTrajectory, Smooths
+from fusion.types import (
+    Estimate,
+    Estimator,
+    HasInnovations,
+    Innovation,
+    Measurement,
+    SmoothedTrajectory,
+    Smooths,
+    WarmsUp,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -55,7 +67,7 @@ class Tick:
 
 
 def schedule_size(log: Log, rate_hz: float, t_end: float | None = None,
-                  limits: InputLimits = DEFAULT_LIMITS) -> int:
+                  limits: LogLimits = DEFAULT_LOG_LIMITS) -> int:
     """The number of ticks of a log at rate_hz, after checking that the work is sane.
 
     The rate must lie in [limits.min_rate_hz, limits.max_rate_hz] (ConfigError), the
@@ -82,7 +94,7 @@ def schedule_size(log: Log, rate_hz: float, t_end: float | None = None,
 
 
 def tick_schedule(log: Log, rate_hz: float, t_end: float | None = None,
-                  limits: InputLimits = DEFAULT_LIMITS) -> list[Tick]:
+                  limits: LogLimits = DEFAULT_LOG_LIMITS) -> list[Tick]:
     """The tick sequence for a log at rate_hz (see the module docstring; bounds: ``schedule_size``)."""
     if not rate_hz > 0:
         raise LogError(f"tick rate must be positive, got {rate_hz!r}")
@@ -116,6 +128,8 @@ def delivery_times(measurements: Sequence[Measurement]) -> np.ndarray:
 
 #: The one progress-callback signature of the harness: progress(done, total, label).
 Progress = Callable[[int, int, str], None]
+#: A monotonic clock in integer nanoseconds (``time.perf_counter_ns``; a test injects a fake one).
+ClockNs = Callable[[], int]
 
 
 class TickObserver(Protocol):
@@ -139,7 +153,9 @@ class RunResult:
     the estimator reports them (``fusion.types.HasInnovations``); smoothed:
     its smoothed trajectory when it keeps one (``fusion.types.Smooths``);
     warmup_s: wall time of the warm-up pass before the timed run [s] (None:
-    no pass), never part of step_ns.
+    no pass), never part of step_ns (a compile pass, unrelated to scoring);
+    initialized_at_s: the tick time [s] at which the estimator's pose became
+    known (``Estimator.initialized_at_s``; None: never), where scoring starts.
     """
 
     estimator: str
@@ -153,6 +169,7 @@ class RunResult:
     innovations: list[Innovation] = field(default_factory=list)
     smoothed: SmoothedTrajectory | None = None
     warmup_s: float | None = None
+    initialized_at_s: float | None = None
 
     @property
     def duration_s(self) -> float:
@@ -175,6 +192,7 @@ def run_estimator(
     record: bool = True,
     innovations: bool = True,
     warmup_ticks: int = WARMUP_TICKS,
+    clock_ns: ClockNs = time.perf_counter_ns,
 ) -> RunResult:
     """Reset the estimator and step it over every tick of the log: the one tick loop.
 
@@ -186,22 +204,24 @@ def run_estimator(
     record, also keep the innovation records (off for a run that needs only
     the trajectory: building them between steps evicts the step's data from
     the caches, which the next step pays for); warmup_ticks: length of the warm-up pass (0: none; see
-    the module docstring).
+    the module docstring); clock_ns: the clock of step_ns, warmup_s and wall_s.
     """
     if ticks is None:
         ticks = tick_schedule(log, rate_hz)
     if not ticks:
         raise LogError(f"log {log.name!r}: too short for one tick at {rate_hz} Hz")
     warmup_s = None
-    if warmup_ticks > 0:
+    if warmup_ticks > 0 or isinstance(estimator, WarmsUp):
+        w0 = clock_ns()
+        if isinstance(estimator, WarmsUp):  # every compiled kernel, even those the first ticks do not reach
+            estimator.warm_up()
         estimator.reset()
-        w0 = time.perf_counter()
         for tick in ticks[:warmup_ticks]:
             try:
                 estimator.step(tick.t, tick.measurements)
             except Exception:  # the timed run below meets the same failure and reports it with its tick
                 break
-        warmup_s = time.perf_counter() - w0
+        warmup_s = (clock_ns() - w0) / 1e9
     estimator.reset()
     if observer is not None:
         observer.start(estimator, len(ticks))
@@ -210,26 +230,27 @@ def run_estimator(
     gc.collect()
     gc.freeze()
     try:
-        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s, innovations)
+        return _timed_loop(estimator, log, ticks, progress, observer, record, warmup_s, innovations, clock_ns)
     finally:
         gc.unfreeze()
 
 
 def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress: Progress | None,
                 observer: TickObserver | None, record: bool, warmup_s: float | None,
-                keep_innovations: bool) -> RunResult:
+                keep_innovations: bool, clock_ns: ClockNs) -> RunResult:
     """The timed pass of ``run_estimator`` (the estimator reset, the observer not started)."""
     name = estimator.name
     K = len(ticks)
     t = np.empty(K)
-    x = P = None
+    x: np.ndarray | None = None
+    P: np.ndarray | None = None
     step_ns = np.empty(K, dtype=np.int64)
     innovations: list[Innovation] = []
-    reports_innovations = record and keep_innovations and isinstance(estimator, HasInnovations)
+    reporter = estimator if record and keep_innovations and isinstance(estimator, HasInnovations) else None
     # the clock brackets the call alone: the method and the tick's fields are looked up before it, and the
     # previous estimate is freed after the tick (rebinding est would free it inside the next tick's interval)
-    step, clock_ns = estimator.step, time.perf_counter_ns
-    cpu0, wall0 = time.process_time(), time.perf_counter()
+    step = estimator.step
+    cpu0, wall0 = time.process_time(), clock_ns()
     for k, tick in enumerate(ticks):
         t_tick, measurements = tick.t, tick.measurements
         start = clock_ns()
@@ -244,13 +265,13 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         elapsed = clock_ns() - start
         step_ns[k] = elapsed
         t[k] = est.t
-        if x is None:  # the layout's dimension is the first estimate's
+        if x is None or P is None:  # the layout's dimension is the first estimate's
             n = est.x.shape[0]
             x, P = np.empty((K if record else 0, n)), np.empty((K if record else 0, n, n))
         if record:
             x[k], P[k] = est.x, est.P
-        if reports_innovations:
-            last = estimator.last_innovations
+        if reporter is not None:
+            last = reporter.last_innovations
             if last:
                 innovations.extend(last)
         if observer is not None:
@@ -258,12 +279,15 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
         if progress is not None and k % 1000 == 0:
             progress(k, K, name)
         del est
-    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
+    cpu_s, wall_s = time.process_time() - cpu0, (clock_ns() - wall0) / 1e9
     if progress is not None:
         progress(K, K, name)
     smoothed = estimator.smoothed_trajectory() if isinstance(estimator, Smooths) else None
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
-    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s)
+    if x is None or P is None:  # no tick: no estimate to take the dimension from
+        x, P = np.empty((0, 0)), np.empty((0, 0, 0))
+    run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s,
+                    estimator.initialized_at_s)
     check_finite_run(run)
     return run
 

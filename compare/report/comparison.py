@@ -9,9 +9,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from compare.harness.comparison import parallel_note
 from compare.io.files import make_dir, write_json, write_text
@@ -19,7 +20,9 @@ from compare.report.calibration_health import health_markdown
 from compare.report.lags import lag_table
 from compare.report.markdown import (
     accuracy_table,
+    calibration_groups_sentence,
     fmt,
+    nis_table,
     runtime_summary_table,
     runtime_table,
     smoothed_table,
@@ -38,13 +41,18 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
     lines = ["# locbench comparison", "",
              f"Logs: {', '.join(map(str, meta.get('logs', [])))}; scenarios: {', '.join(meta.get('scenarios', []))}; "
              f"estimators: {', '.join(meta.get('estimators', []))}; tick rate {fmt(meta.get('rate_hz'), 1)} Hz; "
-             f"warm-up excluded from statistics: {fmt(meta.get('warmup_s'), 1)} s.", "",
+             f"statistics start at each run's initialization (`initialized at`: its pose known) or "
+             f"{fmt(meta.get('warmup_s'), 1)} s after the log start, whichever is later.", "",
              f"locbench {v.get('locbench')}, numpy {v.get('numpy')}, gtsam {v.get('gtsam')}; "
              f"elapsed {fmt(meta.get('elapsed_s'), 1)} s.", "",
              "Errors are causal (the estimate a robot would use at each tick). `calibration` says whether the "
              "calibration groups were estimated online (yes: the robot config's, by default the wheel radii and "
              "the gyro bias; or the groups named, e.g. radii+track) or held at their nominal values (no). "
              "Outage drift is read at the end of the last window in which all absolute sources are out.", ""]
+    estimated = tuple(dict.fromkeys(c.calibrate for c in comparison.cases if c.calibration is True and c.calibrate))
+    if estimated:
+        lines += [" ".join(calibration_groups_sentence(groups, comparison.robot_config.calibrate)
+                           for groups in estimated), ""]
     for g in comparison.groups:
         lines += [f"## {g.log_name} / scenario `{g.scenario.name}`", ""]
         if g.scenario.description:
@@ -67,6 +75,10 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
                       "a window as reference. The causal estimate does not depend on the lag; the smoothed one "
                       "uses up to the lag of later data. Figure: figures/lag_tradeoff.png (first group).", "",
                       lags, ""]
+        nis = nis_table(g.cases)
+        if nis:
+            lines += ["Innovation consistency (NIS) of every run that reports innovations (the smoother records "
+                      "them with record_innovations, which adds to its step time):", "", nis, ""]
         lines += health_markdown([(c.label, c.health) for c in g.cases if c.health is not None])
         st = source_table(g.cases)
         if st:
@@ -94,9 +106,11 @@ def comparison_markdown(comparison: Comparison, figures: Sequence[Path] = (), ro
 def _difference_lines(comparison: Comparison) -> list[str]:
     from compare.report.differences import heading_table, late_table, multipath_table
 
-    titles = {"late": ("Late measurements (`late_absolute`)", late_table),
-              "multipath": ("Multipath at RTK sigma (`multipath_rtk`, gates on)", multipath_table),
-              "heading": ("Unknown heading (`unknown_heading`)", heading_table)}
+    # per table: its title and its markdown (the rows are the studies' LateRow, MultipathRow, HeadingRow)
+    titles: dict[str, tuple[str, Callable[[list[Any]], str]]] = {
+        "late": ("Late measurements (`late_absolute`)", late_table),
+        "multipath": ("Multipath at RTK sigma (`multipath_rtk`, gates on)", multipath_table),
+        "heading": ("Unknown heading (`unknown_heading`)", heading_table)}
     lines: list[str] = []
     for log, tables in comparison.differences.items():
         for name, rows in tables.items():

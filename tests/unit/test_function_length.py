@@ -1,37 +1,32 @@
-"""No function of fusion/ (its compiled kernels included) is longer than 80 lines: a long kernel is split by stage."""
+"""No function over 80 lines in the folders the rule is checked on (tools/long_functions.py lists them)."""
 
-import ast
+from __future__ import annotations
+
+import importlib.util
+import sys
 
 import pytest
 
 from tests.data_paths import REPO
 
-MAX_LINES = 80
-STRICT = ("fusion",)
+
+@pytest.fixture(scope="module")
+def tool():
+    spec = importlib.util.spec_from_file_location("locbench_long_functions_tool", REPO / "tools" / "long_functions.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
-def long_functions(root, limit=MAX_LINES):
-    """(file relative to root, qualified name, lines) of every def under root longer than limit lines."""
-    found = []
-    for path in sorted(root.rglob("*.py")):
-        stack = [((), ast.parse(path.read_text(), filename=str(path)))]
-        while stack:
-            scope, node = stack.pop()
-            for child in ast.iter_child_nodes(node):
-                name = (*scope, child.name) if isinstance(child, (ast.FunctionDef, ast.ClassDef)) else scope
-                if isinstance(child, ast.FunctionDef) and child.end_lineno - child.lineno + 1 > limit:
-                    found.append((str(path.relative_to(root)), ".".join(name), child.end_lineno - child.lineno + 1))
-                stack.append((name, child))
-    return sorted(found)
+def test_no_function_is_longer_than_80_lines(tool):
+    found = tool.long_functions()
+    assert found == [], "; ".join(f"{rel}:{line} {name} ({n} lines)" for rel, line, name, n in found)
 
 
-@pytest.mark.parametrize("package", STRICT)
-def test_no_function_is_longer_than_80_lines(package):
-    assert long_functions(REPO / package) == []
-
-
-def test_the_check_sees_a_long_nested_function(tmp_path):
-    body = "\n".join(f"        x{i} = {i}" for i in range(80))
-    (tmp_path / "k.py").write_text(f"def outer(n):\n    def inner():\n{body}\n    return inner\n\ndef short():\n    pass\n")
-    assert long_functions(tmp_path) == [("k.py", "outer", 83), ("k.py", "outer.inner", 81)]
-    assert long_functions(tmp_path, limit=83) == []
+def test_the_lister_counts_from_def_to_last_line_and_sees_methods(tool, tmp_path):
+    short_body = "\n".join(f"    x{i} = {i}" for i in range(79))  # def + 79 lines: 80, allowed
+    long_body = "\n".join(f"        x{i} = {i}" for i in range(80))  # def + 80 lines: 81
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "m.py").write_text(f"def short():\n{short_body}\n\n\nclass C:\n    def long(self):\n{long_body}\n")
+    assert tool.long_functions(("pkg",), 80, tmp_path) == [("pkg/m.py", 84, "long", 81)]
