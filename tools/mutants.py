@@ -542,6 +542,7 @@ def function_span(text: str, function: str, where: str) -> tuple[int, int]:
     line_starts = [0]
     for line in text.splitlines(keepends=True):
         line_starts.append(line_starts[-1] + len(line))
+    assert isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
     assert node.end_lineno is not None and node.end_col_offset is not None
     return (line_starts[node.lineno - 1] + node.col_offset,
             line_starts[node.end_lineno - 1] + node.end_col_offset)

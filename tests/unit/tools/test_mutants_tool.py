@@ -110,6 +110,10 @@ def test_multi_line_replacement_takes_the_matched_line_indentation(tool):
     deleted = tool.mutate_text(SOURCE, tool.Mutant("m", "f.py", "C.f", "if a > b: return a + b", "", (), ""))
     assert "return a + b" not in deleted.split("class C")[1]
     tool.check_mutants([], ROOT)  # nothing to check is fine
+    # a later line less indented than the first keeps its offset (a match starting inside a block)
+    dedented = tool.mutate_text(SOURCE, tool.Mutant("m", "f.py", "C.f", "return a + b\n        return b",
+                                                    "    return a * b\nreturn 0", (), ""))
+    assert "            return a * b\n        return 0\n" in dedented
 
 
 def test_apply_and_copy(tool, tmp_path):
