@@ -16,10 +16,12 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 MAX_LINES = 80
-#: the folders checked (fusion's compiled kernels included), and files left out (none)
-FOLDERS = ("baselines", "fusion", "compare/harness", "compare/metrics", "compare/io", "compare/sim",
-           "compare/scenarios")
-EXCLUDED_PREFIXES: tuple[str, ...] = ()
+#: the folders checked: every package the rule holds for
+FOLDERS = ("baselines", "fusion", "compare")
+#: files left out, each with why (remove an entry once its file is split); none since the EKF's kernels were
+#: split into their stages (fusion/_ekf_kernels/)
+EXCLUDED: dict[str, str] = {}
+EXCLUDED_PREFIXES = tuple(EXCLUDED)
 
 
 def long_functions(folders=FOLDERS, max_lines: int = MAX_LINES, repo: Path = REPO) -> list[tuple[str, int, str, int]]:

@@ -33,7 +33,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -45,6 +45,7 @@ from fusion.types import (
     Estimate,
     Estimator,
     HasInnovations,
+    HasRunInfo,
     Innovation,
     Measurement,
     SmoothedTrajectory,
@@ -156,6 +157,8 @@ class RunResult:
     no pass), never part of step_ns (a compile pass, unrelated to scoring);
     initialized_at_s: the tick time [s] at which the estimator's pose became
     known (``Estimator.initialized_at_s``; None: never), where scoring starts.
+    info: what the estimator says about how it ran (``fusion.types.HasRunInfo``,
+    e.g. the smoother's start prior).
     """
 
     estimator: str
@@ -170,6 +173,7 @@ class RunResult:
     smoothed: SmoothedTrajectory | None = None
     warmup_s: float | None = None
     initialized_at_s: float | None = None
+    info: dict[str, Any] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
@@ -286,8 +290,9 @@ def _timed_loop(estimator: Estimator, log: Log, ticks: Sequence[Tick], progress:
     logger.debug("%s on %s: %d ticks in %.2f s", name, log.name, K, wall_s)
     if x is None or P is None:  # no tick: no estimate to take the dimension from
         x, P = np.empty((0, 0)), np.empty((0, 0, 0))
+    info = estimator.run_info if isinstance(estimator, HasRunInfo) else {}
     run = RunResult(name, log.name, t, x, P, step_ns, cpu_s, wall_s, innovations, smoothed, warmup_s,
-                    estimator.initialized_at_s)
+                    estimator.initialized_at_s, info)
     check_finite_run(run)
     return run
 

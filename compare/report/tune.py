@@ -13,7 +13,7 @@ import yaml
 
 from compare.io.files import write_json, write_text
 from compare.io.output_files import output_file
-from compare.studies.calibration_selection import CalibrationSelection
+from compare.studies.calibration_selection import CalibrationSelection, SubsetScore
 from compare.studies.tune import TuneResult, large_move_text, large_moves
 
 
@@ -36,16 +36,26 @@ def selection_lines(selection: CalibrationSelection) -> list[str]:
 
     lines = []
     for label, st in sorted(selection.ratios.items(), key=key):
-        lines.append(f"{label:<18} median ratio {st.median:.2f} (quartiles {st.p25:.2f}-{st.p75:.2f})"
-                     if st.median is not None else f"{label:<18} no scored window")
+        line = (f"{label:<18} median ratio {st.median:.2f} (quartiles {st.p25:.2f}-{st.p75:.2f})"
+                if st.median is not None else f"{label:<18} no scored window")
+        lines.append(line + _fold_text(selection.scores.get(label)))
     return lines
+
+
+def _fold_text(score: SubsetScore | None) -> str:
+    """", folds 0.80/0.90/1.00, score + spread 1.00" of a subset's fold scores (empty for None)."""
+    if score is None:
+        return ""
+    folds = "/".join("-" if m is None else f"{m:.2f}" for m in score.fold_medians)
+    rank = "-" if score.score is None or score.spread is None else f"{score.score + score.spread:.2f}"
+    return f", folds {folds}, score + spread {rank}"
 
 
 def selection_verdict(selection: CalibrationSelection) -> str:
     """'chose radii,track', or why nothing was chosen."""
     if selection.chosen:
         return f"chose {selection.chosen_label}"
-    return f"chose none: no subset beats calibration off by {100 * selection.margin:.0f} % on these windows"
+    return f"chose none: no subset's fold score + spread beats calibration off by {100 * selection.margin:.0f} %"
 
 
 def calibration_yaml(selection: CalibrationSelection, command: str, log_name: str) -> str:
@@ -54,7 +64,8 @@ def calibration_yaml(selection: CalibrationSelection, command: str, log_name: st
     header = (f"# Produced by: {command}\n"
               f"# Calibration groups chosen on {selection.windows} held-out {spec.duration_s:g} s outages of every "
               f"absolute\n# source (one every {spec.step_s:g} s) inside [{t0:g}, {t1:g}) s of {log_name}, EKF with "
-              f"every\n# subset; median drift ratio to none calibrated (compare.studies.calibration_selection):\n"
+              f"every\n# subset; median drift ratio to none calibrated, and per fold of the windows in time\n"
+              "# (compare.studies.calibration_selection):\n"
               + "".join(f"#   {line}\n" for line in selection_lines(selection))
               + f"# {selection_verdict(selection)}.\n"
               "# Include it from the robot config (whose estimator section must not set calibration or calibrate).\n")

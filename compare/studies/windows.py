@@ -1,6 +1,6 @@
 """Sliding outage windows: the drift distribution behind a claim about calibration on a real log.
 
-One fixed outage window is a fragile statistic (issue 13: one setting moves
+One fixed outage window is a fragile statistic (one setting moves
 the Husky's drift without calibration from 7.8 m to 0.63 m). Here every
 absolute source (GNSS, pose) is withheld for ``duration_s`` from starts every
 ``step_s`` seconds, wherever the withheld source has samples shortly before
@@ -189,6 +189,19 @@ class WindowDrift:
             drift, distance = mine[-1].drift_m, mine[-1].distance_m
         return cls(log, start_s, estimator, calibration, None if drift is None or not math.isfinite(drift)
                    else float(drift), None if distance is None else float(distance), initialized_after_s=init)
+
+
+def sliding_window_groups(log: str | Log, robot: RobotConfig, estimators: Sequence[str], calibration: Sequence,
+                          spec: WindowSpec, *, topic_map=None, workers: int = 1, progress=None
+                          ) -> tuple[list[float], list[Any]]:
+    """The window starts [s from the log start] of ``log`` and, per start, the comparison harness's
+    ``GroupResult`` of every estimator x calibration on that window."""
+    from compare.harness.comparison import GroupSpec, RunSpec, run_groups
+
+    opened, starts, sources = window_plan(log, robot, spec, topic_map)
+    runs = tuple(RunSpec(e, c) for e in estimators for c in calibration)
+    groups = [GroupSpec(opened, window_scenario(s, spec, sources), runs) for s in starts]
+    return starts, run_groups(groups, robot, topic_map, workers=workers, progress=progress)
 
 
 def window_plan(log: str | Log, robot: RobotConfig, spec: WindowSpec, topic_map=None
