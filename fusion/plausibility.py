@@ -3,7 +3,7 @@
 The log readers check physical ranges before any estimator runs; these
 guards are the estimators' own, for the Python API where no reader runs (the
 EKF's compiled kernels apply the same rules and bounds,
-``fusion._ekf_kernels.check_rows``):
+``fusion._ekf_kernels.validation.check_rows``):
 
 - a sample whose value or covariance is not finite is **dropped** and counted
   (``dropped["non-finite"]``): a sensor that glitches once should not stop a robot;

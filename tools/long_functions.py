@@ -18,10 +18,9 @@ REPO = Path(__file__).resolve().parent.parent
 MAX_LINES = 80
 #: the folders checked: every package the rule holds for
 FOLDERS = ("baselines", "fusion", "compare")
-#: files left out, each with why (remove an entry once its file is split)
-EXCLUDED = {
-    "fusion/_ekf_kernels.py": "the EKF's jitted kernel factory, being split into its stages apart",
-}
+#: files left out, each with why (remove an entry once its file is split); none since the EKF's kernels were
+#: split into their stages (fusion/_ekf_kernels/)
+EXCLUDED: dict[str, str] = {}
 EXCLUDED_PREFIXES = tuple(EXCLUDED)
 
 
