@@ -140,7 +140,7 @@ def test_compare_cli_on_unseen_bag_with_its_own_topic_map(tmp_path, capsys):
     tmap_path = tmp_path / "my_topics.yaml"
     tmap_path.write_text(yaml.safe_dump(tmap))
     bag = tmp_path / "unseen_robot_run"
-    shutil.move(str(w.bag), bag)
+    shutil.copytree(w.bag.resolve(), bag)  # the bag itself, not the output set's relative link to it
     out = tmp_path / "out"
     rc = main(["compare", str(bag), "--estimators", "ekf", "--scenario", "e1_map_only",
                "--topics", str(tmap_path), "-o", str(out), "--no-figures", "-q"])

@@ -166,9 +166,12 @@ def test_navsatfix_datum_frames_covariance_and_no_fix(robot, tmap, caplog):
     rows = _fix_rows(lat, lon, np.full(4, datum.alt_m), [2, 2, 1, STATUS_NO_FIX],
                      [[0.04, 0.01, 0.1]] * 4,
                      [COVARIANCE_TYPE_DIAGONAL_KNOWN, COVARIANCE_TYPE_KNOWN, COVARIANCE_TYPE_UNKNOWN, 0])
-    with caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.INFO, logger="compare.io.converters"):
         s = series_from_rows(rows, tmap.sources["gnss"], robot, "test")
-    assert "skipped 1 of 4" in caplog.text
+    # a receiver saying it has no fix is routine: counted at INFO, never a warning
+    (note,) = [r for r in caplog.records if "skipped" in r.getMessage()]
+    assert note.levelno == logging.INFO and "skipped 1 of 4 fixes with status below 0" in note.getMessage()
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(s) == 3
     T = robot.T_work_enu
     np.testing.assert_allclose(s.z, T.apply(enu[:3]), atol=1e-6)
