@@ -52,8 +52,9 @@ def test_late_absolute_replay_and_the_smoother_stay_near_on_time_and_apply_does_
     # issue 12's checks: replay and the smoother within 1.3x of on time; apply at least 1.5x worse than replay
     assert replay.ratio <= 1.3 and smoother.ratio <= 1.3
     assert apply.rmse_late_m >= 1.5 * replay.rmse_late_m
-    # drop discards every late absolute sample (all of them are late): counted, and it shows
-    assert drop.dropped > 1000 and drop.rmse_late_m > apply.rmse_late_m
+    # drop discards every late absolute sample (all of them are late): counted, and the EKF never learns its
+    # pose, so there is no RMSE from initialization to report
+    assert drop.dropped > 1000 and drop.rmse_late_m is None and drop.error is None
     assert replay.rmse_on_time_m == apply.rmse_on_time_m == drop.rmse_on_time_m
     text = late_table(late_rows)
     assert "| ekf | apply |" in text and "late / on time" in text
