@@ -9,7 +9,8 @@ from __future__ import annotations
 
 
 class FakeClock:
-    """Integer nanoseconds since 0, as ``time.perf_counter_ns``; ``seconds()`` as ``time.perf_counter``."""
+    """Integer nanoseconds since 0, as the standard library's nanosecond performance counter gives them;
+    ``seconds()`` the same in seconds."""
 
     def __init__(self, read_cost_ns: int = 0) -> None:
         self.now_ns = 0

@@ -110,11 +110,9 @@ def not_a_real_path(exc: OSError) -> bool:
     return isinstance(exc, FileNotFoundError) or exc.errno in (errno.ELOOP, errno.ENOTDIR)
 
 
-def digest(dir_fd: int, name: str, sync: bool = False) -> tuple[str, int] | None:
-    """(SHA-256 hex, size) of the regular file ``name``; None when it is missing or not a regular file.
-
-    sync: also flush it to disk (``fsync``), for files about to be committed.
-    """
+def _open_regular(dir_fd: int, name: str) -> int | None:
+    """A descriptor of the regular file ``name`` (not followed through a link); None when it is missing or not
+    a regular file."""
     try:
         fd = os.open(name, FILE_FLAGS, dir_fd=dir_fd)
     except OSError as exc:
@@ -122,8 +120,25 @@ def digest(dir_fd: int, name: str, sync: bool = False) -> tuple[str, int] | None
             return None
         raise
     try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return None
+        regular = stat.S_ISREG(os.fstat(fd).st_mode)
+    except BaseException:
+        os.close(fd)
+        raise
+    if not regular:
+        os.close(fd)
+        return None
+    return fd
+
+
+def digest(dir_fd: int, name: str, sync: bool = False) -> tuple[str, int] | None:
+    """(SHA-256 hex, size) of the regular file ``name``; None when it is missing or not a regular file.
+
+    sync: also flush it to disk (``fsync``), for files about to be committed.
+    """
+    fd = _open_regular(dir_fd, name)
+    if fd is None:
+        return None
+    try:
         h = hashlib.sha256()
         size = 0
         while chunk := os.read(fd, 1 << 20):
@@ -138,15 +153,10 @@ def digest(dir_fd: int, name: str, sync: bool = False) -> tuple[str, int] | None
 
 def read_regular(dir_fd: int, name: str, limit: int) -> bytes | None:
     """The bytes of the regular file ``name`` (at most limit + 1 of them); None when it is not one."""
+    fd = _open_regular(dir_fd, name)
+    if fd is None:
+        return None
     try:
-        fd = os.open(name, FILE_FLAGS, dir_fd=dir_fd)
-    except OSError as exc:
-        if not_a_real_path(exc):
-            return None
-        raise
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return None
         chunks, size = [], 0
         while size <= limit and (chunk := os.read(fd, min(1 << 20, limit + 1 - size))):
             chunks.append(chunk)
