@@ -189,7 +189,7 @@ def test_unknown_heading_inputs():
 @pytest.fixture(scope="module")
 def unknown_heading_case():
     sc = builtin_scenario("unknown_heading")
-    log = crop_log(open_log("sim:0"), 30.0)
+    log = crop_log(open_log("sim:0"), 8.0)  # the first fixes and a 1 m baseline come within 1 s
     inputs = sc.apply(log)
     robot = sc.configure(load_robot_config())
     present = [n for n in robot.sources if n in inputs.sources and len(inputs.sources[n])]
