@@ -12,9 +12,8 @@ import pytest
 from compare.io.files import write_text
 from compare.io.output_files import check_output_file, file_set_name, output_file, real_folder
 from fusion.errors import LogError
+from tests.kills import killed_at
 from tests.output_folders import bookkeeping, tree_digest
-
-HOOKED = ("rename", "replace", "unlink", "symlink", "mkdir", "rmdir")
 
 
 def write(path, text, **kwargs):
@@ -87,31 +86,6 @@ def test_set_names_of_named_files_differ_for_different_names():
     assert len(names) == 6
 
 
-def killed_at(k: int, path) -> bool:
-    """Write path in a forked child SIGKILLed at its k-th hooked call (the call not made); True when killed."""
-    pid = os.fork()
-    if pid == 0:
-        calls = 0
-
-        def hook(real):
-            def call(*args, **kwargs):
-                nonlocal calls
-                calls += 1
-                if calls == k:
-                    os.kill(os.getpid(), signal.SIGKILL)
-                return real(*args, **kwargs)
-            return call
-
-        for name in HOOKED:
-            setattr(os, name, hook(getattr(os, name)))
-        try:
-            write(path, "new")
-        finally:
-            os._exit(0)
-    _, status = os.waitpid(pid, 0)
-    return os.WIFSIGNALED(status)
-
-
 def test_a_kill_at_every_step_leaves_the_old_file_or_the_new_one(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "fsync", lambda fd: None)  # a killed process's writes survive in the page cache
     for k in range(1, 100):
@@ -119,7 +93,7 @@ def test_a_kill_at_every_step_leaves_the_old_file_or_the_new_one(tmp_path, monke
         folder.mkdir()
         path = folder / "tuned.yaml"
         path.write_text("old")
-        killed = killed_at(k, path)
+        killed = killed_at(k, lambda path=path: write(path, "new"))
         assert path.read_text() in ("old", "new"), k
         write(path, "new")  # the next run
         assert path.read_text() == "new" and bookkeeping(folder) == [], k

@@ -10,12 +10,12 @@ generation, no link to nothing.
 from __future__ import annotations
 
 import os
-import signal
 
 import pytest
 
 from compare.io.files import write_bytes
 from compare.io.output_sets import output_set
+from tests.kills import killed_at
 from tests.output_folders import bookkeeping, dangling_links, visible_files
 
 USER = {"notes.txt": b"the user's own notes"}
@@ -23,7 +23,6 @@ OLD = {"ekf.csv": b"old csv", "ekf.tum": b"old tum", "ekf.smoothed.tum": b"old s
        "figures/a.png": b"old a", "figures/old.png": b"only in the old set"}
 NEW = {"ekf.csv": b"new csv", "ekf.tum": b"new tum", "figures/a.png": b"new a",
        "figures/new/b.png": b"only in the new set", "report.md": b"new report"}
-HOOKED = ("rename", "replace", "unlink", "symlink", "mkdir", "rmdir")
 
 
 @pytest.fixture(autouse=True)
@@ -41,34 +40,7 @@ def write_set(folder, files, force=False):
 
 def written_in_a_child_killed_at(k: int, folder, files, force=False) -> bool:
     """Write the set in a forked child that is SIGKILLed at its k-th hooked call; True when it was killed."""
-    pid = os.fork()
-    if pid == 0:  # the child: never returns into pytest
-        code = 0
-        try:
-            calls = 0
-
-            def hook(real):
-                def call(*args, **kwargs):
-                    nonlocal calls
-                    calls += 1
-                    if calls == k:
-                        os.kill(os.getpid(), signal.SIGKILL)
-                    return real(*args, **kwargs)
-                return call
-
-            for name in HOOKED:
-                setattr(os, name, hook(getattr(os, name)))
-            write_set(folder, files, force)
-        except BaseException:
-            code = 3
-        finally:
-            os._exit(code)
-    _, status = os.waitpid(pid, 0)
-    if os.WIFSIGNALED(status):
-        assert os.WTERMSIG(status) == signal.SIGKILL
-        return True
-    assert os.WEXITSTATUS(status) == 0, "the child failed without being killed"
-    return False
+    return killed_at(k, lambda: write_set(folder, files, force))
 
 
 def assert_recovered(folder, files):
