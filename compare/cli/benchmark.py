@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from compare.cli.options import add_force, add_output, add_workers, command_parser, positive_int
+from compare.cli.options import add_executor, add_force, add_output, command_parser, positive_int
 from compare.cli.progress import progress_bar
 
 
@@ -28,11 +28,7 @@ def add_parser(subparsers) -> None:
                    help="folder of the real logs (default: $LOCBENCH_DATA, else ../shared/data beside the checkout)")
     p.add_argument("--max-windows", type=positive_int("--max-windows"), metavar="N",
                    help="run at most N sliding windows per log, evenly spread (overrides the suite's max_windows)")
-    add_workers(p, 1, help="worker processes (local) or LocalCluster workers (dask)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local",
-                   help="where the runs go: local processes, or a Dask cluster (--scheduler, else a LocalCluster)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
+    add_executor(p, "runs")
     add_force(p)
     p.add_argument("--no-retry-failed", action="store_true", help="keep stored failed runs instead of rerunning")
     p.set_defaults(func=run)

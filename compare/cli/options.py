@@ -257,6 +257,16 @@ def add_workers(p: argparse.ArgumentParser, default: int | None, help: str = "wo
     p.add_argument("--workers", type=positive_int("--workers"), default=default, metavar="N", help=help + suffix)
 
 
+def add_executor(p: argparse.ArgumentParser, what: str) -> None:
+    """``--workers N``, ``--executor local|dask`` and ``--scheduler ADDRESS`` of a command that runs its
+    ``what`` (cells, runs) through the sweep machinery."""
+    add_workers(p, 1, help="worker processes (local) or LocalCluster workers (dask)")
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help=f"where the {what} run: local processes, or a Dask cluster (--scheduler, else a LocalCluster)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
+
+
 def add_log(p: argparse.ArgumentParser, nargs: str | None = None, help: str = LOG_HELP) -> None:
     """The LOG positional (dest ``log``, or ``logs`` with nargs) with its one help text."""
     if nargs is None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from compare.cli.options import add_force, add_output, add_workers, command_parser
+from compare.cli.options import add_executor, add_force, add_output, command_parser
 from compare.cli.progress import progress_bar
 
 
@@ -24,11 +24,7 @@ def add_parser(subparsers) -> None:
                    help="sweep YAML (see compare/studies/sweep.py; examples in configs/sweeps/)")
     add_output(p, metavar="DIR", help="output folder (default: sweeps/<name>)", old=("--out",))
     add_force(p)
-    add_workers(p, 1, help="worker processes (local) or LocalCluster workers (dask)")
-    p.add_argument("--executor", choices=("local", "dask"), default="local",
-                   help="where the cells run: local processes, or a Dask cluster (--scheduler, else a LocalCluster)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
+    add_executor(p, "cells")
     p.add_argument("--no-retry-failed", action="store_true", help="keep stored failed cells instead of rerunning")
     p.add_argument("--no-figures", action="store_true", help="write the results and summary only, no figures")
     p.add_argument("--list", action="store_true", help="only list the cells (id and label)")
